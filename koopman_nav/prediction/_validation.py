@@ -1,0 +1,64 @@
+"""Input checks shared by the predictors: clear ValueErrors at the edge, pure arrays inside."""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+def as_history(history: ArrayLike, name: str = 'history') -> NDArray[np.float64]:
+    """Return ``history`` as a float (N, 3) array, or raise ValueError saying what is wrong.
+
+    Args
+    ----
+    history: (N, 3) obstacle positions [m], oldest first; N >= 1.
+    """
+    try:
+        array = np.asarray(history, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f'{name}: expected an (N, 3) array of numbers, got {type(history).__name__}'
+                         f' ({error})') from None
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise ValueError(f'{name}: expected shape (N, 3), got {array.shape}')
+    if array.shape[0] < 1:
+        raise ValueError(f'{name}: expected at least 1 sample, got 0')
+    if not np.all(np.isfinite(array)):
+        bad_rows = np.flatnonzero(~np.all(np.isfinite(array), axis=1))
+        raise ValueError(f'{name}: expected finite values, got NaN or inf in rows '
+                         f'{bad_rows[:5].tolist()}{"..." if bad_rows.size > 5 else ""}')
+    return array
+
+
+def as_position(position: ArrayLike, name: str = 'position') -> NDArray[np.float64]:
+    """Return ``position`` as a finite float (3,) array, or raise ValueError."""
+    try:
+        array = np.asarray(position, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f'{name}: expected 3 numbers, got {type(position).__name__} ({error})'
+                         ) from None
+    if array.shape != (3,):
+        raise ValueError(f'{name}: expected shape (3,), got {array.shape}')
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f'{name}: expected finite values, got {array.tolist()}')
+    return array
+
+
+def check_steps(steps: object) -> int:
+    """Return ``steps`` as an int >= 1, or raise ValueError."""
+    if isinstance(steps, bool) or not isinstance(steps, numbers.Integral):
+        raise ValueError(f'steps: expected an integer >= 1, got {steps!r}')
+    if steps < 1:
+        raise ValueError(f'steps: expected an integer >= 1, got {steps}')
+    return int(steps)
+
+
+def check_positive(value: object, name: str) -> float:
+    """Return ``value`` as a finite float > 0, or raise ValueError."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f'{name}: expected a positive number, got {value!r}')
+    value = float(value)
+    if not np.isfinite(value) or value <= 0.0:
+        raise ValueError(f'{name}: expected a positive number, got {value}')
+    return value

@@ -1,0 +1,52 @@
+"""Savitzky-Golay smoothing of a position buffer, as a cached linear operator.
+
+``scipy.signal.savgol_filter`` costs about 0.3 ms per call on a 50 x 3 buffer, more than the whole
+Koopman fit. The filter is linear in the data, so we apply it once to the identity matrix and cache
+the resulting (L, L) matrix per (L, window, polyorder): smoothing is then one small matmul, and the
+result is exactly the one of ``savgol_filter(..., mode='interp')``.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import savgol_filter
+
+
+def effective_window(length: int, window: int, polyorder: int) -> int:
+    """The odd window actually used on a buffer of ``length`` samples, or 0 for no smoothing.
+
+    A window longer than the buffer is shrunk to the longest odd length that fits; a window that
+    cannot exceed ``polyorder`` (or is <= 1) means no smoothing.
+    """
+    if window <= 1:
+        return 0
+    window = min(window, length if length % 2 == 1 else length - 1)
+    if window % 2 == 0:
+        window -= 1
+    return window if window > polyorder else 0
+
+
+@functools.lru_cache(maxsize=64)
+def savgol_matrix(length: int, window: int, polyorder: int) -> NDArray[np.float64]:
+    """(length, length) matrix S with S @ x == savgol_filter(x, window, polyorder, mode='interp').
+
+    ``window`` must already be valid for ``length`` (see :func:`effective_window`).
+    """
+    matrix = savgol_filter(np.eye(length), window, polyorder, axis=0, mode='interp')
+    matrix.setflags(write=False)
+    return matrix
+
+
+def smooth(positions: NDArray[np.float64], window: int, polyorder: int) -> NDArray[np.float64]:
+    """Savitzky-Golay smoothed copy of ``positions`` (L, 3), column by column.
+
+    Buffers too short for the filter are returned unchanged (a copy).
+    """
+    length = positions.shape[0]
+    used = effective_window(length, window, polyorder)
+    if used == 0:
+        return positions.copy()
+    return savgol_matrix(length, used, polyorder) @ positions

@@ -1,0 +1,316 @@
+"""Tests of the obstacle-position predictors (koopman_nav.prediction), no ROS involved."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from hypothesis.extra import numpy as hnp
+
+from koopman_nav.prediction import (
+    KoopmanConfig, KoopmanPredictor, forecast, koopman_forecast, make_lift)
+from koopman_nav.prediction.koopman import fractional_power
+from koopman_nav.prediction.smoothing import savgol_matrix
+from scipy.linalg import fractional_matrix_power
+from scipy.signal import savgol_filter
+
+TS = 0.2
+
+
+def circle(t: np.ndarray, radius: float = 3.0, speed: float = 1.0) -> np.ndarray:
+    rate = speed / radius
+    return np.column_stack([1.0 + radius * np.cos(rate * t), -0.5 + radius * np.sin(rate * t),
+                            1.5 + 0.0 * t])
+
+
+def line(t: np.ndarray) -> np.ndarray:
+    return np.array([4.0, -2.0, 1.0]) + np.outer(t, [0.8, 0.59, 0.1])
+
+
+def exact_case(trajectory, samples: int, steps: int):
+    t = np.arange(samples + steps) * TS
+    positions = trajectory(t)
+    return positions[:samples], positions[samples:]
+
+
+# --- exactly representable trajectories are predicted exactly -------------------------------
+
+@pytest.mark.parametrize('preset', ['default', 'paper'])
+@pytest.mark.parametrize('lifting', ['p', 'pv', 'pva'])
+@pytest.mark.parametrize('trajectory', [circle, line], ids=['circle', 'constant_velocity'])
+def test_exact_trajectory_is_predicted_to_1e6(preset, lifting, trajectory):
+    history, future = exact_case(trajectory, 200, 15)
+    predicted = forecast(history, 15, ts=TS, preset=preset, lifting=lifting, savgol_window=0)
+    assert np.abs(predicted - future).max() < 1e-6
+
+
+@pytest.mark.parametrize('rollout', ['shift', 'lifted'])
+@pytest.mark.parametrize('steps', [1, 2, 5, 16, 17, 40])
+def test_rollout_modes_agree_with_truth_for_any_horizon(rollout, steps):
+    history, future = exact_case(circle, 200, steps)
+    predicted = forecast(history, steps, ts=TS, rollout=rollout, savgol_window=0)
+    assert predicted.shape == (steps, 3)
+    assert np.abs(predicted - future).max() < 1e-6
+
+
+def test_noisy_circle_beats_constant_velocity(rng):
+    t = np.arange(300) * TS
+    truth = circle(t)
+    measured = truth + rng.normal(0.0, 0.05, truth.shape)
+    errors = {}
+    for method in ('koopman', 'constant_velocity'):
+        sq = []
+        for k in range(150, 285, 5):
+            predicted = forecast(measured[:k + 1], 15, ts=TS, method=method)
+            sq.append(np.mean(np.sum((predicted - truth[k + 1:k + 16]) ** 2, axis=1)))
+        errors[method] = np.sqrt(np.mean(sq))
+    assert errors['koopman'] < 0.1
+    assert errors['koopman'] < 0.2 * errors['constant_velocity']
+
+
+def test_prediction_is_translation_invariant():
+    history, _ = exact_case(circle, 200, 15)
+    noisy = history + np.random.default_rng(3).normal(0.0, 0.05, history.shape)
+    shift = np.array([1000.0, -250.0, 7.0])
+    base = forecast(noisy, 15, ts=TS)
+    moved = forecast(noisy + shift, 15, ts=TS)
+    assert np.allclose(moved - shift, base, atol=1e-6)
+
+
+# --- lifting functions ---------------------------------------------------------------------
+
+@pytest.mark.parametrize('name', ['p', 'pv', 'pva'])
+@pytest.mark.parametrize('constant', [False, True])
+@pytest.mark.parametrize('lags', [(0, 3, 6), (0, 5, 10, 15, 20, 25, 30)])
+def test_lift_inverse_recovers_state(rng, name, constant, lags):
+    lift = make_lift(name, lags, TS, constant)
+    theta = rng.normal(size=(7, 3 * len(lags)))
+    psi = lift.transform(theta)
+    assert psi.shape == (7, lift.dim)
+    assert np.array_equal(lift.inverse(psi), theta)
+
+
+def test_pva_lift_holds_velocity_and_acceleration():
+    lags = (0, 3, 6)
+    t = np.array([0.0, -0.6, -1.2])  # the lag times of theta at k
+    accel, velocity = np.array([0.5, -1.0, 0.2]), np.array([1.0, 2.0, -0.5])
+    positions = velocity * t[:, None] + 0.5 * accel * t[:, None] ** 2
+    psi = make_lift('pva', lags, TS, False).transform(positions.reshape(-1))
+    assert psi.shape == (9 + 6 + 3,)
+    # v_0 is the mean velocity over [k-3, k], i.e. the velocity at t = -0.3 s
+    assert np.allclose(psi[9:12], velocity + accel * -0.3)
+    assert np.allclose(psi[15:18], accel)
+
+
+def test_unknown_lift_and_bad_lags_are_rejected():
+    with pytest.raises(ValueError, match='lifting'):
+        make_lift('pvaj', (0, 3, 6), TS, False)
+    with pytest.raises(ValueError, match='delay_lags'):
+        make_lift('p', (0, 6, 3), TS, False)
+    with pytest.raises(ValueError, match='needs at least 3'):
+        make_lift('pva', (0, 3), TS, False)
+
+
+# --- numerical building blocks ---------------------------------------------------------------
+
+def test_savgol_matrix_equals_scipy_filter(rng):
+    data = rng.normal(size=(52, 3))
+    assert np.allclose(savgol_matrix(52, 11, 3) @ data,
+                       savgol_filter(data, 11, 3, axis=0, mode='interp'), atol=1e-12)
+
+
+def test_eig_fractional_power_matches_scipy(rng):
+    matrix = np.eye(6) + 0.05 * rng.normal(size=(6, 6))
+    assert np.allclose(fractional_power(matrix, 0.2),
+                       np.real(fractional_matrix_power(matrix, 0.2)), atol=1e-10)
+    assert np.allclose(np.linalg.matrix_power(fractional_power(matrix, 0.2), 5), matrix,
+                       atol=1e-8)
+
+
+def test_paper_preset_uses_kappa_snapshots_and_fractional_power():
+    config = KoopmanConfig(preset='paper')
+    assert (config.history_vectors, config.snapshots, config.delay_lags) == (10, 'kappa',
+                                                                              (0, 3, 6))
+    assert config.window_samples == 5 * 9 + 7
+    history, _ = exact_case(circle, 60, 1)
+    predictor = KoopmanPredictor(config)
+    for k, position in enumerate(history):
+        predictor.update(k * TS, position)
+    assert predictor.refit()
+    model = predictor.model
+    assert np.allclose(np.linalg.matrix_power(model.operator, 5), model.operator_kappa,
+                       atol=1e-6)
+
+
+# --- fallbacks ----------------------------------------------------------------------------
+
+def test_short_history_falls_back_to_constant_velocity():
+    history = line(np.arange(8) * TS)
+    result = koopman_forecast(history, 5, KoopmanConfig())
+    assert result.method == 'constant_velocity'
+    assert 'insufficient history' in result.fallback_reason
+    future = line((8 + np.arange(5)) * TS)
+    assert np.allclose(result.positions, future)
+
+
+def test_single_sample_falls_back_to_constant_position():
+    result = koopman_forecast([[1.0, 2.0, 3.0]], 4, KoopmanConfig())
+    assert result.method == 'constant_position'
+    assert np.allclose(result.positions, [[1.0, 2.0, 3.0]] * 4)
+
+
+def test_static_obstacle_is_predicted_static():
+    history = np.tile([2.0, -1.0, 0.5], (200, 1))
+    predicted = forecast(history, 15, ts=TS)
+    assert np.allclose(predicted, history[-1], atol=1e-9)
+
+
+def test_too_fast_rollout_falls_back_and_says_why():
+    history, _ = exact_case(lambda t: circle(t, radius=2.0, speed=5.0), 200, 1)
+    result = koopman_forecast(history, 15, KoopmanConfig(max_speed_m_s=1.0))
+    assert result.method == 'constant_velocity'
+    assert 'exceeds max_speed_m_s' in result.fallback_reason
+    # the fallback's line fit is capped at the top speed too
+    speeds = np.linalg.norm(np.diff(result.positions, axis=0), axis=1) / TS
+    assert np.allclose(speeds, 1.0)
+
+
+def test_paper_preset_on_noise_falls_back_instead_of_blowing_up(rng):
+    # The paper's 9 snapshot pairs of a 9-dimensional state fit the noise exactly; whatever the
+    # fit does, the prediction must stay physical.
+    t = np.arange(60) * TS
+    measured = circle(t) + rng.normal(0.0, 0.05, (60, 3))
+    for end in range(52, 61):
+        predicted = forecast(measured[:end], 20, ts=TS, preset='paper', max_speed_m_s=4.0)
+        path = np.vstack([measured[end - 1], predicted])
+        assert np.all(np.isfinite(predicted))
+        # the first step starts from the smoothed, not the raw, last sample: allow the noise
+        assert np.linalg.norm(np.diff(path[1:], axis=0), axis=1).max() / TS <= 4.0 + 1e-9
+
+
+# --- the incremental predictor ---------------------------------------------------------------
+
+def test_predictor_matches_forecast_after_refit(rng):
+    t = np.arange(250) * TS
+    measured = circle(t) + rng.normal(0.0, 0.02, (250, 3))
+    predictor = KoopmanPredictor(KoopmanConfig())
+    assert predictor.fallback_reason == 'not fitted yet'
+    for time_s, position in zip(t, measured):
+        predictor.update(time_s, position)
+    assert predictor.refit()
+    assert predictor.operator is not None and predictor.fallback_reason is None
+    assert np.allclose(predictor.predict(15), forecast(measured, 15, ts=TS), atol=1e-9)
+
+
+def test_predictor_uses_stale_operator_from_newest_samples():
+    t = np.arange(260) * TS
+    truth = circle(t)
+    predictor = KoopmanPredictor(KoopmanConfig(savgol_window=0))
+    for time_s, position in zip(t[:250], truth[:250]):
+        predictor.update(time_s, position)
+    predictor.refit()
+    for time_s, position in zip(t[250:255], truth[250:255]):
+        predictor.update(time_s, position)
+    assert np.abs(predictor.predict(5) - truth[255:260]).max() < 1e-6
+
+
+def test_predictor_resamples_missed_samples():
+    t = np.arange(200) * TS
+    keep = np.ones(200, bool)
+    keep[[50, 90, 91, 150]] = False  # missed scans
+    predictor = KoopmanPredictor(KoopmanConfig(savgol_window=0))
+    for time_s, position in zip(t[keep], line(t[keep])):
+        predictor.update(time_s, position)
+    assert np.allclose(predictor.history(), line(t[-predictor.history().shape[0]:]))
+    assert predictor.refit()
+    assert np.allclose(predictor.predict(3), line((200 + np.arange(3)) * TS), atol=1e-6)
+
+
+def test_predictor_restarts_after_long_gap():
+    predictor = KoopmanPredictor(KoopmanConfig(max_gap_s=1.0))
+    for k in range(200):
+        predictor.update(k * TS, line(np.array([k * TS]))[0])
+    assert predictor.refit()
+    predictor.update(200 * TS + 5.0, [0.0, 0.0, 0.0])
+    assert predictor.model is None and predictor.sample_count == 1
+    assert 'gap' in predictor.fallback_reason
+    assert np.allclose(predictor.predict(2), 0.0)
+
+
+def test_predictor_rejects_bad_updates():
+    predictor = KoopmanPredictor()
+    with pytest.raises(ValueError, match='predict: no sample yet'):
+        predictor.predict(3)
+    predictor.update(1.0, [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match='after the last sample'):
+        predictor.update(1.0, [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match='finite'):
+        predictor.update(2.0, [0.0, np.nan, 0.0])
+    with pytest.raises(ValueError, match=r'shape \(3,\)'):
+        predictor.update(2.0, [0.0, 0.0])
+    assert predictor.sample_count == 1
+    assert not predictor.refit() and 'insufficient history' in predictor.fallback_reason
+
+
+# --- bad input gets a ValueError that names it -------------------------------------------
+
+@pytest.mark.parametrize('history, match', [
+    (np.zeros((10, 2)), r'shape \(N, 3\)'),
+    (np.zeros(3), r'shape \(N, 3\)'),
+    (np.zeros((0, 3)), 'at least 1 sample'),
+    ([[0.0, np.nan, 1.0]] * 10, 'finite'),
+    ([[0.0, np.inf, 1.0]] * 10, 'finite'),
+    ('abc', 'history'),
+])
+def test_bad_history_raises(history, match):
+    with pytest.raises(ValueError, match=match):
+        forecast(history, 5)
+
+
+@pytest.mark.parametrize('kwargs, match', [
+    (dict(steps=0), 'steps'), (dict(steps=-3), 'steps'), (dict(steps=2.5), 'steps'),
+    (dict(steps=True), 'steps'), (dict(ts=0.0), 'ts'), (dict(ts=-0.2), 'ts'),
+    (dict(ts=float('nan')), 'ts'), (dict(method='kalman'), 'method'),
+    (dict(preset='magic'), 'preset'), (dict(lifting='q'), 'lifting'),
+    (dict(history_vectors=1), 'history_vectors'), (dict(rank=-1), 'rank'),
+    (dict(snapshots='some'), 'snapshots'), (dict(rollout='x'), 'rollout'),
+    (dict(koopman_period_s=0.3), 'koopman_period_s'), (dict(windowz=3), 'unknown Koopman'),
+    (dict(method='constant_velocity', rank=3), 'unknown constant_velocity'),
+])
+def test_bad_arguments_raise(kwargs, match):
+    kwargs.setdefault('steps', 5)
+    steps = kwargs.pop('steps')
+    with pytest.raises(ValueError, match=match):
+        forecast(np.zeros((50, 3)), steps, **kwargs)
+
+
+# --- properties: any finite history gives a finite, bounded prediction ---------------------
+
+finite_histories = hnp.arrays(
+    np.float64, st.tuples(st.integers(1, 160), st.just(3)),
+    elements=st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False))
+
+
+@settings(max_examples=150, deadline=None)
+@given(history=finite_histories, steps=st.integers(1, 30),
+       preset=st.sampled_from(['default', 'paper']))
+def test_any_finite_history_gives_finite_bounded_prediction(history, steps, preset):
+    config = KoopmanConfig(preset=preset)
+    result = koopman_forecast(history, steps, config)
+    assert result.positions.shape == (steps, 3)
+    assert np.all(np.isfinite(result.positions))
+    # Every step is at most max_speed * ts from the previous one; the first starts from the
+    # smoothed newest sample, which lies within the span of the data.
+    span = np.ptp(history, axis=0).max() if history.shape[0] > 1 else 0.0
+    reach = config.max_speed_m_s * TS * steps + 2.0 * span + 1e-6
+    assert np.abs(result.positions - history[-1]).max() <= reach
+    steps_m = np.linalg.norm(np.diff(result.positions, axis=0), axis=1)
+    assert np.all(steps_m <= config.max_speed_m_s * TS + 1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(history=finite_histories)
+def test_any_finite_history_constant_velocity_is_finite(history):
+    predicted = forecast(history, 10, method='constant_velocity', max_speed_m_s=20.0)
+    assert np.all(np.isfinite(predicted))
+    assert np.all(np.linalg.norm(np.diff(predicted, axis=0), axis=1) <= 20.0 * TS + 1e-6)
