@@ -9,7 +9,7 @@ from hypothesis.extra import numpy as hnp
 
 from koopman_nav.prediction import (
     KoopmanConfig, KoopmanPredictor, forecast, koopman_forecast, make_lift)
-from koopman_nav.prediction.koopman import fractional_power
+from koopman_nav.prediction.edmd import fractional_power
 from koopman_nav.prediction.smoothing import savgol_matrix
 from scipy.linalg import fractional_matrix_power
 from scipy.signal import savgol_filter

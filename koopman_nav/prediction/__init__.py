@@ -12,16 +12,18 @@ from numpy.typing import ArrayLike, NDArray
 import numpy as np
 
 from koopman_nav.prediction._validation import as_history, check_positive, check_steps
+from koopman_nav.prediction.baselines import constant_velocity_forecast
+from koopman_nav.prediction.config import KoopmanConfig
+from koopman_nav.prediction.edmd import FitError, KoopmanModel, fit_koopman
 from koopman_nav.prediction.koopman import (
-    Forecast, KoopmanConfig, KoopmanModel, KoopmanPredictor, constant_velocity_forecast,
-    fit_koopman, koopman_forecast)
+    Forecast, KoopmanPredictor, Selection, _koopman_forecast, koopman_forecast, select_config)
 from koopman_nav.prediction.observables import LIFTING_NAMES, make_lift
 
 METHODS = ('koopman', 'gp', 'constant_velocity')
 
-__all__ = ['METHODS', 'LIFTING_NAMES', 'Forecast', 'KoopmanConfig', 'KoopmanModel',
-           'KoopmanPredictor', 'constant_velocity_forecast', 'fit_koopman', 'forecast',
-           'koopman_forecast', 'make_lift']
+__all__ = ['METHODS', 'LIFTING_NAMES', 'FitError', 'Forecast', 'KoopmanConfig', 'KoopmanModel',
+           'KoopmanPredictor', 'Selection', 'constant_velocity_forecast', 'fit_koopman',
+           'forecast', 'koopman_forecast', 'make_lift', 'select_config']
 
 _CV_OPTIONS = ('window', 'max_speed_m_s')
 
@@ -54,8 +56,8 @@ def forecast(history: ArrayLike, steps: int, *, ts: float = 0.2, method: str = '
     steps = check_steps(steps)
     ts = check_positive(ts, 'ts')
     if method == 'koopman':
-        return koopman_forecast(history, steps, KoopmanConfig.from_options(ts=ts, **options)
-                                ).positions
+        return _koopman_forecast(history, steps, KoopmanConfig.from_options(ts=ts, **options)
+                                 ).positions
     if method == 'constant_velocity':
         unknown = sorted(set(options) - set(_CV_OPTIONS))
         if unknown:

@@ -18,8 +18,8 @@ def as_history(history: ArrayLike, name: str = 'history') -> NDArray[np.float64]
     try:
         array = np.asarray(history, dtype=np.float64)
     except (TypeError, ValueError) as error:
-        raise ValueError(f'{name}: expected an (N, 3) array of numbers, got {type(history).__name__}'
-                         f' ({error})') from None
+        raise ValueError(f'{name}: expected an (N, 3) array of numbers, '
+                         f'got {type(history).__name__} ({error})') from None
     if array.ndim != 2 or array.shape[1] != 3:
         raise ValueError(f'{name}: expected shape (N, 3), got {array.shape}')
     if array.shape[0] < 1:

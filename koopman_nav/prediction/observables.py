@@ -82,7 +82,7 @@ class LinearLift:
 
 
 def make_lift(name: str, lags: tuple[int, ...], ts: float, constant: bool) -> LinearLift:
-    """Build the lift ``name`` ('p', 'pv', 'pva') for delay ``lags`` [samples] at period ``ts`` [s].
+    """Build the lift ``name`` ('p', 'pv', 'pva') for ``lags`` [samples] at period ``ts`` [s].
 
     Raises ValueError for an unknown name, unsorted lags, or too few lags for the differences.
     """

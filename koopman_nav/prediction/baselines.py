@@ -1,0 +1,45 @@
+"""The constant-velocity baseline, also the Koopman predictor's fallback.
+
+(The Gaussian-process baseline of Olcay et al. 2024 lives in
+:mod:`koopman_nav.prediction.gaussian_process`, since it needs scikit-learn.)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def constant_velocity_forecast(history: NDArray[np.float64], steps: int, ts: float, *,
+                               window: int = 6, max_speed_m_s: float = math.inf
+                               ) -> NDArray[np.float64]:
+    """Extrapolate a least-squares line fit of the newest ``window`` samples of ``history``.
+
+    Args
+    ----
+    history: (N, 3) positions [m] every ``ts`` seconds, oldest first, N >= 1 (validated).
+    steps: samples to predict.
+    window: samples of the line fit; with a single sample this is constant position.
+    max_speed_m_s: cap on the fitted speed [m/s].
+
+    Returns
+    -------
+    (steps, 3) positions [m] at k+1 ... k+steps, from the fitted position at k.
+    """
+    if isinstance(window, bool) or not isinstance(window, int) or window < 2:
+        raise ValueError(f'window: expected an integer >= 2, got {window!r}')
+    recent = history[-window:]
+    count = recent.shape[0]
+    if count < 2:
+        return np.repeat(recent[-1:], steps, axis=0)
+    times = (np.arange(count) - (count - 1)) * ts
+    centred_t = times - times.mean()
+    mean_position = recent.mean(axis=0)
+    velocity = centred_t @ (recent - mean_position) / (centred_t @ centred_t)
+    speed = float(np.linalg.norm(velocity))
+    if speed > max_speed_m_s:
+        velocity *= max_speed_m_s / speed
+    position_now = mean_position - velocity * times.mean()
+    return position_now + ts * np.arange(1, steps + 1)[:, None] * velocity

@@ -1,0 +1,242 @@
+"""Parameters of the Koopman predictor: one frozen, validated dataclass and its presets.
+
+Two presets fill whatever is not given explicitly:
+
+- ``'paper'``, the pipeline of Bueno et al. as written: O = 10 snapshot vectors 1 s apart, the
+  delay embedding [p(k), p(k-3), p(k-6)], the psi_pva lift, K_tilde = O[:, 1:] pinv(O[:, :-1]),
+  K = K_tilde^(Ts / T_kappa), the lifted recursive rollout;
+- ``'default'``, the configuration our prediction benchmark measured best (see the README): every
+  consecutive pair of a 25-vector window is a snapshot, so K is fitted at Ts with no fractional
+  power; a seven-lag embedding 1 s apart; a rank-5 truncated pseudo-inverse; a constant
+  observable; and an online choice of the lag spacing and smoothing window by validation on the
+  predictor's own buffer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+import functools
+import itertools
+import math
+import numbers
+
+from koopman_nav.prediction._validation import check_positive
+from koopman_nav.prediction.observables import LIFTING_NAMES, make_lift
+
+PRESETS = ('default', 'paper')
+SNAPSHOT_MODES = ('all', 'kappa', 'strided')
+ROLLOUT_MODES = ('lifted', 'shift')
+
+# Fields a preset sets; anything given explicitly beside the preset overrides it.
+_PRESET_VALUES: dict[str, dict[str, object]] = {
+    'paper': dict(history_vectors=10, delay_lags=(0, 3, 6), lifting='pva',
+                  constant_observable=False, snapshots='kappa', rank=0, rollout='lifted',
+                  savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=math.pi,
+                  select_lag_spacings=(), select_savgol_windows=()),
+    'default': dict(history_vectors=25, delay_lags=(0, 5, 10, 15, 20, 25, 30), lifting='p',
+                    constant_observable=True, snapshots='all', rank=5, rollout='lifted',
+                    savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=0.75 * math.pi,
+                    select_lag_spacings=(), select_savgol_windows=()),
+}
+
+
+@dataclass(frozen=True)
+class KoopmanConfig:
+    """Parameters of the Koopman predictor; ``preset`` fills the fields left as None.
+
+    Attributes
+    ----------
+    preset: 'default' (measured best, see the README) or 'paper' (the paper's literal pipeline).
+    ts: sampling period of the position history [s] (the paper: Ts = 0.2 s).
+    koopman_period_s: spacing T_kappa of the paper's snapshot vectors [s] (the paper: 1 s).
+    history_vectors: O, the number of T_kappa-spaced state vectors in the buffer (the paper:
+        5..25). The buffer holds (O - 1) T_kappa / Ts + max(delay_lags) + 1 samples, whatever
+        the snapshot mode.
+    delay_lags: lags [samples] of the delay embedding theta, starting at 0 (the paper: 0, 3, 6).
+    lifting: 'p', 'pv' or 'pva' (see :mod:`koopman_nav.prediction.observables`).
+    constant_observable: append the observable 1 to psi.
+    snapshots: 'kappa' (O vectors T_kappa apart, K = K_tilde^(Ts/T_kappa), the paper), 'all'
+        (every consecutive pair at Ts, K fitted directly), or 'strided' (every pair
+        ``stride_samples`` apart, then K = K_tilde^(1/stride_samples)).
+    stride_samples: snapshot spacing [samples] of the 'strided' mode; 0 means T_kappa / Ts.
+    max_eigen_phase_rad: largest |phase| [rad] an eigenvalue of K_tilde may have when a
+        fractional power is taken; beyond it the motion turns too fast for the snapshot spacing
+        (the principal root would alias it) and the fit is unusable; pi turns the check off.
+    rank: truncation rank of the pseudo-inverse (projected DMD); 0 keeps every singular value
+        above ``rcond``.
+    rcond: relative cut-off of small singular values. The fit works on the Gram matrix, which
+        resolves singular values down to about 1e-8 of the largest: smaller ones are rounding.
+    rollout: 'lifted' (the paper: theta_mu = psi^-1(K psi(theta_{mu-1}))) or 'shift' (predict
+        the newest position only and shift the delayed ones, which are known or predicted).
+    savgol_window: Savitzky-Golay window [samples], odd; 0 or 1 turns smoothing off.
+    savgol_polyorder: Savitzky-Golay polynomial order.
+    select_lag_spacings: candidate spacings [samples] of the delay lags (same number of lags);
+        with ``select_savgol_windows``, the grid the predictor validates online. Both empty: no
+        selection, the configuration is used as it is.
+    select_savgol_windows: candidate Savitzky-Golay windows [samples].
+    validation_steps: horizon [samples] of the validation of the candidates.
+    validation_origins: number of validation origins, ``validation_steps`` apart, newest first.
+    selection_period_s: how often [s] :class:`KoopmanPredictor` repeats the selection; a
+        single-shot :func:`koopman_forecast` selects on every call.
+    max_speed_m_s: top speed of an obstacle [m/s]; a rollout faster than this is unusable.
+    fallback_window: samples of the least-squares line fit of the constant-velocity fallback.
+    max_gap_s: a gap in the history longer than this [s] starts a new history.
+    """
+
+    preset: str = 'default'
+    ts: float = 0.2
+    koopman_period_s: float = 1.0
+    history_vectors: int | None = None
+    delay_lags: tuple[int, ...] | None = None
+    lifting: str | None = None
+    constant_observable: bool | None = None
+    snapshots: str | None = None
+    stride_samples: int = 0
+    max_eigen_phase_rad: float | None = None
+    rank: int | None = None
+    rcond: float = 1e-6
+    rollout: str | None = None
+    savgol_window: int | None = None
+    savgol_polyorder: int | None = None
+    select_lag_spacings: tuple[int, ...] | None = None
+    select_savgol_windows: tuple[int, ...] | None = None
+    validation_steps: int = 15
+    validation_origins: int = 2
+    selection_period_s: float = 5.0
+    max_speed_m_s: float = 15.0
+    fallback_window: int = 6
+    max_gap_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f'preset: expected one of {PRESETS}, got {self.preset!r}')
+        for name, value in _PRESET_VALUES[self.preset].items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
+        for name in ('delay_lags', 'select_lag_spacings', 'select_savgol_windows'):
+            object.__setattr__(self, name, _int_tuple(getattr(self, name), name))
+        for name in ('history_vectors', 'stride_samples', 'rank', 'savgol_window',
+                     'savgol_polyorder', 'validation_steps', 'validation_origins',
+                     'fallback_window'):
+            object.__setattr__(self, name, _int(getattr(self, name), name))
+        object.__setattr__(self, 'constant_observable', bool(self.constant_observable))
+        for name in ('ts', 'koopman_period_s', 'max_speed_m_s', 'max_gap_s', 'rcond',
+                     'selection_period_s', 'max_eigen_phase_rad'):
+            object.__setattr__(self, name, check_positive(getattr(self, name), name))
+        ratio = self.koopman_period_s / self.ts
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise ValueError(f'koopman_period_s: expected a whole multiple of ts = {self.ts} s, '
+                             f'got {self.koopman_period_s} s')
+        _check_range('history_vectors', self.history_vectors, 2, 100)
+        _check_range('stride_samples', self.stride_samples, 0, 1000)
+        _check_range('rank', self.rank, 0, 1000)
+        _check_range('savgol_window', self.savgol_window, 0, 1001)
+        _check_range('savgol_polyorder', self.savgol_polyorder, 0, 10)
+        _check_range('validation_steps', self.validation_steps, 1, 1000)
+        _check_range('validation_origins', self.validation_origins, 1, 20)
+        _check_range('fallback_window', self.fallback_window, 2, 1000)
+        if self.max_eigen_phase_rad > math.pi:
+            raise ValueError(f'max_eigen_phase_rad: expected a number in (0, pi], got '
+                             f'{self.max_eigen_phase_rad}')
+        for name, allowed in (('lifting', LIFTING_NAMES), ('snapshots', SNAPSHOT_MODES),
+                              ('rollout', ROLLOUT_MODES)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f'{name}: expected one of {allowed}, '
+                                 f'got {getattr(self, name)!r}')
+        if any(spacing < 1 for spacing in self.select_lag_spacings):
+            raise ValueError(f'select_lag_spacings: expected integers >= 1, got '
+                             f'{self.select_lag_spacings}')
+        make_lift(self.lifting, self.delay_lags, self.ts, self.constant_observable)
+
+    @classmethod
+    def from_options(cls, **options: object) -> 'KoopmanConfig':
+        """Build a config from keyword options (``preset`` plus any field), naming unknown keys."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise ValueError(f'unknown Koopman option(s) {unknown}; expected some of '
+                             f'{sorted(known)}')
+        options = {key: tuple(value) if isinstance(value, list) else value
+                   for key, value in options.items()}
+        try:
+            return _cached_config(tuple(sorted(options.items())))
+        except TypeError:  # an unhashable option value: let the constructor name it
+            return cls(**options)
+
+    @property
+    def kappa_samples(self) -> int:
+        """T_kappa / Ts, the snapshot spacing of the paper in samples."""
+        return int(round(self.koopman_period_s / self.ts))
+
+    @property
+    def window_samples(self) -> int:
+        """Samples of history one fit uses (the newest ones)."""
+        return self.kappa_samples * (self.history_vectors - 1) + max(self.delay_lags) + 1
+
+    @property
+    def window_s(self) -> float:
+        """Time span [s] of the history one fit uses."""
+        return (self.window_samples - 1) * self.ts
+
+    @property
+    def min_samples(self) -> int:
+        """Fewest samples with which a fit is attempted (else the predictor falls back)."""
+        if self.snapshots == 'kappa':
+            return self.window_samples
+        lift_dim = 3 * len(self.delay_lags) + int(self.constant_observable)
+        return max(self.delay_lags) + self.kappa_samples + lift_dim
+
+    @property
+    def selects(self) -> bool:
+        """True if the predictor chooses among candidate configurations online."""
+        return bool(self.select_lag_spacings or self.select_savgol_windows)
+
+    def candidates(self) -> tuple['KoopmanConfig', ...]:
+        """The configurations the online selection validates (just this one without selection).
+
+        Candidate lags keep the number of lags: spacing s gives (0, s, 2 s, ...).
+        """
+        if not self.selects:
+            return (self,)
+        return _candidates(self)
+
+    @property
+    def buffer_samples(self) -> int:
+        """Samples a :class:`KoopmanPredictor` keeps: the longest candidate window."""
+        return max(candidate.window_samples for candidate in self.candidates())
+
+
+@functools.lru_cache(maxsize=64)
+def _candidates(config: KoopmanConfig) -> tuple[KoopmanConfig, ...]:
+    lag_count = len(config.delay_lags)
+    lag_sets = [tuple(spacing * i for i in range(lag_count))
+                for spacing in config.select_lag_spacings] or [config.delay_lags]
+    windows = list(config.select_savgol_windows) or [config.savgol_window]
+    return tuple(replace(config, delay_lags=lags, savgol_window=window, select_lag_spacings=(),
+                         select_savgol_windows=())
+                 for lags, window in itertools.product(lag_sets, windows))
+
+
+@functools.lru_cache(maxsize=128)
+def _cached_config(items: tuple[tuple[str, object], ...]) -> KoopmanConfig:
+    """Configs are frozen, so the validation of a repeated option set is done once."""
+    return KoopmanConfig(**dict(items))
+
+
+def _int(value: object, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f'{name}: expected an integer, got {value!r}')
+    return int(value)
+
+
+def _int_tuple(value: object, name: str) -> tuple[int, ...]:
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise ValueError(f'{name}: expected a sequence of integers, got {value!r}') from None
+    return tuple(_int(item, name) for item in items)
+
+
+def _check_range(name: str, value: int, low: int, high: int) -> None:
+    if not low <= value <= high:
+        raise ValueError(f'{name}: expected an integer in {low}..{high}, got {value}')

@@ -1,0 +1,302 @@
+"""EDMD fit and rollout of a Koopman operator on a delay-embedded position window.
+
+Pure numerics behind :mod:`koopman_nav.prediction.koopman`. Data is row-wise (one sample per
+row), operators column-wise (z' = K z), as in pykoopman. Coordinates are relative to an origin
+(the newest smoothed position), so fits are translation invariant.
+
+The fit is EDMD (Williams et al. 2015) with the paper's pseudo-inverse,
+K_tilde = Psi_Y^T pinv(Psi_X^T), optionally truncated to rank r (projected DMD). A truncated fit
+factors as K = U W^T with U, W of r columns, and the lifted rollout then runs on the r-dimensional
+state w = W^T psi(theta): the same numbers at a fraction of the cost.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import functools
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+import scipy.linalg
+
+from koopman_nav.prediction.config import KoopmanConfig
+from koopman_nav.prediction.observables import LinearLift, make_lift
+
+
+class FitError(RuntimeError):
+    """A Koopman fit or rollout that is unusable; the message says why."""
+
+
+@dataclass(frozen=True)
+class KoopmanModel:
+    """A fitted Koopman predictor, in coordinates relative to ``origin``.
+
+    The rollout state s is theta for the 'lifted' rollout and the last max(lags) + 1 positions
+    for the 'shift' rollout; one step is the affine map s' = F s + g. A rank-truncated lifted fit
+    also carries the reduced form w' = R w + h with w = E s + e and position readout p = C w.
+
+    Attributes
+    ----------
+    operator: (n_psi, n_psi) one-step Koopman operator K at Ts.
+    operator_kappa: (n_psi, n_psi) K_tilde at the snapshot spacing (the operator for 'all').
+    rollout_matrix, rollout_offset: F (n_s, n_s) and g (n_s,).
+    origin: (3,) position [m] subtracted from every position before the fit.
+    singular_values: singular values of the snapshot matrix, largest first.
+    rank: singular values kept.
+    reduced: (R, h, E, e, C) of the reduced rollout, or None.
+    """
+
+    operator: NDArray[np.float64]
+    operator_kappa: NDArray[np.float64]
+    rollout_matrix: NDArray[np.float64]
+    rollout_offset: NDArray[np.float64]
+    origin: NDArray[np.float64]
+    singular_values: NDArray[np.float64]
+    rank: int
+    reduced: tuple[NDArray[np.float64], ...] | None = None
+
+    @property
+    def spectral_radius(self) -> float:
+        """Largest |eigenvalue| of the one-step rollout map (above 1: the rollout grows)."""
+        matrix = self.reduced[0] if self.reduced is not None else self.rollout_matrix
+        return float(np.max(np.abs(np.linalg.eigvals(matrix))))
+
+
+@functools.lru_cache(maxsize=64)
+def cached_lift(name: str, lags: tuple[int, ...], ts: float, constant: bool) -> LinearLift:
+    """:func:`make_lift`, built once per configuration (its matrices are read-only)."""
+    return make_lift(name, lags, ts, constant)
+
+
+@functools.lru_cache(maxsize=64)
+def _delay_index(length: int, lags: tuple[int, ...]) -> NDArray[np.intp]:
+    """Row indices (length - max(lags), len(lags)) that gather delay states from a window."""
+    index = np.arange(max(lags), length)[:, None] - np.asarray(lags)[None, :]
+    index.setflags(write=False)
+    return index
+
+
+def delay_states(positions: NDArray[np.float64], lags: tuple[int, ...]) -> NDArray[np.float64]:
+    """Row-wise delay states theta(j) = [p(j - l_0), p(j - l_1), ...] for j = max(lags) .. L-1.
+
+    Args
+    ----
+    positions: (L, 3) positions, oldest first.
+    lags: sample lags, starting at 0.
+
+    Returns
+    -------
+    (L - max(lags), 3 len(lags)) array.
+    """
+    index = _delay_index(positions.shape[0], tuple(lags))
+    return positions[index].reshape(index.shape[0], -1)
+
+
+def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: int,
+                         rcond: float) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                                NDArray[np.float64], NDArray[np.float64]]:
+    """Least squares K^T = pinv_r(x) y, with the pseudo-inverse truncated to ``rank``.
+
+    Works on the Gram matrix x^T x (d x d) instead of x (n x d): its eigenvectors are x's right
+    singular vectors and its eigenvalues their squares, and the symmetric eigensolver on it is
+    2-3 times faster than an SVD of x, the largest cost of the fit. Singular values below
+    ``rcond`` times the largest are dropped.
+
+    Returns
+    -------
+    (u, w, singular_values, kept): K^T = w u^T, i.e. K = u w^T, with u, w of shape (d, kept).
+    """
+    eigenvalues, eigenvectors = np.linalg.eigh(x.T @ x)
+    eigenvalues, eigenvectors = eigenvalues[::-1], eigenvectors[:, ::-1]
+    singular_values = np.sqrt(np.clip(eigenvalues, 0.0, None))
+    if not singular_values[0] > 0.0:
+        raise FitError('snapshot matrix is zero')
+    kept = int(np.count_nonzero(singular_values > rcond * singular_values[0]))
+    if rank > 0:
+        kept = min(kept, rank)
+    basis = eigenvectors[:, :kept]
+    # K^T = basis diag(1/s^2) basis^T x^T y  =>  K = u basis^T with u = y^T x basis diag(1/s^2)
+    u = (y.T @ (x @ basis)) / eigenvalues[:kept]
+    return u, basis, singular_values, kept
+
+
+def fractional_power(matrix: NDArray[np.float64], exponent: float,
+                     max_phase_rad: float = math.pi) -> NDArray[np.float64]:
+    """Real part of matrix^exponent, by eigendecomposition (Schur-Pade when that is ill-posed).
+
+    The eigendecomposition costs about 0.05 ms on a 9 x 9 matrix, against 2.3 ms for
+    ``scipy.linalg.fractional_matrix_power``; the two agree to 1e-10 when the eigenvectors are
+    well conditioned, and the Schur-Pade algorithm takes over when they are not. Raises FitError
+    when an eigenvalue that matters (above 1e-3 of the largest) turns by more than
+    ``max_phase_rad`` per application: its principal root would then alias the motion.
+    """
+    eigenvalues, eigenvectors = np.linalg.eig(matrix)
+    if max_phase_rad < math.pi:
+        magnitude = np.abs(eigenvalues)
+        significant = magnitude > 1e-3 * magnitude.max()
+        worst = float(np.abs(np.angle(eigenvalues[significant])).max(initial=0.0))
+        if worst > max_phase_rad:
+            raise FitError(f'an eigenvalue turns {worst:.2f} rad per snapshot, beyond '
+                           f'max_eigen_phase_rad = {max_phase_rad:.2f}: snapshots too far apart')
+    if np.linalg.cond(eigenvectors) < 1e8:
+        powered = (eigenvectors * eigenvalues.astype(complex) ** exponent) @ np.linalg.inv(
+            eigenvectors)
+    else:
+        powered = scipy.linalg.fractional_matrix_power(matrix, exponent)
+    result = np.real(powered)
+    if not np.all(np.isfinite(result)):
+        raise FitError('fractional matrix power is not finite')
+    return result
+
+
+def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> KoopmanModel:
+    """Fit the Koopman operator on a smoothed window (L, 3), newest last; FitError if unusable.
+
+    ``smoothed`` must hold at least ``config.min_samples`` rows; the newest
+    ``config.window_samples`` are used.
+    """
+    window = smoothed[-config.window_samples:]
+    origin = window[-1].copy()
+    relative = window - origin
+    lags = config.delay_lags
+    lift = cached_lift(config.lifting, lags, config.ts, config.constant_observable)
+    index = _delay_index(relative.shape[0], lags)
+    psi = lift.transform(relative[index].reshape(index.shape[0], -1))
+    if config.snapshots == 'all':
+        psi_x, psi_y, exponent = psi[:-1], psi[1:], None
+    elif config.snapshots == 'strided':
+        stride = config.stride_samples or config.kappa_samples
+        psi_x, psi_y, exponent = psi[:-stride], psi[stride:], 1.0 / stride
+    else:
+        kappa = config.kappa_samples
+        snapshots = psi[::-1][::kappa][:config.history_vectors][::-1]
+        psi_x, psi_y, exponent = snapshots[:-1], snapshots[1:], 1.0 / kappa
+    if psi_x.shape[0] < 2:
+        raise FitError(f'only {psi_x.shape[0]} snapshot pair(s)')
+    u, w, singular_values, kept = truncated_regression(psi_x, psi_y, config.rank, config.rcond)
+    operator_kappa = u @ w.T
+    if exponent is None:
+        operator = operator_kappa
+    else:
+        operator = fractional_power(operator_kappa, exponent, config.max_eigen_phase_rad)
+    if not np.all(np.isfinite(operator)):
+        raise FitError('Koopman operator is not finite')
+    rollout_matrix, rollout_offset = _rollout_map(operator, lift, lags, config.rollout)
+    reduced = None
+    if exponent is None and config.rollout == 'lifted' and kept < lift.dim:
+        reduced = _reduced_rollout(u, w, lift)
+    return KoopmanModel(operator=operator, operator_kappa=operator_kappa,
+                        rollout_matrix=rollout_matrix, rollout_offset=rollout_offset,
+                        origin=origin, singular_values=singular_values, rank=kept,
+                        reduced=reduced)
+
+
+def _rollout_map(operator: NDArray[np.float64], lift: LinearLift, lags: tuple[int, ...],
+                 rollout: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The affine map s' = F s + g that one rollout step applies to the rollout state s.
+
+    'lifted': s = theta and theta' = psi^-1(K psi(theta)), affine since psi is.
+    'shift': s = [p(k); p(k-1); ...; p(k - max lag)]; the newest position is the first block of
+    psi^-1(K psi(theta(s))) and the others shift by one sample, so the delayed blocks stay the
+    positions they are.
+    """
+    n_theta = lift.state_dim
+    step_matrix = operator[:n_theta] @ lift.matrix
+    step_offset = operator[:n_theta] @ lift.offset
+    if rollout == 'lifted':
+        return step_matrix, step_offset
+    n_state = 3 * (max(lags) + 1)
+    rollout_matrix = np.zeros((n_state, n_state))
+    for block, lag in enumerate(lags):
+        rollout_matrix[:3, 3 * lag:3 * lag + 3] = step_matrix[:3, 3 * block:3 * block + 3]
+    rollout_matrix[3:, :-3] = np.eye(n_state - 3)
+    rollout_offset = np.zeros(n_state)
+    rollout_offset[:3] = step_offset[:3]
+    return rollout_matrix, rollout_offset
+
+
+def _reduced_rollout(u: NDArray[np.float64], w: NDArray[np.float64], lift: LinearLift
+                     ) -> tuple[NDArray[np.float64], ...]:
+    """(R, h, E, e, C) with w_mu = W^T psi(theta_mu): w' = R w + h, w_0 = E theta_0 + e, p = C w.
+
+    From K = u w^T: theta' = P u w (P the first n_theta rows) and w' = W^T psi(theta') =
+    W^T (L P u w + c).
+    """
+    n_theta = lift.state_dim
+    theta_from_w = u[:n_theta]
+    encoder = w.T @ lift.matrix
+    encoder_offset = w.T @ lift.offset
+    return (encoder @ theta_from_w, encoder_offset, encoder, encoder_offset, u[:3])
+
+
+def rollout_state(smoothed: NDArray[np.float64], model: KoopmanModel, config: KoopmanConfig
+                  ) -> NDArray[np.float64]:
+    """The rollout state s of the newest sample of ``smoothed`` (L, 3), relative to the origin."""
+    lags = config.delay_lags
+    if config.rollout == 'lifted':
+        return (smoothed[-1 - np.asarray(lags)] - model.origin).reshape(-1)
+    return (smoothed[::-1][:max(lags) + 1] - model.origin).reshape(-1)
+
+
+def _affine_orbit(matrix: NDArray[np.float64], offset: NDArray[np.float64],
+                  start: NDArray[np.float64], count: int) -> NDArray[np.float64]:
+    """States x_0 .. x_{count-1} (as columns) of x' = A x + b from x_0 = start, by doubling.
+
+    With the augmented M = [[A, b], [0, 1]], the states m .. 2m - 1 are M^m times the states
+    0 .. m - 1: log2(count) matrix products instead of count dependent steps.
+    """
+    size = matrix.shape[0]
+    augmented = np.zeros((size + 1, size + 1))
+    augmented[:size, :size] = matrix
+    augmented[:size, size] = offset
+    augmented[size, size] = 1.0
+    states = np.append(start, 1.0)[:, None]
+    power = augmented
+    while states.shape[1] < count:
+        states = np.hstack([states, power @ states])
+        if states.shape[1] < count:
+            power = power @ power
+    return states[:size, :count]
+
+
+# A full rollout state up to this size is rolled out by doubling; above it (the long 'shift'
+# state) squaring the matrix costs more than stepping.
+_DOUBLING_MAX_STATE = 40
+
+
+def rollout(model: KoopmanModel, state: NDArray[np.float64], steps: int) -> NDArray[np.float64]:
+    """Positions (steps, 3) [m] after 1 .. ``steps`` rollout steps from ``state``.
+
+    Raises FitError if they are not finite.
+    """
+    if model.reduced is not None:
+        reduced_matrix, reduced_offset, encoder, encoder_offset, readout = model.reduced
+        orbit = _affine_orbit(reduced_matrix, reduced_offset, encoder @ state + encoder_offset,
+                              steps)
+        predictions = (readout @ orbit).T + model.origin
+    elif state.size <= _DOUBLING_MAX_STATE:
+        orbit = _affine_orbit(model.rollout_matrix, model.rollout_offset, state, steps + 1)
+        predictions = orbit[:3, 1:].T + model.origin
+    else:
+        predictions = np.empty((steps, 3))
+        matrix, offset = model.rollout_matrix, model.rollout_offset
+        for step in range(steps):
+            state = matrix @ state + offset
+            predictions[step] = state[:3]
+        predictions += model.origin
+    if not np.all(np.isfinite(predictions)):
+        raise FitError('rollout is not finite')
+    return predictions
+
+
+def check_speed(last_position: NDArray[np.float64], predictions: NDArray[np.float64], ts: float,
+                max_speed_m_s: float) -> None:
+    """Raise FitError if any predicted step is faster than ``max_speed_m_s``."""
+    steps = np.empty_like(predictions)
+    steps[0] = predictions[0] - last_position
+    np.subtract(predictions[1:], predictions[:-1], out=steps[1:])
+    fastest = math.sqrt(float(np.einsum('ij,ij->i', steps, steps).max())) / ts
+    if fastest > max_speed_m_s:
+        raise FitError(f'rollout speed {fastest:.3g} m/s exceeds max_speed_m_s = '
+                       f'{max_speed_m_s:g}')
