@@ -32,11 +32,12 @@ _PRESET_VALUES: dict[str, dict[str, object]] = {
     'paper': dict(history_vectors=10, delay_lags=(0, 3, 6), lifting='pva',
                   constant_observable=False, snapshots='kappa', rank=0, rollout='lifted',
                   savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=math.pi,
-                  select_lag_spacings=(), select_savgol_windows=()),
+                  max_growth_per_s=math.inf, select_lag_spacings=(), select_savgol_windows=()),
     'default': dict(history_vectors=25, delay_lags=(0, 5, 10, 15, 20, 25, 30), lifting='p',
                     constant_observable=True, snapshots='all', rank=5, rollout='lifted',
                     savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=0.75 * math.pi,
-                    select_lag_spacings=(), select_savgol_windows=()),
+                    max_growth_per_s=1.1, select_lag_spacings=(10,),
+                    select_savgol_windows=(21, 41)),
 }
 
 
@@ -62,6 +63,9 @@ class KoopmanConfig:
     max_eigen_phase_rad: largest |phase| [rad] an eigenvalue of K_tilde may have when a
         fractional power is taken; beyond it the motion turns too fast for the snapshot spacing
         (the principal root would alias it) and the fit is unusable; pi turns the check off.
+    max_growth_per_s: largest growth factor per second of the fitted dynamics, i.e. the
+        spectral radius of the one-step rollout map may be at most max_growth_per_s ** ts; a
+        faster-growing fit (noise fitted as an unstable mode) is unusable. inf turns it off.
     rank: truncation rank of the pseudo-inverse (projected DMD); 0 keeps every singular value
         above ``rcond``.
     rcond: relative cut-off of small singular values. The fit works on the Gram matrix, which
@@ -70,12 +74,15 @@ class KoopmanConfig:
         the newest position only and shift the delayed ones, which are known or predicted).
     savgol_window: Savitzky-Golay window [samples], odd; 0 or 1 turns smoothing off.
     savgol_polyorder: Savitzky-Golay polynomial order.
-    select_lag_spacings: candidate spacings [samples] of the delay lags (same number of lags);
-        with ``select_savgol_windows``, the grid the predictor validates online. Both empty: no
-        selection, the configuration is used as it is.
-    select_savgol_windows: candidate Savitzky-Golay windows [samples].
+    select_lag_spacings: candidate spacings [samples] of the delay lags (same number of lags),
+        besides ``delay_lags``; with ``select_savgol_windows``, the grid the predictor validates
+        online. Both empty: no selection, the configuration is used as it is.
+    select_savgol_windows: candidate Savitzky-Golay windows [samples], besides
+        ``savgol_window``.
     validation_steps: horizon [samples] of the validation of the candidates.
     validation_origins: number of validation origins, ``validation_steps`` apart, newest first.
+    selection_margin: relative validation-RMSE improvement another candidate needs to replace
+        the first (the configured lags and smoothing window).
     selection_period_s: how often [s] :class:`KoopmanPredictor` repeats the selection; a
         single-shot :func:`koopman_forecast` selects on every call.
     max_speed_m_s: top speed of an obstacle [m/s]; a rollout faster than this is unusable.
@@ -93,6 +100,7 @@ class KoopmanConfig:
     snapshots: str | None = None
     stride_samples: int = 0
     max_eigen_phase_rad: float | None = None
+    max_growth_per_s: float | None = None
     rank: int | None = None
     rcond: float = 1e-6
     rollout: str | None = None
@@ -101,8 +109,9 @@ class KoopmanConfig:
     select_lag_spacings: tuple[int, ...] | None = None
     select_savgol_windows: tuple[int, ...] | None = None
     validation_steps: int = 15
-    validation_origins: int = 2
+    validation_origins: int = 3
     selection_period_s: float = 5.0
+    selection_margin: float = 0.05
     max_speed_m_s: float = 15.0
     fallback_window: int = 6
     max_gap_s: float = 1.0
@@ -135,6 +144,14 @@ class KoopmanConfig:
         _check_range('validation_steps', self.validation_steps, 1, 1000)
         _check_range('validation_origins', self.validation_origins, 1, 20)
         _check_range('fallback_window', self.fallback_window, 2, 1000)
+        if not 0.0 <= self.selection_margin < 1.0:
+            raise ValueError(f'selection_margin: expected a number in [0, 1), got '
+                             f'{self.selection_margin}')
+        growth = self.max_growth_per_s
+        if isinstance(growth, bool) or not isinstance(growth, numbers.Real) or not growth >= 1.0:
+            raise ValueError(f'max_growth_per_s: expected a number >= 1 (inf: no limit), got '
+                             f'{growth!r}')
+        object.__setattr__(self, 'max_growth_per_s', float(growth))
         if self.max_eigen_phase_rad > math.pi:
             raise ValueError(f'max_eigen_phase_rad: expected a number in (0, pi], got '
                              f'{self.max_eigen_phase_rad}')
@@ -200,21 +217,30 @@ class KoopmanConfig:
             return (self,)
         return _candidates(self)
 
-    @property
-    def buffer_samples(self) -> int:
-        """Samples a :class:`KoopmanPredictor` keeps: the longest candidate window."""
-        return max(candidate.window_samples for candidate in self.candidates())
 
 
 @functools.lru_cache(maxsize=64)
 def _candidates(config: KoopmanConfig) -> tuple[KoopmanConfig, ...]:
+    """The grid of lag spacings x smoothing windows, the configured values first.
+
+    Every candidate reads the same history as the configuration itself (its window_samples):
+    longer lags leave room for fewer T_kappa-spaced vectors, so history_vectors shrinks to fit.
+    """
     lag_count = len(config.delay_lags)
-    lag_sets = [tuple(spacing * i for i in range(lag_count))
-                for spacing in config.select_lag_spacings] or [config.delay_lags]
-    windows = list(config.select_savgol_windows) or [config.savgol_window]
-    return tuple(replace(config, delay_lags=lags, savgol_window=window, select_lag_spacings=(),
-                         select_savgol_windows=())
-                 for lags, window in itertools.product(lag_sets, windows))
+    lag_sets = [config.delay_lags] + [tuple(spacing * i for i in range(lag_count))
+                                      for spacing in config.select_lag_spacings]
+    windows = [config.savgol_window] + list(config.select_savgol_windows)
+    samples = config.window_samples
+    candidates = []
+    for lags, window in itertools.product(dict.fromkeys(lag_sets), dict.fromkeys(windows)):
+        room = (samples - max(lags) - 1) // config.kappa_samples + 1
+        vectors = min(config.history_vectors, room)
+        if vectors < 2:
+            continue
+        candidates.append(replace(config, delay_lags=lags, savgol_window=window,
+                                  history_vectors=vectors, select_lag_spacings=(),
+                                  select_savgol_windows=()))
+    return tuple(candidates)
 
 
 @functools.lru_cache(maxsize=128)

@@ -19,9 +19,13 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 import scipy.linalg
+from scipy.linalg import lapack
 
 from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.observables import LinearLift, make_lift
+
+
+_syevr = lapack.dsyevr
 
 
 class FitError(RuntimeError):
@@ -34,7 +38,7 @@ class KoopmanModel:
 
     The rollout state s is theta for the 'lifted' rollout and the last max(lags) + 1 positions
     for the 'shift' rollout; one step is the affine map s' = F s + g. A rank-truncated lifted fit
-    also carries the reduced form w' = R w + h with w = E s + e and position readout p = C w.
+    also carries the reduced form w' = R w + h, w_0 = E s + e, positions p = C w.
 
     Attributes
     ----------
@@ -44,7 +48,7 @@ class KoopmanModel:
     origin: (3,) position [m] subtracted from every position before the fit.
     singular_values: singular values of the snapshot matrix, largest first.
     rank: singular values kept.
-    reduced: (R, h, E, e, C) of the reduced rollout, or None.
+    reduced: (M, E, e, C) of the reduced rollout (see :func:`_reduced_rollout`), or None.
     """
 
     operator: NDArray[np.float64]
@@ -58,8 +62,12 @@ class KoopmanModel:
 
     @property
     def spectral_radius(self) -> float:
-        """Largest |eigenvalue| of the one-step rollout map (above 1: the rollout grows)."""
-        matrix = self.reduced[0] if self.reduced is not None else self.rollout_matrix
+        """Largest |eigenvalue| of the fitted one-step dynamics (above 1: they grow).
+
+        That of the reduced rollout map when there is one (r x r), else that of K (the long
+        'shift' rollout state has the same dynamics at a far larger size).
+        """
+        matrix = self.reduced[0][:-1, :-1] if self.reduced is not None else self.operator
         return float(np.max(np.abs(np.linalg.eigvals(matrix))))
 
 
@@ -105,9 +113,21 @@ def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: i
 
     Returns
     -------
-    (u, w, singular_values, kept): K^T = w u^T, i.e. K = u w^T, with u, w of shape (d, kept).
+    (u, w, singular_values, kept): K^T = w u^T, i.e. K = u w^T, with u, w of shape (d, kept);
+    the singular values largest first (only the top ``rank`` are computed when rank > 0).
     """
-    eigenvalues, eigenvectors = np.linalg.eigh(x.T @ x)
+    gram = x.T @ x
+    dim = gram.shape[0]
+    if 0 < rank < dim:
+        # Only the top `rank` eigenpairs: LAPACK's MRRR driver is faster than a full solve, and
+        # called directly because scipy.linalg.eigh's checks cost as much as they save here.
+        eigenvalues, eigenvectors, _, _, info = _syevr(gram, range='I', il=dim - rank + 1,
+                                                       iu=dim)
+        if info != 0:
+            raise FitError(f'symmetric eigensolver failed (LAPACK info {info})')
+        eigenvalues, eigenvectors = eigenvalues[:rank], eigenvectors[:, :rank]
+    else:
+        eigenvalues, eigenvectors = np.linalg.eigh(gram)
     eigenvalues, eigenvectors = eigenvalues[::-1], eigenvectors[:, ::-1]
     singular_values = np.sqrt(np.clip(eigenvalues, 0.0, None))
     if not singular_values[0] > 0.0:
@@ -186,10 +206,16 @@ def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Koopman
     reduced = None
     if exponent is None and config.rollout == 'lifted' and kept < lift.dim:
         reduced = _reduced_rollout(u, w, lift)
-    return KoopmanModel(operator=operator, operator_kappa=operator_kappa,
-                        rollout_matrix=rollout_matrix, rollout_offset=rollout_offset,
-                        origin=origin, singular_values=singular_values, rank=kept,
-                        reduced=reduced)
+    model = KoopmanModel(operator=operator, operator_kappa=operator_kappa,
+                         rollout_matrix=rollout_matrix, rollout_offset=rollout_offset,
+                         origin=origin, singular_values=singular_values, rank=kept,
+                         reduced=reduced)
+    if math.isfinite(config.max_growth_per_s):
+        radius, limit = model.spectral_radius, config.max_growth_per_s ** config.ts
+        if radius > limit:
+            raise FitError(f'unstable fit: spectral radius {radius:.4f} per step exceeds '
+                           f'max_growth_per_s ** ts = {limit:.4f}')
+    return model
 
 
 def _rollout_map(operator: NDArray[np.float64], lift: LinearLift, lags: tuple[int, ...],
@@ -218,16 +244,26 @@ def _rollout_map(operator: NDArray[np.float64], lift: LinearLift, lags: tuple[in
 
 def _reduced_rollout(u: NDArray[np.float64], w: NDArray[np.float64], lift: LinearLift
                      ) -> tuple[NDArray[np.float64], ...]:
-    """(R, h, E, e, C) with w_mu = W^T psi(theta_mu): w' = R w + h, w_0 = E theta_0 + e, p = C w.
+    """(M, E, e, C) of the reduced rollout on w_mu = W^T psi(theta_mu).
 
-    From K = u w^T: theta' = P u w (P the first n_theta rows) and w' = W^T psi(theta') =
-    W^T (L P u w + c).
+    From K = u w^T: theta' = P u w (P the first n_theta rows), so w' = W^T psi(theta') =
+    W^T (L P u w + c) = R w + h, with w_0 = E theta_0 + e and positions p = C w. M is the
+    augmented [[R, h], [0, 1]] that :func:`_affine_orbit` raises to powers.
     """
-    n_theta = lift.state_dim
-    theta_from_w = u[:n_theta]
     encoder = w.T @ lift.matrix
     encoder_offset = w.T @ lift.offset
-    return (encoder @ theta_from_w, encoder_offset, encoder, encoder_offset, u[:3])
+    return (_augmented(encoder @ u[:lift.state_dim], encoder_offset), encoder, encoder_offset,
+            u[:3])
+
+
+def _augmented(matrix: NDArray[np.float64], offset: NDArray[np.float64]) -> NDArray[np.float64]:
+    """[[A, b], [0, 1]]: the affine map x' = A x + b as one linear map on [x; 1]."""
+    size = matrix.shape[0]
+    augmented = np.zeros((size + 1, size + 1))
+    augmented[:size, :size] = matrix
+    augmented[:size, size] = offset
+    augmented[size, size] = 1.0
+    return augmented
 
 
 def rollout_state(smoothed: NDArray[np.float64], model: KoopmanModel, config: KoopmanConfig
@@ -239,18 +275,14 @@ def rollout_state(smoothed: NDArray[np.float64], model: KoopmanModel, config: Ko
     return (smoothed[::-1][:max(lags) + 1] - model.origin).reshape(-1)
 
 
-def _affine_orbit(matrix: NDArray[np.float64], offset: NDArray[np.float64],
-                  start: NDArray[np.float64], count: int) -> NDArray[np.float64]:
+def _affine_orbit(augmented: NDArray[np.float64], start: NDArray[np.float64], count: int
+                  ) -> NDArray[np.float64]:
     """States x_0 .. x_{count-1} (as columns) of x' = A x + b from x_0 = start, by doubling.
 
     With the augmented M = [[A, b], [0, 1]], the states m .. 2m - 1 are M^m times the states
     0 .. m - 1: log2(count) matrix products instead of count dependent steps.
     """
-    size = matrix.shape[0]
-    augmented = np.zeros((size + 1, size + 1))
-    augmented[:size, :size] = matrix
-    augmented[:size, size] = offset
-    augmented[size, size] = 1.0
+    size = augmented.shape[0] - 1
     states = np.append(start, 1.0)[:, None]
     power = augmented
     while states.shape[1] < count:
@@ -270,13 +302,22 @@ def rollout(model: KoopmanModel, state: NDArray[np.float64], steps: int) -> NDAr
 
     Raises FitError if they are not finite.
     """
+    with np.errstate(over='ignore', invalid='ignore'):  # a wild fit overflows: caught below
+        predictions = _rollout_positions(model, state, steps)
+    if not np.all(np.isfinite(predictions)):
+        raise FitError('rollout is not finite')
+    return predictions
+
+
+def _rollout_positions(model: KoopmanModel, state: NDArray[np.float64], steps: int
+                       ) -> NDArray[np.float64]:
     if model.reduced is not None:
-        reduced_matrix, reduced_offset, encoder, encoder_offset, readout = model.reduced
-        orbit = _affine_orbit(reduced_matrix, reduced_offset, encoder @ state + encoder_offset,
-                              steps)
+        augmented, encoder, encoder_offset, readout = model.reduced
+        orbit = _affine_orbit(augmented, encoder @ state + encoder_offset, steps)
         predictions = (readout @ orbit).T + model.origin
     elif state.size <= _DOUBLING_MAX_STATE:
-        orbit = _affine_orbit(model.rollout_matrix, model.rollout_offset, state, steps + 1)
+        orbit = _affine_orbit(_augmented(model.rollout_matrix, model.rollout_offset), state,
+                              steps + 1)
         predictions = orbit[:3, 1:].T + model.origin
     else:
         predictions = np.empty((steps, 3))
@@ -285,8 +326,6 @@ def rollout(model: KoopmanModel, state: NDArray[np.float64], steps: int) -> NDAr
             state = matrix @ state + offset
             predictions[step] = state[:3]
         predictions += model.origin
-    if not np.all(np.isfinite(predictions)):
-        raise FitError('rollout is not finite')
     return predictions
 
 

@@ -59,12 +59,18 @@ class Selection:
 
     Attributes
     ----------
-    config: the chosen candidate.
+    ranked: the candidates, best first; the fit takes the first one that is usable on the whole
+        buffer.
     scores: validation RMSE [m] of every candidate (inf: unusable), in candidate order.
     """
 
-    config: KoopmanConfig
+    ranked: tuple[KoopmanConfig, ...]
     scores: tuple[float, ...]
+
+    @property
+    def config(self) -> KoopmanConfig:
+        """The best-ranked candidate."""
+        return self.ranked[0]
 
 
 def _smoothed(history: NDArray[np.float64], config: KoopmanConfig) -> NDArray[np.float64]:
@@ -93,7 +99,7 @@ def select_config(history: NDArray[np.float64], config: KoopmanConfig) -> Select
     """
     candidates = config.candidates()
     if len(candidates) == 1:
-        return Selection(config=candidates[0], scores=(0.0,))
+        return Selection(ranked=candidates, scores=(0.0,))
     horizon = config.validation_steps
     scores = []
     for candidate in candidates:
@@ -110,8 +116,13 @@ def select_config(history: NDArray[np.float64], config: KoopmanConfig) -> Select
             squared += float(np.sum((predicted - history[end:end + horizon]) ** 2))
             count += horizon
         scores.append(math.sqrt(squared / count) if count else math.inf)
-    best = int(np.argmin(scores)) if np.isfinite(min(scores)) else 0
-    return Selection(config=candidates[best], scores=tuple(scores))
+    # The first candidate (the configured lags and window) ranks first unless another predicts
+    # the newer samples clearly better: where all are at the noise floor the choice would be
+    # noise. The others follow by score, and unusable ones come last.
+    adjusted = [score * (1.0 - config.selection_margin) if index == 0 else score
+                for index, score in enumerate(scores)]
+    order = sorted(range(len(candidates)), key=lambda index: (adjusted[index], index))
+    return Selection(ranked=tuple(candidates[index] for index in order), scores=tuple(scores))
 
 
 def _fallback(history: NDArray[np.float64], steps: int, config: KoopmanConfig, reason: str
@@ -136,15 +147,28 @@ def koopman_forecast(history: ArrayLike, steps: int, config: KoopmanConfig | Non
 
 def _koopman_forecast(history: NDArray[np.float64], steps: int, config: KoopmanConfig
                       ) -> Forecast:
-    chosen = select_config(history, config).config if config.selects else config
-    if history.shape[0] < chosen.min_samples:
-        return _fallback(history, steps, chosen, f'insufficient history: {history.shape[0]} '
-                         f'samples, a fit needs {chosen.min_samples}')
-    try:
-        predictions = _fit_and_roll(history, steps, chosen)
-    except (FitError, np.linalg.LinAlgError) as error:
-        return _fallback(history, steps, chosen, f'unusable fit: {error}')
-    return Forecast(positions=predictions, method='koopman', config=chosen)
+    ranked = select_config(history, config).ranked if config.selects else (config,)
+    reasons = []
+    for candidate in ranked:
+        if history.shape[0] < candidate.min_samples:
+            reasons.append(f'insufficient history: {history.shape[0]} samples, a fit needs '
+                           f'{candidate.min_samples}')
+            continue
+        try:
+            predictions = _fit_and_roll(history, steps, candidate)
+        except (FitError, np.linalg.LinAlgError) as error:
+            reasons.append(f'unusable fit: {error}')
+            continue
+        return Forecast(positions=predictions, method='koopman', config=candidate)
+    return _fallback(history, steps, config, _first_reason(reasons))
+
+
+def _first_reason(reasons: list[str]) -> str:
+    """The best-ranked candidate's reason, and how many others failed too."""
+    if len(reasons) == 1:
+        return reasons[0]
+    return f'{reasons[0]} (and {len(reasons) - 1} other candidate(s) unusable)'
+
 
 
 @dataclass
@@ -173,8 +197,8 @@ class KoopmanPredictor:
     _positions: deque = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._times = deque(maxlen=self.config.buffer_samples)
-        self._positions = deque(maxlen=self.config.buffer_samples)
+        self._times = deque(maxlen=self.config.window_samples)
+        self._positions = deque(maxlen=self.config.window_samples)
 
     @property
     def operator(self) -> NDArray[np.float64] | None:
@@ -241,21 +265,24 @@ class KoopmanPredictor:
                 or self.selection is None):
             self.selection = select_config(history, self.config)
             self._selected_at_s = self._times[-1]
-        config = self.selection.config if self.selection is not None else self.config
-        self._fit_config = config
-        if history.shape[0] < config.min_samples:
-            self.model = None
-            self.fallback_reason = (f'insufficient history: {history.shape[0]} samples, a fit '
-                                    f'needs {config.min_samples}')
-            return False
-        try:
-            self.model = fit_koopman(_smoothed(history, config), config)
-        except (FitError, np.linalg.LinAlgError) as error:
-            self.model = None
-            self.fallback_reason = f'unusable fit: {error}'
-            return False
-        self.fallback_reason = None
-        return True
+        ranked = self.selection.ranked if self.selection is not None else (self.config,)
+        self.model, self._fit_config = None, None
+        reasons = []
+        for config in ranked:
+            if history.shape[0] < config.min_samples:
+                reasons.append(f'insufficient history: {history.shape[0]} samples, a fit needs '
+                               f'{config.min_samples}')
+                continue
+            try:
+                self.model = fit_koopman(_smoothed(history, config), config)
+            except (FitError, np.linalg.LinAlgError) as error:
+                reasons.append(f'unusable fit: {error}')
+                continue
+            self._fit_config = config
+            self.fallback_reason = None
+            return True
+        self.fallback_reason = _first_reason(reasons)
+        return False
 
     def predict(self, steps: int) -> NDArray[np.float64]:
         """Predicted positions (steps, 3) [m] at the next ``steps`` samples after the newest one.
