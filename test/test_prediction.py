@@ -8,7 +8,7 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
 from koopman_nav.prediction import (
-    KoopmanConfig, KoopmanPredictor, forecast, koopman_forecast, make_lift)
+    KoopmanConfig, KoopmanPredictor, forecast, koopman_forecast, make_lift, select_config)
 from koopman_nav.prediction.edmd import fractional_power
 from koopman_nav.prediction.smoothing import savgol_matrix
 from scipy.linalg import fractional_matrix_power
@@ -314,3 +314,104 @@ def test_any_finite_history_constant_velocity_is_finite(history):
     predicted = forecast(history, 10, method='constant_velocity', max_speed_m_s=20.0)
     assert np.all(np.isfinite(predicted))
     assert np.all(np.linalg.norm(np.diff(predicted, axis=0), axis=1) <= 20.0 * TS + 1e-6)
+
+
+# --- online selection and the growth guard -----------------------------------------------
+
+def test_candidates_start_with_the_configured_one_and_share_its_window():
+    config = KoopmanConfig(select_lag_spacings=(10,), select_savgol_windows=(21,))
+    candidates = config.candidates()
+    assert candidates[0].delay_lags == config.delay_lags
+    assert candidates[0].savgol_window == config.savgol_window
+    assert {(c.delay_lags[1], c.savgol_window) for c in candidates} == {
+        (5, 11), (5, 21), (10, 11), (10, 21)}
+    assert {c.window_samples for c in candidates} == {config.window_samples}
+    assert not any(c.selects for c in candidates)
+    assert KoopmanConfig(preset='paper').candidates() == (KoopmanConfig(preset='paper'),)
+
+
+def test_selection_prefers_smoothing_on_noisy_slow_motion(rng):
+    t = np.arange(300) * TS
+    truth = circle(t, radius=5.0, speed=0.5)
+    measured = truth + rng.normal(0.0, 0.2, truth.shape)
+    config = KoopmanConfig(savgol_window=0, select_lag_spacings=(), select_savgol_windows=(21,))
+    selection = select_config(measured[:200], config)
+    assert selection.config.savgol_window == 21
+    assert selection.scores[1] < 0.8 * selection.scores[0]
+    # and choosing pays off against the truth
+    errors = {False: [], True: []}
+    for k in range(180, 280, 10):
+        for selects in errors:
+            used = config if selects else config.candidates()[0]
+            predicted = koopman_forecast(measured[:k + 1], 15, used).positions
+            errors[selects].append(np.linalg.norm(predicted - truth[k + 1:k + 16], axis=1).mean())
+    assert np.mean(errors[True]) < np.mean(errors[False])
+
+
+def test_selection_keeps_the_configured_candidate_at_the_noise_floor():
+    history, _ = exact_case(circle, 200, 1)  # noise-free: every candidate is exact
+    selection = select_config(history, KoopmanConfig(savgol_window=0,
+                                                     select_savgol_windows=(0, 21)))
+    assert selection.config == KoopmanConfig(savgol_window=0).candidates()[0]
+
+
+def test_predictor_falls_through_to_next_candidate(monkeypatch):
+    import koopman_nav.prediction.koopman as koopman_module
+    real_fit = koopman_module.fit_koopman
+    history, _ = exact_case(circle, 200, 1)
+    config = KoopmanConfig(savgol_window=0, select_lag_spacings=(), select_savgol_windows=(21,))
+
+    def fit_failing_unsmoothed(smoothed, candidate):
+        if candidate.savgol_window == 0:
+            raise koopman_module.FitError('test: this candidate is unusable')
+        return real_fit(smoothed, candidate)
+
+    monkeypatch.setattr(koopman_module, 'fit_koopman', fit_failing_unsmoothed)
+    predictor = KoopmanPredictor(config)
+    for k, position in enumerate(history):
+        predictor.update(k * TS, position)
+    assert predictor.refit()
+    assert predictor.active_config.savgol_window == 21
+    result = koopman_forecast(history, 5, config)
+    assert result.method == 'koopman' and result.config.savgol_window == 21
+
+
+def test_predictor_repeats_selection_only_every_selection_period():
+    history, _ = exact_case(circle, 260, 1)
+    predictor = KoopmanPredictor(KoopmanConfig(selection_period_s=5.0))
+    for k, position in enumerate(history[:200]):
+        predictor.update(k * TS, position)
+    predictor.refit()
+    first = predictor.selection
+    assert first is not None and len(first.scores) == len(predictor.config.candidates())
+    for k in range(200, 220):  # 4 s later: same selection
+        predictor.update(k * TS, history[k])
+    predictor.refit()
+    assert predictor.selection is first
+    for k in range(220, 230):  # 6 s after the first: selected again
+        predictor.update(k * TS, history[k])
+    predictor.refit()
+    assert predictor.selection is not first
+
+
+def test_growing_fit_is_rejected_by_the_growth_guard():
+    # an outward spiral growing 15 % per second: exactly linear, but not a plausible obstacle
+    t = np.arange(151) * TS
+    scale = 1.15 ** t
+    history = np.column_stack([scale * np.cos(0.3 * t), scale * np.sin(0.3 * t), 1.0 + 0.0 * t])
+    options = dict(savgol_window=0, max_speed_m_s=1000.0, select_lag_spacings=(),
+                   select_savgol_windows=())
+    guarded = koopman_forecast(history, 5, KoopmanConfig(max_growth_per_s=1.1, **options))
+    assert guarded.method == 'constant_velocity'
+    assert 'unstable fit' in guarded.fallback_reason
+    free = koopman_forecast(history, 5, KoopmanConfig(max_growth_per_s=1.2, **options))
+    assert free.method == 'koopman'
+    future_t = (151 + np.arange(5)) * TS
+    future = np.column_stack([1.15 ** future_t * np.cos(0.3 * future_t),
+                              1.15 ** future_t * np.sin(0.3 * future_t), 1.0 + 0.0 * future_t])
+    assert np.abs(free.positions - future).max() < 1e-6
+
+
+def test_paper_preset_has_no_selection_and_no_growth_guard():
+    config = KoopmanConfig(preset='paper')
+    assert not config.selects and config.max_growth_per_s == float('inf')

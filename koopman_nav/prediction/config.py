@@ -14,6 +14,7 @@ Two presets fill whatever is not given explicitly:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 import functools
 import itertools
@@ -179,6 +180,14 @@ class KoopmanConfig:
             return _cached_config(tuple(sorted(options.items())))
         except TypeError:  # an unhashable option value: let the constructor name it
             return cls(**options)
+
+    @classmethod
+    def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'prediction'
+                        ) -> 'KoopmanConfig':
+        """Build a config from flat ROS-style parameters, e.g. {'prediction.rank': 5, ...}."""
+        head = f'{prefix}.'
+        return cls.from_options(**{name[len(head):]: value for name, value in parameters.items()
+                                   if name.startswith(head)})
 
     @property
     def kappa_samples(self) -> int:

@@ -35,6 +35,10 @@ from koopman_nav.prediction.edmd import (
 from koopman_nav.prediction.smoothing import smooth
 
 
+# Validation errors below this [m] are rounding, not information: such candidates tie.
+_SCORE_RESOLUTION_M = 1e-6
+
+
 @dataclass(frozen=True)
 class Forecast:
     """Predicted positions and how they were made.
@@ -119,8 +123,8 @@ def select_config(history: NDArray[np.float64], config: KoopmanConfig) -> Select
     # The first candidate (the configured lags and window) ranks first unless another predicts
     # the newer samples clearly better: where all are at the noise floor the choice would be
     # noise. The others follow by score, and unusable ones come last.
-    adjusted = [score * (1.0 - config.selection_margin) if index == 0 else score
-                for index, score in enumerate(scores)]
+    adjusted = [max(score, _SCORE_RESOLUTION_M) for score in scores]
+    adjusted[0] *= 1.0 - config.selection_margin
     order = sorted(range(len(candidates)), key=lambda index: (adjusted[index], index))
     return Selection(ranked=tuple(candidates[index] for index in order), scores=tuple(scores))
 
