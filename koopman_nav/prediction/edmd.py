@@ -26,6 +26,7 @@ from koopman_nav.prediction.observables import LinearLift, make_lift
 
 
 _syevr = lapack.dsyevr
+_geev = lapack.dgeev
 
 
 class FitError(RuntimeError):
@@ -38,27 +39,59 @@ class KoopmanModel:
 
     The rollout state s is theta for the 'lifted' rollout and the last max(lags) + 1 positions
     for the 'shift' rollout; one step is the affine map s' = F s + g. A rank-truncated lifted fit
-    also carries the reduced form w' = R w + h, w_0 = E s + e, positions p = C w.
+    also carries the reduced form w' = R w + h, w_0 = E s + e, positions p = C w, and then the
+    full matrices are only formed when asked for.
 
     Attributes
     ----------
-    operator: (n_psi, n_psi) one-step Koopman operator K at Ts.
-    operator_kappa: (n_psi, n_psi) K_tilde at the snapshot spacing (the operator for 'all').
-    rollout_matrix, rollout_offset: F (n_s, n_s) and g (n_s,).
+    factors: (u, w), K_tilde = u w^T with u, w of shape (n_psi, rank).
+    fractional_operator: K = K_tilde^(1/stride) when the snapshots were strided, else None.
+    lift, lags, rollout_mode: what the fit used.
     origin: (3,) position [m] subtracted from every position before the fit.
     singular_values: singular values of the snapshot matrix, largest first.
-    rank: singular values kept.
     reduced: (M, E, e, C) of the reduced rollout (see :func:`_reduced_rollout`), or None.
     """
 
-    operator: NDArray[np.float64]
-    operator_kappa: NDArray[np.float64]
-    rollout_matrix: NDArray[np.float64]
-    rollout_offset: NDArray[np.float64]
+    factors: tuple[NDArray[np.float64], NDArray[np.float64]]
+    fractional_operator: NDArray[np.float64] | None
+    lift: LinearLift
+    lags: tuple[int, ...]
+    rollout_mode: str
     origin: NDArray[np.float64]
     singular_values: NDArray[np.float64]
-    rank: int
     reduced: tuple[NDArray[np.float64], ...] | None = None
+
+    @property
+    def rank(self) -> int:
+        """Singular values kept by the fit."""
+        return self.factors[0].shape[1]
+
+    @functools.cached_property
+    def operator_kappa(self) -> NDArray[np.float64]:
+        """(n_psi, n_psi) K_tilde at the snapshot spacing (K itself for 'all' snapshots)."""
+        u, w = self.factors
+        return u @ w.T
+
+    @property
+    def operator(self) -> NDArray[np.float64]:
+        """(n_psi, n_psi) one-step Koopman operator K at Ts."""
+        if self.fractional_operator is not None:
+            return self.fractional_operator
+        return self.operator_kappa
+
+    @functools.cached_property
+    def _rollout_map(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return _rollout_map(self.operator, self.lift, self.lags, self.rollout_mode)
+
+    @property
+    def rollout_matrix(self) -> NDArray[np.float64]:
+        """F (n_s, n_s) of the one-step rollout map s' = F s + g."""
+        return self._rollout_map[0]
+
+    @property
+    def rollout_offset(self) -> NDArray[np.float64]:
+        """g (n_s,) of the one-step rollout map."""
+        return self._rollout_map[1]
 
     @property
     def spectral_radius(self) -> float:
@@ -68,7 +101,11 @@ class KoopmanModel:
         'shift' rollout state has the same dynamics at a far larger size).
         """
         matrix = self.reduced[0][:-1, :-1] if self.reduced is not None else self.operator
-        return float(np.max(np.abs(np.linalg.eigvals(matrix))))
+        # LAPACK's dgeev directly: numpy's wrapper costs twice the solve on a 5 x 5 matrix.
+        real, imaginary, _, _, info = _geev(matrix, compute_vl=0, compute_vr=0)
+        if info != 0:
+            return math.inf
+        return float(np.hypot(real, imaginary).max())
 
 
 @functools.lru_cache(maxsize=64)
@@ -83,6 +120,28 @@ def _delay_index(length: int, lags: tuple[int, ...]) -> NDArray[np.intp]:
     index = np.arange(max(lags), length)[:, None] - np.asarray(lags)[None, :]
     index.setflags(write=False)
     return index
+
+
+@functools.lru_cache(maxsize=64)
+def _lift_gather_index(length: int, lags: tuple[int, ...]) -> NDArray[np.intp]:
+    """Flat indices that gather [theta, 1] rows from [positions.ravel(), 1.0] in one take."""
+    rows = _delay_index(length, lags)
+    flat = (3 * rows[:, :, None] + np.arange(3)).reshape(rows.shape[0], -1)
+    index = np.hstack([flat, np.full((rows.shape[0], 1), 3 * length)])
+    index.setflags(write=False)
+    return index
+
+
+def _lifted_states(relative: NDArray[np.float64], lift: LinearLift, lags: tuple[int, ...]
+                   ) -> NDArray[np.float64]:
+    """psi(theta(j)) for every delay state of the window, row-wise."""
+    if lift.is_identity_plus_constant:  # psi_p with the constant: one gather, the fit's case
+        extended = np.empty(relative.size + 1)
+        extended[:-1] = relative.ravel()
+        extended[-1] = 1.0
+        return extended[_lift_gather_index(relative.shape[0], lags)]
+    index = _delay_index(relative.shape[0], lags)
+    return lift.transform(relative[index].reshape(index.shape[0], -1))
 
 
 def delay_states(positions: NDArray[np.float64], lags: tuple[int, ...]) -> NDArray[np.float64]:
@@ -181,8 +240,7 @@ def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Koopman
     relative = window - origin
     lags = config.delay_lags
     lift = cached_lift(config.lifting, lags, config.ts, config.constant_observable)
-    index = _delay_index(relative.shape[0], lags)
-    psi = lift.transform(relative[index].reshape(index.shape[0], -1))
+    psi = _lifted_states(relative, lift, lags)
     if config.snapshots == 'all':
         psi_x, psi_y, exponent = psi[:-1], psi[1:], None
     elif config.snapshots == 'strided':
@@ -195,21 +253,17 @@ def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Koopman
     if psi_x.shape[0] < 2:
         raise FitError(f'only {psi_x.shape[0]} snapshot pair(s)')
     u, w, singular_values, kept = truncated_regression(psi_x, psi_y, config.rank, config.rcond)
-    operator_kappa = u @ w.T
-    if exponent is None:
-        operator = operator_kappa
-    else:
-        operator = fractional_power(operator_kappa, exponent, config.max_eigen_phase_rad)
-    if not np.all(np.isfinite(operator)):
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(w))):
         raise FitError('Koopman operator is not finite')
-    rollout_matrix, rollout_offset = _rollout_map(operator, lift, lags, config.rollout)
+    fractional = None
+    if exponent is not None:
+        fractional = fractional_power(u @ w.T, exponent, config.max_eigen_phase_rad)
     reduced = None
     if exponent is None and config.rollout == 'lifted' and kept < lift.dim:
         reduced = _reduced_rollout(u, w, lift)
-    model = KoopmanModel(operator=operator, operator_kappa=operator_kappa,
-                         rollout_matrix=rollout_matrix, rollout_offset=rollout_offset,
-                         origin=origin, singular_values=singular_values, rank=kept,
-                         reduced=reduced)
+    model = KoopmanModel(factors=(u, w), fractional_operator=fractional, lift=lift, lags=lags,
+                         rollout_mode=config.rollout, origin=origin,
+                         singular_values=singular_values, reduced=reduced)
     if math.isfinite(config.max_growth_per_s):
         radius, limit = model.spectral_radius, config.max_growth_per_s ** config.ts
         if radius > limit:

@@ -19,7 +19,7 @@ so the inverse is exact: psi^-1(z) = z[:3 n]. Data is row-wise: theta has shape 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,15 +42,15 @@ class LinearLift:
     name: str
     matrix: NDArray[np.float64]
     offset: NDArray[np.float64]
-    _is_identity_plus_constant: bool = False
-    _is_identity: bool = False
+    is_identity_plus_constant: bool = field(default=False, init=False)
+    is_identity: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
         n_state = self.matrix.shape[1]
         identity = np.eye(n_state)
-        object.__setattr__(self, '_is_identity', self.matrix.shape[0] == n_state
+        object.__setattr__(self, 'is_identity', self.matrix.shape[0] == n_state
                            and np.array_equal(self.matrix, identity) and not self.offset.any())
-        object.__setattr__(self, '_is_identity_plus_constant',
+        object.__setattr__(self, 'is_identity_plus_constant',
                            self.matrix.shape[0] == n_state + 1
                            and np.array_equal(self.matrix[:n_state], identity)
                            and not self.matrix[n_state].any()
@@ -69,9 +69,9 @@ class LinearLift:
     def transform(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
         """psi(theta) for row-wise theta (n, 3 n_lags) -> (n, n_psi); a 1-D theta gives 1-D psi."""
         # Fast paths for psi_p (with or without the constant): the fit calls this on every refit.
-        if self._is_identity:
+        if self.is_identity:
             return theta.copy()
-        if self._is_identity_plus_constant:
+        if self.is_identity_plus_constant:
             ones = np.ones(theta.shape[:-1] + (1,))
             return np.concatenate([theta, ones], axis=-1)
         return theta @ self.matrix.T + self.offset
