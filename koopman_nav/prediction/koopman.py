@@ -82,14 +82,51 @@ def _smoothed(history: NDArray[np.float64], config: KoopmanConfig) -> NDArray[np
                   config.savgol_polyorder)
 
 
+def _roll(model: KoopmanModel, smoothed: NDArray[np.float64], steps: int,
+          config: KoopmanConfig) -> NDArray[np.float64]:
+    """The model's prediction from the newest smoothed samples; FitError if not physical."""
+    predictions = rollout(model, rollout_state(smoothed, model, config), steps)
+    check_speed(smoothed[-1], predictions, config.ts, config.max_speed_m_s)
+    return predictions
+
+
 def _fit_and_roll(history: NDArray[np.float64], steps: int, config: KoopmanConfig
                   ) -> NDArray[np.float64]:
     """Koopman prediction from a validated history, or FitError / LinAlgError."""
     smoothed = _smoothed(history, config)
-    model = fit_koopman(smoothed, config)
-    predictions = rollout(model, rollout_state(smoothed, model, config), steps)
-    check_speed(smoothed[-1], predictions, config.ts, config.max_speed_m_s)
-    return predictions
+    return _roll(fit_koopman(smoothed, config), smoothed, steps, config)
+
+
+@dataclass(frozen=True)
+class _RankedFit:
+    """The first usable candidate's fit (and prediction), or why none was usable."""
+
+    model: KoopmanModel | None
+    config: KoopmanConfig | None
+    predictions: NDArray[np.float64] | None
+    reason: str | None
+
+
+def _fit_ranked(history: NDArray[np.float64], ranked: tuple[KoopmanConfig, ...],
+                steps: int | None = None) -> _RankedFit:
+    """Fit the candidates in rank order until one is usable (with ``steps``, its rollout too)."""
+    reasons = []
+    for candidate in ranked:
+        if history.shape[0] < candidate.min_samples:
+            reasons.append(f'insufficient history: {history.shape[0]} samples, a fit needs '
+                           f'{candidate.min_samples}')
+            continue
+        try:
+            smoothed = _smoothed(history, candidate)
+            model = fit_koopman(smoothed, candidate)
+            predictions = None if steps is None else _roll(model, smoothed, steps, candidate)
+        except (FitError, np.linalg.LinAlgError) as error:
+            reasons.append(f'unusable fit: {error}')
+            continue
+        return _RankedFit(model, candidate, predictions, None)
+    if len(reasons) > 1:  # the best-ranked candidate's reason, and how many others failed
+        reasons[0] += f' (and {len(reasons) - 1} other candidate(s) unusable)'
+    return _RankedFit(None, None, None, reasons[0] if reasons else 'no candidate')
 
 
 def select_config(history: NDArray[np.float64], config: KoopmanConfig) -> Selection:
@@ -152,26 +189,10 @@ def koopman_forecast(history: ArrayLike, steps: int, config: KoopmanConfig | Non
 def _koopman_forecast(history: NDArray[np.float64], steps: int, config: KoopmanConfig
                       ) -> Forecast:
     ranked = select_config(history, config).ranked if config.selects else (config,)
-    reasons = []
-    for candidate in ranked:
-        if history.shape[0] < candidate.min_samples:
-            reasons.append(f'insufficient history: {history.shape[0]} samples, a fit needs '
-                           f'{candidate.min_samples}')
-            continue
-        try:
-            predictions = _fit_and_roll(history, steps, candidate)
-        except (FitError, np.linalg.LinAlgError) as error:
-            reasons.append(f'unusable fit: {error}')
-            continue
-        return Forecast(positions=predictions, method='koopman', config=candidate)
-    return _fallback(history, steps, config, _first_reason(reasons))
-
-
-def _first_reason(reasons: list[str]) -> str:
-    """The best-ranked candidate's reason, and how many others failed too."""
-    if len(reasons) == 1:
-        return reasons[0]
-    return f'{reasons[0]} (and {len(reasons) - 1} other candidate(s) unusable)'
+    fit = _fit_ranked(history, ranked, steps)
+    if fit.predictions is None:
+        return _fallback(history, steps, config, fit.reason)
+    return Forecast(positions=fit.predictions, method='koopman', config=fit.config)
 
 
 
@@ -270,23 +291,9 @@ class KoopmanPredictor:
             self.selection = select_config(history, self.config)
             self._selected_at_s = self._times[-1]
         ranked = self.selection.ranked if self.selection is not None else (self.config,)
-        self.model, self._fit_config = None, None
-        reasons = []
-        for config in ranked:
-            if history.shape[0] < config.min_samples:
-                reasons.append(f'insufficient history: {history.shape[0]} samples, a fit needs '
-                               f'{config.min_samples}')
-                continue
-            try:
-                self.model = fit_koopman(_smoothed(history, config), config)
-            except (FitError, np.linalg.LinAlgError) as error:
-                reasons.append(f'unusable fit: {error}')
-                continue
-            self._fit_config = config
-            self.fallback_reason = None
-            return True
-        self.fallback_reason = _first_reason(reasons)
-        return False
+        fit = _fit_ranked(history, ranked)
+        self.model, self._fit_config, self.fallback_reason = fit.model, fit.config, fit.reason
+        return fit.model is not None
 
     def predict(self, steps: int) -> NDArray[np.float64]:
         """Predicted positions (steps, 3) [m] at the next ``steps`` samples after the newest one.
@@ -303,10 +310,8 @@ class KoopmanPredictor:
         if self.model is None:
             reason = self.fallback_reason or 'no usable fit'
             return _fallback(history, steps, config, reason).positions
-        smoothed = _smoothed(history, config)
         try:
-            predictions = rollout(self.model, rollout_state(smoothed, self.model, config), steps)
-            check_speed(smoothed[-1], predictions, config.ts, config.max_speed_m_s)
+            predictions = _roll(self.model, _smoothed(history, config), steps, config)
         except FitError as error:
             self.fallback_reason = f'unusable rollout: {error}'
             return _fallback(history, steps, config, self.fallback_reason).positions
