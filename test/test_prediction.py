@@ -214,6 +214,18 @@ def test_predictor_uses_stale_operator_from_newest_samples():
     assert np.abs(predictor.predict(5) - truth[255:260]).max() < 1e-6
 
 
+def test_predictor_buffer_keeps_the_newest_window_through_many_updates():
+    predictor = KoopmanPredictor(KoopmanConfig())
+    capacity = predictor.config.window_samples
+    t = np.arange(5 * capacity + 7) * TS
+    for time_s, position in zip(t, line(t)):
+        predictor.update(time_s, position)
+        assert predictor.sample_count == min(capacity, int(round(time_s / TS)) + 1)
+    assert np.array_equal(predictor.history(), line(t[-capacity:]))
+    predictor.history()[0] = np.nan  # a copy: the buffer is not exposed
+    assert np.all(np.isfinite(predictor.history()))
+
+
 def test_predictor_resamples_missed_samples():
     t = np.arange(200) * TS
     keep = np.ones(200, bool)

@@ -20,7 +20,6 @@ unusable fit falls back to constant velocity, then constant position, and says w
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass, field
 import math
 
@@ -196,6 +195,48 @@ def _koopman_forecast(history: NDArray[np.float64], steps: int, config: KoopmanC
 
 
 
+class _SampleBuffer:
+    """The newest ``capacity`` (t, x, y, z) rows, always readable as one contiguous array.
+
+    Rows go into a block twice the capacity; when the block is full the newest capacity - 1
+    rows move to its front, so appends are O(1) amortized and reads never copy.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self._capacity = capacity
+        self._block = np.empty((2 * capacity, 4))
+        self._start = 0
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    def clear(self) -> None:
+        self._start = self._count = 0
+
+    def append(self, t: float, position: NDArray[np.float64]) -> None:
+        end = self._start + self._count
+        if end == self._block.shape[0]:
+            keep = self._count - 1 if self._count == self._capacity else self._count
+            self._block[:keep] = self._block[end - keep:end]
+            self._start, self._count, end = 0, keep, keep
+        elif self._count == self._capacity:
+            self._start += 1
+            self._count -= 1
+        self._block[end, 0] = t
+        self._block[end, 1:] = position
+        self._count += 1
+
+    @property
+    def rows(self) -> NDArray[np.float64]:
+        """(count, 4) view of the rows, oldest first."""
+        return self._block[self._start:self._start + self._count]
+
+    @property
+    def last_time(self) -> float:
+        return float(self._block[self._start + self._count - 1, 0])
+
+
 @dataclass
 class KoopmanPredictor:
     """Incremental Koopman predictor for one obstacle, as the MPC node uses it.
@@ -218,12 +259,10 @@ class KoopmanPredictor:
     fallback_reason: str | None = field(default='not fitted yet', init=False)
     _fit_config: KoopmanConfig | None = field(default=None, init=False, repr=False)
     _selected_at_s: float = field(default=-math.inf, init=False, repr=False)
-    _times: deque = field(init=False, repr=False)
-    _positions: deque = field(init=False, repr=False)
+    _samples: _SampleBuffer = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._times = deque(maxlen=self.config.window_samples)
-        self._positions = deque(maxlen=self.config.window_samples)
+        self._samples = _SampleBuffer(self.config.window_samples)
 
     @property
     def operator(self) -> NDArray[np.float64] | None:
@@ -238,12 +277,11 @@ class KoopmanPredictor:
     @property
     def sample_count(self) -> int:
         """Samples in the buffer."""
-        return len(self._positions)
+        return len(self._samples)
 
     def reset(self) -> None:
         """Forget the history, the fit and the selection."""
-        self._times.clear()
-        self._positions.clear()
+        self._samples.clear()
         self.model = None
         self.selection = None
         self._fit_config = None
@@ -259,22 +297,24 @@ class KoopmanPredictor:
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f't: expected a finite time, got {t}')
-        if self._times and t <= self._times[-1]:
-            raise ValueError(f't: expected a time after the last sample {self._times[-1]} s, '
-                             f'got {t} s')
-        if self._times and t - self._times[-1] > self.config.max_gap_s:
+        if self._samples and t <= self._samples.last_time:
+            raise ValueError(f't: expected a time after the last sample '
+                             f'{self._samples.last_time} s, got {t} s')
+        if self._samples and t - self._samples.last_time > self.config.max_gap_s:
             self.reset()
             self.fallback_reason = 'history restarted after a gap'
-        self._times.append(t)
-        self._positions.append(position)
+        self._samples.append(t, position)
 
     def history(self) -> NDArray[np.float64]:
         """The buffered positions resampled every Ts, ending at the newest sample; (L, 3).
 
         Missed samples (a scan without the obstacle) are filled by linear interpolation.
         """
-        times = np.fromiter(self._times, dtype=np.float64, count=len(self._times))
-        positions = np.array(self._positions, dtype=np.float64).reshape(-1, 3)
+        return self._history().copy()
+
+    def _history(self) -> NDArray[np.float64]:
+        rows = self._samples.rows
+        times, positions = rows[:, 0], rows[:, 1:]
         ts = self.config.ts
         if times.size < 2 or np.all(np.abs(np.diff(times) - ts) < 0.25 * ts):
             return positions
@@ -284,12 +324,12 @@ class KoopmanPredictor:
 
     def refit(self) -> bool:
         """Refit K on the buffer; True if the fit is usable (else the old fit is dropped)."""
-        history = self.history()
+        history = self._history()
         if self.config.selects and history.shape[0] > 0 and (
-                self._times[-1] - self._selected_at_s >= self.config.selection_period_s
+                self._samples.last_time - self._selected_at_s >= self.config.selection_period_s
                 or self.selection is None):
             self.selection = select_config(history, self.config)
-            self._selected_at_s = self._times[-1]
+            self._selected_at_s = self._samples.last_time
         ranked = self.selection.ranked if self.selection is not None else (self.config,)
         fit = _fit_ranked(history, ranked)
         self.model, self._fit_config, self.fallback_reason = fit.model, fit.config, fit.reason
@@ -303,9 +343,9 @@ class KoopmanPredictor:
         sample at all.
         """
         steps = check_steps(steps)
-        if not self._positions:
+        if not self._samples:
             raise ValueError('predict: no sample yet; call update(t, position) first')
-        history = self.history()
+        history = self._history()
         config = self.active_config
         if self.model is None:
             reason = self.fallback_reason or 'no usable fit'
