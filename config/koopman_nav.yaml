@@ -26,6 +26,7 @@ koopman_mpc:
       savgol_polyorder: 3           # [-] Savitzky-Golay polynomial order [preset]
       select_lag_spacings: [10]     # [samples] other lag spacings validated online [preset]
       select_savgol_windows: [21, 41]  # [samples] other smoothing windows validated [preset]
+      select_constant_velocity: true  # validate constant velocity too, use it if better [preset]
       validation_steps: 15          # [samples] horizon of the online validation
       validation_origins: 3         # [-] validation origins
       selection_period_s: 5.0       # [s] how often the online selection is repeated

@@ -427,3 +427,22 @@ def test_growing_fit_is_rejected_by_the_growth_guard():
 def test_paper_preset_has_no_selection_and_no_growth_guard():
     config = KoopmanConfig(preset='paper')
     assert not config.selects and config.max_growth_per_s == float('inf')
+
+
+def test_constant_velocity_is_chosen_when_it_validates_better(rng):
+    from koopman_nav.bench.trajectories import SmoothRandomPath, sample
+    _, truth, measured = sample(SmoothRandomPath(seed=1), 150.0, TS, 0.05, rng)
+    config = KoopmanConfig()
+    chosen = []
+    for k in range(160, 700, 10):
+        selection = select_config(measured[:k + 1], config)
+        result = koopman_forecast(measured[:k + 1], 15, config)
+        if selection.prefers_constant_velocity:
+            assert result.method == 'constant_velocity'
+            assert result.fallback_reason.startswith('validation: constant velocity')
+            chosen.append(k)
+        else:
+            assert result.fallback_reason is None or 'validation' not in result.fallback_reason
+    assert chosen  # random turns: at some instants no linear model of the buffer does better
+    off = select_config(measured[:chosen[0] + 1], KoopmanConfig(select_constant_velocity=False))
+    assert off.constant_velocity_score is None and not off.prefers_constant_velocity

@@ -33,12 +33,13 @@ _PRESET_VALUES: dict[str, dict[str, object]] = {
     'paper': dict(history_vectors=10, delay_lags=(0, 3, 6), lifting='pva',
                   constant_observable=False, snapshots='kappa', rank=0, rollout='lifted',
                   savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=math.pi,
-                  max_growth_per_s=math.inf, select_lag_spacings=(), select_savgol_windows=()),
+                  max_growth_per_s=math.inf, select_lag_spacings=(), select_savgol_windows=(),
+                  select_constant_velocity=False),
     'default': dict(history_vectors=25, delay_lags=(0, 5, 10, 15, 20, 25, 30), lifting='p',
                     constant_observable=True, snapshots='all', rank=5, rollout='lifted',
                     savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=0.75 * math.pi,
                     max_growth_per_s=1.1, select_lag_spacings=(10,),
-                    select_savgol_windows=(21, 41)),
+                    select_savgol_windows=(21, 41), select_constant_velocity=True),
 }
 
 
@@ -80,6 +81,9 @@ class KoopmanConfig:
         online. Both empty: no selection, the configuration is used as it is.
     select_savgol_windows: candidate Savitzky-Golay windows [samples], besides
         ``savgol_window``.
+    select_constant_velocity: also validate the constant-velocity prediction, and use it when
+        it predicts the buffer's newer samples better than every Koopman candidate (motion
+        that no linear model of the buffer explains, such as random turns).
     validation_steps: horizon [samples] of the validation of the candidates.
     validation_origins: number of validation origins, ``validation_steps`` apart, newest first.
     selection_margin: relative validation-RMSE improvement another candidate needs to replace
@@ -109,6 +113,7 @@ class KoopmanConfig:
     savgol_polyorder: int | None = None
     select_lag_spacings: tuple[int, ...] | None = None
     select_savgol_windows: tuple[int, ...] | None = None
+    select_constant_velocity: bool | None = None
     validation_steps: int = 15
     validation_origins: int = 3
     selection_period_s: float = 5.0
@@ -130,6 +135,8 @@ class KoopmanConfig:
                      'fallback_window'):
             object.__setattr__(self, name, _int(getattr(self, name), name))
         object.__setattr__(self, 'constant_observable', bool(self.constant_observable))
+        object.__setattr__(self, 'select_constant_velocity',
+                           bool(self.select_constant_velocity))
         for name in ('ts', 'koopman_period_s', 'max_speed_m_s', 'max_gap_s', 'rcond',
                      'selection_period_s', 'max_eigen_phase_rad'):
             object.__setattr__(self, name, check_positive(getattr(self, name), name))
@@ -215,7 +222,8 @@ class KoopmanConfig:
     @property
     def selects(self) -> bool:
         """True if the predictor chooses among candidate configurations online."""
-        return bool(self.select_lag_spacings or self.select_savgol_windows)
+        return bool(self.select_lag_spacings or self.select_savgol_windows
+                    or self.select_constant_velocity)
 
     def candidates(self) -> tuple['KoopmanConfig', ...]:
         """The configurations the online selection validates (just this one without selection).
@@ -248,7 +256,7 @@ def _candidates(config: KoopmanConfig) -> tuple[KoopmanConfig, ...]:
             continue
         candidates.append(replace(config, delay_lags=lags, savgol_window=window,
                                   history_vectors=vectors, select_lag_spacings=(),
-                                  select_savgol_windows=()))
+                                  select_savgol_windows=(), select_constant_velocity=False))
     return tuple(candidates)
 
 

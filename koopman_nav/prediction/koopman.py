@@ -20,6 +20,7 @@ unusable fit falls back to constant velocity, then constant position, and says w
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 import math
 
@@ -33,6 +34,8 @@ from koopman_nav.prediction.edmd import (
     FitError, KoopmanModel, check_speed, fit_koopman, rollout, rollout_state)
 from koopman_nav.prediction.smoothing import smooth
 
+
+_PREFERS_CV = 'validation: constant velocity predicts the newer samples better'
 
 # Validation errors below this [m] are rounding, not information: such candidates tie.
 _SCORE_RESOLUTION_M = 1e-6
@@ -65,10 +68,25 @@ class Selection:
     ranked: the candidates, best first; the fit takes the first one that is usable on the whole
         buffer.
     scores: validation RMSE [m] of every candidate (inf: unusable), in candidate order.
+    constant_velocity_score: validation RMSE [m] of constant velocity, or None if not validated.
     """
 
     ranked: tuple[KoopmanConfig, ...]
     scores: tuple[float, ...]
+    constant_velocity_score: float | None = None
+    margin: float = 0.0
+
+    @property
+    def prefers_constant_velocity(self) -> bool:
+        """True if constant velocity validated clearly better than every usable Koopman candidate.
+
+        With no usable candidate the Koopman fits are tried anyway, so their reasons are told.
+        """
+        best = min(self.scores)
+        if self.constant_velocity_score is None or not math.isfinite(best):
+            return False
+        return (max(self.constant_velocity_score, _SCORE_RESOLUTION_M)
+                < max(best, _SCORE_RESOLUTION_M) * (1.0 - self.margin))
 
     @property
     def config(self) -> KoopmanConfig:
@@ -138,31 +156,44 @@ def select_config(history: NDArray[np.float64], config: KoopmanConfig) -> Select
     cases keep the first candidate.
     """
     candidates = config.candidates()
-    if len(candidates) == 1:
+    if not config.selects:
         return Selection(ranked=candidates, scores=(0.0,))
-    horizon = config.validation_steps
-    scores = []
-    for candidate in candidates:
-        squared, count = 0.0, 0
-        for origin in range(config.validation_origins):
-            end = history.shape[0] - horizon * (origin + 1)
-            if end < candidate.min_samples:
-                break
-            try:
-                predicted = _fit_and_roll(history[:end], horizon, candidate)
-            except (FitError, np.linalg.LinAlgError):
-                squared, count = math.inf, 1
-                break
-            squared += float(np.sum((predicted - history[end:end + horizon]) ** 2))
-            count += horizon
-        scores.append(math.sqrt(squared / count) if count else math.inf)
+    scores = [_validation_rmse(history, config, lambda past, steps, c=candidate:
+                               _fit_and_roll(past, steps, c), candidate.min_samples)
+              for candidate in candidates]
+    cv_score = None
+    if config.select_constant_velocity:
+        cv_score = _validation_rmse(history, config, lambda past, steps: (
+            constant_velocity_forecast(past, steps, config.ts, window=config.fallback_window,
+                                       max_speed_m_s=config.max_speed_m_s)),
+            min(candidate.min_samples for candidate in candidates))
     # The first candidate (the configured lags and window) ranks first unless another predicts
     # the newer samples clearly better: where all are at the noise floor the choice would be
     # noise. The others follow by score, and unusable ones come last.
     adjusted = [max(score, _SCORE_RESOLUTION_M) for score in scores]
     adjusted[0] *= 1.0 - config.selection_margin
     order = sorted(range(len(candidates)), key=lambda index: (adjusted[index], index))
-    return Selection(ranked=tuple(candidates[index] for index in order), scores=tuple(scores))
+    return Selection(ranked=tuple(candidates[index] for index in order), scores=tuple(scores),
+                     constant_velocity_score=cv_score, margin=config.selection_margin)
+
+
+def _validation_rmse(history: NDArray[np.float64], config: KoopmanConfig,
+                     predict: Callable[[NDArray[np.float64], int], NDArray[np.float64]],
+                     min_samples: int) -> float:
+    """RMSE [m] of ``predict(past, steps)`` against the raw samples after each origin."""
+    horizon = config.validation_steps
+    squared, count = 0.0, 0
+    for origin in range(config.validation_origins):
+        end = history.shape[0] - horizon * (origin + 1)
+        if end < min_samples:
+            break
+        try:
+            predicted = predict(history[:end], horizon)
+        except (FitError, np.linalg.LinAlgError):
+            return math.inf
+        squared += float(np.sum((predicted - history[end:end + horizon]) ** 2))
+        count += horizon
+    return math.sqrt(squared / count) if count else math.inf
 
 
 def _fallback(history: NDArray[np.float64], steps: int, config: KoopmanConfig, reason: str
@@ -187,7 +218,10 @@ def koopman_forecast(history: ArrayLike, steps: int, config: KoopmanConfig | Non
 
 def _koopman_forecast(history: NDArray[np.float64], steps: int, config: KoopmanConfig
                       ) -> Forecast:
-    ranked = select_config(history, config).ranked if config.selects else (config,)
+    selection = select_config(history, config) if config.selects else None
+    if selection is not None and selection.prefers_constant_velocity:
+        return _fallback(history, steps, config, _PREFERS_CV)
+    ranked = selection.ranked if selection is not None else (config,)
     fit = _fit_ranked(history, ranked, steps)
     if fit.predictions is None:
         return _fallback(history, steps, config, fit.reason)
@@ -330,6 +364,9 @@ class KoopmanPredictor:
                 or self.selection is None):
             self.selection = select_config(history, self.config)
             self._selected_at_s = self._samples.last_time
+        if self.selection is not None and self.selection.prefers_constant_velocity:
+            self.model, self._fit_config, self.fallback_reason = None, None, _PREFERS_CV
+            return False
         ranked = self.selection.ranked if self.selection is not None else (self.config,)
         fit = _fit_ranked(history, ranked)
         self.model, self._fit_config, self.fallback_reason = fit.model, fit.config, fit.reason
