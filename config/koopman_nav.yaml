@@ -24,8 +24,9 @@ koopman_mpc:
       rollout: lifted               # 'lifted' (paper) or 'shift' [preset]
       savgol_window: 11             # [samples] Savitzky-Golay window; 0 = off [preset]
       savgol_polyorder: 3           # [-] Savitzky-Golay polynomial order [preset]
-      select_lag_spacings: [10]     # [samples] other lag spacings validated online [preset]
-      select_savgol_windows: [21, 41]  # [samples] other smoothing windows validated [preset]
+      select_lag_spacings: [5, 10]  # [samples] lag spacings validated online [preset]
+      select_savgol_windows: [11, 21, 41]  # [samples] smoothing windows validated [preset]
+      select_ranks: [5]             # [-] truncation ranks validated; 0 = none [preset]
       select_constant_velocity: true  # validate constant velocity too, use it if better [preset]
       validation_steps: 15          # [samples] horizon of the online validation
       validation_origins: 3         # [-] validation origins

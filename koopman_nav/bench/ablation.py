@@ -52,6 +52,8 @@ SETTINGS = (
     Setting('C', 'B with the online choice of lag spacing (5, 10) and smoothing (11, 21, 41)',
             {'select_constant_velocity': False}),
     Setting('default', 'C with constant velocity among the validated candidates', {}),
+    Setting('default + rank 0', 'default, also validating the untruncated fit',
+            {'select_ranks': (5, 0)}),
 )
 
 FAMILIES = ('circle', 'gerono', 'random', 'bernoulli')

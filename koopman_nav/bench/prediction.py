@@ -188,7 +188,7 @@ FIXED = 'Koopman (default, no selection)'
 SELECTION = 'online selection alone'
 STREAMING_METHOD = 'koopman_predictor'
 """Method name of the incremental predictor run as the MPC node runs it (see evaluate)."""
-NO_SELECTION = {'select_lag_spacings': (), 'select_savgol_windows': (),
+NO_SELECTION = {'select_lag_spacings': (), 'select_savgol_windows': (), 'select_ranks': (),
                 'select_constant_velocity': False}
 """Koopman options that turn the online selection off (the configured lags and window)."""
 PRESET_STYLES = {'paper': '--', 'default': '-'}

@@ -34,12 +34,13 @@ _PRESET_VALUES: dict[str, dict[str, object]] = {
                   constant_observable=False, snapshots='kappa', rank=0, rollout='lifted',
                   savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=math.pi,
                   max_growth_per_s=math.inf, select_lag_spacings=(), select_savgol_windows=(),
-                  select_constant_velocity=False),
+                  select_ranks=(), select_constant_velocity=False),
     'default': dict(history_vectors=25, delay_lags=(0, 5, 10, 15, 20, 25, 30), lifting='p',
                     constant_observable=True, snapshots='all', rank=5, rollout='lifted',
                     savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=0.75 * math.pi,
-                    max_growth_per_s=1.1, select_lag_spacings=(10,),
-                    select_savgol_windows=(21, 41), select_constant_velocity=True),
+                    max_growth_per_s=1.1, select_lag_spacings=(5, 10),
+                    select_savgol_windows=(11, 21, 41), select_ranks=(5,),
+                    select_constant_velocity=True),
 }
 
 
@@ -76,11 +77,15 @@ class KoopmanConfig:
         the newest position only and shift the delayed ones, which are known or predicted).
     savgol_window: Savitzky-Golay window [samples], odd; 0 or 1 turns smoothing off.
     savgol_polyorder: Savitzky-Golay polynomial order.
-    select_lag_spacings: candidate spacings [samples] of the delay lags (same number of lags),
-        besides ``delay_lags``; with ``select_savgol_windows``, the grid the predictor validates
-        online. Both empty: no selection, the configuration is used as it is.
-    select_savgol_windows: candidate Savitzky-Golay windows [samples], besides
-        ``savgol_window``.
+    select_lag_spacings: candidate spacings [samples] of the delay lags (spacing s gives the
+        lags 0, s, 2 s, ... in the same number); with ``select_savgol_windows`` and
+        ``select_ranks``, the grid the predictor validates online. The configured
+        ``delay_lags``, ``savgol_window`` and ``rank`` are always candidates, and first; when
+        the grid holds nothing else there is no selection.
+    select_savgol_windows: candidate Savitzky-Golay windows [samples].
+    select_ranks: candidate truncation ranks (0: no truncation). Measured (README, ablation):
+        adding 0 improves lemniscates (0.60 -> 0.43 m) but adds instants above 5 m, so the
+        default validates rank 5 only.
     select_constant_velocity: also validate the constant-velocity prediction, and use it when
         it predicts the buffer's newer samples better than every Koopman candidate (motion
         that no linear model of the buffer explains, such as random turns).
@@ -113,6 +118,7 @@ class KoopmanConfig:
     savgol_polyorder: int | None = None
     select_lag_spacings: tuple[int, ...] | None = None
     select_savgol_windows: tuple[int, ...] | None = None
+    select_ranks: tuple[int, ...] | None = None
     select_constant_velocity: bool | None = None
     validation_steps: int = 15
     validation_origins: int = 3
@@ -128,7 +134,8 @@ class KoopmanConfig:
         for name, value in _PRESET_VALUES[self.preset].items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
-        for name in ('delay_lags', 'select_lag_spacings', 'select_savgol_windows'):
+        for name in ('delay_lags', 'select_lag_spacings', 'select_savgol_windows',
+                     'select_ranks'):
             object.__setattr__(self, name, _int_tuple(getattr(self, name), name))
         for name in ('history_vectors', 'stride_samples', 'rank', 'savgol_window',
                      'savgol_polyorder', 'validation_steps', 'validation_origins',
@@ -168,6 +175,8 @@ class KoopmanConfig:
             if getattr(self, name) not in allowed:
                 raise ValueError(f'{name}: expected one of {allowed}, '
                                  f'got {getattr(self, name)!r}')
+        if any(rank < 0 for rank in self.select_ranks):
+            raise ValueError(f'select_ranks: expected integers >= 0, got {self.select_ranks}')
         if any(spacing < 1 for spacing in self.select_lag_spacings):
             raise ValueError(f'select_lag_spacings: expected integers >= 1, got '
                              f'{self.select_lag_spacings}')
@@ -222,23 +231,20 @@ class KoopmanConfig:
     @property
     def selects(self) -> bool:
         """True if the predictor chooses among candidate configurations online."""
-        return bool(self.select_lag_spacings or self.select_savgol_windows
-                    or self.select_constant_velocity)
+        return self.select_constant_velocity or len(_candidates(self)) > 1
 
     def candidates(self) -> tuple['KoopmanConfig', ...]:
         """The configurations the online selection validates (just this one without selection).
 
         Candidate lags keep the number of lags: spacing s gives (0, s, 2 s, ...).
         """
-        if not self.selects:
-            return (self,)
-        return _candidates(self)
-
+        candidates = _candidates(self)
+        return candidates if len(candidates) > 1 else (self,)
 
 
 @functools.lru_cache(maxsize=64)
 def _candidates(config: KoopmanConfig) -> tuple[KoopmanConfig, ...]:
-    """The grid of lag spacings x smoothing windows, the configured values first.
+    """The grid of lag spacings x smoothing windows x ranks, the configured values first.
 
     Every candidate reads the same history as the configuration itself (its window_samples):
     longer lags leave room for fewer T_kappa-spaced vectors, so history_vectors shrinks to fit.
@@ -247,16 +253,19 @@ def _candidates(config: KoopmanConfig) -> tuple[KoopmanConfig, ...]:
     lag_sets = [config.delay_lags] + [tuple(spacing * i for i in range(lag_count))
                                       for spacing in config.select_lag_spacings]
     windows = [config.savgol_window] + list(config.select_savgol_windows)
+    ranks = [config.rank] + list(config.select_ranks)
     samples = config.window_samples
     candidates = []
-    for lags, window in itertools.product(dict.fromkeys(lag_sets), dict.fromkeys(windows)):
+    for lags, window, rank in itertools.product(dict.fromkeys(lag_sets), dict.fromkeys(windows),
+                                                dict.fromkeys(ranks)):
         room = (samples - max(lags) - 1) // config.kappa_samples + 1
         vectors = min(config.history_vectors, room)
         if vectors < 2:
             continue
-        candidates.append(replace(config, delay_lags=lags, savgol_window=window,
+        candidates.append(replace(config, delay_lags=lags, savgol_window=window, rank=rank,
                                   history_vectors=vectors, select_lag_spacings=(),
-                                  select_savgol_windows=(), select_constant_velocity=False))
+                                  select_savgol_windows=(), select_ranks=(),
+                                  select_constant_velocity=False))
     return tuple(candidates)
 
 
