@@ -10,9 +10,10 @@ The pipeline of Bueno, Azarbahram, Farina and Fagiano (Sections III and V of the
 4. the recursive rollout theta_mu = psi^-1(K psi(theta_{mu-1})), p_mu = theta_mu[0:3].
 
 What is configurable, and the two presets, is in :mod:`koopman_nav.prediction.config`. On top
-of the paper, the predictor can choose its own configuration online (lag spacing and smoothing
-window): each candidate is fitted on the older part of the buffer and scored on how well it
-predicts the newer part; the best is then fitted on the whole buffer.
+of the paper, the predictor can choose its own configuration online (lag spacing, smoothing
+window, rank, or constant velocity instead): each candidate is fitted on the older part of the
+buffer and scored on how well it predicts the newer part; the best is then fitted on the whole
+buffer, falling through to the next-best when a fit is unusable.
 
 Whatever happens, predictions are finite and no step is faster than ``max_speed_m_s``: an
 unusable fit falls back to constant velocity, then constant position, and says why.
@@ -33,7 +34,6 @@ from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.edmd import (
     FitError, KoopmanModel, check_speed, fit_koopman, rollout, rollout_state)
 from koopman_nav.prediction.smoothing import smooth
-
 
 _PREFERS_CV = 'validation: constant velocity predicts the newer samples better'
 
@@ -69,6 +69,7 @@ class Selection:
         buffer.
     scores: validation RMSE [m] of every candidate (inf: unusable), in candidate order.
     constant_velocity_score: validation RMSE [m] of constant velocity, or None if not validated.
+    margin: relative improvement constant velocity needs over the best candidate to be used.
     """
 
     ranked: tuple[KoopmanConfig, ...]
