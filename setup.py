@@ -53,8 +53,9 @@ setup(
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
-        # ROS 2 node executables (`ros2 run koopman_nav <node>`) are added here as the nodes
-        # in koopman_nav/nodes arrive; there are none yet.
-        'console_scripts': [],
+        # ROS 2 node executables (`ros2 run koopman_nav <node>`), one per koopman_nav/nodes node.
+        'console_scripts': [
+            'simulator = koopman_nav.nodes.simulator_node:main',
+        ],
     },
 )

@@ -35,3 +35,69 @@ koopman_mpc:
       max_speed_m_s: 15.0           # [m/s] top speed of an obstacle; faster rollouts fall back
       fallback_window: 6            # [samples] line fit of the constant-velocity fallback
       max_gap_s: 1.0                # [s] a longer gap in a track restarts its history
+    # Convex MPC planner (koopman_nav.mpc.MpcConfig); per-axis values are (x, y, z) in ENU.
+    # How the weights and solver settings were chosen: python -m koopman_nav.bench.mpc.
+    mpc:
+      horizon_steps: 15             # [steps] H, prediction horizon (3 s at Ts)
+      ts: 0.2                       # [s] sampling period Ts of the planner and the predictions
+      backend: osqp                 # 'osqp' (sparse QP set up once) or 'cvxpy' (DPP oracle)
+      max_obstacles: 20             # [-] M_max, obstacles one QP holds; the nearest are kept
+      velocity_gain_per_s: [1.8, 1.8, 1.8]  # [1/s] K_vel of the velocity loop (PX4 default)
+      max_velocity_m_s: [2.0, 2.0, 1.0]     # [m/s] v_max, bounds velocities and commands
+      max_acceleration_m_s2: [3.0, 3.0, 3.0]  # [m/s^2] a_max on K_vel (u - v) (PX4-like)
+      position_weight: [1.0, 1.0, 1.0]      # [1/m^2] diagonal of Q
+      terminal_weight: 5.0          # [-] weight of the last stage relative to the others
+      input_rate_weight: [0.5, 0.5, 0.5]    # [s^2/m^2] diagonal of R on u_mu - u_{mu-1}
+      uav_radius_m: 0.3             # [m] R, sphere enclosing the UAV
+      safety_margin_m: 0.3          # [m] delta_i, default extra margin per obstacle
+      polytope: dodecahedron        # 'dodecahedron' (paper) or 'tangent'
+      slack_weight: 1000.0          # [1/m] exact L1 penalty on obstacle-constraint violation
+      max_reference_distance_m: 10.0  # [m] goal clipped to this distance from the UAV
+      eps_abs: 1.0e-04              # [-] OSQP absolute tolerance
+      eps_rel: 1.0e-04              # [-] OSQP relative tolerance
+      max_iter: 4000                # [-] OSQP iteration budget; beyond it the plan falls back
+      time_limit_s: 0.05            # [s] solver time budget; beyond it the plan falls back
+      polishing: true               # OSQP solution polishing
+      warm_start: true              # start from the previous solution shifted by one step
+      cvxpy_solver: CLARABEL        # solver of the cvxpy backend: CLARABEL, OSQP or SCS
+simulator:
+  ros__parameters:
+    # The simulated world (koopman_nav.nodes.simulator_node; core in koopman_nav.sim).
+    # scenario YAML; '' = config/scenarios/paper_three_movers.yaml in share/koopman_nav
+    # (in this checkout's config/ when the package is not installed)
+    scenario: ''
+    seed: -1                        # [-] seed of every random stream; -1 = the scenario's seed
+    real_time_factor: 1.0           # [-] simulated seconds per wall-clock second (free-running)
+    lockstep: false                 # advance one control period (ts) only once its command came
+    lockstep_timeout_s: 1.0         # [s] wall time a lockstep period waits before stepping anyway
+    stale_command_s: 0.5            # [s] a command older than this makes the UAV hold position
+    odom_rate_hz: 50.0              # [Hz] /uav/odom publishing rate (simulated time)
+    physics_step_s: 0.01            # [s] world step of the free-running loop (UAV at uav rate)
+    # PX4-like UAV model (koopman_nav.sim.UavSimConfig); PX4 parameter names in brackets.
+    uav:
+      k_vel_xy_per_s: 1.8           # [1/s] horizontal velocity gain (MPC_XY_VEL_P_ACC)
+      k_vel_z_per_s: 4.0            # [1/s] vertical velocity gain (MPC_Z_VEL_P_ACC)
+      max_velocity_xy_m_s: 12.0     # [m/s] (MPC_XY_VEL_MAX)
+      max_velocity_up_m_s: 3.0      # [m/s] (MPC_Z_VEL_MAX_UP)
+      max_velocity_down_m_s: 1.5    # [m/s] (MPC_Z_VEL_MAX_DN)
+      max_acceleration_xy_m_s2: 5.0   # [m/s^2] (MPC_ACC_HOR_MAX)
+      max_acceleration_up_m_s2: 4.0   # [m/s^2] (MPC_ACC_UP_MAX)
+      max_acceleration_down_m_s2: 3.0  # [m/s^2] (MPC_ACC_DOWN_MAX)
+      max_tilt_deg: 45.0            # [deg] (MPC_TILTMAX_AIR)
+      hold_gain_xy_per_s: 0.95      # [1/s] position hold after a stale command (MPC_XY_P)
+      hold_gain_z_per_s: 1.0        # [1/s] (MPC_Z_P)
+      command_latency_s: 0.05       # [s] command to velocity-loop delay
+      actuator_time_constant_s: 0.05  # [s] first-order lag of the acceleration; 0 = none
+      physics_rate_hz: 200.0        # [Hz] integration rate of the UAV (>= 100)
+      wind_drag_per_s: 0.25         # [1/s] wind acceleration per unit wind velocity
+      gust_time_constant_s: 2.0     # [s] correlation time of the gusts
+      gravity_m_s2: 9.8             # [m/s^2]
+    # LiDAR defaults; a scenario's lidar: section overrides them (koopman_nav.sim.LidarSpec).
+    lidar:
+      range_m: 20.0                 # [m] (paper: 20 m)
+      channels: 16                  # [-] beams
+      vertical_fov_deg: [-15.0, 15.0]  # [deg] lowest and highest beam
+      horizontal_samples: 1800      # [-] azimuth samples per revolution
+      rate_hz: 5.0                  # [Hz] revolutions per second (scan rate)
+      noise_std_m: 0.01             # [m] Gaussian range noise (paper: 0.01 m)
+      self_points: 0                # [-] airframe returns per scan (perception drops them)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from koopman_nav.mpc import MpcConfig
 from koopman_nav.parameters import flatten, group, read_node_parameters
 from koopman_nav.prediction import KoopmanConfig
 
@@ -21,6 +22,16 @@ def test_prediction_parameters_are_the_config_fields():
 def test_prediction_parameters_equal_the_code_defaults():
     parameters = read_node_parameters(CONFIG, 'koopman_mpc')
     assert KoopmanConfig.from_parameters(parameters) == KoopmanConfig()
+
+
+def test_mpc_parameters_are_the_config_fields():
+    parameters = group(read_node_parameters(CONFIG, 'koopman_mpc'), 'mpc')
+    assert set(parameters) == {f.name for f in fields(MpcConfig)}
+
+
+def test_mpc_parameters_equal_the_code_defaults():
+    parameters = read_node_parameters(CONFIG, 'koopman_mpc')
+    assert MpcConfig.from_parameters(parameters) == MpcConfig()
 
 
 def test_flatten_names_nested_groups_with_dots():

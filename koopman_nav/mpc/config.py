@@ -1,0 +1,182 @@
+"""Parameters of the convex MPC planner: one frozen, validated dataclass.
+
+The defaults are those of a PX4 multicopter flying among moving obstacles at walking-to-jogging
+speed: the velocity loop of PX4 (MPC_XY_VEL_P_ACC = 1.8 1/s), PX4-like acceleration limits
+(MPC_ACC_HOR = 3 m/s^2), the paper's Ts = 0.2 s and a 3 s horizon. How the weights that the
+paper lacks (terminal weight, input-rate weight) were chosen is measured by the MPC benchmark
+(``python -m koopman_nav.bench.mpc``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+import math
+import numbers
+
+BACKENDS = ('osqp', 'cvxpy')
+POLYTOPES = ('dodecahedron', 'tangent')
+CVXPY_SOLVERS = ('CLARABEL', 'OSQP', 'SCS')
+
+# Largest horizon and obstacle count accepted: far beyond any real-time use, they only catch
+# typing errors (a horizon in seconds given as steps, say) before a huge QP is allocated.
+_MAX_HORIZON_STEPS = 500
+_MAX_OBSTACLES = 1000
+_AXES = 3
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """Parameters of :class:`koopman_nav.mpc.MpcPlanner`; every field has a default.
+
+    Per-axis fields are (x, y, z) tuples in the ENU map frame.
+
+    Attributes
+    ----------
+    horizon_steps: H, the number of steps of the prediction horizon [steps] (15: 3 s at Ts).
+    ts: sampling period Ts of the planner and of the obstacle predictions [s] (the paper: 0.2).
+    backend: 'osqp' (sparse QP set up once, the default) or 'cvxpy' (the same problem as a DPP
+        CVXPY problem, the oracle and the paper's baseline).
+    max_obstacles: M_max, the most obstacles one QP holds; nearer ones are kept when more are
+        given [-].
+    velocity_gain_per_s: K_vel, the gain of the vehicle's velocity loop per axis [1/s]
+        (PX4 MPC_XY_VEL_P_ACC = 1.8, the paper's value).
+    max_velocity_m_s: v_max per axis [m/s]; bounds the planned velocities and every velocity
+        reference sent, the command included.
+    max_acceleration_m_s2: a_max per axis [m/s^2]; bounds K_vel (u_mu - v_mu), the acceleration
+        the velocity loop commands at the start of each step (PX4 MPC_ACC_HOR = 3).
+    position_weight: diagonal of Q, the weight of the position error per axis [1/m^2].
+    terminal_weight: weight of the last stage mu = H relative to the others [-]; 1 is the
+        paper's cost. A larger value pulls the end of the plan to the goal and cuts the
+        overshoot at arrival.
+    input_rate_weight: diagonal of R, the weight of the change of velocity reference
+        ||u_mu - u_{mu-1}||_R^2 per axis [s^2/m^2], with u_{-1} the current velocity; 0 is the
+        paper's cost. A small value smooths the command without slowing the approach.
+    uav_radius_m: R, the radius of a sphere enclosing the UAV [m].
+    safety_margin_m: delta_i, the extra margin kept from every obstacle unless its prediction
+        gives its own [m]; d_i = R + R_i + delta_i.
+    polytope: 'dodecahedron' (the paper: the face of a regular dodecahedron, fixed in the map
+        frame, with the largest signed distance from p_0) or 'tangent' (the plane normal to
+        p_0 - p_i,mu, the plane the dodecahedron approximates).
+    slack_weight: weight of the L1 penalty on obstacle-constraint violations [1/m]; exact (the
+        hard solution is returned whenever one exists) as long as it exceeds every multiplier of
+        the hard obstacle constraints, see :mod:`koopman_nav.mpc.model`.
+    max_reference_distance_m: the goal is moved towards p_0 to at most this distance [m]; it
+        keeps the cost, hence the multipliers the exact penalty must exceed, bounded. Keep it
+        above the horizon's reach v_max H Ts (6 m with the defaults), so that a far goal still
+        gives the same dash at full speed.
+    eps_abs: OSQP absolute tolerance [-].
+    eps_rel: OSQP relative tolerance [-].
+    max_iter: OSQP iteration budget [-]; a plan that needs more falls back.
+    time_limit_s: solver time budget [s] (OSQP time_limit); a plan that needs more falls back.
+    polishing: OSQP solution polishing (an active-set refinement to high accuracy).
+    warm_start: start OSQP from the previous solution shifted by one step.
+    cvxpy_solver: solver of the CVXPY backend: 'CLARABEL' (interior point, the default),
+        'OSQP' or 'SCS'.
+    """
+
+    horizon_steps: int = 15
+    ts: float = 0.2
+    backend: str = 'osqp'
+    max_obstacles: int = 20
+    velocity_gain_per_s: tuple[float, ...] = (1.8, 1.8, 1.8)
+    max_velocity_m_s: tuple[float, ...] = (2.0, 2.0, 1.0)
+    max_acceleration_m_s2: tuple[float, ...] = (3.0, 3.0, 3.0)
+    position_weight: tuple[float, ...] = (1.0, 1.0, 1.0)
+    terminal_weight: float = 5.0
+    input_rate_weight: tuple[float, ...] = (0.5, 0.5, 0.5)
+    uav_radius_m: float = 0.3
+    safety_margin_m: float = 0.3
+    polytope: str = 'dodecahedron'
+    slack_weight: float = 1.0e3
+    max_reference_distance_m: float = 10.0
+    eps_abs: float = 1.0e-4
+    eps_rel: float = 1.0e-4
+    max_iter: int = 4000
+    time_limit_s: float = 0.05
+    polishing: bool = True
+    warm_start: bool = True
+    cvxpy_solver: str = 'CLARABEL'
+
+    def __post_init__(self) -> None:
+        for name, low, high in (('horizon_steps', 1, _MAX_HORIZON_STEPS),
+                                ('max_obstacles', 0, _MAX_OBSTACLES),
+                                ('max_iter', 1, None)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise ValueError(f'{name}: expected an integer, got {value!r}')
+            if value < low or (high is not None and value > high):
+                expected = f'{low}..{high}' if high is not None else f'>= {low}'
+                raise ValueError(f'{name}: expected an integer in {expected}, got {value}')
+            object.__setattr__(self, name, int(value))
+        for name in ('ts', 'uav_radius_m', 'slack_weight', 'max_reference_distance_m',
+                     'eps_abs', 'eps_rel', 'time_limit_s'):
+            object.__setattr__(self, name, _positive(getattr(self, name), name))
+        for name in ('safety_margin_m', 'terminal_weight'):
+            object.__setattr__(self, name, _non_negative(getattr(self, name), name))
+        for name in ('velocity_gain_per_s', 'max_velocity_m_s', 'max_acceleration_m_s2',
+                     'position_weight'):
+            object.__setattr__(self, name, _axis_tuple(getattr(self, name), name, _positive))
+        object.__setattr__(self, 'input_rate_weight',
+                           _axis_tuple(self.input_rate_weight, 'input_rate_weight',
+                                       _non_negative))
+        for name, allowed in (('backend', BACKENDS), ('polytope', POLYTOPES),
+                              ('cvxpy_solver', CVXPY_SOLVERS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f'{name}: expected one of {allowed}, '
+                                 f'got {getattr(self, name)!r}')
+        for name in ('polishing', 'warm_start'):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f'{name}: expected true or false, got {getattr(self, name)!r}')
+
+    @classmethod
+    def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'mpc'
+                        ) -> 'MpcConfig':
+        """Build a config from flat ROS-style parameters, e.g. {'mpc.horizon_steps': 15, ...}.
+
+        Lists (as YAML and ROS give them) become tuples; unknown names are a ValueError.
+        """
+        head = f'{prefix}.'
+        options = {name[len(head):]: value for name, value in parameters.items()
+                   if name.startswith(head)}
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise ValueError(f'unknown MPC parameter(s) {unknown}; expected some of '
+                             f'{sorted(known)}')
+        return cls(**{key: tuple(value) if isinstance(value, list) else value
+                      for key, value in options.items()})
+
+    @property
+    def horizon_s(self) -> float:
+        """Length H Ts of the horizon [s]."""
+        return self.horizon_steps * self.ts
+
+
+def _positive(value: object, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f'{name}: expected a positive number, got {value!r}')
+    value = float(value)
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f'{name}: expected a positive finite number, got {value}')
+    return value
+
+
+def _non_negative(value: object, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f'{name}: expected a number >= 0, got {value!r}')
+    value = float(value)
+    if not math.isfinite(value) or value < 0.0:
+        raise ValueError(f'{name}: expected a finite number >= 0, got {value}')
+    return value
+
+
+def _axis_tuple(value: object, name: str, check: Callable[[object, str], float]
+                ) -> tuple[float, ...]:
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise ValueError(f'{name}: expected {_AXES} numbers (x, y, z), got {value!r}') from None
+    if len(items) != _AXES:
+        raise ValueError(f'{name}: expected {_AXES} numbers (x, y, z), got {len(items)}')
+    return tuple(check(item, name) for item in items)

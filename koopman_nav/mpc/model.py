@@ -1,0 +1,224 @@
+"""The MPC's model: the UAV's discrete dynamics, the bounds, the cost and the QP data.
+
+The UAV with its velocity loop is the double integrator of the paper (Sec. II), state
+x = [p, v] in the ENU map frame [m, m/s], input u the velocity reference [m/s]::
+
+    dp/dt = v,    dv/dt = K_vel (u - v),
+
+discretised exactly with a zero-order hold (the matrix exponential of the augmented system).
+
+The QP of both backends (paper eqs. MPC_1..MPC_4 plus what a vehicle needs) is::
+
+    min   sum_mu w_mu ||p_mu - r||_Q^2 + sum_mu ||u_mu - u_{mu-1}||_R^2 + rho sum_{i,mu} s_i,mu
+    s.t.  x_0 = x(k),  x_{mu+1} = A x_mu + B u_mu,                       mu = 0..H-1
+          -b_mu <= v_mu <= b_mu                                          mu = 1..H
+          -a_mu <= K_vel (u_mu - v_mu) <= a_mu,  -v_max <= u_mu <= v_max   mu = 0..H-1
+          eta_i,mu^T p_mu + s_i,mu >= d_i + eta_i,mu^T p_i,mu,  s_i,mu >= 0   mu = 0..H
+
+with w_mu = 1 and w_H the terminal weight, u_{-1} = v_0. b_mu = v_max and a_mu = a_max unless
+the measured velocity already exceeds v_max (see :func:`velocity_envelope`), so the hard
+constraints are always feasible, and with the slacks the whole QP is.
+
+Exactness of the L1 penalty: if the hard problem (all s = 0) is feasible and lambda* are the
+multipliers of its obstacle rows, then every rho > max |lambda*| makes the hard optimum the
+optimum of the soft problem (the exact-penalty theorem for convex programs, e.g. Nocedal and
+Wright, Thm. 17.3): lowering a constraint by s saves at most lambda* s of the cost, and costs
+rho s. The multipliers are the cost's sensitivity to moving one half-space by 1 m; the goal is
+clipped to ``max_reference_distance_m`` from p_0, so they stay bounded, roughly by
+2 max(Q) (H + w_H) times that distance. On the benchmark's crossing scenarios and random
+instances the largest measured multiplier is a few hundred (about 460 with the goal 15 m away),
+so rho = 1e3 [1/m] with the goal clipped to 10 m keeps a margin of about 3. A larger rho is
+not free: OSQP scales the cost by 1 / ||q||_inf, so rho sets the cost scale the ADMM sees and
+every factor of rho costs iterations. The test suite checks exactness against a CVXPY solve
+with hard obstacle constraints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+import scipy.linalg
+
+from koopman_nav.mpc.config import MpcConfig
+
+STATE_DIM = 6
+INPUT_DIM = 3
+POSITION = slice(0, 3)
+VELOCITY = slice(3, 6)
+
+
+def discretize(velocity_gain_per_s: NDArray[np.float64], ts: float
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Zero-order-hold discretisation of the double integrator with velocity loop.
+
+    Args
+    ----
+    velocity_gain_per_s: (3,) diagonal of K_vel [1/s].
+    ts: sampling period [s].
+
+    Returns
+    -------
+    A: (6, 6) state matrix; B: (6, 3) input matrix of x(k+1) = A x(k) + B u(k).
+    """
+    gain = np.diag(np.asarray(velocity_gain_per_s, dtype=np.float64))
+    continuous = np.zeros((STATE_DIM + INPUT_DIM, STATE_DIM + INPUT_DIM))
+    continuous[POSITION, VELOCITY] = np.eye(3)
+    continuous[VELOCITY, VELOCITY] = -gain
+    continuous[VELOCITY, STATE_DIM:] = gain
+    discrete = scipy.linalg.expm(continuous * ts)
+    a_matrix = discrete[:STATE_DIM, :STATE_DIM].copy()
+    b_matrix = discrete[:STATE_DIM, STATE_DIM:].copy()
+    # K_vel is diagonal, so the axes are decoupled: exact zeros, not rounding, off the axes.
+    coupled = np.kron(np.ones((2, 2)), np.eye(3)) > 0
+    a_matrix[~coupled] = 0.0
+    b_matrix[~np.vstack([np.eye(3), np.eye(3)]).astype(bool)] = 0.0
+    return a_matrix, b_matrix
+
+
+def rollout(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
+            state: NDArray[np.float64], inputs: NDArray[np.float64]) -> NDArray[np.float64]:
+    """States x_0..x_H from x_0 = ``state`` under ``inputs`` (H, 3); returns (H + 1, 6)."""
+    states = np.empty((inputs.shape[0] + 1, STATE_DIM))
+    states[0] = state
+    for step, command in enumerate(inputs):
+        states[step + 1] = a_matrix @ states[step] + b_matrix @ command
+    return states
+
+
+def velocity_envelope(velocity_m_s: NDArray[np.float64], config: MpcConfig
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Velocity bounds b_mu and acceleration bounds a_mu that keep the hard constraints feasible.
+
+    With |v_0| <= v_max (the normal case) these are v_max and a_max. When the measured velocity
+    of an axis exceeds v_max (a gust, an overshoot), no plan meets |v_1| <= v_max, so the bound
+    follows the fastest braking instead: w_0 = |v_0|, then while w_mu > v_max the reference
+    u = clip(w_mu - a_max / K, -v_max, v_max), w_{mu+1} = c w_mu + (1 - c) u with
+    c = exp(-K Ts). b_mu = max(v_max, w_mu); a_mu = max(a_max, K (w_mu - v_max)), which only
+    exceeds a_max when even u = v_max needs more than a_max. That braking sequence satisfies
+    every bound, so the QP is always feasible, and the command stays within v_max.
+
+    Args
+    ----
+    velocity_m_s: (3,) measured velocity v_0 [m/s].
+    config: the planner's configuration (H, Ts, K_vel, v_max, a_max).
+
+    Returns
+    -------
+    velocity_bounds: (H + 1, 3) b_mu [m/s] (row 0 is |v_0| or v_max, the measurement itself).
+    acceleration_bounds: (H, 3) a_mu [m/s^2].
+    """
+    v_max = np.asarray(config.max_velocity_m_s)
+    a_max = np.asarray(config.max_acceleration_m_s2)
+    gain = np.asarray(config.velocity_gain_per_s)
+    decay = np.exp(-gain * config.ts)
+    speed = np.abs(np.asarray(velocity_m_s, dtype=np.float64))
+    velocity_bounds = np.empty((config.horizon_steps + 1, 3))
+    acceleration_bounds = np.empty((config.horizon_steps, 3))
+    for step in range(config.horizon_steps):
+        velocity_bounds[step] = np.maximum(v_max, speed)
+        acceleration_bounds[step] = np.maximum(a_max, gain * (speed - v_max))
+        braking = np.clip(speed - a_max / gain, -v_max, v_max)
+        speed = np.where(speed > v_max, decay * speed + (1.0 - decay) * braking, speed)
+    velocity_bounds[-1] = np.maximum(v_max, speed)
+    return velocity_bounds, acceleration_bounds
+
+
+def braking_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
+                   state: NDArray[np.float64], config: MpcConfig
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Braking to zero velocity within a_max: u_mu = v_mu - clip(v_mu, -a_max/K, a_max/K).
+
+    Each reference is clipped to +-v_max as well, so it is a valid command even when the
+    vehicle flies faster than v_max + a_max / K (then it brakes harder than a_max).
+
+    Returns
+    -------
+    inputs: (H, 3) velocity references [m/s]; states: (H + 1, 6) the states they lead to.
+    """
+    v_max = np.asarray(config.max_velocity_m_s)
+    reach = np.asarray(config.max_acceleration_m_s2) / np.asarray(config.velocity_gain_per_s)
+    inputs = np.empty((config.horizon_steps, INPUT_DIM))
+    states = np.empty((config.horizon_steps + 1, STATE_DIM))
+    states[0] = state
+    for step in range(config.horizon_steps):
+        velocity = states[step, VELOCITY]
+        inputs[step] = np.clip(velocity - np.clip(velocity, -reach, reach), -v_max, v_max)
+        states[step + 1] = a_matrix @ states[step] + b_matrix @ inputs[step]
+    return inputs, states
+
+
+def stage_weights(config: MpcConfig) -> NDArray[np.float64]:
+    """(H + 1,) weights w_mu of the position error: 1, and ``terminal_weight`` at mu = H."""
+    weights = np.ones(config.horizon_steps + 1)
+    weights[-1] = config.terminal_weight
+    return weights
+
+
+@dataclass(frozen=True, eq=False)
+class QpData:
+    """One step's numbers of the QP, the same for both backends.
+
+    Attributes
+    ----------
+    state: (6,) x_0 = [p, v] [m, m/s].
+    reference: (3,) r, the (clipped) goal [m].
+    normals: (M_max, H + 1, 3) eta_i,mu, unit; rows of unused obstacles are arbitrary.
+    offsets_m: (M_max, H + 1) d_i + eta_i,mu^T p_i,mu [m], the right-hand sides.
+    active: (M_max,) True for the obstacle slots in use.
+    velocity_bounds_m_s: (H + 1, 3) b_mu.
+    acceleration_bounds_m_s2: (H, 3) a_mu.
+    """
+
+    state: NDArray[np.float64]
+    reference: NDArray[np.float64]
+    normals: NDArray[np.float64]
+    offsets_m: NDArray[np.float64]
+    active: NDArray[np.bool_]
+    velocity_bounds_m_s: NDArray[np.float64]
+    acceleration_bounds_m_s2: NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class QpSolution:
+    """What a backend returns.
+
+    Attributes
+    ----------
+    states: (H + 1, 6), inputs: (H, 3), slacks_m: (M_max, H + 1) the primal solution (NaN when
+        the solver returned none).
+    solved: True if the solver reports an optimal solution.
+    status: the solver's own status text.
+    iterations: solver iterations.
+    solver_time_s: the solver's own solve time [s] (setup and updates excluded).
+    multipliers: (M_max, H + 1) multipliers of the obstacle rows, or None.
+    """
+
+    states: NDArray[np.float64]
+    inputs: NDArray[np.float64]
+    slacks_m: NDArray[np.float64]
+    solved: bool
+    status: str
+    iterations: int
+    solver_time_s: float
+    multipliers: NDArray[np.float64] | None = None
+
+
+def qp_cost(config: MpcConfig, data: QpData, states: NDArray[np.float64],
+            inputs: NDArray[np.float64], slacks_m: NDArray[np.float64]) -> float:
+    """The QP's objective at a point (both backends' solutions are compared with it).
+
+    Args
+    ----
+    config: the planner's configuration (weights).
+    data: the step's QP data (reference, v_0, active slots).
+    states: (H + 1, 6); inputs: (H, 3); slacks_m: (M_max, H + 1).
+    """
+    error = states[:, POSITION] - data.reference
+    tracking = float(np.sum(stage_weights(config)[:, None] * np.asarray(config.position_weight)
+                            * error ** 2))
+    previous = np.vstack([data.state[VELOCITY], inputs[:-1]])
+    rate = float(np.sum(np.asarray(config.input_rate_weight) * (inputs - previous) ** 2))
+    penalty = config.slack_weight * float(np.sum(slacks_m[data.active]))
+    return tracking + rate + penalty

@@ -1,0 +1,310 @@
+"""The MPC planner: validated inputs in, a plan with a safe command out, every Ts.
+
+:class:`MpcPlanner` builds its backend once (OSQP or CVXPY, see :class:`MpcConfig`), then each
+call of :meth:`MpcPlanner.plan` selects the obstacle half-spaces, fills the QP data and solves.
+When the solver does not return a solved, finite solution within its budget, the plan falls
+back to the previous plan shifted one step (if it is still feasible for the current
+constraints), else to braking to zero velocity within the acceleration bound; ``fallback`` is
+then True and ``status`` says why. The command is always finite and within +-v_max.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+import numbers
+import time
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from koopman_nav.mpc.config import MpcConfig
+from koopman_nav.mpc.cvxpy_backend import CvxpyBackend
+from koopman_nav.mpc.model import (
+    POSITION, STATE_DIM, VELOCITY, QpData, braking_inputs, discretize, qp_cost,
+    rollout, velocity_envelope)
+from koopman_nav.mpc.osqp_backend import OsqpBackend
+from koopman_nav.mpc.polytope import select_normals
+
+SOLVED = 'solved'
+# Slack [m, m/s, m/s^2] allowed when a shifted previous plan is checked against the current
+# bounds and half-spaces: rounding, far below any physical effect.
+FEASIBILITY_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class ObstaclePrediction:
+    """One obstacle's predicted centres over the horizon and its radius.
+
+    Attributes
+    ----------
+    positions: (H + 1, 3) p_i,mu for mu = 0..H in the ENU map frame [m].
+    radius: R_i, the radius of a sphere enclosing the obstacle [m], >= 0.
+    safety_margin_m: delta_i [m], >= 0; None uses ``MpcConfig.safety_margin_m``.
+    """
+
+    positions: NDArray[np.float64]
+    radius: float
+    safety_margin_m: float | None = None
+
+    def __post_init__(self) -> None:
+        try:
+            positions = np.array(self.positions, dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f'positions: expected an (H + 1, 3) array of numbers, got '
+                             f'{type(self.positions).__name__} ({error})') from None
+        if positions.ndim != 2 or positions.shape[1] != 3 or positions.shape[0] < 2:
+            raise ValueError(f'positions: expected shape (H + 1, 3), got {positions.shape}')
+        if not np.all(np.isfinite(positions)):
+            raise ValueError('positions: expected finite values, got NaN or inf')
+        positions.setflags(write=False)
+        object.__setattr__(self, 'positions', positions)
+        object.__setattr__(self, 'radius', _non_negative(self.radius, 'radius'))
+        if self.safety_margin_m is not None:
+            object.__setattr__(self, 'safety_margin_m',
+                               _non_negative(self.safety_margin_m, 'safety_margin_m'))
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """The result of one :meth:`MpcPlanner.plan` call.
+
+    Attributes
+    ----------
+    command: (3,) velocity reference to send now, u_0 [m/s], finite and within +-v_max.
+    states: (H + 1, 6) planned states [p, v] [m, m/s], states[0] the measured state.
+    inputs: (H, 3) planned velocity references [m/s].
+    status: 'solved', or 'fallback: <reason>; <what was done>'.
+    solve_time_s: wall time of the QP update and solve [s].
+    max_violation_m: largest violation of an obstacle half-space over the plan, mu = 0..H [m];
+        0 when every obstacle constraint holds.
+    fallback: True when the command does not come from this step's QP.
+    cost: the QP objective of the plan (NaN for a fallback).
+    iterations: solver iterations.
+    solver_time_s: the solver's own solve time [s].
+    solver_status: the solver's raw status text.
+    reference: (3,) the goal after clipping to ``max_reference_distance_m`` [m].
+    obstacles_dropped: obstacles beyond M_max left out (the farthest ones).
+    """
+
+    command: NDArray[np.float64]
+    states: NDArray[np.float64]
+    inputs: NDArray[np.float64]
+    status: str
+    solve_time_s: float
+    max_violation_m: float
+    fallback: bool
+    cost: float
+    iterations: int
+    solver_time_s: float
+    solver_status: str
+    reference: NDArray[np.float64]
+    obstacles_dropped: int = 0
+
+
+class MpcPlanner:
+    """Convex MPC of the paper (Sec. IV) with soft obstacle half-spaces and a safe fallback.
+
+    Args
+    ----
+    config: planner parameters; None uses the defaults.
+    """
+
+    def __init__(self, config: MpcConfig | None = None) -> None:
+        self.config = config if config is not None else MpcConfig()
+        self.a_matrix, self.b_matrix = discretize(
+            np.asarray(self.config.velocity_gain_per_s), self.config.ts)
+        backend_class = OsqpBackend if self.config.backend == 'osqp' else CvxpyBackend
+        self.backend = backend_class(self.config)
+        self._last_plan: Plan | None = None
+        self._shifts = 0
+
+    def reset(self) -> None:
+        """Forget the previous plan and warm start (e.g. after a pause or a mode change)."""
+        self._last_plan = None
+        self._shifts = 0
+        self.backend.forget()
+
+    def qp_data(self, state: ArrayLike, goal: ArrayLike,
+                obstacles: Sequence[ObstaclePrediction]) -> tuple[QpData, int]:
+        """Validate the arguments and build the QP data of one step (see :meth:`plan`).
+
+        Returns
+        -------
+        The QP data and the number of obstacles dropped beyond M_max.
+        """
+        config = self.config
+        state = _vector(state, STATE_DIM, 'state')
+        goal = _vector(goal, 3, 'goal')
+        obstacles = _obstacles(obstacles, config.horizon_steps)
+        position = state[POSITION]
+        offset = goal - position
+        distance = float(np.linalg.norm(offset))
+        reference = goal.copy()
+        if distance > config.max_reference_distance_m:
+            reference = position + offset * (config.max_reference_distance_m / distance)
+        dropped = max(0, len(obstacles) - config.max_obstacles)
+        if dropped:
+            clearance = [np.linalg.norm(o.positions[0] - position) - o.radius for o in obstacles]
+            keep = np.sort(np.argsort(clearance, kind='stable')[:config.max_obstacles])
+            obstacles = [obstacles[index] for index in keep]
+        slots, horizon = config.max_obstacles, config.horizon_steps
+        normals = np.zeros((slots, horizon + 1, 3))
+        offsets = np.zeros((slots, horizon + 1))
+        active = np.zeros(slots, dtype=bool)
+        if obstacles:
+            centres = np.stack([o.positions for o in obstacles])
+            distances = np.array([
+                config.uav_radius_m + o.radius
+                + (config.safety_margin_m if o.safety_margin_m is None else o.safety_margin_m)
+                for o in obstacles])
+            count = len(obstacles)
+            normals[:count] = select_normals(position, centres, config.polytope)
+            offsets[:count] = distances[:, None] + np.einsum('ijk,ijk->ij', normals[:count],
+                                                             centres)
+            active[:count] = True
+        velocity_bounds, acceleration_bounds = velocity_envelope(state[VELOCITY], config)
+        data = QpData(state=state, reference=reference, normals=normals, offsets_m=offsets,
+                      active=active, velocity_bounds_m_s=velocity_bounds,
+                      acceleration_bounds_m_s2=acceleration_bounds)
+        return data, dropped
+
+    def plan(self, state: ArrayLike, goal: ArrayLike,
+             obstacles: Sequence[ObstaclePrediction] = ()) -> Plan:
+        """Plan one step.
+
+        Args
+        ----
+        state: (6,) measured UAV state [p (m), v (m/s)] in the ENU map frame.
+        goal: (3,) goal position r [m].
+        obstacles: the obstacles' predictions, each with positions (H + 1, 3) over the same
+            horizon and sampling period as the planner; more than M_max keeps the nearest.
+
+        Returns
+        -------
+        The plan; see :class:`Plan`.
+
+        Raises
+        ------
+        ValueError: a wrong shape, a non-finite state, goal or obstacle position, a negative
+            radius or margin; the message names the argument.
+        """
+        data, dropped = self.qp_data(state, goal, obstacles)
+        start = time.perf_counter()
+        solution = self.backend.solve(data, 'shift' if self.config.warm_start else 'cold')
+        solve_time = time.perf_counter() - start
+        finite = bool(np.all(np.isfinite(solution.states))
+                      and np.all(np.isfinite(solution.inputs)))
+        if solution.solved and finite:
+            v_max = np.asarray(self.config.max_velocity_m_s)
+            plan = Plan(
+                command=np.clip(solution.inputs[0], -v_max, v_max),
+                states=solution.states, inputs=solution.inputs, status=SOLVED,
+                solve_time_s=solve_time,
+                max_violation_m=_max_violation(data, solution.states),
+                fallback=False,
+                cost=qp_cost(self.config, data, solution.states, solution.inputs,
+                             solution.slacks_m),
+                iterations=solution.iterations, solver_time_s=solution.solver_time_s,
+                solver_status=solution.status, reference=data.reference,
+                obstacles_dropped=dropped)
+            self._last_plan, self._shifts = plan, 0
+            return plan
+        reason = (f'solver status {solution.status!r}' if not solution.solved
+                  else 'non-finite solution')
+        return self._fallback(data, reason, solution.iterations, solution.solver_time_s,
+                              solution.status, solve_time, dropped)
+
+    def _fallback(self, data: QpData, reason: str, iterations: int, solver_time_s: float,
+                  solver_status: str, solve_time_s: float, dropped: int) -> Plan:
+        """The previous plan shifted one step if it is still feasible, else braking."""
+        horizon = self.config.horizon_steps
+        previous = self._last_plan
+        if previous is not None and self._shifts < horizon - 1:
+            inputs = np.vstack([previous.inputs[1:], previous.inputs[-1:]])
+            states = rollout(self.a_matrix, self.b_matrix, data.state, inputs)
+            if self._feasible(data, states, inputs):
+                action = 'previous plan shifted'
+                self._shifts += 1
+                plan = self._fallback_plan(data, states, inputs, reason, action, iterations,
+                                           solver_time_s, solver_status, solve_time_s,
+                                           dropped)
+                self._last_plan = plan
+                return plan
+        inputs, states = braking_inputs(self.a_matrix, self.b_matrix, data.state, self.config)
+        self._last_plan, self._shifts = None, 0
+        return self._fallback_plan(data, states, inputs, reason, 'braking', iterations,
+                                   solver_time_s, solver_status, solve_time_s, dropped)
+
+    def _fallback_plan(self, data: QpData, states: NDArray[np.float64],
+                       inputs: NDArray[np.float64], reason: str, action: str, iterations: int,
+                       solver_time_s: float, solver_status: str, solve_time_s: float,
+                       dropped: int) -> Plan:
+        v_max = np.asarray(self.config.max_velocity_m_s)
+        return Plan(command=np.clip(inputs[0], -v_max, v_max), states=states, inputs=inputs,
+                    status=f'fallback: {reason}; {action}', solve_time_s=solve_time_s,
+                    max_violation_m=_max_violation(data, states), fallback=True,
+                    cost=float('nan'), iterations=iterations, solver_time_s=solver_time_s,
+                    solver_status=solver_status, reference=data.reference,
+                    obstacles_dropped=dropped)
+
+    def _feasible(self, data: QpData, states: NDArray[np.float64],
+                  inputs: NDArray[np.float64]) -> bool:
+        """True if ``states``/``inputs`` meet this step's hard bounds and every half-space."""
+        tolerance = FEASIBILITY_TOLERANCE
+        gain = np.asarray(self.config.velocity_gain_per_s)
+        velocity = states[:, VELOCITY]
+        return bool(
+            np.all(np.abs(inputs) <= np.asarray(self.config.max_velocity_m_s) + tolerance)
+            and np.all(np.abs(velocity[1:]) <= data.velocity_bounds_m_s[1:] + tolerance)
+            and np.all(np.abs(gain * (inputs - velocity[:-1]))
+                       <= data.acceleration_bounds_m_s2 + tolerance)
+            and _max_violation(data, states) <= tolerance)
+
+
+def _max_violation(data: QpData, states: NDArray[np.float64]) -> float:
+    """Largest d_i + eta^T p_i,mu - eta^T p_mu over the active obstacle rows, or 0 [m]."""
+    if not data.active.any():
+        return 0.0
+    normals = data.normals[data.active]
+    margins = np.einsum('ijk,jk->ij', normals, states[:, POSITION]) - data.offsets_m[data.active]
+    return float(max(0.0, -margins.min()))
+
+
+def _vector(value: ArrayLike, size: int, name: str) -> NDArray[np.float64]:
+    try:
+        array = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f'{name}: expected {size} numbers, got {type(value).__name__} '
+                         f'({error})') from None
+    if array.shape != (size,):
+        raise ValueError(f'{name}: expected shape ({size},), got {array.shape}')
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f'{name}: expected finite values, got {array.tolist()}')
+    return array
+
+
+def _obstacles(obstacles: Sequence[ObstaclePrediction], horizon: int
+               ) -> list[ObstaclePrediction]:
+    if isinstance(obstacles, (str, bytes)) or not isinstance(obstacles, Sequence):
+        raise ValueError(f'obstacles: expected a sequence of ObstaclePrediction, got '
+                         f'{type(obstacles).__name__}')
+    checked = []
+    for index, obstacle in enumerate(obstacles):
+        if not isinstance(obstacle, ObstaclePrediction):
+            raise ValueError(f'obstacles[{index}]: expected an ObstaclePrediction, got '
+                             f'{type(obstacle).__name__}')
+        if obstacle.positions.shape != (horizon + 1, 3):
+            raise ValueError(f'obstacles[{index}].positions: expected shape ({horizon + 1}, 3) '
+                             f'(H + 1 = {horizon + 1}), got {obstacle.positions.shape}')
+        checked.append(obstacle)
+    return checked
+
+
+def _non_negative(value: object, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f'{name}: expected a number >= 0, got {value!r}')
+    value = float(value)
+    if not np.isfinite(value) or value < 0.0:
+        raise ValueError(f'{name}: expected a finite number >= 0, got {value}')
+    return value

@@ -1,0 +1,160 @@
+"""The one module that converts ROS 2 messages to numpy arrays and back.
+
+It imports message classes but not rclpy, so it is unit-tested without ``rclpy.init``.
+PointCloud2 clouds are unorganised or organised clouds of named float32 fields, little-endian;
+``cloud_to_array`` rejects anything else with a ValueError that names the problem (sensor_msgs_py
+is not available, so this is the package's only PointCloud2 reader and writer).
+"""
+
+from __future__ import annotations
+
+import array
+from collections.abc import Sequence
+import math
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import Header
+
+FLOAT32_BYTES = 4  # [bytes] size of a float32 field
+NANOSECONDS_PER_SECOND = 1_000_000_000
+XYZ = ('x', 'y', 'z')
+OBSTACLE_FIELDS = ('x', 'y', 'z', 'radius', 'vx', 'vy', 'vz')
+
+
+def seconds_to_stamp(stamp_s: float) -> Time:
+    """A builtin_interfaces/Time from seconds (>= 0, rounded to the nanosecond)."""
+    if not math.isfinite(stamp_s) or stamp_s < 0:
+        raise ValueError(f'stamp_s: expected a finite time >= 0, got {stamp_s!r}')
+    total_ns = int(round(stamp_s * NANOSECONDS_PER_SECOND))
+    return Time(sec=total_ns // NANOSECONDS_PER_SECOND,
+                nanosec=total_ns % NANOSECONDS_PER_SECOND)
+
+
+def stamp_to_seconds(stamp: Time) -> float:
+    """Seconds of a builtin_interfaces/Time."""
+    return stamp.sec + stamp.nanosec / NANOSECONDS_PER_SECOND
+
+
+def array_to_cloud(values: ArrayLike, field_names: Sequence[str], frame_id: str,
+                   stamp_s: float) -> PointCloud2:
+    """An unorganised PointCloud2 (height 1) of float32 fields.
+
+    Args
+    ----
+    values: (N, F) numbers, one column per field.
+    field_names: the F field names, e.g. ('x', 'y', 'z').
+    frame_id: the header frame.
+    stamp_s: the header stamp [s].
+    """
+    data = np.ascontiguousarray(values, dtype='<f4')
+    if data.ndim != 2 or data.shape[1] != len(field_names):
+        raise ValueError(f'values: expected shape (N, {len(field_names)}), got {data.shape}')
+    step = FLOAT32_BYTES * len(field_names)
+    msg = PointCloud2(
+        header=Header(frame_id=frame_id, stamp=seconds_to_stamp(stamp_s)),
+        height=1, width=data.shape[0], is_bigendian=False, point_step=step,
+        row_step=step * data.shape[0], is_dense=bool(np.all(np.isfinite(data))),
+        fields=[PointField(name=name, offset=FLOAT32_BYTES * index,
+                           datatype=PointField.FLOAT32, count=1)
+                for index, name in enumerate(field_names)])
+    msg.data = array.array('B', data.tobytes())
+    return msg
+
+
+def points_to_cloud(points: ArrayLike, frame_id: str, stamp_s: float) -> PointCloud2:
+    """A cloud with fields x y z float32 from (N, 3) points [m]."""
+    return array_to_cloud(points, XYZ, frame_id, stamp_s)
+
+
+def cloud_to_array(msg: PointCloud2, field_names: Sequence[str] = XYZ) -> NDArray[np.float32]:
+    """The named float32 fields of a PointCloud2 as an (height * width, F) array.
+
+    Raises
+    ------
+    ValueError when the cloud is big-endian, a field is missing, is not a single float32 or
+    does not fit in point_step, or row_step or the data length disagree with the layout.
+    """
+    if msg.is_bigendian:
+        raise ValueError('PointCloud2: big-endian clouds are not supported')
+    fields = {field.name: field for field in msg.fields}
+    for name in field_names:
+        if name not in fields:
+            raise ValueError(f'PointCloud2: missing field {name!r} (has {sorted(fields)})')
+        field = fields[name]
+        if field.datatype != PointField.FLOAT32 or field.count != 1:
+            raise ValueError(f'PointCloud2: field {name!r} is not a single float32 '
+                             f'(datatype {field.datatype}, count {field.count})')
+        if field.offset + FLOAT32_BYTES > msg.point_step:
+            raise ValueError(f'PointCloud2: field {name!r} at offset {field.offset} does not '
+                             f'fit in point_step {msg.point_step}')
+    if msg.row_step < msg.width * msg.point_step:
+        raise ValueError(f'PointCloud2: row_step {msg.row_step} < width {msg.width} * '
+                         f'point_step {msg.point_step}')
+    expected = msg.row_step * msg.height
+    if len(msg.data) != expected:
+        raise ValueError(f'PointCloud2: data has {len(msg.data)} bytes, expected row_step * '
+                         f'height = {expected}')
+    count = msg.width * msg.height
+    if count == 0:
+        return np.zeros((0, len(field_names)), dtype=np.float32)
+    raw = np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.row_step)
+    raw = np.ascontiguousarray(raw[:, :msg.width * msg.point_step])
+    layout = np.dtype({'names': list(field_names), 'formats': ['<f4'] * len(field_names),
+                       'offsets': [fields[name].offset for name in field_names],
+                       'itemsize': msg.point_step})
+    records = raw.reshape(-1).view(layout)
+    return np.stack([records[name] for name in field_names], axis=1).astype(np.float32)
+
+
+def odometry_from_state(position: ArrayLike, velocity: ArrayLike, orientation_xyzw: ArrayLike,
+                        stamp_s: float, frame_id: str = 'map',
+                        child_frame_id: str = 'base_link') -> Odometry:
+    """nav_msgs/Odometry: pose and twist of the UAV.
+
+    Args
+    ----
+    position: (3,) [m] in ``frame_id``; velocity: (3,) [m/s] in ``frame_id`` (the twist is
+        written in the parent frame, as the simulator knows it); orientation_xyzw: (4,).
+    stamp_s: the header stamp [s].
+    """
+    msg = Odometry()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = seconds_to_stamp(stamp_s)
+    msg.child_frame_id = child_frame_id
+    p, v, q = (np.asarray(a, dtype=float) for a in (position, velocity, orientation_xyzw))
+    pose = msg.pose.pose
+    pose.position.x, pose.position.y, pose.position.z = (float(c) for c in p)
+    (pose.orientation.x, pose.orientation.y, pose.orientation.z,
+     pose.orientation.w) = (float(c) for c in q)
+    linear = msg.twist.twist.linear
+    linear.x, linear.y, linear.z = (float(c) for c in v)
+    return msg
+
+
+def odometry_to_arrays(msg: Odometry) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                                NDArray[np.float64], float]:
+    """(position (3,), velocity (3,), orientation xyzw (4,), stamp [s]) of an Odometry."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    v = msg.twist.twist.linear
+    return (np.array([p.x, p.y, p.z]), np.array([v.x, v.y, v.z]),
+            np.array([q.x, q.y, q.z, q.w]), stamp_to_seconds(msg.header.stamp))
+
+
+def twist_to_velocity(msg: Twist) -> NDArray[np.float64]:
+    """The linear part of a Twist as a (3,) velocity [m/s]; ValueError if not finite."""
+    velocity = np.array([msg.linear.x, msg.linear.y, msg.linear.z], dtype=float)
+    if not np.all(np.isfinite(velocity)):
+        raise ValueError(f'Twist.linear: expected finite values, got {velocity.tolist()}')
+    return velocity
+
+
+def velocity_to_twist(velocity: ArrayLike) -> Twist:
+    """A Twist whose linear part is ``velocity`` (3,) [m/s]."""
+    msg = Twist()
+    msg.linear.x, msg.linear.y, msg.linear.z = (float(c) for c in np.asarray(velocity))
+    return msg

@@ -1,0 +1,19 @@
+"""The simulated world that stands in for Gazebo + PX4 SITL (paper, Section V); no rclpy.
+
+``load_scenario`` reads ``config/scenarios/*.yaml`` into a frozen :class:`Scenario`;
+:class:`World` moves the obstacles, casts the LiDAR and flies the PX4-like UAV.
+"""
+
+from koopman_nav.sim.lidar import Lidar, Shapes
+from koopman_nav.sim.scenario import (CircleMotion, Figure8Motion, LidarSpec, LinearMotion,
+                                      load_scenario, ObstacleSpec, RandomMotion, Scenario,
+                                      StaticMotion, UavSpec, WaypointsMotion, WindSpec)
+from koopman_nav.sim.uav import UavModel, UavSimConfig
+from koopman_nav.sim.world import LidarScan, ObstaclesTruth, UavState, World
+
+__all__ = [
+    'CircleMotion', 'Figure8Motion', 'Lidar', 'LidarScan', 'LidarSpec', 'LinearMotion',
+    'load_scenario', 'ObstaclesTruth', 'ObstacleSpec', 'RandomMotion', 'Scenario', 'Shapes',
+    'StaticMotion', 'UavModel', 'UavSimConfig', 'UavSpec', 'UavState', 'WaypointsMotion',
+    'WindSpec', 'World',
+]

@@ -1,0 +1,178 @@
+"""The simulated world: a scenario's moving obstacles, the LiDAR and the PX4-like UAV.
+
+``World`` is the pure core that stands in for Gazebo + PX4 SITL. It never logs and never
+imports rclpy; the ``simulator`` node and the headless closed loops both drive it through
+``step``. Everything random (the random walks, the gusts, the range noise, the self points)
+comes from independent streams spawned from one seed, so a scenario and a seed fix the run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from koopman_nav.sim.lidar import Lidar, Shapes
+from koopman_nav.sim.motion import make_motion
+from koopman_nav.sim.scenario import Scenario
+from koopman_nav.sim.uav import UavModel, UavSimConfig
+
+
+@dataclass(frozen=True)
+class LidarScan:
+    """One LiDAR revolution.
+
+    ``points`` (N, 3) [m] in the sensor frame ``lidar``; ``position`` (3,) [m] and
+    ``orientation`` (4,) quaternion x, y, z, w of the sensor in ``map``; ``stamp_s`` [s].
+    """
+
+    points: NDArray[np.float64]
+    position: NDArray[np.float64]
+    orientation: NDArray[np.float64]
+    stamp_s: float
+
+
+@dataclass(frozen=True)
+class UavState:
+    """The UAV: ``position`` (3,) [m], ``velocity`` (3,) [m/s] in ``map``, ``stamp_s`` [s];
+    also ``orientation`` (4,) quaternion x, y, z, w (thrust direction, yaw 0)."""
+
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    stamp_s: float
+    orientation: NDArray[np.float64] = field(
+        default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
+
+
+@dataclass(frozen=True)
+class ObstaclesTruth:
+    """Ground truth of the M obstacles: ``centers`` (M, 3) [m] (sphere centre, or the middle
+    of a cylinder's axis), ``radii`` (M,) [m], ``velocities`` (M, 3) [m/s]; also ``heights``
+    (M,) [m] (0 for spheres)."""
+
+    centers: NDArray[np.float64]
+    radii: NDArray[np.float64]
+    velocities: NDArray[np.float64]
+    heights: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+
+
+def surface_distances(point: NDArray[np.float64], shapes: Shapes) -> NDArray[np.float64]:
+    """Signed distance (M,) [m] from ``point`` (3,) to each obstacle surface, spheres first.
+
+    Negative inside. Cylinders are capped: the exact distance to the solid.
+    """
+    spheres = np.linalg.norm(shapes.sphere_centers - point, axis=1) - shapes.sphere_radii
+    half = shapes.cylinder_heights / 2.0
+    radial = (np.linalg.norm(point[:2] - shapes.cylinder_bases[:, :2], axis=1)
+              - shapes.cylinder_radii)
+    axial = np.abs(point[2] - (shapes.cylinder_bases[:, 2] + half)) - half
+    outside = np.hypot(np.maximum(radial, 0.0), np.maximum(axial, 0.0))
+    cylinders = np.minimum(np.maximum(radial, axial), 0.0) + outside
+    return np.concatenate([spheres, cylinders])
+
+
+class World:
+    """A scenario brought to life.
+
+    Args
+    ----
+    scenario: the obstacles, the mission, the LiDAR and the wind.
+    seed: the seed of every random stream; None uses the scenario's seed (or 0).
+    uav_config: the UAV model's parameters (default: PX4 defaults, see koopman_nav.sim.uav).
+    """
+
+    def __init__(self, scenario: Scenario, seed: int | None = 0,
+                 uav_config: UavSimConfig | None = None) -> None:
+        if seed is None:
+            seed = scenario.seed if scenario.seed is not None else 0
+        self.scenario = scenario
+        self.seed = int(seed)
+        count = len(scenario.obstacles)
+        streams = np.random.SeedSequence(self.seed).spawn(2 + count)
+        self._laws = [make_motion(spec.motion, np.random.default_rng(stream))
+                      for spec, stream in zip(scenario.obstacles, streams[2:])]
+        self._is_sphere = np.array([o.shape == 'sphere' for o in scenario.obstacles], bool)
+        # Obstacles are kept spheres first, cylinders after; _order maps back to the scenario.
+        self._order = np.concatenate([np.flatnonzero(self._is_sphere),
+                                      np.flatnonzero(~self._is_sphere)]).astype(int)
+        self._radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
+        self._heights = np.array([o.height or 0.0 for o in scenario.obstacles], dtype=float)
+        self.uav = UavModel(uav_config or UavSimConfig(), scenario.uav.start,
+                            scenario.wind.mean, scenario.wind.gust_std,
+                            np.random.default_rng(streams[0]))
+        self.lidar = Lidar(scenario.lidar, np.random.default_rng(streams[1]))
+        self._steps = 0
+        self._time_s = 0.0
+        self.collision_steps = 0
+        self.min_clearance_m = math.inf
+        self._update_obstacles()
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time since the start [s]."""
+        return self._time_s
+
+    def _update_obstacles(self) -> None:
+        states = [law.state(self._time_s) for law in self._laws]
+        self._positions = np.array([s[0] for s in states]).reshape(-1, 3)
+        self._velocities = np.array([s[1] for s in states]).reshape(-1, 3)
+        sphere, cylinder = self._is_sphere, ~self._is_sphere
+        self._shapes = Shapes(self._positions[sphere], self._radii[sphere],
+                              self._positions[cylinder], self._radii[cylinder],
+                              self._heights[cylinder])
+
+    def step(self, v_ref_enu: ArrayLike | None, dt: float) -> None:
+        """Advance obstacles and UAV by ``dt`` [s] under the velocity reference.
+
+        Args
+        ----
+        v_ref_enu: (3,) velocity reference [m/s, map], or None to hold position (a lost
+            offboard link). It reaches the velocity loop after the command latency.
+        dt: the step [s], > 0.
+        """
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f'dt: expected a positive number, got {dt!r}')
+        self.uav.command(v_ref_enu)
+        self.uav.advance(dt)
+        self._steps += 1
+        self._time_s += dt
+        self._update_obstacles()
+        clearance = self.clearance()
+        if clearance.size:
+            lowest = float(clearance.min())
+            self.min_clearance_m = min(self.min_clearance_m, lowest)
+            if lowest < 0.0:
+                self.collision_steps += 1
+
+    def lidar_scan(self) -> LidarScan:
+        """A scan at the current instant, from the sensor at the UAV centre."""
+        orientation = self.uav.orientation_xyzw()
+        points = self.lidar.scan(self.uav.position, orientation, self._shapes)
+        return LidarScan(points, self.uav.position.copy(), orientation, self._time_s)
+
+    def uav_state(self) -> UavState:
+        """The UAV's position, velocity and attitude now."""
+        return UavState(self.uav.position.copy(), self.uav.velocity.copy(), self._time_s,
+                        self.uav.orientation_xyzw())
+
+    def obstacles_truth(self) -> ObstaclesTruth:
+        """Where the obstacles are, in the scenario's order."""
+        centers = self._positions.copy()
+        centers[:, 2] += self._heights / 2.0
+        return ObstaclesTruth(centers, self._radii.copy(), self._velocities.copy(),
+                              self._heights.copy())
+
+    def clearance(self) -> NDArray[np.float64]:
+        """(M,) distance [m] from the UAV centre to each obstacle surface minus the UAV
+        radius, in the scenario's order; a step with any value < 0 is a collision."""
+        distances = surface_distances(self.uav.position, self._shapes)
+        ordered = np.empty_like(distances)
+        ordered[self._order] = distances
+        return ordered - self.scenario.uav.radius
+
+    def goal_reached(self) -> bool:
+        """Whether the UAV is within the goal tolerance of the goal."""
+        goal = np.asarray(self.scenario.uav.goal)
+        return bool(np.linalg.norm(self.uav.position - goal) <= self.scenario.uav.goal_tolerance_m)

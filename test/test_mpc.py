@@ -1,0 +1,389 @@
+"""Tests of the convex MPC planner (koopman_nav.mpc): model, polytope, backends, fallback."""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+
+import numpy as np
+import pytest
+
+from koopman_nav.mpc import (
+    DODECAHEDRON_NORMALS, MpcConfig, MpcPlanner, ObstaclePrediction, discretize, select_normals,
+    velocity_envelope)
+from koopman_nav.mpc.cvxpy_backend import CvxpyBackend
+from koopman_nav.mpc.osqp_backend import OsqpBackend
+
+H = 15
+# Generous time budget for the tests: they must not depend on the machine's load.
+TEST_TIME_LIMIT_S = 10.0
+TOLERANCE = 1e-3
+
+
+def config(**options) -> MpcConfig:
+    return MpcConfig(time_limit_s=TEST_TIME_LIMIT_S, **options)
+
+
+def crossing_instance(rng, obstacles=3, horizon=H, ts=0.2):
+    """A UAV flying towards a goal 6-15 m away with obstacles crossing near its route."""
+    position = np.array([0.0, 0.0, 1.5]) + rng.normal(0.0, 0.5, 3)
+    velocity = rng.uniform(-1.0, 1.0, 3) * np.array([2.0, 2.0, 1.0])
+    heading = rng.uniform(0.0, 2.0 * np.pi)
+    distance = rng.uniform(6.0, 15.0)
+    goal = position + distance * np.array([np.cos(heading), np.sin(heading), 0.0])
+    goal[2] += rng.uniform(-0.5, 0.5)
+    times = np.arange(horizon + 1)[:, None] * ts
+    predictions = []
+    for _ in range(obstacles):
+        along = rng.uniform(0.2, 0.7) * distance
+        centre = position + (goal - position) * along / distance + rng.normal(0.0, 0.7, 3) * [
+            1.0, 1.0, 0.3]
+        speed = rng.uniform(0.3, 1.5)
+        angle = rng.uniform(0.0, 2.0 * np.pi)
+        obstacle_velocity = speed * np.array([np.cos(angle), np.sin(angle), 0.0])
+        start = centre - obstacle_velocity * rng.uniform(0.5, 2.0)
+        predictions.append(ObstaclePrediction(start + obstacle_velocity * times,
+                                              rng.uniform(0.2, 0.6)))
+    return np.concatenate([position, velocity]), goal, predictions
+
+
+# --- configuration ------------------------------------------------------------------------
+
+def test_default_config_is_valid_and_documented_defaults_hold():
+    cfg = MpcConfig()
+    assert cfg.horizon_steps == 15 and cfg.ts == 0.2 and cfg.backend == 'osqp'
+    assert cfg.max_obstacles == 20 and cfg.polytope == 'dodecahedron'
+    assert cfg.horizon_s == pytest.approx(3.0)
+    assert all(isinstance(getattr(cfg, f.name), tuple) for f in fields(cfg)
+               if f.name.endswith(('_per_s', '_m_s', '_m_s2', '_weight')) and
+               f.name not in ('terminal_weight', 'slack_weight'))
+
+
+@pytest.mark.parametrize('field, value, message', [
+    ('horizon_steps', 0, 'horizon_steps: expected an integer in 1..'),
+    ('horizon_steps', 2.5, 'horizon_steps: expected an integer'),
+    ('backend', 'gurobi', 'backend: expected one of'),
+    ('polytope', 'cube', 'polytope: expected one of'),
+    ('max_velocity_m_s', (1.0, 1.0), 'max_velocity_m_s: expected 3 numbers'),
+    ('max_acceleration_m_s2', (1.0, -1.0, 1.0), 'max_acceleration_m_s2: expected a positive'),
+    ('slack_weight', float('nan'), 'slack_weight: expected a positive finite'),
+    ('safety_margin_m', -0.1, 'safety_margin_m: expected a finite number >= 0'),
+    ('polishing', 1, 'polishing: expected true or false'),
+    ('max_obstacles', -1, 'max_obstacles: expected an integer in 0..'),
+])
+def test_bad_config_values_name_the_field(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        MpcConfig(**{field: value})
+
+
+def test_from_parameters_converts_lists_and_rejects_unknown_names():
+    cfg = MpcConfig.from_parameters({'mpc.max_velocity_m_s': [3.0, 3.0, 1.5],
+                                     'mpc.horizon_steps': 20, 'other.x': 1})
+    assert cfg.max_velocity_m_s == (3.0, 3.0, 1.5) and cfg.horizon_steps == 20
+    with pytest.raises(ValueError, match=r"unknown MPC parameter\(s\) \['horizon'\]"):
+        MpcConfig.from_parameters({'mpc.horizon': 20})
+
+
+# --- model --------------------------------------------------------------------------------
+
+def test_discretisation_is_the_exact_zero_order_hold():
+    gain, ts = np.array([1.8, 1.2, 2.5]), 0.2
+    a_matrix, b_matrix = discretize(gain, ts)
+    decay = np.exp(-gain * ts)
+    np.testing.assert_allclose(np.diag(a_matrix[3:, 3:]), decay, rtol=1e-12)
+    np.testing.assert_allclose(np.diag(a_matrix[:3, 3:]), (1.0 - decay) / gain, rtol=1e-12)
+    np.testing.assert_allclose(np.diag(b_matrix[3:]), 1.0 - decay, rtol=1e-12)
+    np.testing.assert_allclose(np.diag(b_matrix[:3]), ts - (1.0 - decay) / gain, rtol=1e-12)
+    np.testing.assert_array_equal(a_matrix[:3, :3], np.eye(3))
+    # Fine Euler integration of the continuous model agrees.
+    state, command, substeps = np.array([1.0, -2.0, 0.5, 0.3, -1.0, 0.2]), np.array(
+        [2.0, 1.0, -0.5]), 20000
+    x = state.copy()
+    for _ in range(substeps):
+        x = x + ts / substeps * np.concatenate([x[3:], gain * (command - x[3:])])
+    np.testing.assert_allclose(a_matrix @ state + b_matrix @ command, x, atol=1e-4)
+
+
+def test_velocity_envelope_is_the_bound_when_not_too_fast_and_brakes_otherwise():
+    cfg = MpcConfig()
+    bounds, accelerations = velocity_envelope(np.array([1.0, -2.0, 0.5]), cfg)
+    np.testing.assert_allclose(bounds, np.broadcast_to(cfg.max_velocity_m_s, bounds.shape))
+    np.testing.assert_allclose(accelerations,
+                               np.broadcast_to(cfg.max_acceleration_m_s2, accelerations.shape))
+    bounds, accelerations = velocity_envelope(np.array([6.0, 0.0, 0.0]), cfg)
+    assert bounds[0, 0] == 6.0 and np.all(np.diff(bounds[:, 0]) <= 0.0)
+    assert bounds[-1, 0] == pytest.approx(cfg.max_velocity_m_s[0])
+    assert accelerations[0, 0] > cfg.max_acceleration_m_s2[0]  # 6 > v_max + a_max / K
+
+
+# --- polytope -----------------------------------------------------------------------------
+
+def test_dodecahedron_has_12_distinct_unit_normals_in_opposite_pairs():
+    normals = DODECAHEDRON_NORMALS
+    assert normals.shape == (12, 3)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0)
+    gram = normals @ normals.T
+    off_diagonal = gram[~np.eye(12, dtype=bool)]
+    assert off_diagonal.max() < 1.0 - 1e-6
+    # Regular dodecahedron: neighbouring faces at arccos(1/sqrt 5), and each face has its
+    # opposite.
+    np.testing.assert_allclose(np.sort(np.abs(off_diagonal))[::-1][:2], 1.0)
+    assert np.allclose(np.sort(np.unique(np.round(np.abs(off_diagonal), 9))),
+                       [1.0 / np.sqrt(5.0), 1.0])
+
+
+def test_polytope_at_distance_d_contains_the_sphere_and_half_spaces_exclude_it(rng):
+    d = 1.3
+    directions = rng.normal(size=(2000, 3))
+    on_sphere = d * directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    assert np.all(on_sphere @ DODECAHEDRON_NORMALS.T <= d + 1e-12)
+    # Every point of a chosen half-space eta^T x >= d lies outside the open sphere.
+    points = rng.normal(scale=3.0, size=(2000, 3))
+    for normal in DODECAHEDRON_NORMALS:
+        inside = points @ normal >= d
+        assert np.all(np.linalg.norm(points[inside], axis=1) >= d - 1e-12)
+
+
+def test_face_selection_takes_the_largest_signed_distance(rng):
+    uav = rng.normal(size=3)
+    obstacles = rng.normal(size=(4, H + 1, 3))
+    normals = select_normals(uav, obstacles)
+    signed = (uav - obstacles) @ DODECAHEDRON_NORMALS.T
+    np.testing.assert_allclose(np.einsum('ijk,ijk->ij', normals, uav - obstacles),
+                               signed.max(axis=-1))
+    tangent = select_normals(uav, obstacles, 'tangent')
+    offsets = uav - obstacles
+    np.testing.assert_allclose(tangent, offsets / np.linalg.norm(offsets, axis=-1,
+                                                                 keepdims=True))
+    # The dodecahedral face is within the face-to-vertex angle of the tangent plane.
+    cosine = np.einsum('ijk,ijk->ij', normals, tangent)
+    assert cosine.min() > 0.79
+
+
+# --- backends agree, and the plans are valid ----------------------------------------------
+
+@pytest.fixture(scope='module')
+def planners():
+    return (MpcPlanner(config(backend='osqp')), MpcPlanner(config(backend='cvxpy')),
+            CvxpyBackend(config(backend='cvxpy'), hard_obstacles=True))
+
+
+@pytest.fixture(scope='module')
+def instances():
+    rng = np.random.default_rng(2024)
+    return [crossing_instance(rng, obstacles=int(rng.integers(0, 6))) for _ in range(12)]
+
+
+def test_osqp_and_cvxpy_agree_on_cost_and_first_command(planners, instances):
+    osqp_planner, cvxpy_planner, _ = planners
+    for state, goal, obstacles in instances:
+        osqp_planner.reset()
+        ours, oracle = osqp_planner.plan(state, goal, obstacles), cvxpy_planner.plan(
+            state, goal, obstacles)
+        assert ours.status == oracle.status == 'solved'
+        assert ours.cost == pytest.approx(oracle.cost, rel=1e-3)
+        np.testing.assert_allclose(ours.command, oracle.command, atol=0.05)
+
+
+def test_plans_satisfy_dynamics_bounds_and_half_spaces(planners, instances):
+    osqp_planner, cvxpy_planner, hard = planners
+    cfg = osqp_planner.config
+    v_max, a_max = np.array(cfg.max_velocity_m_s), np.array(cfg.max_acceleration_m_s2)
+    gain = np.array(cfg.velocity_gain_per_s)
+    feasible = 0
+    for state, goal, obstacles in instances:
+        hard_solution = hard.solve(osqp_planner.qp_data(state, goal, obstacles)[0])
+        for planner in (osqp_planner, cvxpy_planner):
+            plan = planner.plan(state, goal, obstacles)
+            assert not plan.fallback
+            assert plan.states.shape == (H + 1, 6) and plan.inputs.shape == (H, 3)
+            np.testing.assert_allclose(plan.states[0], state, atol=TOLERANCE)
+            predicted = plan.states[:-1] @ planner.a_matrix.T + plan.inputs @ planner.b_matrix.T
+            np.testing.assert_allclose(plan.states[1:], predicted, atol=TOLERANCE)
+            assert np.all(np.abs(plan.states[1:, 3:]) <= v_max + TOLERANCE)
+            assert np.all(np.abs(gain * (plan.inputs - plan.states[:-1, 3:]))
+                          <= a_max + TOLERANCE)
+            assert np.all(np.abs(plan.command) <= v_max)
+            if hard_solution.solved:
+                assert plan.max_violation_m <= TOLERANCE
+        feasible += hard_solution.solved
+    assert feasible >= len(instances) // 2  # the check above really ran
+
+
+def test_exact_penalty_returns_the_hard_solution_when_one_exists(planners, instances):
+    _, cvxpy_planner, hard = planners
+    slack_weight = cvxpy_planner.config.slack_weight
+    compared = 0
+    for state, goal, obstacles in instances:
+        data = cvxpy_planner.qp_data(state, goal, obstacles)[0]
+        hard_solution = hard.solve(data)
+        if not hard_solution.solved or not data.active.any():
+            continue
+        soft = cvxpy_planner.backend.solve(data)
+        np.testing.assert_allclose(soft.states, hard_solution.states, atol=1e-4)
+        np.testing.assert_allclose(soft.slacks_m[data.active], 0.0, atol=1e-6)
+        # The margin the choice of slack_weight rests on.
+        assert np.abs(hard_solution.multipliers[data.active]).max() < slack_weight / 2
+        compared += 1
+    assert compared >= len(instances) // 3
+
+
+# --- behaviour ----------------------------------------------------------------------------
+
+def closed_loop(planner, state, goal, obstacle_path, radius, steps):
+    """Fly the exact model under the planner; obstacle_path(t) -> (N, 3) centres at times t."""
+    ts, horizon = planner.config.ts, planner.config.horizon_steps
+    clearances, plans = [], []
+    for step in range(steps):
+        times = (step + np.arange(horizon + 1)) * ts
+        prediction = ObstaclePrediction(obstacle_path(times), radius)
+        plan = planner.plan(state, goal, [prediction])
+        plans.append(plan)
+        state = planner.a_matrix @ state + planner.b_matrix @ plan.command
+        clearances.append(np.linalg.norm(state[:3] - obstacle_path(np.array([(step + 1) * ts]))
+                                         [0]) - radius - planner.config.uav_radius_m)
+    return state, np.array(clearances), plans
+
+
+@pytest.mark.parametrize('polytope, lateral_m', [('dodecahedron', 0.0), ('tangent', 0.2)])
+def test_uav_flying_head_on_at_an_obstacle_plans_around_it(polytope, lateral_m):
+    """Exactly head-on, the tilted dodecahedral faces pick a side; the tangent plane is then
+    perpendicular to the route and symmetric, and the UAV only stops in front of it (safe, but
+    a deadlock), so the tangent case is run 0.2 m off the axis."""
+    planner = MpcPlanner(config(polytope=polytope))
+    start = np.array([0.0, 0.0, 1.5, 2.0, 0.0, 0.0])
+    goal = np.array([14.0, 0.0, 1.5])
+    velocity = np.array([-0.5, 0.0, 0.0])  # coming straight at the UAV
+
+    def path(times):
+        return np.array([8.0, lateral_m, 1.5]) + np.outer(times, velocity)
+
+    state, clearances, plans = closed_loop(planner, start, goal, path, 0.5, 45)
+    assert not any(plan.fallback for plan in plans)
+    assert clearances.min() > 0.0  # never touches the obstacle
+    assert state[0] > path(np.array([45 * 0.2]))[0, 0] + 1.0  # and gets past it
+    assert np.linalg.norm(state[:3] - goal) < 2.0
+
+
+def test_uav_inside_the_safety_distance_moves_away():
+    planner = MpcPlanner(config())
+    obstacle = np.array([1.0, 0.3, 1.5])
+    state = np.array([0.6, 0.0, 1.5, 0.0, 0.0, 0.0])  # 0.5 m from the centre, d = 1.1 m
+    goal = np.array([6.0, 0.0, 1.5])
+    prediction = ObstaclePrediction(np.tile(obstacle, (H + 1, 1)), 0.5)
+    plan = planner.plan(state, goal, [prediction])
+    assert plan.status == 'solved' and plan.max_violation_m > 0.0
+    after = planner.a_matrix @ state + planner.b_matrix @ plan.command
+    assert np.linalg.norm(after[:3] - obstacle) > np.linalg.norm(state[:3] - obstacle)
+    assert np.linalg.norm(plan.states[-1, :3] - obstacle) > 1.1 - TOLERANCE
+
+
+def test_solver_failure_falls_back_to_a_finite_bounded_command(rng):
+    cfg = config(max_iter=1)
+    v_max = np.array(cfg.max_velocity_m_s)
+    state, goal, obstacles = crossing_instance(rng)
+    state[3:] = [3.5, -0.5, 1.4]  # faster than v_max: braking must still give a valid command
+    plan = MpcPlanner(cfg).plan(state, goal, obstacles)
+    assert plan.fallback and plan.status.startswith('fallback: solver status')
+    assert plan.status.endswith('braking')
+    assert np.all(np.isfinite(plan.command)) and np.all(np.abs(plan.command) <= v_max)
+    assert np.all(np.abs(plan.states[-1, 3:]) < np.abs(state[3:]))  # it brakes
+
+
+def test_failure_after_a_good_plan_shifts_the_previous_plan():
+    planner = MpcPlanner(config())
+    state, goal = np.array([0.0, 0.0, 1.5, 1.0, 0.0, 0.0]), np.array([8.0, 0.0, 1.5])
+    first = planner.plan(state, goal, [])
+    assert first.status == 'solved'
+    # Force the next solve to fail: an iteration budget of one.
+    planner.backend._solver.update_settings(max_iter=1)
+    state = planner.a_matrix @ state + planner.b_matrix @ first.command
+    second = planner.plan(state, goal, [])
+    assert second.fallback and second.status.endswith('previous plan shifted')
+    np.testing.assert_allclose(second.command, first.inputs[1])
+    assert 'max iter' in second.status or 'maximum iterations' in second.status
+
+
+def test_warm_start_cuts_the_iterations_of_a_repeated_solve(rng):
+    backend = OsqpBackend(config())
+    planner = MpcPlanner(config())
+    state, goal, obstacles = crossing_instance(rng, obstacles=4)
+    data = planner.qp_data(state, goal, obstacles)[0]
+    cold = backend.solve(data, 'cold')
+    warm = backend.solve(data, 'previous')
+    assert cold.solved and warm.solved
+    assert warm.iterations < cold.iterations
+    assert warm.iterations <= 25  # one termination check: already at the optimum
+
+
+def test_receding_horizon_warm_start_does_not_cost_iterations():
+    rng = np.random.default_rng(7)
+    state, goal, obstacles = crossing_instance(rng, obstacles=2)
+    totals = {}
+    for warm_start in (True, False):
+        planner = MpcPlanner(config(warm_start=warm_start))
+        x, total = state.copy(), 0
+        for step in range(10):
+            shifted = [replace(o, positions=np.vstack([o.positions[step:],
+                                                       np.repeat(o.positions[-1:], step, 0)]))
+                       for o in obstacles]
+            plan = planner.plan(x, goal, shifted)
+            total += plan.iterations
+            x = planner.a_matrix @ x + planner.b_matrix @ plan.command
+        totals[warm_start] = total
+    assert totals[True] <= totals[False]
+
+
+def test_faster_than_v_max_is_still_solved_within_the_bounds():
+    planner = MpcPlanner(config())
+    plan = planner.plan(np.array([0.0, 0.0, 1.5, 5.0, -3.0, 0.0]), np.array([10.0, 0.0, 1.5]))
+    assert plan.status == 'solved'
+    assert np.all(np.abs(plan.command) <= np.array(planner.config.max_velocity_m_s))
+    assert np.all(np.abs(plan.states[-1, 3:]) <= np.array(planner.config.max_velocity_m_s)
+                  + TOLERANCE)
+
+
+def test_more_than_m_max_obstacles_keeps_the_nearest():
+    planner = MpcPlanner(config(max_obstacles=2))
+    far = [ObstaclePrediction(np.tile([x, 5.0, 1.5], (H + 1, 1)), 0.3) for x in (20.0, 30.0)]
+    near = ObstaclePrediction(np.tile([3.0, 0.0, 1.5], (H + 1, 1)), 0.3)
+    plan = planner.plan(np.array([0.0, 0.0, 1.5, 0.0, 0.0, 0.0]), np.array([6.0, 0.0, 1.5]),
+                        far + [near])
+    assert plan.obstacles_dropped == 1 and plan.status == 'solved'
+    data, dropped = planner.qp_data(np.zeros(6), np.ones(3), far + [near])
+    assert dropped == 1
+    np.testing.assert_allclose(data.offsets_m[1, 0] - data.normals[1, 0] @ near.positions[0],
+                               0.3 + 0.3 + planner.config.safety_margin_m)
+
+
+def test_reference_is_clipped_towards_the_uav():
+    planner = MpcPlanner(config())
+    plan = planner.plan(np.zeros(6), np.array([100.0, 0.0, 0.0]))
+    np.testing.assert_allclose(plan.reference, [planner.config.max_reference_distance_m, 0, 0])
+    assert plan.command[0] > 0.0
+
+
+# --- argument errors ----------------------------------------------------------------------
+
+@pytest.mark.parametrize('state, goal, message', [
+    (np.zeros(5), np.zeros(3), r'state: expected shape \(6,\)'),
+    (np.full(6, np.nan), np.zeros(3), 'state: expected finite values'),
+    (np.zeros(6), [0.0, np.inf, 0.0], 'goal: expected finite values'),
+    (np.zeros(6), 'home', 'goal: expected 3 numbers'),
+])
+def test_bad_state_or_goal_is_a_value_error_naming_it(state, goal, message):
+    with pytest.raises(ValueError, match=message):
+        MpcPlanner(config()).plan(state, goal, [])
+
+
+def test_bad_obstacles_are_value_errors_naming_them():
+    planner = MpcPlanner(config())
+    with pytest.raises(ValueError, match='radius: expected a finite number >= 0'):
+        ObstaclePrediction(np.zeros((H + 1, 3)), -0.1)
+    with pytest.raises(ValueError, match='positions: expected finite values'):
+        ObstaclePrediction(np.full((H + 1, 3), np.nan), 0.1)
+    short = ObstaclePrediction(np.zeros((H, 3)), 0.1)
+    with pytest.raises(ValueError, match=r'obstacles\[0\]\.positions: expected shape \(16, 3\)'):
+        planner.plan(np.zeros(6), np.ones(3), [short])
+    with pytest.raises(ValueError, match=r'obstacles\[1\]: expected an ObstaclePrediction'):
+        planner.plan(np.zeros(6), np.ones(3), [ObstaclePrediction(np.zeros((H + 1, 3)), 0.1),
+                                               np.zeros((H + 1, 3))])

@@ -1,0 +1,94 @@
+"""The simulator node in-process: it publishes clouds and odometry, and a Twist moves the UAV."""
+
+from pathlib import Path
+import time
+
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import PointCloud2
+
+from koopman_nav import ros_conversions as conv
+from koopman_nav.nodes.qos import COMMAND_QOS, SENSOR_QOS, STATE_QOS
+from koopman_nav.nodes.simulator_node import SimulatorNode
+
+pytestmark = pytest.mark.ros
+SCENARIO = Path(__file__).resolve().parent.parent / 'config' / 'scenarios' / 'head_on.yaml'
+DEADLINE_S = 30.0  # [s] generous bound on every wait; the loops exit as soon as they can
+
+
+@pytest.fixture
+def context():
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    ctx.try_shutdown()
+
+
+def _spin_until(executor, condition, what):
+    deadline = time.monotonic() + DEADLINE_S
+    while not condition():
+        assert time.monotonic() < deadline, f'timed out waiting for {what}'
+        executor.spin_once(timeout_sec=0.05)
+
+
+@pytest.mark.parametrize('lockstep', [False, True])
+def test_simulator_publishes_and_follows_cmd_vel(context, lockstep):
+    simulator = SimulatorNode(context=context, parameter_overrides=[
+        Parameter('scenario', value=str(SCENARIO)), Parameter('seed', value=3),
+        Parameter('real_time_factor', value=4.0), Parameter('lockstep', value=lockstep),
+        Parameter('lidar.horizontal_samples', value=360)])
+    probe = rclpy.create_node('probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(simulator)
+    executor.add_node(probe)
+    clouds, odoms, truths = [], [], []
+    probe.create_subscription(PointCloud2, '/lidar/points', clouds.append, SENSOR_QOS)
+    probe.create_subscription(Odometry, '/uav/odom', odoms.append, STATE_QOS)
+    probe.create_subscription(PointCloud2, '/sim/obstacles', truths.append, STATE_QOS)
+    cmd = probe.create_publisher(Twist, '/cmd_vel', COMMAND_QOS)
+    try:
+        _spin_until(executor, lambda: cmd.get_subscription_count() > 0, 'the /cmd_vel match')
+        bad = Twist()
+        bad.linear.x = float('nan')
+        cmd.publish(bad)  # dropped with a warning, never a crash
+        start = None
+
+        def moved():
+            nonlocal start
+            cmd.publish(conv.velocity_to_twist([1.0, 0.0, 0.0]))
+            if odoms and start is None:
+                start = conv.odometry_to_arrays(odoms[0])[0]
+            return start is not None and (
+                conv.odometry_to_arrays(odoms[-1])[0][0] - start[0] > 0.3)
+
+        _spin_until(executor, moved, 'the UAV to move 0.3 m along x')
+        _spin_until(executor, lambda: clouds and truths, 'a cloud and the ground truth')
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        simulator.destroy_node()
+    assert odoms[-1].header.frame_id == 'map' and odoms[-1].child_frame_id == 'base_link'
+    points = conv.cloud_to_array(clouds[-1])
+    assert clouds[-1].header.frame_id == 'lidar' and points.shape[0] > 0
+    truth = conv.cloud_to_array(truths[-1], conv.OBSTACLE_FIELDS)
+    assert truth.shape == (1, 7) and truth[0, 3] == pytest.approx(0.6)
+    position, velocity, _, _ = conv.odometry_to_arrays(odoms[-1])
+    assert velocity[0] > 0.0 and abs(position[1]) < 0.05
+    assert np.isfinite(position).all()
+
+
+def test_node_defaults_equal_the_parameter_file():
+    from koopman_nav.nodes.simulator_node import default_scenario_path, NODE_PARAMETERS
+    from koopman_nav.parameters import read_node_parameters
+
+    path = Path(__file__).resolve().parent.parent / 'config' / 'koopman_nav.yaml'
+    parameters = read_node_parameters(path, 'simulator')
+    assert {name: parameters[name] for name in NODE_PARAMETERS} == {
+        name: default for name, (default, _) in NODE_PARAMETERS.items()}
+    assert default_scenario_path().is_file()
