@@ -41,7 +41,7 @@ koopman_mpc:
       horizon_steps: 15             # [steps] H, prediction horizon (3 s at Ts)
       ts: 0.2                       # [s] sampling period Ts of the planner and the predictions
       backend: osqp                 # 'osqp' (sparse QP set up once) or 'cvxpy' (DPP oracle)
-      max_obstacles: 20             # [-] M_max, obstacles one QP holds; the nearest are kept
+      max_obstacles: 10             # [-] M_max, obstacles one QP holds; the nearest are kept
       velocity_gain_per_s: [1.8, 1.8, 1.8]  # [1/s] K_vel of the velocity loop (PX4 default)
       max_velocity_m_s: [2.0, 2.0, 1.0]     # [m/s] v_max, bounds velocities and commands
       max_acceleration_m_s2: [3.0, 3.0, 3.0]  # [m/s^2] a_max on K_vel (u - v) (PX4-like)
@@ -52,7 +52,9 @@ koopman_mpc:
       safety_margin_m: 0.3          # [m] delta_i, default extra margin per obstacle
       polytope: dodecahedron        # 'dodecahedron' (paper) or 'tangent'
       slack_weight: 1000.0          # [1/m] exact L1 penalty on obstacle-constraint violation
+      slack_quadratic_weight: 5.0   # [1/m^2] added quadratic slack penalty (speeds up OSQP)
       max_reference_distance_m: 10.0  # [m] goal clipped to this distance from the UAV
+      osqp_rho: 1.0                 # [-] OSQP initial ADMM step size
       eps_abs: 1.0e-04              # [-] OSQP absolute tolerance
       eps_rel: 1.0e-04              # [-] OSQP relative tolerance
       max_iter: 4000                # [-] OSQP iteration budget; beyond it the plan falls back
@@ -101,3 +103,44 @@ simulator:
       rate_hz: 5.0                  # [Hz] revolutions per second (scan rate)
       noise_std_m: 0.01             # [m] Gaussian range noise (paper: 0.01 m)
       self_points: 0                # [-] airframe returns per scan (perception drops them)
+perception_module:
+  ros__parameters:
+    # LiDAR perception (koopman_nav.nodes.perception_node; core koopman_nav.perception.detect).
+    # How the defaults were chosen: python -m koopman_nav.bench.perception.
+    max_pose_age_s: 0.1             # [s] largest |odometry stamp - scan stamp| of the pose used
+    perception:
+      self_filter_shape: sphere     # 'sphere' or 'box' around the sensor: the airframe's returns
+      self_filter_radius_m: 0.5     # [m] radius of the 'sphere' self filter (sensor frame)
+      self_filter_half_extents_m: [0.4, 0.4, 0.2]  # [m] half sizes x y z of the 'box' filter
+      ground_distance_threshold_m: 0.1  # [m] RANSAC inlier distance; on or under it is ground
+      ground_ransac_iterations: 50  # [-] RANSAC iterations (open3d segment_plane)
+      ground_ransac_max_points: 2000  # [-] points the plane is fitted on (even stride)
+      ground_max_tilt_deg: 30.0     # [deg] steeper planes are not ground (walls)
+      ground_min_inliers: 50        # [-] fewer inliers: no ground in view, nothing dropped
+      ground_min_clearance_m: 0.2   # [m] the ground lies at least this far below the sensor
+      ransac_seed: 0                # [-] seed of open3d's RANSAC (reproducible detections)
+      voxel_size_m: 0.1             # [m] voxel edge of the downsampling before clustering
+      voxel_max_points: 1000        # [-] downsample only above this many points
+      cluster_eps_m: 0.4            # [m] DBSCAN neighbourhood radius
+      cluster_min_neighbours: 3     # [-] DBSCAN core-point neighbours
+      min_cluster_points: 5         # [-] smaller clusters are dropped
+      centre_estimator: sphere_fit  # 'sphere_fit' (measured better) or 'centroid' (paper)
+      sphere_fit_min_points: 8      # [-] smaller clusters skip the sphere fit (circle fit next)
+      sphere_fit_max_rms_m: 0.05    # [m] worse fits fall back (circle fit, then centroid)
+      sphere_fit_max_radius_m: 3.0  # [m] larger fitted radii fall back
+      sphere_fit_max_condition: 10000.0  # [-] worse-conditioned fits (arcs) fall back
+obstacle_tracker:
+  ros__parameters:
+    # Obstacle tracker (koopman_nav.nodes.tracker_node; core koopman_nav.tracking.Tracker).
+    publish_rate_hz: 5.0            # [Hz] rate of /obstacles/tracks and /obstacles/markers
+    tracking:
+      ts: 0.2                       # [s] Ts, sampling period of the track histories
+      gate_m: 1.0                   # [m] association gate around the predicted position
+      gate_growth_m_s: 1.0          # [m/s] the gate widens this much per second unseen
+      confirm_hits: 3               # [-] consecutive hits that confirm a tentative track
+      delete_after_s: 1.0           # [s] a track unseen this long is deleted
+      history_length: 151           # [samples] history buffer (30 s: the Koopman window)
+      savgol_window: 11             # [samples] Savitzky-Golay window of the history
+      savgol_polyorder: 2           # [-] Savitzky-Golay polynomial order
+      velocity_window: 3            # [samples] span of the velocity difference
+      radius_window: 10             # [samples] the radius is the median of this many

@@ -51,11 +51,11 @@ def crossing_instance(rng, obstacles=3, horizon=H, ts=0.2):
 def test_default_config_is_valid_and_documented_defaults_hold():
     cfg = MpcConfig()
     assert cfg.horizon_steps == 15 and cfg.ts == 0.2 and cfg.backend == 'osqp'
-    assert cfg.max_obstacles == 20 and cfg.polytope == 'dodecahedron'
+    assert cfg.max_obstacles == 10 and cfg.polytope == 'dodecahedron'
     assert cfg.horizon_s == pytest.approx(3.0)
     assert all(isinstance(getattr(cfg, f.name), tuple) for f in fields(cfg)
                if f.name.endswith(('_per_s', '_m_s', '_m_s2', '_weight')) and
-               f.name not in ('terminal_weight', 'slack_weight'))
+               f.name not in ('terminal_weight', 'slack_weight', 'slack_quadratic_weight'))
 
 
 @pytest.mark.parametrize('field, value, message', [

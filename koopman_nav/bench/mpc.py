@@ -8,8 +8,8 @@ from its goal with M obstacles crossing its route on straight or curved (constan
 paths, timed to meet it; the obstacles' true future positions are their predictions. Each
 episode is flown in closed loop (the exact discrete model) by an OSQP planner, which records
 the sequence of consecutive instances (state, goal, predictions). Both backends, each set up
-once per episode (M_max = 20), then re-plan the same sequences in order, as a 5 Hz loop does,
-so the OSQP warm start works as it would on the vehicle. Timed is the wall time of
+once per episode (M_max = max(10, M)), then re-plan the same sequences in order, as a 5 Hz
+loop does, so the OSQP warm start works as it would on the vehicle. Timed is the wall time of
 ``MpcPlanner.plan`` (validation, face selection, QP update and solve) and, for OSQP, its own
 solve time. A second table flies the same crossing episodes with the paper's cost and with the
 extra weights, to show what the terminal and input-rate weights do. BLAS runs single-threaded.
@@ -160,6 +160,12 @@ def fly(planner: MpcPlanner, goal: NDArray[np.float64], paths: Sequence[Obstacle
     return Episode(goal, tuple(paths), tuple(instances), tuple(plans))
 
 
+def _config(horizon: int, backend: str, obstacles: int) -> MpcConfig:
+    """The default planner for a grid cell, with room for its M obstacles (M_max >= M)."""
+    return MpcConfig(horizon_steps=horizon, backend=backend,
+                     max_obstacles=max(MpcConfig().max_obstacles, obstacles))
+
+
 def make_episodes(cfg: BenchConfig, horizon: int, obstacles: int, count: int,
                   seed_offset: int = 0) -> list[Episode]:
     """Seeded closed-loop episodes of one grid cell, flown by a default OSQP planner."""
@@ -168,7 +174,7 @@ def make_episodes(cfg: BenchConfig, horizon: int, obstacles: int, count: int,
     for _ in range(count):
         goal = _START + np.array([cfg.route_m, rng.uniform(-1.0, 1.0) * _GOAL_LATERAL_M,
                                   rng.uniform(-1.0, 1.0) * _GOAL_VERTICAL_M])
-        planner = MpcPlanner(MpcConfig(horizon_steps=horizon))
+        planner = MpcPlanner(_config(horizon, 'osqp', obstacles))
         paths = obstacle_paths(rng, obstacles, goal, cfg, planner.config.max_velocity_m_s[0])
         episodes.append(fly(planner, goal, paths, cfg.steps))
     return episodes
@@ -189,8 +195,10 @@ class Timing:
 def replay(backend: str, horizon: int, episodes: Sequence[Episode]) -> Timing:
     """Re-plan every episode's instances in order with a planner set up once per episode."""
     plan_s, solver_s, iterations, costs, commands, fallbacks = [], [], [], [], [], 0
+    obstacles = max(len(predictions) for episode in episodes
+                    for _, predictions in episode.instances)
     for episode in episodes:
-        planner = MpcPlanner(MpcConfig(horizon_steps=horizon, backend=backend))
+        planner = MpcPlanner(_config(horizon, backend, obstacles))
         for state, predictions in episode.instances:
             start = time.perf_counter()
             plan = planner.plan(state, episode.goal, predictions)
@@ -273,7 +281,7 @@ def render_report(cfg: BenchConfig, grid: dict[tuple[int, int], dict[str, Timing
              f'{"Quick" if quick else "Full"} run, {platform.processor() or platform.machine()}, '
              f'Python {sys.version.split()[0]}, BLAS single-threaded. '
              f'{cfg.episodes} episode(s) x {cfg.steps} consecutive plan() calls per cell, the '
-             'same instances for both backends; M_max = 20. Times in ms.', '',
+             'same instances for both backends; M_max = max(10, M). Times in ms.', '',
              '| H | M | OSQP plan p50 | OSQP plan p99 | OSQP solver p50 | OSQP iter p50 | '
              'OSQP iter p99 | OSQP fallbacks | CVXPY plan p50 | CVXPY plan p99 | CVXPY iter p50 '
              '| CVXPY fallbacks | ratio p50 | cost rel. diff p50 | command diff max [m/s] |',

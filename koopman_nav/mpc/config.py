@@ -38,7 +38,9 @@ class MpcConfig:
     backend: 'osqp' (sparse QP set up once, the default) or 'cvxpy' (the same problem as a DPP
         CVXPY problem, the oracle and the paper's baseline).
     max_obstacles: M_max, the most obstacles one QP holds; nearer ones are kept when more are
-        given [-].
+        given [-]. Every allocated slot costs OSQP time per iteration even when switched off
+        (H = 15, M = 5: p50 4.5 ms with M_max = 20, 3.0 ms with 10, in one run of
+        koopman_nav.bench.mpc), and ten obstacles are more than a 3 s horizon meets.
     velocity_gain_per_s: K_vel, the gain of the vehicle's velocity loop per axis [1/s]
         (PX4 MPC_XY_VEL_P_ACC = 1.8, the paper's value).
     max_velocity_m_s: v_max per axis [m/s]; bounds the planned velocities and every velocity
@@ -61,10 +63,16 @@ class MpcConfig:
     slack_weight: weight of the L1 penalty on obstacle-constraint violations [1/m]; exact (the
         hard solution is returned whenever one exists) as long as it exceeds every multiplier of
         the hard obstacle constraints, see :mod:`koopman_nav.mpc.model`.
+    slack_quadratic_weight: weight of an added quadratic penalty on the slacks [1/m^2]. Its
+        gradient is zero at a zero slack, so the L1 penalty stays exact; it makes the slack
+        directions of the QP strictly convex, which OSQP converges on in about half the
+        iterations (measured in koopman_nav.bench.mpc: H = 15, M = 5, p50 662 -> 350).
     max_reference_distance_m: the goal is moved towards p_0 to at most this distance [m]; it
         keeps the cost, hence the multipliers the exact penalty must exceed, bounded. Keep it
         above the horizon's reach v_max H Ts (6 m with the defaults), so that a far goal still
         gives the same dash at full speed.
+    osqp_rho: OSQP's initial ADMM step size rho [-]; 1.0 instead of OSQP's 0.1 suits the many
+        active obstacle rows (it adapts from there).
     eps_abs: OSQP absolute tolerance [-].
     eps_rel: OSQP relative tolerance [-].
     max_iter: OSQP iteration budget [-]; a plan that needs more falls back.
@@ -78,7 +86,7 @@ class MpcConfig:
     horizon_steps: int = 15
     ts: float = 0.2
     backend: str = 'osqp'
-    max_obstacles: int = 20
+    max_obstacles: int = 10
     velocity_gain_per_s: tuple[float, ...] = (1.8, 1.8, 1.8)
     max_velocity_m_s: tuple[float, ...] = (2.0, 2.0, 1.0)
     max_acceleration_m_s2: tuple[float, ...] = (3.0, 3.0, 3.0)
@@ -89,7 +97,9 @@ class MpcConfig:
     safety_margin_m: float = 0.3
     polytope: str = 'dodecahedron'
     slack_weight: float = 1.0e3
+    slack_quadratic_weight: float = 5.0
     max_reference_distance_m: float = 10.0
+    osqp_rho: float = 1.0
     eps_abs: float = 1.0e-4
     eps_rel: float = 1.0e-4
     max_iter: int = 4000
@@ -110,9 +120,9 @@ class MpcConfig:
                 raise ValueError(f'{name}: expected an integer in {expected}, got {value}')
             object.__setattr__(self, name, int(value))
         for name in ('ts', 'uav_radius_m', 'slack_weight', 'max_reference_distance_m',
-                     'eps_abs', 'eps_rel', 'time_limit_s'):
+                     'eps_abs', 'eps_rel', 'time_limit_s', 'osqp_rho'):
             object.__setattr__(self, name, _positive(getattr(self, name), name))
-        for name in ('safety_margin_m', 'terminal_weight'):
+        for name in ('safety_margin_m', 'terminal_weight', 'slack_quadratic_weight'):
             object.__setattr__(self, name, _non_negative(getattr(self, name), name))
         for name in ('velocity_gain_per_s', 'max_velocity_m_s', 'max_acceleration_m_s2',
                      'position_weight'):

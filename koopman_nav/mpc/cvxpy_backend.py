@@ -63,7 +63,8 @@ class CvxpyBackend:
         rate = cp.sum_squares(cp.multiply(rate_weight, inputs - previous))
         objective = tracking + rate
         if self._slacks_var is not None:
-            objective = objective + config.slack_weight * cp.sum(self._slacks_var)
+            objective = (objective + config.slack_weight * cp.sum(self._slacks_var)
+                         + config.slack_quadratic_weight * cp.sum_squares(self._slacks_var))
 
         constraints = [
             states[:, 0] == self._state,

@@ -220,5 +220,7 @@ def qp_cost(config: MpcConfig, data: QpData, states: NDArray[np.float64],
                             * error ** 2))
     previous = np.vstack([data.state[VELOCITY], inputs[:-1]])
     rate = float(np.sum(np.asarray(config.input_rate_weight) * (inputs - previous) ** 2))
-    penalty = config.slack_weight * float(np.sum(slacks_m[data.active]))
+    active_slacks = slacks_m[data.active]
+    penalty = (config.slack_weight * float(np.sum(active_slacks))
+               + config.slack_quadratic_weight * float(np.sum(active_slacks ** 2)))
     return tracking + rate + penalty

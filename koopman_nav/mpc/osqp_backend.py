@@ -57,7 +57,7 @@ class OsqpBackend:
         self._solver.setup(self._p_matrix, self._q.copy(), self._constraints, self._lower.copy(),
                            self._upper.copy(), verbose=False, warm_starting=True,
                            polishing=config.polishing, eps_abs=config.eps_abs,
-                           eps_rel=config.eps_rel, max_iter=config.max_iter,
+                           eps_rel=config.eps_rel, max_iter=config.max_iter, rho=config.osqp_rho,
                            time_limit=config.time_limit_s)
         self._previous: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self._v_max = np.asarray(config.max_velocity_m_s)
@@ -98,6 +98,12 @@ class OsqpBackend:
                     rows.append(int(self._u_index(step - 1, axis)))
                     cols.append(index)
                     values.append(-2.0 * rate[axis])
+        # w ||s||^2 on the slacks: 0.5 z^T P z puts 2 w on their diagonal.
+        slack_start = self._n_states + self._n_inputs
+        for index in range(slack_start, self._n):
+            rows.append(index)
+            cols.append(index)
+            values.append(2.0 * config.slack_quadratic_weight)
         self._p_matrix = sparse.csc_matrix((values, (rows, cols)), shape=(self._n, self._n))
         self._q = np.zeros(self._n)
         self._q[self._n_states + self._n_inputs:] = config.slack_weight
