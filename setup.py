@@ -56,6 +56,8 @@ setup(
         # ROS 2 node executables (`ros2 run koopman_nav <node>`), one per koopman_nav/nodes node.
         'console_scripts': [
             'simulator = koopman_nav.nodes.simulator_node:main',
+            'perception_module = koopman_nav.nodes.perception_node:main',
+            'obstacle_tracker = koopman_nav.nodes.tracker_node:main',
         ],
     },
 )

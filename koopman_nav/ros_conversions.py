@@ -12,13 +12,14 @@ import array
 from collections.abc import Sequence
 import math
 
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
+from visualization_msgs.msg import Marker, MarkerArray
 
 FLOAT32_BYTES = 4  # [bytes] size of a float32 field
 NANOSECONDS_PER_SECOND = 1_000_000_000
@@ -158,3 +159,43 @@ def velocity_to_twist(velocity: ArrayLike) -> Twist:
     msg = Twist()
     msg.linear.x, msg.linear.y, msg.linear.z = (float(c) for c in np.asarray(velocity))
     return msg
+
+
+DETECTION_FIELDS = ('x', 'y', 'z', 'radius')
+TRACK_FIELDS = ('id', 'age_s', 'x', 'y', 'z', 'radius')
+MARKER_ALPHA = 0.5  # [-] opacity of the obstacle spheres
+LABEL_HEIGHT_M = 0.3  # [m] text height of the id labels
+
+
+def tracks_to_markers(ids: ArrayLike, positions: ArrayLike, radii: ArrayLike, frame_id: str,
+                      stamp_s: float, lifetime_s: float) -> MarkerArray:
+    """visualization_msgs/MarkerArray: a DELETEALL, then per track a sphere and an id label.
+
+    Args
+    ----
+    ids: (M,) track ids; positions: (M, 3) [m]; radii: (M,) [m] (sphere diameter 2 r).
+    frame_id: the header frame; stamp_s: the header stamp [s]; lifetime_s: marker lifetime [s].
+    """
+    header = Header(frame_id=frame_id, stamp=seconds_to_stamp(stamp_s))
+    lifetime_ns = int(round(lifetime_s * NANOSECONDS_PER_SECOND))
+    lifetime = Duration(sec=lifetime_ns // NANOSECONDS_PER_SECOND,
+                        nanosec=lifetime_ns % NANOSECONDS_PER_SECOND)
+    markers = [Marker(header=header, action=Marker.DELETEALL)]
+    for track_id, position, radius in zip(np.asarray(ids), np.asarray(positions, dtype=float),
+                                          np.asarray(radii, dtype=float)):
+        for namespace, kind in (('obstacles', Marker.SPHERE), ('ids', Marker.TEXT_VIEW_FACING)):
+            marker = Marker(header=header, ns=namespace, id=int(track_id), type=kind,
+                            action=Marker.ADD, lifetime=lifetime)
+            marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = (
+                float(c) for c in position)
+            marker.pose.orientation.w = 1.0
+            if kind == Marker.SPHERE:
+                marker.scale.x = marker.scale.y = marker.scale.z = 2.0 * float(radius)
+                marker.color.r, marker.color.a = 1.0, MARKER_ALPHA
+            else:
+                marker.pose.position.z += float(radius) + LABEL_HEIGHT_M
+                marker.scale.z = LABEL_HEIGHT_M
+                marker.color.r = marker.color.g = marker.color.b = marker.color.a = 1.0
+                marker.text = str(int(track_id))
+            markers.append(marker)
+    return MarkerArray(markers=markers)

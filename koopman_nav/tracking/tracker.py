@@ -1,0 +1,260 @@
+"""Multi-obstacle tracker: detections to obstacles with ids and histories (paper, Section V).
+
+Every scan the detections are associated with the live tracks by the Hungarian method
+(``scipy.optimize.linear_sum_assignment``) on the distance to each track's constant-velocity
+predicted position, pairs beyond the gate rejected; the gate widens while a track is unseen, so
+fast movers keep their id. A track is tentative until ``confirm_hits`` consecutive hits, then
+confirmed; coasting when missed; deleted ``delete_after_s`` after it was last seen (a tentative
+track at its first miss). Ids count up from 1 and are never reused.
+
+Each track keeps the paper's history buffer H (eq. EQ_vect_hist): one sample per period Ts on
+a grid starting at its first detection, at most ``history_length`` samples (oldest dropped), a
+gap of missed scans filled by linear interpolation once the track is seen again. The history is
+Savitzky-Golay smoothed (koopman_nav.prediction.smoothing, equal to ``savgol_filter`` in
+'interp' mode) and the radius is the median of the recent radii. Bad input (a time not after
+the previous one, non-finite or non-positive detections, a malformed array, an empty scan) never
+reaches a track: it is skipped and counted in :attr:`Tracker.stats`.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+import enum
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import linear_sum_assignment
+
+from koopman_nav.prediction.smoothing import smooth
+from koopman_nav.tracking.config import TrackerConfig
+
+UNASSOCIABLE = 1e9  # [m] cost of a pair outside the gate (never chosen over a real pair)
+
+
+class TrackStatus(enum.Enum):
+    """The lifecycle of a track."""
+
+    TENTATIVE = 'tentative'
+    CONFIRMED = 'confirmed'
+    COASTING = 'coasting'
+
+
+@dataclass(frozen=True)
+class Track:
+    """A snapshot of one track.
+
+    ``track_id`` (never reused); ``status``; ``first_seen_s``, ``last_seen_s`` [s]; ``hits``
+    detections associated; ``times_s`` (L,) [s] the history grid (spacing Ts, oldest first);
+    ``positions`` (L, 3) [m, map] the Savitzky-Golay smoothed history; ``raw_positions``
+    (L, 3) [m] before smoothing; ``position`` (3,) [m] the newest smoothed sample;
+    ``velocity`` (3,) [m/s]; ``radius`` [m] the robust (median) radius.
+    """
+
+    track_id: int
+    status: TrackStatus
+    first_seen_s: float
+    last_seen_s: float
+    hits: int
+    times_s: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    raw_positions: NDArray[np.float64]
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    radius: float
+
+    @property
+    def age_s(self) -> float:
+        """Time [s] from the first to the last detection of the track."""
+        return self.last_seen_s - self.first_seen_s
+
+    @property
+    def confirmed(self) -> bool:
+        """True for confirmed and coasting tracks (the ones published to the planner)."""
+        return self.status is not TrackStatus.TENTATIVE
+
+
+@dataclass
+class TrackerStats:
+    """Counters of :class:`Tracker`: ``updates`` accepted, ``skipped_times`` (time not after
+    the previous update or not finite), ``malformed_inputs`` (arrays of the wrong shape),
+    ``invalid_detections`` (non-finite or non-positive rows dropped), ``empty_scans``,
+    ``tracks_created``, ``tracks_deleted``."""
+
+    updates: int = 0
+    skipped_times: int = 0
+    malformed_inputs: int = 0
+    invalid_detections: int = 0
+    empty_scans: int = 0
+    tracks_created: int = 0
+    tracks_deleted: int = 0
+
+
+@dataclass
+class _State:
+    """The mutable state of one track."""
+
+    track_id: int
+    first_seen_s: float
+    config: TrackerConfig
+    status: TrackStatus = TrackStatus.TENTATIVE
+    last_seen_s: float = 0.0
+    hits: int = 0
+    streak: int = 0
+    slot: int = 0
+    slots: deque = field(default_factory=deque)
+    samples: deque = field(default_factory=deque)
+    radii: deque = field(default_factory=deque)
+    smoothed: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        self.slots = deque(maxlen=self.config.history_length)
+        self.samples = deque(maxlen=self.config.history_length)
+        self.radii = deque(maxlen=self.config.radius_window)
+
+    def predict(self, t: float) -> NDArray[np.float64]:
+        """Constant-velocity position (3,) [m] at time ``t``."""
+        return self.smoothed[-1] + self.velocity * (t - self.last_seen_s)
+
+    def add(self, t: float, centre: NDArray[np.float64], radius: float) -> None:
+        """Append a detection at grid slot round((t - first_seen) / Ts), filling gaps."""
+        ts = self.config.ts
+        slot = int(round((t - self.first_seen_s) / ts))
+        if self.samples and slot <= self.slots[-1]:
+            self.samples[-1] = centre
+        else:
+            if self.samples:
+                last_slot, last = self.slots[-1], self.samples[-1]
+                for missing in range(last_slot + 1, slot):
+                    weight = (missing - last_slot) / (slot - last_slot)
+                    self.slots.append(missing)
+                    self.samples.append(last + weight * (centre - last))
+            self.slots.append(slot)
+            self.samples.append(centre)
+        self.radii.append(radius)
+        self.last_seen_s = t
+        self.hits += 1
+        self.streak += 1
+        raw = np.array(self.samples)
+        self.smoothed = smooth(raw, self.config.savgol_window, self.config.savgol_polyorder)
+        lag = min(self.config.velocity_window, raw.shape[0] - 1)
+        self.velocity = ((self.smoothed[-1] - self.smoothed[-1 - lag]) / (lag * ts)
+                         if lag > 0 else np.zeros(3))
+
+    def snapshot(self) -> Track:
+        """The frozen view of this track."""
+        times = self.first_seen_s + self.config.ts * np.array(self.slots, dtype=np.float64)
+        return Track(self.track_id, self.status, self.first_seen_s, self.last_seen_s, self.hits,
+                     times, self.smoothed.copy(), np.array(self.samples),
+                     self.smoothed[-1].copy(), self.velocity.copy(),
+                     float(np.median(np.array(self.radii))))
+
+
+class Tracker:
+    """Associates detections over time and keeps a smoothed history per obstacle.
+
+    Args
+    ----
+    config: the tracker parameters (default: TrackerConfig()).
+    """
+
+    def __init__(self, config: TrackerConfig | None = None) -> None:
+        self.config = config or TrackerConfig()
+        self.stats = TrackerStats()
+        self._tracks: list[_State] = []
+        self._next_id = 1
+        self._last_t = -math.inf
+
+    @property
+    def tracks(self) -> list[Track]:
+        """Snapshots of the live tracks (tentative, confirmed and coasting), by id."""
+        return [state.snapshot() for state in self._tracks]
+
+    def update(self, t: float, detections: Any) -> list[Track]:
+        """Feed one scan's detections.
+
+        Args
+        ----
+        t: the scan time [s]; must be later than the previous accepted update.
+        detections: anything with ``centres`` (M, 3) [m, map] and ``radii`` (M,) [m], e.g.
+            :class:`koopman_nav.perception.Detections`.
+
+        Returns
+        -------
+        The live tracks after the update (bad input leaves them unchanged).
+        """
+        if not (isinstance(t, (int, float)) and math.isfinite(t)) or t <= self._last_t:
+            self.stats.skipped_times += 1
+            return self.tracks
+        try:
+            centres = np.asarray(detections.centres, dtype=np.float64)
+            radii = np.asarray(detections.radii, dtype=np.float64)
+        except (AttributeError, TypeError, ValueError):
+            self.stats.malformed_inputs += 1
+            return self.tracks
+        if centres.ndim != 2 or centres.shape[1] != 3 or radii.shape != (centres.shape[0],):
+            self.stats.malformed_inputs += 1
+            return self.tracks
+        valid = np.all(np.isfinite(centres), axis=1) & np.isfinite(radii) & (radii > 0.0)
+        self.stats.invalid_detections += int((~valid).sum())
+        centres, radii = centres[valid], radii[valid]
+        self._last_t = float(t)
+        self.stats.updates += 1
+        if centres.shape[0] == 0:
+            self.stats.empty_scans += 1
+            self._expire(t, scanned=False)
+            return self.tracks
+        matched_tracks, matched_detections = self._associate(t, centres)
+        for track_index, detection_index in zip(matched_tracks, matched_detections):
+            state = self._tracks[track_index]
+            state.add(t, centres[detection_index], float(radii[detection_index]))
+            if state.status is TrackStatus.COASTING or (
+                    state.status is TrackStatus.TENTATIVE
+                    and state.streak >= self.config.confirm_hits):
+                state.status = TrackStatus.CONFIRMED
+        hit = set(matched_tracks)
+        for index, state in enumerate(self._tracks):
+            if index not in hit:
+                state.streak = 0
+                if state.status is TrackStatus.CONFIRMED:
+                    state.status = TrackStatus.COASTING
+        self._expire(t)
+        for index in sorted(set(range(centres.shape[0])) - set(matched_detections)):
+            state = _State(self._next_id, float(t), self.config)
+            state.add(t, centres[index], float(radii[index]))
+            if state.streak >= self.config.confirm_hits:
+                state.status = TrackStatus.CONFIRMED
+            self._tracks.append(state)
+            self._next_id += 1
+            self.stats.tracks_created += 1
+        return self.tracks
+
+    def _associate(self, t: float, centres: NDArray[np.float64]) -> tuple[list[int], list[int]]:
+        """Hungarian assignment of detections (M, 3) to tracks within each track's gate."""
+        if not self._tracks:
+            return [], []
+        predicted = np.array([state.predict(t) for state in self._tracks])  # (T, 3)
+        unseen_s = np.array([t - state.last_seen_s for state in self._tracks])
+        gates = self.config.gate_m + self.config.gate_growth_m_s * np.maximum(
+            unseen_s - self.config.ts, 0.0)
+        distances = np.linalg.norm(predicted[:, None, :] - centres[None, :, :], axis=2)
+        inside = distances <= gates[:, None]
+        rows, cols = linear_sum_assignment(np.where(inside, distances, UNASSOCIABLE))
+        keep = inside[rows, cols]
+        return rows[keep].tolist(), cols[keep].tolist()
+
+    def _expire(self, t: float, scanned: bool = True) -> None:
+        """Delete tracks unseen for longer than delete_after_s and, after a scanned update,
+        tentative tracks it missed (an empty scan is no evidence against them)."""
+        alive = []
+        for state in self._tracks:
+            missed_tentative = (scanned and state.status is TrackStatus.TENTATIVE
+                                and state.last_seen_s < t)
+            if missed_tentative or t - state.last_seen_s > self.config.delete_after_s:
+                self.stats.tracks_deleted += 1
+            else:
+                alive.append(state)
+        self._tracks = alive

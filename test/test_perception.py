@@ -1,0 +1,148 @@
+"""detect() on simulator scans: obstacles found, ground and self points dropped, bad clouds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from koopman_nav.perception import (detect, FIT_CENTROID, PerceptionConfig, Pose, fit_sphere,
+                                    fit_circle_xy)
+from koopman_nav.sim import load_scenario, World
+
+SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
+CENTRE_BOUND_M = 0.5  # [m] every in-view obstacle is detected within this of its true centre
+MEAN_SPHERE_FIT_BOUND_M = 0.25  # [m] mean centre error of the default (sphere fit) estimator
+MIN_VIEW_POINTS = 5  # [-] returns an obstacle needs to count as in view (min_cluster_points)
+
+
+def _scans(name, count, seed=1, self_points=0, steps_between=20, velocity=(0.5, 0.0, 0.0)):
+    scenario = load_scenario(SCENARIOS / f'{name}.yaml')
+    if self_points:
+        from dataclasses import replace
+        scenario = replace(scenario, lidar=replace(scenario.lidar, self_points=self_points))
+    world = World(scenario, seed=seed)
+    for _ in range(count):
+        for _ in range(steps_between):
+            world.step(np.array(velocity), 0.01)
+        yield world.lidar_scan(), world.obstacles_truth()
+
+
+def _in_view(scan, truth):
+    """Indices of obstacles hit by at least MIN_VIEW_POINTS returns (map frame)."""
+    pose = Pose(scan.position, scan.orientation)
+    points = scan.points @ pose.rotation().T + pose.position
+    distance = np.linalg.norm(points[:, None, :] - truth.centers[None], axis=2)
+    reach = np.maximum(truth.radii, truth.heights / 2.0) + 0.05
+    counts = (distance <= reach[None]).sum(axis=0)
+    return np.flatnonzero(counts >= MIN_VIEW_POINTS)
+
+
+def _errors(name, estimator, count=15):
+    config = PerceptionConfig(centre_estimator=estimator)
+    errors = []
+    for scan, truth in _scans(name, count):
+        found = detect(scan.points, Pose(scan.position, scan.orientation), config)
+        for index in _in_view(scan, truth):
+            offsets = np.linalg.norm(found.centres - truth.centers[index], axis=1)
+            assert offsets.size and offsets.min() < CENTRE_BOUND_M, (name, index, offsets)
+            errors.append(offsets.min())
+    return np.array(errors)
+
+
+def test_every_obstacle_in_view_is_found_in_the_three_mover_scene():
+    errors = _errors('paper_three_movers', 'sphere_fit')
+    assert errors.size >= 30
+    assert errors.mean() < MEAN_SPHERE_FIT_BOUND_M
+
+
+def test_sphere_fit_beats_the_centroid_and_is_the_default():
+    assert PerceptionConfig().centre_estimator == 'sphere_fit'
+    fitted = _errors('paper_three_movers', 'sphere_fit', count=8)
+    centroid = _errors('paper_three_movers', 'centroid', count=8)
+    assert fitted.mean() < centroid.mean()
+
+
+def test_the_cylinder_scene_is_detected():
+    errors = _errors('cylinder', 'sphere_fit', count=8)
+    assert errors.size >= 8
+
+
+def test_ground_and_self_points_never_become_clusters():
+    for scan, truth in _scans('paper_three_movers', 5, self_points=200):
+        found = detect(scan.points, Pose(scan.position, scan.orientation))
+        assert found.stats.self_points == 200
+        assert found.stats.ground_plane is not None
+        assert found.stats.ground_plane[2] == pytest.approx(1.0, abs=1e-3)
+        assert found.stats.ground_points > 1000
+        near = np.min(np.linalg.norm(found.centres[:, None] - truth.centers[None], axis=2),
+                      axis=1)
+        assert np.all(near < CENTRE_BOUND_M)  # no cluster away from an obstacle
+
+
+def test_empty_nan_and_ground_only_clouds_give_no_detections(rng):
+    pose = Pose(np.array([0.0, 0.0, 2.0]), np.array([0.0, 0.0, 0.0, 1.0]))
+    assert len(detect(np.zeros((0, 3)), pose)) == 0
+    nan = np.full((500, 3), np.nan)
+    found = detect(nan, pose)
+    assert len(found) == 0 and found.stats.nonfinite_points == 500
+    ground = np.column_stack([rng.uniform(-10, 10, (3000, 2)), np.full(3000, -2.0)])
+    ground[::7] = np.inf
+    assert len(detect(ground, pose)) == 0
+
+
+def test_no_ground_in_view_keeps_the_obstacle(rng):
+    pose = Pose(np.array([0.0, 0.0, 10.0]), np.array([0.0, 0.0, 0.0, 1.0]))
+    direction = rng.normal(size=(400, 3))
+    direction[:, 0] = -np.abs(direction[:, 0])
+    sphere = 0.5 * direction / np.linalg.norm(direction, axis=1, keepdims=True)
+    found = detect(sphere + [5.0, 0.0, 0.0], pose)
+    assert len(found) == 1 and found.stats.ground_plane is None
+    np.testing.assert_allclose(found.centres[0], [5.0, 0.0, 10.0], atol=0.02)
+
+
+def test_slanted_floor_is_dropped(rng):
+    tilt = np.radians(10.0)
+    pose = Pose(np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 1.0]))
+    xy = rng.uniform(-10, 10, (4000, 2))
+    floor = np.column_stack([xy, -2.0 + np.tan(tilt) * xy[:, 0]])
+    found = detect(floor, pose)
+    assert len(found) == 0 and found.stats.ground_plane is not None
+
+
+def test_a_rotated_sensor_is_transformed_to_map():
+    half = np.radians(90.0) / 2.0  # yaw 90 deg: sensor x is map y
+    pose = Pose(np.array([1.0, 2.0, 3.0]), np.array([0.0, 0.0, np.sin(half), np.cos(half)]))
+    angle = np.linspace(-1.2, 1.2, 60)
+    ring = np.column_stack([4.0 - 0.5 * np.cos(angle), 0.5 * np.sin(angle), np.zeros(60)])
+    found = detect(ring, pose, PerceptionConfig(centre_estimator='centroid'))
+    assert len(found) == 1 and found.fit_kinds[0] == FIT_CENTROID
+    assert found.centres[0][1] > 5.0 and abs(found.centres[0][0] - 1.0) < 0.6
+
+
+def test_sphere_and_circle_fits_recover_known_shapes(rng):
+    direction = rng.normal(size=(300, 3))
+    cap = direction[direction[:, 0] < 0.0]
+    cap = 0.7 * cap / np.linalg.norm(cap, axis=1, keepdims=True) + [3.0, 1.0, 2.0]
+    sphere = fit_sphere(cap + rng.normal(scale=0.005, size=cap.shape))
+    np.testing.assert_allclose(sphere.centre, [3.0, 1.0, 2.0], atol=0.02)
+    assert sphere.radius == pytest.approx(0.7, abs=0.02)
+    angle = rng.uniform(-1.0, 1.0, 100)
+    wall = np.column_stack([0.3 * np.cos(angle), 0.3 * np.sin(angle), rng.uniform(0, 2, 100)])
+    circle = fit_circle_xy(wall)
+    np.testing.assert_allclose(circle.centre, [0.0, 0.0], atol=1e-9)
+    assert fit_sphere(np.zeros((3, 3))) is None
+
+
+def test_malformed_points_and_config_raise():
+    pose = Pose(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+    with pytest.raises(ValueError, match='shape'):
+        detect(np.zeros((4, 2)), pose)
+    with pytest.raises(ValueError, match='quaternion'):
+        Pose(np.zeros(3), np.zeros(4))
+    with pytest.raises(ValueError, match='centre_estimator'):
+        PerceptionConfig(centre_estimator='mean')
+    with pytest.raises(ValueError, match='unknown'):
+        PerceptionConfig.from_parameters({'perception.nope': 1})
+    assert PerceptionConfig.from_parameters({'perception.voxel_size_m': 0.2}).voxel_size_m == 0.2

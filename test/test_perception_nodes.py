@@ -1,0 +1,118 @@
+"""perception_module and obstacle_tracker in-process: a simulator cloud in, detections and
+tracks out; a malformed cloud and a scan without a pose are skipped."""
+
+from __future__ import annotations
+
+from pathlib import Path
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import MarkerArray
+
+from koopman_nav import ros_conversions as conv
+from koopman_nav.nodes.perception_node import PerceptionNode
+from koopman_nav.nodes.qos import SENSOR_QOS, STATE_QOS
+from koopman_nav.nodes.tracker_node import TrackerNode
+from koopman_nav.sim import load_scenario, World
+
+pytestmark = pytest.mark.ros
+SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
+SCENARIO = SCENARIOS / 'paper_three_movers.yaml'
+DEADLINE_S = 30.0  # [s] generous bound on every wait; the loops exit as soon as they can
+
+
+@pytest.fixture
+def context():
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    ctx.try_shutdown()
+
+
+def _spin_until(executor, condition, what):
+    deadline = time.monotonic() + DEADLINE_S
+    while not condition():
+        assert time.monotonic() < deadline, f'timed out waiting for {what}'
+        executor.spin_once(timeout_sec=0.05)
+
+
+def test_cloud_in_detections_then_tracks_out(context):
+    perception = PerceptionNode(context=context)
+    tracker = TrackerNode(context=context)
+    probe = rclpy.create_node('probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    for node in (perception, tracker, probe):
+        executor.add_node(node)
+    detections, tracks, markers = [], [], []
+    probe.create_subscription(PointCloud2, '/obstacles/detections', detections.append,
+                              STATE_QOS)
+    probe.create_subscription(PointCloud2, '/obstacles/tracks', tracks.append, STATE_QOS)
+    probe.create_subscription(MarkerArray, '/obstacles/markers', markers.append, STATE_QOS)
+    clouds = probe.create_publisher(PointCloud2, '/lidar/points', SENSOR_QOS)
+    odom = probe.create_publisher(Odometry, '/uav/odom', STATE_QOS)
+    world = World(load_scenario(SCENARIO), seed=1)
+    try:
+        _spin_until(executor, lambda: (clouds.get_subscription_count() > 0
+                                       and odom.get_subscription_count() > 0
+                                       and probe.count_publishers('/obstacles/tracks') > 0),
+                    'the topics to match')
+        scan = world.lidar_scan()
+        clouds.publish(conv.points_to_cloud(scan.points, 'lidar', 1.0))  # no pose yet: skipped
+        bad = conv.points_to_cloud(scan.points, 'lidar', 1.0)
+        bad.data = bad.data[:-4]
+        clouds.publish(bad)
+        stamp_s = 1.0
+        sent = 0
+
+        def tracked():
+            nonlocal stamp_s, sent
+            if sent == len(detections):  # one scan in flight at a time
+                world.step(None, 0.2)
+                stamp_s += 0.2
+                scan = world.lidar_scan()
+                odom.publish(conv.odometry_from_state(scan.position, np.zeros(3),
+                                                      scan.orientation, stamp_s))
+                clouds.publish(conv.points_to_cloud(scan.points, 'lidar', stamp_s))
+                sent += 1
+            return bool(markers) and any(m.width > 0 for m in tracks)
+
+        _spin_until(executor, tracked, 'detections and then confirmed tracks')
+    finally:
+        executor.shutdown()
+        for node in (probe, tracker, perception):
+            node.destroy_node()
+    found = conv.cloud_to_array(detections[-1], conv.DETECTION_FIELDS)
+    assert detections[-1].header.frame_id == 'map' and found.shape[0] >= 2
+    truth = world.obstacles_truth()
+    near = np.min(np.linalg.norm(found[:, None, :3] - truth.centers[None], axis=2), axis=1)
+    assert np.all(near < 0.5)
+    rows = conv.cloud_to_array([m for m in tracks if m.width][-1], conv.TRACK_FIELDS)
+    assert np.all(rows[:, 1] >= -1e-3) and np.all(rows[:, 5] > 0.0)
+    assert markers and markers[-1].markers[0].action == markers[-1].markers[0].DELETEALL
+
+
+def test_node_parameters_equal_the_parameter_file():
+    from dataclasses import fields
+
+    from koopman_nav.nodes import perception_node, tracker_node
+    from koopman_nav.parameters import read_node_parameters
+    from koopman_nav.perception import PerceptionConfig
+    from koopman_nav.tracking import TrackerConfig
+
+    path = Path(__file__).resolve().parent.parent / 'config' / 'koopman_nav.yaml'
+    for node, prefix, config_type, extra in (
+            ('perception_module', 'perception', PerceptionConfig,
+             perception_node.NODE_PARAMETERS),
+            ('obstacle_tracker', 'tracking', TrackerConfig, tracker_node.NODE_PARAMETERS)):
+        params = read_node_parameters(path, node)
+        expected = {name: default for name, (default, _) in extra.items()}
+        expected.update({f'{prefix}.{f.name}': list(f.default) if isinstance(f.default, tuple)
+                         else f.default for f in fields(config_type)})
+        assert params == expected, node
+        assert config_type.from_parameters(params, prefix) == config_type()
