@@ -121,7 +121,7 @@ perception_module:
       ransac_seed: 0                # [-] seed of open3d's RANSAC (reproducible detections)
       voxel_size_m: 0.1             # [m] voxel edge of the downsampling before clustering
       voxel_max_points: 1000        # [-] downsample only above this many points
-      cluster_eps_m: 0.4            # [m] DBSCAN neighbourhood radius
+      cluster_eps_m: 0.7            # [m] DBSCAN radius; spans the LiDAR ring gap (0.35 m at 10 m)
       cluster_min_neighbours: 3     # [-] DBSCAN core-point neighbours
       min_cluster_points: 5         # [-] smaller clusters are dropped
       centre_estimator: sphere_fit  # 'sphere_fit' (measured better) or 'centroid' (paper)

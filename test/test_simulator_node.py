@@ -92,3 +92,38 @@ def test_node_defaults_equal_the_parameter_file():
     assert {name: parameters[name] for name in NODE_PARAMETERS} == {
         name: default for name, (default, _) in NODE_PARAMETERS.items()}
     assert default_scenario_path().is_file()
+
+
+def test_lockstep_advances_one_period_per_command_and_publishes_clock(context):
+    from rosgraph_msgs.msg import Clock as ClockMsg
+    from koopman_nav.nodes.qos import CLOCK_QOS
+
+    simulator = SimulatorNode(context=context, parameter_overrides=[
+        Parameter('scenario', value=str(SCENARIO)), Parameter('lockstep', value=True),
+        Parameter('lockstep_timeout_s', value=DEADLINE_S), Parameter('use_sim_time', value=True),
+        Parameter('lidar.horizontal_samples', value=360)])
+    probe = rclpy.create_node('probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(simulator)
+    executor.add_node(probe)
+    clocks = []
+    probe.create_subscription(ClockMsg, '/clock', clocks.append, CLOCK_QOS)
+    cmd = probe.create_publisher(Twist, '/cmd_vel', COMMAND_QOS)
+    period_s = simulator.scenario.ts
+    try:
+        _spin_until(executor, lambda: cmd.get_subscription_count() > 0, 'the /cmd_vel match')
+        for _ in range(40):  # no command yet: the world waits (its timeout is the deadline)
+            executor.spin_once(timeout_sec=0.01)
+        assert simulator.world.time_s == 0.0
+        for periods in (1, 2):
+            cmd.publish(conv.velocity_to_twist([0.5, 0.0, 0.0]))
+            _spin_until(executor, lambda: simulator.world.time_s > (periods - 0.5) * period_s,
+                        f'lockstep period {periods}')
+            assert simulator.world.time_s == pytest.approx(periods * period_s)
+        _spin_until(executor, lambda: clocks, 'a /clock message')
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        simulator.destroy_node()
+    last = clocks[-1].clock
+    assert last.sec + last.nanosec * 1e-9 <= 2 * period_s + 1e-9

@@ -126,7 +126,7 @@ def test_tracks_the_simulated_three_movers_near_the_truth():
                                                                           scan.orientation)))
     truth = world.obstacles_truth()
     confirmed = [track for track in tracks if track.confirmed]
-    assert len(confirmed) >= 2 and tracker.stats.tracks_created <= 8
+    assert len(confirmed) >= 2 and tracker.stats.tracks_created <= 5
     for track in confirmed:
         # 1 m: the far movers are partly occluded by the near one, so their clusters are slivers.
         assert np.min(np.linalg.norm(truth.centers - track.raw_positions[-1], axis=1)) < 1.0

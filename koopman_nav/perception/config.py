@@ -39,7 +39,11 @@ class PerceptionConfig:
     ransac_seed: seed of open3d's random generator, so detection is reproducible.
     voxel_size_m: voxel edge [m] of the downsampling applied before clustering.
     voxel_max_points: downsample only when more points than this remain after the ground.
-    cluster_eps_m: DBSCAN neighbourhood radius [m] (open3d ``cluster_dbscan``).
+    cluster_eps_m: DBSCAN neighbourhood radius [m] (open3d ``cluster_dbscan``). It must span
+        the gap between two LiDAR rings on an obstacle (2 degrees apart with 16 channels over
+        30 degrees: 0.35 m at 10 m), or far obstacles split into one cluster per ring. Measured
+        over 40 s of the paper's mission (seed 1): 0.4 m made 23 tracks for 3 obstacles,
+        0.7 m 8, with centre errors 0.072 -> 0.011 m mean; on crowd_ten 49 -> 19 tracks.
     cluster_min_neighbours: DBSCAN core-point neighbour count.
     min_cluster_points: clusters with fewer points are dropped.
     centre_estimator: 'sphere_fit' (least-squares sphere, the measured better one) or
@@ -64,7 +68,7 @@ class PerceptionConfig:
     ransac_seed: int = 0
     voxel_size_m: float = 0.1
     voxel_max_points: int = 1000
-    cluster_eps_m: float = 0.4
+    cluster_eps_m: float = 0.7
     cluster_min_neighbours: int = 3
     min_cluster_points: int = 5
     centre_estimator: str = 'sphere_fit'
