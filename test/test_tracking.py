@@ -138,3 +138,36 @@ def test_config_validation():
     with pytest.raises(ValueError, match='unknown'):
         TrackerConfig.from_parameters({'tracking.gate': 1.0})
     assert TrackerConfig.from_parameters({'tracking.confirm_hits': 2}).confirm_hits == 2
+
+
+def test_two_simulated_obstacles_crossing_close_keep_their_ids():
+    """Two spheres pass 1.4 m apart (centres; 0.4 m between surfaces) in front of a hovering UAV."""
+    from koopman_nav.sim import Scenario
+
+    def mover(start, velocity):
+        return {'shape': 'sphere', 'radius': 0.5,
+                'motion': {'type': 'linear', 'start': start, 'velocity': velocity}}
+
+    scenario = Scenario.from_dict({
+        'name': 'crossing', 'duration_s': 20.0, 'ts': TS,
+        'uav': {'start': [0.0, 0.0, 2.0], 'goal': [20.0, 0.0, 2.0], 'radius': 0.3,
+                'goal_tolerance_m': 0.3},
+        'obstacles': [mover([8.0, -5.0, 2.0], [0.0, 1.0, 0.0]),
+                      mover([9.4, 5.0, 2.0], [0.0, -1.0, 0.0])]})
+    world = World(scenario, seed=4)
+    tracker = Tracker()
+    owners = {}
+    for k in range(60):  # 12 s: both cross y = 0 at t = 5 s
+        for _ in range(20):
+            world.step(None, 0.01)
+        scan = world.lidar_scan()
+        tracks = tracker.update(scan.stamp_s, detect(scan.points, Pose(scan.position,
+                                                                          scan.orientation)))
+        truth = world.obstacles_truth().centers
+        for track in tracks:
+            if track.confirmed:
+                nearest = int(np.argmin(np.linalg.norm(truth - track.raw_positions[-1], axis=1)))
+                owners.setdefault(track.track_id, set()).add(nearest)
+    assert tracker.stats.tracks_created == 2
+    assert len(owners) == 2 and all(len(obstacles) == 1 for obstacles in owners.values())
+    assert {obstacle for obstacles in owners.values() for obstacle in obstacles} == {0, 1}
