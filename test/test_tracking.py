@@ -141,7 +141,7 @@ def test_config_validation():
 
 
 def test_two_simulated_obstacles_crossing_close_keep_their_ids():
-    """Two spheres pass 1.4 m apart (centres; 0.4 m between surfaces) in front of a hovering UAV."""
+    """Two spheres pass 1.4 m apart (0.4 m between surfaces) in front of a hovering UAV."""
     from koopman_nav.sim import Scenario
 
     def mover(start, velocity):
