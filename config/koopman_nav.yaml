@@ -28,6 +28,7 @@ koopman_mpc:
       select_savgol_windows: [11, 21, 41]  # [samples] smoothing windows validated [preset]
       select_ranks: [5]             # [-] truncation ranks validated; 0 = none [preset]
       select_constant_velocity: true  # validate constant velocity too, use it if better [preset]
+      warmup_lags: [0, 3, 6]        # [samples] lags while the history is short [preset]
       validation_steps: 15          # [samples] horizon of the online validation
       validation_origins: 3         # [-] validation origins
       selection_period_s: 5.0       # [s] how often the online selection is repeated

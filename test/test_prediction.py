@@ -446,3 +446,36 @@ def test_constant_velocity_is_chosen_when_it_validates_better(rng):
     assert chosen  # random turns: at some instants no linear model of the buffer does better
     off = select_config(measured[:chosen[0] + 1], KoopmanConfig(select_constant_velocity=False))
     assert off.constant_velocity_score is None and not off.prefers_constant_velocity
+
+
+def test_short_history_uses_the_warmup_embedding_and_beats_constant_velocity(rng):
+    t = np.arange(260) * TS
+    truth = circle(t, radius=2.0, speed=2.0)
+    measured = truth + rng.normal(0.0, 0.05, truth.shape)
+    config = KoopmanConfig()
+    errors, methods = {'koopman': [], 'cv': []}, []
+    for k in range(40, 240, 10):
+        history = measured[k - 29:k + 1]  # 6 s: too short for the 7-lag embedding
+        result = koopman_forecast(history, 15, config)
+        methods.append(result.method)
+        if result.method == 'koopman':
+            assert result.config.delay_lags == (0, 3, 6)
+        cv = forecast(history, 15, ts=TS, method='constant_velocity')
+        errors['koopman'].append(np.linalg.norm(result.positions - truth[k + 1:k + 16], axis=1))
+        errors['cv'].append(np.linalg.norm(cv - truth[k + 1:k + 16], axis=1))
+    assert methods.count('koopman') >= len(methods) // 2
+    assert np.mean(errors['koopman']) < 0.5 * np.mean(errors['cv'])
+    paper = koopman_forecast(measured[:30], 15, KoopmanConfig(preset='paper'))
+    assert paper.method == 'constant_velocity' and 'insufficient' in paper.fallback_reason
+
+
+def test_predictor_moves_from_warmup_to_the_full_embedding():
+    t = np.arange(200) * TS
+    predictor = KoopmanPredictor(KoopmanConfig())
+    for time_s, position in zip(t[:30], circle(t[:30])):
+        predictor.update(time_s, position)
+    assert predictor.refit() and predictor.active_config.delay_lags == (0, 3, 6)
+    for time_s, position in zip(t[30:], circle(t[30:])):
+        predictor.update(time_s, position)
+    assert predictor.refit()
+    assert predictor.active_config.delay_lags[:2] in ((0, 5), (0, 10))

@@ -219,6 +219,7 @@ def koopman_forecast(history: ArrayLike, steps: int, config: KoopmanConfig | Non
 
 def _koopman_forecast(history: NDArray[np.float64], steps: int, config: KoopmanConfig
                       ) -> Forecast:
+    config = config.for_history(history.shape[0])
     selection = select_config(history, config) if config.selects else None
     if selection is not None and selection.prefers_constant_velocity:
         return _fallback(history, steps, config, _PREFERS_CV)
@@ -294,6 +295,7 @@ class KoopmanPredictor:
     fallback_reason: str | None = field(default='not fitted yet', init=False)
     _fit_config: KoopmanConfig | None = field(default=None, init=False, repr=False)
     _selected_at_s: float = field(default=-math.inf, init=False, repr=False)
+    _selected_for: KoopmanConfig | None = field(default=None, init=False, repr=False)
     _samples: _SampleBuffer = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -321,6 +323,7 @@ class KoopmanPredictor:
         self.selection = None
         self._fit_config = None
         self._selected_at_s = -math.inf
+        self._selected_for = None
         self.fallback_reason = 'not fitted yet'
 
     def update(self, t: float, position: ArrayLike) -> None:
@@ -360,15 +363,17 @@ class KoopmanPredictor:
     def refit(self) -> bool:
         """Refit K on the buffer; True if the fit is usable (else the old fit is dropped)."""
         history = self._history()
-        if self.config.selects and history.shape[0] > 0 and (
-                self._samples.last_time - self._selected_at_s >= self.config.selection_period_s
-                or self.selection is None):
-            self.selection = select_config(history, self.config)
+        config = self.config.for_history(history.shape[0])
+        if config.selects and history.shape[0] > 0 and (
+                self._samples.last_time - self._selected_at_s >= config.selection_period_s
+                or self.selection is None or self._selected_for is not config):
+            self.selection = select_config(history, config)
             self._selected_at_s = self._samples.last_time
+            self._selected_for = config
         if self.selection is not None and self.selection.prefers_constant_velocity:
             self.model, self._fit_config, self.fallback_reason = None, None, _PREFERS_CV
             return False
-        ranked = self.selection.ranked if self.selection is not None else (self.config,)
+        ranked = self.selection.ranked if self.selection is not None else (config,)
         fit = _fit_ranked(history, ranked)
         self.model, self._fit_config, self.fallback_reason = fit.model, fit.config, fit.reason
         return fit.model is not None
