@@ -6,7 +6,7 @@ the same ``config/*.yaml`` files through this module, so both run with the same 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -44,3 +44,20 @@ def group(parameters: Mapping[str, Any], prefix: str) -> dict[str, Any]:
     head = f'{prefix}.'
     return {name[len(head):]: value for name, value in parameters.items()
             if name.startswith(head)}
+
+
+def config_options(parameters: Mapping[str, Any], prefix: str, known: Iterable[str],
+                   what: str) -> dict[str, Any]:
+    """The options of one config dataclass from flat ROS-style parameters.
+
+    Takes the names under ``prefix.``, raises ValueError naming any that ``known`` lacks, and
+    turns lists (as YAML and ROS give arrays) into tuples, as the frozen configs hold them.
+    """
+    known = tuple(known)
+    options = group(parameters, prefix)
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise ValueError(f'unknown {what}(s) {unknown} under {prefix!r}; expected some of '
+                         f'{sorted(known)}')
+    return {name: tuple(value) if isinstance(value, list) else value
+            for name, value in options.items()}

@@ -38,13 +38,14 @@ The choices, documented where they are made:
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from koopman_nav.mpc import MpcConfig, MpcPlanner, ObstaclePrediction, Plan
+from koopman_nav.parameters import config_options
 from koopman_nav.prediction import forecast, KoopmanConfig, KoopmanPredictor
 from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.tracking import Track
@@ -81,15 +82,8 @@ class PipelineConfig:
                         ) -> 'PipelineConfig':
         """Build a config from flat ROS-style parameters, e.g. {'pipeline.predictor': 'gp'};
         names absent keep their defaults, unknown names under ``prefix`` raise ValueError."""
-        head = f'{prefix}.'
-        options = {name[len(head):]: value for name, value in parameters.items()
-                   if name.startswith(head)}
-        known = {'predictor', 'feed'}
-        unknown = sorted(set(options) - known)
-        if unknown:
-            raise ValueError(f'unknown pipeline option(s) {unknown}; expected some of '
-                             f'{sorted(known)}')
-        return cls(**options)
+        return cls(**config_options(parameters, prefix, (f.name for f in fields(cls)),
+                                    'pipeline option'))
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,8 @@ from dataclasses import dataclass, fields
 import math
 import numbers
 
+from koopman_nav.parameters import config_options
+
 BACKENDS = ('osqp', 'cvxpy')
 POLYTOPES = ('dodecahedron', 'tangent')
 CVXPY_SOLVERS = ('CLARABEL', 'OSQP', 'SCS')
@@ -146,16 +148,8 @@ class MpcConfig:
 
         Lists (as YAML and ROS give them) become tuples; unknown names are a ValueError.
         """
-        head = f'{prefix}.'
-        options = {name[len(head):]: value for name, value in parameters.items()
-                   if name.startswith(head)}
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(options) - known)
-        if unknown:
-            raise ValueError(f'unknown MPC parameter(s) {unknown}; expected some of '
-                             f'{sorted(known)}')
-        return cls(**{key: tuple(value) if isinstance(value, list) else value
-                      for key, value in options.items()})
+        return cls(**config_options(parameters, prefix, (f.name for f in fields(cls)),
+                                    'MPC parameter'))
 
     @property
     def horizon_s(self) -> float:

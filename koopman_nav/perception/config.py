@@ -11,6 +11,8 @@ from dataclasses import dataclass, fields
 import math
 import numbers
 
+from koopman_nav.parameters import config_options
+
 CENTRE_ESTIMATORS = ('sphere_fit', 'centroid')
 SELF_FILTER_SHAPES = ('sphere', 'box')
 
@@ -116,16 +118,8 @@ class PerceptionConfig:
 
         Unknown names under ``prefix`` raise ValueError naming them.
         """
-        head = f'{prefix}.'
-        options = {name[len(head):]: value for name, value in parameters.items()
-                   if name.startswith(head)}
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(options) - known)
-        if unknown:
-            raise ValueError(f'unknown perception option(s) {unknown}; expected some of '
-                             f'{sorted(known)}')
-        return cls(**{key: tuple(value) if isinstance(value, list) else value
-                      for key, value in options.items()})
+        return cls(**config_options(parameters, prefix, (f.name for f in fields(cls)),
+                                    'perception option'))
 
 
 def _int(value: object, name: str, low: int) -> int:

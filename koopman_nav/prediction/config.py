@@ -21,6 +21,7 @@ import itertools
 import math
 import numbers
 
+from koopman_nav.parameters import group
 from koopman_nav.prediction._validation import check_positive
 from koopman_nav.prediction.observables import LIFTING_NAMES, make_lift
 
@@ -209,9 +210,7 @@ class KoopmanConfig:
     def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'prediction'
                         ) -> 'KoopmanConfig':
         """Build a config from flat ROS-style parameters, e.g. {'prediction.rank': 5, ...}."""
-        head = f'{prefix}.'
-        return cls.from_options(**{name[len(head):]: value for name, value in parameters.items()
-                                   if name.startswith(head)})
+        return cls.from_options(**group(parameters, prefix))
 
     @property
     def kappa_samples(self) -> int:

@@ -8,6 +8,7 @@ on a fixed grid from a seeded generator, so it is reproducible and also step-siz
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 import math
 
 import numpy as np
@@ -22,12 +23,12 @@ RANDOM_TURN_CORRELATION_S = 2.0  # [s] correlation time of the random walk's tur
 State = tuple[NDArray[np.float64], NDArray[np.float64]]
 
 
-class MotionLaw:
+class MotionLaw(ABC):
     """Base class: ``state(t)`` returns (position (3,) [m], velocity (3,) [m/s]) at t [s]."""
 
+    @abstractmethod
     def state(self, time_s: float) -> State:
         """Position (3,) [m] and velocity (3,) [m/s] at ``time_s`` [s]."""
-        raise NotImplementedError
 
 
 class StaticLaw(MotionLaw):

@@ -7,6 +7,8 @@ from dataclasses import dataclass, fields
 import math
 import numbers
 
+from koopman_nav.parameters import config_options
+
 
 @dataclass(frozen=True)
 class TrackerConfig:
@@ -66,12 +68,5 @@ class TrackerConfig:
     def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'tracking'
                         ) -> 'TrackerConfig':
         """Build a config from flat ROS-style parameters, e.g. {'tracking.gate_m': 1.0}."""
-        head = f'{prefix}.'
-        options = {name[len(head):]: value for name, value in parameters.items()
-                   if name.startswith(head)}
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(options) - known)
-        if unknown:
-            raise ValueError(f'unknown tracking option(s) {unknown}; expected some of '
-                             f'{sorted(known)}')
-        return cls(**options)
+        return cls(**config_options(parameters, prefix, (f.name for f in fields(cls)),
+                                    'tracking option'))
