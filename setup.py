@@ -58,6 +58,7 @@ setup(
             'simulator = koopman_nav.nodes.simulator_node:main',
             'perception_module = koopman_nav.nodes.perception_node:main',
             'obstacle_tracker = koopman_nav.nodes.tracker_node:main',
+            'koopman_mpc = koopman_nav.nodes.koopman_mpc_node:main',
         ],
     },
 )

@@ -4,6 +4,12 @@
 # equal. How the defaults were chosen, with the measured figures: README, "Prediction benchmark".
 koopman_mpc:
   ros__parameters:
+    goal: [20.0, 0.0, 2.0]          # [m] initial goal in map; /goal_pose moves it
+    stale_input_s: 0.5              # [s] odometry older than this gives a zero command
+    # The per-period pipeline (koopman_nav.pipeline.PipelineConfig).
+    pipeline:
+      predictor: koopman            # 'koopman', 'gp', 'constant_velocity' or 'static'
+      feed: smoothed                # 'smoothed' (the tracks' SG history) or 'raw'
     # Koopman obstacle predictor, one per tracked obstacle (koopman_nav.prediction.KoopmanConfig).
     # The preset fills these; every value given here overrides it, so to fly the paper's literal
     # pipeline set preset: paper and remove the keys marked [preset].

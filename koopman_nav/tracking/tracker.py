@@ -25,13 +25,14 @@ import math
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 
 from koopman_nav.prediction.smoothing import smooth
 from koopman_nav.tracking.config import TrackerConfig
 
 UNASSOCIABLE = 1e9  # [m] cost of a pair outside the gate (never chosen over a real pair)
+_MIN_SAMPLE_SPACING_S = 1e-6  # [s] guards the velocity of two samples stamped alike
 
 
 class TrackStatus(enum.Enum):
@@ -258,3 +259,46 @@ class Tracker:
             else:
                 alive.append(state)
         self._tracks = alive
+
+
+def tracks_from_rows(rows: ArrayLike, stamp_s: float) -> list[Track]:
+    """Tracks rebuilt from the rows the ``obstacle_tracker`` node publishes on /obstacles/tracks.
+
+    The inverse of that node's serialisation, for the planner side of the topic.
+
+    Args
+    ----
+    rows: (N, 6) rows [id, age_s, x, y, z, radius], one per buffered smoothed sample of every
+        confirmed track, each track's samples oldest first; age_s = stamp_s - sample time [s].
+    stamp_s: the message stamp [s].
+
+    Returns
+    -------
+    One confirmed :class:`Track` per id, in order of first appearance; its raw history is the
+    smoothed one (the topic carries only that).
+
+    Raises
+    ------
+    ValueError: rows of the wrong shape or with non-finite values.
+    """
+    rows = np.asarray(rows, dtype=np.float64)
+    if rows.ndim != 2 or rows.shape[1] != 6:
+        raise ValueError(f'track rows: expected shape (N, 6), got {rows.shape}')
+    if not np.all(np.isfinite(rows)):
+        raise ValueError('track rows: expected finite values')
+    tracks = []
+    for track_id in dict.fromkeys(rows[:, 0].astype(int)):
+        own = rows[rows[:, 0].astype(int) == track_id]
+        times_s = stamp_s - own[:, 1]
+        positions = own[:, 2:5]
+        if times_s.size > 1:
+            velocity = (positions[-1] - positions[-2]) / max(times_s[-1] - times_s[-2],
+                                                             _MIN_SAMPLE_SPACING_S)
+        else:
+            velocity = np.zeros(3)
+        tracks.append(Track(track_id=int(track_id), status=TrackStatus.CONFIRMED,
+                            first_seen_s=float(times_s[0]), last_seen_s=float(times_s[-1]),
+                            hits=int(times_s.size), times_s=times_s, positions=positions,
+                            raw_positions=positions, position=positions[-1], velocity=velocity,
+                            radius=float(own[-1, 5])))
+    return tracks

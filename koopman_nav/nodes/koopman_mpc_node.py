@@ -1,0 +1,168 @@
+"""The ``koopman_mpc`` node: tracks and odometry in, a velocity reference out, every Ts.
+
+Subscribes ``/obstacles/tracks`` (PointCloud2 id age_s x y z radius, the tracker's smoothed
+histories), ``/uav/odom`` (Odometry in ``map``) and ``/goal_pose`` (PoseStamped; the first goal
+is the ``goal`` parameter). Every Ts a timer runs :class:`koopman_nav.pipeline.ControlStep`
+(one Koopman predictor per track id, refitted every T_kappa; the MPC of Section IV) and
+publishes ``/cmd_vel`` (Twist, linear = velocity reference in ``map``), ``/koopman_mpc/plan``
+(Path of the planned positions) and ``/koopman_mpc/markers`` (each obstacle's predicted path).
+Odometry older than ``stale_input_s`` gives a zero command and a throttled warning; the command
+is always finite and within the planner's velocity bound.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields
+
+from geometry_msgs.msg import Point, PoseStamped, Twist
+from nav_msgs.msg import Odometry, Path
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rcl_interfaces.msg import ParameterDescriptor
+from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import Marker, MarkerArray
+
+from koopman_nav import ros_conversions as conv
+from koopman_nav.mpc import MpcConfig
+from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
+from koopman_nav.pipeline import ControlStep, PipelineConfig
+from koopman_nav.prediction import KoopmanConfig
+from koopman_nav.tracking import tracks_from_rows
+
+WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
+PREDICTION_LINE_WIDTH_M = 0.05  # [m] width of a predicted-path line in RViz
+NODE_PARAMETERS = {  # name: (default, description)
+    'goal': ([20.0, 0.0, 2.0], '[m] initial goal in map; /goal_pose moves it'),
+    'stale_input_s': (0.5, '[s] odometry older than this gives a zero command'),
+}
+GROUPS = (('prediction', KoopmanConfig), ('mpc', MpcConfig), ('pipeline', PipelineConfig))
+
+
+def _declared(name: str, default: object, text: str) -> tuple[str, object, ParameterDescriptor]:
+    value = list(default) if isinstance(default, tuple) else default
+    return name, value, ParameterDescriptor(description=text, read_only=True)
+
+
+def _defaults(config_type: type) -> object:
+    return KoopmanConfig() if config_type is KoopmanConfig else config_type()
+
+
+class KoopmanMpcNode(Node):
+    """Keeps the newest inputs; the timer converts them, runs one control step and publishes."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('koopman_mpc', **kwargs)
+        declared = [_declared(n, d, t) for n, (d, t) in NODE_PARAMETERS.items()]
+        for prefix, config_type in GROUPS:
+            defaults = _defaults(config_type)
+            declared += [_declared(f'{prefix}.{f.name}', getattr(defaults, f.name),
+                                   f'{config_type.__name__}.{f.name}')
+                         for f in fields(config_type)]
+        parameters = {p.name: p.value for p in self.declare_parameters('', declared)}
+        mpc = MpcConfig.from_parameters(parameters, 'mpc')
+        self.control = ControlStep(mpc, KoopmanConfig.from_parameters(parameters, 'prediction'),
+                                   PipelineConfig.from_parameters(parameters, 'pipeline'))
+        self._v_max = np.asarray(mpc.max_velocity_m_s)
+        self._stale_s = float(parameters['stale_input_s'])
+        self.goal = np.asarray(parameters['goal'], dtype=np.float64)
+        self._odom = None  # (position, velocity, receipt time [s])
+        self._tracks = []
+        self._tracks_stamp_s = None
+        self.cmd_pub = self.create_publisher(Twist, '/cmd_vel', COMMAND_QOS)
+        self.plan_pub = self.create_publisher(Path, '/koopman_mpc/plan', STATE_QOS)
+        self.markers_pub = self.create_publisher(MarkerArray, '/koopman_mpc/markers', STATE_QOS)
+        self.create_subscription(PointCloud2, '/obstacles/tracks', self._on_tracks, STATE_QOS)
+        self.create_subscription(Odometry, '/uav/odom', self._on_odom, STATE_QOS)
+        self.create_subscription(PoseStamped, '/goal_pose', self._on_goal, STATE_QOS)
+        self.create_timer(mpc.ts, self._on_timer)
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_odom(self, msg: Odometry) -> None:
+        position, velocity, _, _ = conv.odometry_to_arrays(msg)
+        if np.all(np.isfinite(position)) and np.all(np.isfinite(velocity)):
+            self._odom = (position, velocity, self._now_s())
+        else:
+            self.get_logger().warn('dropped non-finite odometry',
+                                   throttle_duration_sec=WARN_PERIOD_S)
+
+    def _on_tracks(self, msg: PointCloud2) -> None:
+        try:
+            stamp_s = conv.stamp_to_seconds(msg.header.stamp)
+            rows = conv.cloud_to_array(msg, conv.TRACK_FIELDS).astype(np.float64)
+            self._tracks = tracks_from_rows(rows, stamp_s)
+            self._tracks_stamp_s = stamp_s
+        except ValueError as error:
+            self.get_logger().warn(f'skipped malformed tracks: {error}',
+                                   throttle_duration_sec=WARN_PERIOD_S)
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        goal = np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
+        if np.all(np.isfinite(goal)):
+            self.goal = goal
+        else:
+            self.get_logger().warn('ignored a non-finite goal',
+                                   throttle_duration_sec=WARN_PERIOD_S)
+
+    def _on_timer(self) -> None:
+        if self._odom is None or self._now_s() - self._odom[2] > self._stale_s:
+            self.get_logger().warn('no fresh odometry: commanding zero velocity',
+                                   throttle_duration_sec=WARN_PERIOD_S)
+            self.cmd_pub.publish(conv.velocity_to_twist(np.zeros(3)))
+            return
+        position, velocity, _ = self._odom
+        t = self._tracks_stamp_s if self._tracks_stamp_s is not None else 0.0
+        output = self.control.step(t, position, velocity, self.goal, self._tracks)
+        command = output.command
+        if not np.all(np.isfinite(command)):  # the planner guarantees it; the node re-checks
+            command = np.zeros(3)
+        self.cmd_pub.publish(conv.velocity_to_twist(np.clip(command, -self._v_max, self._v_max)))
+        self.plan_pub.publish(_path(output.plan.states[:, :3], self.get_clock().now().to_msg()))
+        self.markers_pub.publish(_markers(output.predictions, self.get_clock().now().to_msg()))
+
+
+def _path(positions: np.ndarray, stamp) -> Path:
+    path = Path()
+    path.header.frame_id = 'map'
+    path.header.stamp = stamp
+    for position in positions:
+        pose = PoseStamped()
+        pose.header = path.header
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = map(float, position)
+        pose.pose.orientation.w = 1.0
+        path.poses.append(pose)
+    return path
+
+
+def _markers(predictions, stamp) -> MarkerArray:
+    markers = MarkerArray()
+    markers.markers.append(Marker(action=Marker.DELETEALL))
+    for index, prediction in enumerate(predictions):
+        marker = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, id=index, ns='predictions')
+        marker.header.frame_id = 'map'
+        marker.header.stamp = stamp
+        marker.scale.x = PREDICTION_LINE_WIDTH_M
+        marker.color.g, marker.color.a = 1.0, 1.0
+        marker.pose.orientation.w = 1.0
+        marker.points = [Point(x=float(x), y=float(y), z=float(z))
+                         for x, y, z in prediction.obstacle().positions]
+        markers.markers.append(marker)
+    return markers
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the koopman_mpc node until shutdown (the Jazzy idiom: init returns None)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = KoopmanMpcNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
