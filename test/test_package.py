@@ -10,6 +10,7 @@ import importlib
 import importlib.metadata
 import json
 import os
+import re
 from pathlib import Path
 import runpy
 import shutil
@@ -349,6 +350,11 @@ def test_colcon_build_installs_an_ament_python_package(tmp_path):
             target = (share / 'launch' / path.name if path.name.endswith('.launch.py')
                       else share / rel)
             assert target.is_file(), f'{rel} was not installed'
+    # what `ros2 run koopman_nav <node>` executes: lib/koopman_nav/<node>
+    setup_text = (REPO_ROOT / 'setup.py').read_text(encoding='utf-8')
+    for name in re.findall(r"'(\w+) = koopman_nav\.nodes\.", setup_text):
+        executable = prefix / 'lib' / PACKAGE / name
+        assert executable.is_file() and os.access(executable, os.X_OK), executable
 
     lookup = subprocess.run(
         [sys.executable, '-c',
@@ -358,3 +364,20 @@ def test_colcon_build_installs_an_ament_python_package(tmp_path):
         capture_output=True, text=True, timeout=120)
     assert lookup.returncode == 0, lookup.stderr
     assert Path(lookup.stdout.strip()).resolve() == share.resolve()
+
+
+def test_launch_file_compiles_and_starts_every_node(repo_root):
+    """launch is not on PyPI: compile the launch file and check it names every node entry."""
+    import ast
+    import re
+
+    path = repo_root / 'config' / 'simulation.launch.py'
+    tree = ast.parse(path.read_text(encoding='utf-8'), filename=str(path))
+    compile(tree, str(path), 'exec')
+    names = next(node.value for node in ast.walk(tree) if isinstance(node, ast.Assign)
+                 and any(getattr(t, 'id', '') == 'NODES' for t in node.targets))
+    launched = {element.value for element in names.elts}
+    setup_text = (repo_root / 'setup.py').read_text(encoding='utf-8')
+    entries = set(re.findall(r"'(\w+) = koopman_nav\.nodes\.", setup_text))
+    assert launched <= entries and {'simulator', 'perception_module', 'obstacle_tracker',
+                                    'koopman_mpc'} <= launched
