@@ -364,6 +364,52 @@ def test_colcon_build_installs_an_ament_python_package(tmp_path):
         capture_output=True, text=True, timeout=120)
     assert lookup.returncode == 0, lookup.stderr
     assert Path(lookup.stdout.strip()).resolve() == share.resolve()
+    _installed_nodes_join_the_graph(prefix, site / 'site-packages', env)
+
+
+NODE_JOIN_DEADLINE_S = 60.0  # [s] bound on the wait for the installed nodes to be discovered
+
+
+def _installed_nodes_join_the_graph(prefix, site_packages, env):
+    """Do what `ros2 run koopman_nav <node>` does for every node: start the installed
+    lib/koopman_nav/<node> with the workspace sourced, and see each node appear in the graph."""
+    import time
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    setup_text = (REPO_ROOT / 'setup.py').read_text(encoding='utf-8')
+    names = re.findall(r"'(\w+) = koopman_nav\.nodes\.", setup_text)
+    run_env = dict(env, AMENT_PREFIX_PATH=str(prefix),
+                   PYTHONPATH=os.pathsep.join([str(site_packages), env.get('PYTHONPATH', '')]))
+    context = Context()
+    rclpy.init(context=context)
+    probe = rclpy.create_node('colcon_probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    processes = [subprocess.Popen([str(prefix / 'lib' / PACKAGE / name)], env=run_env,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                 for name in names]
+    try:
+        deadline = time.monotonic() + NODE_JOIN_DEADLINE_S
+        while not set(names) <= set(probe.get_node_names()):
+            dead = [(n, p.returncode) for n, p in zip(names, processes) if p.poll() is not None]
+            assert not dead, f'installed nodes exited: {dead}'
+            assert time.monotonic() < deadline, (
+                f'nodes not discovered: {set(names) - set(probe.get_node_names())}')
+            executor.spin_once(timeout_sec=0.2)
+    finally:
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+        executor.shutdown()
+        probe.destroy_node()
+        context.try_shutdown()
 
 
 def test_launch_file_compiles_and_starts_every_node(repo_root):
