@@ -28,3 +28,15 @@ def rng():
 def repo_root():
     """Return the root of the koopman_nav checkout (the directory holding package.xml)."""
     return REPO_ROOT
+
+
+@pytest.fixture
+def context():
+    """A ROS 2 context of the test's own, shut down afterwards (imports rclpy only here)."""
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    ctx.try_shutdown()

@@ -181,7 +181,8 @@ def test_ablation_has_a_row_per_setting_and_the_paper_is_worst():
     cfg = dc_replace(QUICK, runs_per_family=1, duration_s=45.0, workers=1,
                      noise_levels_m=(QUICK.target_noise_m,))
     report = ablation.run_ablation(cfg)
-    rows = [line for line in report.splitlines() if line.startswith('| ') and 'setting' not in line]
+    rows = [line for line in report.splitlines()
+            if line.startswith('| ') and 'setting' not in line]
     assert [row.split(' | ')[0][2:] for row in rows] == [s.label for s in ablation.SETTINGS]
     circle = {row.split(' | ')[0][2:]: float(row.split(' | ')[2]) for row in rows}
     assert circle['default'] < circle['A'] < circle['paper']

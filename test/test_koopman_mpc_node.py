@@ -1,14 +1,12 @@
 """The koopman_mpc node in-process: odometry and tracks in, a bounded velocity reference out."""
 
 from pathlib import Path
-import time
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry, Path as PathMsg
 import numpy as np
 import pytest
 import rclpy
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import PointCloud2
 
@@ -17,26 +15,13 @@ from koopman_nav.nodes.koopman_mpc_node import GROUPS, KoopmanMpcNode, NODE_PARA
 from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
 from koopman_nav.parameters import read_node_parameters
 from koopman_nav.tracking import tracks_from_rows
+from ros_helpers import spin_until
 
 pytestmark = pytest.mark.ros
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'koopman_nav.yaml'
-DEADLINE_S = 30.0  # [s] generous bound on every wait; the loops exit as soon as they can
 TS = 0.2
 
 
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    ctx.try_shutdown()
-
-
-def _spin_until(executor, condition, what):
-    deadline = time.monotonic() + DEADLINE_S
-    while not condition():
-        assert time.monotonic() < deadline, f'timed out waiting for {what}'
-        executor.spin_once(timeout_sec=0.05)
 
 
 def _track_rows(track_id, positions, radius, stamp_s):
@@ -83,7 +68,7 @@ def test_commands_toward_the_goal_around_a_track_and_zero_without_odometry(conte
     tracks = probe.create_publisher(PointCloud2, '/obstacles/tracks', STATE_QOS)
     v_max = np.asarray(node.control.config.max_velocity_m_s)
     try:
-        _spin_until(executor, lambda: odom.get_subscription_count() > 0
+        spin_until(executor, lambda: odom.get_subscription_count() > 0
                     and tracks.get_subscription_count() > 0 and commands, 'a first command')
         assert np.allclose(conv.twist_to_velocity(commands[-1]), 0.0)  # no odometry yet
         obstacle = np.tile([4.0, 0.0, 2.0], (40, 1))  # a still obstacle on the way
@@ -96,7 +81,7 @@ def test_commands_toward_the_goal_around_a_track_and_zero_without_odometry(conte
             tracks.publish(conv.array_to_cloud(rows, conv.TRACK_FIELDS, 'map', 8.0))
             return len(plans) > count + 2
 
-        _spin_until(executor, planned, 'plans with odometry and a track')
+        spin_until(executor, planned, 'plans with odometry and a track')
     finally:
         executor.shutdown()
         probe.destroy_node()

@@ -4,12 +4,10 @@ tracks out; a malformed cloud and a scan without a pose are skipped."""
 from __future__ import annotations
 
 from pathlib import Path
-import time
 
 import numpy as np
 import pytest
 import rclpy
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import PointCloud2
@@ -20,26 +18,13 @@ from koopman_nav.nodes.perception_node import PerceptionNode
 from koopman_nav.nodes.qos import SENSOR_QOS, STATE_QOS
 from koopman_nav.nodes.tracker_node import TrackerNode
 from koopman_nav.sim import load_scenario, World
+from ros_helpers import spin_until
 
 pytestmark = pytest.mark.ros
 SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
 SCENARIO = SCENARIOS / 'paper_three_movers.yaml'
-DEADLINE_S = 30.0  # [s] generous bound on every wait; the loops exit as soon as they can
 
 
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    ctx.try_shutdown()
-
-
-def _spin_until(executor, condition, what):
-    deadline = time.monotonic() + DEADLINE_S
-    while not condition():
-        assert time.monotonic() < deadline, f'timed out waiting for {what}'
-        executor.spin_once(timeout_sec=0.05)
 
 
 def test_cloud_in_detections_then_tracks_out(context):
@@ -58,7 +43,7 @@ def test_cloud_in_detections_then_tracks_out(context):
     odom = probe.create_publisher(Odometry, '/uav/odom', STATE_QOS)
     world = World(load_scenario(SCENARIO), seed=1)
     try:
-        _spin_until(executor, lambda: (clouds.get_subscription_count() > 0
+        spin_until(executor, lambda: (clouds.get_subscription_count() > 0
                                        and odom.get_subscription_count() > 0
                                        and probe.count_publishers('/obstacles/tracks') > 0),
                     'the topics to match')
@@ -82,7 +67,7 @@ def test_cloud_in_detections_then_tracks_out(context):
                 sent += 1
             return bool(markers) and any(m.width > 0 for m in tracks)
 
-        _spin_until(executor, tracked, 'detections and then confirmed tracks')
+        spin_until(executor, tracked, 'detections and then confirmed tracks')
     finally:
         executor.shutdown()
         for node in (probe, tracker, perception):

@@ -1,14 +1,12 @@
 """The simulator node in-process: it publishes clouds and odometry, and a Twist moves the UAV."""
 
 from pathlib import Path
-import time
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 import rclpy
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
@@ -16,25 +14,12 @@ from sensor_msgs.msg import PointCloud2
 from koopman_nav import ros_conversions as conv
 from koopman_nav.nodes.qos import COMMAND_QOS, SENSOR_QOS, STATE_QOS
 from koopman_nav.nodes.simulator_node import SimulatorNode
+from ros_helpers import DEADLINE_S, spin_until
 
 pytestmark = pytest.mark.ros
 SCENARIO = Path(__file__).resolve().parent.parent / 'config' / 'scenarios' / 'head_on.yaml'
-DEADLINE_S = 30.0  # [s] generous bound on every wait; the loops exit as soon as they can
 
 
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    ctx.try_shutdown()
-
-
-def _spin_until(executor, condition, what):
-    deadline = time.monotonic() + DEADLINE_S
-    while not condition():
-        assert time.monotonic() < deadline, f'timed out waiting for {what}'
-        executor.spin_once(timeout_sec=0.05)
 
 
 @pytest.mark.parametrize('lockstep', [False, True])
@@ -53,7 +38,7 @@ def test_simulator_publishes_and_follows_cmd_vel(context, lockstep):
     probe.create_subscription(PointCloud2, '/sim/obstacles', truths.append, STATE_QOS)
     cmd = probe.create_publisher(Twist, '/cmd_vel', COMMAND_QOS)
     try:
-        _spin_until(executor, lambda: cmd.get_subscription_count() > 0, 'the /cmd_vel match')
+        spin_until(executor, lambda: cmd.get_subscription_count() > 0, 'the /cmd_vel match')
         bad = Twist()
         bad.linear.x = float('nan')
         cmd.publish(bad)  # dropped with a warning, never a crash
@@ -67,8 +52,8 @@ def test_simulator_publishes_and_follows_cmd_vel(context, lockstep):
             return start is not None and (
                 conv.odometry_to_arrays(odoms[-1])[0][0] - start[0] > 0.3)
 
-        _spin_until(executor, moved, 'the UAV to move 0.3 m along x')
-        _spin_until(executor, lambda: clouds and truths, 'a cloud and the ground truth')
+        spin_until(executor, moved, 'the UAV to move 0.3 m along x')
+        spin_until(executor, lambda: clouds and truths, 'a cloud and the ground truth')
     finally:
         executor.shutdown()
         probe.destroy_node()
@@ -111,16 +96,16 @@ def test_lockstep_advances_one_period_per_command_and_publishes_clock(context):
     cmd = probe.create_publisher(Twist, '/cmd_vel', COMMAND_QOS)
     period_s = simulator.scenario.ts
     try:
-        _spin_until(executor, lambda: cmd.get_subscription_count() > 0, 'the /cmd_vel match')
+        spin_until(executor, lambda: cmd.get_subscription_count() > 0, 'the /cmd_vel match')
         for _ in range(40):  # no command yet: the world waits (its timeout is the deadline)
             executor.spin_once(timeout_sec=0.01)
         assert simulator.world.time_s == 0.0
         for periods in (1, 2):
             cmd.publish(conv.velocity_to_twist([0.5, 0.0, 0.0]))
-            _spin_until(executor, lambda: simulator.world.time_s > (periods - 0.5) * period_s,
+            spin_until(executor, lambda: simulator.world.time_s > (periods - 0.5) * period_s,
                         f'lockstep period {periods}')
             assert simulator.world.time_s == pytest.approx(periods * period_s)
-        _spin_until(executor, lambda: clocks, 'a /clock message')
+        spin_until(executor, lambda: clocks, 'a /clock message')
     finally:
         executor.shutdown()
         probe.destroy_node()

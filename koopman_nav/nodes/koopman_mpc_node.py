@@ -12,26 +12,21 @@ is always finite and within the planner's velocity bound.
 
 from __future__ import annotations
 
-from dataclasses import fields
-
 from geometry_msgs.msg import Point, PoseStamped, Twist
 from nav_msgs.msg import Odometry, Path
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.mpc import MpcConfig
+from koopman_nav.nodes.common import declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
 from koopman_nav.pipeline import ControlStep, PipelineConfig
 from koopman_nav.prediction import KoopmanConfig
 from koopman_nav.tracking import tracks_from_rows
 
-WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
 PREDICTION_LINE_WIDTH_M = 0.05  # [m] width of a predicted-path line in RViz
 NODE_PARAMETERS = {  # name: (default, description)
     'goal': ([20.0, 0.0, 2.0], '[m] initial goal in map; /goal_pose moves it'),
@@ -40,27 +35,13 @@ NODE_PARAMETERS = {  # name: (default, description)
 GROUPS = (('prediction', KoopmanConfig), ('mpc', MpcConfig), ('pipeline', PipelineConfig))
 
 
-def _declared(name: str, default: object, text: str) -> tuple[str, object, ParameterDescriptor]:
-    value = list(default) if isinstance(default, tuple) else default
-    return name, value, ParameterDescriptor(description=text, read_only=True)
-
-
-def _defaults(config_type: type) -> object:
-    return KoopmanConfig() if config_type is KoopmanConfig else config_type()
-
-
 class KoopmanMpcNode(Node):
     """Keeps the newest inputs; the timer converts them, runs one control step and publishes."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('koopman_mpc', **kwargs)
-        declared = [_declared(n, d, t) for n, (d, t) in NODE_PARAMETERS.items()]
-        for prefix, config_type in GROUPS:
-            defaults = _defaults(config_type)
-            declared += [_declared(f'{prefix}.{f.name}', getattr(defaults, f.name),
-                                   f'{config_type.__name__}.{f.name}')
-                         for f in fields(config_type)]
-        parameters = {p.name: p.value for p in self.declare_parameters('', declared)}
+        parameters = declare(self, NODE_PARAMETERS, [(prefix, config_type())
+                                                     for prefix, config_type in GROUPS])
         mpc = MpcConfig.from_parameters(parameters, 'mpc')
         self.control = ControlStep(mpc, KoopmanConfig.from_parameters(parameters, 'prediction'),
                                    PipelineConfig.from_parameters(parameters, 'pipeline'))
@@ -120,8 +101,9 @@ class KoopmanMpcNode(Node):
         if not np.all(np.isfinite(command)):  # the planner guarantees it; the node re-checks
             command = np.zeros(3)
         self.cmd_pub.publish(conv.velocity_to_twist(np.clip(command, -self._v_max, self._v_max)))
-        self.plan_pub.publish(_path(output.plan.states[:, :3], self.get_clock().now().to_msg()))
-        self.markers_pub.publish(_markers(output.predictions, self.get_clock().now().to_msg()))
+        stamp = self.get_clock().now().to_msg()
+        self.plan_pub.publish(_path(output.plan.states[:, :3], stamp))
+        self.markers_pub.publish(_markers(output.predictions, stamp))
 
 
 def _path(positions: np.ndarray, stamp) -> Path:
@@ -155,14 +137,4 @@ def _markers(predictions, stamp) -> MarkerArray:
 
 def main(args: list[str] | None = None) -> None:
     """Run the koopman_mpc node until shutdown (the Jazzy idiom: init returns None)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = KoopmanMpcNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run(KoopmanMpcNode, args)

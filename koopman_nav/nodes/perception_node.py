@@ -10,37 +10,21 @@ in time to the scan, within ``max_pose_age_s``; a malformed cloud or a missing p
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import fields
 
 from nav_msgs.msg import Odometry
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import PointCloud2
 
 from koopman_nav import ros_conversions as conv
+from koopman_nav.nodes.common import declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import SENSOR_QOS, STATE_QOS
 from koopman_nav.perception import detect, PerceptionConfig, Pose
 
-WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
 POSE_BUFFER = 200  # [-] odometry messages kept to look up the pose at a scan's stamp
 NODE_PARAMETERS = {  # name: (default, description)
     'max_pose_age_s': (0.1, '[s] largest |odometry stamp - scan stamp| of the pose used'),
 }
-
-
-def declare(node: Node, prefix: str, config_type: type, extra: dict) -> dict:
-    """Declare ``extra`` and the fields of ``config_type`` under ``prefix.`` (read-only);
-    return {name: value}."""
-    declared = [(name, default, ParameterDescriptor(description=text, read_only=True))
-                for name, (default, text) in extra.items()]
-    declared += [(f'{prefix}.{f.name}', list(f.default) if isinstance(f.default, tuple)
-                  else f.default, ParameterDescriptor(description=f'{config_type.__name__}.'
-                                                      f'{f.name}', read_only=True))
-                 for f in fields(config_type)]
-    return {p.name: p.value for p in node.declare_parameters('', declared)}
 
 
 class PerceptionNode(Node):
@@ -48,7 +32,7 @@ class PerceptionNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('perception_module', **kwargs)
-        p = declare(self, 'perception', PerceptionConfig, NODE_PARAMETERS)
+        p = declare(self, NODE_PARAMETERS, [('perception', PerceptionConfig())])
         self.config = PerceptionConfig.from_parameters(p, 'perception')
         self._max_pose_age_s = float(p['max_pose_age_s'])
         self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, Pose)
@@ -93,14 +77,4 @@ class PerceptionNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the perception node until shutdown (the Jazzy idiom: init returns None)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PerceptionNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run(PerceptionNode, args)

@@ -18,20 +18,17 @@ from pathlib import Path
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import numpy as np
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rcl_interfaces.msg import ParameterDescriptor
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import PointCloud2
 
 from koopman_nav import ros_conversions as conv
+from koopman_nav.nodes.common import declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, STATE_QOS
 from koopman_nav.sim import LidarSpec, load_scenario, UavSimConfig, World
 
 DEFAULT_SCENARIO = 'paper_three_movers.yaml'
-WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
 NODE_PARAMETERS = {  # name: (default, description)
     'scenario': ('', 'scenario YAML path; empty = the installed paper_three_movers.yaml'),
     'seed': (-1, 'seed of every random stream; -1 = the scenario seed'),
@@ -54,22 +51,12 @@ def default_scenario_path() -> Path:
     return share / 'config' / 'scenarios' / DEFAULT_SCENARIO
 
 
-def _described(name: str, default: object, text: str) -> tuple[str, object, ParameterDescriptor]:
-    value = list(default) if isinstance(default, tuple) else default
-    return name, value, ParameterDescriptor(description=text, read_only=True)
-
-
 class SimulatorNode(Node):
     """Runs a World and publishes its sensors; the callbacks convert, step and publish."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('simulator', **kwargs)
-        declared = [_described(n, d, t) for n, (d, t) in NODE_PARAMETERS.items()]
-        declared += [_described(f'uav.{f.name}', f.default, f'UavSimConfig.{f.name}')
-                     for f in fields(UavSimConfig)]
-        declared += [_described(f'lidar.{f.name}', f.default, f'LidarSpec.{f.name} default')
-                     for f in fields(LidarSpec)]
-        p = {param.name: param.value for param in self.declare_parameters('', declared)}
+        p = declare(self, NODE_PARAMETERS, [('uav', UavSimConfig()), ('lidar', LidarSpec())])
         uav = UavSimConfig(**{f.name: type(f.default)(p[f'uav.{f.name}'])
                               for f in fields(UavSimConfig)})
         lidar = LidarSpec(**{f.name: (tuple(p[f'lidar.{f.name}'])
@@ -149,14 +136,4 @@ class SimulatorNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the simulator node until shutdown (the Jazzy idiom: init returns None)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimulatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run(SimulatorNode, args)

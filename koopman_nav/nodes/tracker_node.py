@@ -11,19 +11,16 @@ cloud is logged (throttled) and skipped. The core is :class:`koopman_nav.trackin
 from __future__ import annotations
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from koopman_nav import ros_conversions as conv
-from koopman_nav.nodes.perception_node import declare
+from koopman_nav.nodes.common import declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import STATE_QOS
 from koopman_nav.perception import Detections
 from koopman_nav.tracking import Tracker, TrackerConfig
 
-WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
 NODE_PARAMETERS = {  # name: (default, description)
     'publish_rate_hz': (5.0, '[Hz] rate of /obstacles/tracks and /obstacles/markers'),
 }
@@ -34,7 +31,7 @@ class TrackerNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('obstacle_tracker', **kwargs)
-        p = declare(self, 'tracking', TrackerConfig, NODE_PARAMETERS)
+        p = declare(self, NODE_PARAMETERS, [('tracking', TrackerConfig())])
         self.tracker = Tracker(TrackerConfig.from_parameters(p, 'tracking'))
         self._period_s = 1.0 / float(p['publish_rate_hz'])
         self._stamp_s = None
@@ -77,14 +74,4 @@ class TrackerNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the tracker node until shutdown (the Jazzy idiom: init returns None)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TrackerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run(TrackerNode, args)
