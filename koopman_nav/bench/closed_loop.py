@@ -18,6 +18,9 @@ Columns (per scenario and predictor, over the seeds):
 - ``success``: the fraction of runs that reached the goal with no collision (a run ends at its
   first collision, as the evaluator does by default);
 - ``collision runs``: runs with at least one collision;
+- ``under margin``: runs whose ``min_clearance_m`` fell below the planner's safety margin
+  delta (``mpc.safety_margin_m``, 0.3 m): the obstacle came closer than the plan allowed, a
+  sign of a prediction error (or of an obstacle lost from view);
 - ``clearance mean / min``: the mean and the smallest of the runs' ``min_clearance_m`` (the
   UAV-surface distance minus the UAV radius; negative is a collision);
 - ``time to goal p50``: the median ``time_to_goal_s`` of the runs that reached the goal;
@@ -27,6 +30,8 @@ Columns (per scenario and predictor, over the seeds):
   Koopman model made (the others are its constant-velocity fallback: warm-up, a track
   restarted after a gap, or the online validation preferring constant velocity); '-' for the
   other predictors;
+- ``lowest z``: the lowest altitude of the UAV centre over the runs [m] (the planner may
+  avoid a sphere by diving under it; the simulated ground stops the descent at z = 0);
 - ``fallbacks``: MPC plans that fell back, summed over the runs.
 
 ``--quick`` flies one seed of :data:`QUICK_SCENARIOS`. ``--jobs 2`` runs two processes; the
@@ -83,18 +88,27 @@ class RunResult:
     """The evaluator's metrics of one run, plus the scenario's name and the Koopman share.
 
     ``koopman_share`` is the fraction of the predictions made by the Koopman model (None for
-    the other predictors, and when nothing was predicted).
+    the other predictors, and when nothing was predicted); ``min_altitude_m`` the lowest z of
+    the UAV centre [m]; ``margin_m`` the planner's safety margin delta [m].
     """
 
     spec: RunSpec
     scenario_name: str
     metrics: dict[str, Any]
     koopman_share: float | None
+    min_altitude_m: float
+    margin_m: float
 
     @property
     def success(self) -> bool:
         """Reached the goal with no collision."""
         return bool(self.metrics['reached_goal']) and self.metrics['collisions'] == 0
+
+    @property
+    def under_margin(self) -> bool:
+        """The minimum clearance fell below the planner's safety margin."""
+        clearance = self.metrics['min_clearance_m']
+        return clearance is not None and clearance < self.margin_m
 
 
 @dataclass(frozen=True)
@@ -106,11 +120,13 @@ class Summary:
     runs: int
     successes: int
     collision_runs: int
+    under_margin_runs: int
     clearance_mean_m: float | None
     clearance_min_m: float | None
     time_to_goal_p50_s: float | None
     rmse_mean_m: float | None
     koopman_share: float | None
+    altitude_min_m: float
     fallbacks: int
 
     @property
@@ -137,7 +153,9 @@ def run_one(spec: RunSpec, configs: LoopConfigs | None = None) -> RunResult:
                               configs=configs or load_configs())
     share = (koopman_share(evaluation.log.predictions) if spec.predictor == 'koopman'
              else None)
-    return RunResult(spec, evaluation.scenario.name, evaluation.metrics, share)
+    lowest = float(min(position[2] for position in evaluation.log.positions))
+    return RunResult(spec, evaluation.scenario.name, evaluation.metrics, share, lowest,
+                     evaluation.configs.mpc.safety_margin_m)
 
 
 def run_all(specs: Sequence[RunSpec], jobs: int = 1,
@@ -193,11 +211,13 @@ def _summary(scenario: str, predictor: str, runs: Sequence[RunResult]) -> Summar
         scenario=scenario, predictor=predictor, runs=len(runs),
         successes=sum(r.success for r in runs),
         collision_runs=sum(r.metrics['collisions'] > 0 for r in runs),
+        under_margin_runs=sum(r.under_margin for r in runs),
         clearance_mean_m=statistics.fmean(clearances) if clearances else None,
         clearance_min_m=min(clearances) if clearances else None,
         time_to_goal_p50_s=statistics.median(arrivals) if arrivals else None,
         rmse_mean_m=statistics.fmean(rmses) if rmses else None,
         koopman_share=statistics.fmean(shares) if shares else None,
+        altitude_min_m=min(r.min_altitude_m for r in runs),
         fallbacks=sum(r.metrics['fallbacks'] for r in runs))
 
 
@@ -205,9 +225,9 @@ def _fmt(value: float | None, digits: int) -> str:
     return '-' if value is None or not math.isfinite(value) else f'{value:.{digits}f}'
 
 
-HEADER = ('| scenario | predictor | runs | success | collision runs | clearance mean [m] | '
-          'clearance min [m] | time to goal p50 [s] | RMSE [m] | Koopman share | '
-          'MPC fallbacks |')
+HEADER = ('| scenario | predictor | runs | success | collision runs | under margin | '
+          'clearance mean [m] | clearance min [m] | time to goal p50 [s] | RMSE [m] | '
+          'Koopman share | lowest z [m] | MPC fallbacks |')
 
 
 def render_table(summaries: Sequence[Summary]) -> str:
@@ -217,11 +237,11 @@ def render_table(summaries: Sequence[Summary]) -> str:
         share = '-' if s.koopman_share is None else f'{s.koopman_share * PERCENT:.0f} %'
         lines.append(
             f'| {s.scenario} | {s.predictor} | {s.runs} | {s.success_rate:.2f} '
-            f'({s.successes}/{s.runs}) | {s.collision_runs} | '
+            f'({s.successes}/{s.runs}) | {s.collision_runs} | {s.under_margin_runs} | '
             f'{_fmt(s.clearance_mean_m, CLEARANCE_DIGITS)} | '
             f'{_fmt(s.clearance_min_m, CLEARANCE_DIGITS)} | '
             f'{_fmt(s.time_to_goal_p50_s, TIME_DIGITS)} | {_fmt(s.rmse_mean_m, RMSE_DIGITS)} | '
-            f'{share} | {s.fallbacks} |')
+            f'{share} | {_fmt(s.altitude_min_m, CLEARANCE_DIGITS)} | {s.fallbacks} |')
     return '\n'.join(lines)
 
 
@@ -286,6 +306,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         document = {'seeds': seeds, 'wall_s': wall_s,
                     'runs': [{**asdict(r.spec), 'scenario_name': r.scenario_name,
                               'success': r.success, 'koopman_share': r.koopman_share,
+                              'min_altitude_m': r.min_altitude_m, 'margin_m': r.margin_m,
                               **r.metrics} for r in results],
                     'summaries': [{**asdict(s), 'success_rate': s.success_rate}
                                   for s in summarize(results) + totals(results)]}
