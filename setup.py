@@ -59,6 +59,7 @@ setup(
             'perception_module = koopman_nav.nodes.perception_node:main',
             'obstacle_tracker = koopman_nav.nodes.tracker_node:main',
             'koopman_mpc = koopman_nav.nodes.koopman_mpc_node:main',
+            'px4_bridge = koopman_nav.nodes.px4_bridge_node:main',
         ],
     },
 )

@@ -151,3 +151,31 @@ obstacle_tracker:
       savgol_polyorder: 2           # [-] Savitzky-Golay polynomial order
       velocity_window: 3            # [samples] span of the velocity difference
       radius_window: 10             # [samples] the radius is the median of this many
+px4_bridge:
+  ros__parameters:
+    # MAVLink bridge to PX4 (koopman_nav.nodes.px4_bridge_node; core koopman_nav.mavlink).
+    # How to fly PX4 SITL with it, the states and the safety notes: docs/px4.md.
+    goal: [20.0, 0.0, 2.0]          # [m] initial goal in map (ENU); /goal_pose moves it
+    update_rate_hz: 50.0            # [Hz] bridge step: read MAVLink, state machine, send
+    bridge:
+      connection: udpin:127.0.0.1:14540  # pymavlink link; PX4 SITL sends 14580 -> 14540
+      baud_rate: 921600             # [baud] serial links only (PX4 TELEM2)
+      system_id: 255                # [-] our MAVLink system id (ground-station range)
+      component_id: 190             # [-] our component id (MAV_COMP_ID_MISSIONPLANNER)
+      target_system: 0              # [-] the vehicle's system id; 0 = first autopilot heard
+      target_component: 0           # [-] the vehicle's component id; 0 = its heartbeat's
+      heartbeat_period_s: 1.0       # [s] our HEARTBEAT period; also the reconnect period
+      heartbeat_timeout_s: 5.0      # [s] no vehicle HEARTBEAT this long: link_lost
+      setpoint_rate_hz: 20.0        # [Hz] velocity setpoint stream (PX4 needs > 2 Hz)
+      command_timeout_s: 0.5        # [s] watchdog: older /cmd_vel gives zero velocity (hover)
+      offboard_warmup_s: 1.5        # [s] stream before requesting OFFBOARD (PX4: > 1 s)
+      ack_timeout_s: 1.0            # [s] wait for a COMMAND_ACK (and pause after a refusal)
+      command_retries: 3            # [-] resends of a refused or unanswered command
+      mode_confirm_timeout_s: 3.0   # [s] accepted mode/arm must show in the HEARTBEAT by then
+      takeoff_altitude_m: 2.0       # [m] climb above the position where the vehicle armed
+      takeoff_speed_m_s: 1.0        # [m/s] climb rate of the OFFBOARD take-off
+      takeoff_tolerance_m: 0.2      # [m] take-off ends this far below its altitude
+      max_velocity_m_s: [2.0, 2.0, 1.0]  # [m/s] per-axis bound (ENU x y z) of every setpoint
+      goal_tolerance_m: 0.5         # [m] 'at the goal' distance: tracking -> hover
+      hover_before_land_s: 2.0      # [s] hover at the goal before landing
+      land_at_goal: false           # land (MAV_CMD_NAV_LAND) after the hover at the goal

@@ -1,0 +1,140 @@
+"""Parameters of the MAVLink bridge to PX4: one frozen, validated dataclass.
+
+The defaults fly PX4 SITL: its offboard MAVLink link sends from UDP 14580 to 127.0.0.1:14540
+(ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink), so the bridge listens on 14540 and answers
+whoever talks to it. The stream, warm-up and watchdog defaults follow PX4's offboard rules: a
+setpoint stream above 2 Hz for more than 1 s before OFFBOARD, and the offboard-loss failsafe
+COM_OF_LOSS_T (1 s by default) when it stops.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+import math
+import numbers
+
+from koopman_nav.mavlink.protocol import mavlink
+from koopman_nav.parameters import config_options
+
+_AXES = 3
+_MAX_MAVLINK_ID = 255  # system and component ids are uint8
+CONNECTION_PREFIXES = ('udpin:', 'udpout:', 'udp:', 'tcp:', 'tcpin:', '/dev/', 'COM')
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """Parameters of :class:`koopman_nav.mavlink.bridge.MavlinkBridge`; all have defaults.
+
+    Attributes
+    ----------
+    connection: pymavlink connection string: 'udpin:HOST:PORT' listens (PX4 SITL's offboard
+        link, the default), 'udpout:HOST:PORT' sends first, 'tcp:HOST:PORT' connects, and a
+        serial device ('/dev/ttyACM0') uses ``baud_rate``.
+    baud_rate: serial links only [baud] (PX4 TELEM2 for companions: 921600).
+    system_id: our MAVLink system id [-] (255: the usual ground-station id).
+    component_id: our MAVLink component id [-] (MAV_COMP_ID_MISSIONPLANNER).
+    target_system: the vehicle's system id [-]; 0 takes the first autopilot heard.
+    target_component: the vehicle's component id [-]; 0 takes the heartbeat's sender.
+    heartbeat_period_s: period of our HEARTBEAT [s] (MAVLink: about 1 Hz); also the retry
+        period of a connection that could not be opened.
+    heartbeat_timeout_s: the link is lost when no vehicle HEARTBEAT came for this long [s]
+        (MAVLink's heartbeat service: about 4-5 missed beats).
+    setpoint_rate_hz: rate of the velocity setpoint stream [Hz]; PX4 needs more than 2 Hz and
+        leaves OFFBOARD after COM_OF_LOSS_T without it.
+    command_timeout_s: the watchdog: a /cmd_vel command older than this is replaced by zero
+        velocity (hover) [s]; keep it below COM_OF_LOSS_T.
+    offboard_warmup_s: how long setpoints are streamed before OFFBOARD is requested [s]; PX4
+        refuses OFFBOARD before more than 1 s of stream.
+    ack_timeout_s: how long a command waits for its COMMAND_ACK before it is sent again, and
+        the pause after a rejection [s].
+    command_retries: resends of a refused or unanswered command before the bridge fails [-].
+    mode_confirm_timeout_s: how long after an accepting ACK the HEARTBEAT may take to show the
+        new mode or armed state before the command is sent again [s] (heartbeats come at 1 Hz).
+    takeoff_altitude_m: climb above the position where the vehicle was armed [m].
+    takeoff_speed_m_s: climb rate of the take-off in OFFBOARD [m/s].
+    takeoff_tolerance_m: the take-off ends this far below its altitude [m].
+    max_velocity_m_s: per-axis bound (x, y, z in ENU) on every velocity setpoint sent [m/s].
+    goal_tolerance_m: the goal is reached within this distance [m].
+    hover_before_land_s: hover this long at the goal before landing [s].
+    land_at_goal: land (MAV_CMD_NAV_LAND) after the hover at the goal; else hover there.
+    """
+
+    connection: str = 'udpin:127.0.0.1:14540'
+    baud_rate: int = 921600
+    system_id: int = 255
+    component_id: int = mavlink.MAV_COMP_ID_MISSIONPLANNER
+    target_system: int = 0
+    target_component: int = 0
+    heartbeat_period_s: float = 1.0
+    heartbeat_timeout_s: float = 5.0
+    setpoint_rate_hz: float = 20.0
+    command_timeout_s: float = 0.5
+    offboard_warmup_s: float = 1.5
+    ack_timeout_s: float = 1.0
+    command_retries: int = 3
+    mode_confirm_timeout_s: float = 3.0
+    takeoff_altitude_m: float = 2.0
+    takeoff_speed_m_s: float = 1.0
+    takeoff_tolerance_m: float = 0.2
+    max_velocity_m_s: tuple[float, ...] = (2.0, 2.0, 1.0)
+    goal_tolerance_m: float = 0.5
+    hover_before_land_s: float = 2.0
+    land_at_goal: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.connection, str) or not self.connection.startswith(
+                CONNECTION_PREFIXES):
+            raise ValueError(f'connection: expected a pymavlink connection string starting '
+                             f'with one of {CONNECTION_PREFIXES}, got {self.connection!r}')
+        for name, low, high in (('system_id', 1, _MAX_MAVLINK_ID),
+                                ('component_id', 1, _MAX_MAVLINK_ID),
+                                ('target_system', 0, _MAX_MAVLINK_ID),
+                                ('target_component', 0, _MAX_MAVLINK_ID),
+                                ('command_retries', 0, None), ('baud_rate', 1, None)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise ValueError(f'{name}: expected an integer, got {value!r}')
+            if value < low or (high is not None and value > high):
+                expected = f'{low}..{high}' if high is not None else f'>= {low}'
+                raise ValueError(f'{name}: expected an integer in {expected}, got {value}')
+            object.__setattr__(self, name, int(value))
+        for name in ('heartbeat_period_s', 'heartbeat_timeout_s', 'setpoint_rate_hz',
+                     'command_timeout_s', 'ack_timeout_s', 'mode_confirm_timeout_s',
+                     'takeoff_altitude_m', 'takeoff_speed_m_s', 'goal_tolerance_m'):
+            object.__setattr__(self, name, _number(getattr(self, name), name, positive=True))
+        for name in ('offboard_warmup_s', 'takeoff_tolerance_m', 'hover_before_land_s'):
+            object.__setattr__(self, name, _number(getattr(self, name), name, positive=False))
+        try:
+            bound = tuple(self.max_velocity_m_s)
+        except TypeError:
+            raise ValueError(f'max_velocity_m_s: expected {_AXES} numbers, got '
+                             f'{self.max_velocity_m_s!r}') from None
+        if len(bound) != _AXES:
+            raise ValueError(f'max_velocity_m_s: expected {_AXES} numbers, got {len(bound)}')
+        object.__setattr__(self, 'max_velocity_m_s',
+                           tuple(_number(v, 'max_velocity_m_s', positive=True) for v in bound))
+        if not isinstance(self.land_at_goal, bool):
+            raise ValueError(f'land_at_goal: expected true or false, got {self.land_at_goal!r}')
+
+    @classmethod
+    def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'bridge'
+                        ) -> 'BridgeConfig':
+        """Build a config from flat ROS-style parameters, e.g. {'bridge.connection': ...}."""
+        return cls(**config_options(parameters, prefix, (f.name for f in fields(cls)),
+                                    'bridge parameter'))
+
+    @property
+    def setpoint_period_s(self) -> float:
+        """Period of the setpoint stream [s]."""
+        return 1.0 / self.setpoint_rate_hz
+
+
+def _number(value: object, name: str, positive: bool) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f'{name}: expected a number, got {value!r}')
+    value = float(value)
+    if not math.isfinite(value) or value < 0.0 or (positive and value == 0.0):
+        kind = 'a positive finite number' if positive else 'a finite number >= 0'
+        raise ValueError(f'{name}: expected {kind}, got {value}')
+    return value

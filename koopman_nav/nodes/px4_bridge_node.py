@@ -1,0 +1,100 @@
+"""The ``px4_bridge`` node: /cmd_vel to PX4 velocity setpoints over MAVLink, telemetry back.
+
+A thin adapter of :class:`koopman_nav.mavlink.MavlinkBridge` (the protocol, the mission state
+machine and the watchdog live there, without rclpy). Subscribes ``/cmd_vel`` (Twist, linear =
+velocity reference in ENU ``map``) and ``/goal_pose`` (PoseStamped; the first goal is the
+``goal`` parameter); publishes ``/uav/odom`` (Odometry in ``map``, child ``base_link``, from the
+vehicle's LOCAL_POSITION_NED and ATTITUDE) and ``/px4_bridge/state`` (String, latched: the
+state machine's state). Parameters: ``goal``, ``update_rate_hz`` and the ``bridge.*`` group of
+:class:`koopman_nav.mavlink.BridgeConfig`.
+
+The bridge and its timer run on the monotonic wall clock, not the ROS clock: PX4's offboard
+rules (stream rate, COM_OF_LOSS_T, heartbeats) are in real time even when ROS uses simulated
+time. Message stamps use the ROS clock. With no vehicle present the node starts anyway and
+waits for a heartbeat; a malformed message is dropped with a throttled warning.
+"""
+
+from __future__ import annotations
+
+import time
+
+from geometry_msgs.msg import PoseStamped, Twist
+from nav_msgs.msg import Odometry
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from koopman_nav import ros_conversions as conv
+from koopman_nav.mavlink import BridgeConfig, MavlinkBridge
+from koopman_nav.nodes.common import declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
+
+NODE_PARAMETERS = {  # name: (default, description)
+    'goal': ([20.0, 0.0, 2.0], '[m] initial goal in map (ENU); /goal_pose moves it'),
+    'update_rate_hz': (50.0, '[Hz] rate of the bridge step: reads, state machine, sends'),
+}
+GROUPS = (('bridge', BridgeConfig),)
+
+
+class Px4BridgeNode(Node):
+    """Feeds /cmd_vel and /goal_pose to the bridge; its timer steps it and publishes."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('px4_bridge', **kwargs)
+        parameters = declare(self, NODE_PARAMETERS, [(prefix, config_type())
+                                                     for prefix, config_type in GROUPS])
+        rate_hz = float(parameters['update_rate_hz'])
+        if not np.isfinite(rate_hz) or rate_hz <= 0.0:
+            raise ValueError(f'update_rate_hz: expected a positive number, got {rate_hz}')
+        self.bridge = MavlinkBridge(BridgeConfig.from_parameters(parameters, 'bridge'),
+                                    logger=self.get_logger())
+        self.bridge.set_goal(parameters['goal'])
+        self._published_state = None
+        self.odom_pub = self.create_publisher(Odometry, '/uav/odom', STATE_QOS)
+        self.state_pub = self.create_publisher(String, '/px4_bridge/state', LATCHED_QOS)
+        self.create_subscription(Twist, '/cmd_vel', self._on_cmd_vel, COMMAND_QOS)
+        self.create_subscription(PoseStamped, '/goal_pose', self._on_goal, STATE_QOS)
+        # A steady-clock timer: it keeps the stream alive even when /clock (sim time) stalls.
+        self.create_timer(1.0 / rate_hz, self._on_timer,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._publish_state()
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        try:
+            self.bridge.set_velocity_command(conv.twist_to_velocity(msg), time.monotonic())
+        except ValueError as error:
+            self.get_logger().warn(f'dropped a /cmd_vel: {error}',
+                                   throttle_duration_sec=WARN_PERIOD_S)
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        p = msg.pose.position
+        try:
+            self.bridge.set_goal([p.x, p.y, p.z])
+        except ValueError as error:
+            self.get_logger().warn(f'ignored a /goal_pose: {error}',
+                                   throttle_duration_sec=WARN_PERIOD_S)
+
+    def _on_timer(self) -> None:
+        self.bridge.update(time.monotonic())
+        self._publish_state()
+        uav = self.bridge.take_uav_state()
+        if uav is not None:
+            stamp_s = self.get_clock().now().nanoseconds / conv.NANOSECONDS_PER_SECOND
+            self.odom_pub.publish(conv.odometry_from_state(
+                uav.position_enu, uav.velocity_enu, uav.orientation_xyzw, stamp_s))
+
+    def _publish_state(self) -> None:
+        if self.bridge.state != self._published_state:
+            self._published_state = self.bridge.state
+            self.state_pub.publish(String(data=self.bridge.state.value))
+
+    def destroy_node(self) -> None:
+        """Close the MAVLink connection with the node."""
+        self.bridge.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the px4_bridge node until shutdown (the Jazzy idiom: init returns None)."""
+    run(Px4BridgeNode, args)

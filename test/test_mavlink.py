@@ -1,0 +1,392 @@
+"""koopman_nav.mavlink: frames, protocol, config, and the bridge flying the PX4-like test vehicle.
+
+The bridge and the fake vehicle talk real MAVLink 2 over UDP on 127.0.0.1 (free ports, so runs
+can be parallel), but both are stepped on one simulated clock: every test is deterministic up
+to loopback delivery, bounded in simulated time, and never sleeps.
+"""
+
+import math
+import socket
+
+import numpy as np
+import pytest
+
+from koopman_nav.mavlink import BridgeConfig, BridgeState, MavlinkBridge
+from koopman_nav.mavlink import frames
+from koopman_nav.mavlink import protocol as proto
+from koopman_nav.mavlink.fake_vehicle import FakeVehicle, FakeVehicleConfig
+from koopman_nav.mavlink.protocol import mavlink, Px4AutoSubMode, Px4MainMode
+
+DT_S = 0.01  # [s] simulated step of the bridge and the vehicle
+MISSION_TO_TRACKING = ['waiting_for_heartbeat', 'streaming', 'offboard', 'arming', 'takeoff',
+                       'tracking']
+
+
+class ListLogger:
+    """Collects (level, text) as the bridge logs them."""
+
+    def __init__(self):
+        self.records = []
+
+    def info(self, text):
+        self.records.append(('info', text))
+
+    def warning(self, text):
+        self.records.append(('warning', text))
+
+    def error(self, text):
+        self.records.append(('error', text))
+
+    def texts(self, level=None):
+        return [text for lvl, text in self.records if level is None or lvl == level]
+
+
+def free_udp_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(('127.0.0.1', 0))
+        return probe.getsockname()[1]
+
+
+class Flight:
+    """A bridge and a fake vehicle on 127.0.0.1, stepped together on a simulated clock."""
+
+    def __init__(self, vehicle_config=None, **bridge_options):
+        port = free_udp_port()
+        self.log = ListLogger()
+        self.bridge = MavlinkBridge(BridgeConfig(connection=f'udpin:127.0.0.1:{port}',
+                                                 **bridge_options), logger=self.log)
+        options = dict(vars(vehicle_config or FakeVehicleConfig()), remote_port=port)
+        self.vehicle = FakeVehicle(FakeVehicleConfig(**options))
+        self.t = 0.0
+        self.states = []
+
+    def step(self, bridge=True):
+        if bridge:
+            state = self.bridge.update(self.t).value
+            if not self.states or self.states[-1] != state:
+                self.states.append(state)
+        self.vehicle.step(self.t)
+        self.t += DT_S
+
+    def run_until(self, condition, max_s, what, command=None, bridge=True):
+        """Step until ``condition()``; ``command(flight)`` runs before each step."""
+        deadline = self.t + max_s
+        while not condition():
+            assert self.t < deadline, f'{what} not within {max_s} s (states {self.states})'
+            if command is not None:
+                command(self)
+            self.step(bridge)
+        return self.t
+
+    def until_state(self, state, max_s=20.0, command=None):
+        return self.run_until(lambda: self.bridge.state == BridgeState(state), max_s,
+                              f'state {state}', command)
+
+    def close(self):
+        self.bridge.close()
+        self.vehicle.close()
+
+
+@pytest.fixture
+def flights():
+    made = []
+
+    def make(vehicle_config=None, **bridge_options):
+        made.append(Flight(vehicle_config, **bridge_options))
+        return made[-1]
+
+    yield make
+    for flight in made:
+        flight.close()
+
+
+# --- frames -------------------------------------------------------------------------------
+
+def test_enu_ned_swap_axes_and_round_trip(rng):
+    assert np.allclose(frames.ned_to_enu([1.0, 2.0, 3.0]), [2.0, 1.0, -3.0])
+    assert np.allclose(frames.enu_to_ned([2.0, 1.0, -3.0]), [1.0, 2.0, 3.0])
+    north_up_ned = [0.0, 0.0, -5.0]  # 5 m above the origin
+    assert np.allclose(frames.ned_to_enu(north_up_ned), [0.0, 0.0, 5.0])
+    vectors = rng.normal(size=(50, 3))
+    assert np.allclose(frames.enu_to_ned(frames.ned_to_enu(vectors)), vectors)
+    with pytest.raises(ValueError, match='shape'):
+        frames.ned_to_enu([1.0, 2.0])
+
+
+def test_yaw_conventions_and_round_trip(rng):
+    assert math.isclose(frames.yaw_ned_to_enu(0.0), math.pi / 2)  # north
+    assert math.isclose(frames.yaw_ned_to_enu(math.pi / 2), 0.0, abs_tol=1e-12)  # east
+    assert math.isclose(frames.yaw_enu_to_ned(math.pi / 2), 0.0, abs_tol=1e-12)
+    for yaw in rng.uniform(-math.pi, math.pi, 50):
+        back = frames.yaw_enu_to_ned(frames.yaw_ned_to_enu(yaw))
+        assert math.isclose(frames.wrap_angle(back - yaw), 0.0, abs_tol=1e-9)
+
+
+def test_attitude_quaternions_match_the_frame_change(rng):
+    # Facing north, level: in ENU the body x axis points along +y, a +90 deg yaw.
+    q = frames.euler_ned_frd_to_quaternion_enu_flu(0.0, 0.0, 0.0)
+    assert np.allclose(q, [0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)])
+    r = frames.quaternion_xyzw_to_matrix(q)
+    assert np.allclose(r @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])  # forward is north
+    assert np.allclose(r @ [0.0, 0.0, 1.0], [0.0, 0.0, 1.0])  # body up is up
+    for roll, pitch, yaw in zip(rng.uniform(-1.2, 1.2, 30), rng.uniform(-1.2, 1.2, 30),
+                                rng.uniform(-math.pi, math.pi, 30)):
+        q = frames.euler_ned_frd_to_quaternion_enu_flu(roll, pitch, yaw)
+        assert math.isclose(np.linalg.norm(q), 1.0)
+        back = frames.quaternion_enu_flu_to_euler_ned_frd(q)
+        assert np.allclose(back, (roll, pitch, yaw), atol=1e-9)
+        # The ENU yaw of the FLU body is pi/2 - the NED yaw (roll and pitch aside).
+        level = frames.euler_ned_frd_to_quaternion_enu_flu(0.0, 0.0, yaw)
+        heading = frames.quaternion_xyzw_to_matrix(level) @ [1.0, 0.0, 0.0]
+        assert math.isclose(frames.wrap_angle(math.atan2(heading[1], heading[0])
+                                              - frames.yaw_ned_to_enu(yaw)), 0.0,
+                            abs_tol=1e-9)
+        # A MAVLink (w, x, y, z) quaternion of the same attitude gives the same ROS one.
+        x, y, z, w = frames.matrix_to_quaternion_xyzw(frames._euler_zyx_matrix(roll, pitch, yaw))
+        assert np.allclose(frames.mavlink_quaternion_to_enu_flu([w, x, y, z]), q)
+
+
+# --- protocol and config ------------------------------------------------------------------
+
+def test_velocity_type_mask_ignores_everything_but_velocity():
+    assert proto.VELOCITY_ONLY_TYPE_MASK == 3527 == 0b0000_1101_1100_0111
+    assert proto.VELOCITY_ONLY_TYPE_MASK & proto.VELOCITY_IGNORE == 0
+    assert proto.is_velocity_setpoint(proto.VELOCITY_ONLY_TYPE_MASK, mavlink.MAV_FRAME_LOCAL_NED)
+    assert not proto.is_velocity_setpoint(proto.VELOCITY_ONLY_TYPE_MASK,
+                                          mavlink.MAV_FRAME_BODY_NED)
+    one_velocity_ignored = (proto.VELOCITY_ONLY_TYPE_MASK
+                            | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+    assert not proto.is_velocity_setpoint(one_velocity_ignored, mavlink.MAV_FRAME_LOCAL_NED)
+    with_position = proto.VELOCITY_ONLY_TYPE_MASK & ~proto.POSITION_IGNORE
+    assert not proto.is_velocity_setpoint(with_position, mavlink.MAV_FRAME_LOCAL_NED)
+
+
+def test_px4_custom_mode_encoding():
+    offboard = proto.encode_px4_custom_mode(Px4MainMode.OFFBOARD)
+    assert offboard == 6 << 16
+    assert proto.decode_px4_custom_mode(offboard) == (6, 0)
+    land = proto.encode_px4_custom_mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND)
+    assert land == (4 << 16) | (6 << 24)
+    assert proto.decode_px4_custom_mode(land) == (4, 6)
+    assert proto.mode_name(land) == 'AUTO.LAND' and proto.mode_name(offboard) == 'OFFBOARD'
+    assert proto.set_mode_params(Px4MainMode.OFFBOARD) == (1.0, 6.0, 0.0)
+
+
+def test_setpoint_is_a_mavlink2_velocity_in_local_ned():
+    sender = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    message = proto.velocity_setpoint(sender, 2.5, 1, 1, [1.0, -2.0, -0.5])
+    packet = message.pack(sender)
+    assert packet[0] == mavlink.PROTOCOL_MARKER_V2
+    (parsed,) = mavlink.MAVLink(None).parse_buffer(packet)
+    assert parsed.get_type() == 'SET_POSITION_TARGET_LOCAL_NED'
+    assert parsed.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED
+    assert parsed.type_mask == proto.VELOCITY_ONLY_TYPE_MASK and parsed.time_boot_ms == 2500
+    assert np.allclose([parsed.vx, parsed.vy, parsed.vz], [1.0, -2.0, -0.5])
+    assert parsed.get_srcSystem() == 255 and parsed.get_srcComponent() == 190
+    with pytest.raises(ValueError, match='finite'):
+        proto.velocity_setpoint(sender, 0.0, 1, 1, [np.nan, 0.0, 0.0])
+
+
+def test_config_validates_and_reads_parameters():
+    config = BridgeConfig()
+    assert config.connection == 'udpin:127.0.0.1:14540' and config.setpoint_rate_hz == 20.0
+    assert config.component_id == mavlink.MAV_COMP_ID_MISSIONPLANNER
+    assert math.isclose(config.setpoint_period_s, 0.05)
+    built = BridgeConfig.from_parameters({'bridge.max_velocity_m_s': [1.0, 1.0, 0.5],
+                                          'bridge.command_retries': 1})
+    assert built.max_velocity_m_s == (1.0, 1.0, 0.5) and built.command_retries == 1
+    for bad in ({'connection': 'http://x'}, {'system_id': 0}, {'system_id': 256},
+                {'setpoint_rate_hz': 0.0}, {'command_timeout_s': -1.0},
+                {'max_velocity_m_s': (1.0, 1.0)}, {'land_at_goal': 1},
+                {'command_retries': 1.5}):
+        with pytest.raises(ValueError):
+            BridgeConfig(**bad)
+    with pytest.raises(ValueError, match='unknown'):
+        BridgeConfig.from_parameters({'bridge.no_such_option': 1})
+
+
+# --- the fake vehicle on its own ----------------------------------------------------------
+
+def test_fake_vehicle_ignores_wrong_masks_and_frames():
+    vehicle = FakeVehicle()
+    sender_socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        class File:
+            def write(self, buf):
+                sender_socket.sendto(buf, ('127.0.0.1', vehicle.port))
+
+        sender = mavlink.MAVLink(File(), srcSystem=255, srcComponent=190)
+        good = proto.velocity_setpoint(sender, 0.0, 1, 1, [1.0, 0.0, 0.0])
+        sender.send(good)
+        for frame, mask in ((mavlink.MAV_FRAME_BODY_NED, proto.VELOCITY_ONLY_TYPE_MASK),
+                            (mavlink.MAV_FRAME_LOCAL_NED, 4067),  # vx vy + z (mavros #1074)
+                            (mavlink.MAV_FRAME_LOCAL_NED,
+                             proto.VELOCITY_ONLY_TYPE_MASK & ~proto.POSITION_IGNORE)):
+            sender.send(sender.set_position_target_local_ned_encode(
+                0, 1, 1, frame, mask, 0.0, 0.0, 0.0, 5.0, 5.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+        deadline_steps = 100
+        for step in range(deadline_steps):
+            vehicle.step(step * DT_S)
+            if vehicle.accepted_setpoints + vehicle.ignored_setpoints == 4:
+                break
+        assert vehicle.accepted_setpoints == 1 and vehicle.ignored_setpoints == 3
+        assert np.allclose(vehicle.setpoint_ned, [1.0, 0.0, 0.0])
+    finally:
+        sender_socket.close()
+        vehicle.close()
+
+
+# --- the bridge flying the fake vehicle ---------------------------------------------------
+
+def toward(goal, gain=1.0, speed=1.0):
+    """A command(flight) that steers the bridge toward ``goal`` (ENU), as the MPC would."""
+    def command(flight):
+        if flight.bridge.uav_state is not None:
+            error = np.asarray(goal) - flight.bridge.uav_state.position_enu
+            flight.bridge.set_velocity_command(np.clip(gain * error, -speed, speed), flight.t)
+    return command
+
+
+def test_mission_reaches_tracking_follows_the_command_and_lands_at_the_goal(flights):
+    flight = flights(land_at_goal=True, hover_before_land_s=1.0)
+    goal = np.array([3.0, 1.0, 2.0])
+    flight.bridge.set_goal(goal)
+    t_tracking = flight.until_state('tracking')
+    assert flight.states == MISSION_TO_TRACKING
+    z = flight.bridge.uav_state.position_enu[2]
+    config = flight.bridge.config
+    assert z >= config.takeoff_altitude_m - config.takeoff_tolerance_m
+    assert flight.vehicle.armed and flight.vehicle.in_mode(Px4MainMode.OFFBOARD)
+    # The ENU command +x (east) is NED +y on the vehicle.
+    start_ned = flight.vehicle.position_ned.copy()
+    flight.run_until(lambda: flight.t > t_tracking + 2.0, 3.0, 'two seconds east',
+                     command=lambda f: f.bridge.set_velocity_command([1.0, 0.0, 0.0], f.t))
+    moved = flight.vehicle.position_ned - start_ned
+    assert moved[1] > 1.0 and abs(moved[0]) < 0.05
+    assert abs(moved[2]) < 0.5  # the end of the climb: the velocity lags its setpoint
+    assert np.allclose(flight.bridge.uav_state.velocity_enu, [1.0, 0.0, 0.0], atol=0.15)
+    assert np.allclose(flight.vehicle.setpoint_ned, [0.0, 1.0, 0.0])
+    flight.until_state('hover', command=toward(goal))
+    assert np.linalg.norm(flight.bridge.uav_state.position_enu - goal) <= 0.5
+    flight.until_state('landed')
+    assert flight.states == MISSION_TO_TRACKING + ['hover', 'landing', 'landed']
+    assert not flight.vehicle.armed and flight.vehicle.position_ned[2] == 0.0
+    # every transition was logged exactly once
+    transitions = [text for text in flight.log.texts('info') if ' -> ' in text]
+    assert [text.split(':')[0] for text in transitions] == [
+        f'{a} -> {b}' for a, b in zip(flight.states, flight.states[1:])]
+    # our heartbeat at 1 Hz, the setpoints at 20 Hz
+    assert abs(flight.vehicle.heartbeats_received - flight.t) <= 2.0
+    assert flight.vehicle.accepted_setpoints > 0.9 * 20.0 * (flight.t - 2.0)
+
+
+def test_a_stopped_command_stream_gives_hover_setpoints_within_the_watchdog_time(flights):
+    flight = flights()
+    flight.until_state('tracking')
+    flight.run_until(lambda: np.allclose(flight.vehicle.setpoint_ned, [2.0, 0.0, 0.0]), 1.0,
+                     'the command at the vehicle',
+                     command=lambda f: f.bridge.set_velocity_command([0.0, 2.0, 0.0], f.t))
+    stopped = flight.t  # the MPC stops here
+    flight.run_until(lambda: np.allclose(flight.vehicle.setpoint_ned, 0.0), 2.0,
+                     'hover setpoints')
+    watchdog = flight.bridge.config.command_timeout_s
+    assert flight.t - stopped <= watchdog + flight.bridge.config.setpoint_period_s + 2 * DT_S
+    assert flight.t - stopped >= watchdog - DT_S
+    assert any('watchdog' in text for text in flight.log.texts('warning'))
+    assert flight.bridge.state == BridgeState.TRACKING  # still ours, and in OFFBOARD
+    flight.run_until(lambda: flight.t > stopped + 2.0, 3.0, 'a hover longer than COM_OF_LOSS_T')
+    assert flight.vehicle.in_mode(Px4MainMode.OFFBOARD)  # the stream kept PX4 in OFFBOARD
+    flight.run_until(lambda: np.allclose(flight.vehicle.setpoint_ned, [0.0, -1.0, 0.0]), 1.0,
+                     'commands again',
+                     command=lambda f: f.bridge.set_velocity_command([-1.0, 0.0, 0.0], f.t))
+    assert any('fresh again' in text for text in flight.log.texts('info'))
+
+
+def test_a_rejected_arm_is_retried_then_reported(flights):
+    flight = flights(FakeVehicleConfig(arm_rejections=1000), command_retries=2)
+    flight.until_state('failed')
+    arms = [c for c in flight.vehicle.commands if c[0] == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+    assert len(arms) == 3  # the first request and two retries
+    assert flight.vehicle.acks[-1] == (mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                       mavlink.MAV_RESULT_DENIED)
+    assert 'arm failed after 3 attempts' in flight.bridge.failure
+    assert 'MAV_RESULT_DENIED' in flight.bridge.failure
+    assert flight.states[-2:] == ['arming', 'failed']
+    assert any('refused' in text for text in flight.log.texts('warning'))
+    assert any('Arming denied' in text for text in flight.log.texts('warning'))  # STATUSTEXT
+    assert not flight.vehicle.armed
+
+
+def test_one_rejected_arm_is_retried_and_the_mission_goes_on(flights):
+    flight = flights(FakeVehicleConfig(arm_rejections=1))
+    flight.until_state('tracking')
+    arms = [c for c in flight.vehicle.commands if c[0] == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+    assert len(arms) == 2 and flight.vehicle.armed
+
+
+def test_offboard_is_refused_before_a_second_of_stream_and_retried(flights):
+    flight = flights(offboard_warmup_s=0.0, ack_timeout_s=0.5)
+    flight.until_state('arming')
+    results = [result for command, result in flight.vehicle.acks
+               if command == mavlink.MAV_CMD_DO_SET_MODE]
+    assert results[0] == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    assert results[-1] == mavlink.MAV_RESULT_ACCEPTED
+    assert flight.vehicle.in_mode(Px4MainMode.OFFBOARD)
+
+
+def test_a_lost_link_is_detected(flights):
+    flight = flights(heartbeat_timeout_s=2.0)
+    flight.until_state('streaming')
+    flight.vehicle.mute()
+    muted = flight.t
+    flight.until_state('link_lost', max_s=5.0)
+    assert 2.0 - DT_S <= flight.t - muted <= 2.0 + 1.0 + 2 * DT_S  # plus one heartbeat period
+    assert any('no vehicle heartbeat' in text for text in flight.log.texts('error'))
+
+
+def test_a_stalled_bridge_makes_the_vehicle_failsafe_and_the_bridge_fail(flights):
+    flight = flights()
+    flight.until_state('tracking')
+    stalled = flight.t
+    flight.run_until(lambda: not flight.vehicle.in_mode(Px4MainMode.OFFBOARD), 2.0,
+                     'the offboard-loss failsafe', bridge=False)
+    assert flight.t - stalled >= 1.0 - DT_S  # COM_OF_LOSS_T
+    assert 'Failsafe activated' in flight.vehicle.statustexts
+    flight.until_state('failed', max_s=3.0)
+    assert 'left OFFBOARD' in flight.bridge.failure and 'POSCTL' in flight.bridge.failure
+
+
+def test_no_vehicle_keeps_waiting_and_a_failing_connection_is_retried():
+    log = ListLogger()
+    attempts = []
+
+    def refuse(config):
+        attempts.append(config.connection)
+        raise OSError('port in use')
+
+    bridge = MavlinkBridge(BridgeConfig(), logger=log, connect=refuse)
+    for step in range(350):
+        assert bridge.update(step * DT_S) == BridgeState.WAITING_FOR_HEARTBEAT
+    assert len(attempts) == 4  # every heartbeat period (1 s) over 3.5 s
+    assert len(log.texts('error')) == 1  # said once
+    quiet = MavlinkBridge(BridgeConfig(connection=f'udpin:127.0.0.1:{free_udp_port()}'),
+                          logger=ListLogger())
+    try:
+        for step in range(200):
+            assert quiet.update(step * DT_S) == BridgeState.WAITING_FOR_HEARTBEAT
+        assert quiet.take_uav_state() is None and quiet.last_setpoint_enu is None
+    finally:
+        quiet.close()
+
+
+def test_commands_are_bounded_and_checked(flights):
+    flight = flights(max_velocity_m_s=(1.0, 1.0, 0.5))
+    flight.until_state('tracking')
+    flight.run_until(lambda: np.allclose(flight.vehicle.setpoint_ned, [1.0, -1.0, 0.5]), 1.0,
+                     'the bounded command',
+                     command=lambda f: f.bridge.set_velocity_command([-5.0, 5.0, -5.0], f.t))
+    for bad in ([np.nan, 0.0, 0.0], [1.0, 2.0]):
+        with pytest.raises(ValueError):
+            flight.bridge.set_velocity_command(bad, flight.t)
+    with pytest.raises(ValueError):
+        flight.bridge.set_goal([0.0, np.inf, 0.0])
