@@ -334,6 +334,26 @@ def test_offboard_is_refused_before_a_second_of_stream_and_retried(flights):
     assert flight.vehicle.in_mode(Px4MainMode.OFFBOARD)
 
 
+def test_an_accepted_but_unconfirmed_offboard_switch_is_sent_again(flights):
+    flight = flights(FakeVehicleConfig(ack_refused_offboard=True), offboard_warmup_s=0.0,
+                     mode_confirm_timeout_s=1.5)
+    flight.until_state('arming')
+    set_modes = [c for c in flight.vehicle.commands if c[0] == mavlink.MAV_CMD_DO_SET_MODE]
+    assert len(set_modes) >= 2  # the first ACK lied: only the heartbeat is believed
+    assert all(result == mavlink.MAV_RESULT_ACCEPTED for command, result in flight.vehicle.acks
+               if command == mavlink.MAV_CMD_DO_SET_MODE)
+    assert any('did not confirm' in text for text in flight.log.texts('warning'))
+    assert flight.vehicle.in_mode(Px4MainMode.OFFBOARD)
+
+
+def test_the_standalone_fake_vehicle_runs_and_stops(capsys):
+    from koopman_nav.mavlink import fake_vehicle
+
+    fake_vehicle.main(['--local-port', '0', '--remote-port', str(free_udp_port()),
+                       '--duration', '0.3'])
+    assert 'AUTO.LOITER' in capsys.readouterr().out
+
+
 def test_a_lost_link_is_detected(flights):
     flight = flights(heartbeat_timeout_s=2.0)
     flight.until_state('streaming')
@@ -390,3 +410,16 @@ def test_commands_are_bounded_and_checked(flights):
             flight.bridge.set_velocity_command(bad, flight.t)
     with pytest.raises(ValueError):
         flight.bridge.set_goal([0.0, np.inf, 0.0])
+
+
+def test_telemetry_is_in_the_map_frame_with_the_local_origin(flights):
+    origin = (5.0, -3.0, 0.5)
+    flight = flights(FakeVehicleConfig(yaw_ned_rad=math.pi / 2), local_origin_m=origin)
+    flight.until_state('tracking')
+    state = flight.bridge.uav_state
+    assert np.allclose(state.position_enu,
+                       frames.ned_to_enu(flight.vehicle.position_ned) + origin, atol=0.05)
+    assert state.position_enu[2] > origin[2] + 1.5  # climbed from the origin's height
+    # Facing east (NED yaw pi/2) is ENU yaw 0: the identity orientation.
+    assert np.allclose(state.orientation_xyzw, [0.0, 0.0, 0.0, 1.0], atol=1e-6)  # float32
+    assert flight.bridge.take_uav_state() is state and flight.bridge.take_uav_state() is None

@@ -77,8 +77,9 @@ _SILENT = frozenset({BridgeState.WAITING_FOR_HEARTBEAT, BridgeState.LANDED})  # 
 class UavState:
     """The vehicle's state in ROS conventions: ENU ``map`` and FLU ``base_link``.
 
-    position_enu [m], velocity_enu [m/s] (in the map frame), orientation_xyzw (FLU in ENU; the
-    identity until an ATTITUDE arrives), received_s: the caller's clock at receipt [s].
+    position_enu [m] (PX4's local position plus ``local_origin_m``), velocity_enu [m/s] (in
+    the map frame), orientation_xyzw (FLU in ENU; the identity until an ATTITUDE arrives),
+    received_s: the caller's clock at receipt [s].
     """
 
     position_enu: NDArray[np.float64]
@@ -159,6 +160,7 @@ class MavlinkBridge:
         self._next_setpoint_s = -math.inf
         self.last_setpoint_enu: NDArray[np.float64] | None = None
         self._v_max = np.asarray(config.max_velocity_m_s, dtype=float)
+        self._origin = np.asarray(config.local_origin_m, dtype=float)
 
     # --- inputs -------------------------------------------------------------------------
 
@@ -267,7 +269,7 @@ class MavlinkBridge:
                 local = proto.parse_local_position(msg)
             except ValueError:
                 return
-            self.uav_state = UavState(frames.ned_to_enu(local.position_ned),
+            self.uav_state = UavState(frames.ned_to_enu(local.position_ned) + self._origin,
                                       frames.ned_to_enu(local.velocity_ned),
                                       self._attitude_xyzw, now_s)
             self._uav_state_taken = False

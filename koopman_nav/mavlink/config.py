@@ -55,6 +55,8 @@ class BridgeConfig:
     takeoff_speed_m_s: climb rate of the take-off in OFFBOARD [m/s].
     takeoff_tolerance_m: the take-off ends this far below its altitude [m].
     max_velocity_m_s: per-axis bound (x, y, z in ENU) on every velocity setpoint sent [m/s].
+    local_origin_m: where PX4's local NED origin (normally its position at boot) lies in the
+        ROS ``map`` frame, (x, y, z) ENU [m]; map position = ENU(local position) + this.
     goal_tolerance_m: the goal is reached within this distance [m].
     hover_before_land_s: hover this long at the goal before landing [s].
     land_at_goal: land (MAV_CMD_NAV_LAND) after the hover at the goal; else hover there.
@@ -78,6 +80,7 @@ class BridgeConfig:
     takeoff_speed_m_s: float = 1.0
     takeoff_tolerance_m: float = 0.2
     max_velocity_m_s: tuple[float, ...] = (2.0, 2.0, 1.0)
+    local_origin_m: tuple[float, ...] = (0.0, 0.0, 0.0)
     goal_tolerance_m: float = 0.5
     hover_before_land_s: float = 2.0
     land_at_goal: bool = False
@@ -105,15 +108,9 @@ class BridgeConfig:
             object.__setattr__(self, name, _number(getattr(self, name), name, positive=True))
         for name in ('offboard_warmup_s', 'takeoff_tolerance_m', 'hover_before_land_s'):
             object.__setattr__(self, name, _number(getattr(self, name), name, positive=False))
-        try:
-            bound = tuple(self.max_velocity_m_s)
-        except TypeError:
-            raise ValueError(f'max_velocity_m_s: expected {_AXES} numbers, got '
-                             f'{self.max_velocity_m_s!r}') from None
-        if len(bound) != _AXES:
-            raise ValueError(f'max_velocity_m_s: expected {_AXES} numbers, got {len(bound)}')
         object.__setattr__(self, 'max_velocity_m_s',
-                           tuple(_number(v, 'max_velocity_m_s', positive=True) for v in bound))
+                           _axes(self.max_velocity_m_s, 'max_velocity_m_s', positive=True))
+        object.__setattr__(self, 'local_origin_m', _axes(self.local_origin_m, 'local_origin_m'))
         if not isinstance(self.land_at_goal, bool):
             raise ValueError(f'land_at_goal: expected true or false, got {self.land_at_goal!r}')
 
@@ -128,6 +125,22 @@ class BridgeConfig:
     def setpoint_period_s(self) -> float:
         """Period of the setpoint stream [s]."""
         return 1.0 / self.setpoint_rate_hz
+
+
+def _axes(value: object, name: str, positive: bool | None = None) -> tuple[float, ...]:
+    """(x, y, z) as floats: positive ones, non-negative ones, or (None) any finite ones."""
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise ValueError(f'{name}: expected {_AXES} numbers, got {value!r}') from None
+    if len(items) != _AXES:
+        raise ValueError(f'{name}: expected {_AXES} numbers, got {len(items)}')
+    if positive is not None:
+        return tuple(_number(item, name, positive) for item in items)
+    if any(isinstance(item, bool) or not isinstance(item, numbers.Real)
+           or not math.isfinite(item) for item in items):
+        raise ValueError(f'{name}: expected {_AXES} finite numbers, got {items!r}')
+    return tuple(float(item) for item in items)
 
 
 def _number(value: object, name: str, positive: bool) -> float:

@@ -7,8 +7,9 @@ was seen to behave, with a kinematic multicopter that follows velocity setpoints
   14580 to 14540, and answers the address that last talked to it;
 * it takes SET_POSITION_TARGET_LOCAL_NED only with MAV_FRAME_LOCAL_NED and the velocity-only
   type mask, and counts (and otherwise ignores) anything else;
-* it refuses OFFBOARD (MAV_RESULT_TEMPORARILY_REJECTED) unless setpoints have streamed above
-  2 Hz for more than 1 s, and leaves OFFBOARD when the stream stops for COM_OF_LOSS_T: the
+* it refuses OFFBOARD (MAV_RESULT_TEMPORARILY_REJECTED, or, with ``ack_refused_offboard``,
+  an accepting ACK without the switch, as PX4 v1.14 SITL does) unless setpoints have streamed
+  above 2 Hz for more than 1 s, and leaves OFFBOARD when the stream stops for COM_OF_LOSS_T: the
   failsafe of COM_OBL_RC_ACT = 0 (Position mode) which, without RC, descends, lands and
   disarms, with the "Failsafe activated" STATUSTEXT;
 * it acknowledges MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM (refusing the first
@@ -58,6 +59,8 @@ class FakeVehicleConfig:
     offboard_loss_timeout_s: [COM_OF_LOSS_T] stream gap that leaves OFFBOARD [s] (PX4: 1).
     descent_speed_m_s: landing and failsafe descent speed [m/s] (SITL: about 0.7).
     arm_rejections: how many arm requests it refuses (MAV_RESULT_DENIED) before accepting.
+    ack_refused_offboard: acknowledge a refused OFFBOARD request with MAV_RESULT_ACCEPTED and
+        stay in the old mode (PX4 v1.14 SITL: only the HEARTBEAT tells).
     yaw_ned_rad: its constant heading in NED [rad].
     """
 
@@ -73,6 +76,7 @@ class FakeVehicleConfig:
     offboard_loss_timeout_s: float = 1.0
     descent_speed_m_s: float = 0.7
     arm_rejections: int = 0
+    ack_refused_offboard: bool = False
     yaw_ned_rad: float = 0.0
 
 
@@ -212,7 +216,8 @@ class FakeVehicle:
             if not int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 result = mavlink.MAV_RESULT_UNSUPPORTED
             elif main == Px4MainMode.OFFBOARD and not self._offboard_ready(now_s):
-                result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+                result = (mavlink.MAV_RESULT_ACCEPTED if self.config.ack_refused_offboard
+                          else mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
                 self._statustext(mavlink.MAV_SEVERITY_CRITICAL,
                                  'Switching to Offboard is currently not available')
             else:

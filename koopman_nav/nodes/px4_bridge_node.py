@@ -98,3 +98,7 @@ class Px4BridgeNode(Node):
 def main(args: list[str] | None = None) -> None:
     """Run the px4_bridge node until shutdown (the Jazzy idiom: init returns None)."""
     run(Px4BridgeNode, args)
+
+
+if __name__ == '__main__':
+    main()
