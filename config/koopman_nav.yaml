@@ -177,6 +177,6 @@ px4_bridge:
       takeoff_tolerance_m: 0.2      # [m] take-off ends this far below its altitude
       max_velocity_m_s: [2.0, 2.0, 1.0]  # [m/s] per-axis bound (ENU x y z) of every setpoint
       local_origin_m: [0.0, 0.0, 0.0]  # [m] PX4's local origin in map (ENU); map = local + this
-      goal_tolerance_m: 0.5         # [m] 'at the goal' distance: tracking -> hover
+      goal_tolerance_m: 0.25        # [m] 'at the goal': tracking -> hover (scenarios: 0.3)
       hover_before_land_s: 2.0      # [s] hover at the goal before landing
       land_at_goal: false           # land (MAV_CMD_NAV_LAND) after the hover at the goal

@@ -267,7 +267,7 @@ def test_mission_reaches_tracking_follows_the_command_and_lands_at_the_goal(flig
     assert np.allclose(flight.bridge.uav_state.velocity_enu, [1.0, 0.0, 0.0], atol=0.15)
     assert np.allclose(flight.vehicle.setpoint_ned, [0.0, 1.0, 0.0])
     flight.until_state('hover', command=toward(goal))
-    assert np.linalg.norm(flight.bridge.uav_state.position_enu - goal) <= 0.5
+    assert np.linalg.norm(flight.bridge.uav_state.position_enu - goal) <= flight.bridge.config.goal_tolerance_m
     flight.until_state('landed')
     assert flight.states == MISSION_TO_TRACKING + ['hover', 'landing', 'landed']
     assert not flight.vehicle.armed and flight.vehicle.position_ned[2] == 0.0

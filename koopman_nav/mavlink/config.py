@@ -57,7 +57,8 @@ class BridgeConfig:
     max_velocity_m_s: per-axis bound (x, y, z in ENU) on every velocity setpoint sent [m/s].
     local_origin_m: where PX4's local NED origin (normally its position at boot) lies in the
         ROS ``map`` frame, (x, y, z) ENU [m]; map position = ENU(local position) + this.
-    goal_tolerance_m: the goal is reached within this distance [m].
+    goal_tolerance_m: the goal is reached within this distance [m]; inside the scenarios' 0.3 m,
+        so the simulator's mission ends at the goal before the bridge stops following the MPC.
     hover_before_land_s: hover this long at the goal before landing [s].
     land_at_goal: land (MAV_CMD_NAV_LAND) after the hover at the goal; else hover there.
     """
@@ -81,7 +82,7 @@ class BridgeConfig:
     takeoff_tolerance_m: float = 0.2
     max_velocity_m_s: tuple[float, ...] = (2.0, 2.0, 1.0)
     local_origin_m: tuple[float, ...] = (0.0, 0.0, 0.0)
-    goal_tolerance_m: float = 0.5
+    goal_tolerance_m: float = 0.25
     hover_before_land_s: float = 2.0
     land_at_goal: bool = False
 
