@@ -31,7 +31,7 @@ Mission (each transition logged once; ``state`` holds the :class:`BridgeState`):
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import enum
 import logging
 import math
@@ -101,7 +101,6 @@ class _Command:
     accepted_s: float | None = None
     rejected: bool = False
     last_problem: str = 'no COMMAND_ACK'
-    results: list[int] = field(default_factory=list)
 
 
 def open_connection(config: BridgeConfig):
@@ -190,7 +189,7 @@ class MavlinkBridge:
         return self.uav_state
 
     def close(self) -> None:
-        """Close the connection (the bridge may not be updated afterwards)."""
+        """Close the connection; a later ``update`` opens it again."""
         if self._conn is not None:
             self._conn.close()
             self._conn = None
@@ -391,7 +390,6 @@ class MavlinkBridge:
             return True
         if command.result is not None:
             result, command.result = command.result, None
-            command.results.append(result)
             if result == mavlink.MAV_RESULT_ACCEPTED:
                 if command.accepted_s is None:
                     command.accepted_s = now_s
