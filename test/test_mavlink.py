@@ -275,6 +275,7 @@ def test_mission_reaches_tracking_follows_the_command_and_lands_at_the_goal(flig
     transitions = [text for text in flight.log.texts('info') if ' -> ' in text]
     assert [text.split(':')[0] for text in transitions] == [
         f'{a} -> {b}' for a, b in zip(flight.states, flight.states[1:])]
+    assert flight.vehicle.wire_markers == {mavlink.PROTOCOL_MARKER_V2}  # MAVLink 2 only
     # our heartbeat at 1 Hz, the setpoints at 20 Hz
     assert abs(flight.vehicle.heartbeats_received - flight.t) <= 2.0
     assert flight.vehicle.accepted_setpoints > 0.9 * 20.0 * (flight.t - 2.0)

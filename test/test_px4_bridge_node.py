@@ -43,6 +43,28 @@ def test_node_parameters_equal_the_parameter_file():
     BridgeConfig.from_parameters(parameters, 'bridge')
 
 
+def test_node_without_a_vehicle_waits_for_its_heartbeat(context):
+    node = Px4BridgeNode(context=context, parameter_overrides=[
+        Parameter('bridge.connection', value=f'udpin:127.0.0.1:{_free_udp_port()}')])
+    probe = rclpy.create_node('probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(probe)
+    states, odoms = [], []
+    probe.create_subscription(String, '/px4_bridge/state', lambda m: states.append(m.data),
+                              LATCHED_QOS)
+    probe.create_subscription(Odometry, '/uav/odom', odoms.append, STATE_QOS)
+    try:
+        spin_until(executor, lambda: states, 'the latched state')
+        start = time.monotonic()
+        spin_until(executor, lambda: time.monotonic() - start > 1.0, 'a second of waiting')
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        node.destroy_node()
+    assert states == ['waiting_for_heartbeat'] and not odoms
+
+
 def _free_udp_port():
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(('127.0.0.1', 0))

@@ -102,7 +102,8 @@ class FakeVehicle:
     Inspectable state: ``position_ned``, ``velocity_ned``, ``setpoint_ned``, ``armed``,
     ``custom_mode``, ``accepted_setpoints``, ``ignored_setpoints``, ``commands`` (every
     (command, param1, param2, param3) received), ``acks`` ((command, result) sent),
-    ``statustexts``, ``heartbeats_received``.
+    ``statustexts``, ``heartbeats_received``, ``wire_markers`` (the first byte of every datagram
+    received: 0xFD is MAVLink 2, 0xFE MAVLink 1).
     """
 
     def __init__(self, config: FakeVehicleConfig = FakeVehicleConfig()) -> None:
@@ -124,6 +125,7 @@ class FakeVehicle:
         self.acks: list[tuple[int, int]] = []
         self.statustexts: list[str] = []
         self.heartbeats_received = 0
+        self.wire_markers: set[int] = set()
         self._arm_rejections_left = config.arm_rejections
         self._last_setpoint_s: float | None = None
         self._stream_since_s: float | None = None
@@ -173,6 +175,8 @@ class FakeVehicle:
             except OSError:
                 return  # e.g. ECONNREFUSED reported for an earlier datagram
             self._sender.address = address  # like PX4: answer whoever talks to us
+            if data:
+                self.wire_markers.add(data[0])
             for msg in self.mav.parse_buffer(data) or []:
                 self._handle(msg, now_s)
 
