@@ -400,6 +400,24 @@ def test_no_vehicle_keeps_waiting_and_a_failing_connection_is_retried():
         quiet.close()
 
 
+def test_udpout_connects_to_a_vehicle_that_waits_to_be_talked_to():
+    log = ListLogger()
+    vehicle = FakeVehicle(FakeVehicleConfig(remote_port=free_udp_port()))  # nobody there
+    bridge = MavlinkBridge(BridgeConfig(connection=f'udpout:127.0.0.1:{vehicle.port}'),
+                           logger=log)
+    try:
+        t = 0.0
+        while bridge.state != BridgeState.STREAMING:
+            assert t < 5.0, 'no heartbeat through udpout'
+            bridge.update(t)
+            vehicle.step(t)
+            t += DT_S
+        assert vehicle.heartbeats_received >= 1
+    finally:
+        bridge.close()
+        vehicle.close()
+
+
 def test_commands_are_bounded_and_checked(flights):
     flight = flights(max_velocity_m_s=(1.0, 1.0, 0.5))
     flight.until_state('tracking')
