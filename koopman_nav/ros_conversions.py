@@ -10,16 +10,20 @@ from __future__ import annotations
 
 import array
 from collections.abc import Sequence
+import json
 import math
 
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from sensor_msgs.msg import PointCloud2, PointField
-from std_msgs.msg import Header
+from std_msgs.msg import Header, String
 from visualization_msgs.msg import Marker, MarkerArray
+
+from koopman_nav.sim.world import MISSION_OUTCOMES, MissionStatus
 
 FLOAT32_BYTES = 4  # [bytes] size of a float32 field
 NANOSECONDS_PER_SECOND = 1_000_000_000
@@ -159,6 +163,93 @@ def velocity_to_twist(velocity: ArrayLike) -> Twist:
     msg = Twist()
     msg.linear.x, msg.linear.y, msg.linear.z = (float(c) for c in np.asarray(velocity))
     return msg
+
+
+def mission_to_msg(status: MissionStatus) -> String:
+    """The simulator's mission status as a std_msgs/String holding one JSON object.
+
+    Keys: time_s, outcome, distance_to_goal_m, clearance_m, min_clearance_m (null when there is
+    no obstacle), collisions, position [x, y z]. JSON keeps ``ros2 topic echo`` readable and
+    needs no custom message package.
+    """
+    def finite_or_none(value: float) -> float | None:
+        return float(value) if math.isfinite(value) else None
+
+    return String(data=json.dumps({
+        'time_s': float(status.time_s), 'outcome': status.outcome,
+        'distance_to_goal_m': float(status.distance_to_goal_m),
+        'clearance_m': finite_or_none(status.clearance_m),
+        'min_clearance_m': finite_or_none(status.min_clearance_m),
+        'collisions': int(status.collisions),
+        'position': [float(c) for c in status.position]}))
+
+
+def mission_from_msg(msg: String) -> MissionStatus:
+    """The MissionStatus of :func:`mission_to_msg`; ValueError naming what is wrong."""
+    try:
+        data = json.loads(msg.data)
+        status = MissionStatus(
+            time_s=float(data['time_s']), outcome=str(data['outcome']),
+            distance_to_goal_m=float(data['distance_to_goal_m']),
+            clearance_m=math.inf if data['clearance_m'] is None else float(data['clearance_m']),
+            min_clearance_m=(math.inf if data['min_clearance_m'] is None
+                             else float(data['min_clearance_m'])),
+            collisions=int(data['collisions']),
+            position=np.array(data['position'], dtype=np.float64).reshape(3))
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
+        raise ValueError(f'mission status: malformed JSON object ({error}): '
+                         f'{msg.data[:200]!r}') from error
+    if status.outcome not in MISSION_OUTCOMES:
+        raise ValueError(f'mission status: outcome {status.outcome!r} not in {MISSION_OUTCOMES}')
+    return status
+
+
+CYCLE_KEYS = ('count', 'p50_ms', 'p99_ms', 'max_ms')
+CYCLE_SUFFIX = ': cycle'  # a DiagnosticStatus name '<node>: cycle' carries its cycle times
+MS_PER_S = 1e3
+
+
+def cycle_diagnostics(node_name: str, durations_s: Sequence[float], stamp_s: float,
+                      count: int | None = None,
+                      percentiles: Sequence[float] = (50.0, 99.0)) -> DiagnosticArray:
+    """A /diagnostics message with one node's cycle times (count, p50, p99, max [ms]).
+
+    The standard ROS diagnostics topic: any tool (rqt_runtime_monitor, the launcher) reads it.
+    ``count`` is the number of cycles since the start (default: len(durations_s)); the
+    percentiles are those of ``durations_s`` [s].
+    """
+    values = np.asarray(durations_s, dtype=np.float64) * MS_PER_S
+    total = values.size if count is None else int(count)
+    if values.size:
+        p50, p99 = np.percentile(values, percentiles)
+        figures = [total, p50, p99, values.max()]
+    else:
+        figures = [total, math.nan, math.nan, math.nan]
+    status = DiagnosticStatus(level=DiagnosticStatus.OK, name=node_name + CYCLE_SUFFIX,
+                              message='cycle time', hardware_id=node_name)
+    status.values = [KeyValue(key=key, value=f'{value:g}' if key != 'count' else str(value))
+                     for key, value in zip(CYCLE_KEYS, figures)]
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = seconds_to_stamp(stamp_s)
+    return msg
+
+
+def cycle_times_from_diagnostics(msg: DiagnosticArray) -> dict[str, dict[str, float]]:
+    """{node: {count, p50_ms, p99_ms, max_ms}} of the cycle statuses in a /diagnostics message
+    (other statuses and unreadable values are skipped)."""
+    result = {}
+    for status in msg.status:
+        if not status.name.endswith(CYCLE_SUFFIX):
+            continue
+        values = {}
+        for item in status.values:
+            try:
+                values[item.key] = float(item.value)
+            except ValueError:
+                continue
+        if set(CYCLE_KEYS) <= set(values):
+            result[status.name[:-len(CYCLE_SUFFIX)]] = values
+    return result
 
 
 DETECTION_FIELDS = ('x', 'y', 'z', 'radius')

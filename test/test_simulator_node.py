@@ -27,6 +27,7 @@ def test_simulator_publishes_and_follows_cmd_vel(context, lockstep):
     simulator = SimulatorNode(context=context, parameter_overrides=[
         Parameter('scenario', value=str(SCENARIO)), Parameter('seed', value=3),
         Parameter('real_time_factor', value=4.0), Parameter('lockstep', value=lockstep),
+        Parameter('lockstep_wait_for_graph', value=False),
         Parameter('lidar.horizontal_samples', value=360)])
     probe = rclpy.create_node('probe', context=context)
     executor = SingleThreadedExecutor(context=context)
@@ -85,6 +86,7 @@ def test_lockstep_advances_one_period_per_command_and_publishes_clock(context):
 
     simulator = SimulatorNode(context=context, parameter_overrides=[
         Parameter('scenario', value=str(SCENARIO)), Parameter('lockstep', value=True),
+        Parameter('lockstep_wait_for_graph', value=False),
         Parameter('lockstep_timeout_s', value=DEADLINE_S), Parameter('use_sim_time', value=True),
         Parameter('lidar.horizontal_samples', value=360)])
     probe = rclpy.create_node('probe', context=context)

@@ -2,15 +2,25 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import fields
+import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rcl_interfaces.msg import ParameterDescriptor
 
+from koopman_nav import ros_conversions as conv
+from koopman_nav.nodes.qos import STATE_QOS
+
 WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
+DIAGNOSTICS_PERIOD_S = 1.0  # [s] wall time between two /diagnostics cycle reports
+CYCLE_WINDOW = 500  # [-] newest cycle times a report summarises
 
 
 def declare(node: Node, extra: Mapping[str, tuple[object, str]],
@@ -48,3 +58,41 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> None:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+class CycleTimes:
+    """Measures a node's work per cycle and reports it on /diagnostics once a second.
+
+    ``with cycle_times.measure(): ...`` around the work of one callback (conversion in, core,
+    conversion out); the report holds count, p50, p99 and max [ms] of the newest
+    :data:`CYCLE_WINDOW` cycles. The timer runs on the steady clock, so reports also flow in
+    simulated time.
+    """
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self._durations_s: deque[float] = deque(maxlen=CYCLE_WINDOW)
+        self._count = 0
+        self._publisher = node.create_publisher(DiagnosticArray, '/diagnostics', STATE_QOS)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        node.create_timer(DIAGNOSTICS_PERIOD_S, self._report, clock=self._steady)
+
+    @contextmanager
+    def measure(self) -> Iterator[None]:
+        """Time the enclosed block as one cycle (also when it raises)."""
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self._durations_s.append(time.perf_counter() - start)
+            self._count += 1
+
+    @property
+    def durations_s(self) -> list[float]:
+        """The newest cycle times [s], oldest first."""
+        return list(self._durations_s)
+
+    def _report(self) -> None:
+        self._publisher.publish(conv.cycle_diagnostics(
+            self._node.get_name(), self._durations_s,
+            self._node.get_clock().now().nanoseconds * 1e-9, count=self._count))

@@ -21,7 +21,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.mpc import MpcConfig
-from koopman_nav.nodes.common import declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
 from koopman_nav.pipeline import ControlStep, PipelineConfig
 from koopman_nav.prediction import KoopmanConfig
@@ -58,6 +58,7 @@ class KoopmanMpcNode(Node):
         self.create_subscription(Odometry, '/uav/odom', self._on_odom, STATE_QOS)
         self.create_subscription(PoseStamped, '/goal_pose', self._on_goal, STATE_QOS)
         self.create_timer(mpc.ts, self._on_timer)
+        self.cycle_times = CycleTimes(self)
 
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -89,6 +90,10 @@ class KoopmanMpcNode(Node):
                                    throttle_duration_sec=WARN_PERIOD_S)
 
     def _on_timer(self) -> None:
+        with self.cycle_times.measure():
+            self._control()
+
+    def _control(self) -> None:
         if self._odom is None or self._now_s() - self._odom[2] > self._stale_s:
             self.get_logger().warn('no fresh odometry: commanding zero velocity',
                                    throttle_duration_sec=WARN_PERIOD_S)
@@ -138,3 +143,7 @@ def _markers(predictions, stamp) -> MarkerArray:
 def main(args: list[str] | None = None) -> None:
     """Run the koopman_mpc node until shutdown (the Jazzy idiom: init returns None)."""
     run(KoopmanMpcNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -3,7 +3,8 @@
 Subscribes ``/lidar/points`` (PointCloud2 x y z in the sensor frame, sensor-data QoS) and
 ``/uav/odom`` (Odometry in ``map``); publishes ``/obstacles/detections`` (PointCloud2 in ``map``,
 fields x y z radius, the scan's stamp) for every scan. The pose used is the odometry nearest
-in time to the scan, within ``max_pose_age_s``; a malformed cloud or a missing pose is logged
+in time to the scan, within ``max_pose_age_s``; a scan that arrives before the odometry of its
+instant waits for it (up to ``WAITING_SCANS``), a malformed cloud or a missing pose is logged
 (throttled) and the scan skipped. The pipeline is :func:`koopman_nav.perception.detect`.
 """
 
@@ -14,14 +15,19 @@ from collections import deque
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
 from koopman_nav import ros_conversions as conv
-from koopman_nav.nodes.common import declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import SENSOR_QOS, STATE_QOS
 from koopman_nav.perception import detect, PerceptionConfig, Pose
 
 POSE_BUFFER = 200  # [-] odometry messages kept to look up the pose at a scan's stamp
+# Odometry comes at 50 Hz and in bursts (lockstep): a queue as deep as the pose buffer keeps
+# the pose of every scan's instant while a slow scan is processed.
+WAITING_SCANS = 5  # [-] scans kept while their odometry is on its way (1 s at 5 Hz)
+POSE_QOS = QoSProfile(depth=POSE_BUFFER, reliability=ReliabilityPolicy.RELIABLE)
 NODE_PARAMETERS = {  # name: (default, description)
     'max_pose_age_s': (0.1, '[s] largest |odometry stamp - scan stamp| of the pose used'),
 }
@@ -36,10 +42,12 @@ class PerceptionNode(Node):
         self.config = PerceptionConfig.from_parameters(p, 'perception')
         self._max_pose_age_s = float(p['max_pose_age_s'])
         self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, Pose)
+        self._waiting: deque = deque()  # scans newer than every pose, oldest first
         self.detections_pub = self.create_publisher(PointCloud2, '/obstacles/detections',
                                                     STATE_QOS)
-        self.create_subscription(Odometry, '/uav/odom', self._on_odom, STATE_QOS)
+        self.create_subscription(Odometry, '/uav/odom', self._on_odom, POSE_QOS)
         self.create_subscription(PointCloud2, '/lidar/points', self._on_cloud, SENSOR_QOS)
+        self.cycle_times = CycleTimes(self)
 
     def _warn(self, text: str) -> None:
         self.get_logger().warn(text, throttle_duration_sec=WARN_PERIOD_S)
@@ -50,10 +58,27 @@ class PerceptionNode(Node):
             self._poses.append((stamp_s, Pose(position, orientation)))
         except ValueError as error:
             self._warn(f'dropped /uav/odom: {error}')
+            return
+        while self._waiting and stamp_s >= conv.stamp_to_seconds(self._waiting[0].header.stamp):
+            with self.cycle_times.measure():
+                self._detect(self._waiting.popleft(), may_wait=False)
 
     def _on_cloud(self, msg: PointCloud2) -> None:
+        with self.cycle_times.measure():
+            self._detect(msg)
+
+    def _detect(self, msg: PointCloud2, may_wait: bool = True) -> None:
         stamp_s = conv.stamp_to_seconds(msg.header.stamp)
         pose = self._pose_at(stamp_s)
+        if pose is None and may_wait and (not self._poses or self._poses[-1][0] < stamp_s):
+            # The odometry of this instant may still be on its way (it and the scan are
+            # published together, and callbacks run in no set order): wait for it.
+            if len(self._waiting) == WAITING_SCANS:
+                self._warn(f'skipped a scan: {WAITING_SCANS} newer ones arrived before its '
+                           'odometry')
+                self._waiting.popleft()
+            self._waiting.append(msg)
+            return
         if pose is None:
             self._warn(f'skipped a scan: no /uav/odom within {self._max_pose_age_s} s of '
                        f'its stamp {stamp_s:.3f} s')
@@ -78,3 +103,7 @@ class PerceptionNode(Node):
 def main(args: list[str] | None = None) -> None:
     """Run the perception node until shutdown (the Jazzy idiom: init returns None)."""
     run(PerceptionNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -2,11 +2,20 @@
 
 Publishes ``/lidar/points`` (PointCloud2 x y z, frame ``lidar``, at the LiDAR rate),
 ``/uav/odom`` (Odometry, ``map`` -> ``base_link``), ``/sim/obstacles`` (ground truth, fields
-x y z radius vx vy vz, frame ``map``) and ``/clock`` when use_sim_time is set; subscribes
-``/cmd_vel`` (Twist, linear = velocity reference in ``map``). A command older than
-``stale_command_s`` makes the UAV hold position. Free-running, the world advances on a
-steady wall timer at ``real_time_factor``; in lockstep it advances one control period (the
-scenario's ts) once a new command arrived, or after ``lockstep_timeout_s`` of wall time.
+x y z radius vx vy vz, frame ``map``), ``/sim/mission`` (std_msgs/String, one JSON object:
+time, outcome 'flying' | 'goal_reached' | 'collision' | 'time_limit', distance to the goal,
+clearance; see :func:`koopman_nav.ros_conversions.mission_to_msg`) with every scan, and
+``/clock`` when use_sim_time is set; subscribes ``/cmd_vel`` (Twist, linear = velocity reference
+in ``map``). A command older than ``stale_command_s`` makes the UAV hold position. Free-running,
+the world advances on a steady wall timer at ``real_time_factor``; in lockstep it advances one
+control period (the scenario's ts) once a new command arrived, or after ``lockstep_timeout_s``
+of wall time.
+
+With ``vehicle: external`` another node flies the UAV (px4_bridge with PX4 SITL or a real
+PX4): the simulator then subscribes ``/uav/odom`` instead of publishing it, puts the UAV where
+the vehicle reports it, and keeps the obstacles, the LiDAR and the mission bookkeeping; it
+free-runs (lockstep needs a simulated vehicle) and ignores ``/cmd_vel``. Until the first
+odometry arrives the UAV is taken at the scenario's start.
 """
 
 from __future__ import annotations
@@ -22,9 +31,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
 
 from koopman_nav import ros_conversions as conv
-from koopman_nav.nodes.common import declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, STATE_QOS
 from koopman_nav.sim import LidarSpec, load_scenario, UavSimConfig, World
 
@@ -38,7 +48,18 @@ NODE_PARAMETERS = {  # name: (default, description)
     'stale_command_s': (0.5, '[s] older commands make the UAV hold position'),
     'odom_rate_hz': (50.0, '[Hz] /uav/odom rate in simulated time'),
     'physics_step_s': (0.01, '[s] world step of the simulation loop'),
+    'vehicle': ('sim', "'sim' (the simulated UAV) or 'external' (the UAV from /uav/odom)"),
+    'lockstep_wait_for_graph': (True, 'lockstep starts once the pipeline nodes are up'),
+    'lockstep_start_timeout_s': (30.0, '[s] wall time lockstep waits for them at most'),
+    'lockstep_settle_s': (2.0, '[s] wall time lockstep waits after they are up'),
 }
+# In lockstep the world starts only when every stage of the pipeline is up (the perception,
+# the tracker and the MPC take seconds to import and start): these topics need a publisher and
+# a subscriber, and /lidar/points a matched subscriber, or the first seconds of the mission fly
+# blind. The nodes' own publishers match their subscribers up to ~2 s after the graph shows
+# both (Fast DDS endpoint discovery), which the simulator cannot see: lockstep_settle_s.
+LOCKSTEP_GRAPH_TOPICS = ('/obstacles/detections', '/obstacles/tracks', '/cmd_vel')
+VEHICLES = ('sim', 'external')
 
 
 def default_scenario_path() -> Path:
@@ -67,26 +88,56 @@ class SimulatorNode(Node):
         self.scenario = load_scenario(path, lidar_defaults=lidar)
         seed = None if p['seed'] < 0 else p['seed']
         self.world = World(self.scenario, seed=seed, uav_config=uav)
+        if p['vehicle'] not in VEHICLES:
+            raise ValueError(f"vehicle: expected one of {VEHICLES}, got {p['vehicle']!r}")
+        self._external = p['vehicle'] == 'external'
+        if self._external and p['lockstep']:
+            self.get_logger().warn('lockstep needs the simulated vehicle: free-running instead')
+            p['lockstep'] = False
         self._p = p
+        self._vehicle_state = None  # (position, velocity, orientation) from /uav/odom
         self._use_sim_time = bool(self.get_parameter('use_sim_time').value)
         self._epoch_s = 0.0 if self._use_sim_time else self.get_clock().now().nanoseconds * 1e-9
         self._command = None
         self._command_time_s = -math.inf  # simulated time the last command arrived
         self._fresh_command = False
         self._period_start = None
+        self._graph_ready = not p['lockstep_wait_for_graph']
+        self._created_s = None
+        self._up_since_s = None
         self._next_odom_s = 0.0
         self._next_scan_s = 0.0
         self.lidar_pub = self.create_publisher(PointCloud2, '/lidar/points', SENSOR_QOS)
-        self.odom_pub = self.create_publisher(Odometry, '/uav/odom', STATE_QOS)
+        self.odom_pub = (None if self._external
+                         else self.create_publisher(Odometry, '/uav/odom', STATE_QOS))
         self.truth_pub = self.create_publisher(PointCloud2, '/sim/obstacles', STATE_QOS)
+        self.mission_pub = self.create_publisher(String, '/sim/mission', STATE_QOS)
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
                           if self._use_sim_time else None)
-        self.create_subscription(Twist, '/cmd_vel', self._on_cmd_vel, COMMAND_QOS)
+        if self._external:
+            self.create_subscription(Odometry, '/uav/odom', self._on_vehicle_odom, STATE_QOS)
+        else:
+            self.create_subscription(Twist, '/cmd_vel', self._on_cmd_vel, COMMAND_QOS)
+        self.cycle_times = CycleTimes(self)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         period_s = p['physics_step_s'] / (1.0 if p['lockstep'] else p['real_time_factor'])
         self.create_timer(period_s, self._on_tick, clock=self._steady)
         self.get_logger().info(f'simulating {self.scenario.name} ({path}), seed '
-                               f'{self.world.seed}, lockstep {p["lockstep"]}')
+                               f'{self.world.seed}, lockstep {p["lockstep"]}, vehicle '
+                               f'{p["vehicle"]}')
+
+    def _pipeline_is_up(self) -> bool:
+        return (self.lidar_pub.get_subscription_count() > 0
+                and all(self.count_subscribers(topic) > 0 and self.count_publishers(topic) > 0
+                        for topic in LOCKSTEP_GRAPH_TOPICS))
+
+    def _on_vehicle_odom(self, msg: Odometry) -> None:
+        position, velocity, orientation, _ = conv.odometry_to_arrays(msg)
+        if all(np.all(np.isfinite(v)) for v in (position, velocity, orientation)):
+            self._vehicle_state = (position, velocity, orientation)
+        else:
+            self.get_logger().warn('dropped non-finite /uav/odom',
+                                   throttle_duration_sec=WARN_PERIOD_S)
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         try:
@@ -99,27 +150,64 @@ class SimulatorNode(Node):
         self._fresh_command = True
 
     def _on_tick(self) -> None:
+        with self.cycle_times.measure():
+            self._tick()
+
+    def _tick(self) -> None:
         if not self._p['lockstep']:
             self._advance(self._p['physics_step_s'])
             return
         now_s = self._steady.now().nanoseconds * 1e-9
+        if not self._graph_ready:
+            self._created_s = now_s if self._created_s is None else self._created_s
+            if self._up_since_s is None and self._pipeline_is_up():
+                self._up_since_s = now_s
+            if self._up_since_s is not None:
+                if now_s - self._up_since_s < self._p['lockstep_settle_s']:
+                    return
+                self.get_logger().info('the pipeline is up: lockstep starts')
+            elif now_s - self._created_s < self._p['lockstep_start_timeout_s']:
+                return
+            else:
+                self.get_logger().warn('the pipeline is not up after '
+                                       f"{self._p['lockstep_start_timeout_s']} s: starting")
+            self._graph_ready = True
         if self._period_start is None:
             self._period_start = now_s
         if self._fresh_command or now_s - self._period_start >= self._p['lockstep_timeout_s']:
             self._fresh_command = False
             self._period_start = now_s
             steps = max(1, round(self.scenario.ts / self._p['physics_step_s']))
-            for _ in range(steps):
-                self._advance(self.scenario.ts / steps)
+            for step in range(steps):
+                self._advance(self.scenario.ts / steps, period_end=step == steps - 1)
 
-    def _advance(self, dt_s: float) -> None:
-        stale = self.world.time_s - self._command_time_s > self._p['stale_command_s']
-        self.world.step(None if stale else self._command, dt_s)
+    def _advance(self, dt_s: float, period_end: bool | None = None) -> None:
+        """Step the world by ``dt_s`` and publish what is due.
+
+        ``period_end`` is None free-running (odometry at ``odom_rate_hz``, /clock every step);
+        in lockstep it says whether this step ends the period: odometry and /clock are then
+        published once per period, after the scan. rclpy takes one message per subscription
+        per wait, so a node handed ten odometry messages per scan falls behind a lockstep
+        world that waits only for the command; once per period, every node keeps up, and
+        every timer fires with its period's data already sent.
+        """
+        if self._external:
+            uav = self.world.uav_state()
+            position, velocity, orientation = self._vehicle_state or (
+                uav.position, np.zeros(3), None)
+            try:
+                self.world.step_external(position, velocity, dt_s, orientation)
+            except ValueError as error:  # a degenerate quaternion: keep the model's attitude
+                self.get_logger().warn(f'vehicle state: {error}',
+                                       throttle_duration_sec=WARN_PERIOD_S)
+                self.world.step_external(position, velocity, dt_s)
+        else:
+            stale = self.world.time_s - self._command_time_s > self._p['stale_command_s']
+            self.world.step(None if stale else self._command, dt_s)
         time_s = self.world.time_s
         stamp_s = self._epoch_s + time_s
-        if self.clock_pub is not None:
-            self.clock_pub.publish(ClockMsg(clock=conv.seconds_to_stamp(time_s)))
-        if time_s + 1e-9 >= self._next_odom_s:
+        odom_due = (time_s + 1e-9 >= self._next_odom_s) if period_end is None else period_end
+        if self.odom_pub is not None and odom_due:
             self._next_odom_s += 1.0 / self._p['odom_rate_hz']
             state = self.world.uav_state()
             self.odom_pub.publish(conv.odometry_from_state(
@@ -132,8 +220,15 @@ class SimulatorNode(Node):
             values = np.column_stack([truth.centers, truth.radii, truth.velocities])
             self.truth_pub.publish(conv.array_to_cloud(values, conv.OBSTACLE_FIELDS, 'map',
                                                        stamp_s))
+            self.mission_pub.publish(conv.mission_to_msg(self.world.mission()))
+        if self.clock_pub is not None and period_end is not False:
+            self.clock_pub.publish(ClockMsg(clock=conv.seconds_to_stamp(time_s)))
 
 
 def main(args: list[str] | None = None) -> None:
     """Run the simulator node until shutdown (the Jazzy idiom: init returns None)."""
     run(SimulatorNode, args)
+
+
+if __name__ == '__main__':
+    main()

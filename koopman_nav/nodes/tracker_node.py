@@ -16,7 +16,7 @@ from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from koopman_nav import ros_conversions as conv
-from koopman_nav.nodes.common import declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import STATE_QOS
 from koopman_nav.perception import Detections
 from koopman_nav.tracking import Tracker, TrackerConfig
@@ -40,8 +40,13 @@ class TrackerNode(Node):
         self.create_subscription(PointCloud2, '/obstacles/detections', self._on_detections,
                                  STATE_QOS)
         self.create_timer(self._period_s, self._on_timer)
+        self.cycle_times = CycleTimes(self)
 
     def _on_detections(self, msg: PointCloud2) -> None:
+        with self.cycle_times.measure():
+            self._update(msg)
+
+    def _update(self, msg: PointCloud2) -> None:
         try:
             values = conv.cloud_to_array(msg, conv.DETECTION_FIELDS).astype(np.float64)
         except ValueError as error:
@@ -75,3 +80,7 @@ class TrackerNode(Node):
 def main(args: list[str] | None = None) -> None:
     """Run the tracker node until shutdown (the Jazzy idiom: init returns None)."""
     run(TrackerNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -9,11 +9,12 @@ from koopman_nav.sim.scenario import (CircleMotion, Figure8Motion, LidarSpec, Li
                                       load_scenario, ObstacleSpec, RandomMotion, Scenario,
                                       StaticMotion, UavSpec, WaypointsMotion, WindSpec)
 from koopman_nav.sim.uav import UavModel, UavSimConfig
-from koopman_nav.sim.world import LidarScan, ObstaclesTruth, UavState, World
+from koopman_nav.sim.world import (LidarScan, MISSION_OUTCOMES, MissionStatus, ObstaclesTruth,
+                                   UavState, World)
 
 __all__ = [
     'CircleMotion', 'Figure8Motion', 'Lidar', 'LidarScan', 'LidarSpec', 'LinearMotion',
-    'load_scenario', 'ObstaclesTruth', 'ObstacleSpec', 'RandomMotion', 'Scenario', 'Shapes',
-    'StaticMotion', 'UavModel', 'UavSimConfig', 'UavSpec', 'UavState', 'WaypointsMotion',
-    'WindSpec', 'World',
+    'load_scenario', 'MISSION_OUTCOMES', 'MissionStatus', 'ObstaclesTruth', 'ObstacleSpec',
+    'RandomMotion', 'Scenario', 'Shapes', 'StaticMotion', 'UavModel', 'UavSimConfig', 'UavSpec',
+    'UavState', 'WaypointsMotion', 'WindSpec', 'World',
 ]

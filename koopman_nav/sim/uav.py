@@ -113,6 +113,31 @@ class UavModel:
         self._reference: NDArray[np.float64] | None = np.zeros(3)
         self._hold_position: NDArray[np.float64] | None = None
         self._tan_tilt = math.tan(math.radians(config.max_tilt_deg))
+        self._reported_orientation: NDArray[np.float64] | None = None
+
+    def set_state(self, position: ArrayLike, velocity: ArrayLike,
+                  orientation: ArrayLike | None = None) -> None:
+        """Put the UAV where an external vehicle reports it (the model is not integrated then).
+
+        Args
+        ----
+        position, velocity: (3,) [m, m/s, ENU map]; orientation: (4,) quaternion x, y, z, w,
+        or None to derive the attitude from the model as usual.
+        """
+        values = [np.array(position, dtype=float), np.array(velocity, dtype=float)]
+        for name, value in zip(('position', 'velocity'), values):
+            if value.shape != (3,) or not np.all(np.isfinite(value)):
+                raise ValueError(f'{name}: expected 3 finite numbers, got {value!r}')
+        quaternion = None
+        if orientation is not None:
+            quaternion = np.array(orientation, dtype=float)
+            norm = np.linalg.norm(quaternion) if quaternion.shape == (4,) else 0.0
+            if not (math.isfinite(norm) and norm > 0.0):
+                raise ValueError(f'orientation: expected a quaternion x y z w, got '
+                                 f'{orientation!r}')
+            quaternion = quaternion / norm
+        self.position, self.velocity = values
+        self._reported_orientation = quaternion
 
     def command(self, v_ref_enu: ArrayLike | None) -> None:
         """Send a velocity reference (3,) [m/s, ENU], or None to hold position.
@@ -130,7 +155,10 @@ class UavModel:
         return self._wind_mean + self._gust
 
     def orientation_xyzw(self) -> NDArray[np.float64]:
-        """Attitude quaternion (x, y, z, w) of the thrust vector, yaw 0."""
+        """Attitude quaternion (x, y, z, w) of the thrust vector, yaw 0 (or the attitude an
+        external vehicle reported last, see :meth:`set_state`)."""
+        if self._reported_orientation is not None:
+            return self._reported_orientation.copy()
         thrust = self.acceleration + np.array([0.0, 0.0, self.config.gravity_m_s2])
         norm = np.linalg.norm(thrust)
         if norm <= 0.0:

@@ -58,6 +58,38 @@ class ObstaclesTruth:
     heights: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
 
+MISSION_OUTCOMES = ('flying', 'goal_reached', 'collision', 'time_limit')
+TIME_EPS_S = 1e-9  # [s] float slack of the time-limit test (times are sums of steps)
+
+
+@dataclass(frozen=True)
+class MissionStatus:
+    """The mission now.
+
+    Attributes
+    ----------
+    time_s: simulated time [s]; outcome: one of :data:`MISSION_OUTCOMES` ('flying' until the
+    goal is reached, a collision happened, or the scenario's duration is over; a goal reached
+    wins over a collision in the same instant, as the evaluator counts it);
+    distance_to_goal_m: UAV centre to goal [m]; clearance_m: nearest obstacle surface minus the
+    UAV radius now [m] (inf without obstacles); min_clearance_m: the smallest so far [m];
+    collisions: steps in collision so far; position: (3,) UAV position [m, map].
+    """
+
+    time_s: float
+    outcome: str
+    distance_to_goal_m: float
+    clearance_m: float
+    min_clearance_m: float
+    collisions: int
+    position: NDArray[np.float64]
+
+    @property
+    def finished(self) -> bool:
+        """Whether the mission is over (any outcome but 'flying')."""
+        return self.outcome != 'flying'
+
+
 def surface_distances(point: NDArray[np.float64], shapes: Shapes) -> NDArray[np.float64]:
     """Signed distance (M,) [m] from ``point`` (3,) to each obstacle surface, spheres first.
 
@@ -136,6 +168,27 @@ class World:
             raise ValueError(f'dt: expected a positive number, got {dt!r}')
         self.uav.command(v_ref_enu)
         self.uav.advance(dt)
+        self._advance_obstacles(dt)
+
+    def step_external(self, position: ArrayLike, velocity: ArrayLike, dt: float,
+                      orientation: ArrayLike | None = None) -> None:
+        """Advance the obstacles by ``dt`` [s] around a UAV flown by someone else.
+
+        The "external vehicle" mode: PX4 (SITL or real) flies the UAV and reports its state;
+        the world keeps the obstacles, the LiDAR and the bookkeeping of collisions, with the
+        UAV put where the vehicle says it is.
+
+        Args
+        ----
+        position, velocity: (3,) the vehicle's state [m, m/s, map].
+        orientation: (4,) quaternion x, y, z, w, or None to keep the thrust-axis attitude.
+        """
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f'dt: expected a positive number, got {dt!r}')
+        self.uav.set_state(position, velocity, orientation)
+        self._advance_obstacles(dt)
+
+    def _advance_obstacles(self, dt: float) -> None:
         self._steps += 1
         self._time_s += dt
         self._update_obstacles()
@@ -171,6 +224,25 @@ class World:
         ordered = np.empty_like(distances)
         ordered[self._order] = distances
         return ordered - self.scenario.uav.radius
+
+    def mission(self) -> MissionStatus:
+        """Where the mission stands now (what the launcher and the evaluator stop on)."""
+        goal = np.asarray(self.scenario.uav.goal, dtype=np.float64)
+        clearance = self.clearance()
+        nearest = float(clearance.min()) if clearance.size else math.inf
+        if self.goal_reached():
+            outcome = 'goal_reached'
+        elif self.collision_steps:
+            outcome = 'collision'
+        elif self._time_s >= self.scenario.duration_s - TIME_EPS_S:
+            outcome = 'time_limit'
+        else:
+            outcome = 'flying'
+        return MissionStatus(
+            time_s=self._time_s, outcome=outcome,
+            distance_to_goal_m=float(np.linalg.norm(self.uav.position - goal)),
+            clearance_m=nearest, min_clearance_m=min(self.min_clearance_m, nearest),
+            collisions=int(self.collision_steps), position=self.uav.position.copy())
 
     def goal_reached(self) -> bool:
         """Whether the UAV is within the goal tolerance of the goal."""

@@ -1,0 +1,490 @@
+"""Multi-process launcher: the node graph as ``ros2 launch`` would start it, without ``launch``.
+
+``python -m koopman_nav.launch [--scenario FILE] [--lockstep] [--record FILE] [--vehicle sim|px4]
+[--seed N] [--predictor NAME] [--params FILE] [--timeout S]`` starts every node of the mission
+as its own process (``python -m koopman_nav.nodes.<node>`` with ``--ros-args``, the same
+arguments ``ros2 run koopman_nav <node>`` takes), forwards each node's output with a
+``[node]`` prefix, prints a progress line (mission time, distance to the goal, nearest
+clearance) and stops every node cleanly (SIGINT, then SIGTERM, then SIGKILL) on Ctrl-C or when
+the mission ends: the goal reached, a collision, or the time limit (the simulator reports these
+on ``/sim/mission``), a node that died, or the wall-clock ``--timeout``. It ends with a summary
+(outcome, time to goal, minimum clearance, collisions, every node's cycle times from
+``/diagnostics``) and exits 0 when the goal was reached without a collision, 1 on any other
+outcome, 2 on bad arguments, 130 on Ctrl-C.
+
+``ros2 launch`` is not on PyPI; on a real Jazzy install ``ros2 launch koopman_nav
+simulation.launch.py`` starts the same nodes with the same parameter file.
+
+- ``--lockstep``: the world advances one control period only when its command arrived; every
+  node then runs on the simulator's ``/clock`` (use_sim_time), so a slow machine flies the same
+  mission, only slower.
+- ``--vehicle px4``: PX4 (SITL or real) flies the UAV through ``px4_bridge``; the simulator
+  keeps the obstacles and the LiDAR, with the UAV taken from ``/uav/odom`` (docs/px4.md).
+- ``--record FILE``: one JSON object per line, at every mission report (the LiDAR rate): the
+  status, the UAV velocity command, the true obstacles and the predicted obstacle paths;
+  :func:`read_record` loads it, :func:`record_figures` draws the mission figures from it.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+import json
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import Any, TextIO
+
+import numpy as np
+
+from koopman_nav.pipeline import PREDICTORS
+from koopman_nav.sim import load_scenario, MissionStatus, Scenario
+
+PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_PARAMETERS = PACKAGE_ROOT / 'config' / 'koopman_nav.yaml'
+DEFAULT_SCENARIO = PACKAGE_ROOT / 'config' / 'scenarios' / 'paper_three_movers.yaml'
+NODE_MODULES = {  # node name: module whose main() runs it (the console entry's target)
+    'simulator': 'koopman_nav.nodes.simulator_node',
+    'perception_module': 'koopman_nav.nodes.perception_node',
+    'obstacle_tracker': 'koopman_nav.nodes.tracker_node',
+    'koopman_mpc': 'koopman_nav.nodes.koopman_mpc_node',
+    'px4_bridge': 'koopman_nav.nodes.px4_bridge_node',
+}
+SIM_NODES = ('simulator', 'perception_module', 'obstacle_tracker', 'koopman_mpc')
+PX4_NODES = SIM_NODES + ('px4_bridge',)
+VEHICLES = ('sim', 'px4')
+
+EXIT_SUCCESS, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+STARTUP_ALLOWANCE_S = 60.0  # [s] wall time for the processes to start and discover each other
+LOCKSTEP_PERIOD_BOUND_S = 1.0  # [s] a lockstep period waits at most this (lockstep_timeout_s)
+STOP_GRACE_S = 5.0  # [s] a node gets this long after SIGINT (then SIGTERM, as long again)
+PROGRESS_PERIOD_S = 1.0  # [s] wall time between two progress lines
+# [s] after the mission, wait this long for every node's next /diagnostics report (they come
+# every DIAGNOSTICS_PERIOD_S = 1 s, koopman_nav.nodes.common)
+REPORT_WAIT_S = 2.0
+SPIN_PERIOD_S = 0.05  # [s] the monitor's spin timeout (how fast it notices an ended mission)
+PREDICTIONS_NAMESPACE = 'predictions'  # koopman_mpc's marker namespace of predicted paths
+
+
+@dataclass(frozen=True)
+class NodeCommand:
+    """One node process: its ``name`` and the ``argv`` that starts it."""
+
+    name: str
+    argv: list[str]
+
+
+def node_commands(scenario_path: Path, scenario: Scenario, *, params: Path,
+                  lockstep: bool = False, vehicle: str = 'sim', seed: int | None = None,
+                  predictor: str | None = None, python: str = sys.executable
+                  ) -> list[NodeCommand]:
+    """The processes of the mission, each with the ``--ros-args`` that ros2 launch would pass.
+
+    Every node reads ``params`` (the one parameter file); the launcher adds only what the
+    scenario fixes (the goal, the scenario file, the seed) and the mode (lockstep, vehicle).
+    """
+    goal = '[' + ', '.join(repr(float(c)) for c in scenario.uav.goal) + ']'  # DOUBLE_ARRAY
+    names = PX4_NODES if vehicle == 'px4' else SIM_NODES
+    commands = []
+    for name in names:
+        overrides = []
+        if lockstep:
+            overrides.append('use_sim_time:=true')
+        if name == 'simulator':
+            overrides += [f'scenario:={scenario_path}', f'lockstep:={str(lockstep).lower()}',
+                          f"vehicle:={'external' if vehicle == 'px4' else 'sim'}"]
+            if seed is not None:
+                overrides.append(f'seed:={int(seed)}')
+        if name in ('koopman_mpc', 'px4_bridge'):
+            overrides.append(f'goal:={goal}')
+        if name == 'koopman_mpc' and predictor is not None:
+            overrides.append(f'pipeline.predictor:={predictor}')
+        argv = [python, '-m', NODE_MODULES[name], '--ros-args', '-r', f'__node:={name}',
+                '--params-file', str(params)]
+        for override in overrides:
+            argv += ['-p', override]
+        commands.append(NodeCommand(name, argv))
+    return commands
+
+
+def format_progress(status: MissionStatus) -> str:
+    """One progress line: mission time, distance to the goal, clearance now and minimum."""
+    clearance = ('none in view' if not math.isfinite(status.clearance_m)
+                 else f'{status.clearance_m:.2f} m (min {status.min_clearance_m:.2f} m)')
+    return (f't {status.time_s:6.1f} s | to goal {status.distance_to_goal_m:6.2f} m | '
+            f'nearest clearance {clearance}')
+
+
+@dataclass
+class Outcome:
+    """How the launch ended.
+
+    ``reason``: 'goal_reached', 'collision', 'time_limit' (the mission's), 'node_exited',
+    'timeout' (wall clock), 'no_status' (the simulator never reported) or 'interrupted';
+    ``status``: the last mission status; ``cycle_ms``: node -> {count, p50_ms, p99_ms, max_ms};
+    ``detail``: a sentence on what happened.
+    """
+
+    reason: str
+    status: MissionStatus | None = None
+    cycle_ms: dict[str, dict[str, float]] = field(default_factory=dict)
+    detail: str = ''
+
+    @property
+    def success(self) -> bool:
+        """The goal reached without a collision."""
+        return (self.reason == 'goal_reached' and self.status is not None
+                and self.status.collisions == 0)
+
+    def exit_status(self) -> int:
+        """0 success, 130 interrupted, 1 otherwise."""
+        if self.success:
+            return EXIT_SUCCESS
+        return EXIT_INTERRUPTED if self.reason == 'interrupted' else EXIT_FAILURE
+
+    def summary(self) -> dict[str, Any]:
+        """The outcome as a JSON-ready object."""
+        status = self.status
+
+        def finite(value: float) -> float | None:
+            return float(value) if math.isfinite(value) else None
+
+        return {
+            'outcome': self.reason,
+            'reached_goal': self.reason == 'goal_reached',
+            'time_to_goal_s': status.time_s if self.reason == 'goal_reached' else None,
+            'mission_time_s': None if status is None else status.time_s,
+            'min_clearance_m': None if status is None else finite(status.min_clearance_m),
+            'collisions': None if status is None else status.collisions,
+            'cycle_ms': self.cycle_ms,
+            'detail': self.detail,
+        }
+
+
+def format_summary(outcome: Outcome) -> list[str]:
+    """The closing lines: outcome, time to goal, minimum clearance, collisions, cycle times."""
+    data = outcome.summary()
+    lines = [f"outcome: {data['outcome']}" + (f" ({data['detail']})" if data['detail'] else '')]
+    if data['time_to_goal_s'] is not None:
+        lines.append(f"time to goal: {data['time_to_goal_s']:.1f} s")
+    if data['mission_time_s'] is not None:
+        clearance = data['min_clearance_m']
+        lines.append(f"mission time: {data['mission_time_s']:.1f} s; minimum clearance: "
+                     + ('no obstacle' if clearance is None else f'{clearance:.3f} m')
+                     + f"; collisions: {data['collisions']}")
+    for name, figures in sorted(data['cycle_ms'].items()):
+        lines.append(f'cycle {name}: p50 {figures["p50_ms"]:.2f} ms, p99 '
+                     f'{figures["p99_ms"]:.2f} ms, max {figures["max_ms"]:.2f} ms over '
+                     f'{figures["count"]:.0f} cycles')
+    return lines
+
+
+# --- processes ----------------------------------------------------------------------------------
+
+class NodeProcess:
+    """A node's process whose output lines are forwarded with a ``[name]`` prefix."""
+
+    def __init__(self, command: NodeCommand, env: dict[str, str], out: TextIO,
+                 lock: threading.Lock) -> None:
+        self.name = command.name
+        # Its own session: Ctrl-C reaches the launcher only, which stops the nodes in order.
+        self.process = subprocess.Popen(command.argv, env=env, stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True, bufsize=1,
+                                        start_new_session=True)
+        self._thread = threading.Thread(target=self._forward, args=(out, lock), daemon=True)
+        self._thread.start()
+
+    def _forward(self, out: TextIO, lock: threading.Lock) -> None:
+        for line in self.process.stdout:
+            with lock:
+                out.write(f'[{self.name}] {line.rstrip()}\n')
+                out.flush()
+
+    def returncode(self) -> int | None:
+        """None while running, else the exit status."""
+        return self.process.poll()
+
+    def stop(self) -> int:
+        """SIGINT (a node's clean shutdown), then SIGTERM, then SIGKILL; the exit status."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if self.process.poll() is not None:
+                break
+            try:
+                os.killpg(self.process.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.process.wait(timeout=STOP_GRACE_S)
+            except subprocess.TimeoutExpired:
+                continue
+        self.process.wait()
+        self._thread.join(timeout=STOP_GRACE_S)
+        return self.process.returncode
+
+
+def child_environment() -> dict[str, str]:
+    """The nodes' environment: this one, DDS on loopback, and this checkout importable."""
+    env = dict(os.environ)
+    # Mandatory here, and harmless elsewhere: discovery stays on this host.
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env['PYTHONUNBUFFERED'] = '1'
+    paths = [str(PACKAGE_ROOT)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p]
+    env['PYTHONPATH'] = os.pathsep.join(dict.fromkeys(paths))
+    return env
+
+
+# --- the monitor (the only part that needs rclpy) -------------------------------------------
+
+class MissionMonitor:
+    """An rclpy node in the launcher: the mission status, cycle times and the record."""
+
+    def __init__(self, record: TextIO | None) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Twist
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import PointCloud2
+        from std_msgs.msg import String
+        from visualization_msgs.msg import MarkerArray
+
+        from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
+
+        self._context = Context()
+        rclpy.init(args=[], context=self._context)
+        self.node = rclpy.create_node('koopman_nav_launch', context=self._context)
+        self.executor = SingleThreadedExecutor(context=self._context)
+        self.executor.add_node(self.node)
+        self.status: MissionStatus | None = None
+        self.cycle_ms: dict[str, dict[str, float]] = {}
+        self._record = record
+        self._record_closed = False
+        self._command = None
+        self._truth = None
+        self._predictions: list[list[float]] = []
+        self.node.create_subscription(String, '/sim/mission', self._on_mission, STATE_QOS)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
+                                      STATE_QOS)
+        if record is not None:
+            self.node.create_subscription(Twist, '/cmd_vel', self._on_command, COMMAND_QOS)
+            self.node.create_subscription(PointCloud2, '/sim/obstacles', self._on_truth,
+                                          STATE_QOS)
+            self.node.create_subscription(MarkerArray, '/koopman_mpc/markers',
+                                          self._on_markers, STATE_QOS)
+
+    def _on_mission(self, msg) -> None:
+        from koopman_nav import ros_conversions as conv
+        try:
+            self.status = conv.mission_from_msg(msg)
+        except ValueError as error:
+            self.node.get_logger().warn(str(error))
+            return
+        if self._record is not None and not self._record_closed:
+            status = self.status
+            self._record_closed = status.finished  # the record ends with the outcome
+            self._record.write(json.dumps({
+                'time_s': status.time_s, 'outcome': status.outcome,
+                'position': status.position.tolist(),
+                'distance_to_goal_m': status.distance_to_goal_m,
+                'clearance_m': status.clearance_m if math.isfinite(status.clearance_m) else None,
+                'collisions': status.collisions, 'command': self._command,
+                'obstacles': self._truth, 'predictions': self._predictions}) + '\n')
+
+    def _on_diagnostics(self, msg) -> None:
+        from koopman_nav import ros_conversions as conv
+        self.cycle_ms.update(conv.cycle_times_from_diagnostics(msg))
+
+    def _on_command(self, msg) -> None:
+        self._command = [msg.linear.x, msg.linear.y, msg.linear.z]
+
+    def _on_truth(self, msg) -> None:
+        from koopman_nav import ros_conversions as conv
+        try:
+            values = conv.cloud_to_array(msg, conv.OBSTACLE_FIELDS).astype(np.float64)
+        except ValueError:
+            return
+        self._truth = values[:, :4].tolist()  # x y z radius
+
+    def _on_markers(self, msg) -> None:
+        self._predictions = [[[p.x, p.y, p.z] for p in marker.points]
+                             for marker in msg.markers if marker.ns == PREDICTIONS_NAMESPACE]
+
+    def spin_once(self, timeout_s: float) -> None:
+        """Handle the messages that arrived, waiting at most ``timeout_s``."""
+        self.executor.spin_once(timeout_sec=timeout_s)
+
+    def close(self) -> None:
+        """Destroy the node and shut this context down."""
+        import rclpy
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self._context)
+
+
+def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
+                record_path: Path | None = None, out: TextIO = sys.stdout,
+                progress_period_s: float = PROGRESS_PERIOD_S) -> Outcome:
+    """Start ``commands``, watch the mission until it ends, stop every node; the outcome."""
+    lock = threading.Lock()
+    record = record_path.open('w', encoding='utf-8') if record_path else None
+    monitor = MissionMonitor(record)
+    processes: list[NodeProcess] = []
+    interrupted = threading.Event()
+    previous_handler = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+
+    def say(text: str) -> None:
+        with lock:
+            out.write(f'[launch] {text}\n')
+            out.flush()
+
+    outcome = None
+    try:
+        env = child_environment()
+        for command in commands:
+            processes.append(NodeProcess(command, env, out, lock))
+            say(f'started {command.name} (pid {processes[-1].process.pid})')
+        start = time.monotonic()
+        next_progress = start + progress_period_s
+        while outcome is None:
+            monitor.spin_once(SPIN_PERIOD_S)
+            now = time.monotonic()
+            status = monitor.status
+            if interrupted.is_set():
+                outcome = Outcome('interrupted', status, detail='Ctrl-C')
+            elif status is not None and status.finished:
+                outcome = Outcome(status.outcome, status)
+            elif (dead := [p for p in processes if p.returncode() is not None]):
+                outcome = Outcome('node_exited', status, detail=', '.join(
+                    f'{p.name} exited with status {p.returncode()}' for p in dead))
+            elif now - start > timeout_s:
+                reason = 'timeout' if status is not None else 'no_status'
+                outcome = Outcome(reason, status, detail=f'{timeout_s:.0f} s of wall time')
+            elif now >= next_progress:
+                next_progress += progress_period_s
+                say(format_progress(status) if status is not None
+                    else 'waiting for the simulator...')
+        if outcome.reason != 'interrupted':  # every node's report of the whole mission
+            monitor.cycle_ms.clear()
+            deadline = time.monotonic() + REPORT_WAIT_S
+            while (time.monotonic() < deadline
+                   and not {c.name for c in commands} <= set(monitor.cycle_ms)):
+                monitor.spin_once(SPIN_PERIOD_S)
+        outcome.cycle_ms = dict(monitor.cycle_ms)
+    finally:
+        for process in processes:
+            status_code = process.stop()
+            say(f'stopped {process.name} (exit status {status_code})')
+        monitor.close()
+        if record is not None:
+            record.close()
+        signal.signal(signal.SIGINT, previous_handler)
+    return outcome
+
+
+# --- the record ---------------------------------------------------------------------------------
+
+def read_record(path: str | Path) -> list[dict[str, Any]]:
+    """The lines of a ``--record`` file as dicts (a truncated last line is skipped)."""
+    rows = []
+    for line in Path(path).read_text(encoding='utf-8').splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return rows
+
+
+def record_figures(record: Sequence[dict[str, Any]], scenario: Scenario,
+                   directory: str | Path) -> list[Path]:
+    """The mission figures (3D trajectory, distance to the nearest obstacle, top view with
+    predicted paths) from a ``--record``, through the evaluator's plotting."""
+    from koopman_nav.evaluate import Evaluation, LoopConfigs, RunLog, write_plots
+    from koopman_nav.pipeline import TrackPrediction
+
+    rows = [row for row in record if row.get('obstacles')]
+    if not rows:
+        raise ValueError('the record holds no mission report with obstacles')
+    count = min(len(row['obstacles']) for row in rows)
+    log = RunLog(truth_radii=np.array([o[3] for o in rows[0]['obstacles'][:count]]))
+    for row in rows:
+        obstacles = np.asarray(row['obstacles'][:count], dtype=np.float64)
+        position = np.asarray(row['position'], dtype=np.float64)
+        log.positions.append(position)
+        log.truth_centres.append(obstacles[:, :3])
+        log.clearances.append(np.linalg.norm(obstacles[:, :3] - position, axis=1)
+                              - obstacles[:, 3] - scenario.uav.radius)
+    for row in rows[:-1]:
+        log.times_s.append(row['time_s'])
+        log.predictions.append([TrackPrediction(index, np.asarray(path, dtype=np.float64), 0.0)
+                                for index, path in enumerate(row['predictions'] or [])
+                                if len(path) > 1])
+    evaluation = Evaluation(metrics={}, log=log, scenario=scenario, configs=LoopConfigs(),
+                            seed=scenario.seed or 0)
+    return write_plots(evaluation, directory)
+
+
+# --- command line -------------------------------------------------------------------------------
+
+def default_timeout_s(scenario: Scenario, lockstep: bool, real_time_factor: float = 1.0
+                      ) -> float:
+    """Wall time after which a launch gives up: the mission at its slowest plus start-up."""
+    if lockstep:
+        periods = math.ceil(scenario.duration_s / scenario.ts)
+        return periods * LOCKSTEP_PERIOD_BOUND_S + STARTUP_ALLOWANCE_S
+    return scenario.duration_s / real_time_factor + STARTUP_ALLOWANCE_S
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line; returns the exit status."""
+    parser = argparse.ArgumentParser(prog='python -m koopman_nav.launch',
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument('--scenario', default=str(DEFAULT_SCENARIO),
+                        help='scenario YAML (default: the paper mission, %(default)s)')
+    parser.add_argument('--lockstep', action='store_true',
+                        help='advance the world one period per command, nodes on /clock')
+    parser.add_argument('--record', metavar='FILE', help='write the mission as JSON lines')
+    parser.add_argument('--vehicle', choices=VEHICLES, default='sim',
+                        help="'sim' (simulated UAV) or 'px4' (px4_bridge to PX4 SITL/real)")
+    parser.add_argument('--seed', type=int, default=None,
+                        help="seed of the world's random streams (default: the scenario's)")
+    parser.add_argument('--predictor', choices=PREDICTORS, default=None,
+                        help='obstacle predictor of koopman_mpc (default: the parameter file)')
+    parser.add_argument('--params', default=str(DEFAULT_PARAMETERS),
+                        help='ROS 2 parameter file of every node (default: %(default)s)')
+    parser.add_argument('--timeout', type=float, default=None, metavar='S',
+                        help='wall-clock limit [s] (default: the mission duration at its '
+                             'slowest plus start-up)')
+    parser.add_argument('--summary-json', metavar='FILE', help='also write the outcome as JSON')
+    args = parser.parse_args(argv)
+    if args.vehicle == 'px4' and args.lockstep:
+        parser.error('--lockstep needs the simulated vehicle (PX4 runs in real time)')
+    try:
+        scenario_path = Path(args.scenario).resolve()
+        scenario = load_scenario(scenario_path)
+        params = Path(args.params).resolve()
+        if not params.is_file():
+            raise ValueError(f'{params}: no such parameter file')
+    except (OSError, ValueError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return EXIT_USAGE
+    commands = node_commands(scenario_path, scenario, params=params, lockstep=args.lockstep,
+                             vehicle=args.vehicle, seed=args.seed, predictor=args.predictor)
+    timeout_s = args.timeout or default_timeout_s(scenario, args.lockstep)
+    outcome = run_mission(commands, timeout_s=timeout_s,
+                          record_path=Path(args.record) if args.record else None)
+    for line in format_summary(outcome):
+        print(f'[launch] {line}', flush=True)
+    if args.summary_json:
+        Path(args.summary_json).write_text(json.dumps(outcome.summary()) + '\n',
+                                           encoding='utf-8')
+    return outcome.exit_status()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
