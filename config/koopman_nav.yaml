@@ -60,10 +60,13 @@ koopman_mpc:
       polytope: dodecahedron        # 'dodecahedron' (paper) or 'tangent'
       slack_weight: 1000.0          # [1/m] exact L1 penalty on obstacle-constraint violation
       slack_quadratic_weight: 5.0   # [1/m^2] added quadratic slack penalty (speeds up OSQP)
+      slack_unit_m: 0.1             # [m] unit of the OSQP slack variables (conditioning only)
       max_reference_distance_m: 10.0  # [m] goal clipped to this distance from the UAV
       osqp_rho: 1.0                 # [-] OSQP initial ADMM step size
-      eps_abs: 1.0e-04              # [-] OSQP absolute tolerance
-      eps_rel: 1.0e-04              # [-] OSQP relative tolerance
+      eps_abs: 3.0e-04              # [-] OSQP absolute tolerance
+      eps_rel: 3.0e-04              # [-] OSQP relative tolerance
+      max_primal_residual_m: 8.0e-04  # [m] larger OSQP primal residual: continue at refine_eps
+      refine_eps: 1.0e-04           # [-] OSQP tolerances of that continuation
       max_iter: 4000                # [-] OSQP iteration budget; beyond it the plan falls back
       time_limit_s: 0.05            # [s] solver time budget; beyond it the plan falls back
       polishing: true               # OSQP solution polishing

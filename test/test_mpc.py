@@ -316,21 +316,22 @@ def test_warm_start_cuts_the_iterations_of_a_repeated_solve(rng):
 
 
 def test_receding_horizon_warm_start_does_not_cost_iterations():
-    rng = np.random.default_rng(7)
-    state, goal, obstacles = crossing_instance(rng, obstacles=2)
-    totals = {}
-    for warm_start in (True, False):
-        planner = MpcPlanner(config(warm_start=warm_start))
-        x, total = state.copy(), 0
-        for step in range(10):
-            shifted = [replace(o, positions=np.vstack([o.positions[step:],
-                                                       np.repeat(o.positions[-1:], step, 0)]))
-                       for o in obstacles]
-            plan = planner.plan(x, goal, shifted)
-            total += plan.iterations
-            x = planner.a_matrix @ x + planner.b_matrix @ plan.command
-        totals[warm_start] = total
-    assert totals[True] <= totals[False]
+    """Summed over several closed-loop runs: on a single run ADMM from the shifted guess can
+    take a few more iterations than from zeros (two of these nine do), on the whole it saves."""
+    totals = {True: 0, False: 0}
+    for seed in range(1, 10):
+        state, goal, obstacles = crossing_instance(np.random.default_rng(seed), obstacles=2)
+        for warm_start in (True, False):
+            planner = MpcPlanner(config(warm_start=warm_start))
+            x = state.copy()
+            for step in range(10):
+                shifted = [replace(o, positions=np.vstack([o.positions[step:],
+                                                           np.repeat(o.positions[-1:], step, 0)]))
+                           for o in obstacles]
+                plan = planner.plan(x, goal, shifted)
+                totals[warm_start] += plan.iterations
+                x = planner.a_matrix @ x + planner.b_matrix @ plan.command
+    assert totals[True] < totals[False]
 
 
 def test_faster_than_v_max_is_still_solved_within_the_bounds():

@@ -69,14 +69,28 @@ class MpcConfig:
         gradient is zero at a zero slack, so the L1 penalty stays exact; it makes the slack
         directions of the QP strictly convex, which OSQP converges on in about half the
         iterations (measured in koopman_nav.bench.mpc: H = 15, M = 5, p50 662 -> 350).
+    slack_unit_m: the unit in which the OSQP backend solves for the slacks [m]; it brings the
+        penalty's linear cost slack_weight * slack_unit_m (100) to the scale of the tracking
+        gradient (2 w_H max(Q) max_reference_distance_m = 100), which keeps OSQP's cost
+        scaling and relative tolerances meaningful for the tracking part (see
+        :mod:`koopman_nav.mpc.osqp_backend`). It does not change the problem. Much smaller
+        units slow the case with positive slacks (a start inside the margin: 650 iterations
+        with 0.2, 1050 with 0.1, 6875 with 0.02, 675 with 1).
     max_reference_distance_m: the goal is moved towards p_0 to at most this distance [m]; it
         keeps the cost, hence the multipliers the exact penalty must exceed, bounded. Keep it
         above the horizon's reach v_max H Ts (6 m with the defaults), so that a far goal still
         gives the same dash at full speed.
     osqp_rho: OSQP's initial ADMM step size rho [-]; 1.0 instead of OSQP's 0.1 suits the many
         active obstacle rows (it adapts from there).
-    eps_abs: OSQP absolute tolerance [-].
+    eps_abs: OSQP absolute tolerance [-]. 3e-4 instead of 1e-4: with the slack unit above
+        the cost still agrees with the interior-point oracle to 3e-4 relative (polishing,
+        when it finds the active set, makes it exact), in half the iterations.
     eps_rel: OSQP relative tolerance [-].
+    max_primal_residual_m: largest OSQP primal residual ||A z - proj(A z)||_inf accepted from
+        the first solve [m]; it bounds every constraint violation of the plan. Above it (the
+        polishing missed the active set and eps_rel times the row values of a few metres
+        leaves millimetres) OSQP continues from its iterate at ``refine_eps``.
+    refine_eps: OSQP absolute and relative tolerance of that continuation [-].
     max_iter: OSQP iteration budget [-]; a plan that needs more falls back.
     time_limit_s: solver time budget [s] (OSQP time_limit); a plan that needs more falls back.
     polishing: OSQP solution polishing (an active-set refinement to high accuracy).
@@ -100,10 +114,13 @@ class MpcConfig:
     polytope: str = 'dodecahedron'
     slack_weight: float = 1.0e3
     slack_quadratic_weight: float = 5.0
+    slack_unit_m: float = 0.1
     max_reference_distance_m: float = 10.0
     osqp_rho: float = 1.0
-    eps_abs: float = 1.0e-4
-    eps_rel: float = 1.0e-4
+    eps_abs: float = 3.0e-4
+    eps_rel: float = 3.0e-4
+    max_primal_residual_m: float = 8.0e-4
+    refine_eps: float = 1.0e-4
     max_iter: int = 4000
     time_limit_s: float = 0.05
     polishing: bool = True
@@ -122,7 +139,8 @@ class MpcConfig:
                 raise ValueError(f'{name}: expected an integer in {expected}, got {value}')
             object.__setattr__(self, name, int(value))
         for name in ('ts', 'uav_radius_m', 'slack_weight', 'max_reference_distance_m',
-                     'eps_abs', 'eps_rel', 'time_limit_s', 'osqp_rho'):
+                     'eps_abs', 'eps_rel', 'time_limit_s', 'osqp_rho', 'slack_unit_m',
+                     'max_primal_residual_m', 'refine_eps'):
             object.__setattr__(self, name, _positive(getattr(self, name), name))
         for name in ('safety_margin_m', 'terminal_weight', 'slack_quadratic_weight'):
             object.__setattr__(self, name, _non_negative(getattr(self, name), name))

@@ -116,6 +116,11 @@ def velocity_envelope(velocity_m_s: NDArray[np.float64], config: MpcConfig
     speed = np.abs(np.asarray(velocity_m_s, dtype=np.float64))
     velocity_bounds = np.empty((config.horizon_steps + 1, 3))
     acceleration_bounds = np.empty((config.horizon_steps, 3))
+    if np.all(speed <= v_max):
+        # The normal case, and what the loop below gives for it: the plain bounds.
+        velocity_bounds[:] = v_max
+        acceleration_bounds[:] = a_max
+        return velocity_bounds, acceleration_bounds
     for step in range(config.horizon_steps):
         velocity_bounds[step] = np.maximum(v_max, speed)
         acceleration_bounds[step] = np.maximum(a_max, gain * (speed - v_max))

@@ -1,19 +1,33 @@
 """The MPC QP on OSQP: sparse, set up once, only q, l, u and the values of A updated per step.
 
-Decision vector z = [x_0 .. x_H (6 each), u_0 .. u_{H-1} (3 each), s_i,mu (M_max (H + 1))],
+Decision vector z = [x_0 .. x_H (6 each), u_0 .. u_{H-1} (3 each), s~_i,mu (M_max H)],
 constraint rows in the order
 
     initial state and dynamics (6 (H + 1), equalities), velocity bounds mu = 1..H (3 H),
-    acceleration bounds (3 H), input bounds (3 H), obstacle half-spaces (M_max (H + 1)),
-    slack signs (M_max (H + 1)).
+    acceleration bounds (3 H), input bounds (3 H), obstacle half-spaces mu = 1..H (M_max H),
+    slack signs (M_max H).
 
 The obstacle rows are allocated for M_max obstacles once; each step writes the selected normals
-into their entries of A (the sparsity pattern never changes) and switches unused rows off with
-infinite bounds. The QP is solved in the frame centred at the current position p_0 (the
-problem is translation invariant, and small numbers keep OSQP's relative tolerances
-meaningful). The solver is warm-started from the previous solution shifted by one step
-(the obstacle slots are assumed to keep their order, as the tracker's ids do; if they do not,
-the warm start is only worse, never wrong).
+into their entries of A (the sparsity pattern never changes; A is only rewritten, which costs
+OSQP a refactorisation, when a normal has changed) and switches unused rows off with infinite
+bounds. The QP is solved in the frame centred at the current position p_0 (the problem is
+translation invariant, and small numbers keep OSQP's relative tolerances meaningful). The
+solver is warm-started from the previous primal and dual solution shifted by one step (the
+obstacle slots are assumed to keep their order, as the tracker's ids do; if they do not, the
+warm start is only worse, never wrong).
+
+Two differences from the QP as written in :mod:`koopman_nav.mpc.model`, neither of which
+changes its solution:
+
+* The rows of mu = 0 are left out: p_0 is fixed, so their slacks are constants,
+  s_i,0 = max(0, d_i + eta_i,0^T p_i,0 - eta_i,0^T p_0) (the smallest slack the row allows;
+  the penalty only grows with s). They are computed, not solved for, and enter the cost.
+* The slacks are solved for in the unit ``slack_unit_m``: s = slack_unit_m s~. With s in
+  metres, the penalty's linear cost rho = 1e3 is about 50 times the largest tracking
+  gradient, and OSQP, which scales the whole cost by 1 / ||q||_inf, then sees the tracking
+  part of the problem as almost flat, so its relative tolerances do not resolve it (at
+  eps 3e-4 the cost differed from the oracle's by up to 1.4e-3 relative, H = 15, M = 5 in
+  ``koopman_nav.bench.mpc``; with slack_unit_m = 0.02 by 3.5e-4).
 """
 
 from __future__ import annotations
@@ -30,6 +44,10 @@ from koopman_nav.mpc.polytope import DODECAHEDRON_NORMALS
 
 WARM_STARTS = ('shift', 'previous', 'cold')
 _SOLVED = osqp.SolverStatus.OSQP_SOLVED
+# Placeholder normal of the unused slots (unit, like the real ones, so OSQP's scaling fits
+# them); every component is non-zero, so no entry of the pattern starts as an exact zero.
+_PLACEHOLDER_NORMAL = DODECAHEDRON_NORMALS[0] + np.array([1.0, 0.0, 0.0])
+_PLACEHOLDER_NORMAL = _PLACEHOLDER_NORMAL / np.linalg.norm(_PLACEHOLDER_NORMAL)
 
 
 class OsqpBackend:
@@ -45,14 +63,20 @@ class OsqpBackend:
         horizon = config.horizon_steps
         self._horizon = horizon
         self._slots = config.max_obstacles
+        self._slack_unit = config.slack_unit_m
         self._a_matrix, self._b_matrix = discretize(np.asarray(config.velocity_gain_per_s),
                                                     config.ts)
         self._n_states = STATE_DIM * (horizon + 1)
         self._n_inputs = INPUT_DIM * horizon
-        self._n_slacks = self._slots * (horizon + 1)
+        self._n_slacks = self._slots * horizon
         self._n = self._n_states + self._n_inputs + self._n_slacks
+        self._weights = stage_weights(config)
+        self._position_weight = np.asarray(config.position_weight)
+        self._rate_weight = np.asarray(config.input_rate_weight)
+        self._v_max = np.asarray(config.max_velocity_m_s)
         self._build_cost()
         self._build_constraints()
+        self._build_shift()
         self._solver = osqp.OSQP()
         self._solver.setup(self._p_matrix, self._q.copy(), self._constraints, self._lower.copy(),
                            self._upper.copy(), verbose=False, warm_starting=True,
@@ -60,59 +84,53 @@ class OsqpBackend:
                            eps_rel=config.eps_rel, max_iter=config.max_iter, rho=config.osqp_rho,
                            time_limit=config.time_limit_s)
         self._previous: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
-        self._v_max = np.asarray(config.max_velocity_m_s)
         self._origin = np.zeros(3)
 
     # --- set-up --------------------------------------------------------------------------
 
-    def _x_index(self, step: int | NDArray[np.int64], axis: int | NDArray[np.int64]
-                 ) -> NDArray[np.int64]:
-        return np.asarray(STATE_DIM * step + axis)
+    def _x_index(self, step: int, axis: int) -> int:
+        return STATE_DIM * step + axis
 
-    def _u_index(self, step: int | NDArray[np.int64], axis: int | NDArray[np.int64]
-                 ) -> NDArray[np.int64]:
-        return np.asarray(self._n_states + INPUT_DIM * step + axis)
+    def _u_index(self, step: int, axis: int) -> int:
+        return self._n_states + INPUT_DIM * step + axis
 
     def _build_cost(self) -> None:
         """P (upper triangle) and the constant part of q: 0.5 z^T P z + q^T z."""
         config, horizon = self.config, self._horizon
-        weights = stage_weights(config)
-        q_diag = np.asarray(config.position_weight)
-        rate = np.asarray(config.input_rate_weight)
         rows, cols, values = [], [], []
         for step in range(horizon + 1):
             for axis in range(3):
-                index = int(self._x_index(step, axis))
+                index = self._x_index(step, axis)
                 rows.append(index)
                 cols.append(index)
-                values.append(2.0 * weights[step] * q_diag[axis])
+                values.append(2.0 * self._weights[step] * self._position_weight[axis])
         # sum_mu R (u_mu - u_{mu-1})^2, u_{-1} = v_0 (its linear part goes into q).
         for step in range(horizon):
             for axis in range(3):
-                index = int(self._u_index(step, axis))
+                index = self._u_index(step, axis)
                 diagonal = 2.0 if step < horizon - 1 else 1.0
                 rows.append(index)
                 cols.append(index)
-                values.append(2.0 * rate[axis] * diagonal)
+                values.append(2.0 * self._rate_weight[axis] * diagonal)
                 if step > 0:
-                    rows.append(int(self._u_index(step - 1, axis)))
+                    rows.append(self._u_index(step - 1, axis))
                     cols.append(index)
-                    values.append(-2.0 * rate[axis])
-        # w ||s||^2 on the slacks: 0.5 z^T P z puts 2 w on their diagonal.
-        slack_start = self._n_states + self._n_inputs
-        for index in range(slack_start, self._n):
+                    values.append(-2.0 * self._rate_weight[axis])
+        # w ||s||^2 = w sigma^2 ||s~||^2 on the slacks: 0.5 z^T P z puts 2 w sigma^2 there.
+        self._slack_start = self._n_states + self._n_inputs
+        for index in range(self._slack_start, self._n):
             rows.append(index)
             cols.append(index)
-            values.append(2.0 * config.slack_quadratic_weight)
+            values.append(2.0 * config.slack_quadratic_weight * self._slack_unit ** 2)
         self._p_matrix = sparse.csc_matrix((values, (rows, cols)), shape=(self._n, self._n))
         self._q = np.zeros(self._n)
-        self._q[self._n_states + self._n_inputs:] = config.slack_weight
+        self._slack_cost = np.full((self._slots, horizon),
+                                   config.slack_weight * self._slack_unit)
 
     def _build_constraints(self) -> None:
         config, horizon, slots = self.config, self._horizon, self._slots
         a_matrix, b_matrix = self._a_matrix, self._b_matrix
         gain = np.asarray(config.velocity_gain_per_s)
-        v_max = np.asarray(config.max_velocity_m_s)
         rows: list[int] = []
         cols: list[int] = []
         values: list[float] = []
@@ -128,43 +146,42 @@ class OsqpBackend:
         for step in range(horizon):
             base = STATE_DIM * (step + 1)
             for k in range(STATE_DIM):
-                add(base + k, int(self._x_index(step + 1, k)), 1.0)
+                add(base + k, self._x_index(step + 1, k), 1.0)
                 for j in np.flatnonzero(a_matrix[k]):
-                    add(base + k, int(self._x_index(step, j)), -a_matrix[k, j])
+                    add(base + k, self._x_index(step, int(j)), -a_matrix[k, j])
                 for j in np.flatnonzero(b_matrix[k]):
-                    add(base + k, int(self._u_index(step, j)), -b_matrix[k, j])
+                    add(base + k, self._u_index(step, int(j)), -b_matrix[k, j])
         row = self._n_states
         self._velocity_rows = slice(row, row + 3 * horizon)
         for step in range(1, horizon + 1):
             for axis in range(3):
-                add(row, int(self._x_index(step, 3 + axis)), 1.0)
+                add(row, self._x_index(step, 3 + axis), 1.0)
                 row += 1
         self._acceleration_rows = slice(row, row + 3 * horizon)
         for step in range(horizon):
             for axis in range(3):
-                add(row, int(self._u_index(step, axis)), gain[axis])
-                add(row, int(self._x_index(step, 3 + axis)), -gain[axis])
+                add(row, self._u_index(step, axis), gain[axis])
+                add(row, self._x_index(step, 3 + axis), -gain[axis])
                 row += 1
-        input_rows = slice(row, row + 3 * horizon)
+        self._input_rows = slice(row, row + 3 * horizon)
         for step in range(horizon):
             for axis in range(3):
-                add(row, int(self._u_index(step, axis)), 1.0)
+                add(row, self._u_index(step, axis), 1.0)
                 row += 1
-        self._obstacle_rows = slice(row, row + slots * (horizon + 1))
-        # Placeholder normals (unit, like the real ones, so OSQP's scaling fits them); the
-        # entries are tagged so their positions in the CSC data can be found below.
+        # eta^T p_mu + sigma s~ >= offset, mu = 1..H; the normal entries are tagged so their
+        # positions in the CSC data can be found below.
+        self._obstacle_rows = slice(row, row + slots * horizon)
         normal_entries = []
-        slack_base = self._n_states + self._n_inputs
         for slot in range(slots):
-            for step in range(horizon + 1):
+            for step in range(1, horizon + 1):
                 for axis in range(3):
                     normal_entries.append(len(values))
-                    add(row, int(self._x_index(step, axis)), DODECAHEDRON_NORMALS[0, axis])
-                add(row, slack_base + slot * (horizon + 1) + step, 1.0)
+                    add(row, self._x_index(step, axis), _PLACEHOLDER_NORMAL[axis])
+                add(row, self._slack_start + slot * horizon + step - 1, self._slack_unit)
                 row += 1
-        slack_rows = slice(row, row + slots * (horizon + 1))
-        for index in range(slots * (horizon + 1)):
-            add(row, slack_base + index, 1.0)
+        self._slack_rows = slice(row, row + slots * horizon)
+        for index in range(slots * horizon):
+            add(row, self._slack_start + index, 1.0)
             row += 1
         self._m = row
         tags = np.arange(1, len(values) + 1, dtype=np.float64)
@@ -175,89 +192,92 @@ class OsqpBackend:
         position[order] = np.arange(order.size)
         self._ax = np.asarray(values)[order]
         self._normal_positions = position[np.asarray(normal_entries, dtype=np.int64)].reshape(
-            slots, horizon + 1, 3)
+            slots, horizon, 3)
         self._constraints = sparse.csc_matrix((self._ax.copy(), tagged.indices, tagged.indptr),
                                               shape=(self._m, self._n))
         self._lower = np.zeros(self._m)
         self._upper = np.zeros(self._m)
-        self._lower[input_rows] = -np.tile(v_max, horizon)
-        self._upper[input_rows] = np.tile(v_max, horizon)
+        self._lower[self._input_rows] = -np.tile(self._v_max, horizon)
+        self._upper[self._input_rows] = np.tile(self._v_max, horizon)
         self._lower[self._obstacle_rows] = -np.inf
         self._upper[self._obstacle_rows] = np.inf
-        self._lower[slack_rows] = 0.0
-        self._upper[slack_rows] = np.inf
-        self._normals_written = False
+        self._lower[self._slack_rows] = 0.0
+        self._upper[self._slack_rows] = np.inf
+        self._written_normals = np.broadcast_to(_PLACEHOLDER_NORMAL, (slots, horizon, 3)).copy()
+
+    def _build_shift(self) -> None:
+        """Index maps that move a solution one step on, the last step repeated."""
+        horizon, slots = self._horizon, self._slots
+
+        def moved(start: int, shape: tuple[int, int], axis: int) -> NDArray[np.int64]:
+            block = start + np.arange(shape[0] * shape[1]).reshape(shape)
+            return _shift(block, axis).ravel()
+
+        # The states' map takes x_1..x_H and repeats x_H; _shifted() replaces that last one.
+        self._z_shift = np.concatenate([
+            moved(0, (horizon + 1, STATE_DIM), 0),
+            moved(self._n_states, (horizon, INPUT_DIM), 0),
+            moved(self._slack_start, (slots, horizon), 1)])
+        self._y_shift = np.concatenate([
+            moved(0, (horizon + 1, STATE_DIM), 0),
+            moved(self._velocity_rows.start, (horizon, 3), 0),
+            moved(self._acceleration_rows.start, (horizon, 3), 0),
+            moved(self._input_rows.start, (horizon, 3), 0),
+            moved(self._obstacle_rows.start, (slots, horizon), 1),
+            moved(self._slack_rows.start, (slots, horizon), 1)])
 
     # --- per step ------------------------------------------------------------------------
 
     def _update(self, data: QpData) -> None:
         """Write one step's data into q, l, u and A, in the frame centred at p_0."""
-        config, horizon = self.config, self._horizon
+        horizon = self._horizon
         origin = data.state[:3]
-        state = data.state.copy()
-        state[:3] = 0.0
         reference = data.reference - origin
-        offsets_m = data.offsets_m - data.normals @ origin
-        weights = stage_weights(config)
-        q = self._q.copy()
+        q = self._q
         # Unused slots: no cost on their slack (it is pinned to nothing but s >= 0), so the
         # penalty weight does not dominate OSQP's cost scaling when few obstacles are present.
-        slack_cost = q[self._n_states + self._n_inputs:].reshape(self._slots, horizon + 1)
-        slack_cost[~data.active] = 0.0
-        position_gradient = (-2.0 * weights[:, None] * np.asarray(config.position_weight)
-                             * reference)
-        q[:self._n_states].reshape(horizon + 1, STATE_DIM)[:, :3] = position_gradient
-        q[self._n_states:self._n_states + 3] = (-2.0 * np.asarray(config.input_rate_weight)
-                                                * data.state[3:])
+        q[self._slack_start:] = np.where(data.active[:, None], self._slack_cost, 0.0).ravel()
+        q[:self._n_states].reshape(horizon + 1, STATE_DIM)[:, :3] = (
+            -2.0 * self._weights[:, None] * self._position_weight * reference)
+        q[self._n_states:self._n_states + 3] = -2.0 * self._rate_weight * data.state[3:]
         lower, upper = self._lower, self._upper
-        lower[:STATE_DIM] = state
-        upper[:STATE_DIM] = state
+        lower[:3] = upper[:3] = 0.0
+        lower[3:STATE_DIM] = upper[3:STATE_DIM] = data.state[3:]
         # v_{mu+1} = c v_mu + (1 - c) u_mu (c = exp(-K Ts)) is a convex combination, so with
         # |u| <= v_max and |v_0| <= v_max every |v_mu| <= v_max already: those rows would only
         # duplicate the active input bounds, a degenerate active set that defeats polishing.
         # They are switched off then, and kept (with the braking envelope) when |v_0| > v_max.
         velocity_bounds = data.velocity_bounds_m_s[1:].copy()
-        implied = np.abs(data.state[3:]) <= self._v_max
-        velocity_bounds[:, implied] = np.inf
+        velocity_bounds[:, np.abs(data.state[3:]) <= self._v_max] = np.inf
         lower[self._velocity_rows] = -velocity_bounds.ravel()
         upper[self._velocity_rows] = velocity_bounds.ravel()
         lower[self._acceleration_rows] = -data.acceleration_bounds_m_s2.ravel()
         upper[self._acceleration_rows] = data.acceleration_bounds_m_s2.ravel()
-        offsets = np.where(data.active[:, None], offsets_m, -np.inf)
-        lower[self._obstacle_rows] = offsets.ravel()
-        if self._slots and (data.active.any() or self._normals_written):
-            normals = np.where(data.active[:, None, None], data.normals, DODECAHEDRON_NORMALS[0])
-            self._ax[self._normal_positions] = normals
-            self._solver.update(q=q, l=lower, u=upper, Ax=self._ax)
-            self._normals_written = bool(data.active.any())
-        else:
+        if not self._slots:
             self._solver.update(q=q, l=lower, u=upper)
+            return
+        normals = data.normals[:, 1:]
+        offsets = data.offsets_m[:, 1:] - normals @ origin
+        lower[self._obstacle_rows] = np.where(data.active[:, None], offsets, -np.inf).ravel()
+        # Switched-off slots keep whatever normals they had: their rows have infinite bounds.
+        written = np.where(data.active[:, None, None], normals, self._written_normals)
+        if np.array_equal(written, self._written_normals):
+            self._solver.update(q=q, l=lower, u=upper)
+            return
+        self._written_normals = written
+        self._ax[self._normal_positions] = written
+        self._solver.update(q=q, l=lower, u=upper, Ax=self._ax)
 
     def _shifted(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """The previous primal and dual solution moved one step on, the last step repeated."""
         if self._previous is None:
             return None
         z, y = self._previous
-        horizon, slots = self._horizon, self._slots
-        n_x, n_u = self._n_states, self._n_inputs
-        states = z[:n_x].reshape(horizon + 1, STATE_DIM)
-        inputs = z[n_x:n_x + n_u].reshape(horizon, INPUT_DIM)
-        slacks = z[n_x + n_u:].reshape(slots, horizon + 1)
-        last = self._a_matrix @ states[-1] + self._b_matrix @ inputs[-1]
-        z_new = np.concatenate([
-            np.vstack([states[1:], last]).ravel(), _shift(inputs, 0).ravel(),
-            _shift(slacks, 1).ravel()])
-        y_new = y.copy()
-        blocks = [(slice(0, n_x), (horizon + 1, STATE_DIM), 0),
-                  (self._velocity_rows, (horizon, 3), 0),
-                  (self._acceleration_rows, (horizon, 3), 0),
-                  (slice(self._acceleration_rows.stop, self._obstacle_rows.start),
-                   (horizon, 3), 0),
-                  (self._obstacle_rows, (slots, horizon + 1), 1),
-                  (slice(self._obstacle_rows.stop, self._m), (slots, horizon + 1), 1)]
-        for rows, shape, axis in blocks:
-            y_new[rows] = _shift(y[rows].reshape(shape), axis).ravel()
-        return z_new, y_new
+        z_new = z[self._z_shift]
+        last = (self._a_matrix @ z[self._n_states - STATE_DIM:self._n_states]
+                + self._b_matrix @ z[self._slack_start - INPUT_DIM:self._slack_start])
+        z_new[self._n_states - STATE_DIM:self._n_states] = last
+        return z_new, y[self._y_shift]
 
     def solve(self, data: QpData, warm_start: str = 'shift') -> QpSolution:
         """Update the QP with one step's data and solve it.
@@ -283,20 +303,26 @@ class OsqpBackend:
             guess = self._previous
         origin = data.state[:3].copy()
         if guess is None:
-            guess = (np.zeros(self._n), np.zeros(self._m))
+            z_guess, y_guess = np.zeros(self._n), np.zeros(self._m)
         else:
             # The previous solution lives in the frame of the previous p_0.
-            z_guess = guess[0].copy()
+            z_guess, y_guess = guess[0].copy(), guess[1]
             positions = z_guess[:self._n_states].reshape(self._horizon + 1, STATE_DIM)[:, :3]
             positions += self._origin - origin
-            z_guess[:STATE_DIM] = data.state
             z_guess[:3] = 0.0
-            guess = (z_guess, guess[1])
+            z_guess[3:STATE_DIM] = data.state[3:]
         self._origin = origin
-        self._solver.warm_start(x=guess[0], y=guess[1])
+        self._solver.warm_start(x=z_guess, y=y_guess)
         result = self._solver.solve(raise_error=False)
         info = result.info
         solved = info.status_val == _SOLVED
+        iterations, solver_time = int(info.iter), float(info.solve_time + info.polish_time)
+        if solved and info.prim_res > self.config.max_primal_residual_m:
+            refined = self._refine(solver_time)
+            if refined is not None:
+                result = refined
+                iterations += int(result.info.iter)
+                solver_time += float(result.info.solve_time + result.info.polish_time)
         z = np.asarray(result.x, dtype=np.float64)
         y = np.asarray(result.y, dtype=np.float64)
         finite = z.shape == (self._n,) and bool(np.all(np.isfinite(z)))
@@ -306,22 +332,45 @@ class OsqpBackend:
             self._previous = None
         if not finite:
             z = np.full(self._n, np.nan)
-        n_x, n_u = self._n_states, self._n_inputs
-        states = z[:n_x].reshape(self._horizon + 1, STATE_DIM).copy()
+        n_x, horizon = self._n_states, self._horizon
+        states = z[:n_x].reshape(horizon + 1, STATE_DIM).copy()
         states[:, :3] += origin
+        slacks = np.empty((self._slots, horizon + 1))
+        slacks[:, 1:] = self._slack_unit * z[self._slack_start:].reshape(self._slots, horizon)
+        start_violation = data.offsets_m[:, 0] - np.einsum('ij,j->i', data.normals[:, 0],
+                                                            origin)
+        slacks[:, 0] = np.where(data.active, np.maximum(start_violation, 0.0), 0.0)
         return QpSolution(
             states=states,
-            inputs=z[n_x:n_x + n_u].reshape(self._horizon, INPUT_DIM),
-            slacks_m=z[n_x + n_u:].reshape(self._slots, self._horizon + 1),
-            solved=bool(solved), status=str(info.status), iterations=int(info.iter),
-            solver_time_s=float(info.solve_time + info.polish_time))
+            inputs=z[n_x:self._slack_start].reshape(horizon, INPUT_DIM).copy(),
+            slacks_m=slacks, solved=bool(solved), status=str(info.status),
+            iterations=iterations, solver_time_s=solver_time)
+
+    def _refine(self, spent_s: float) -> object | None:
+        """Continue the solve at ``refine_eps`` from where it stopped; None if that fails.
+
+        Called when the first solve ended with a primal residual above
+        ``max_primal_residual_m`` (its polishing did not find the active set): its ADMM
+        iterate is OSQP's starting point, so only the missing iterations are run, within what
+        is left of ``time_limit_s``.
+        """
+        config = self.config
+        remaining = config.time_limit_s - spent_s
+        if remaining <= 0.0:
+            return None
+        self._solver.update_settings(eps_abs=config.refine_eps, eps_rel=config.refine_eps,
+                                     time_limit=remaining)
+        result = self._solver.solve(raise_error=False)
+        self._solver.update_settings(eps_abs=config.eps_abs, eps_rel=config.eps_rel,
+                                     time_limit=config.time_limit_s)
+        return result if result.info.status_val == _SOLVED else None
 
     def forget(self) -> None:
         """Drop the stored solution, so the next solve starts cold."""
         self._previous = None
 
 
-def _shift(array: NDArray[np.float64], axis: int) -> NDArray[np.float64]:
+def _shift(array: NDArray, axis: int) -> NDArray:
     """``array`` moved one place back along ``axis``, its last entry repeated."""
     shifted = np.roll(array, -1, axis=axis)
     if axis == 0:
