@@ -15,14 +15,15 @@ import math
 
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Twist
-from nav_msgs.msg import Odometry
+from geometry_msgs.msg import Point, PoseStamped, Twist
+from nav_msgs.msg import Odometry, Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header, String
 from visualization_msgs.msg import Marker, MarkerArray
 
+from koopman_nav.sim.uav import quaternion_from_z_axis
 from koopman_nav.sim.world import MISSION_OUTCOMES, MissionStatus
 
 FLOAT32_BYTES = 4  # [bytes] size of a float32 field
@@ -256,6 +257,62 @@ DETECTION_FIELDS = ('x', 'y', 'z', 'radius')
 TRACK_FIELDS = ('id', 'age_s', 'x', 'y', 'z', 'radius')
 MARKER_ALPHA = 0.5  # [-] opacity of the obstacle spheres
 LABEL_HEIGHT_M = 0.3  # [m] text height of the id labels
+
+
+PREDICTION_LINE_WIDTH_M = 0.05  # [m] width of a predicted-path line
+PLANE_SIZE_M = 2.0  # [m] edge of the square that draws a constraint plane
+PLANE_THICKNESS_M = 0.02  # [m]
+
+
+def positions_to_path(positions: ArrayLike, frame_id: str, stamp_s: float) -> Path:
+    """nav_msgs/Path through ``positions`` (N, 3) [m] (identity orientations)."""
+    header = Header(frame_id=frame_id, stamp=seconds_to_stamp(stamp_s))
+    path = Path(header=header)
+    for position in np.asarray(positions, dtype=float):
+        pose = PoseStamped(header=header)
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = map(float, position)
+        pose.pose.orientation.w = 1.0
+        path.poses.append(pose)
+    return path
+
+
+def plan_to_markers(predicted_paths: Sequence[ArrayLike], plane_points: ArrayLike,
+                    plane_normals: ArrayLike, frame_id: str, stamp_s: float) -> MarkerArray:
+    """The MPC's view for RViz: a DELETEALL, each obstacle's predicted path (LINE_STRIP, ns
+    'predictions') and its chosen constraint plane (a thin square, ns 'constraints').
+
+    Args
+    ----
+    predicted_paths: per obstacle, (H + 1, 3) predicted centres [m].
+    plane_points: (M, 3) a point of each plane [m]; plane_normals: (M, 3) unit normals (the
+        plane's side away from the obstacle is the allowed one).
+    """
+    header = Header(frame_id=frame_id, stamp=seconds_to_stamp(stamp_s))
+    markers = [Marker(header=header, action=Marker.DELETEALL)]
+    for index, path in enumerate(predicted_paths):
+        marker = Marker(header=header, type=Marker.LINE_STRIP, action=Marker.ADD, id=index,
+                        ns='predictions')
+        marker.scale.x = PREDICTION_LINE_WIDTH_M
+        marker.color.g, marker.color.a = 1.0, 1.0
+        marker.pose.orientation.w = 1.0
+        marker.points = [Point(x=float(x), y=float(y), z=float(z))
+                         for x, y, z in np.asarray(path, dtype=float)]
+        markers.append(marker)
+    normals = np.asarray(plane_normals, dtype=float).reshape(-1, 3)
+    for index, (point, normal) in enumerate(zip(np.asarray(plane_points, dtype=float)
+                                                .reshape(-1, 3), normals)):
+        marker = Marker(header=header, type=Marker.CUBE, action=Marker.ADD, id=index,
+                        ns='constraints')
+        marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = map(float,
+                                                                                     point)
+        q = quaternion_from_z_axis(normal / np.linalg.norm(normal))
+        (marker.pose.orientation.x, marker.pose.orientation.y, marker.pose.orientation.z,
+         marker.pose.orientation.w) = map(float, q)
+        marker.scale.x = marker.scale.y = PLANE_SIZE_M
+        marker.scale.z = PLANE_THICKNESS_M
+        marker.color.b, marker.color.a = 1.0, MARKER_ALPHA
+        markers.append(marker)
+    return MarkerArray(markers=markers)
 
 
 def tracks_to_markers(ids: ArrayLike, positions: ArrayLike, radii: ArrayLike, frame_id: str,

@@ -80,3 +80,48 @@ def test_odometry_twist_and_stamps_round_trip():
     assert (stamp.sec, stamp.nanosec) == (7, 1)
     with pytest.raises(ValueError):
         conv.seconds_to_stamp(-1.0)
+
+
+def test_mission_status_round_trips_and_malformed_status_is_rejected():
+    from std_msgs.msg import String
+
+    from koopman_nav.sim import MissionStatus
+
+    status = MissionStatus(time_s=3.2, outcome='collision', distance_to_goal_m=4.5,
+                           clearance_m=-0.1, min_clearance_m=-0.2, collisions=2,
+                           position=np.array([1.0, 2.0, 3.0]))
+    back = conv.mission_from_msg(conv.mission_to_msg(status))
+    assert back.outcome == 'collision' and back.finished and back.collisions == 2
+    assert back.position.tolist() == [1.0, 2.0, 3.0] and back.min_clearance_m == -0.2
+    free = MissionStatus(0.0, 'flying', 1.0, math.inf, math.inf, 0, np.zeros(3))
+    assert math.isinf(conv.mission_from_msg(conv.mission_to_msg(free)).clearance_m)
+    for text in ('not json', '{"time_s": 1}', conv.mission_to_msg(status).data.replace(
+            'collision', 'crashed')):
+        with pytest.raises(ValueError, match='mission status'):
+            conv.mission_from_msg(String(data=text))
+
+
+def test_cycle_diagnostics_round_trip():
+    msg = conv.cycle_diagnostics('perception_module', [0.001, 0.002, 0.004], 2.0, count=10)
+    figures = conv.cycle_times_from_diagnostics(msg)['perception_module']
+    assert figures['count'] == 10 and figures['p50_ms'] == pytest.approx(2.0)
+    assert figures['max_ms'] == pytest.approx(4.0) and figures['p99_ms'] <= 4.0
+    msg.status[0].name = 'other status'
+    assert conv.cycle_times_from_diagnostics(msg) == {}
+
+
+def test_plan_markers_hold_paths_and_constraint_planes():
+    paths = [np.column_stack([np.arange(4.0), np.zeros(4), np.full(4, 2.0)])]
+    normal = np.array([[0.0, -1.0, 0.0]])
+    markers = conv.plan_to_markers(paths, [[1.0, -1.0, 2.0]], normal, 'map', 1.0).markers
+    assert [m.ns for m in markers[1:]] == ['predictions', 'constraints']
+    assert len(markers[1].points) == 4 and markers[1].header.frame_id == 'map'
+    plane = markers[2]
+    q = np.array([plane.pose.orientation.x, plane.pose.orientation.y,
+                  plane.pose.orientation.z, plane.pose.orientation.w])
+    # The square's thin axis (its local z) is the plane's normal.
+    x, y, z, w = q
+    local_z = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+    assert local_z == pytest.approx(normal[0])
+    path = conv.positions_to_path(paths[0], 'map', 1.0)
+    assert len(path.poses) == 4 and path.poses[3].pose.position.x == 3.0

@@ -5,29 +5,30 @@ histories), ``/uav/odom`` (Odometry in ``map``) and ``/goal_pose`` (PoseStamped;
 is the ``goal`` parameter). Every Ts a timer runs :class:`koopman_nav.pipeline.ControlStep`
 (one Koopman predictor per track id, refitted every T_kappa; the MPC of Section IV) and
 publishes ``/cmd_vel`` (Twist, linear = velocity reference in ``map``), ``/koopman_mpc/plan``
-(Path of the planned positions) and ``/koopman_mpc/markers`` (each obstacle's predicted path).
+(Path of the planned positions) and ``/koopman_mpc/markers`` (each obstacle's predicted path
+and the constraint plane the QP keeps for it at the first planned step).
 Odometry older than ``stale_input_s`` gives a zero command and a throttled warning; the command
 is always finite and within the planner's velocity bound.
 """
 
 from __future__ import annotations
 
-from geometry_msgs.msg import Point, PoseStamped, Twist
+from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.mpc import MpcConfig
+from koopman_nav.mpc.polytope import select_normals
 from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
 from koopman_nav.pipeline import ControlStep, PipelineConfig
 from koopman_nav.prediction import KoopmanConfig
 from koopman_nav.tracking import tracks_from_rows
 
-PREDICTION_LINE_WIDTH_M = 0.05  # [m] width of a predicted-path line in RViz
 NODE_PARAMETERS = {  # name: (default, description)
     'goal': ([20.0, 0.0, 2.0], '[m] initial goal in map; /goal_pose moves it'),
     'stale_input_s': (0.5, '[s] odometry older than this gives a zero command'),
@@ -106,38 +107,22 @@ class KoopmanMpcNode(Node):
         if not np.all(np.isfinite(command)):  # the planner guarantees it; the node re-checks
             command = np.zeros(3)
         self.cmd_pub.publish(conv.velocity_to_twist(np.clip(command, -self._v_max, self._v_max)))
-        stamp = self.get_clock().now().to_msg()
-        self.plan_pub.publish(_path(output.plan.states[:, :3], stamp))
-        self.markers_pub.publish(_markers(output.predictions, stamp))
+        stamp_s = self._now_s()
+        self.plan_pub.publish(conv.positions_to_path(output.plan.states[:, :3], 'map', stamp_s))
+        self.markers_pub.publish(self._markers(position, output.predictions, stamp_s))
 
-
-def _path(positions: np.ndarray, stamp) -> Path:
-    path = Path()
-    path.header.frame_id = 'map'
-    path.header.stamp = stamp
-    for position in positions:
-        pose = PoseStamped()
-        pose.header = path.header
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = map(float, position)
-        pose.pose.orientation.w = 1.0
-        path.poses.append(pose)
-    return path
-
-
-def _markers(predictions, stamp) -> MarkerArray:
-    markers = MarkerArray()
-    markers.markers.append(Marker(action=Marker.DELETEALL))
-    for index, prediction in enumerate(predictions):
-        marker = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, id=index, ns='predictions')
-        marker.header.frame_id = 'map'
-        marker.header.stamp = stamp
-        marker.scale.x = PREDICTION_LINE_WIDTH_M
-        marker.color.g, marker.color.a = 1.0, 1.0
-        marker.pose.orientation.w = 1.0
-        marker.points = [Point(x=float(x), y=float(y), z=float(z))
-                         for x, y, z in prediction.obstacle().positions]
-        markers.markers.append(marker)
-    return markers
+    def _markers(self, position: np.ndarray, predictions, stamp_s: float):
+        """Predicted paths and, per obstacle, the half-space the QP keeps at the first step."""
+        paths = [prediction.positions for prediction in predictions]
+        if not paths:
+            return conv.plan_to_markers([], np.zeros((0, 3)), np.zeros((0, 3)), 'map', stamp_s)
+        config = self.control.config
+        centres = np.array([path[1] for path in paths])  # mu = 1: the first planned step
+        normals = select_normals(position, centres, config.polytope)
+        distances = np.array([config.uav_radius_m + prediction.radius + config.safety_margin_m
+                              for prediction in predictions])
+        return conv.plan_to_markers(paths, centres + normals * distances[:, None], normals,
+                                    'map', stamp_s)
 
 
 def main(args: list[str] | None = None) -> None:
