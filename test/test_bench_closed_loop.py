@@ -59,11 +59,12 @@ def test_summaries_and_table_cover_every_predictor(results):
 def test_main_writes_the_runs_as_json(tmp_path, capsys):
     out = tmp_path / 'runs.json'
     assert bench.main(['--seeds', '1', '--scenarios', str(SHORT_SCENARIO), '--predictors',
-                       'static', '--json', str(out)]) == 0
+                       'static', '--no-time-budget', '--json', str(out)]) == 0
     assert '| single_circle | static | 1 |' in capsys.readouterr().out
     document = json.loads(out.read_text(encoding='utf-8'))
     assert [run['predictor'] for run in document['runs']] == ['static']
     assert 0.0 <= document['summaries'][0]['success_rate'] <= 1.0
+    assert document['solver_time_limit_s'] == bench.UNBOUNDED_TIME_LIMIT_S
 
 
 def test_main_rejects_an_invalid_scenario(tmp_path, capsys):
@@ -71,6 +72,13 @@ def test_main_rejects_an_invalid_scenario(tmp_path, capsys):
     broken.write_text('name: broken\n', encoding='utf-8')
     assert bench.main(['--scenarios', str(broken)]) == bench.EXIT_INVALID
     assert 'missing required key' in capsys.readouterr().err
+
+
+def test_no_time_budget_lifts_only_the_solver_time_limit():
+    nodes, lifted = bench.bench_configs(), bench.bench_configs(time_budget=False)
+    assert lifted.mpc.time_limit_s == bench.UNBOUNDED_TIME_LIMIT_S > nodes.mpc.time_limit_s
+    assert lifted.mpc.max_iter == nodes.mpc.max_iter
+    assert lifted.prediction == nodes.prediction and lifted.tracking == nodes.tracking
 
 
 @pytest.mark.parametrize('name', NEW_SCENARIOS)

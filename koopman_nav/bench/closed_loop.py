@@ -36,6 +36,13 @@ Columns (per scenario and predictor, over the seeds):
 
 ``--quick`` flies one seed of :data:`QUICK_SCENARIOS`. ``--jobs 2`` runs two processes; the
 default is one (each run is single-threaded, BLAS limited to one thread). Prints the wall time.
+
+Reproducibility: the planner's solver has a wall-clock budget (``mpc.time_limit_s``, 50 ms); a
+solve that needs more falls back, and the UAV then flies another path. On a loaded machine
+(two shared cores) this happens now and then, so the same seed can give another outcome from
+one invocation to the next. ``--no-time-budget`` lifts the budget to
+:data:`UNBOUNDED_TIME_LIMIT_S` (the iteration budget stays), so the figures depend on the
+seeds only: use it to compare predictors; the default flies the nodes' parameters as they are.
 """
 
 from __future__ import annotations
@@ -43,7 +50,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from itertools import repeat
 import json
 import math
@@ -66,6 +73,10 @@ QUICK_SEEDS = 1  # [-] seeds of --quick
 # --quick: two short single-obstacle missions (about 10 s of flight each).
 QUICK_SCENARIOS = ('single_circle.yaml', 'head_on.yaml')
 MAX_JOBS = 2  # [-] the machine has two shared cores
+# [s] the solver time budget of --no-time-budget: 200 times the nodes' 50 ms, far above any
+# solve seen here (tens of ms under load), so only the iteration budget (mpc.max_iter) can end
+# a solve.
+UNBOUNDED_TIME_LIMIT_S = 10.0
 # Digits of the printed figures: metres and seconds to the centimetre / tenth.
 CLEARANCE_DIGITS = 2
 TIME_DIGITS = 1
@@ -158,11 +169,21 @@ def run_one(spec: RunSpec, configs: LoopConfigs | None = None) -> RunResult:
                      evaluation.configs.mpc.safety_margin_m)
 
 
-def run_all(specs: Sequence[RunSpec], jobs: int = 1,
-            log: Callable[[str], None] = lambda message: None) -> list[RunResult]:
-    """Every run, in ``jobs`` processes (1: in this one); the results in the order of
-    ``specs``."""
+def bench_configs(time_budget: bool = True) -> LoopConfigs:
+    """The nodes' parameters (``config/koopman_nav.yaml``); without ``time_budget`` the
+    solver's wall-clock budget is lifted to :data:`UNBOUNDED_TIME_LIMIT_S`."""
     configs = load_configs()
+    if time_budget:
+        return configs
+    return replace(configs, mpc=replace(configs.mpc, time_limit_s=UNBOUNDED_TIME_LIMIT_S))
+
+
+def run_all(specs: Sequence[RunSpec], jobs: int = 1,
+            log: Callable[[str], None] = lambda message: None,
+            configs: LoopConfigs | None = None) -> list[RunResult]:
+    """Every run, in ``jobs`` processes (1: in this one), with ``configs`` (default: the
+    nodes' parameters); the results in the order of ``specs``."""
+    configs = configs or load_configs()
     results: list[RunResult] = []
 
     def _logged(result: RunResult) -> None:
@@ -245,14 +266,17 @@ def render_table(summaries: Sequence[Summary]) -> str:
     return '\n'.join(lines)
 
 
-def render_report(results: Sequence[RunResult], seeds: int, wall_s: float, jobs: int) -> str:
-    """The Markdown report: the per-scenario table, the totals and how it was run."""
+def render_report(results: Sequence[RunResult], seeds: int, wall_s: float, jobs: int,
+                  time_limit_s: float | None = None) -> str:
+    """The Markdown report: the per-scenario table, the totals and how it was run
+    (``time_limit_s``: the solver budget used, None when not said)."""
     machine = platform.processor() or platform.machine()
+    budget = '' if time_limit_s is None else f', solver time budget {time_limit_s:g} s'
     return '\n'.join([
         '# Closed-loop predictor ablation', '',
         f'Seeds 0..{seeds - 1} per scenario and predictor; {machine}, Python '
-        f'{sys.version.split()[0]}, {jobs} process(es), BLAS single-threaded; wall time '
-        f'{wall_s:.1f} s.', '',
+        f'{sys.version.split()[0]}, {jobs} process(es), BLAS single-threaded{budget}; wall '
+        f'time {wall_s:.1f} s.', '',
         render_table(summarize(results)), '', '## Totals', '',
         render_table(totals(results)), ''])
 
@@ -277,6 +301,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         choices=('koopman', 'gp', 'constant_velocity', 'static'))
     parser.add_argument('--jobs', type=int, default=1, choices=range(1, MAX_JOBS + 1),
                         help='worker processes (default 1; the cores are shared)')
+    parser.add_argument('--no-time-budget', action='store_true',
+                        help='lift the solver wall-clock budget (outcomes depend on the seeds '
+                        'only)')
     parser.add_argument('--json', type=Path, default=None,
                         help='write every run and the summaries to this file')
     args = parser.parse_args(argv)
@@ -297,13 +324,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(error, file=sys.stderr)
             return EXIT_INVALID
     specs = make_specs(scenarios, args.predictors, seeds)
+    configs = bench_configs(time_budget=not args.no_time_budget)
     started = time.perf_counter()
     results = run_all(specs, args.jobs,
-                      log=lambda message: print(message, file=sys.stderr, flush=True))
+                      log=lambda message: print(message, file=sys.stderr, flush=True),
+                      configs=configs)
     wall_s = time.perf_counter() - started
-    print(render_report(results, seeds, wall_s, args.jobs))
+    print(render_report(results, seeds, wall_s, args.jobs, configs.mpc.time_limit_s))
     if args.json is not None:
         document = {'seeds': seeds, 'wall_s': wall_s,
+                    'solver_time_limit_s': configs.mpc.time_limit_s,
                     'runs': [{**asdict(r.spec), 'scenario_name': r.scenario_name,
                               'success': r.success, 'koopman_share': r.koopman_share,
                               'min_altitude_m': r.min_altitude_m, 'margin_m': r.margin_m,
