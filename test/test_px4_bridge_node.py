@@ -63,6 +63,7 @@ def test_node_without_a_vehicle_waits_for_its_heartbeat(context):
         probe.destroy_node()
         node.destroy_node()
     assert states == ['waiting_for_heartbeat'] and not odoms
+    assert len(node.cycle_times.durations_s) > 10  # the timer kept stepping the bridge
 
 
 def _free_udp_port():

@@ -4,9 +4,9 @@ A thin adapter of :class:`koopman_nav.mavlink.MavlinkBridge` (the protocol, the 
 machine and the watchdog live there, without rclpy). Subscribes ``/cmd_vel`` (Twist, linear =
 velocity reference in ENU ``map``) and ``/goal_pose`` (PoseStamped; the first goal is the
 ``goal`` parameter); publishes ``/uav/odom`` (Odometry in ``map``, child ``base_link``, from the
-vehicle's LOCAL_POSITION_NED and ATTITUDE) and ``/px4_bridge/state`` (String, latched: the
-state machine's state). Parameters: ``goal``, ``update_rate_hz`` and the ``bridge.*`` group of
-:class:`koopman_nav.mavlink.BridgeConfig`.
+vehicle's LOCAL_POSITION_NED and ATTITUDE), ``/px4_bridge/state`` (String, latched: the
+state machine's state) and its cycle times on ``/diagnostics``. Parameters: ``goal``,
+``update_rate_hz`` and the ``bridge.*`` group of :class:`koopman_nav.mavlink.BridgeConfig`.
 
 The bridge and its timer run on the monotonic wall clock, not the ROS clock: PX4's offboard
 rules (stream rate, COM_OF_LOSS_T, heartbeats) are in real time even when ROS uses simulated
@@ -27,7 +27,7 @@ from std_msgs.msg import String
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.mavlink import BridgeConfig, MavlinkBridge
-from koopman_nav.nodes.common import declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 
 NODE_PARAMETERS = {  # name: (default, description)
@@ -51,6 +51,7 @@ class Px4BridgeNode(Node):
                                     logger=self.get_logger())
         self.bridge.set_goal(parameters['goal'])
         self._published_state = None
+        self.cycle_times = CycleTimes(self)  # /diagnostics: the work of each timer step
         self.odom_pub = self.create_publisher(Odometry, '/uav/odom', STATE_QOS)
         self.state_pub = self.create_publisher(String, '/px4_bridge/state', LATCHED_QOS)
         self.create_subscription(Twist, '/cmd_vel', self._on_cmd_vel, COMMAND_QOS)
@@ -76,13 +77,14 @@ class Px4BridgeNode(Node):
                                    throttle_duration_sec=WARN_PERIOD_S)
 
     def _on_timer(self) -> None:
-        self.bridge.update(time.monotonic())
-        self._publish_state()
-        uav = self.bridge.take_uav_state()
-        if uav is not None:
-            stamp_s = self.get_clock().now().nanoseconds / conv.NANOSECONDS_PER_SECOND
-            self.odom_pub.publish(conv.odometry_from_state(
-                uav.position_enu, uav.velocity_enu, uav.orientation_xyzw, stamp_s))
+        with self.cycle_times.measure():
+            self.bridge.update(time.monotonic())
+            self._publish_state()
+            uav = self.bridge.take_uav_state()
+            if uav is not None:
+                stamp_s = self.get_clock().now().nanoseconds / conv.NANOSECONDS_PER_SECOND
+                self.odom_pub.publish(conv.odometry_from_state(
+                    uav.position_enu, uav.velocity_enu, uav.orientation_xyzw, stamp_s))
 
     def _publish_state(self) -> None:
         if self.bridge.state != self._published_state:
