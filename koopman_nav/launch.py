@@ -1,7 +1,8 @@
 """Multi-process launcher: the node graph as ``ros2 launch`` would start it, without ``launch``.
 
 ``python -m koopman_nav.launch [--scenario FILE] [--lockstep] [--record FILE] [--vehicle sim|px4]
-[--seed N] [--predictor NAME] [--params FILE] [--timeout S]`` starts every node of the mission
+[--seed N] [--predictor NAME] [--params FILE] [--timeout S] [--summary-json FILE]
+[--figures DIR]`` starts every node of the mission
 as its own process (``python -m koopman_nav.nodes.<node>`` with ``--ros-args``, the same
 arguments ``ros2 run koopman_nav <node>`` takes), forwards each node's output with a
 ``[node]`` prefix, prints a progress line (mission time, distance to the goal, nearest
@@ -461,6 +462,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='wall-clock limit [s] (default: the mission duration at its '
                              'slowest plus start-up)')
     parser.add_argument('--summary-json', metavar='FILE', help='also write the outcome as JSON')
+    parser.add_argument('--figures', metavar='DIR',
+                        help="write the mission figures (the paper's Figs. 6-8) from the record "
+                             '(with --record, or a record kept in DIR)')
     args = parser.parse_args(argv)
     if args.vehicle == 'px4' and args.lockstep:
         parser.error('--lockstep needs the simulated vehicle (PX4 runs in real time)')
@@ -476,10 +480,20 @@ def main(argv: list[str] | None = None) -> int:
     commands = node_commands(scenario_path, scenario, params=params, lockstep=args.lockstep,
                              vehicle=args.vehicle, seed=args.seed, predictor=args.predictor)
     timeout_s = args.timeout or default_timeout_s(scenario, args.lockstep)
-    outcome = run_mission(commands, timeout_s=timeout_s,
-                          record_path=Path(args.record) if args.record else None)
+    record_path = Path(args.record) if args.record else None
+    if args.figures and record_path is None:
+        record_path = Path(args.figures) / 'record.jsonl'
+    if record_path is not None:
+        record_path.parent.mkdir(parents=True, exist_ok=True)
+    outcome = run_mission(commands, timeout_s=timeout_s, record_path=record_path)
     for line in format_summary(outcome):
         print(f'[launch] {line}', flush=True)
+    if args.figures:
+        try:
+            for path in record_figures(read_record(record_path), scenario, args.figures):
+                print(f'[launch] wrote {path}', flush=True)
+        except ValueError as error:
+            print(f'[launch] no figures: {error}', flush=True)
     if args.summary_json:
         Path(args.summary_json).write_text(json.dumps(outcome.summary()) + '\n',
                                            encoding='utf-8')
