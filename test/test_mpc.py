@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from koopman_nav.mpc import (
-    DODECAHEDRON_NORMALS, MpcConfig, MpcPlanner, ObstaclePrediction, discretize, select_normals,
-    velocity_envelope)
+    DODECAHEDRON_NORMALS, MpcConfig, MpcPlanner, ObstaclePrediction, discretize, qp_cost,
+    select_normals, velocity_envelope)
 from koopman_nav.mpc.cvxpy_backend import CvxpyBackend
 from koopman_nav.mpc.osqp_backend import OsqpBackend
 
@@ -225,6 +225,96 @@ def test_exact_penalty_returns_the_hard_solution_when_one_exists(planners, insta
         assert np.abs(hard_solution.multipliers[data.active]).max() < slack_weight / 2
         compared += 1
     assert compared >= len(instances) // 3
+
+
+def inside_margin_instance():
+    """A UAV at rest 0.5 m from an obstacle centre with d = 1.1 m: the hard problem is
+    infeasible, the slacks are positive (and at mu = 0 fixed by the start)."""
+    obstacle = np.array([1.0, 0.3, 1.5])
+    state = np.array([0.6, 0.0, 1.5, 0.0, 0.0, 0.0])
+    return state, np.array([6.0, 0.0, 1.5]), [ObstaclePrediction(np.tile(obstacle, (H + 1, 1)),
+                                                                 0.5)]
+
+
+def test_osqp_agrees_with_cvxpy_when_slacks_are_positive(planners):
+    """The OSQP QP leaves out the mu = 0 rows (their slack is a constant it computes) and
+    solves for the slacks in units of slack_unit_m; neither changes the soft problem's
+    solution, also where the penalty is active."""
+    osqp_planner, cvxpy_planner, _ = planners
+    state, goal, obstacles = inside_margin_instance()
+    data = osqp_planner.qp_data(state, goal, obstacles)[0]
+    osqp_planner.reset()
+    ours = osqp_planner.backend.solve(data, 'cold')
+    oracle = cvxpy_planner.backend.solve(data)
+    assert ours.solved and oracle.solved
+    assert ours.slacks_m[0].max() > 0.1  # the penalty is really active
+    np.testing.assert_allclose(ours.slacks_m[data.active], oracle.slacks_m[data.active],
+                               atol=TOLERANCE)
+    cfg = osqp_planner.config
+    cost = qp_cost(cfg, data, ours.states, ours.inputs, ours.slacks_m)
+    assert cost == pytest.approx(qp_cost(cfg, data, oracle.states, oracle.inputs,
+                                         oracle.slacks_m), rel=TOLERANCE)
+    np.testing.assert_allclose(ours.inputs[0], oracle.inputs[0], atol=0.05)
+
+
+@pytest.mark.parametrize('slack_unit_m', [1.0, 0.3])
+def test_the_slack_unit_does_not_change_the_plan(planners, instances, slack_unit_m):
+    reference_planner = planners[1]
+    planner = MpcPlanner(config(slack_unit_m=slack_unit_m))
+    for state, goal, obstacles in instances[:6] + [inside_margin_instance()]:
+        planner.reset()
+        plan, oracle = planner.plan(state, goal, obstacles), reference_planner.plan(
+            state, goal, obstacles)
+        assert plan.status == 'solved'
+        assert plan.cost == pytest.approx(oracle.cost, rel=TOLERANCE)
+
+
+def test_a_large_primal_residual_is_refined_below_the_bound(instances):
+    """With loose first-pass tolerances and no polishing, the solves end with constraint
+    violations far above the bound; the continuation at refine_eps brings every one below."""
+    loose = dict(eps_abs=1e-2, eps_rel=1e-2, polishing=False)
+    bound = 1e-5
+    backends = {False: MpcPlanner(config(max_primal_residual_m=1.0, **loose)),
+                True: MpcPlanner(config(max_primal_residual_m=bound, refine_eps=1e-7, **loose))}
+    worst = {True: 0.0, False: 0.0}
+    for state, goal, obstacles in instances + [inside_margin_instance()]:
+        for refined, planner in backends.items():
+            data = planner.qp_data(state, goal, obstacles)[0]
+            solution = planner.backend.solve(data, 'cold')
+            assert solution.solved
+            worst[refined] = max(worst[refined], _row_violation(planner, data, solution))
+    assert worst[True] <= bound < worst[False]
+
+
+def _row_violation(planner, data, solution):
+    """Largest violation of any row of the QP: dynamics, hard bounds, soft half-spaces
+    (with their slacks) and slack signs [m, m/s, m/s^2]."""
+    cfg = planner.config
+    states, inputs, slacks = solution.states, solution.inputs, solution.slacks_m
+    gain = np.asarray(cfg.velocity_gain_per_s)
+    dynamics = states[1:] - states[:-1] @ planner.a_matrix.T - inputs @ planner.b_matrix.T
+    margins = (np.einsum('ijk,jk->ij', data.normals, states[:, :3]) + slacks
+               - data.offsets_m)[data.active]
+    return float(max(
+        np.abs(dynamics).max(), np.abs(states[0] - data.state).max(),
+        (np.abs(inputs) - np.asarray(cfg.max_velocity_m_s)).max(),
+        (np.abs(gain * (inputs - states[:-1, 3:])) - data.acceleration_bounds_m_s2).max(),
+        -margins.min(initial=0.0), -slacks[data.active].min(initial=0.0)))
+
+
+def test_switched_off_slots_do_not_change_the_plan(planners):
+    """Three obstacles, then one: the two freed slots keep their old normals in A (only their
+    bounds are switched off), and the plan still agrees with the oracle's."""
+    osqp_planner, cvxpy_planner, _ = planners
+    rng = np.random.default_rng(11)
+    state, goal, obstacles = crossing_instance(rng, obstacles=3)
+    osqp_planner.reset()
+    for count in (3, 1, 0, 2):
+        ours = osqp_planner.plan(state, goal, obstacles[:count])
+        oracle = cvxpy_planner.plan(state, goal, obstacles[:count])
+        assert ours.status == oracle.status == 'solved'
+        assert ours.cost == pytest.approx(oracle.cost, rel=TOLERANCE)
+        np.testing.assert_allclose(ours.command, oracle.command, atol=0.05)
 
 
 # --- behaviour ----------------------------------------------------------------------------
