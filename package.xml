@@ -22,6 +22,9 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <!-- ros2 launch koopman_nav simulation.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
 
   <!-- Python dependencies, as rosdep keys from rosdistro's rosdep/python.yaml. -->

@@ -427,3 +427,6 @@ def test_launch_file_compiles_and_starts_every_node(repo_root):
     entries = set(re.findall(r"'(\w+) = koopman_nav\.nodes\.", setup_text))
     assert launched <= entries and {'simulator', 'perception_module', 'obstacle_tracker',
                                     'koopman_mpc'} <= launched
+    px4 = next(node.value.value for node in ast.walk(tree) if isinstance(node, ast.Assign)
+               and any(getattr(t, 'id', '') == 'PX4_NODE' for t in node.targets))
+    assert px4 == 'px4_bridge' and px4 in entries
