@@ -263,7 +263,8 @@ def test_mission_reaches_tracking_follows_the_command_and_lands_at_the_goal(flig
                      command=lambda f: f.bridge.set_velocity_command([1.0, 0.0, 0.0], f.t))
     moved = flight.vehicle.position_ned - start_ned
     assert moved[1] > 1.0 and abs(moved[0]) < 0.05
-    assert abs(moved[2]) < 0.5  # the end of the climb: the velocity lags its setpoint
+    # the end of the climb: 1 m/s decaying at K = 1.8 1/s still rises 1/K = 0.56 m
+    assert abs(moved[2]) < 0.6
     assert np.allclose(flight.bridge.uav_state.velocity_enu, [1.0, 0.0, 0.0], atol=0.15)
     assert np.allclose(flight.vehicle.setpoint_ned, [0.0, 1.0, 0.0])
     flight.until_state('hover', command=toward(goal))
@@ -416,6 +417,16 @@ def test_udpout_connects_to_a_vehicle_that_waits_to_be_talked_to():
     finally:
         bridge.close()
         vehicle.close()
+
+
+def test_a_new_command_goes_out_at_the_next_update(flights):
+    flight = flights()
+    flight.until_state('tracking')
+    flight.step()  # one update after the hand-over, so the stream's next tick is ahead
+    flight.bridge.set_velocity_command([0.5, 0.0, 0.0], flight.t)
+    flight.step()
+    flight.step()  # the vehicle reads what the update sent
+    assert np.allclose(flight.vehicle.setpoint_ned, [0.0, 0.5, 0.0])
 
 
 def test_commands_are_bounded_and_checked(flights):

@@ -164,12 +164,18 @@ class MavlinkBridge:
     # --- inputs -------------------------------------------------------------------------
 
     def set_velocity_command(self, velocity_enu: ArrayLike, now_s: float) -> None:
-        """The newest velocity reference (3,) in ENU [m/s]; ValueError if not finite."""
+        """The newest velocity reference (3,) in ENU [m/s]; ValueError if not finite.
+
+        While tracking, it is sent at the next ``update`` rather than the next tick of the
+        stream, which then goes on from there (the latency is one update, not one period).
+        """
         velocity = np.asarray(velocity_enu, dtype=float)
         if velocity.shape != (frames.AXES,) or not np.all(np.isfinite(velocity)):
             raise ValueError(f'velocity_enu: expected 3 finite numbers, got {velocity_enu!r}')
         self._command_enu = velocity
         self._command_s = float(now_s)
+        if self.state == BridgeState.TRACKING:
+            self._next_setpoint_s = -math.inf  # a new command goes out at the next update
 
     def set_goal(self, goal_enu: ArrayLike | None) -> None:
         """The goal (3,) in ENU [m] ('at the goal' ends tracking); None: no goal."""

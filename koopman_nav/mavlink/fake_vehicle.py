@@ -1,7 +1,8 @@
 """A PX4-like test vehicle over real MAVLink 2 on UDP: the bridge's counterpart without PX4.
 
 It behaves as the PX4 documentation describes the offboard interface, and as PX4 v1.14 SITL
-was seen to behave, with a kinematic multicopter that follows velocity setpoints:
+was seen to behave, with a kinematic multicopter that follows velocity setpoints through PX4's velocity loop
+(gain MPC_XY_VEL_P_ACC, acceleration bound MPC_ACC_HOR):
 
 * it binds its own UDP port and sends to the bridge's, as SITL's offboard link sends from
   14580 to 14540, and answers the address that last talked to it;
@@ -53,7 +54,9 @@ class FakeVehicleConfig:
     system_id, component_id: its MAVLink ids (PX4: 1, MAV_COMP_ID_AUTOPILOT1).
     heartbeat_rate_hz: HEARTBEAT and EXTENDED_SYS_STATE rate [Hz] (PX4: 1).
     telemetry_rate_hz: LOCAL_POSITION_NED and ATTITUDE rate [Hz].
-    velocity_time_constant_s: first-order lag of the velocity behind its setpoint [s].
+    velocity_gain_per_s: [MPC_XY_VEL_P_ACC] gain of its velocity loop, dv/dt = K (v_sp - v)
+        [1/s]; 1.8, PX4's default and the MPC's model.
+    max_acceleration_m_s2: [MPC_ACC_HOR] bound on the norm of that acceleration [m/s^2].
     min_setpoint_rate_hz: the proof-of-life rate of the setpoint stream [Hz] (PX4: 2).
     offboard_min_stream_s: stream needed before OFFBOARD is accepted [s] (PX4: 1).
     offboard_loss_timeout_s: [COM_OF_LOSS_T] stream gap that leaves OFFBOARD [s] (PX4: 1).
@@ -70,7 +73,8 @@ class FakeVehicleConfig:
     component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1
     heartbeat_rate_hz: float = 1.0
     telemetry_rate_hz: float = 30.0
-    velocity_time_constant_s: float = 0.3
+    velocity_gain_per_s: float = 1.8
+    max_acceleration_m_s2: float = 3.0
     min_setpoint_rate_hz: float = 2.0
     offboard_min_stream_s: float = 1.0
     offboard_loss_timeout_s: float = 1.0
@@ -265,8 +269,15 @@ class FakeVehicle:
 
     def _move(self, dt: float) -> None:
         target = self._velocity_target()
-        blend = 1.0 - math.exp(-dt / self.config.velocity_time_constant_s)
-        self.velocity_ned = self.velocity_ned + blend * (target - self.velocity_ned)
+        acceleration = self.config.velocity_gain_per_s * (target - self.velocity_ned)
+        norm = float(np.linalg.norm(acceleration))
+        if norm > self.config.max_acceleration_m_s2:
+            acceleration *= self.config.max_acceleration_m_s2 / norm
+        # Never step past the setpoint (a long dt would overshoot with the explicit step).
+        step = acceleration * dt
+        reach = target - self.velocity_ned
+        self.velocity_ned = np.where(np.abs(step) > np.abs(reach), target,
+                                     self.velocity_ned + step)
         self.position_ned = self.position_ned + dt * self.velocity_ned
         if self.position_ned[2] >= 0.0:  # the ground (NED z = 0) stops the descent
             self.position_ned[2] = 0.0
