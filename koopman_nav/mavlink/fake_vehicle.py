@@ -1,8 +1,8 @@
 """A PX4-like test vehicle over real MAVLink 2 on UDP: the bridge's counterpart without PX4.
 
 It behaves as the PX4 documentation describes the offboard interface, and as PX4 v1.14 SITL
-was seen to behave, with a kinematic multicopter that follows velocity setpoints through PX4's velocity loop
-(gain MPC_XY_VEL_P_ACC, acceleration bound MPC_ACC_HOR):
+was seen to behave, with a kinematic multicopter that follows velocity setpoints through
+PX4's velocity loop (gain MPC_XY_VEL_P_ACC, acceleration bound MPC_ACC_HOR):
 
 * it binds its own UDP port and sends to the bridge's, as SITL's offboard link sends from
   14580 to 14540, and answers the address that last talked to it;
