@@ -220,9 +220,11 @@ def test_exact_penalty_returns_the_hard_solution_when_one_exists(planners, insta
             continue
         soft = cvxpy_planner.backend.solve(data)
         np.testing.assert_allclose(soft.states, hard_solution.states, atol=1e-4)
-        np.testing.assert_allclose(soft.slacks_m[data.active], 0.0, atol=1e-6)
-        # The margin the choice of slack_weight rests on.
-        assert np.abs(hard_solution.multipliers[data.active]).max() < slack_weight / 2
+        np.testing.assert_allclose(soft.slacks_m, 0.0, atol=1e-6)
+        # The margin the choice of slack_weight rests on: at every step, the sum of the
+        # multipliers of the half-spaces that share the step's slack.
+        per_step = np.abs(hard_solution.multipliers[data.active]).sum(axis=0)
+        assert per_step.max() < slack_weight / 2
         compared += 1
     assert compared >= len(instances) // 3
 
@@ -247,9 +249,8 @@ def test_osqp_agrees_with_cvxpy_when_slacks_are_positive(planners):
     ours = osqp_planner.backend.solve(data, 'cold')
     oracle = cvxpy_planner.backend.solve(data)
     assert ours.solved and oracle.solved
-    assert ours.slacks_m[0].max() > 0.1  # the penalty is really active
-    np.testing.assert_allclose(ours.slacks_m[data.active], oracle.slacks_m[data.active],
-                               atol=TOLERANCE)
+    assert ours.slacks_m.max() > 0.1  # the penalty is really active
+    np.testing.assert_allclose(ours.slacks_m, oracle.slacks_m, atol=TOLERANCE)
     cfg = osqp_planner.config
     cost = qp_cost(cfg, data, ours.states, ours.inputs, ours.slacks_m)
     assert cost == pytest.approx(qp_cost(cfg, data, oracle.states, oracle.inputs,
@@ -294,12 +295,12 @@ def _row_violation(planner, data, solution):
     gain = np.asarray(cfg.velocity_gain_per_s)
     dynamics = states[1:] - states[:-1] @ planner.a_matrix.T - inputs @ planner.b_matrix.T
     margins = (np.einsum('ijk,jk->ij', data.normals, states[:, :3]) + slacks
-               - data.offsets_m)[data.active]
+               - data.offsets_m)[data.active]  # slacks (H + 1,) shared by a step's rows
     return float(max(
         np.abs(dynamics).max(), np.abs(states[0] - data.state).max(),
         (np.abs(inputs) - np.asarray(cfg.max_velocity_m_s)).max(),
         (np.abs(gain * (inputs - states[:-1, 3:])) - data.acceleration_bounds_m_s2).max(),
-        -margins.min(initial=0.0), -slacks[data.active].min(initial=0.0)))
+        -margins.min(initial=0.0), -slacks.min()))
 
 
 def test_switched_off_slots_do_not_change_the_plan(planners):

@@ -62,8 +62,9 @@ class MpcConfig:
     polytope: 'dodecahedron' (the paper: the face of a regular dodecahedron, fixed in the map
         frame, with the largest signed distance from p_0) or 'tangent' (the plane normal to
         p_0 - p_i,mu, the plane the dodecahedron approximates).
-    slack_weight: weight of the L1 penalty on obstacle-constraint violations [1/m]; exact (the
-        hard solution is returned whenever one exists) as long as it exceeds every multiplier of
+    slack_weight: weight of the L1 penalty on obstacle-constraint violations [1/m] (summed over
+        the steps of each step's largest violation); exact (the hard solution is returned
+        whenever one exists) as long as it exceeds, at every step, the sum of the multipliers of
         the hard obstacle constraints, see :mod:`koopman_nav.mpc.model`.
     slack_quadratic_weight: weight of an added quadratic penalty on the slacks [1/m^2]. Its
         gradient is zero at a zero slack, so the L1 penalty stays exact; it makes the slack

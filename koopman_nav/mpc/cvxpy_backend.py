@@ -5,7 +5,8 @@ kept as the independent oracle of the tests and as the paper's baseline tool in 
 Everything that changes per step is a ``cp.Parameter`` entering affinely (the normals multiply
 the position variables, which DPP allows), so CVXPY compiles the problem on the first solve and
 only re-fills the solver's data afterwards. Unused obstacle slots get zero normals and zero
-offsets, 0 + s >= 0, which the zero slack meets.
+offsets, 0 + s_mu >= 0, which every slack meets (without any obstacle the slacks are 0 and
+cost nothing, as in the OSQP backend).
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ class CvxpyBackend:
         states = cp.Variable((STATE_DIM, horizon + 1), name='states')
         inputs = cp.Variable((INPUT_DIM, horizon), name='inputs')
         self._states_var, self._inputs_var = states, inputs
-        self._slacks_var = (cp.Variable((slots, horizon + 1), nonneg=True, name='slacks')
+        self._slacks_var = (cp.Variable(horizon + 1, nonneg=True, name='slacks')
                             if slots and not hard_obstacles else None)
 
         weights = np.sqrt(stage_weights(config)[None, :]
@@ -77,7 +78,7 @@ class CvxpyBackend:
         for step in range(horizon + 1 if slots else 0):
             lhs = self._normals[step] @ states[:3, step]
             if self._slacks_var is not None:
-                lhs = lhs + self._slacks_var[:, step]
+                lhs = lhs + self._slacks_var[step]
             self._obstacle_constraints.append(lhs >= self._offsets[:, step])
         self._problem = cp.Problem(cp.Minimize(objective),
                                    constraints + self._obstacle_constraints)
@@ -115,13 +116,13 @@ class CvxpyBackend:
             states = np.asarray(self._states_var.value).T.copy()
             inputs = np.asarray(self._inputs_var.value).T.copy()
             slacks = (np.asarray(self._slacks_var.value).copy() if self._slacks_var is not None
-                      else np.zeros((slots, horizon + 1)))
+                      else np.zeros(horizon + 1))
             multipliers = (np.column_stack([c.dual_value for c in self._obstacle_constraints])
                            if slots else np.zeros((0, horizon + 1)))
         else:
             states = np.full((horizon + 1, STATE_DIM), np.nan)
             inputs = np.full((horizon, INPUT_DIM), np.nan)
-            slacks = np.full((slots, horizon + 1), np.nan)
+            slacks = np.full(horizon + 1, np.nan)
             multipliers = None
         stats = self._problem.solver_stats
         iterations = int(stats.num_iters) if stats is not None and stats.num_iters else 0

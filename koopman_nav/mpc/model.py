@@ -9,25 +9,39 @@ discretised exactly with a zero-order hold (the matrix exponential of the augmen
 
 The QP of both backends (paper eqs. MPC_1..MPC_4 plus what a vehicle needs) is::
 
-    min   sum_mu w_mu ||p_mu - r||_Q^2 + sum_mu ||u_mu - u_{mu-1}||_R^2 + rho sum_{i,mu} s_i,mu
+    min   sum_mu w_mu ||p_mu - r||_Q^2 + sum_mu ||u_mu - u_{mu-1}||_R^2
+              + sum_mu (rho s_mu + w_s s_mu^2)
     s.t.  x_0 = x(k),  x_{mu+1} = A x_mu + B u_mu,                       mu = 0..H-1
           -b_mu <= v_mu <= b_mu                                          mu = 1..H
           -a_mu <= K_vel (u_mu - v_mu) <= a_mu,  -v_max <= u_mu <= v_max   mu = 0..H-1
-          eta_i,mu^T p_mu + s_i,mu >= d_i + eta_i,mu^T p_i,mu,  s_i,mu >= 0   mu = 0..H
+          eta_i,mu^T p_mu + s_mu >= d_i + eta_i,mu^T p_i,mu  (every obstacle i),
+          s_mu >= 0                                                      mu = 0..H
 
 with w_mu = 1 and w_H the terminal weight, u_{-1} = v_0. b_mu = v_max and a_mu = a_max unless
 the measured velocity already exceeds v_max (see :func:`velocity_envelope`), so the hard
-constraints are always feasible, and with the slacks the whole QP is.
+constraints are always feasible, and with the slacks the whole QP is. There is one slack per
+step, shared by the obstacles: s_mu is the largest violation of a half-space at step mu, the
+penalty is the L1 norm over the steps of these largest violations, and a step with violations
+is penalised as much as its worst one (two obstacles violated at the same step, which needs
+both within their margins at once, cost only the larger violation). Against one slack per
+obstacle and step it drops (M_max - 1) (H + 1) variables and as many rows, a third of the OSQP
+problem with M_max = 10, and makes plan() about a quarter faster (H = 15, M = 5, in
+``koopman_nav.bench.mpc``); with one obstacle the two are the same problem.
 
-Exactness of the L1 penalty: if the hard problem (all s = 0) is feasible and lambda* are the
-multipliers of its obstacle rows, then every rho > max |lambda*| makes the hard optimum the
-optimum of the soft problem (the exact-penalty theorem for convex programs, e.g. Nocedal and
-Wright, Thm. 17.3): lowering a constraint by s saves at most lambda* s of the cost, and costs
-rho s. The multipliers are the cost's sensitivity to moving one half-space by 1 m; the goal is
-clipped to ``max_reference_distance_m`` from p_0, so they stay bounded, roughly by
-2 max(Q) (H + w_H) times that distance. On the benchmark's crossing scenarios and random
-instances the largest measured multiplier is a few hundred (about 460 with the goal 15 m away),
-so rho = 1e3 [1/m] with the goal clipped to 10 m keeps a margin of about 3. A larger rho is
+Exactness of the penalty: if the hard problem (all s = 0) is feasible and lambda*_i,mu are the
+multipliers of its obstacle rows, then every rho > max_mu sum_i |lambda*_i,mu| makes the hard
+optimum the optimum of the soft problem (the exact-penalty theorem for convex programs, e.g.
+Nocedal and Wright, Thm. 17.3, with the norm l1 over the steps of l_inf over the obstacles,
+whose dual norm is l_inf over the steps of l1 over the obstacles): a slack s_mu lowers every
+half-space of step mu by s_mu, which saves at most sum_i lambda*_i,mu s_mu of the cost and
+costs rho s_mu. (One slack per obstacle and step needs rho > max |lambda*| instead, one slack
+per obstacle for the whole horizon rho > max_i sum_mu |lambda*_i,mu|; on the benchmark's
+instances all three bounds came out the same, 509, because at most one half-space per obstacle
+and step pressed.) The multipliers are the cost's sensitivity to moving one half-space by 1 m;
+the goal is clipped to ``max_reference_distance_m`` from p_0, so they stay bounded, roughly by
+2 max(Q) (H + w_H) times that distance. On the benchmark's crossing scenarios (H = 15, M = 5
+and 10) and the tests' random instances the largest per-step sum is 509 (the median 68), so
+rho = 1e3 [1/m] with the goal clipped to 10 m keeps a margin of about 2. A larger rho is
 not free: OSQP scales the cost by 1 / ||q||_inf, so rho sets the cost scale the ADMM sees and
 every factor of rho costs iterations. The test suite checks exactness against a CVXPY solve
 with hard obstacle constraints.
@@ -191,8 +205,8 @@ class QpSolution:
 
     Attributes
     ----------
-    states: (H + 1, 6), inputs: (H, 3), slacks_m: (M_max, H + 1) the primal solution (NaN when
-        the solver returned none).
+    states: (H + 1, 6), inputs: (H, 3), slacks_m: (H + 1,) the primal solution (NaN when the
+        solver returned none); slacks_m[mu] is s_mu, shared by the obstacles of step mu.
     solved: True if the solver reports an optimal solution.
     status: the solver's own status text.
     iterations: solver iterations.
@@ -218,14 +232,16 @@ def qp_cost(config: MpcConfig, data: QpData, states: NDArray[np.float64],
     ----
     config: the planner's configuration (weights).
     data: the step's QP data (reference, v_0, active slots).
-    states: (H + 1, 6); inputs: (H, 3); slacks_m: (M_max, H + 1).
+    states: (H + 1, 6); inputs: (H, 3); slacks_m: (H + 1,) the per-step slacks s_mu [m]
+        (they only enter the cost when an obstacle is present).
     """
     error = states[:, POSITION] - data.reference
     tracking = float(np.sum(stage_weights(config)[:, None] * np.asarray(config.position_weight)
                             * error ** 2))
     previous = np.vstack([data.state[VELOCITY], inputs[:-1]])
     rate = float(np.sum(np.asarray(config.input_rate_weight) * (inputs - previous) ** 2))
-    active_slacks = slacks_m[data.active]
-    penalty = (config.slack_weight * float(np.sum(active_slacks))
-               + config.slack_quadratic_weight * float(np.sum(active_slacks ** 2)))
+    penalty = 0.0
+    if data.active.any():
+        penalty = (config.slack_weight * float(np.sum(slacks_m))
+                   + config.slack_quadratic_weight * float(np.sum(slacks_m ** 2)))
     return tracking + rate + penalty

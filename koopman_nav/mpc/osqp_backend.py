@@ -1,11 +1,11 @@
 """The MPC QP on OSQP: sparse, set up once, only q, l, u and the values of A updated per step.
 
-Decision vector z = [x_0 .. x_H (6 each), u_0 .. u_{H-1} (3 each), s~_i,mu (M_max H)],
-constraint rows in the order
+Decision vector z = [x_0 .. x_H (6 each), u_0 .. u_{H-1} (3 each), s~_1 .. s~_H (the slacks
+shared by the obstacles of a step)], constraint rows in the order
 
     initial state and dynamics (6 (H + 1), equalities), velocity bounds mu = 1..H (3 H),
     acceleration bounds (3 H), input bounds (3 H), obstacle half-spaces mu = 1..H (M_max H),
-    slack signs (M_max H).
+    slack signs (H).
 
 The obstacle rows are allocated for M_max obstacles once; each step writes the selected normals
 into their entries of A (the sparsity pattern never changes; A is only rewritten, which costs
@@ -19,9 +19,9 @@ warm start is only worse, never wrong).
 Two differences from the QP as written in :mod:`koopman_nav.mpc.model`, neither of which
 changes its solution:
 
-* The rows of mu = 0 are left out: p_0 is fixed, so their slacks are constants,
-  s_i,0 = max(0, d_i + eta_i,0^T p_i,0 - eta_i,0^T p_0) (the smallest slack the row allows;
-  the penalty only grows with s). They are computed, not solved for, and enter the cost.
+* The rows of mu = 0 are left out: p_0 is fixed, so their slack is a constant,
+  s_0 = max(0, max_i d_i + eta_i,0^T p_i,0 - eta_i,0^T p_0) (the smallest slack the rows
+  allow; the penalty only grows with s). It is computed, not solved for, and enters the cost.
 * The slacks are solved for in the unit ``slack_unit_m``: s = slack_unit_m s~. With s in
   metres, the penalty's linear cost rho = 1e3 is about 50 times the largest tracking
   gradient, and OSQP, which scales the whole cost by 1 / ||q||_inf, then sees the tracking
@@ -68,7 +68,7 @@ class OsqpBackend:
                                                     config.ts)
         self._n_states = STATE_DIM * (horizon + 1)
         self._n_inputs = INPUT_DIM * horizon
-        self._n_slacks = self._slots * horizon
+        self._n_slacks = horizon if self._slots else 0
         self._n = self._n_states + self._n_inputs + self._n_slacks
         self._weights = stage_weights(config)
         self._position_weight = np.asarray(config.position_weight)
@@ -124,8 +124,7 @@ class OsqpBackend:
             values.append(2.0 * config.slack_quadratic_weight * self._slack_unit ** 2)
         self._p_matrix = sparse.csc_matrix((values, (rows, cols)), shape=(self._n, self._n))
         self._q = np.zeros(self._n)
-        self._slack_cost = np.full((self._slots, horizon),
-                                   config.slack_weight * self._slack_unit)
+        self._slack_cost = config.slack_weight * self._slack_unit
 
     def _build_constraints(self) -> None:
         config, horizon, slots = self.config, self._horizon, self._slots
@@ -177,10 +176,10 @@ class OsqpBackend:
                 for axis in range(3):
                     normal_entries.append(len(values))
                     add(row, self._x_index(step, axis), _PLACEHOLDER_NORMAL[axis])
-                add(row, self._slack_start + slot * horizon + step - 1, self._slack_unit)
+                add(row, self._slack_start + step - 1, self._slack_unit)
                 row += 1
-        self._slack_rows = slice(row, row + slots * horizon)
-        for index in range(slots * horizon):
+        self._slack_rows = slice(row, row + self._n_slacks)
+        for index in range(self._n_slacks):
             add(row, self._slack_start + index, 1.0)
             row += 1
         self._m = row
@@ -217,14 +216,14 @@ class OsqpBackend:
         self._z_shift = np.concatenate([
             moved(0, (horizon + 1, STATE_DIM), 0),
             moved(self._n_states, (horizon, INPUT_DIM), 0),
-            moved(self._slack_start, (slots, horizon), 1)])
+            moved(self._slack_start, (1, self._n_slacks), 1)])
         self._y_shift = np.concatenate([
             moved(0, (horizon + 1, STATE_DIM), 0),
             moved(self._velocity_rows.start, (horizon, 3), 0),
             moved(self._acceleration_rows.start, (horizon, 3), 0),
             moved(self._input_rows.start, (horizon, 3), 0),
             moved(self._obstacle_rows.start, (slots, horizon), 1),
-            moved(self._slack_rows.start, (slots, horizon), 1)])
+            moved(self._slack_rows.start, (1, self._n_slacks), 1)])
 
     # --- per step ------------------------------------------------------------------------
 
@@ -234,9 +233,9 @@ class OsqpBackend:
         origin = data.state[:3]
         reference = data.reference - origin
         q = self._q
-        # Unused slots: no cost on their slack (it is pinned to nothing but s >= 0), so the
-        # penalty weight does not dominate OSQP's cost scaling when few obstacles are present.
-        q[self._slack_start:] = np.where(data.active[:, None], self._slack_cost, 0.0).ravel()
+        # Without obstacles no cost on the slacks (they are pinned to nothing but s >= 0), so
+        # the penalty weight does not dominate OSQP's cost scaling then.
+        q[self._slack_start:] = self._slack_cost if data.active.any() else 0.0
         q[:self._n_states].reshape(horizon + 1, STATE_DIM)[:, :3] = (
             -2.0 * self._weights[:, None] * self._position_weight * reference)
         q[self._n_states:self._n_states + 3] = -2.0 * self._rate_weight * data.state[3:]
@@ -335,11 +334,12 @@ class OsqpBackend:
         n_x, horizon = self._n_states, self._horizon
         states = z[:n_x].reshape(horizon + 1, STATE_DIM).copy()
         states[:, :3] += origin
-        slacks = np.empty((self._slots, horizon + 1))
-        slacks[:, 1:] = self._slack_unit * z[self._slack_start:].reshape(self._slots, horizon)
-        start_violation = data.offsets_m[:, 0] - np.einsum('ij,j->i', data.normals[:, 0],
-                                                            origin)
-        slacks[:, 0] = np.where(data.active, np.maximum(start_violation, 0.0), 0.0)
+        slacks = np.zeros(horizon + 1)
+        if self._slots:
+            slacks[1:] = self._slack_unit * z[self._slack_start:]
+            start_violation = (data.offsets_m[data.active, 0]
+                               - data.normals[data.active, 0] @ origin)
+            slacks[0] = max(0.0, float(start_violation.max(initial=0.0)))
         return QpSolution(
             states=states,
             inputs=z[n_x:self._slack_start].reshape(horizon, INPUT_DIM).copy(),
@@ -372,6 +372,8 @@ class OsqpBackend:
 
 def _shift(array: NDArray, axis: int) -> NDArray:
     """``array`` moved one place back along ``axis``, its last entry repeated."""
+    if array.size == 0:
+        return array.copy()
     shifted = np.roll(array, -1, axis=axis)
     if axis == 0:
         shifted[-1] = array[-1]
