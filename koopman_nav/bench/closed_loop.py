@@ -40,9 +40,12 @@ default is one (each run is single-threaded, BLAS limited to one thread). Prints
 Reproducibility: the planner's solver has a wall-clock budget (``mpc.time_limit_s``, 50 ms); a
 solve that needs more falls back, and the UAV then flies another path. On a loaded machine
 (two shared cores) this happens now and then, so the same seed can give another outcome from
-one invocation to the next. ``--no-time-budget`` lifts the budget to
+one invocation to the next (4 runs in 20 did). ``--no-time-budget`` lifts the budget to
 :data:`UNBOUNDED_TIME_LIMIT_S` (the iteration budget stays), so the figures depend on the
-seeds only: use it to compare predictors; the default flies the nodes' parameters as they are.
+seeds (nearly: the seeded RANSAC of the ground plane in perception still picks one of two
+planes now and then on the same points, a 1e-5 m change of the centres that the loop can
+amplify; 1 run in 60 differed when repeated). Use it to compare predictors; the default flies
+the nodes' parameters as they are.
 """
 
 from __future__ import annotations
