@@ -156,3 +156,40 @@ def test_graph_and_evaluator_agree_on_a_mission(context):
     assert headless['collisions'] == 0 and mission.collisions == 0
     assert math.isclose(headless['time_to_goal_s'], mission.time_s,
                         abs_tol=TIME_TO_GOAL_AGREEMENT_S)
+
+
+def _free_udp_port():
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(('127.0.0.1', 0))
+        return probe.getsockname()[1]
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_launcher_flies_the_fake_px4_through_px4_bridge(tmp_path):
+    """--vehicle px4: the bridge takes the PX4-like test vehicle through take-off to tracking,
+    the simulator's world starts then, and the mission is flown to its end."""
+    port = _free_udp_port()
+    params = tmp_path / 'px4.yaml'
+    text = (REPO_ROOT / 'config' / 'koopman_nav.yaml').read_text(encoding='utf-8')
+    assert 'udpin:127.0.0.1:14540' in text
+    params.write_text(text.replace('udpin:127.0.0.1:14540', f'udpin:127.0.0.1:{port}'))
+    vehicle = subprocess.Popen([sys.executable, '-m', 'koopman_nav.mavlink.fake_vehicle',
+                                '--local-port', '0', '--remote-port', str(port)],
+                               cwd=REPO_ROOT, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    try:
+        result, summary = _launch(['--scenario', str(SHORT_MISSION), '--vehicle', 'px4',
+                                   '--params', str(params), '--timeout', str(3 * DEADLINE_S)],
+                                  5 * DEADLINE_S, tmp_path)
+    finally:
+        vehicle.terminate()
+        vehicle.wait(timeout=DEADLINE_S)
+    output = result.stdout + result.stderr
+    assert 'takeoff -> tracking' in output, output[-4000:]
+    assert 'the vehicle is tracking: the world starts' in output
+    assert summary is not None, output[-3000:]
+    assert summary['outcome'] in ('goal_reached', 'collision'), output[-3000:]
+    assert 'px4_bridge' in summary['cycle_ms']
+    assert result.returncode == (0 if summary['outcome'] == 'goal_reached' else 1)

@@ -14,8 +14,11 @@ of wall time.
 With ``vehicle: external`` another node flies the UAV (px4_bridge with PX4 SITL or a real
 PX4): the simulator then subscribes ``/uav/odom`` instead of publishing it, puts the UAV where
 the vehicle reports it, and keeps the obstacles, the LiDAR and the mission bookkeeping; it
-free-runs (lockstep needs a simulated vehicle) and ignores ``/cmd_vel``. Until the first
-odometry arrives the UAV is taken at the scenario's start.
+free-runs (lockstep needs a simulated vehicle) and ignores ``/cmd_vel``. The world (the
+obstacles' clock) starts when ``/px4_bridge/state`` reports ``external_start_state`` (default
+'tracking': the vehicle has taken off and follows /cmd_vel), so the mission meets the obstacles
+as the simulated UAV would, not after the take-off; until the first odometry arrives the UAV is
+taken at the scenario's start.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from std_msgs.msg import String
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
-from koopman_nav.nodes.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS, STATE_QOS
+from koopman_nav.nodes.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS
 from koopman_nav.sim import LidarSpec, load_scenario, UavSimConfig, World
 
 DEFAULT_SCENARIO = 'paper_three_movers.yaml'
@@ -52,6 +55,8 @@ NODE_PARAMETERS = {  # name: (default, description)
     'lockstep_wait_for_graph': (True, 'lockstep starts once the pipeline nodes are up'),
     'lockstep_start_timeout_s': (30.0, '[s] wall time lockstep waits for them at most'),
     'lockstep_settle_s': (2.0, '[s] wall time lockstep waits after they are up'),
+    'external_start_state': ('tracking', "external vehicle: the world starts when "
+                             "/px4_bridge/state says this ('' = at once)"),
 }
 # In lockstep the world starts only when every stage of the pipeline is up (the perception,
 # the tracker and the MPC take seconds to import and start): these topics need a publisher and
@@ -114,8 +119,11 @@ class SimulatorNode(Node):
         self.mission_pub = self.create_publisher(String, '/sim/mission', STATE_QOS)
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
                           if self._use_sim_time else None)
+        self._vehicle_ready = not (self._external and p['external_start_state'])
         if self._external:
             self.create_subscription(Odometry, '/uav/odom', self._on_vehicle_odom, STATE_QOS)
+            self.create_subscription(String, '/px4_bridge/state', self._on_vehicle_state,
+                                     LATCHED_QOS)
         else:
             self.create_subscription(Twist, '/cmd_vel', self._on_cmd_vel, COMMAND_QOS)
         self.cycle_times = CycleTimes(self)
@@ -130,6 +138,11 @@ class SimulatorNode(Node):
         return (self.lidar_pub.get_subscription_count() > 0
                 and all(self.count_subscribers(topic) > 0 and self.count_publishers(topic) > 0
                         for topic in LOCKSTEP_GRAPH_TOPICS))
+
+    def _on_vehicle_state(self, msg: String) -> None:
+        if not self._vehicle_ready and msg.data == self._p['external_start_state']:
+            self._vehicle_ready = True
+            self.get_logger().info(f'the vehicle is {msg.data}: the world starts')
 
     def _on_vehicle_odom(self, msg: Odometry) -> None:
         position, velocity, orientation, _ = conv.odometry_to_arrays(msg)
@@ -154,6 +167,8 @@ class SimulatorNode(Node):
             self._tick()
 
     def _tick(self) -> None:
+        if not self._vehicle_ready:
+            return
         if not self._p['lockstep']:
             self._advance(self._p['physics_step_s'])
             return
