@@ -21,6 +21,7 @@ import argparse
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 import math
+import os
 from pathlib import Path
 import platform
 import sys
@@ -270,6 +271,14 @@ def weight_study(cfg: BenchConfig) -> list[dict[str, float | str]]:
     return rows
 
 
+def _load_average() -> str:
+    """The 1-minute load average (other processes inflate the p99 times), or 'n/a'."""
+    try:
+        return f'{os.getloadavg()[0]:.1f}'
+    except OSError:
+        return 'n/a'
+
+
 def _ms(value: float) -> str:
     return f'{value * 1e3:.2f}'
 
@@ -279,9 +288,12 @@ def render_report(cfg: BenchConfig, grid: dict[tuple[int, int], dict[str, Timing
     """The Markdown report."""
     lines = ['# MPC planner benchmark', '',
              f'{"Quick" if quick else "Full"} run, {platform.processor() or platform.machine()}, '
+             f'{os.cpu_count()} cores, load average {_load_average()} at the end, '
              f'Python {sys.version.split()[0]}, BLAS single-threaded. '
              f'{cfg.episodes} episode(s) x {cfg.steps} consecutive plan() calls per cell, the '
-             'same instances for both backends; M_max = max(10, M). Times in ms.', '',
+             'same instances for both backends; M_max = max(10, M). Times in ms. The first call '
+             'of each episode is timed too (for CVXPY it compiles the DPP problem, which sets its '
+             'p99).', '',
              '| H | M | OSQP plan p50 | OSQP plan p99 | OSQP solver p50 | OSQP iter p50 | '
              'OSQP iter p99 | OSQP fallbacks | CVXPY plan p50 | CVXPY plan p99 | CVXPY iter p50 '
              '| CVXPY fallbacks | ratio p50 | cost rel. diff p50 | command diff max [m/s] |',

@@ -41,8 +41,9 @@ class MpcConfig:
         CVXPY problem, the oracle and the paper's baseline).
     max_obstacles: M_max, the most obstacles one QP holds; nearer ones are kept when more are
         given [-]. Every allocated slot costs OSQP time per iteration even when switched off
-        (H = 15, M = 5: p50 4.5 ms with M_max = 20, 3.0 ms with 10, in one run of
-        koopman_nav.bench.mpc), and ten obstacles are more than a 3 s horizon meets.
+        (H = 15, M = 5, the benchmark's instances replayed three times, fastest of the three
+        per call: plan() p50 1.3 ms with M_max = 5, 1.6 ms with 10, 2.0 ms with 20), and ten
+        obstacles are more than a 3 s horizon meets.
     velocity_gain_per_s: K_vel, the gain of the vehicle's velocity loop per axis [1/s]
         (PX4 MPC_XY_VEL_P_ACC = 1.8, the paper's value).
     max_velocity_m_s: v_max per axis [m/s]; bounds the planned velocities and every velocity
