@@ -27,9 +27,9 @@ Columns (per scenario and predictor, over the seeds):
 - ``RMSE``: the mean of the runs' ``prediction_rmse_m`` (every confirmed track, every period,
   over the 3 s horizon);
 - ``Koopman share``: for 'koopman', the fraction of the predictions planned against that the
-  Koopman model made (the others are its constant-velocity fallback: warm-up, a track
-  restarted after a gap, or the online validation preferring constant velocity); '-' for the
-  other predictors;
+  Koopman model made (the others are its constant-velocity fallback: a track too young for
+  even the warm-up fit, a history restarted after a gap, an unusable fit, or the online
+  validation preferring constant velocity); '-' for the other predictors;
 - ``lowest z``: the lowest altitude of the UAV centre over the runs [m] (the planner may
   avoid a sphere by diving under it; the simulated ground stops the descent at z = 0);
 - ``fallbacks``: MPC plans that fell back, summed over the runs.
