@@ -84,9 +84,10 @@ class MpcConfig:
         gives the same dash at full speed.
     osqp_rho: OSQP's initial ADMM step size rho [-]; 1.0 instead of OSQP's 0.1 suits the many
         active obstacle rows (it adapts from there).
-    eps_abs: OSQP absolute tolerance [-]. 3e-4 instead of 1e-4: with the slack unit above
-        the cost still agrees with the interior-point oracle to 3e-4 relative (polishing,
-        when it finds the active set, makes it exact), in half the iterations.
+    eps_abs: OSQP absolute tolerance [-]. 3e-4 instead of 1e-4 (H = 15, M = 5: 225 instead
+        of 350 ADMM iterations at the median, the continuation below included): with the
+        slack unit above the cost agrees with the interior-point oracle's to about 1e-4
+        relative (exactly where polishing finds the active set).
     eps_rel: OSQP relative tolerance [-].
     max_primal_residual_m: largest OSQP primal residual ||A z - proj(A z)||_inf accepted from
         the first solve [m]; it bounds every constraint violation of the plan. Above it (the

@@ -23,11 +23,18 @@ changes its solution:
   s_0 = max(0, max_i d_i + eta_i,0^T p_i,0 - eta_i,0^T p_0) (the smallest slack the rows
   allow; the penalty only grows with s). It is computed, not solved for, and enters the cost.
 * The slacks are solved for in the unit ``slack_unit_m``: s = slack_unit_m s~. With s in
-  metres, the penalty's linear cost rho = 1e3 is about 50 times the largest tracking
-  gradient, and OSQP, which scales the whole cost by 1 / ||q||_inf, then sees the tracking
-  part of the problem as almost flat, so its relative tolerances do not resolve it (at
-  eps 3e-4 the cost differed from the oracle's by up to 1.4e-3 relative, H = 15, M = 5 in
-  ``koopman_nav.bench.mpc``; with slack_unit_m = 0.02 by 3.5e-4).
+  metres, the penalty's linear cost rho = 1e3 is 10 to 50 times the tracking gradients
+  (2 w_mu Q |r - p|: 100 at the terminal stage, 20 at the others, with the goal clipped to
+  10 m), and OSQP, which scales the whole cost by 1 / ||q||_inf, then sees the tracking part of
+  the problem as almost flat, so its relative tolerances do not resolve it: at eps 3e-4 the
+  cost differed from the oracle's by up to 1.4e-3 relative in metres, 1.3e-4 with
+  slack_unit_m = 0.1 (H = 15, M = 5, the instances of ``koopman_nav.bench.mpc``).
+
+Each solve runs at ``eps_abs``/``eps_rel``; when it ends with a primal residual above
+``max_primal_residual_m`` (13 to 18 % of the solves with M = 10 and 5: polishing missed the
+active set, and eps_rel times row values of a few metres leaves millimetres), OSQP continues
+from its iterate at ``refine_eps`` (within what is left of the time budget; should that fail,
+the first solution is kept), which bounds the constraint violations of the returned plan.
 """
 
 from __future__ import annotations
