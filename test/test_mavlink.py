@@ -453,3 +453,21 @@ def test_telemetry_is_in_the_map_frame_with_the_local_origin(flights):
     # Facing east (NED yaw pi/2) is ENU yaw 0: the identity orientation.
     assert np.allclose(state.orientation_xyzw, [0.0, 0.0, 0.0, 1.0], atol=1e-6)  # float32
     assert flight.bridge.take_uav_state() is state and flight.bridge.take_uav_state() is None
+
+
+def test_hover_holds_through_a_small_offset_and_tracks_a_goal_moved_far(flights):
+    flight = flights()
+    goal = np.array([2.0, 0.0, 2.0])
+    flight.bridge.set_goal(goal)
+    flight.until_state('tracking')
+    flight.until_state('hover', command=toward(goal))
+    tolerance = flight.bridge.config.goal_tolerance_m
+    # 1.5 tolerances away: beyond the tolerance but inside the hover's hysteresis, it hovers on.
+    here = flight.bridge.uav_state.position_enu.copy()
+    flight.bridge.set_goal(here + [0.0, 1.5 * tolerance, 0.0])
+    start = flight.t
+    flight.run_until(lambda: flight.t > start + 1.0, 2.0, 'a second of hover')
+    assert flight.bridge.state == BridgeState.HOVER
+    flight.bridge.set_goal(goal + [3.0, 0.0, 0.0])
+    flight.until_state('tracking', max_s=1.0)
+    assert any('away from the goal' in text for text in flight.log.texts('info'))

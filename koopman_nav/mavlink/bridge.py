@@ -47,6 +47,9 @@ from koopman_nav.mavlink.protocol import mavlink, Px4AutoSubMode, Px4MainMode
 # We announce ourselves as a ground station: PX4 sends STATUSTEXT (e.g. "Failsafe activated")
 # only to links whose peer sent a GCS heartbeat (observed on PX4 v1.14 SITL).
 OWN_MAV_TYPE = mavlink.MAV_TYPE_GCS
+# Hover ends (tracking again) only beyond this many goal tolerances from the goal: a vehicle
+# that overshoots a little while braking at the goal keeps hovering instead of chattering.
+HOVER_EXIT_TOLERANCES = 2.0
 MAX_MESSAGES_PER_UPDATE = 2000  # bound on the reads of one update (a flood cannot stall it)
 _WARNING_SEVERITY = mavlink.MAV_SEVERITY_WARNING  # STATUSTEXT at or below: logged as warnings
 
@@ -362,8 +365,10 @@ class MavlinkBridge:
             if self._at_goal():
                 self._enter(BridgeState.HOVER, now_s, 'at the goal; hovering')
         elif state == BridgeState.HOVER:
-            if self._goal is not None and not self._at_goal():
-                self._enter(BridgeState.TRACKING, now_s, 'the goal moved; tracking again')
+            if self._goal is not None and not self._at_goal(HOVER_EXIT_TOLERANCES):
+                self._enter(BridgeState.TRACKING, now_s,
+                            'away from the goal (it moved, or the vehicle drifted); tracking '
+                            'again')
             elif cfg.land_at_goal and now_s - self._state_since_s >= cfg.hover_before_land_s:
                 self._pending = _Command(mavlink.MAV_CMD_NAV_LAND, (), 'land')
                 self._enter(BridgeState.LANDING, now_s, 'landing at the goal')
@@ -376,10 +381,11 @@ class MavlinkBridge:
             else:
                 self._run_command(now_s, self._in_mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND))
 
-    def _at_goal(self) -> bool:
+    def _at_goal(self, tolerances: float = 1.0) -> bool:
+        """Within ``tolerances`` goal tolerances of the goal."""
         return (self._goal is not None and self.uav_state is not None
                 and float(np.linalg.norm(self.uav_state.position_enu - self._goal))
-                <= self.config.goal_tolerance_m)
+                <= tolerances * self.config.goal_tolerance_m)
 
     def _run_command(self, now_s: float, confirmed: bool) -> bool:
         """Serve the pending command; True once ``confirmed`` (by telemetry) holds.
