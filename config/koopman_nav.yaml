@@ -5,7 +5,7 @@
 koopman_mpc:
   ros__parameters:
     goal: [20.0, 0.0, 2.0]          # [m] initial goal in map; /goal_pose moves it
-    stale_input_s: 0.5              # [s] odometry older than this gives a zero command
+    stale_input_s: 0.5              # [s] odometry or tracks older than this give a zero command
     # The per-period pipeline (koopman_nav.pipeline.PipelineConfig).
     pipeline:
       predictor: koopman            # 'koopman', 'gp', 'constant_velocity' or 'static'

@@ -55,7 +55,7 @@ def test_node_parameters_equal_the_parameter_file():
     assert parameters['goal'] == NODE_PARAMETERS['goal'][0]
 
 
-def test_commands_toward_the_goal_around_a_track_and_zero_without_odometry(context):
+def test_commands_toward_the_goal_around_a_track_and_zero_without_fresh_inputs(context):
     node = KoopmanMpcNode(context=context)
     probe = rclpy.create_node('probe', context=context)
     executor = SingleThreadedExecutor(context=context)
@@ -82,11 +82,22 @@ def test_commands_toward_the_goal_around_a_track_and_zero_without_odometry(conte
             return len(plans) > count + 2
 
         spin_until(executor, planned, 'plans with odometry and a track')
+        moving = conv.twist_to_velocity(commands[-1])
+        # Odometry keeps coming, the tracks stop: zero commands once they are stale.
+        stopped = len(commands)
+
+        def zero_without_tracks():
+            odom.publish(conv.odometry_from_state([0.0, 0.0, 2.0], np.zeros(3),
+                                                  [0.0, 0.0, 0.0, 1.0], 9.0))
+            return (len(commands) > stopped
+                    and np.allclose(conv.twist_to_velocity(commands[-1]), 0.0))
+
+        spin_until(executor, zero_without_tracks, 'a zero command on stale tracks')
     finally:
         executor.shutdown()
         probe.destroy_node()
         node.destroy_node()
-    command = conv.twist_to_velocity(commands[-1])
+    command = moving
     assert np.all(np.isfinite(command)) and np.all(np.abs(command) <= v_max + 1e-9)
     assert command[0] > 0.1  # toward the goal at x = 20 m
     positions = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]

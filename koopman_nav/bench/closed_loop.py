@@ -84,6 +84,7 @@ UNBOUNDED_TIME_LIMIT_S = 10.0
 CLEARANCE_DIGITS = 2
 TIME_DIGITS = 1
 RMSE_DIGITS = 2
+REALTIME_DIGITS = 0
 PERCENT = 100.0
 EXIT_INVALID = 2  # exit status of a scenario file that does not load (as the evaluator's)
 
@@ -112,6 +113,7 @@ class RunResult:
     koopman_share: float | None
     min_altitude_m: float
     margin_m: float
+    ts_s: float  # [s] the scenario's control period (steps x ts = simulated time)
 
     @property
     def success(self) -> bool:
@@ -142,6 +144,7 @@ class Summary:
     koopman_share: float | None
     altitude_min_m: float
     fallbacks: int
+    realtime_factor_p50: float | None = None  # simulated s per wall-clock s of the loop
 
     @property
     def success_rate(self) -> float:
@@ -169,7 +172,7 @@ def run_one(spec: RunSpec, configs: LoopConfigs | None = None) -> RunResult:
              else None)
     lowest = float(min(position[2] for position in evaluation.log.positions))
     return RunResult(spec, evaluation.scenario.name, evaluation.metrics, share, lowest,
-                     evaluation.configs.mpc.safety_margin_m)
+                     evaluation.configs.mpc.safety_margin_m, evaluation.scenario.ts)
 
 
 def bench_configs(time_budget: bool = True) -> LoopConfigs:
@@ -231,6 +234,9 @@ def _summary(scenario: str, predictor: str, runs: Sequence[RunResult]) -> Summar
     rmses = [r.metrics['prediction_rmse_m'] for r in runs
              if r.metrics['prediction_rmse_m'] is not None]
     shares = [r.koopman_share for r in runs if r.koopman_share is not None]
+    # The evaluator's speed (issue target: at least 10 times real time), measured, not asserted.
+    factors = [r.metrics['steps'] * r.ts_s / r.metrics['wall_s'] for r in runs
+               if r.metrics['wall_s'] > 0]
     return Summary(
         scenario=scenario, predictor=predictor, runs=len(runs),
         successes=sum(r.success for r in runs),
@@ -242,7 +248,8 @@ def _summary(scenario: str, predictor: str, runs: Sequence[RunResult]) -> Summar
         rmse_mean_m=statistics.fmean(rmses) if rmses else None,
         koopman_share=statistics.fmean(shares) if shares else None,
         altitude_min_m=min(r.min_altitude_m for r in runs),
-        fallbacks=sum(r.metrics['fallbacks'] for r in runs))
+        fallbacks=sum(r.metrics['fallbacks'] for r in runs),
+        realtime_factor_p50=statistics.median(factors) if factors else None)
 
 
 def _fmt(value: float | None, digits: int) -> str:
@@ -251,7 +258,7 @@ def _fmt(value: float | None, digits: int) -> str:
 
 HEADER = ('| scenario | predictor | runs | success | collision runs | under margin | '
           'clearance mean [m] | clearance min [m] | time to goal p50 [s] | RMSE [m] | '
-          'Koopman share | lowest z [m] | MPC fallbacks |')
+          'Koopman share | lowest z [m] | MPC fallbacks | x real time p50 |')
 
 
 def render_table(summaries: Sequence[Summary]) -> str:
@@ -265,7 +272,8 @@ def render_table(summaries: Sequence[Summary]) -> str:
             f'{_fmt(s.clearance_mean_m, CLEARANCE_DIGITS)} | '
             f'{_fmt(s.clearance_min_m, CLEARANCE_DIGITS)} | '
             f'{_fmt(s.time_to_goal_p50_s, TIME_DIGITS)} | {_fmt(s.rmse_mean_m, RMSE_DIGITS)} | '
-            f'{share} | {_fmt(s.altitude_min_m, CLEARANCE_DIGITS)} | {s.fallbacks} |')
+            f'{share} | {_fmt(s.altitude_min_m, CLEARANCE_DIGITS)} | {s.fallbacks} | '
+            f'{_fmt(s.realtime_factor_p50, REALTIME_DIGITS)} |')
     return '\n'.join(lines)
 
 

@@ -7,8 +7,9 @@ is the ``goal`` parameter). Every Ts a timer runs :class:`koopman_nav.pipeline.C
 publishes ``/cmd_vel`` (Twist, linear = velocity reference in ``map``), ``/koopman_mpc/plan``
 (Path of the planned positions) and ``/koopman_mpc/markers`` (each obstacle's predicted path
 and the constraint plane the QP keeps for it at the first planned step).
-Odometry older than ``stale_input_s`` gives a zero command and a throttled warning; the command
-is always finite and within the planner's velocity bound.
+Odometry or tracks older than ``stale_input_s`` (by their arrival; the tracker publishes every Ts,
+also when it tracks nothing) give a zero command and a throttled warning: the planner never flies
+blind. The command is always finite and within the planner's velocity bound.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from koopman_nav.tracking import tracks_from_rows
 
 NODE_PARAMETERS = {  # name: (default, description)
     'goal': ([20.0, 0.0, 2.0], '[m] initial goal in map; /goal_pose moves it'),
-    'stale_input_s': (0.5, '[s] odometry older than this gives a zero command'),
+    'stale_input_s': (0.5, '[s] odometry or tracks older than this give a zero command'),
 }
 GROUPS = (('prediction', KoopmanConfig), ('mpc', MpcConfig), ('pipeline', PipelineConfig))
 
@@ -52,6 +53,7 @@ class KoopmanMpcNode(Node):
         self._odom = None  # (position, velocity, receipt time [s])
         self._tracks = []
         self._tracks_stamp_s = None
+        self._tracks_received_s = None  # node-clock time the newest tracks arrived
         self.cmd_pub = self.create_publisher(Twist, '/cmd_vel', COMMAND_QOS)
         self.plan_pub = self.create_publisher(Path, '/koopman_mpc/plan', STATE_QOS)
         self.markers_pub = self.create_publisher(MarkerArray, '/koopman_mpc/markers', STATE_QOS)
@@ -78,6 +80,7 @@ class KoopmanMpcNode(Node):
             rows = conv.cloud_to_array(msg, conv.TRACK_FIELDS).astype(np.float64)
             self._tracks = tracks_from_rows(rows, stamp_s)
             self._tracks_stamp_s = stamp_s
+            self._tracks_received_s = self._now_s()
         except ValueError as error:
             self.get_logger().warn(f'skipped malformed tracks: {error}',
                                    throttle_duration_sec=WARN_PERIOD_S)
@@ -95,8 +98,12 @@ class KoopmanMpcNode(Node):
             self._control()
 
     def _control(self) -> None:
-        if self._odom is None or self._now_s() - self._odom[2] > self._stale_s:
-            self.get_logger().warn('no fresh odometry: commanding zero velocity',
+        now_s = self._now_s()
+        stale = [name for name, received in (('odometry', self._odom and self._odom[2]),
+                                             ('tracks', self._tracks_received_s))
+                 if received is None or now_s - received > self._stale_s]
+        if stale:
+            self.get_logger().warn(f"no fresh {' or '.join(stale)}: commanding zero velocity",
                                    throttle_duration_sec=WARN_PERIOD_S)
             self.cmd_pub.publish(conv.velocity_to_twist(np.zeros(3)))
             return
