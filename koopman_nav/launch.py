@@ -180,6 +180,9 @@ def format_summary(outcome: Outcome) -> list[str]:
                      + ('no obstacle' if clearance is None else f'{clearance:.3f} m')
                      + f"; collisions: {data['collisions']}")
     for name, figures in sorted(data['cycle_ms'].items()):
+        if not figures['count']:
+            lines.append(f'cycle {name}: no cycle yet')
+            continue
         lines.append(f'cycle {name}: p50 {figures["p50_ms"]:.2f} ms, p99 '
                      f'{figures["p99_ms"]:.2f} ms, max {figures["max_ms"]:.2f} ms over '
                      f'{figures["count"]:.0f} cycles')

@@ -55,6 +55,10 @@ def test_progress_line_and_summary():
     lines = format_summary(outcome)
     assert lines[0] == 'outcome: goal_reached' and 'time to goal: 4.0 s' in lines
     assert any(line.startswith('cycle koopman_mpc: p50 1.00 ms') for line in lines)
+    idle = Outcome('interrupted', None, cycle_ms={'obstacle_tracker': {
+        'count': 0.0, 'p50_ms': math.nan, 'p99_ms': math.nan, 'max_ms': math.nan}})
+    assert format_summary(idle)[-1] == 'cycle obstacle_tracker: no cycle yet'
+
     assert json.loads(json.dumps(outcome.summary()))['min_clearance_m'] == 0.75
 
 
