@@ -25,6 +25,8 @@
   <!-- ros2 launch koopman_nav simulation.launch.py -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <!-- /tf of the simulator (optional at run time: rclpy from PyPI has no tf2) -->
+  <exec_depend>tf2_ros</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
 
   <!-- Python dependencies, as rosdep keys from rosdistro's rosdep/python.yaml. -->

@@ -91,6 +91,7 @@ simulator:
     vehicle: sim                    # 'sim' (simulated UAV) or 'external' (UAV pose from /uav/odom,
                                     # flown by px4_bridge + PX4); external free-runs
     external_start_state: tracking  # external: the world starts at this /px4_bridge/state
+    publish_tf: true                # /tf map -> base_link -> lidar (when tf2_ros is installed)
     # PX4-like UAV model (koopman_nav.sim.UavSimConfig); PX4 parameter names in brackets.
     uav:
       k_vel_xy_per_s: 1.8           # [1/s] horizontal velocity gain (MPC_XY_VEL_P_ACC)

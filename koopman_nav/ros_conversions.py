@@ -15,7 +15,7 @@ import math
 
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PoseStamped, Twist
+from geometry_msgs.msg import Point, PoseStamped, TransformStamped, Twist
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -139,6 +139,19 @@ def odometry_from_state(position: ArrayLike, velocity: ArrayLike, orientation_xy
      pose.orientation.w) = (float(c) for c in q)
     linear = msg.twist.twist.linear
     linear.x, linear.y, linear.z = (float(c) for c in v)
+    return msg
+
+
+def transform_from_pose(position: ArrayLike, orientation_xyzw: ArrayLike, stamp_s: float,
+                        frame_id: str, child_frame_id: str) -> TransformStamped:
+    """geometry_msgs/TransformStamped of ``child_frame_id`` in ``frame_id`` (a pose)."""
+    msg = TransformStamped()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = seconds_to_stamp(stamp_s)
+    msg.child_frame_id = child_frame_id
+    t, q = msg.transform.translation, msg.transform.rotation
+    t.x, t.y, t.z = (float(c) for c in np.asarray(position, dtype=float))
+    q.x, q.y, q.z, q.w = (float(c) for c in np.asarray(orientation_xyzw, dtype=float))
     return msg
 
 

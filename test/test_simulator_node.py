@@ -114,3 +114,36 @@ def test_lockstep_advances_one_period_per_command_and_publishes_clock(context):
         simulator.destroy_node()
     last = clocks[-1].clock
     assert last.sec + last.nanosec * 1e-9 <= 2 * period_s + 1e-9
+
+
+def test_transforms_go_out_with_the_odometry_where_tf2_ros_exists(context, monkeypatch):
+    """tf2_ros is not on PyPI: a stand-in module records what a real broadcaster would send."""
+    import sys
+    import types
+
+    sent = []
+
+    class Broadcaster:
+        def __init__(self, node):
+            self.node = node
+
+        def sendTransform(self, transforms):  # noqa: N802 (tf2_ros's name)
+            sent.extend(transforms)
+
+    monkeypatch.setitem(sys.modules, 'tf2_ros', types.SimpleNamespace(
+        TransformBroadcaster=Broadcaster))
+    simulator = SimulatorNode(context=context, parameter_overrides=[
+        Parameter('scenario', value=str(SCENARIO)), Parameter('lidar.horizontal_samples',
+                                                              value=360)])
+    try:
+        for _ in range(3):
+            simulator._advance(0.02)  # one odometry period each (50 Hz)
+    finally:
+        simulator.destroy_node()
+    frames = [(t.header.frame_id, t.child_frame_id) for t in sent]
+    assert frames[:2] == [('map', 'base_link'), ('base_link', 'lidar')]
+    assert len(sent) == 6
+    start = simulator.scenario.uav.start
+    first = sent[0].transform.translation
+    assert [first.x, first.y, first.z] == pytest.approx(start, abs=0.01)
+    assert sent[1].transform.rotation.w == 1.0

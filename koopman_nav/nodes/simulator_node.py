@@ -5,7 +5,8 @@ Publishes ``/lidar/points`` (PointCloud2 x y z, frame ``lidar``, at the LiDAR ra
 x y z radius vx vy vz, frame ``map``), ``/sim/mission`` (std_msgs/String, one JSON object:
 time, outcome 'flying' | 'goal_reached' | 'collision' | 'time_limit', distance to the goal,
 clearance; see :func:`koopman_nav.ros_conversions.mission_to_msg`) with every scan, and
-``/clock`` when use_sim_time is set; subscribes ``/cmd_vel`` (Twist, linear = velocity reference
+``/clock`` when use_sim_time is set, and ``/tf`` (map -> base_link -> lidar, with the odometry)
+where tf2_ros is installed; subscribes ``/cmd_vel`` (Twist, linear = velocity reference
 in ``map``). A command older than ``stale_command_s`` makes the UAV hold position. Free-running,
 the world advances on a steady wall timer at ``real_time_factor``; in lockstep it advances one
 control period (the scenario's ts) once a new command arrived, or after ``lockstep_timeout_s``
@@ -55,6 +56,7 @@ NODE_PARAMETERS = {  # name: (default, description)
     'lockstep_wait_for_graph': (True, 'lockstep starts once the pipeline nodes are up'),
     'lockstep_start_timeout_s': (30.0, '[s] wall time lockstep waits for them at most'),
     'lockstep_settle_s': (2.0, '[s] wall time lockstep waits after they are up'),
+    'publish_tf': (True, 'broadcast map -> base_link -> lidar when tf2_ros is installed'),
     'external_start_state': ('tracking', "external vehicle: the world starts when "
                              "/px4_bridge/state says this ('' = at once)"),
 }
@@ -65,6 +67,17 @@ NODE_PARAMETERS = {  # name: (default, description)
 # both (Fast DDS endpoint discovery), which the simulator cannot see: lockstep_settle_s.
 LOCKSTEP_GRAPH_TOPICS = ('/obstacles/detections', '/obstacles/tracks', '/cmd_vel')
 VEHICLES = ('sim', 'external')
+IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def transform_broadcaster(node: Node):
+    """A tf2_ros TransformBroadcaster, or None where tf2_ros is missing (rclpy from PyPI has
+    no tf2; every real Jazzy install has it, and RViz needs the transforms)."""
+    try:
+        from tf2_ros import TransformBroadcaster
+    except ImportError:
+        return None
+    return TransformBroadcaster(node)
 
 
 def default_scenario_path() -> Path:
@@ -127,6 +140,9 @@ class SimulatorNode(Node):
         else:
             self.create_subscription(Twist, '/cmd_vel', self._on_cmd_vel, COMMAND_QOS)
         self.cycle_times = CycleTimes(self)
+        self.tf_broadcaster = transform_broadcaster(self) if p['publish_tf'] else None
+        if p['publish_tf'] and self.tf_broadcaster is None:
+            self.get_logger().info('tf2_ros is not installed: no /tf (RViz needs it)')
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         period_s = p['physics_step_s'] / (1.0 if p['lockstep'] else p['real_time_factor'])
         self.create_timer(period_s, self._on_tick, clock=self._steady)
@@ -222,11 +238,19 @@ class SimulatorNode(Node):
         time_s = self.world.time_s
         stamp_s = self._epoch_s + time_s
         odom_due = (time_s + 1e-9 >= self._next_odom_s) if period_end is None else period_end
-        if self.odom_pub is not None and odom_due:
+        if odom_due:
             self._next_odom_s += 1.0 / self._p['odom_rate_hz']
             state = self.world.uav_state()
-            self.odom_pub.publish(conv.odometry_from_state(
-                state.position, state.velocity, state.orientation, stamp_s))
+            if self.odom_pub is not None:
+                self.odom_pub.publish(conv.odometry_from_state(
+                    state.position, state.velocity, state.orientation, stamp_s))
+            if self.tf_broadcaster is not None:
+                # The sensor sits at the UAV centre with its attitude: lidar = base_link.
+                self.tf_broadcaster.sendTransform([
+                    conv.transform_from_pose(state.position, state.orientation, stamp_s, 'map',
+                                             'base_link'),
+                    conv.transform_from_pose(np.zeros(3), IDENTITY_XYZW, stamp_s, 'base_link',
+                                             'lidar')])
         if time_s + 1e-9 >= self._next_scan_s:
             self._next_scan_s += 1.0 / self.scenario.lidar.rate_hz
             self.lidar_pub.publish(conv.points_to_cloud(self.world.lidar_scan().points, 'lidar',
