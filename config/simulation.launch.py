@@ -1,9 +1,10 @@
 """ROS 2 launch file for a real Jazzy install: the simulated mission's node graph.
 
 ``ros2 launch koopman_nav simulation.launch.py [scenario:=FILE] [lockstep:=true]
-[vehicle:=sim|px4]`` starts the simulator, perception_module, obstacle_tracker and koopman_mpc
+[vehicle:=sim|px4] [rviz:=true]`` starts the simulator, perception_module, obstacle_tracker and koopman_mpc
 (and px4_bridge with ``vehicle:=px4``, the simulator then taking the UAV from /uav/odom) with
-the package's parameter file (share/koopman_nav/config/koopman_nav.yaml) and the scenario's goal.
+the package's parameter file (share/koopman_nav/config/koopman_nav.yaml) and the scenario's goal,
+and with ``rviz:=true`` RViz 2 with config/koopman_nav.rviz.
 The launch packages are not on PyPI, so this file is only compiled by the test suite here;
 ``python -m koopman_nav.launch`` starts the same processes where ``ros2 launch`` is missing.
 """
@@ -13,6 +14,7 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 import yaml
@@ -55,5 +57,11 @@ def generate_launch_description():
                               description='advance the world only when a command arrived'),
         DeclareLaunchArgument('vehicle', default_value='sim',
                               description="'sim' (simulated UAV) or 'px4' (px4_bridge)"),
+        DeclareLaunchArgument('rviz', default_value='false',
+                              description='start RViz 2 with config/koopman_nav.rviz'),
         OpaqueFunction(function=_nodes),
+        Node(package='rviz2', executable='rviz2', name='rviz2', output='screen',
+             arguments=['-d', os.path.join(get_package_share_directory('koopman_nav'),
+                                           'config', 'koopman_nav.rviz')],
+             condition=IfCondition(LaunchConfiguration('rviz'))),
     ])

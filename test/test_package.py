@@ -430,3 +430,18 @@ def test_launch_file_compiles_and_starts_every_node(repo_root):
     px4 = next(node.value.value for node in ast.walk(tree) if isinstance(node, ast.Assign)
                and any(getattr(t, 'id', '') == 'PX4_NODE' for t in node.targets))
     assert px4 == 'px4_bridge' and px4 in entries
+
+
+def test_rviz_config_shows_the_package_topics_in_map(repo_root):
+    import yaml
+
+    config = yaml.safe_load((repo_root / 'config' / 'koopman_nav.rviz').read_text())
+    manager = config['Visualization Manager']
+    assert manager['Global Options']['Fixed Frame'] == 'map'
+    topics = {d['Topic']['Value'] for d in manager['Displays'] if 'Topic' in d}
+    assert topics == {'/lidar/points', '/obstacles/markers', '/koopman_mpc/markers',
+                      '/koopman_mpc/plan', '/uav/odom'}
+    sources = '\n'.join(p.read_text() for p in (repo_root / 'koopman_nav' / 'nodes').glob('*.py'))
+    assert all(f"'{topic}'" in sources for topic in topics)  # every one is published
+    launch = (repo_root / 'config' / 'simulation.launch.py').read_text()
+    assert "'koopman_nav.rviz'" in launch and "package='rviz2'" in launch
