@@ -1,10 +1,10 @@
 """ROS 2 launch file for a real Jazzy install: the simulated mission's node graph.
 
 ``ros2 launch koopman_nav simulation.launch.py [scenario:=FILE] [lockstep:=true]
-[vehicle:=sim|px4] [rviz:=true]`` starts the simulator, perception_module, obstacle_tracker and koopman_mpc
-(and px4_bridge with ``vehicle:=px4``, the simulator then taking the UAV from /uav/odom) with
-the package's parameter file (share/koopman_nav/config/koopman_nav.yaml) and the scenario's goal,
-and with ``rviz:=true`` RViz 2 with config/koopman_nav.rviz.
+[vehicle:=sim|px4] [rviz:=true]`` starts the simulator, perception_module, obstacle_tracker
+and koopman_mpc (and px4_bridge with ``vehicle:=px4``, the simulator then taking the UAV from
+/uav/odom) with the package's parameter file (share/koopman_nav/config/koopman_nav.yaml) and
+the scenario's goal, and with ``rviz:=true`` RViz 2 with config/koopman_nav.rviz.
 The launch packages are not on PyPI, so this file is only compiled by the test suite here;
 ``python -m koopman_nav.launch`` starts the same processes where ``ros2 launch`` is missing.
 """
