@@ -35,8 +35,13 @@ koopman_mpc:
       select_ranks: [5]             # [-] truncation ranks validated; 0 = none [preset]
       select_constant_velocity: true  # validate constant velocity too, use it if better [preset]
       warmup_lags: [0, 3, 6]        # [samples] lags while the history is short [preset]
+      warmup_ranks: [3, 5]          # [-] warm-up truncation ranks, first tried first [preset]
+      warmup_min_samples: 12        # [samples] fewest for the warm-up fit; 0 = lags' own [preset]
+      warmup_refit_every_sample: true  # refit each new sample during the warm-up
+      min_fit_samples: 0            # [samples] fewest for a fit; 0 = from lags and lift
       validation_steps: 15          # [samples] horizon of the online validation
       validation_origins: 3         # [-] validation origins
+      validation_min_samples: 27    # [samples] fewest before a validation origin to score it
       selection_period_s: 5.0       # [s] how often the online selection is repeated
       selection_margin: 0.05        # [-] relative gain another candidate needs to be chosen
       max_speed_m_s: 15.0           # [m/s] top speed of an obstacle; faster rollouts fall back

@@ -479,3 +479,103 @@ def test_predictor_moves_from_warmup_to_the_full_embedding():
         predictor.update(time_s, position)
     assert predictor.refit()
     assert predictor.active_config.delay_lags[:2] in ((0, 5), (0, 10))
+
+
+def test_warmup_config_takes_its_ranks_and_its_minimum_history():
+    config = KoopmanConfig()
+    warmup = config.for_history(config.warmup_min_samples)
+    assert warmup.delay_lags == (0, 3, 6) and warmup.min_samples == config.warmup_min_samples
+    assert [c.rank for c in warmup.candidates()] == list(config.warmup_ranks)
+    assert config.for_history(config.min_samples) is config
+    single = KoopmanConfig(warmup_ranks=(), warmup_min_samples=0).for_history(20)
+    assert single.rank == config.rank and single.min_samples == 21  # the lags' own minimum
+    with pytest.raises(ValueError, match='warmup_min_samples'):
+        KoopmanConfig(warmup_min_samples=8)  # fewer than two snapshot pairs of lags 0, 3, 6
+    with pytest.raises(ValueError, match='warmup_ranks'):
+        KoopmanConfig(warmup_ranks=(-1,))
+    with pytest.raises(ValueError, match='min_fit_samples'):
+        KoopmanConfig(min_fit_samples=3)
+
+
+def test_warmup_fits_from_its_minimum_history_and_beats_constant_velocity(rng):
+    # the closed loop's fast orbit (R = 2.5 m at 1.8 m/s), seen for 2.4 .. 4 s only
+    t = np.arange(400) * TS
+    truth = circle(t, radius=2.5, speed=1.8)
+    measured = truth + rng.normal(0.0, 0.03, truth.shape)
+    config = KoopmanConfig()
+    errors, methods = {'koopman': [], 'cv': []}, []
+    for k in range(20, 380, 7):
+        samples = config.warmup_min_samples + k % 9  # 12 .. 20 samples
+        history = measured[k - samples + 1:k + 1]
+        result = koopman_forecast(history, 15, config)
+        methods.append(result.method)
+        cv = forecast(history, 15, ts=TS, method='constant_velocity')
+        errors['koopman'].append(np.linalg.norm(result.positions - truth[k + 1:k + 16], axis=1))
+        errors['cv'].append(np.linalg.norm(cv - truth[k + 1:k + 16], axis=1))
+    assert methods.count('koopman') >= 0.75 * len(methods)
+    assert np.mean(errors['koopman']) < 0.5 * np.mean(errors['cv'])
+    too_short = koopman_forecast(measured[:config.warmup_min_samples - 1], 15, config)
+    assert too_short.method == 'constant_velocity'
+    assert 'insufficient history' in too_short.fallback_reason
+
+
+def test_warmup_rank_3_rescues_the_unstable_rank_5_fits_of_short_histories(rng):
+    t = np.arange(400) * TS
+    truth = circle(t, radius=2.5, speed=1.8)
+    measured = truth + rng.normal(0.0, 0.03, truth.shape)
+    outcomes = {}
+    for ranks in ((5,), (3, 5)):
+        config = KoopmanConfig(warmup_ranks=ranks, warmup_min_samples=15)
+        used, errors = 0, []
+        for k in range(30, 380, 5):
+            history = measured[k - 24:k + 1]  # 25 samples, 5 s: the warm-up embedding
+            result = koopman_forecast(history, 15, config)
+            used += result.method == 'koopman'
+            errors.append(np.linalg.norm(result.positions - truth[k + 1:k + 16], axis=1))
+        outcomes[ranks] = (used, float(np.sqrt(np.mean(np.square(errors)))))
+    assert outcomes[(3, 5)][0] > outcomes[(5,)][0]
+    assert outcomes[(3, 5)][1] < outcomes[(5,)][1]
+
+
+def test_warmup_falls_through_to_its_next_rank(monkeypatch, rng):
+    import koopman_nav.prediction.koopman as koopman_module
+    real_fit = koopman_module.fit_koopman
+    history = circle(np.arange(25) * TS) + rng.normal(0.0, 0.01, (25, 3))
+
+    def fit_failing_rank_3(smoothed, candidate):
+        if candidate.rank == 3:
+            raise koopman_module.FitError('test: this candidate is unusable')
+        return real_fit(smoothed, candidate)
+
+    assert koopman_forecast(history, 5, KoopmanConfig()).config.rank == 3
+    monkeypatch.setattr(koopman_module, 'fit_koopman', fit_failing_rank_3)
+    result = koopman_forecast(history, 5, KoopmanConfig())
+    assert result.method == 'koopman' and result.config.rank == 5
+
+
+def test_validation_scores_no_origin_with_a_short_past():
+    history, _ = exact_case(circle, 35, 1)
+    warmup = KoopmanConfig().for_history(history.shape[0])
+    assert history.shape[0] - warmup.validation_steps < warmup.validation_min_samples
+    unscored = select_config(history, warmup)
+    assert all(score == float('inf') for score in unscored.scores)
+    assert unscored.config.rank == warmup.rank and not unscored.prefers_constant_velocity
+    scored = select_config(history, KoopmanConfig(validation_min_samples=0).for_history(35))
+    assert all(score < 0.01 for score in scored.scores)
+
+
+@pytest.mark.parametrize('refits', [True, False])
+def test_warmup_predictor_refits_on_every_new_sample(rng, refits):
+    t = np.arange(40) * TS
+    measured = circle(t, radius=2.5, speed=1.8) + rng.normal(0.0, 0.03, (40, 3))
+    config = KoopmanConfig(warmup_refit_every_sample=refits)
+    predictor = KoopmanPredictor(config)
+    for time_s, position in zip(t[:14], measured[:14]):
+        predictor.update(time_s, position)
+    predictor.refit()  # the node's refit, then samples arrive before the next one is due
+    for time_s, position in zip(t[14:18], measured[14:18]):
+        predictor.update(time_s, position)
+    fresh = koopman_forecast(measured[:18], 15, config)
+    assert fresh.method == 'koopman'
+    matches = np.allclose(predictor.predict(15), fresh.positions, atol=1e-9)
+    assert matches == refits  # without the warm-up refit, the 14-sample fit is rolled out

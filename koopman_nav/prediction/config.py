@@ -28,6 +28,8 @@ from koopman_nav.prediction.observables import LIFTING_NAMES, make_lift
 PRESETS = ('default', 'paper')
 SNAPSHOT_MODES = ('all', 'kappa', 'strided')
 ROLLOUT_MODES = ('lifted', 'shift')
+_FEWEST_PAIRS = 2  # [-] snapshot pairs the least-squares fit needs at the very least
+_MAX_FIT_SAMPLES = 10000  # [samples] bound of min_fit_samples and warmup_min_samples
 
 # Fields a preset sets; anything given explicitly beside the preset overrides it.
 _PRESET_VALUES: dict[str, dict[str, object]] = {
@@ -35,13 +37,15 @@ _PRESET_VALUES: dict[str, dict[str, object]] = {
                   constant_observable=False, snapshots='kappa', rank=0, rollout='lifted',
                   savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=math.pi,
                   max_growth_per_s=math.inf, select_lag_spacings=(), select_savgol_windows=(),
-                  select_ranks=(), select_constant_velocity=False, warmup_lags=()),
+                  select_ranks=(), select_constant_velocity=False, warmup_lags=(),
+                  warmup_ranks=(), warmup_min_samples=0),
     'default': dict(history_vectors=25, delay_lags=(0, 5, 10, 15, 20, 25, 30), lifting='p',
                     constant_observable=True, snapshots='all', rank=5, rollout='lifted',
                     savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=0.75 * math.pi,
                     max_growth_per_s=1.1, select_lag_spacings=(5, 10),
                     select_savgol_windows=(11, 21, 41), select_ranks=(5,),
-                    select_constant_velocity=True, warmup_lags=(0, 3, 6)),
+                    select_constant_velocity=True, warmup_lags=(0, 3, 6), warmup_ranks=(3, 5),
+                    warmup_min_samples=12),
 }
 
 
@@ -91,12 +95,38 @@ class KoopmanConfig:
         it predicts the buffer's newer samples better than every Koopman candidate (motion
         that no linear model of the buffer explains, such as random turns).
     warmup_lags: delay lags [samples] used while the history is too short for ``delay_lags``
-        (a newly seen obstacle): the shorter embedding needs 4.2 s of history instead of 11.4 s,
-        and beats constant velocity long before the full one can fit (measured with 30 samples,
-        6 s: circle R = 2 m at 2 m/s 0.58 m RMSE against 4.7 m). Empty: constant velocity
-        until the history is long enough.
+        (a newly seen obstacle): the shorter embedding fits from ``warmup_min_samples`` (2.2 s)
+        instead of 11.4 s of history, and beats constant velocity long before the full one can
+        fit (measured with 30 samples, 6 s: circle R = 2 m at 2 m/s 0.58 m RMSE against
+        4.7 m). Empty: constant velocity until the history is long enough.
+    warmup_ranks: truncation ranks of the warm-up fit, the first tried first: they are
+        validated like the grid once the history holds a validation horizon beyond
+        ``warmup_min_samples``, and before that each is tried in this order until one is
+        usable. Empty: the warm-up fits at ``rank``. Rank 3 (one rotation and the constant)
+        fits a circle or a line from few samples, where the rank-5 fit of a short noisy
+        history often has a growing mode: over 27 closed-loop runs (9 scenarios x 3 seeds)
+        the growth guard rejected 35 % of the rank-5 warm-up fits, and ranks (3, 5) from 12
+        samples on predict the tracks younger than 57 samples at 1.39 m RMSE (share 60 %)
+        against 1.74 m (rank 5 from 21 samples on, share 26 %), 1.42 m for (5, 3) and
+        2.11 m for constant velocity (replayed on the runs' histories).
+    warmup_min_samples: fewest samples with which the warm-up fit is attempted; 0 means the
+        warm-up lags' own minimum (``min_samples``: 21 for lags 0, 3, 6).
+    warmup_refit_every_sample: during the warm-up, :class:`KoopmanPredictor` refits before a
+        prediction whenever samples arrived since its last fit, instead of only when refit()
+        is called (every T_kappa): a fit on a dozen samples changes with each one. In closed
+        loop a 1-s-old warm-up fit extrapolated the rising centre of a half-seen cylinder to
+        5 m above it and the UAV hit the cylinder in 4 runs of 5; refitting every sample
+        flew 5 of 5 (python -m koopman_nav.bench.closed_loop, scenario cylinder).
+    min_fit_samples: fewest samples with which a fit of this configuration is attempted; 0
+        means max(delay_lags) + T_kappa / Ts + the lift dimension (set by the warm-up to
+        ``warmup_min_samples``).
     validation_steps: horizon [samples] of the validation of the candidates.
     validation_origins: number of validation origins, ``validation_steps`` apart, newest first.
+    validation_min_samples: fewest samples of history before a validation origin for it to be
+        scored (besides the candidate's ``min_samples``). A warm-up fit validated on a dozen
+        samples ranks its candidates by chance: over the same closed-loop runs, scoring from
+        27 samples on gave 1.38 m RMSE over every prediction against 1.41 m from 12 on (21:
+        1.38 m, 33: 1.40 m). The full embedding needs more (57) anyway.
     selection_margin: relative validation-RMSE improvement another candidate needs to replace
         the first (the configured lags and smoothing window).
     selection_period_s: how often [s] :class:`KoopmanPredictor` repeats the selection; a
@@ -127,8 +157,13 @@ class KoopmanConfig:
     select_ranks: tuple[int, ...] | None = None
     select_constant_velocity: bool | None = None
     warmup_lags: tuple[int, ...] | None = None
+    warmup_ranks: tuple[int, ...] | None = None
+    warmup_min_samples: int | None = None
+    warmup_refit_every_sample: bool = True
+    min_fit_samples: int = 0
     validation_steps: int = 15
     validation_origins: int = 3
+    validation_min_samples: int = 27
     selection_period_s: float = 5.0
     selection_margin: float = 0.05
     max_speed_m_s: float = 15.0
@@ -142,15 +177,18 @@ class KoopmanConfig:
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
         for name in ('delay_lags', 'select_lag_spacings', 'select_savgol_windows',
-                     'select_ranks', 'warmup_lags'):
+                     'select_ranks', 'warmup_lags', 'warmup_ranks'):
             object.__setattr__(self, name, _int_tuple(getattr(self, name), name))
         for name in ('history_vectors', 'stride_samples', 'rank', 'savgol_window',
                      'savgol_polyorder', 'validation_steps', 'validation_origins',
-                     'fallback_window'):
+                     'fallback_window', 'warmup_min_samples', 'min_fit_samples',
+                     'validation_min_samples'):
             object.__setattr__(self, name, _int(getattr(self, name), name))
         object.__setattr__(self, 'constant_observable', bool(self.constant_observable))
         object.__setattr__(self, 'select_constant_velocity',
                            bool(self.select_constant_velocity))
+        object.__setattr__(self, 'warmup_refit_every_sample',
+                           bool(self.warmup_refit_every_sample))
         for name in ('ts', 'koopman_period_s', 'max_speed_m_s', 'max_gap_s', 'rcond',
                      'selection_period_s', 'max_eigen_phase_rad'):
             object.__setattr__(self, name, check_positive(getattr(self, name), name))
@@ -165,6 +203,7 @@ class KoopmanConfig:
         _check_range('savgol_polyorder', self.savgol_polyorder, 0, 10)
         _check_range('validation_steps', self.validation_steps, 1, 1000)
         _check_range('validation_origins', self.validation_origins, 1, 20)
+        _check_range('validation_min_samples', self.validation_min_samples, 0, _MAX_FIT_SAMPLES)
         _check_range('fallback_window', self.fallback_window, 2, 1000)
         if not 0.0 <= self.selection_margin < 1.0:
             raise ValueError(f'selection_margin: expected a number in [0, 1), got '
@@ -182,8 +221,12 @@ class KoopmanConfig:
             if getattr(self, name) not in allowed:
                 raise ValueError(f'{name}: expected one of {allowed}, '
                                  f'got {getattr(self, name)!r}')
-        if any(rank < 0 for rank in self.select_ranks):
-            raise ValueError(f'select_ranks: expected integers >= 0, got {self.select_ranks}')
+        for name in ('select_ranks', 'warmup_ranks'):
+            if any(rank < 0 for rank in getattr(self, name)):
+                raise ValueError(f'{name}: expected integers >= 0, got {getattr(self, name)}')
+        _check_fit_samples('min_fit_samples', self.min_fit_samples, self.delay_lags)
+        _check_fit_samples('warmup_min_samples', self.warmup_min_samples,
+                           self.warmup_lags or self.delay_lags)
         if any(spacing < 1 for spacing in self.select_lag_spacings):
             raise ValueError(f'select_lag_spacings: expected integers >= 1, got '
                              f'{self.select_lag_spacings}')
@@ -232,6 +275,8 @@ class KoopmanConfig:
         """Fewest samples with which a fit is attempted (else the predictor falls back)."""
         if self.snapshots == 'kappa':
             return self.window_samples
+        if self.min_fit_samples:
+            return self.min_fit_samples
         lift_dim = 3 * len(self.delay_lags) + int(self.constant_observable)
         return max(self.delay_lags) + self.kappa_samples + lift_dim
 
@@ -242,7 +287,8 @@ class KoopmanConfig:
 
     def for_history(self, samples: int) -> 'KoopmanConfig':
         """The configuration to use with ``samples`` of history: this one, or while the history
-        is shorter than it needs, the warm-up one (``warmup_lags``, no grid selection)."""
+        is shorter than it needs, the warm-up one (``warmup_lags``, ``warmup_ranks`` as its only
+        candidates, at least ``warmup_min_samples``)."""
         if samples >= self.min_samples or not self.warmup_lags:
             return self
         return _warmup(self)
@@ -285,8 +331,11 @@ def _candidates(config: KoopmanConfig) -> tuple[KoopmanConfig, ...]:
 
 @functools.lru_cache(maxsize=64)
 def _warmup(config: KoopmanConfig) -> KoopmanConfig:
+    ranks = config.warmup_ranks or (config.rank,)
     return replace(config, delay_lags=config.warmup_lags, warmup_lags=(), select_lag_spacings=(),
-                   select_savgol_windows=(), select_ranks=())
+                   select_savgol_windows=(), rank=ranks[0], select_ranks=ranks[1:],
+                   warmup_ranks=(), min_fit_samples=config.warmup_min_samples,
+                   warmup_min_samples=0)
 
 
 @functools.lru_cache(maxsize=128)
@@ -307,6 +356,14 @@ def _int_tuple(value: object, name: str) -> tuple[int, ...]:
     except TypeError:
         raise ValueError(f'{name}: expected a sequence of integers, got {value!r}') from None
     return tuple(_int(item, name) for item in items)
+
+
+def _check_fit_samples(name: str, value: int, lags: tuple[int, ...]) -> None:
+    """0, or enough samples for two snapshot pairs of the delay embedding ``lags``."""
+    fewest = max(lags) + _FEWEST_PAIRS + 1
+    if value != 0 and not fewest <= value <= _MAX_FIT_SAMPLES:
+        raise ValueError(f'{name}: expected 0 or an integer in {fewest}..{_MAX_FIT_SAMPLES} '
+                         f'(two snapshot pairs of the lags {lags}), got {value}')
 
 
 def _check_range(name: str, value: int, low: int, high: int) -> None:

@@ -153,21 +153,24 @@ def select_config(history: NDArray[np.float64], config: KoopmanConfig) -> Select
     For each of ``validation_origins`` origins (the newest ``validation_steps`` back from the
     end, then further back by the same amount) a candidate is fitted on the history before the
     origin and scored by the RMSE of its prediction of the raw samples after it (the noise adds
-    the same to every candidate, so it does not change the ranking). Ties and all-unusable
+    the same to every candidate, so it does not change the ranking). An origin with fewer than
+    ``config.validation_min_samples`` samples before it is not scored. Ties and all-unusable
     cases keep the first candidate.
     """
     candidates = config.candidates()
     if not config.selects:
         return Selection(ranked=candidates, scores=(0.0,))
     scores = [_validation_rmse(history, config, lambda past, steps, c=candidate:
-                               _fit_and_roll(past, steps, c), candidate.min_samples)
+                               _fit_and_roll(past, steps, c),
+                               max(candidate.min_samples, config.validation_min_samples))
               for candidate in candidates]
     cv_score = None
     if config.select_constant_velocity:
         cv_score = _validation_rmse(history, config, lambda past, steps: (
             constant_velocity_forecast(past, steps, config.ts, window=config.fallback_window,
                                        max_speed_m_s=config.max_speed_m_s)),
-            min(candidate.min_samples for candidate in candidates))
+            max(min(candidate.min_samples for candidate in candidates),
+                config.validation_min_samples))
     # The first candidate (the configured lags and window) ranks first unless another predicts
     # the newer samples clearly better: where all are at the noise floor the choice would be
     # noise. The others follow by score, and unusable ones come last.
@@ -280,6 +283,9 @@ class KoopmanPredictor:
     ``update(t, position)`` appends a sample every Ts, ``refit()`` recomputes K (the node calls it
     every T_kappa = 1 s; the online selection, if configured, is repeated every
     ``selection_period_s``), ``predict(steps)`` rolls the latest K out from the newest samples.
+    While the history is in its warm-up (shorter than the full embedding needs) and
+    ``config.warmup_refit_every_sample`` is set, ``predict`` first refits on the samples that
+    arrived since the last fit: the fit of a young track changes with every sample.
 
     Attributes
     ----------
@@ -296,6 +302,7 @@ class KoopmanPredictor:
     _fit_config: KoopmanConfig | None = field(default=None, init=False, repr=False)
     _selected_at_s: float = field(default=-math.inf, init=False, repr=False)
     _selected_for: KoopmanConfig | None = field(default=None, init=False, repr=False)
+    _fitted_at_s: float = field(default=-math.inf, init=False, repr=False)
     _samples: _SampleBuffer = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -324,6 +331,7 @@ class KoopmanPredictor:
         self._fit_config = None
         self._selected_at_s = -math.inf
         self._selected_for = None
+        self._fitted_at_s = -math.inf
         self.fallback_reason = 'not fitted yet'
 
     def update(self, t: float, position: ArrayLike) -> None:
@@ -364,6 +372,8 @@ class KoopmanPredictor:
         """Refit K on the buffer; True if the fit is usable (else the old fit is dropped)."""
         history = self._history()
         config = self.config.for_history(history.shape[0])
+        if history.shape[0] > 0:
+            self._fitted_at_s = self._samples.last_time
         if config.selects and history.shape[0] > 0 and (
                 self._samples.last_time - self._selected_at_s >= config.selection_period_s
                 or self.selection is None or self._selected_for is not config):
@@ -388,6 +398,10 @@ class KoopmanPredictor:
         steps = check_steps(steps)
         if not self._samples:
             raise ValueError('predict: no sample yet; call update(t, position) first')
+        if (self.config.warmup_refit_every_sample and self.config.warmup_lags
+                and len(self._samples) < self.config.min_samples
+                and self._samples.last_time != self._fitted_at_s):
+            self.refit()
         history = self._history()
         config = self.active_config
         if self.model is None:
