@@ -62,6 +62,8 @@ koopman_mpc:
       input_rate_weight: [0.5, 0.5, 0.5]    # [s^2/m^2] diagonal of R on u_mu - u_{mu-1}
       uav_radius_m: 0.3             # [m] R, sphere enclosing the UAV
       safety_margin_m: 0.3          # [m] delta_i, default extra margin per obstacle
+      altitude_floor: true          # soft floor on the UAV centre's z (exact L1 penalty)
+      min_altitude_m: 0.5           # [m] z_min in map: UAV radius 0.3 + 0.2 (ground at z = 0)
       polytope: dodecahedron        # 'dodecahedron' (paper) or 'tangent'
       slack_weight: 1000.0          # [1/m] exact L1 penalty on obstacle-constraint violation
       slack_quadratic_weight: 5.0   # [1/m^2] added quadratic slack penalty (speeds up OSQP)

@@ -10,19 +10,27 @@ through the same cores the ROS graph runs, one control period Ts at a time:
     output = control.step(t, p, v, goal, tracks)   # the koopman_mpc node (koopman_nav.pipeline)
     world.step(output.command, Ts)
 
-until the goal is reached (within the scenario's ``goal_tolerance_m``), a collision, or the
-scenario's ``duration_s``. It prints one JSON object (:data:`METRIC_KEYS`) and exits 0 whatever
-the outcome; a scenario or parameter file that does not validate exits 2 with the message on
-stderr. The parameters are those of the nodes, read from the same ROS 2 parameter file
-(``config/koopman_nav.yaml`` by default), so the graph and the evaluator fly the same loop.
+until the goal is reached (within the scenario's ``goal_tolerance_m``), a collision (with an
+obstacle or the ground), or the scenario's ``duration_s``. It prints one JSON object
+(:data:`METRIC_KEYS`) and exits 0 whatever the outcome; a scenario or parameter file that does not
+validate exits 2 with the message on stderr. The parameters are those of the nodes, read from the
+same ROS 2 parameter file (``config/koopman_nav.yaml`` by default), so the graph and the evaluator
+fly the same loop.
 
 ``--plots DIR`` writes the paper's mission figures (Figs. 6-8) as PNGs: ``trajectory_3d.png``,
 ``distance.png`` and ``avoidance_top.png``.
 
 Metrics (every distance in metres, every time in seconds unless the key says ms):
 
-- ``min_clearance_m``: the smallest UAV-surface distance minus the UAV radius over the run
-  (the simulator's, checked at every control period); None without obstacles;
+- ``collisions``: control periods that ended in a collision, with an obstacle or with the
+  ground (the UAV sphere below z = 0: centre lower than the UAV radius); ``ground_collisions``:
+  those with the ground (a run stops at its first collision of either kind, by default);
+- ``min_clearance_m``: the smallest UAV-obstacle surface distance minus the UAV radius over the
+  run (the simulator's, checked at every control period); None without obstacles. The ground
+  is left out (it has its own key below), so that this stays the obstacle clearance the
+  planner's safety margin is about;
+- ``min_ground_clearance_m``: the lowest height of the UAV sphere above the ground over the
+  run (the centre's z minus the UAV radius; negative is a ground collision);
 - ``path_length_m``: the length of the UAV path sampled every Ts;
 - ``mpc_solve_ms`` and ``cycle_ms``: p50 and p99 of the QP solve, and of one period from the
   detection through the command (the simulator's scan and step excluded);
@@ -57,12 +65,13 @@ from koopman_nav.perception import detect, PerceptionConfig, Pose
 from koopman_nav.pipeline import ControlStep, PipelineConfig, PREDICTORS, TrackPrediction
 from koopman_nav.prediction import KoopmanConfig
 from koopman_nav.sim import LidarSpec, load_scenario, Scenario, UavSimConfig, World
+from koopman_nav.sim.world import GROUND_Z_M
 from koopman_nav.tracking import Tracker, TrackerConfig
 
 DEFAULT_PARAMETERS = Path(__file__).resolve().parents[1] / 'config' / 'koopman_nav.yaml'
-METRIC_KEYS = ('reached_goal', 'time_to_goal_s', 'collisions', 'min_clearance_m',
-               'path_length_m', 'mpc_solve_ms', 'cycle_ms', 'prediction_rmse_m', 'fallbacks',
-               'steps', 'wall_s')
+METRIC_KEYS = ('reached_goal', 'time_to_goal_s', 'collisions', 'ground_collisions',
+               'min_clearance_m', 'min_ground_clearance_m', 'path_length_m', 'mpc_solve_ms',
+               'cycle_ms', 'prediction_rmse_m', 'fallbacks', 'steps', 'wall_s')
 # A predicted track farther than this [m] from every true obstacle centre is clutter (a false
 # detection), not a prediction of an obstacle: it is not scored. Well above the tracker's gate
 # (1 m) and the centre errors of perception (~0.01 m), well below the obstacles' spacing.
@@ -287,14 +296,20 @@ def _metrics(log: RunLog, world: World, time_to_goal: float | None, wall_s: floa
     """The JSON object of the run, keys :data:`METRIC_KEYS`."""
     positions = np.asarray(log.positions)
     errors = prediction_errors(log, horizon_steps)
-    clearance = world.min_clearance_m
+    clearance = world.min_obstacle_clearance_m
     if log.clearances and log.clearances[0].size:
         clearance = min(clearance, float(log.clearances[0].min()))
+    ground = world.min_ground_clearance_m
+    if log.positions:
+        start = float(log.positions[0][2]) - GROUND_Z_M - world.scenario.uav.radius
+        ground = min(ground, start)
     metrics = {
         'reached_goal': time_to_goal is not None,
         'time_to_goal_s': None if time_to_goal is None else round(float(time_to_goal), 6),
         'collisions': int(world.collision_steps),
+        'ground_collisions': int(world.ground_collision_steps),
         'min_clearance_m': float(clearance) if math.isfinite(clearance) else None,
+        'min_ground_clearance_m': float(ground) if math.isfinite(ground) else None,
         'path_length_m': float(np.linalg.norm(np.diff(positions, axis=0), axis=1).sum()),
         'mpc_solve_ms': _percentiles_ms(log.solve_s),
         'cycle_ms': _percentiles_ms(log.cycle_s),

@@ -4,6 +4,7 @@ the evaluator that flies a scenario through simulator, perception, tracker, pred
 
 from __future__ import annotations
 
+from dataclasses import replace
 import json
 import math
 from pathlib import Path
@@ -21,6 +22,7 @@ from koopman_nav.parameters import read_node_parameters
 from koopman_nav.pipeline import (ControlStep, ObstaclePredictors, PipelineConfig,
                                   TrackPrediction)
 from koopman_nav.prediction import KoopmanConfig
+from koopman_nav.sim import Scenario
 from koopman_nav.tracking import Track, TrackStatus
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -55,6 +57,7 @@ def test_paper_mission_reaches_the_goal_without_collision(paper_run):
     assert metrics['reached_goal'] is True, metrics
     assert metrics['collisions'] == 0, metrics
     assert metrics['min_clearance_m'] > 0.0
+    assert metrics['ground_collisions'] == 0 and metrics['min_ground_clearance_m'] > 0.0
     assert metrics['time_to_goal_s'] <= paper_run.scenario.duration_s
     goal = np.asarray(paper_run.scenario.uav.goal)
     final = paper_run.log.positions[-1]
@@ -105,6 +108,29 @@ def test_baseline_predictors_fly_the_paper_mission(predictor):
             np.testing.assert_array_equal(positions, np.repeat(positions[:1], HORIZON + 1, 0))
         else:  # after the newest sample, a straight line at constant speed
             np.testing.assert_allclose(np.diff(positions[1:], 2, axis=0), 0.0, atol=1e-9)
+
+
+def _underground_goal() -> Scenario:
+    """No obstacle, a goal 1 m below the ground: the planner is pulled into it."""
+    return Scenario.from_dict({
+        'name': 'underground_goal', 'duration_s': 6.0, 'ts': TS,
+        'uav': {'start': [0.0, 0.0, 1.5], 'goal': [6.0, 0.0, -1.0], 'radius': 0.3,
+                'goal_tolerance_m': 0.3},
+        'obstacles': []})
+
+
+def test_ground_contact_is_a_collision_and_the_floor_prevents_it():
+    configs = load_configs()
+    unfloored = replace(configs, mpc=replace(configs.mpc, altitude_floor=False))
+    crash = evaluate(_underground_goal(), seed=0, configs=unfloored).metrics
+    assert crash['collisions'] == crash['ground_collisions'] == 1  # the run stops at it
+    assert crash['reached_goal'] is False and crash['min_ground_clearance_m'] < 0.0
+    assert crash['min_clearance_m'] is None  # no obstacle: the ground has its own key
+    floored = evaluate(_underground_goal(), seed=0, configs=configs).metrics
+    assert floored['collisions'] == floored['ground_collisions'] == 0
+    floor_clearance = configs.mpc.min_altitude_m - 0.3
+    assert floored['min_ground_clearance_m'] == pytest.approx(floor_clearance, abs=0.1)
+    assert floored['steps'] == round(6.0 / TS)  # flown to the time limit, held at the floor
 
 
 # --- the pipeline -------------------------------------------------------------------------

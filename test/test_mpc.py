@@ -53,6 +53,7 @@ def test_default_config_is_valid_and_documented_defaults_hold():
     assert cfg.horizon_steps == 15 and cfg.ts == 0.2 and cfg.backend == 'osqp'
     assert cfg.max_obstacles == 10 and cfg.polytope == 'dodecahedron'
     assert cfg.horizon_s == pytest.approx(3.0)
+    assert cfg.altitude_floor and cfg.min_altitude_m == 0.5 > cfg.uav_radius_m
     assert all(isinstance(getattr(cfg, f.name), tuple) for f in fields(cfg)
                if f.name.endswith(('_per_s', '_m_s', '_m_s2', '_weight')) and
                f.name not in ('terminal_weight', 'slack_weight', 'slack_quadratic_weight'))
@@ -69,6 +70,9 @@ def test_default_config_is_valid_and_documented_defaults_hold():
     ('safety_margin_m', -0.1, 'safety_margin_m: expected a finite number >= 0'),
     ('polishing', 1, 'polishing: expected true or false'),
     ('max_obstacles', -1, 'max_obstacles: expected an integer in 0..'),
+    ('min_altitude_m', float('inf'), 'min_altitude_m: expected a finite number'),
+    ('min_altitude_m', 'ground', 'min_altitude_m: expected a number'),
+    ('altitude_floor', 1, 'altitude_floor: expected true or false'),
 ])
 def test_bad_config_values_name_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):
@@ -164,7 +168,7 @@ def test_face_selection_takes_the_largest_signed_distance(rng):
 @pytest.fixture(scope='module')
 def planners():
     return (MpcPlanner(config(backend='osqp')), MpcPlanner(config(backend='cvxpy')),
-            CvxpyBackend(config(backend='cvxpy'), hard_obstacles=True))
+            CvxpyBackend(config(backend='cvxpy'), hard_obstacles=True, hard_floor=True))
 
 
 @pytest.fixture(scope='module')
@@ -296,11 +300,13 @@ def _row_violation(planner, data, solution):
     dynamics = states[1:] - states[:-1] @ planner.a_matrix.T - inputs @ planner.b_matrix.T
     margins = (np.einsum('ijk,jk->ij', data.normals, states[:, :3]) + slacks
                - data.offsets_m)[data.active]  # slacks (H + 1,) shared by a step's rows
+    floor_slacks = solution.floor_slacks_m
+    floor = states[:, 2] + floor_slacks - data.floor_m
     return float(max(
         np.abs(dynamics).max(), np.abs(states[0] - data.state).max(),
         (np.abs(inputs) - np.asarray(cfg.max_velocity_m_s)).max(),
         (np.abs(gain * (inputs - states[:-1, 3:])) - data.acceleration_bounds_m_s2).max(),
-        -margins.min(initial=0.0), -slacks.min()))
+        -margins.min(initial=0.0), -slacks.min(), -floor.min(), -floor_slacks.min()))
 
 
 def test_switched_off_slots_do_not_change_the_plan(planners):
@@ -316,6 +322,159 @@ def test_switched_off_slots_do_not_change_the_plan(planners):
         assert ours.status == oracle.status == 'solved'
         assert ours.cost == pytest.approx(oracle.cost, rel=TOLERANCE)
         np.testing.assert_allclose(ours.command, oracle.command, atol=0.05)
+
+
+# --- altitude floor -----------------------------------------------------------------------
+
+FLOOR_M = MpcConfig().min_altitude_m
+DIVE = (np.array([0.0, 0.0, 1.2, 1.5, 0.0, -1.0]), np.array([10.0, 0.0, 0.0]))  # goal below
+
+
+def lowered(instance, drop_m=1.0):
+    """A crossing instance moved ``drop_m`` down: the UAV near (or below) the floor, goals and
+    obstacles pressing it there."""
+    state, goal, obstacles = instance
+    down = np.array([0.0, 0.0, drop_m])
+    return (state - np.concatenate([down, np.zeros(3)]), goal - down,
+            [replace(o, positions=o.positions - down) for o in obstacles])
+
+
+@pytest.fixture(scope='module')
+def low_instances():
+    rng = np.random.default_rng(77)
+    return [lowered(crossing_instance(rng, obstacles=int(rng.integers(0, 4))))
+            for _ in range(12)]
+
+
+@pytest.mark.parametrize('backend', ['osqp', 'cvxpy'])
+def test_floor_holds_a_dive_towards_a_goal_below_it(backend):
+    """Descending at 1 m/s towards a goal on the ground: the plan levels off at the floor (and
+    without the floor it goes down to the goal)."""
+    planner = MpcPlanner(config(backend=backend))
+    plan = planner.plan(*DIVE)
+    assert plan.status == 'solved' and plan.max_violation_m <= TOLERANCE
+    assert plan.states[:, 2].min() >= FLOOR_M - TOLERANCE
+    assert plan.states[-1, 2] == pytest.approx(FLOOR_M, abs=0.01)  # pressed against it
+    unfloored = MpcPlanner(config(backend=backend, altitude_floor=False)).plan(*DIVE)
+    assert unfloored.states[:, 2].min() < 0.0
+    assert planner.qp_data(*DIVE, [])[0].floor_m == FLOOR_M
+    # Closed loop on the exact model: the UAV never sinks below the floor.
+    state, lowest = DIVE[0], np.inf
+    for _ in range(20):
+        plan = planner.plan(state, DIVE[1])
+        assert not plan.fallback
+        state = planner.a_matrix @ state + planner.b_matrix @ plan.command
+        lowest = min(lowest, state[2])
+    assert FLOOR_M - TOLERANCE <= lowest < FLOOR_M + 0.05
+
+
+def test_a_start_on_the_ground_climbs_to_the_floor(planners):
+    """At rest on the ground (z = 0, below the floor: the hard problem is infeasible), with a
+    goal on the ground: the plan climbs as fast as the bounds allow and stays at the floor."""
+    osqp_planner, cvxpy_planner, _ = planners
+    state, goal = np.zeros(6), np.array([4.0, 0.0, 0.0])
+    v_max_z = osqp_planner.config.max_velocity_m_s[2]
+    for planner in (osqp_planner, cvxpy_planner):
+        planner.reset()
+        plan = planner.plan(state, goal)
+        assert plan.status == 'solved'
+        assert plan.max_violation_m == pytest.approx(FLOOR_M)  # the start itself
+        assert plan.command[2] == pytest.approx(v_max_z, abs=TOLERANCE)  # full climb
+        reached = plan.states[:, 2] >= FLOOR_M - TOLERANCE
+        assert reached[-1] and np.all(reached[np.argmax(reached):])  # reached and kept
+    data = osqp_planner.qp_data(state, goal, [])[0]
+    ours = osqp_planner.backend.solve(data, 'cold')
+    oracle = cvxpy_planner.backend.solve(data)
+    assert ours.floor_slacks_m[0] == pytest.approx(FLOOR_M)
+    assert ours.floor_slacks_m[1:].max() > 0.1  # the penalty is really active
+    np.testing.assert_allclose(ours.floor_slacks_m, oracle.floor_slacks_m, atol=TOLERANCE)
+    cost = qp_cost(osqp_planner.config, data, ours.states, ours.inputs, ours.slacks_m,
+                   ours.floor_slacks_m)
+    assert cost == pytest.approx(qp_cost(osqp_planner.config, data, oracle.states,
+                                         oracle.inputs, oracle.slacks_m), rel=TOLERANCE)
+    # Flown on the exact model, the UAV is above the floor within a second and stays there.
+    planner = MpcPlanner(config())
+    heights = []
+    for _ in range(15):
+        plan = planner.plan(state, goal)
+        state = planner.a_matrix @ state + planner.b_matrix @ plan.command
+        heights.append(state[2])
+    assert min(heights[5:]) >= FLOOR_M - TOLERANCE
+
+
+def test_osqp_and_cvxpy_agree_with_the_floor_active(planners, low_instances):
+    osqp_planner, cvxpy_planner, _ = planners
+    pressed = 0
+    for state, goal, obstacles in low_instances:
+        osqp_planner.reset()
+        ours, oracle = osqp_planner.plan(state, goal, obstacles), cvxpy_planner.plan(
+            state, goal, obstacles)
+        assert ours.status == oracle.status == 'solved'
+        assert ours.cost == pytest.approx(oracle.cost, rel=1e-3)
+        np.testing.assert_allclose(ours.command, oracle.command, atol=0.05)
+        assert ours.max_violation_m == pytest.approx(oracle.max_violation_m, abs=0.01)
+        pressed += bool(np.any(oracle.states[1:, 2] < FLOOR_M + TOLERANCE))
+    assert pressed >= len(low_instances) // 2  # the floor really binds in most
+
+
+def test_exact_penalty_holds_for_the_floor(planners, low_instances):
+    """Where the hard problem (hard obstacles and hard floor) is feasible, the soft one returns
+    its solution; the floor's multipliers stay below the penalty weight like the obstacles'."""
+    _, cvxpy_planner, hard = planners
+    slack_weight = cvxpy_planner.config.slack_weight
+    compared, largest = 0, 0.0
+    for state, goal, obstacles in low_instances + [(DIVE[0], DIVE[1], [])]:
+        data = cvxpy_planner.qp_data(state, goal, obstacles)[0]
+        hard_solution = hard.solve(data)
+        if not hard_solution.solved:
+            continue
+        soft = cvxpy_planner.backend.solve(data)
+        np.testing.assert_allclose(soft.states, hard_solution.states, atol=1e-4)
+        np.testing.assert_allclose(soft.floor_slacks_m[1:], 0.0, atol=1e-6)  # [0]: the start
+        largest = max(largest, float(np.abs(hard_solution.floor_multipliers).max()))
+        compared += 1
+    assert compared >= 4 and 1.0 < largest < slack_weight / 2
+
+
+def test_the_floor_does_not_change_plans_far_above_it(planners, instances):
+    """At 2 m (the floor within the horizon's reach, its rows on, not binding) the plans are
+    those of a planner without a floor; at 6 m the rows are switched off."""
+    osqp_planner = planners[0]
+    unfloored = MpcPlanner(config(altitude_floor=False))
+    up = np.array([0.0, 0.0, 4.0])
+    compared = 0
+    for state, goal, obstacles in instances:
+        for lift in (np.zeros(3), up):
+            lifted = (state + np.concatenate([lift, np.zeros(3)]), goal + lift,
+                      [replace(o, positions=o.positions + lift) for o in obstacles])
+            osqp_planner.reset()
+            plan, reference = osqp_planner.plan(*lifted), unfloored.plan(*lifted)
+            unfloored.reset()
+            if reference.states[:, 2].min() < FLOOR_M + 0.2:
+                continue  # close enough to the floor for it to bind
+            assert plan.status == reference.status == 'solved'
+            assert plan.cost == pytest.approx(reference.cost, rel=TOLERANCE)
+            np.testing.assert_allclose(plan.command, reference.command, atol=0.02)
+            compared += 1
+    assert compared >= len(instances)
+    data = osqp_planner.qp_data(*lifted)[0]
+    assert not osqp_planner.backend._floor_active(data)
+    assert osqp_planner.backend._floor_active(osqp_planner.qp_data(*DIVE, [])[0])
+
+
+def test_a_shifted_plan_below_the_floor_is_not_reused():
+    """The fallback checks the floor too: a previous plan that, shifted, would sink below the
+    floor is replaced by braking."""
+    planner = MpcPlanner(config(altitude_floor=False))
+    first = planner.plan(*DIVE)
+    floored = MpcPlanner(config())
+    floored._last_plan = first
+    floored.backend._solver.update_settings(max_iter=1)
+    state = planner.a_matrix @ DIVE[0] + planner.b_matrix @ first.command
+    plan = floored.plan(state, DIVE[1])
+    assert plan.fallback and plan.status.endswith('braking')
+    assert plan.max_violation_m == pytest.approx(
+        max(0.0, FLOOR_M - plan.states[:, 2].min()), abs=1e-9)
 
 
 # --- behaviour ----------------------------------------------------------------------------
@@ -408,9 +567,12 @@ def test_warm_start_cuts_the_iterations_of_a_repeated_solve(rng):
 
 def test_receding_horizon_warm_start_does_not_cost_iterations():
     """Summed over several closed-loop runs: on a single run ADMM from the shifted guess can
-    take a few more iterations than from zeros (two of these nine do), on the whole it saves."""
+    take more iterations than from zeros, on the whole it saves. Thirty runs, since the altitude
+    floor binds in some of them: over the first nine alone warm starts took 37600 iterations
+    and cold ones 36350 (without the floor 35150 and 36400), over these thirty 96325 and 99050
+    (over seeds 10..39 91750 and 99900)."""
     totals = {True: 0, False: 0}
-    for seed in range(1, 10):
+    for seed in range(1, 31):
         state, goal, obstacles = crossing_instance(np.random.default_rng(seed), obstacles=2)
         for warm_start in (True, False):
             planner = MpcPlanner(config(warm_start=warm_start))

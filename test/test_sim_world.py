@@ -233,6 +233,38 @@ def test_clearance_and_collisions():
     for _ in range(40):
         world.step([1.0, 0.0, 0.0], 0.1)
     assert world.collision_steps > 0 and world.min_clearance_m < 0.0
+    assert world.ground_collision_steps == 0 and world.min_ground_clearance_m > 1.0
+    assert world.min_obstacle_clearance_m == world.min_clearance_m
+
+
+def test_ground_contact_is_a_collision():
+    """The UAV sphere below the ground (centre z < radius) is a collision step, counted with
+    the obstacle collisions; clearance() stays the obstacles'."""
+    low = World(_scenario([_static([8.0, 0.0, 2.0])], start=(0.0, 0.0, 0.4)))
+    assert low.ground_clearance() == pytest.approx(0.4 - 0.3)
+    for _ in range(10):
+        low.step([0.0, 0.0, 0.0], 0.2)  # hovering 0.1 m above the ground: no contact
+    assert low.collision_steps == low.ground_collision_steps == 0
+    assert low.min_ground_clearance_m == pytest.approx(0.1, abs=0.01)
+    assert low.min_clearance_m == pytest.approx(0.1, abs=0.01)  # nearer than the obstacle
+    assert low.min_obstacle_clearance_m == pytest.approx(math.hypot(8.0, 1.6) - 0.5 - 0.3,
+                                                         abs=0.01)
+    assert low.mission().outcome == 'flying'
+
+    world = World(_scenario([], start=(0.0, 0.0, 1.0)))
+    status = world.mission()
+    assert status.clearance_m == pytest.approx(0.7) and status.collisions == 0
+    for _ in range(15):
+        world.step([0.0, 0.0, -1.0], 0.2)  # down into the ground, where the simulator stops it
+    assert world.uav_state().position[2] == 0.0
+    assert world.clearance().shape == (0,)
+    assert world.ground_clearance() == pytest.approx(-0.3)
+    assert world.collision_steps == world.ground_collision_steps > 0
+    assert world.min_ground_clearance_m == world.min_clearance_m == pytest.approx(-0.3)
+    assert math.isinf(world.min_obstacle_clearance_m)
+    status = world.mission()
+    assert status.outcome == 'collision' and status.collisions == world.collision_steps
+    assert status.clearance_m == pytest.approx(-0.3) and status.min_clearance_m < 0.0
 
 
 def test_the_world_is_deterministic_per_scenario_and_seed():

@@ -60,13 +60,23 @@ class MpcConfig:
     uav_radius_m: R, the radius of a sphere enclosing the UAV [m].
     safety_margin_m: delta_i, the extra margin kept from every obstacle unless its prediction
         gives its own [m]; d_i = R + R_i + delta_i.
+    altitude_floor: keep the planned UAV centre above ``min_altitude_m`` (a soft constraint
+        with the obstacles' exact penalty, see :mod:`koopman_nav.mpc.model`); false plans
+        without a floor (a map frame whose ground is not at a known height, a landing).
+    min_altitude_m: z_min, the lowest allowed z of the UAV centre in the map frame [m];
+        0.5 = the UAV radius 0.3 plus 0.2 for what the flown path can dip below the plan
+        (tracking error of the velocity loop, a gust, the path between two steps), with the
+        ground at z = 0 (the simulator's, and PX4's home altitude in an ENU frame at take-off).
+        Any height is accepted (a frame whose ground lies below z = 0); a start below it
+        (on the ground before take-off) is a plan that climbs.
     polytope: 'dodecahedron' (the paper: the face of a regular dodecahedron, fixed in the map
         frame, with the largest signed distance from p_0) or 'tangent' (the plane normal to
         p_0 - p_i,mu, the plane the dodecahedron approximates).
     slack_weight: weight of the L1 penalty on obstacle-constraint violations [1/m] (summed over
-        the steps of each step's largest violation); exact (the hard solution is returned
-        whenever one exists) as long as it exceeds, at every step, the sum of the multipliers of
-        the hard obstacle constraints, see :mod:`koopman_nav.mpc.model`.
+        the steps of each step's largest violation) and on floor violations (summed over the
+        steps); exact (the hard solution is returned whenever one exists) as long as it
+        exceeds, at every step, both the sum of the multipliers of the hard obstacle
+        constraints and the multiplier of the hard floor, see :mod:`koopman_nav.mpc.model`.
     slack_quadratic_weight: weight of an added quadratic penalty on the slacks [1/m^2]. Its
         gradient is zero at a zero slack, so the L1 penalty stays exact; it makes the slack
         directions of the QP strictly convex, which OSQP converges on in about half the
@@ -114,6 +124,8 @@ class MpcConfig:
     input_rate_weight: tuple[float, ...] = (0.5, 0.5, 0.5)
     uav_radius_m: float = 0.3
     safety_margin_m: float = 0.3
+    altitude_floor: bool = True
+    min_altitude_m: float = 0.5
     polytope: str = 'dodecahedron'
     slack_weight: float = 1.0e3
     slack_quadratic_weight: float = 5.0
@@ -158,7 +170,9 @@ class MpcConfig:
             if getattr(self, name) not in allowed:
                 raise ValueError(f'{name}: expected one of {allowed}, '
                                  f'got {getattr(self, name)!r}')
-        for name in ('polishing', 'warm_start'):
+        object.__setattr__(self, 'min_altitude_m',
+                           _finite(self.min_altitude_m, 'min_altitude_m'))
+        for name in ('polishing', 'warm_start', 'altitude_floor'):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f'{name}: expected true or false, got {getattr(self, name)!r}')
 
@@ -184,6 +198,15 @@ def _positive(value: object, name: str) -> float:
     value = float(value)
     if not math.isfinite(value) or value <= 0.0:
         raise ValueError(f'{name}: expected a positive finite number, got {value}')
+    return value
+
+
+def _finite(value: object, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f'{name}: expected a number, got {value!r}')
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f'{name}: expected a finite number, got {value}')
     return value
 
 

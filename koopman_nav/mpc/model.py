@@ -10,12 +10,13 @@ discretised exactly with a zero-order hold (the matrix exponential of the augmen
 The QP of both backends (paper eqs. MPC_1..MPC_4 plus what a vehicle needs) is::
 
     min   sum_mu w_mu ||p_mu - r||_Q^2 + sum_mu ||u_mu - u_{mu-1}||_R^2
-              + sum_mu (rho s_mu + w_s s_mu^2)
+              + sum_mu (rho s_mu + w_s s_mu^2) + sum_mu (rho f_mu + w_s f_mu^2)
     s.t.  x_0 = x(k),  x_{mu+1} = A x_mu + B u_mu,                       mu = 0..H-1
           -b_mu <= v_mu <= b_mu                                          mu = 1..H
           -a_mu <= K_vel (u_mu - v_mu) <= a_mu,  -v_max <= u_mu <= v_max   mu = 0..H-1
           eta_i,mu^T p_mu + s_mu >= d_i + eta_i,mu^T p_i,mu  (every obstacle i),
           s_mu >= 0                                                      mu = 0..H
+          z_mu + f_mu >= z_min,  f_mu >= 0                               mu = 0..H
 
 with w_mu = 1 and w_H the terminal weight, u_{-1} = v_0. b_mu = v_max and a_mu = a_max unless
 the measured velocity already exceeds v_max (see :func:`velocity_envelope`), so the hard
@@ -28,23 +29,42 @@ obstacle and step it drops (M_max - 1) (H + 1) variables and as many rows, a thi
 problem with M_max = 10, and makes plan() about a quarter faster (H = 15, M = 5, in
 ``koopman_nav.bench.mpc``); with one obstacle the two are the same problem.
 
-Exactness of the penalty: if the hard problem (all s = 0) is feasible and lambda*_i,mu are the
-multipliers of its obstacle rows, then every rho > max_mu sum_i |lambda*_i,mu| makes the hard
-optimum the optimum of the soft problem (the exact-penalty theorem for convex programs, e.g.
-Nocedal and Wright, Thm. 17.3, with the norm l1 over the steps of l_inf over the obstacles,
-whose dual norm is l_inf over the steps of l1 over the obstacles): a slack s_mu lowers every
-half-space of step mu by s_mu, which saves at most sum_i lambda*_i,mu s_mu of the cost and
-costs rho s_mu. (One slack per obstacle and step needs rho > max |lambda*| instead, one slack
-per obstacle for the whole horizon rho > max_i sum_mu |lambda*_i,mu|; on the benchmark's
-instances all three bounds came out the same, 509, because at most one half-space per obstacle
-and step pressed.) The multipliers are the cost's sensitivity to moving one half-space by 1 m;
-the goal is clipped to ``max_reference_distance_m`` from p_0, so they stay bounded, roughly by
-2 max(Q) (H + w_H) times that distance. On the benchmark's crossing scenarios (H = 15, M = 5
+The altitude floor z_min (``min_altitude_m``; the rows are left out when ``altitude_floor`` is
+false) is one more half-space, eta = (0, 0, 1) with offset z_min, with a slack f_mu of its own
+rather than a share of s_mu: with a shared slack, a step that must violate an obstacle's
+half-space by s_mu (a start inside the margin) could also sink s_mu below the floor at no
+cost, and the floor is the one constraint whose violation is a crash whatever the predictions
+say. Its own slack costs H variables and 2 H rows in OSQP. A start below the floor (on the
+ground before take-off) makes f_0 > 0 and the first steps' f_mu > 0: the plan climbs as fast as
+the bounds allow, every step below the floor costing rho per metre.
+
+Exactness of the penalty: if the hard problem (all s = 0 and f = 0) is feasible and
+lambda*_i,mu and phi*_mu are the multipliers of its obstacle and floor rows, then every
+rho > max_mu max(sum_i |lambda*_i,mu|, |phi*_mu|) makes the hard optimum the optimum of the soft
+problem (the exact-penalty theorem for convex programs, e.g. Nocedal and Wright, Thm. 17.3,
+with the norm sum_mu (l_inf over the obstacles + |floor violation|), whose dual norm is l_inf
+over the steps of the larger of l1 over the obstacles and the floor's |phi*_mu|): a slack s_mu
+lowers every half-space of step mu by s_mu, which saves at most sum_i lambda*_i,mu s_mu of the
+cost and costs rho s_mu, and f_mu lowers the floor, saving at most |phi*_mu| f_mu for rho f_mu.
+(One slack per obstacle and step needs rho > max |lambda*| instead, one slack per obstacle for
+the whole horizon rho > max_i sum_mu |lambda*_i,mu|; on the benchmark's instances all three
+bounds came out the same, 509, because at most one half-space per obstacle and step pressed.)
+The multipliers are the cost's sensitivity to moving one half-space by 1 m; the goal is clipped
+to ``max_reference_distance_m`` from p_0, so they stay bounded, roughly by 2 max(Q) (H + w_H)
+times that distance. On the benchmark's crossing scenarios (H = 15, M = 5
 and 10) and the tests' random instances the largest per-step sum is 509 (the median 68), so
 rho = 1e3 [1/m] with the goal clipped to 10 m keeps a margin of about 2. A larger rho is
 not free: OSQP scales the cost by 1 / ||q||_inf, so rho sets the cost scale the ADMM sees and
 every factor of rho costs iterations. The test suite checks exactness against a CVXPY solve
-with hard obstacle constraints.
+with hard obstacle constraints (and a hard floor).
+
+The floor needs no larger rho than the obstacles: its multiplier is the cost's sensitivity to
+raising z_min by 1 m at one step, bounded like the obstacles' through the clipped goal (for a
+goal below the floor, roughly 2 w_mu max(Q) times the goal's depth below it: about 20 per
+step and 100 at mu = H for the deepest, 10 m). Measured on 352 feasible instances (the
+benchmark's H = 15, M = 5 and 10, and the tests' crossings moved 0.7 and 1 m down) the floor
+pressed in 23, with multipliers up to 99 (the median 14): a margin of 10 for rho = 1e3,
+against 2 for the obstacles' per-step sums (509).
 """
 
 from __future__ import annotations
@@ -188,6 +208,7 @@ class QpData:
     active: (M_max,) True for the obstacle slots in use.
     velocity_bounds_m_s: (H + 1, 3) b_mu.
     acceleration_bounds_m_s2: (H, 3) a_mu.
+    floor_m: z_min, the altitude floor of the UAV centre [m], or None without a floor.
     """
 
     state: NDArray[np.float64]
@@ -197,6 +218,7 @@ class QpData:
     active: NDArray[np.bool_]
     velocity_bounds_m_s: NDArray[np.float64]
     acceleration_bounds_m_s2: NDArray[np.float64]
+    floor_m: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -212,6 +234,9 @@ class QpSolution:
     iterations: solver iterations.
     solver_time_s: the solver's own solve time [s] (setup and updates excluded).
     multipliers: (M_max, H + 1) multipliers of the obstacle rows, or None.
+    floor_slacks_m: (H + 1,) f_mu, the floor's slacks [m] (NaN when the solver returned none),
+        or None without a floor.
+    floor_multipliers: (H + 1,) multipliers of the floor rows, or None.
     """
 
     states: NDArray[np.float64]
@@ -222,18 +247,31 @@ class QpSolution:
     iterations: int
     solver_time_s: float
     multipliers: NDArray[np.float64] | None = None
+    floor_slacks_m: NDArray[np.float64] | None = None
+    floor_multipliers: NDArray[np.float64] | None = None
+
+
+def floor_violations(data: QpData, states: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(H + 1,) max(0, z_min - z_mu) [m], the smallest floor slacks ``states`` allow (zeros
+    without a floor)."""
+    if data.floor_m is None:
+        return np.zeros(states.shape[0])
+    return np.maximum(0.0, data.floor_m - states[:, 2])
 
 
 def qp_cost(config: MpcConfig, data: QpData, states: NDArray[np.float64],
-            inputs: NDArray[np.float64], slacks_m: NDArray[np.float64]) -> float:
+            inputs: NDArray[np.float64], slacks_m: NDArray[np.float64],
+            floor_slacks_m: NDArray[np.float64] | None = None) -> float:
     """The QP's objective at a point (both backends' solutions are compared with it).
 
     Args
     ----
     config: the planner's configuration (weights).
-    data: the step's QP data (reference, v_0, active slots).
+    data: the step's QP data (reference, v_0, active slots, floor).
     states: (H + 1, 6); inputs: (H, 3); slacks_m: (H + 1,) the per-step slacks s_mu [m]
         (they only enter the cost when an obstacle is present).
+    floor_slacks_m: (H + 1,) the floor's slacks f_mu [m]; None takes the smallest that
+        ``states`` allow, :func:`floor_violations` (they only enter the cost with a floor).
     """
     error = states[:, POSITION] - data.reference
     tracking = float(np.sum(stage_weights(config)[:, None] * np.asarray(config.position_weight)
@@ -244,4 +282,9 @@ def qp_cost(config: MpcConfig, data: QpData, states: NDArray[np.float64],
     if data.active.any():
         penalty = (config.slack_weight * float(np.sum(slacks_m))
                    + config.slack_quadratic_weight * float(np.sum(slacks_m ** 2)))
+    if data.floor_m is not None:
+        if floor_slacks_m is None:
+            floor_slacks_m = floor_violations(data, states)
+        penalty += (config.slack_weight * float(np.sum(floor_slacks_m))
+                    + config.slack_quadratic_weight * float(np.sum(floor_slacks_m ** 2)))
     return tracking + rate + penalty

@@ -1,11 +1,19 @@
 """The MPC QP on OSQP: sparse, set up once, only q, l, u and the values of A updated per step.
 
 Decision vector z = [x_0 .. x_H (6 each), u_0 .. u_{H-1} (3 each), s~_1 .. s~_H (the slacks
-shared by the obstacles of a step)], constraint rows in the order
+shared by the obstacles of a step), f~_1 .. f~_H (the altitude floor's slacks)], constraint
+rows in the order
 
     initial state and dynamics (6 (H + 1), equalities), velocity bounds mu = 1..H (3 H),
     acceleration bounds (3 H), input bounds (3 H), obstacle half-spaces mu = 1..H (M_max H),
-    slack signs (H).
+    slack signs (H), floor z_mu + f_mu >= z_min mu = 1..H (H), floor slack signs (H).
+
+(The obstacle slacks and rows are left out with M_max = 0, the floor's with ``altitude_floor``
+false.) The floor rows have constant entries; only their lower bounds change. When the floor
+lies below the lowest altitude the horizon can reach, z_0 - Ts sum_{mu < H} b_mu,z (each step's
+position change is the integral of a velocity within b_mu), they cannot bind: they are
+switched off with infinite bounds and the floor slacks get no cost, as the obstacle slacks get
+none without obstacles, so a flight far above the floor solves the QP it solved without one.
 
 The obstacle rows are allocated for M_max obstacles once; each step writes the selected normals
 into their entries of A (the sparsity pattern never changes; A is only rewritten, which costs
@@ -21,7 +29,8 @@ changes its solution:
 
 * The rows of mu = 0 are left out: p_0 is fixed, so their slack is a constant,
   s_0 = max(0, max_i d_i + eta_i,0^T p_i,0 - eta_i,0^T p_0) (the smallest slack the rows
-  allow; the penalty only grows with s). It is computed, not solved for, and enters the cost.
+  allow; the penalty only grows with s), and so is the floor's, f_0 = max(0, z_min - z_0).
+  They are computed, not solved for, and enter the cost.
 * The slacks are solved for in the unit ``slack_unit_m``: s = slack_unit_m s~. With s in
   metres, the penalty's linear cost rho = 1e3 is 10 to 50 times the tracking gradients
   (2 w_mu Q |r - p|: 100 at the terminal stage, 20 at the others, with the goal clipped to
@@ -76,7 +85,8 @@ class OsqpBackend:
         self._n_states = STATE_DIM * (horizon + 1)
         self._n_inputs = INPUT_DIM * horizon
         self._n_slacks = horizon if self._slots else 0
-        self._n = self._n_states + self._n_inputs + self._n_slacks
+        self._n_floor = horizon if config.altitude_floor else 0
+        self._n = self._n_states + self._n_inputs + self._n_slacks + self._n_floor
         self._weights = stage_weights(config)
         self._position_weight = np.asarray(config.position_weight)
         self._rate_weight = np.asarray(config.input_rate_weight)
@@ -123,8 +133,10 @@ class OsqpBackend:
                     rows.append(self._u_index(step - 1, axis))
                     cols.append(index)
                     values.append(-2.0 * self._rate_weight[axis])
-        # w ||s||^2 = w sigma^2 ||s~||^2 on the slacks: 0.5 z^T P z puts 2 w sigma^2 there.
+        # w ||s||^2 = w sigma^2 ||s~||^2 on the slacks (the obstacles' and the floor's):
+        # 0.5 z^T P z puts 2 w sigma^2 there.
         self._slack_start = self._n_states + self._n_inputs
+        self._floor_start = self._slack_start + self._n_slacks
         for index in range(self._slack_start, self._n):
             rows.append(index)
             cols.append(index)
@@ -189,6 +201,16 @@ class OsqpBackend:
         for index in range(self._n_slacks):
             add(row, self._slack_start + index, 1.0)
             row += 1
+        # z_mu + sigma f~_mu >= z_min, mu = 1..H, and f~ >= 0.
+        self._floor_rows = slice(row, row + self._n_floor)
+        for index in range(self._n_floor):
+            add(row, self._x_index(index + 1, 2), 1.0)
+            add(row, self._floor_start + index, self._slack_unit)
+            row += 1
+        self._floor_sign_rows = slice(row, row + self._n_floor)
+        for index in range(self._n_floor):
+            add(row, self._floor_start + index, 1.0)
+            row += 1
         self._m = row
         tags = np.arange(1, len(values) + 1, dtype=np.float64)
         tagged = sparse.csc_matrix((tags, (rows, cols)), shape=(self._m, self._n))
@@ -209,6 +231,10 @@ class OsqpBackend:
         self._upper[self._obstacle_rows] = np.inf
         self._lower[self._slack_rows] = 0.0
         self._upper[self._slack_rows] = np.inf
+        self._lower[self._floor_rows] = -np.inf
+        self._upper[self._floor_rows] = np.inf
+        self._lower[self._floor_sign_rows] = 0.0
+        self._upper[self._floor_sign_rows] = np.inf
         self._written_normals = np.broadcast_to(_PLACEHOLDER_NORMAL, (slots, horizon, 3)).copy()
 
     def _build_shift(self) -> None:
@@ -223,14 +249,17 @@ class OsqpBackend:
         self._z_shift = np.concatenate([
             moved(0, (horizon + 1, STATE_DIM), 0),
             moved(self._n_states, (horizon, INPUT_DIM), 0),
-            moved(self._slack_start, (1, self._n_slacks), 1)])
+            moved(self._slack_start, (1, self._n_slacks), 1),
+            moved(self._floor_start, (1, self._n_floor), 1)])
         self._y_shift = np.concatenate([
             moved(0, (horizon + 1, STATE_DIM), 0),
             moved(self._velocity_rows.start, (horizon, 3), 0),
             moved(self._acceleration_rows.start, (horizon, 3), 0),
             moved(self._input_rows.start, (horizon, 3), 0),
             moved(self._obstacle_rows.start, (slots, horizon), 1),
-            moved(self._slack_rows.start, (1, self._n_slacks), 1)])
+            moved(self._slack_rows.start, (1, self._n_slacks), 1),
+            moved(self._floor_rows.start, (1, self._n_floor), 1),
+            moved(self._floor_sign_rows.start, (1, self._n_floor), 1)])
 
     # --- per step ------------------------------------------------------------------------
 
@@ -242,7 +271,9 @@ class OsqpBackend:
         q = self._q
         # Without obstacles no cost on the slacks (they are pinned to nothing but s >= 0), so
         # the penalty weight does not dominate OSQP's cost scaling then.
-        q[self._slack_start:] = self._slack_cost if data.active.any() else 0.0
+        q[self._slack_start:self._floor_start] = self._slack_cost if data.active.any() else 0.0
+        floor_on = self._floor_active(data)
+        q[self._floor_start:] = self._slack_cost if floor_on else 0.0
         q[:self._n_states].reshape(horizon + 1, STATE_DIM)[:, :3] = (
             -2.0 * self._weights[:, None] * self._position_weight * reference)
         q[self._n_states:self._n_states + 3] = -2.0 * self._rate_weight * data.state[3:]
@@ -259,6 +290,8 @@ class OsqpBackend:
         upper[self._velocity_rows] = velocity_bounds.ravel()
         lower[self._acceleration_rows] = -data.acceleration_bounds_m_s2.ravel()
         upper[self._acceleration_rows] = data.acceleration_bounds_m_s2.ravel()
+        if self._n_floor:
+            lower[self._floor_rows] = data.floor_m - origin[2] if floor_on else -np.inf
         if not self._slots:
             self._solver.update(q=q, l=lower, u=upper)
             return
@@ -273,6 +306,14 @@ class OsqpBackend:
         self._written_normals = written
         self._ax[self._normal_positions] = written
         self._solver.update(q=q, l=lower, u=upper, Ax=self._ax)
+
+    def _floor_active(self, data: QpData) -> bool:
+        """Whether the floor rows can bind: a floor (data.floor_m None: none this step) within
+        the horizon's reach of z_0."""
+        if not self._n_floor or data.floor_m is None:
+            return False
+        reach = self.config.ts * float(data.velocity_bounds_m_s[:-1, 2].sum())
+        return bool(data.state[2] - reach <= data.floor_m)
 
     def _shifted(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """The previous primal and dual solution moved one step on, the last step repeated."""
@@ -343,15 +384,23 @@ class OsqpBackend:
         states[:, :3] += origin
         slacks = np.zeros(horizon + 1)
         if self._slots:
-            slacks[1:] = self._slack_unit * z[self._slack_start:]
+            slacks[1:] = self._slack_unit * z[self._slack_start:self._floor_start]
             start_violation = (data.offsets_m[data.active, 0]
                                - data.normals[data.active, 0] @ origin)
             slacks[0] = max(0.0, float(start_violation.max(initial=0.0)))
+        floor_slacks = None
+        if self._n_floor and data.floor_m is not None:
+            floor_slacks = np.zeros(horizon + 1)
+            floor_slacks[0] = max(0.0, data.floor_m - origin[2])
+            if self._floor_active(data):
+                floor_slacks[1:] = self._slack_unit * z[self._floor_start:]
+            elif not finite:
+                floor_slacks[1:] = np.nan
         return QpSolution(
             states=states,
             inputs=z[n_x:self._slack_start].reshape(horizon, INPUT_DIM).copy(),
             slacks_m=slacks, solved=bool(solved), status=str(info.status),
-            iterations=iterations, solver_time_s=solver_time)
+            iterations=iterations, solver_time_s=solver_time, floor_slacks_m=floor_slacks)
 
     def _refine(self, spent_s: float) -> object | None:
         """Continue the solve at ``refine_eps`` from where it stopped; None if that fails.

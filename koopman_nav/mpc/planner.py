@@ -21,8 +21,8 @@ from numpy.typing import ArrayLike, NDArray
 from koopman_nav.mpc.config import MpcConfig
 from koopman_nav.mpc.cvxpy_backend import CvxpyBackend
 from koopman_nav.mpc.model import (
-    POSITION, STATE_DIM, VELOCITY, QpData, braking_inputs, discretize, qp_cost,
-    rollout, velocity_envelope)
+    POSITION, STATE_DIM, VELOCITY, QpData, braking_inputs, discretize, floor_violations,
+    qp_cost, rollout, velocity_envelope)
 from koopman_nav.mpc.osqp_backend import OsqpBackend
 from koopman_nav.mpc.polytope import select_normals
 
@@ -76,8 +76,9 @@ class Plan:
     inputs: (H, 3) planned velocity references [m/s].
     status: 'solved', or 'fallback: <reason>; <what was done>'.
     solve_time_s: wall time of the QP update and solve [s].
-    max_violation_m: largest violation of an obstacle half-space over the plan, mu = 0..H [m];
-        0 when every obstacle constraint holds.
+    max_violation_m: largest violation of an obstacle half-space or of the altitude floor over
+        the plan, mu = 0..H [m] (mu = 0 is the measured state: a start inside a margin or below
+        the floor counts); 0 when every obstacle constraint and the floor hold.
     fallback: True when the command does not come from this step's QP.
     cost: the QP objective of the plan (NaN for a fallback).
     iterations: solver iterations.
@@ -103,7 +104,8 @@ class Plan:
 
 
 class MpcPlanner:
-    """Convex MPC of the paper (Sec. IV) with soft obstacle half-spaces and a safe fallback.
+    """Convex MPC of the paper (Sec. IV): soft obstacle half-spaces, a soft altitude floor, and
+    a safe fallback.
 
     Args
     ----
@@ -166,7 +168,8 @@ class MpcPlanner:
         velocity_bounds, acceleration_bounds = velocity_envelope(state[VELOCITY], config)
         data = QpData(state=state, reference=reference, normals=normals, offsets_m=offsets,
                       active=active, velocity_bounds_m_s=velocity_bounds,
-                      acceleration_bounds_m_s2=acceleration_bounds)
+                      acceleration_bounds_m_s2=acceleration_bounds,
+                      floor_m=config.min_altitude_m if config.altitude_floor else None)
         return data, dropped
 
     def plan(self, state: ArrayLike, goal: ArrayLike,
@@ -204,7 +207,7 @@ class MpcPlanner:
                 max_violation_m=_max_violation(data, solution.states),
                 fallback=False,
                 cost=qp_cost(self.config, data, solution.states, solution.inputs,
-                             solution.slacks_m),
+                             solution.slacks_m, solution.floor_slacks_m),
                 iterations=solution.iterations, solver_time_s=solution.solver_time_s,
                 solver_status=solution.status, reference=data.reference,
                 obstacles_dropped=dropped)
@@ -250,7 +253,8 @@ class MpcPlanner:
 
     def _feasible(self, data: QpData, states: NDArray[np.float64],
                   inputs: NDArray[np.float64]) -> bool:
-        """True if ``states``/``inputs`` meet this step's hard bounds and every half-space."""
+        """True if ``states``/``inputs`` meet this step's hard bounds, every half-space and the
+        floor."""
         tolerance = FEASIBILITY_TOLERANCE
         gain = np.asarray(self.config.velocity_gain_per_s)
         velocity = states[:, VELOCITY]
@@ -263,12 +267,14 @@ class MpcPlanner:
 
 
 def _max_violation(data: QpData, states: NDArray[np.float64]) -> float:
-    """Largest d_i + eta^T p_i,mu - eta^T p_mu over the active obstacle rows, or 0 [m]."""
+    """Largest d_i + eta^T p_i,mu - eta^T p_mu over the active obstacle rows and
+    z_min - z_mu over the steps, or 0 [m]."""
+    floor = float(floor_violations(data, states).max())
     if not data.active.any():
-        return 0.0
+        return floor
     normals = data.normals[data.active]
     margins = np.einsum('ijk,jk->ij', normals, states[:, POSITION]) - data.offsets_m[data.active]
-    return float(max(0.0, -margins.min()))
+    return float(max(0.0, -margins.min(), floor))
 
 
 def _vector(value: ArrayLike, size: int, name: str) -> NDArray[np.float64]:

@@ -60,6 +60,7 @@ class ObstaclesTruth:
 
 MISSION_OUTCOMES = ('flying', 'goal_reached', 'collision', 'time_limit')
 TIME_EPS_S = 1e-9  # [s] float slack of the time-limit test (times are sums of steps)
+GROUND_Z_M = 0.0  # [m] height of the ground plane in map (koopman_nav.sim.uav stops the UAV there)
 
 
 @dataclass(frozen=True)
@@ -71,9 +72,11 @@ class MissionStatus:
     time_s: simulated time [s]; outcome: one of :data:`MISSION_OUTCOMES` ('flying' until the
     goal is reached, a collision happened, or the scenario's duration is over; a goal reached
     wins over a collision in the same instant, as the evaluator counts it);
-    distance_to_goal_m: UAV centre to goal [m]; clearance_m: nearest obstacle surface minus the
-    UAV radius now [m] (inf without obstacles); min_clearance_m: the smallest so far [m];
-    collisions: steps in collision so far; position: (3,) UAV position [m, map].
+    distance_to_goal_m: UAV centre to goal [m]; clearance_m: the nearest surface, obstacle or
+    ground, minus the UAV radius now [m] (min of :meth:`World.clearance` and
+    :meth:`World.ground_clearance`); min_clearance_m: the smallest so far [m];
+    collisions: steps in collision (with an obstacle or the ground) so far; position: (3,) UAV
+    position [m, map].
     """
 
     time_s: float
@@ -138,8 +141,18 @@ class World:
         self._steps = 0
         self._time_s = 0.0
         self.collision_steps = 0
+        self.ground_collision_steps = 0
         self.min_clearance_m = math.inf
+        self.min_obstacle_clearance_m = math.inf
+        self.min_ground_clearance_m = math.inf
         self._update_obstacles()
+
+    # Bookkeeping, updated after every step (the state at the start is not counted):
+    # collision_steps: steps with the UAV sphere inside an obstacle or the ground;
+    # ground_collision_steps: those with the sphere below the ground (z < UAV radius);
+    # min_clearance_m: the smallest clearance to anything [m]; min_obstacle_clearance_m and
+    # min_ground_clearance_m: to the obstacles, and to the ground [m] (inf until a step, and
+    # for the obstacles without any).
 
     @property
     def time_s(self) -> float:
@@ -193,11 +206,15 @@ class World:
         self._time_s += dt
         self._update_obstacles()
         clearance = self.clearance()
-        if clearance.size:
-            lowest = float(clearance.min())
-            self.min_clearance_m = min(self.min_clearance_m, lowest)
-            if lowest < 0.0:
-                self.collision_steps += 1
+        obstacles = float(clearance.min()) if clearance.size else math.inf
+        ground = self.ground_clearance()
+        self.min_obstacle_clearance_m = min(self.min_obstacle_clearance_m, obstacles)
+        self.min_ground_clearance_m = min(self.min_ground_clearance_m, ground)
+        self.min_clearance_m = min(self.min_clearance_m, obstacles, ground)
+        if min(obstacles, ground) < 0.0:
+            self.collision_steps += 1
+        if ground < 0.0:
+            self.ground_collision_steps += 1
 
     def lidar_scan(self) -> LidarScan:
         """A scan at the current instant, from the sensor at the UAV centre."""
@@ -219,17 +236,24 @@ class World:
 
     def clearance(self) -> NDArray[np.float64]:
         """(M,) distance [m] from the UAV centre to each obstacle surface minus the UAV
-        radius, in the scenario's order; a step with any value < 0 is a collision."""
+        radius, in the scenario's order; a step with any value < 0 is a collision (so is one
+        with :meth:`ground_clearance` < 0)."""
         distances = surface_distances(self.uav.position, self._shapes)
         ordered = np.empty_like(distances)
         ordered[self._order] = distances
         return ordered - self.scenario.uav.radius
 
+    def ground_clearance(self) -> float:
+        """Height [m] of the UAV sphere's bottom above the ground (:data:`GROUND_Z_M`): the
+        UAV centre's height minus the UAV radius; < 0 is a collision with the ground."""
+        return float(self.uav.position[2]) - GROUND_Z_M - self.scenario.uav.radius
+
     def mission(self) -> MissionStatus:
         """Where the mission stands now (what the launcher and the evaluator stop on)."""
         goal = np.asarray(self.scenario.uav.goal, dtype=np.float64)
         clearance = self.clearance()
-        nearest = float(clearance.min()) if clearance.size else math.inf
+        nearest = min(float(clearance.min()) if clearance.size else math.inf,
+                      self.ground_clearance())
         if self.goal_reached():
             outcome = 'goal_reached'
         elif self.collision_steps:
