@@ -68,7 +68,10 @@ class MpcConfig:
         (tracking error of the velocity loop, a gust, the path between two steps), with the
         ground at z = 0 (the simulator's, and PX4's home altitude in an ENU frame at take-off).
         Any height is accepted (a frame whose ground lies below z = 0); a start below it
-        (on the ground before take-off) is a plan that climbs.
+        (on the ground before take-off) is a plan that climbs. In the closed-loop ablation
+        (``python -m koopman_nav.bench.closed_loop --seeds 5 --no-time-budget``, 135 runs)
+        the lowest UAV centre was 0.476 m: 0.024 m below the floor, the sphere 0.18 m above
+        the ground (without the floor 32 of the runs touched it).
     polytope: 'dodecahedron' (the paper: the face of a regular dodecahedron, fixed in the map
         frame, with the largest signed distance from p_0) or 'tangent' (the plane normal to
         p_0 - p_i,mu, the plane the dodecahedron approximates).

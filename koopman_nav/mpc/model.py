@@ -34,7 +34,10 @@ false) is one more half-space, eta = (0, 0, 1) with offset z_min, with a slack f
 rather than a share of s_mu: with a shared slack, a step that must violate an obstacle's
 half-space by s_mu (a start inside the margin) could also sink s_mu below the floor at no
 cost, and the floor is the one constraint whose violation is a crash whatever the predictions
-say. Its own slack costs H variables and 2 H rows in OSQP. A start below the floor (on the
+say. Its own slack costs H variables and 2 H rows in OSQP; the median plan() did not change,
+the tail grows where the floor binds (H = 15, the benchmark's instances, floor on / off,
+fastest of three replays per call: M = 5 p50 1.80 / 1.81 ms, p99 3.44 / 3.61 ms; M = 10 p50
+1.75 / 1.88 ms, p99 4.95 / 3.57 ms, iterations p99 825 / 613). A start below the floor (on the
 ground before take-off) makes f_0 > 0 and the first steps' f_mu > 0: the plan climbs as fast as
 the bounds allow, every step below the floor costing rho per metre.
 
