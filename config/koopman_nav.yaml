@@ -157,12 +157,18 @@ obstacle_tracker:
   ros__parameters:
     # Obstacle tracker (koopman_nav.nodes.tracker_node; core koopman_nav.tracking.Tracker).
     publish_rate_hz: 5.0            # [Hz] rate of /obstacles/tracks and /obstacles/markers
+    max_pose_age_s: 0.1             # [s] largest |odometry stamp - detections stamp| of the pose
     tracking:
       ts: 0.2                       # [s] Ts, sampling period of the track histories
       gate_m: 1.0                   # [m] association gate around the predicted position
       gate_growth_m_s: 1.0          # [m/s] the gate widens this much per second unseen
       confirm_hits: 3               # [-] consecutive hits that confirm a tentative track
-      delete_after_s: 1.0           # [s] a track unseen this long is deleted
+      delete_after_s: 1.0           # [s] a track missed this long while in view is deleted
+      unseen_delete_after_s: 4.0    # [s] ... and one out of the LiDAR's view coasts this long
+      hidden_radius_growth_m_s: 0.0  # [m/s] radius growth of a track out of view, per second
+      sensor_vertical_fov_deg: [-15.0, 15.0]  # [deg] LiDAR beams (simulator lidar.vertical_fov)
+      sensor_min_range_m: 0.5       # [m] closer is self-filtered (perception self_filter_radius)
+      sensor_max_range_m: 20.0      # [m] LiDAR range (simulator lidar.range_m)
       history_length: 151           # [samples] history buffer (30 s: the Koopman window)
       savgol_window: 11             # [samples] Savitzky-Golay window of the history
       savgol_polyorder: 2           # [-] Savitzky-Golay polynomial order

@@ -235,7 +235,7 @@ def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
         cycle_start = time.perf_counter()
         detections = detect(scan.points, Pose(scan.position, scan.orientation),
                             configs.perception)
-        tracks = tracker.update(t, detections)
+        tracks = tracker.update(t, detections, scan.position, scan.orientation)
         output = control.step(t, state.position, state.velocity, goal, tracks)
         cycle = time.perf_counter() - cycle_start
         world.step(output.command, ts)

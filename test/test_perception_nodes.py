@@ -1,5 +1,6 @@
 """perception_module and obstacle_tracker in-process: a simulator cloud in, detections and
-tracks out; a malformed cloud and a scan without a pose are skipped."""
+tracks out; a malformed cloud and a scan without a pose are skipped; with odometry the tracker
+keeps a track out of the LiDAR's view coasting past delete_after_s."""
 
 from __future__ import annotations
 
@@ -80,6 +81,47 @@ def test_cloud_in_detections_then_tracks_out(context):
     rows = conv.cloud_to_array([m for m in tracks if m.width][-1], conv.TRACK_FIELDS)
     assert np.all(rows[:, 1] >= -1e-3) and np.all(rows[:, 5] > 0.0)
     assert markers and markers[-1].markers[0].action == markers[-1].markers[0].DELETEALL
+
+
+def _feed_tracker(context, with_odometry):
+    """An obstacle 3 m above the UAV (out of the +-15 deg beams) detected in 4 scans, then in
+    none for 2 s (> delete_after_s): the tracker node's Tracker afterwards."""
+    tracker = TrackerNode(context=context)
+    probe = rclpy.create_node('probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    for node in (tracker, probe):
+        executor.add_node(node)
+    clouds = probe.create_publisher(PointCloud2, '/obstacles/detections', STATE_QOS)
+    odom = probe.create_publisher(Odometry, '/uav/odom', STATE_QOS)
+    scans, seen = 14, 4
+    stamps = [1.0 + 0.2 * k for k in range(scans)]
+    try:
+        spin_until(executor, lambda: (clouds.get_subscription_count() > 0
+                                       and odom.get_subscription_count() > 0),
+                   'the topics to match')
+        if with_odometry:
+            for stamp_s in stamps:
+                odom.publish(conv.odometry_from_state(np.zeros(3), np.zeros(3),
+                                                      [0.0, 0.0, 0.0, 1.0], stamp_s))
+            spin_until(executor, lambda: len(tracker._poses) == scans, 'the odometry')
+        for k, stamp_s in enumerate(stamps):
+            values = np.array([[1.0, 0.0, 3.0, 0.5]]) if k < seen else np.zeros((0, 4))
+            clouds.publish(conv.array_to_cloud(values, conv.DETECTION_FIELDS, 'map', stamp_s))
+            spin_until(executor, lambda: tracker.tracker.stats.updates == k + 1,
+                       f'detections {k}')
+    finally:
+        executor.shutdown()
+        for node in (probe, tracker):
+            node.destroy_node()
+    return tracker.tracker
+
+
+def test_tracker_node_keeps_a_track_out_of_view_with_odometry(context):
+    blind = _feed_tracker(context, with_odometry=False)
+    assert blind.tracks == [] and blind.stats.hidden_misses == 0
+    aware = _feed_tracker(context, with_odometry=True)
+    assert [(t.track_id, t.confirmed) for t in aware.tracks] == [(1, True)]
+    assert aware.stats.hidden_misses == 10
 
 
 def test_node_parameters_equal_the_parameter_file():

@@ -171,3 +171,132 @@ def test_two_simulated_obstacles_crossing_close_keep_their_ids():
     assert tracker.stats.tracks_created == 2
     assert len(owners) == 2 and all(len(obstacles) == 1 for obstacles in owners.values())
     assert {obstacle for obstacles in owners.values() for obstacle in obstacles} == {0, 1}
+
+
+def _pass_overhead(sensor_position, hidden_scans, config=None):
+    """A sphere (radius 0.5 m) drifting along x at 2 m height: seen for 10 scans at x = -6..-4
+    m, then not detected for ``hidden_scans`` scans (every other one empty, the others with
+    one new detection far away), then seen again further on. Returns the tracker and the
+    first track id of each scan (None when there is no track near the sphere)."""
+    tracker = Tracker(config)
+    history = []
+    for k in range(10 + hidden_scans + 3):
+        centre = [-6.0 + 0.2 * k, 0.0, 2.0]
+        if k < 10 or k >= 10 + hidden_scans:
+            scan = [centre]
+        else:
+            scan = np.zeros((0, 3)) if k % 2 else [[10.0 + k, -10.0, 0.0]]
+        tracks = tracker.update(k * TS, _dets(scan), sensor_position)
+        near = [t for t in tracks if np.linalg.norm(t.position - centre) < 3.0]
+        history.append(near[0] if near else None)
+    return tracker, history
+
+
+def test_a_track_out_of_the_vertical_fov_coasts_longer_and_keeps_its_id():
+    """Overhead at 2 m the sphere's nearest part is 20+ deg up: out of the +-15 deg beams."""
+    from koopman_nav.tracking import out_of_view
+
+    config = TrackerConfig()
+    hidden_scans = int(round(0.5 * (config.delete_after_s + config.unseen_delete_after_s)
+                             / TS))  # between the two deletion times
+    assert hidden_scans * TS > config.delete_after_s
+    sensor = np.array([-2.0, 0.0, 0.0])
+    midway = [-6.0 + 0.2 * (10 + hidden_scans // 2), 0.0, 2.0]
+    assert out_of_view([midway], [0.5], sensor, (0.0, 0.0, 0.0, 1.0),
+                       config.sensor_vertical_fov_deg, config.sensor_min_range_m,
+                       config.sensor_max_range_m)[0]
+    tracker, history = _pass_overhead(sensor, hidden_scans, config)
+    for track in history[10:10 + hidden_scans]:  # coasting, still published
+        assert track.track_id == 1 and track.status is TrackStatus.COASTING
+    final = history[-1]
+    assert final.track_id == 1 and final.status is TrackStatus.CONFIRMED
+    assert tracker.stats.hidden_misses == hidden_scans
+    assert final.positions.shape[0] == len(history)  # the gap interpolated
+    np.testing.assert_allclose(np.diff(final.raw_positions[:, 0]), 0.2, atol=1e-9)
+    # Hidden for longer than unseen_delete_after_s: deleted after all, a new id when seen.
+    long_scans = int(round(config.unseen_delete_after_s / TS)) + 2
+    _, history = _pass_overhead(sensor, long_scans, config)
+    assert history[10 + long_scans - 1] is None and history[-1].track_id > 1
+
+
+def test_a_track_in_view_but_undetected_is_deleted_after_delete_after_s():
+    """The same pass seen from 15 m behind, level with the sphere: in view all along."""
+    config = TrackerConfig()
+    hidden_scans = int(round(0.5 * (config.delete_after_s + config.unseen_delete_after_s)
+                             / TS))
+    sensor = np.array([-20.0, 0.0, 2.0])
+    tracker, history = _pass_overhead(sensor, hidden_scans, config)
+    deleted_at = next(k for k, track in enumerate(history) if k >= 10 and track is None)
+    # last seen at scan 9; deleted delete_after_s later (to a scan), as without a pose
+    assert abs((deleted_at - 9) * TS - config.delete_after_s) <= TS
+    _, blind = _pass_overhead(None, hidden_scans, config)
+    assert deleted_at == next(k for k, track in enumerate(blind) if k >= 10 and track is None)
+    assert tracker.stats.hidden_misses == 0 and history[-1].track_id > 1
+    # Beyond the range it is hidden: it coasts on.
+    tracker, history = _pass_overhead(sensor - [20.0, 0.0, 0.0], hidden_scans, config)
+    assert all(track.track_id == 1 for track in history)
+
+
+def test_without_a_sensor_pose_nothing_changes():
+    config = TrackerConfig()
+    hidden_scans = int(round(0.5 * (config.delete_after_s + config.unseen_delete_after_s)
+                             / TS))
+    sensor = np.array([-2.0, 0.0, 0.0])
+    short = TrackerConfig(delete_after_s=config.delete_after_s,
+                          unseen_delete_after_s=config.delete_after_s)
+
+    def ids(history):
+        return [None if track is None else track.track_id for track in history]
+
+    with_pose = ids(_pass_overhead(sensor, hidden_scans, config)[1])
+    without = ids(_pass_overhead(None, hidden_scans, config)[1])
+    assert without == ids(_pass_overhead(sensor, hidden_scans, short)[1])  # the old rule
+    assert None in without and None not in with_pose
+    tracker = Tracker(config)
+    tracker.update(0.0, _dets([[0.0, 0.0, 1.0]]), [np.nan, 0.0, 0.0])
+    tracker.update(TS, _dets([[0.0, 0.0, 1.0]]), [0.0, 0.0], [0.0, 0.0, 0.0, 0.0])
+    assert tracker.stats.invalid_poses == 2 and tracker.stats.updates == 2
+
+
+def test_out_of_view_accounts_for_the_radius_the_range_and_the_attitude():
+    from koopman_nav.tracking import out_of_view
+
+    fov, near, far = (-15.0, 15.0), 0.5, 20.0
+    level = (0.0, 0.0, 0.0, 1.0)
+    # 20 deg up: hidden as a point, seen with a radius that reaches below 15 deg.
+    centre = [[np.cos(np.radians(20.0)) * 5.0, 0.0, np.sin(np.radians(20.0)) * 5.0]]
+    assert out_of_view(centre, [0.1], np.zeros(3), level, fov, near, far)[0]
+    assert not out_of_view(centre, [1.0], np.zeros(3), level, fov, near, far)[0]
+    # Pitched 10 deg nose up (about -y), the sensor's beams reach 25 deg: seen.
+    half = np.radians(10.0) / 2.0
+    nose_up = (0.0, -np.sin(half), 0.0, np.cos(half))
+    assert not out_of_view(centre, [0.1], np.zeros(3), nose_up, fov, near, far)[0]
+    # Range: the near side within 20 m is seen; inside the self filter is not; a sphere that
+    # holds the sensor is (a collision, never hidden).
+    assert not out_of_view([[20.4, 0.0, 0.0]], [0.5], np.zeros(3), level, fov, near, far)[0]
+    assert out_of_view([[20.6, 0.0, 0.0]], [0.5], np.zeros(3), level, fov, near, far)[0]
+    assert out_of_view([[0.2, 0.0, 0.0]], [0.1], np.zeros(3), level, fov, near, far)[0]
+    assert not out_of_view([[0.0, 0.0, 0.3]], [0.5], np.zeros(3), level, fov, near, far)[0]
+
+
+def test_visibility_config_validation():
+    with pytest.raises(ValueError, match='unseen_delete_after_s'):
+        TrackerConfig(delete_after_s=2.0, unseen_delete_after_s=1.0)
+    with pytest.raises(ValueError, match='sensor_vertical_fov_deg'):
+        TrackerConfig(sensor_vertical_fov_deg=(15.0, -15.0))
+    with pytest.raises(ValueError, match='sensor_min_range_m'):
+        TrackerConfig(sensor_min_range_m=30.0)
+    assert TrackerConfig(sensor_vertical_fov_deg=[-10, 10]).sensor_vertical_fov_deg == (
+        -10.0, 10.0)
+
+
+def test_a_hidden_track_grows_its_radius_until_seen_again():
+    growth = 0.5  # [m/s]
+    config = TrackerConfig(hidden_radius_growth_m_s=growth)
+    hidden_scans = 10
+    _, history = _pass_overhead(np.array([-2.0, 0.0, 0.0]), hidden_scans, config)
+    radii = [track.radius for track in history[10:10 + hidden_scans]]
+    np.testing.assert_allclose(radii, 0.5 + growth * TS * np.arange(1, hidden_scans + 1))
+    assert history[-1].radius == pytest.approx(0.5)
+    _, blind = _pass_overhead(None, hidden_scans, config)  # no pose: never hidden
+    assert all(track.radius == pytest.approx(0.5) for track in blind if track is not None)

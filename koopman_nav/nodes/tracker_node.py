@@ -1,17 +1,25 @@
 """The ``obstacle_tracker`` node: detections to tracked obstacles with histories (paper, Sec. V).
 
-Subscribes ``/obstacles/detections`` (PointCloud2 in ``map``, fields x y z radius); publishes at
+Subscribes ``/obstacles/detections`` (PointCloud2 in ``map``, fields x y z radius) and
+``/uav/odom`` (Odometry in ``map``: the LiDAR's pose, the one perception used); publishes at
 ``publish_rate_hz`` ``/obstacles/tracks`` (PointCloud2 in ``map``, fields id age_s x y z radius:
 one point per buffered, smoothed sample of every confirmed or coasting track, oldest first per
 track; age_s is how long before the stamp the sample was taken, so the planner rebuilds the Ts
-grid) and ``/obstacles/markers`` (MarkerArray, a sphere and an id label per track). A malformed
-cloud is logged (throttled) and skipped. The core is :class:`koopman_nav.tracking.Tracker`.
+grid) and ``/obstacles/markers`` (MarkerArray, a sphere and an id label per track). Each
+detection cloud is fed with the odometry pose nearest to its stamp (within ``max_pose_age_s``),
+so a track out of the LiDAR's field of view coasts longer (``tracking.unseen_delete_after_s``);
+without such a pose it is fed without one (every miss counts). A malformed cloud is logged
+(throttled) and skipped. The core is :class:`koopman_nav.tracking.Tracker`.
 """
 
 from __future__ import annotations
 
+from collections import deque
+
+from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
@@ -21,8 +29,11 @@ from koopman_nav.nodes.qos import STATE_QOS
 from koopman_nav.perception import Detections
 from koopman_nav.tracking import Tracker, TrackerConfig
 
+POSE_BUFFER = 200  # [-] odometry messages kept (4 s at 50 Hz) to look up a cloud's pose
+POSE_QOS = QoSProfile(depth=POSE_BUFFER, reliability=ReliabilityPolicy.RELIABLE)
 NODE_PARAMETERS = {  # name: (default, description)
     'publish_rate_hz': (5.0, '[Hz] rate of /obstacles/tracks and /obstacles/markers'),
+    'max_pose_age_s': (0.1, '[s] largest |odometry stamp - detections stamp| of the pose used'),
 }
 
 
@@ -35,12 +46,29 @@ class TrackerNode(Node):
         self.tracker = Tracker(TrackerConfig.from_parameters(p, 'tracking'))
         self._period_s = 1.0 / float(p['publish_rate_hz'])
         self._stamp_s = None
+        self._max_pose_age_s = float(p['max_pose_age_s'])
+        self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, position, orientation)
         self.tracks_pub = self.create_publisher(PointCloud2, '/obstacles/tracks', STATE_QOS)
         self.markers_pub = self.create_publisher(MarkerArray, '/obstacles/markers', STATE_QOS)
         self.create_subscription(PointCloud2, '/obstacles/detections', self._on_detections,
                                  STATE_QOS)
+        self.create_subscription(Odometry, '/uav/odom', self._on_odom, POSE_QOS)
         self.create_timer(self._period_s, self._on_timer)
         self.cycle_times = CycleTimes(self)
+
+    def _on_odom(self, msg: Odometry) -> None:
+        position, _, orientation, stamp_s = conv.odometry_to_arrays(msg)
+        self._poses.append((stamp_s, position, orientation))
+
+    def _pose_at(self, stamp_s: float) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The buffered (position, orientation) nearest to ``stamp_s``, or (None, None) if none
+        is within max_pose_age_s (the tracker then checks no visibility)."""
+        if not self._poses:
+            return None, None
+        stamp, position, orientation = min(self._poses, key=lambda item: abs(item[0] - stamp_s))
+        if abs(stamp - stamp_s) > self._max_pose_age_s:
+            return None, None
+        return position, orientation
 
     def _on_detections(self, msg: PointCloud2) -> None:
         with self.cycle_times.measure():
@@ -55,7 +83,9 @@ class TrackerNode(Node):
             return
         stamp_s = conv.stamp_to_seconds(msg.header.stamp)
         skipped = self.tracker.stats.skipped_times
-        self.tracker.update(stamp_s, Detections(values[:, :3], values[:, 3]))
+        position, orientation = self._pose_at(stamp_s)
+        self.tracker.update(stamp_s, Detections(values[:, :3], values[:, 3]), position,
+                            orientation)
         if self.tracker.stats.skipped_times > skipped:
             self.get_logger().warn(f'skipped detections stamped {stamp_s:.3f} s: not after the '
                                    'previous ones', throttle_duration_sec=WARN_PERIOD_S)

@@ -3,6 +3,7 @@
 from koopman_nav.tracking.config import TrackerConfig
 from koopman_nav.tracking.tracker import (
     Track, Tracker, TrackerStats, TrackStatus, tracks_from_rows)
+from koopman_nav.tracking.visibility import out_of_view
 
-__all__ = ['Track', 'Tracker', 'TrackerConfig', 'TrackerStats', 'TrackStatus',
+__all__ = ['out_of_view', 'Track', 'Tracker', 'TrackerConfig', 'TrackerStats', 'TrackStatus',
            'tracks_from_rows']

@@ -9,6 +9,8 @@ import numbers
 
 from koopman_nav.parameters import config_options
 
+RIGHT_ANGLE_DEG = 90.0  # [deg] the elevation of the zenith (a field of view stays within +-)
+
 
 @dataclass(frozen=True)
 class TrackerConfig:
@@ -21,8 +23,20 @@ class TrackerConfig:
         position for the two to be associated.
     gate_growth_m_s: the gate widens by this much per second since the track was last seen [m/s].
     confirm_hits: consecutive hits that make a tentative track confirmed.
-    delete_after_s: a confirmed track not seen for longer than this [s] is deleted (a tentative
-        one is deleted at its first miss).
+    delete_after_s: a confirmed track missed for longer than this [s] while it could have been
+        seen is deleted (a tentative one is deleted at its first miss). Without a sensor pose
+        every miss counts; with one (``Tracker.update(..., sensor_position=...)``) the time
+        the track's predicted sphere spent out of the sensor's field of view does not.
+    unseen_delete_after_s: a confirmed track not seen for longer than this [s] is deleted even
+        if it was out of view all along (>= delete_after_s): how long an obstacle passing
+        over or under the UAV, out of the vertical field of view, is kept coasting.
+    hidden_radius_growth_m_s: while a track is out of view its radius grows by this much per
+        second hidden [m/s] (how far the unseen obstacle may have strayed from its predicted
+        path; back to the measured radius when it is seen again; 0: no growth).
+    sensor_vertical_fov_deg: (lowest, highest) elevation [deg] of the LiDAR's beams in the
+        sensor frame (the simulator's lidar.vertical_fov_deg).
+    sensor_min_range_m: closer returns are dropped [m] (perception's self_filter_radius_m).
+    sensor_max_range_m: the LiDAR's range [m] (the simulator's lidar.range_m).
     history_length: samples kept per track (the paper's buffer H, oldest dropped); 151 samples
         (30 s) is what the default Koopman predictor reads (KoopmanConfig().window_samples).
     savgol_window: Savitzky-Golay window [samples] of the history; shorter buffers use the
@@ -38,6 +52,11 @@ class TrackerConfig:
     gate_growth_m_s: float = 1.0
     confirm_hits: int = 3
     delete_after_s: float = 1.0
+    unseen_delete_after_s: float = 4.0
+    hidden_radius_growth_m_s: float = 0.0
+    sensor_vertical_fov_deg: tuple[float, ...] = (-15.0, 15.0)
+    sensor_min_range_m: float = 0.5
+    sensor_max_range_m: float = 20.0
     history_length: int = 151
     savgol_window: int = 11
     savgol_polyorder: int = 2
@@ -45,17 +64,35 @@ class TrackerConfig:
     radius_window: int = 10
 
     def __post_init__(self) -> None:
-        for name in ('ts', 'gate_m', 'delete_after_s'):
+        for name in ('ts', 'gate_m', 'delete_after_s', 'unseen_delete_after_s',
+                     'sensor_max_range_m'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
                     math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name}: expected a positive number, got {value!r}')
             object.__setattr__(self, name, float(value))
-        growth = self.gate_growth_m_s
-        if isinstance(growth, bool) or not isinstance(growth, numbers.Real) or not (
-                math.isfinite(growth) and growth >= 0.0):
-            raise ValueError(f'gate_growth_m_s: expected a number >= 0, got {growth!r}')
-        object.__setattr__(self, 'gate_growth_m_s', float(growth))
+        for name in ('gate_growth_m_s', 'hidden_radius_growth_m_s'):
+            growth = getattr(self, name)
+            if isinstance(growth, bool) or not isinstance(growth, numbers.Real) or not (
+                    math.isfinite(growth) and growth >= 0.0):
+                raise ValueError(f'{name}: expected a number >= 0, got {growth!r}')
+            object.__setattr__(self, name, float(growth))
+        if self.unseen_delete_after_s < self.delete_after_s:
+            raise ValueError(f'unseen_delete_after_s: expected >= delete_after_s '
+                             f'({self.delete_after_s}), got {self.unseen_delete_after_s}')
+        min_range = self.sensor_min_range_m
+        if isinstance(min_range, bool) or not isinstance(min_range, numbers.Real) or not (
+                math.isfinite(min_range) and 0.0 <= min_range < self.sensor_max_range_m):
+            raise ValueError(f'sensor_min_range_m: expected a number in [0, '
+                             f'sensor_max_range_m), got {min_range!r}')
+        object.__setattr__(self, 'sensor_min_range_m', float(min_range))
+        fov = tuple(self.sensor_vertical_fov_deg)
+        if len(fov) != 2 or any(isinstance(v, bool) or not isinstance(v, numbers.Real)
+                                for v in fov) or not (
+                -RIGHT_ANGLE_DEG <= fov[0] < fov[1] <= RIGHT_ANGLE_DEG):
+            raise ValueError(f'sensor_vertical_fov_deg: expected (lowest, highest) in '
+                             f'[-90, 90] deg, lowest < highest, got {fov!r}')
+        object.__setattr__(self, 'sensor_vertical_fov_deg', tuple(float(v) for v in fov))
         for name, low in (('confirm_hits', 1), ('history_length', 2), ('savgol_window', 0),
                           ('savgol_polyorder', 0), ('velocity_window', 1),
                           ('radius_window', 1)):

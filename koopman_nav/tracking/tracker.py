@@ -4,8 +4,18 @@ Every scan the detections are associated with the live tracks by the Hungarian m
 (``scipy.optimize.linear_sum_assignment``) on the distance to each track's constant-velocity
 predicted position, pairs beyond the gate rejected; the gate widens while a track is unseen, so
 fast movers keep their id. A track is tentative until ``confirm_hits`` consecutive hits, then
-confirmed; coasting when missed; deleted ``delete_after_s`` after it was last seen (a tentative
-track at its first miss). Ids count up from 1 and are never reused.
+confirmed; coasting when missed; deleted once it has been missed for ``delete_after_s`` while it
+could have been seen (a tentative track at its first miss). Ids count up from 1 and are never
+reused.
+
+Visibility: given the sensor's pose at the scan (``update(..., sensor_position=...)``), a missed
+track whose constant-velocity predicted sphere lies wholly outside the LiDAR's field of view
+(:func:`koopman_nav.tracking.visibility.out_of_view`: above or below the vertical field of view,
+beyond the range or inside the self filter) was not missed but hidden, e.g. an obstacle the UAV
+passes under; that time does not count towards ``delete_after_s``, and the track coasts (it is
+still published and predicted) until ``unseen_delete_after_s`` after it was last seen. Seen
+again within the gate, which keeps widening while it is unseen, it keeps its id and its history
+(the gap interpolated). Without a sensor pose every miss counts, as before.
 
 Each track keeps the paper's history buffer H (eq. EQ_vect_hist): one sample per period Ts on
 a grid starting at its first detection, at most ``history_length`` samples (oldest dropped), a
@@ -19,6 +29,7 @@ reaches a track: it is skipped and counted in :attr:`Tracker.stats`.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 import enum
 import math
@@ -30,6 +41,7 @@ from scipy.optimize import linear_sum_assignment
 
 from koopman_nav.prediction.smoothing import smooth
 from koopman_nav.tracking.config import TrackerConfig
+from koopman_nav.tracking.visibility import IDENTITY_XYZW, out_of_view
 
 UNASSOCIABLE = 1e9  # [m] cost of a pair outside the gate (never chosen over a real pair)
 _MIN_SAMPLE_SPACING_S = 1e-6  # [s] guards the velocity of two samples stamped alike
@@ -51,7 +63,8 @@ class Track:
     detections associated; ``times_s`` (L,) [s] the history grid (spacing Ts, oldest first);
     ``positions`` (L, 3) [m, map] the Savitzky-Golay smoothed history; ``raw_positions``
     (L, 3) [m] before smoothing; ``position`` (3,) [m] the newest smoothed sample;
-    ``velocity`` (3,) [m/s]; ``radius`` [m] the robust (median) radius.
+    ``velocity`` (3,) [m/s]; ``radius`` [m] the robust (median) radius, grown by
+    ``hidden_radius_growth_m_s`` per second the track has been out of the sensor's view.
     """
 
     track_id: int
@@ -82,7 +95,9 @@ class TrackerStats:
     """Counters of :class:`Tracker`: ``updates`` accepted, ``skipped_times`` (time not after
     the previous update or not finite), ``malformed_inputs`` (arrays of the wrong shape),
     ``invalid_detections`` (non-finite or non-positive rows dropped), ``empty_scans``,
-    ``tracks_created``, ``tracks_deleted``."""
+    ``tracks_created``, ``tracks_deleted``, ``invalid_poses`` (sensor poses ignored: not 3 +
+    4 finite numbers), ``hidden_misses`` (a confirmed track missed while out of the sensor's
+    view, one per track and scan)."""
 
     updates: int = 0
     skipped_times: int = 0
@@ -91,6 +106,8 @@ class TrackerStats:
     empty_scans: int = 0
     tracks_created: int = 0
     tracks_deleted: int = 0
+    invalid_poses: int = 0
+    hidden_misses: int = 0
 
 
 @dataclass
@@ -104,6 +121,7 @@ class _State:
     last_seen_s: float = 0.0
     hits: int = 0
     streak: int = 0
+    hidden_s: float = 0.0  # time [s] out of the sensor's view since last seen
     slot: int = 0
     slots: deque = field(default_factory=deque)
     samples: deque = field(default_factory=deque)
@@ -137,6 +155,7 @@ class _State:
             self.samples.append(centre)
         self.radii.append(radius)
         self.last_seen_s = t
+        self.hidden_s = 0.0
         self.hits += 1
         self.streak += 1
         raw = np.array(self.samples)
@@ -151,7 +170,11 @@ class _State:
         return Track(self.track_id, self.status, self.first_seen_s, self.last_seen_s, self.hits,
                      times, self.smoothed.copy(), np.array(self.samples),
                      self.smoothed[-1].copy(), self.velocity.copy(),
-                     float(np.median(np.array(self.radii))))
+                     self.radius() + self.config.hidden_radius_growth_m_s * self.hidden_s)
+
+    def radius(self) -> float:
+        """The robust radius [m]: the median of the recent ones."""
+        return float(np.median(np.array(self.radii)))
 
 
 class Tracker:
@@ -174,7 +197,8 @@ class Tracker:
         """Snapshots of the live tracks (tentative, confirmed and coasting), by id."""
         return [state.snapshot() for state in self._tracks]
 
-    def update(self, t: float, detections: Any) -> list[Track]:
+    def update(self, t: float, detections: Any, sensor_position: ArrayLike | None = None,
+               sensor_orientation: ArrayLike | None = None) -> list[Track]:
         """Feed one scan's detections.
 
         Args
@@ -182,6 +206,11 @@ class Tracker:
         t: the scan time [s]; must be later than the previous accepted update.
         detections: anything with ``centres`` (M, 3) [m, map] and ``radii`` (M,) [m], e.g.
             :class:`koopman_nav.perception.Detections`.
+        sensor_position: (3,) the LiDAR's position [m, map] at ``t``, or None: then every
+            missed track counts as missed (no visibility check). A malformed pose is ignored
+            and counted (``stats.invalid_poses``).
+        sensor_orientation: (4,) the LiDAR's attitude (quaternion x, y, z, w) in ``map`` at
+            ``t``; None: level.
 
         Returns
         -------
@@ -199,13 +228,16 @@ class Tracker:
         if centres.ndim != 2 or centres.shape[1] != 3 or radii.shape != (centres.shape[0],):
             self.stats.malformed_inputs += 1
             return self.tracks
+        pose = self._sensor_pose(sensor_position, sensor_orientation)
         valid = np.all(np.isfinite(centres), axis=1) & np.isfinite(radii) & (radii > 0.0)
         self.stats.invalid_detections += int((~valid).sum())
         centres, radii = centres[valid], radii[valid]
+        elapsed_s = float(t) - self._last_t
         self._last_t = float(t)
         self.stats.updates += 1
         if centres.shape[0] == 0:
             self.stats.empty_scans += 1
+            self._account_hidden(t, elapsed_s, range(len(self._tracks)), pose)
             self._expire(t, scanned=False)
             return self.tracks
         matched_tracks, matched_detections = self._associate(t, centres)
@@ -217,11 +249,13 @@ class Tracker:
                     and state.streak >= self.config.confirm_hits):
                 state.status = TrackStatus.CONFIRMED
         hit = set(matched_tracks)
-        for index, state in enumerate(self._tracks):
-            if index not in hit:
-                state.streak = 0
-                if state.status is TrackStatus.CONFIRMED:
-                    state.status = TrackStatus.COASTING
+        missed = [index for index in range(len(self._tracks)) if index not in hit]
+        for index in missed:
+            state = self._tracks[index]
+            state.streak = 0
+            if state.status is TrackStatus.CONFIRMED:
+                state.status = TrackStatus.COASTING
+        self._account_hidden(t, elapsed_s, missed, pose)
         self._expire(t)
         for index in sorted(set(range(centres.shape[0])) - set(matched_detections)):
             state = _State(self._next_id, float(t), self.config)
@@ -232,6 +266,44 @@ class Tracker:
             self._next_id += 1
             self.stats.tracks_created += 1
         return self.tracks
+
+    def _sensor_pose(self, position: ArrayLike | None, orientation: ArrayLike | None
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The validated sensor pose (position (3,), quaternion (4,)), or None (none given, or
+        malformed: counted)."""
+        if position is None:
+            return None
+        try:
+            position = np.asarray(position, dtype=np.float64)
+            orientation = np.asarray(IDENTITY_XYZW if orientation is None else orientation,
+                                     dtype=np.float64)
+        except (TypeError, ValueError):
+            self.stats.invalid_poses += 1
+            return None
+        if (position.shape != (3,) or orientation.shape != (4,)
+                or not np.all(np.isfinite(position)) or not np.all(np.isfinite(orientation))
+                or not np.linalg.norm(orientation) > 0.0):
+            self.stats.invalid_poses += 1
+            return None
+        return position, orientation
+
+    def _account_hidden(self, t: float, elapsed_s: float, missed: Iterable[int],
+                        pose: tuple[NDArray[np.float64], NDArray[np.float64]] | None) -> None:
+        """Add ``elapsed_s`` [s] to the hidden time of each missed track whose predicted sphere
+        at ``t`` is out of the sensor's view (nothing without a pose)."""
+        states = [self._tracks[index] for index in missed]
+        if pose is None or not states:
+            return
+        cfg = self.config
+        hidden = out_of_view(np.array([state.predict(t) for state in states]),
+                             np.array([state.radius() for state in states]),
+                             pose[0], pose[1], cfg.sensor_vertical_fov_deg,
+                             cfg.sensor_min_range_m, cfg.sensor_max_range_m)
+        for state, is_hidden in zip(states, hidden):
+            if is_hidden:
+                state.hidden_s += elapsed_s
+                if state.status is not TrackStatus.TENTATIVE:
+                    self.stats.hidden_misses += 1
 
     def _associate(self, t: float, centres: NDArray[np.float64]) -> tuple[list[int], list[int]]:
         """Hungarian assignment of detections (M, 3) to tracks within each track's gate."""
@@ -248,13 +320,16 @@ class Tracker:
         return rows[keep].tolist(), cols[keep].tolist()
 
     def _expire(self, t: float, scanned: bool = True) -> None:
-        """Delete tracks unseen for longer than delete_after_s and, after a scanned update,
-        tentative tracks it missed (an empty scan is no evidence against them)."""
+        """Delete tracks missed for longer than delete_after_s while they could be seen, or
+        unseen for longer than unseen_delete_after_s, and, after a scanned update, tentative
+        tracks it missed (an empty scan is no evidence against them)."""
         alive = []
         for state in self._tracks:
             missed_tentative = (scanned and state.status is TrackStatus.TENTATIVE
                                 and state.last_seen_s < t)
-            if missed_tentative or t - state.last_seen_s > self.config.delete_after_s:
+            unseen_s = t - state.last_seen_s
+            if (missed_tentative or unseen_s - state.hidden_s > self.config.delete_after_s
+                    or unseen_s > self.config.unseen_delete_after_s):
                 self.stats.tracks_deleted += 1
             else:
                 alive.append(state)

@@ -1,0 +1,70 @@
+"""Which obstacle spheres the LiDAR cannot see from where it is: outside its field of view.
+
+The sensor sees the directions whose elevation (in the sensor frame: x forward, y left, z up)
+lies in its vertical field of view, at ranges between its minimum range (the returns perception
+drops as the airframe's own) and its maximum range; every azimuth. A sphere is out of view when
+no part of it is inside that region: its nearest point lies beyond the maximum range, its
+farthest point within the minimum range, or its whole angular extent (the centre's elevation
++- asin(radius / distance)) above the highest or below the lowest beam. A sphere that contains
+the sensor is in view. No rclpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+IDENTITY_XYZW = (0.0, 0.0, 0.0, 1.0)  # the level sensor (its frame aligned with map)
+
+
+def rotation_from_quaternion(quaternion_xyzw: ArrayLike) -> NDArray[np.float64]:
+    """The (3, 3) rotation from the sensor frame to ``map`` of a quaternion (x, y, z, w).
+
+    Raises
+    ------
+    ValueError: not 4 finite numbers, or the zero quaternion.
+    """
+    q = np.asarray(quaternion_xyzw, dtype=np.float64)
+    norm = float(np.linalg.norm(q)) if q.shape == (4,) else 0.0
+    if q.shape != (4,) or not np.all(np.isfinite(q)) or not norm > 0.0:
+        raise ValueError(f'sensor orientation: expected a non-zero quaternion x y z w, got {q}')
+    x, y, z, w = q / norm
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def out_of_view(centres: ArrayLike, radii: ArrayLike, sensor_position: ArrayLike,
+                sensor_orientation_xyzw: ArrayLike, vertical_fov_deg: tuple[float, float],
+                min_range_m: float, max_range_m: float) -> NDArray[np.bool_]:
+    """Whether each sphere lies wholly outside the sensor's field of view.
+
+    Args
+    ----
+    centres: (N, 3) sphere centres [m, map].
+    radii: (N,) sphere radii [m].
+    sensor_position: (3,) the sensor's position [m, map].
+    sensor_orientation_xyzw: (4,) the sensor's attitude in ``map`` (:data:`IDENTITY_XYZW`:
+        level).
+    vertical_fov_deg: the elevations (lowest, highest) [deg] of the outermost beams.
+    min_range_m, max_range_m: the ranges [m] between which returns are kept.
+
+    Returns
+    -------
+    (N,) True where no part of the sphere can be seen.
+    """
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+    rotation = rotation_from_quaternion(sensor_orientation_xyzw)
+    offsets = (centres - np.asarray(sensor_position, dtype=np.float64)) @ rotation  # sensor
+    distances = np.linalg.norm(offsets, axis=1)
+    inside = distances <= radii
+    safe = np.where(inside, 1.0, distances)
+    half_angle = np.arcsin(np.clip(radii / safe, 0.0, 1.0))
+    elevation = np.arctan2(offsets[:, 2], np.hypot(offsets[:, 0], offsets[:, 1]))
+    low, high = np.radians(vertical_fov_deg[0]), np.radians(vertical_fov_deg[1])
+    hidden = ((elevation - half_angle > high) | (elevation + half_angle < low)
+              | (distances - radii > max_range_m) | (distances + radii < min_range_m))
+    return hidden & ~inside
