@@ -165,7 +165,7 @@ obstacle_tracker:
       confirm_hits: 3               # [-] consecutive hits that confirm a tentative track
       delete_after_s: 1.0           # [s] a track missed this long while in view is deleted
       unseen_delete_after_s: 4.0    # [s] ... and one out of the LiDAR's view coasts this long
-      hidden_radius_growth_m_s: 0.0  # [m/s] radius growth of a track out of view, per second
+      hidden_radius_growth_m_s: 0.5  # [m/s] radius growth of a track out of view, per second
       sensor_vertical_fov_deg: [-15.0, 15.0]  # [deg] LiDAR beams (simulator lidar.vertical_fov)
       sensor_min_range_m: 0.5       # [m] closer is self-filtered (perception self_filter_radius)
       sensor_max_range_m: 20.0      # [m] LiDAR range (simulator lidar.range_m)

@@ -29,10 +29,14 @@ class TrackerConfig:
         the track's predicted sphere spent out of the sensor's field of view does not.
     unseen_delete_after_s: a confirmed track not seen for longer than this [s] is deleted even
         if it was out of view all along (>= delete_after_s): how long an obstacle passing
-        over or under the UAV, out of the vertical field of view, is kept coasting.
+        over or under the UAV, out of the vertical field of view, is kept coasting (2 s and
+        4 s measured alike in the closed loop; 4 s covers a slow pass).
     hidden_radius_growth_m_s: while a track is out of view its radius grows by this much per
         second hidden [m/s] (how far the unseen obstacle may have strayed from its predicted
-        path; back to the measured radius when it is seen again; 0: no growth).
+        path; back to the measured radius when it is seen again; 0: no growth). Measured with
+        koopman_nav.bench.closed_loop: coasting without growth doubled the constant-velocity
+        collisions on crowd_ten (its extrapolations drift from curving movers), 0.5 m/s
+        removed most of them; 1 m/s was no better and slower.
     sensor_vertical_fov_deg: (lowest, highest) elevation [deg] of the LiDAR's beams in the
         sensor frame (the simulator's lidar.vertical_fov_deg).
     sensor_min_range_m: closer returns are dropped [m] (perception's self_filter_radius_m).
@@ -53,7 +57,7 @@ class TrackerConfig:
     confirm_hits: int = 3
     delete_after_s: float = 1.0
     unseen_delete_after_s: float = 4.0
-    hidden_radius_growth_m_s: float = 0.0
+    hidden_radius_growth_m_s: float = 0.5
     sensor_vertical_fov_deg: tuple[float, ...] = (-15.0, 15.0)
     sensor_min_range_m: float = 0.5
     sensor_max_range_m: float = 20.0
