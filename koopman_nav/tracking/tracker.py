@@ -13,9 +13,11 @@ track whose constant-velocity predicted sphere lies wholly outside the LiDAR's f
 (:func:`koopman_nav.tracking.visibility.out_of_view`: above or below the vertical field of view,
 beyond the range or inside the self filter) was not missed but hidden, e.g. an obstacle the UAV
 passes under; that time does not count towards ``delete_after_s``, and the track coasts (it is
-still published and predicted) until ``unseen_delete_after_s`` after it was last seen. Seen
-again within the gate, which keeps widening while it is unseen, it keeps its id and its history
-(the gap interpolated). Without a sensor pose every miss counts, as before.
+still published and predicted) until ``unseen_delete_after_s`` after it was last seen, its
+radius grown by ``hidden_radius_growth_m_s`` per second hidden (the unseen obstacle may stray
+from its predicted path). Seen again within the gate, which keeps widening while it is unseen,
+it keeps its id and its history (the gap interpolated) and its measured radius. Without a
+sensor pose every miss counts, as before.
 
 Each track keeps the paper's history buffer H (eq. EQ_vect_hist): one sample per period Ts on
 a grid starting at its first detection, at most ``history_length`` samples (oldest dropped), a
