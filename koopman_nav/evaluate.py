@@ -6,7 +6,7 @@ through the same cores the ROS graph runs, one control period Ts at a time:
 
     scan = world.lidar_scan()                  # the simulator node
     detections = detect(scan.points, pose)     # the perception_module node
-    tracks = tracker.update(t, detections)     # the obstacle_tracker node
+    tracks = tracker.update(t, detections, pose)   # the obstacle_tracker node
     output = control.step(t, p, v, goal, tracks)   # the koopman_mpc node (koopman_nav.pipeline)
     world.step(output.command, Ts)
 
