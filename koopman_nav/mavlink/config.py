@@ -16,6 +16,7 @@ import numbers
 
 from koopman_nav.mavlink.protocol import mavlink
 from koopman_nav.parameters import config_options
+from koopman_nav.validation import integer
 
 _AXES = 3
 _MAX_MAVLINK_ID = 255  # system and component ids are uint8
@@ -96,13 +97,7 @@ class BridgeConfig:
                                 ('target_system', 0, _MAX_MAVLINK_ID),
                                 ('target_component', 0, _MAX_MAVLINK_ID),
                                 ('command_retries', 0, None), ('baud_rate', 1, None)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-                raise ValueError(f'{name}: expected an integer, got {value!r}')
-            if value < low or (high is not None and value > high):
-                expected = f'{low}..{high}' if high is not None else f'>= {low}'
-                raise ValueError(f'{name}: expected an integer in {expected}, got {value}')
-            object.__setattr__(self, name, int(value))
+            object.__setattr__(self, name, integer(getattr(self, name), name, low, high))
         for name in ('heartbeat_period_s', 'heartbeat_timeout_s', 'setpoint_rate_hz',
                      'command_timeout_s', 'ack_timeout_s', 'mode_confirm_timeout_s',
                      'takeoff_altitude_m', 'takeoff_speed_m_s', 'goal_tolerance_m'):

@@ -11,10 +11,9 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
-import math
-import numbers
 
 from koopman_nav.parameters import config_options
+from koopman_nav.validation import finite, integer, non_negative, positive
 
 BACKENDS = ('osqp', 'cvxpy')
 POLYTOPES = ('dodecahedron', 'tangent')
@@ -149,32 +148,26 @@ class MpcConfig:
         for name, low, high in (('horizon_steps', 1, _MAX_HORIZON_STEPS),
                                 ('max_obstacles', 0, _MAX_OBSTACLES),
                                 ('max_iter', 1, None)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-                raise ValueError(f'{name}: expected an integer, got {value!r}')
-            if value < low or (high is not None and value > high):
-                expected = f'{low}..{high}' if high is not None else f'>= {low}'
-                raise ValueError(f'{name}: expected an integer in {expected}, got {value}')
-            object.__setattr__(self, name, int(value))
+            object.__setattr__(self, name, integer(getattr(self, name), name, low, high))
         for name in ('ts', 'uav_radius_m', 'slack_weight', 'max_reference_distance_m',
                      'eps_abs', 'eps_rel', 'time_limit_s', 'osqp_rho', 'slack_unit_m',
                      'max_primal_residual_m', 'refine_eps'):
-            object.__setattr__(self, name, _positive(getattr(self, name), name))
+            object.__setattr__(self, name, positive(getattr(self, name), name))
         for name in ('safety_margin_m', 'terminal_weight', 'slack_quadratic_weight'):
-            object.__setattr__(self, name, _non_negative(getattr(self, name), name))
+            object.__setattr__(self, name, non_negative(getattr(self, name), name))
         for name in ('velocity_gain_per_s', 'max_velocity_m_s', 'max_acceleration_m_s2',
                      'position_weight'):
-            object.__setattr__(self, name, _axis_tuple(getattr(self, name), name, _positive))
+            object.__setattr__(self, name, _axis_tuple(getattr(self, name), name, positive))
         object.__setattr__(self, 'input_rate_weight',
                            _axis_tuple(self.input_rate_weight, 'input_rate_weight',
-                                       _non_negative))
+                                       non_negative))
         for name, allowed in (('backend', BACKENDS), ('polytope', POLYTOPES),
                               ('cvxpy_solver', CVXPY_SOLVERS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f'{name}: expected one of {allowed}, '
                                  f'got {getattr(self, name)!r}')
         object.__setattr__(self, 'min_altitude_m',
-                           _finite(self.min_altitude_m, 'min_altitude_m'))
+                           finite(self.min_altitude_m, 'min_altitude_m'))
         for name in ('polishing', 'warm_start', 'altitude_floor'):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f'{name}: expected true or false, got {getattr(self, name)!r}')
@@ -195,31 +188,7 @@ class MpcConfig:
         return self.horizon_steps * self.ts
 
 
-def _positive(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'{name}: expected a positive number, got {value!r}')
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f'{name}: expected a positive finite number, got {value}')
-    return value
 
-
-def _finite(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'{name}: expected a number, got {value!r}')
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f'{name}: expected a finite number, got {value}')
-    return value
-
-
-def _non_negative(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'{name}: expected a number >= 0, got {value!r}')
-    value = float(value)
-    if not math.isfinite(value) or value < 0.0:
-        raise ValueError(f'{name}: expected a finite number >= 0, got {value}')
-    return value
 
 
 def _axis_tuple(value: object, name: str, check: Callable[[object, str], float]

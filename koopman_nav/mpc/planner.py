@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-import numbers
 import time
 
 import numpy as np
@@ -25,6 +24,7 @@ from koopman_nav.mpc.model import (
     qp_cost, rollout, velocity_envelope)
 from koopman_nav.mpc.osqp_backend import OsqpBackend
 from koopman_nav.mpc.polytope import select_normals
+from koopman_nav.validation import non_negative
 
 SOLVED = 'solved'
 # Slack [m, m/s, m/s^2] allowed when a shifted previous plan is checked against the current
@@ -59,10 +59,10 @@ class ObstaclePrediction:
             raise ValueError('positions: expected finite values, got NaN or inf')
         positions.setflags(write=False)
         object.__setattr__(self, 'positions', positions)
-        object.__setattr__(self, 'radius', _non_negative(self.radius, 'radius'))
+        object.__setattr__(self, 'radius', non_negative(self.radius, 'radius'))
         if self.safety_margin_m is not None:
             object.__setattr__(self, 'safety_margin_m',
-                               _non_negative(self.safety_margin_m, 'safety_margin_m'))
+                               non_negative(self.safety_margin_m, 'safety_margin_m'))
 
 
 @dataclass(frozen=True, eq=False)
@@ -306,11 +306,3 @@ def _obstacles(obstacles: Sequence[ObstaclePrediction], horizon: int
         checked.append(obstacle)
     return checked
 
-
-def _non_negative(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'{name}: expected a number >= 0, got {value!r}')
-    value = float(value)
-    if not np.isfinite(value) or value < 0.0:
-        raise ValueError(f'{name}: expected a finite number >= 0, got {value}')
-    return value

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
-import math
-import numbers
 
 from koopman_nav.parameters import config_options
+from koopman_nav.validation import integer, non_negative, positive
 
 CENTRE_ESTIMATORS = ('sphere_fit', 'centroid')
 SELF_FILTER_SHAPES = ('sphere', 'box')
@@ -90,23 +89,23 @@ class PerceptionConfig:
         if len(extents) != 3:
             raise ValueError(f'self_filter_half_extents_m: expected 3 numbers, got {extents}')
         object.__setattr__(self, 'self_filter_half_extents_m',
-                           tuple(_non_negative(v, 'self_filter_half_extents_m')
+                           tuple(non_negative(v, 'self_filter_half_extents_m')
                                  for v in extents))
         for name in ('self_filter_radius_m', 'ground_min_clearance_m'):
-            object.__setattr__(self, name, _non_negative(getattr(self, name), name))
+            object.__setattr__(self, name, non_negative(getattr(self, name), name))
         for name in ('ground_distance_threshold_m', 'voxel_size_m', 'cluster_eps_m',
                      'sphere_fit_max_rms_m', 'sphere_fit_max_radius_m',
                      'sphere_fit_max_condition'):
-            object.__setattr__(self, name, _positive(getattr(self, name), name))
+            object.__setattr__(self, name, positive(getattr(self, name), name))
         for name in ('ground_ransac_iterations', 'ground_ransac_max_points',
                      'ground_min_inliers', 'voxel_max_points', 'cluster_min_neighbours',
                      'min_cluster_points', 'sphere_fit_min_points'):
-            object.__setattr__(self, name, _int(getattr(self, name), name, 1))
-        object.__setattr__(self, 'ransac_seed', _int(self.ransac_seed, 'ransac_seed', 0))
+            object.__setattr__(self, name, integer(getattr(self, name), name, 1))
+        object.__setattr__(self, 'ransac_seed', integer(self.ransac_seed, 'ransac_seed', 0))
         if self.ground_ransac_max_points < 3:
             raise ValueError('ground_ransac_max_points: expected an integer >= 3, got '
                              f'{self.ground_ransac_max_points}')
-        tilt = _positive(self.ground_max_tilt_deg, 'ground_max_tilt_deg')
+        tilt = positive(self.ground_max_tilt_deg, 'ground_max_tilt_deg')
         if tilt > 90.0:
             raise ValueError(f'ground_max_tilt_deg: expected a number in (0, 90], got {tilt}')
         object.__setattr__(self, 'ground_max_tilt_deg', tilt)
@@ -122,21 +121,3 @@ class PerceptionConfig:
                                     'perception option'))
 
 
-def _int(value: object, name: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
-        raise ValueError(f'{name}: expected an integer >= {low}, got {value!r}')
-    return int(value)
-
-
-def _positive(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
-            math.isfinite(value) and value > 0.0):
-        raise ValueError(f'{name}: expected a positive number, got {value!r}')
-    return float(value)
-
-
-def _non_negative(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
-            math.isfinite(value) and value >= 0.0):
-        raise ValueError(f'{name}: expected a number >= 0, got {value!r}')
-    return float(value)

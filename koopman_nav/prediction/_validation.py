@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import numbers
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from koopman_nav.validation import integer, positive
 
 
 def as_history(history: ArrayLike, name: str = 'history') -> NDArray[np.float64]:
@@ -47,18 +48,9 @@ def as_position(position: ArrayLike, name: str = 'position') -> NDArray[np.float
 
 def check_steps(steps: object) -> int:
     """Return ``steps`` as an int >= 1, or raise ValueError."""
-    if isinstance(steps, bool) or not isinstance(steps, numbers.Integral):
-        raise ValueError(f'steps: expected an integer >= 1, got {steps!r}')
-    if steps < 1:
-        raise ValueError(f'steps: expected an integer >= 1, got {steps}')
-    return int(steps)
+    return integer(steps, 'steps', 1)
 
 
 def check_positive(value: object, name: str) -> float:
     """Return ``value`` as a finite float > 0, or raise ValueError."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'{name}: expected a positive number, got {value!r}')
-    value = float(value)
-    if not np.isfinite(value) or value <= 0.0:
-        raise ValueError(f'{name}: expected a positive number, got {value}')
-    return value
+    return positive(value, name)

@@ -8,6 +8,7 @@ import math
 import numbers
 
 from koopman_nav.parameters import config_options
+from koopman_nav.validation import integer, non_negative, positive
 
 RIGHT_ANGLE_DEG = 90.0  # [deg] the elevation of the zenith (a field of view stays within +-)
 
@@ -70,17 +71,9 @@ class TrackerConfig:
     def __post_init__(self) -> None:
         for name in ('ts', 'gate_m', 'delete_after_s', 'unseen_delete_after_s',
                      'sensor_max_range_m'):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
-                    math.isfinite(value) and value > 0.0):
-                raise ValueError(f'{name}: expected a positive number, got {value!r}')
-            object.__setattr__(self, name, float(value))
+            object.__setattr__(self, name, positive(getattr(self, name), name))
         for name in ('gate_growth_m_s', 'hidden_radius_growth_m_s'):
-            growth = getattr(self, name)
-            if isinstance(growth, bool) or not isinstance(growth, numbers.Real) or not (
-                    math.isfinite(growth) and growth >= 0.0):
-                raise ValueError(f'{name}: expected a number >= 0, got {growth!r}')
-            object.__setattr__(self, name, float(growth))
+            object.__setattr__(self, name, non_negative(getattr(self, name), name))
         if self.unseen_delete_after_s < self.delete_after_s:
             raise ValueError(f'unseen_delete_after_s: expected >= delete_after_s '
                              f'({self.delete_after_s}), got {self.unseen_delete_after_s}')
@@ -100,10 +93,7 @@ class TrackerConfig:
         for name, low in (('confirm_hits', 1), ('history_length', 2), ('savgol_window', 0),
                           ('savgol_polyorder', 0), ('velocity_window', 1),
                           ('radius_window', 1)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
-                raise ValueError(f'{name}: expected an integer >= {low}, got {value!r}')
-            object.__setattr__(self, name, int(value))
+            object.__setattr__(self, name, integer(getattr(self, name), name, low))
 
     @classmethod
     def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'tracking'
