@@ -188,9 +188,6 @@ class MpcConfig:
         return self.horizon_steps * self.ts
 
 
-
-
-
 def _axis_tuple(value: object, name: str, check: Callable[[object, str], float]
                 ) -> tuple[float, ...]:
     try:
