@@ -169,6 +169,7 @@ obstacle_tracker:
       sensor_vertical_fov_deg: [-15.0, 15.0]  # [deg] LiDAR beams (simulator lidar.vertical_fov)
       sensor_min_range_m: 0.5       # [m] closer is self-filtered (perception self_filter_radius)
       sensor_max_range_m: 20.0      # [m] LiDAR range (simulator lidar.range_m)
+      occlusion_hides: true         # a missed track behind a nearer detection is hidden too
       history_length: 151           # [samples] history buffer (30 s: the Koopman window)
       savgol_window: 11             # [samples] Savitzky-Golay window of the history
       savgol_polyorder: 2           # [-] Savitzky-Golay polynomial order

@@ -300,3 +300,37 @@ def test_a_hidden_track_grows_its_radius_until_seen_again():
     assert history[-1].radius == pytest.approx(0.5)
     _, blind = _pass_overhead(None, hidden_scans, config)  # no pose: never hidden
     assert all(track.radius == pytest.approx(0.5) for track in blind if track is not None)
+
+
+def test_a_sphere_behind_a_nearer_detection_is_occluded_and_one_beside_it_is_not():
+    from koopman_nav.tracking.visibility import occluded
+
+    sensor = np.zeros(3)
+    nearer = np.array([[5.0, 0.0, 0.0]]), np.array([0.5])
+    spheres = np.array([[10.0, 0.0, 0.0],    # straight behind: occluded
+                        [10.0, 0.8, 0.0],    # behind, discs overlapping: occluded
+                        [10.0, 5.0, 0.0],    # far to the side: visible
+                        [3.0, 0.0, 0.0]])    # in front of the detection: visible
+    result = occluded(spheres, np.full(4, 0.5), sensor, *nearer)
+    assert result.tolist() == [True, True, False, False]
+    assert occluded(spheres, np.full(4, 0.5), sensor, np.zeros((0, 3)), np.zeros(0)).tolist() \
+        == [False] * 4
+
+
+@pytest.mark.parametrize('occlusion_hides', [True, False])
+def test_a_track_shadowed_by_a_nearer_obstacle_coasts_only_with_occlusion(occlusion_hides):
+    """A still sphere 10 m ahead is seen, then a nearer one (5 m) moves in front of it and only
+    the nearer one is detected: behind it, the far track is hidden, not missed."""
+    config = TrackerConfig(occlusion_hides=occlusion_hides)
+    tracker = Tracker(config)
+    sensor = np.array([0.0, 0.0, 2.0])
+    far, near = [10.0, 0.0, 2.0], [5.0, 0.0, 2.0]
+    for k in range(5):
+        tracker.update(k * TS, _dets([far, [5.0, 3.0, 2.0]]), sensor)
+    far_id = next(t.track_id for t in tracker.tracks if abs(t.position[0] - 10.0) < 0.5)
+    shadowed_s = 0.5 * (config.delete_after_s + config.unseen_delete_after_s)
+    steps = int(round(shadowed_s / TS))
+    for k in range(5, 5 + steps):
+        tracker.update(k * TS, _dets([near]), sensor)
+    kept = any(t.track_id == far_id for t in tracker.tracks)
+    assert kept == occlusion_hides

@@ -42,6 +42,12 @@ class TrackerConfig:
         sensor frame (the simulator's lidar.vertical_fov_deg).
     sensor_min_range_m: closer returns are dropped [m] (perception's self_filter_radius_m).
     sensor_max_range_m: the LiDAR's range [m] (the simulator's lidar.range_m).
+    occlusion_hides: a missed track whose predicted sphere is behind (overlaps, seen from the
+        sensor) a nearer detection of the scan counts as hidden too, like one out of view
+        (its returns merge into the nearer cluster or are shadowed). Measured with
+        koopman_nav.bench.closed_loop on 5 scenarios x 10 seeds: static 43 -> 50 of 50
+        successes (crowd_ten 3 -> 10 of 10), constant velocity 16 -> 14 and static 18 -> 14
+        runs under the margin, koopman unchanged (50/50, 9).
     history_length: samples kept per track (the paper's buffer H, oldest dropped); 151 samples
         (30 s) is what the default Koopman predictor reads (KoopmanConfig().window_samples).
     savgol_window: Savitzky-Golay window [samples] of the history; shorter buffers use the
@@ -62,6 +68,7 @@ class TrackerConfig:
     sensor_vertical_fov_deg: tuple[float, ...] = (-15.0, 15.0)
     sensor_min_range_m: float = 0.5
     sensor_max_range_m: float = 20.0
+    occlusion_hides: bool = True
     history_length: int = 151
     savgol_window: int = 11
     savgol_polyorder: int = 2

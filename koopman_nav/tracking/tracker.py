@@ -43,7 +43,7 @@ from scipy.optimize import linear_sum_assignment
 
 from koopman_nav.prediction.smoothing import smooth
 from koopman_nav.tracking.config import TrackerConfig
-from koopman_nav.tracking.visibility import IDENTITY_XYZW, out_of_view
+from koopman_nav.tracking.visibility import IDENTITY_XYZW, occluded, out_of_view
 
 UNASSOCIABLE = 1e9  # [m] cost of a pair outside the gate (never chosen over a real pair)
 _MIN_SAMPLE_SPACING_S = 1e-6  # [s] guards the velocity of two samples stamped alike
@@ -239,7 +239,7 @@ class Tracker:
         self.stats.updates += 1
         if centres.shape[0] == 0:
             self.stats.empty_scans += 1
-            self._account_hidden(t, elapsed_s, range(len(self._tracks)), pose)
+            self._account_hidden(t, elapsed_s, range(len(self._tracks)), pose, centres, radii)
             self._expire(t, scanned=False)
             return self.tracks
         matched_tracks, matched_detections = self._associate(t, centres)
@@ -257,7 +257,7 @@ class Tracker:
             state.streak = 0
             if state.status is TrackStatus.CONFIRMED:
                 state.status = TrackStatus.COASTING
-        self._account_hidden(t, elapsed_s, missed, pose)
+        self._account_hidden(t, elapsed_s, missed, pose, centres, radii)
         self._expire(t)
         for index in sorted(set(range(centres.shape[0])) - set(matched_detections)):
             state = _State(self._next_id, float(t), self.config)
@@ -290,9 +290,12 @@ class Tracker:
         return position, orientation
 
     def _account_hidden(self, t: float, elapsed_s: float, missed: Iterable[int],
-                        pose: tuple[NDArray[np.float64], NDArray[np.float64]] | None) -> None:
+                        pose: tuple[NDArray[np.float64], NDArray[np.float64]] | None,
+                        detected_centres: NDArray[np.float64],
+                        detected_radii: NDArray[np.float64]) -> None:
         """Add ``elapsed_s`` [s] to the hidden time of each missed track whose predicted sphere
-        at ``t`` is out of the sensor's view (nothing without a pose)."""
+        at ``t`` is out of the sensor's view, or (``occlusion_hides``) behind one of this
+        scan's detections (nothing without a pose)."""
         states = [self._tracks[index] for index in missed]
         if pose is None or not states:
             return
@@ -301,6 +304,10 @@ class Tracker:
                              np.array([state.radius() for state in states]),
                              pose[0], pose[1], cfg.sensor_vertical_fov_deg,
                              cfg.sensor_min_range_m, cfg.sensor_max_range_m)
+        if cfg.occlusion_hides:
+            hidden |= occluded(np.array([state.predict(t) for state in states]),
+                               np.array([state.radius() for state in states]), pose[0],
+                               detected_centres, detected_radii)
         for state, is_hidden in zip(states, hidden):
             if is_hidden:
                 state.hidden_s += elapsed_s

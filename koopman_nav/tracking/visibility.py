@@ -68,3 +68,40 @@ def out_of_view(centres: ArrayLike, radii: ArrayLike, sensor_position: ArrayLike
     hidden = ((elevation - half_angle > high) | (elevation + half_angle < low)
               | (distances - radii > max_range_m) | (distances + radii < min_range_m))
     return hidden & ~inside
+
+
+def occluded(centres: ArrayLike, radii: ArrayLike, sensor_position: ArrayLike,
+             occluder_centres: ArrayLike, occluder_radii: ArrayLike) -> NDArray[np.bool_]:
+    """Whether each sphere is behind one of the occluders, seen from the sensor.
+
+    A sphere counts as occluded when its angular disc (centre direction +- asin(r / d)) overlaps
+    that of a sphere nearer to the sensor: its returns then merge with the nearer one's cluster
+    or are shadowed by it, so a missed detection is expected, not evidence it is gone.
+
+    Args
+    ----
+    centres: (N, 3), radii: (N,): the spheres [m, map]; occluder_centres: (K, 3),
+    occluder_radii: (K,): what the sensor sees this scan [m, map]; sensor_position: (3,) [m].
+
+    Returns
+    -------
+    (N,) True where a nearer occluder overlaps the sphere's disc.
+    """
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+    others = np.asarray(occluder_centres, dtype=np.float64).reshape(-1, 3)
+    other_radii = np.asarray(occluder_radii, dtype=np.float64).reshape(-1)
+    if centres.shape[0] == 0 or others.shape[0] == 0:
+        return np.zeros(centres.shape[0], dtype=bool)
+    sensor = np.asarray(sensor_position, dtype=np.float64)
+    rays, other_rays = centres - sensor, others - sensor
+    distances = np.linalg.norm(rays, axis=1)
+    other_distances = np.linalg.norm(other_rays, axis=1)
+    # A sphere containing the sensor has a half-angle of pi / 2: it hides everything behind it.
+    half = np.arcsin(np.clip(radii / np.maximum(distances, 1e-12), 0.0, 1.0))
+    other_half = np.arcsin(np.clip(other_radii / np.maximum(other_distances, 1e-12), 0.0, 1.0))
+    cosines = (rays @ other_rays.T) / np.maximum(np.outer(distances, other_distances), 1e-12)
+    separation = np.arccos(np.clip(cosines, -1.0, 1.0))  # (N, K)
+    nearer = other_distances[None, :] < distances[:, None]
+    overlaps = separation < half[:, None] + other_half[None, :]
+    return np.any(nearer & overlaps, axis=1)
