@@ -258,8 +258,10 @@ class MissionMonitor:
         from std_msgs.msg import String
         from visualization_msgs.msg import MarkerArray
 
+        from koopman_nav import ros_conversions
         from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
 
+        self._conv = ros_conversions  # imported here: the launcher's pure parts need no messages
         self._context = Context()
         rclpy.init(args=[], context=self._context)
         self.node = rclpy.create_node('koopman_nav_launch', context=self._context)
@@ -283,9 +285,8 @@ class MissionMonitor:
                                           self._on_markers, STATE_QOS)
 
     def _on_mission(self, msg) -> None:
-        from koopman_nav import ros_conversions as conv
         try:
-            self.status = conv.mission_from_msg(msg)
+            self.status = self._conv.mission_from_msg(msg)
         except ValueError as error:
             self.node.get_logger().warn(str(error))
             return
@@ -301,16 +302,15 @@ class MissionMonitor:
                 'obstacles': self._truth, 'predictions': self._predictions}) + '\n')
 
     def _on_diagnostics(self, msg) -> None:
-        from koopman_nav import ros_conversions as conv
-        self.cycle_ms.update(conv.cycle_times_from_diagnostics(msg))
+        self.cycle_ms.update(self._conv.cycle_times_from_diagnostics(msg))
 
     def _on_command(self, msg) -> None:
         self._command = [msg.linear.x, msg.linear.y, msg.linear.z]
 
     def _on_truth(self, msg) -> None:
-        from koopman_nav import ros_conversions as conv
         try:
-            values = conv.cloud_to_array(msg, conv.OBSTACLE_FIELDS).astype(np.float64)
+            values = self._conv.cloud_to_array(msg, self._conv.OBSTACLE_FIELDS).astype(
+                np.float64)
         except ValueError:
             return
         self._truth = values[:, :4].tolist()  # x y z radius

@@ -177,15 +177,22 @@ def instances():
     return [crossing_instance(rng, obstacles=int(rng.integers(0, 6))) for _ in range(12)]
 
 
+def _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles):
+    """Both backends' plans of one instance (OSQP cold), after checking that they agree on the
+    status, the optimal cost and the first command."""
+    osqp_planner.reset()
+    ours, oracle = osqp_planner.plan(state, goal, obstacles), cvxpy_planner.plan(
+        state, goal, obstacles)
+    assert ours.status == oracle.status == 'solved'
+    assert ours.cost == pytest.approx(oracle.cost, rel=1e-3)
+    np.testing.assert_allclose(ours.command, oracle.command, atol=0.05)
+    return ours, oracle
+
+
 def test_osqp_and_cvxpy_agree_on_cost_and_first_command(planners, instances):
     osqp_planner, cvxpy_planner, _ = planners
     for state, goal, obstacles in instances:
-        osqp_planner.reset()
-        ours, oracle = osqp_planner.plan(state, goal, obstacles), cvxpy_planner.plan(
-            state, goal, obstacles)
-        assert ours.status == oracle.status == 'solved'
-        assert ours.cost == pytest.approx(oracle.cost, rel=1e-3)
-        np.testing.assert_allclose(ours.command, oracle.command, atol=0.05)
+        _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles)
 
 
 def test_plans_satisfy_dynamics_bounds_and_half_spaces(planners, instances):
@@ -406,12 +413,7 @@ def test_osqp_and_cvxpy_agree_with_the_floor_active(planners, low_instances):
     osqp_planner, cvxpy_planner, _ = planners
     pressed = 0
     for state, goal, obstacles in low_instances:
-        osqp_planner.reset()
-        ours, oracle = osqp_planner.plan(state, goal, obstacles), cvxpy_planner.plan(
-            state, goal, obstacles)
-        assert ours.status == oracle.status == 'solved'
-        assert ours.cost == pytest.approx(oracle.cost, rel=1e-3)
-        np.testing.assert_allclose(ours.command, oracle.command, atol=0.05)
+        ours, oracle = _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles)
         assert ours.max_violation_m == pytest.approx(oracle.max_violation_m, abs=0.01)
         pressed += bool(np.any(oracle.states[1:, 2] < FLOOR_M + TOLERANCE))
     assert pressed >= len(low_instances) // 2  # the floor really binds in most

@@ -43,9 +43,9 @@ def test_node_parameters_equal_the_parameter_file():
     BridgeConfig.from_parameters(parameters, 'bridge')
 
 
-def test_node_without_a_vehicle_waits_for_its_heartbeat(context):
-    node = Px4BridgeNode(context=context, parameter_overrides=[
-        Parameter('bridge.connection', value=f'udpin:127.0.0.1:{_free_udp_port()}')])
+def _probe(context, node):
+    """A probe node beside ``node`` on one executor, recording /px4_bridge/state and /uav/odom:
+    (probe, executor, states, odometry messages)."""
     probe = rclpy.create_node('probe', context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -54,6 +54,13 @@ def test_node_without_a_vehicle_waits_for_its_heartbeat(context):
     probe.create_subscription(String, '/px4_bridge/state', lambda m: states.append(m.data),
                               LATCHED_QOS)
     probe.create_subscription(Odometry, '/uav/odom', odoms.append, STATE_QOS)
+    return probe, executor, states, odoms
+
+
+def test_node_without_a_vehicle_waits_for_its_heartbeat(context):
+    node = Px4BridgeNode(context=context, parameter_overrides=[
+        Parameter('bridge.connection', value=f'udpin:127.0.0.1:{_free_udp_port()}')])
+    probe, executor, states, odoms = _probe(context, node)
     try:
         spin_until(executor, lambda: states, 'the latched state')
         start = time.monotonic()
@@ -79,14 +86,7 @@ def test_node_flies_the_vehicle_publishes_enu_odometry_and_follows_cmd_vel(conte
         Parameter('bridge.connection', value=f'udpin:127.0.0.1:{port}'),
         Parameter('bridge.takeoff_altitude_m', value=TAKEOFF_M),
         Parameter('goal', value=[50.0, 0.0, 1.0])])
-    probe = rclpy.create_node('probe', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    executor.add_node(probe)
-    states, odoms = [], []
-    probe.create_subscription(String, '/px4_bridge/state', lambda m: states.append(m.data),
-                              LATCHED_QOS)
-    probe.create_subscription(Odometry, '/uav/odom', odoms.append, STATE_QOS)
+    probe, executor, states, odoms = _probe(context, node)
     cmd_vel = probe.create_publisher(Twist, '/cmd_vel', COMMAND_QOS)
     goal_pose = probe.create_publisher(PoseStamped, '/goal_pose', STATE_QOS)
 

@@ -300,14 +300,12 @@ class Tracker:
         if pose is None or not states:
             return
         cfg = self.config
-        hidden = out_of_view(np.array([state.predict(t) for state in states]),
-                             np.array([state.radius() for state in states]),
-                             pose[0], pose[1], cfg.sensor_vertical_fov_deg,
+        centres = np.array([state.predict(t) for state in states])
+        radii = np.array([state.radius() for state in states])
+        hidden = out_of_view(centres, radii, pose[0], pose[1], cfg.sensor_vertical_fov_deg,
                              cfg.sensor_min_range_m, cfg.sensor_max_range_m)
         if cfg.occlusion_hides:
-            hidden |= occluded(np.array([state.predict(t) for state in states]),
-                               np.array([state.radius() for state in states]), pose[0],
-                               detected_centres, detected_radii)
+            hidden |= occluded(centres, radii, pose[0], detected_centres, detected_radii)
         for state, is_hidden in zip(states, hidden):
             if is_hidden:
                 state.hidden_s += elapsed_s
