@@ -191,16 +191,25 @@ px4_bridge:
       heartbeat_period_s: 1.0       # [s] our HEARTBEAT period; also the reconnect period
       heartbeat_timeout_s: 5.0      # [s] no vehicle HEARTBEAT this long: link_lost
       setpoint_rate_hz: 20.0        # [Hz] velocity setpoint stream (PX4 needs > 2 Hz)
-      command_timeout_s: 0.5        # [s] watchdog: older /cmd_vel gives zero velocity (hover)
+      command_timeout_s: 0.5        # [s] watchdog: older /cmd_vel gives a position hold
+      hold_below_speed_m_s: 0.01    # [m/s] slower /cmd_vel (the planner's hold): position hold
       offboard_warmup_s: 1.5        # [s] stream before requesting OFFBOARD (PX4: > 1 s)
       ack_timeout_s: 1.0            # [s] wait for a COMMAND_ACK (and pause after a refusal)
       command_retries: 3            # [-] resends of a refused or unanswered command
       mode_confirm_timeout_s: 3.0   # [s] accepted mode/arm must show in the HEARTBEAT by then
-      takeoff_altitude_m: 2.0       # [m] climb above the position where the vehicle armed
-      takeoff_speed_m_s: 1.0        # [m/s] climb rate of the OFFBOARD take-off
+      takeoff_altitude_m: 2.0       # [m] take-off altitude in map (the launcher: scenario start z)
+      takeoff_speed_m_s: 1.0        # [m/s] climb rate of the take-off's position setpoint
       takeoff_tolerance_m: 0.2      # [m] take-off ends this far below its altitude
       max_velocity_m_s: [2.0, 2.0, 1.0]  # [m/s] per-axis bound (ENU x y z) of every setpoint
       local_origin_m: [0.0, 0.0, 0.0]  # [m] PX4's local origin in map (ENU); map = local + this
       goal_tolerance_m: 0.25        # [m] 'at the goal': tracking -> hover (scenarios: 0.3)
       hover_before_land_s: 2.0      # [s] hover at the goal before landing
       land_at_goal: false           # land (MAV_CMD_NAV_LAND) after the hover at the goal
+      arm_timeout_s: 30.0           # [s] retry arming while PX4 answers TEMPORARILY_REJECTED
+      arm_retry_max_s: 4.0          # [s] longest pause between two arm requests (doubling)
+      on_exit: hold                 # PX4 mode left at exit in flight: hold (AUTO.LOITER) | land
+      exit_timeout_s: 4.0           # [s] wait at exit for PX4 to confirm that mode
+      yaw_mode: initial             # heading: initial (at arming) | fixed (yaw_deg) | velocity
+      yaw_deg: 0.0                  # [deg] the fixed heading in map (REP-103: 0 = east, CCW)
+      yaw_min_speed_m_s: 0.3        # [m/s] velocity mode: slower commands keep the heading
+      vehicle_parameters: [COM_OF_LOSS_T, COM_OBL_RC_ACT, NAV_DLL_ACT, COM_DISARM_PRFLT]  # read and logged

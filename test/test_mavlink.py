@@ -14,7 +14,7 @@ import pytest
 from koopman_nav.mavlink import BridgeConfig, BridgeState, MavlinkBridge
 from koopman_nav.mavlink import frames
 from koopman_nav.mavlink import protocol as proto
-from koopman_nav.mavlink.fake_vehicle import FakeVehicle, FakeVehicleConfig
+from koopman_nav.mavlink.fake_vehicle import FakeVehicle, FakeVehicleConfig, IDEAL
 from koopman_nav.mavlink.protocol import mavlink, Px4AutoSubMode, Px4MainMode
 
 DT_S = 0.01  # [s] simulated step of the bridge and the vehicle
@@ -47,15 +47,21 @@ def free_udp_port():
         return probe.getsockname()[1]
 
 
+def ideal(**options):
+    """A fake vehicle without PX4's imperfections (for tests of the protocol alone)."""
+    return FakeVehicleConfig(**{**IDEAL, **options})
+
+
 class Flight:
-    """A bridge and a fake vehicle on 127.0.0.1, stepped together on a simulated clock."""
+    """A bridge and a fake vehicle on 127.0.0.1, stepped together on a simulated clock; the
+    vehicle is :func:`ideal` unless a config is given."""
 
     def __init__(self, vehicle_config=None, **bridge_options):
         port = free_udp_port()
         self.log = ListLogger()
         self.bridge = MavlinkBridge(BridgeConfig(connection=f'udpin:127.0.0.1:{port}',
                                                  **bridge_options), logger=self.log)
-        options = dict(vars(vehicle_config or FakeVehicleConfig()), remote_port=port)
+        options = dict(vars(vehicle_config or ideal()), remote_port=port)
         self.vehicle = FakeVehicle(FakeVehicleConfig(**options))
         self.t = 0.0
         self.states = []
@@ -271,7 +277,8 @@ def test_mission_reaches_tracking_follows_the_command_and_lands_at_the_goal(flig
     assert np.linalg.norm(flight.bridge.uav_state.position_enu - goal) <= flight.bridge.config.goal_tolerance_m
     flight.until_state('landed')
     assert flight.states == MISSION_TO_TRACKING + ['hover', 'landing', 'landed']
-    assert not flight.vehicle.armed and flight.vehicle.position_ned[2] == 0.0
+    assert flight.vehicle.position_ned[2] == 0.0
+    flight.run_until(lambda: not flight.vehicle.armed, 3.0, 'PX4 disarming after touch-down')
     # every transition was logged exactly once
     transitions = [text for text in flight.log.texts('info') if ' -> ' in text]
     assert [text.split(':')[0] for text in transitions] == [
@@ -282,22 +289,27 @@ def test_mission_reaches_tracking_follows_the_command_and_lands_at_the_goal(flig
     assert flight.vehicle.accepted_setpoints > 0.9 * 20.0 * (flight.t - 2.0)
 
 
-def test_a_stopped_command_stream_gives_hover_setpoints_within_the_watchdog_time(flights):
+def test_a_stopped_command_stream_gives_hold_setpoints_within_the_watchdog_time(flights):
     flight = flights()
     flight.until_state('tracking')
     flight.run_until(lambda: np.allclose(flight.vehicle.setpoint_ned, [2.0, 0.0, 0.0]), 1.0,
                      'the command at the vehicle',
                      command=lambda f: f.bridge.set_velocity_command([0.0, 2.0, 0.0], f.t))
     stopped = flight.t  # the MPC stops here
-    flight.run_until(lambda: np.allclose(flight.vehicle.setpoint_ned, 0.0), 2.0,
-                     'hover setpoints')
+    flight.run_until(lambda: flight.vehicle.setpoint_kind == 'position', 2.0,
+                     'position hold setpoints')
+    # the hold is where the vehicle was when the watchdog engaged (it then brakes back to it)
+    held = frames.ned_to_enu(flight.vehicle.setpoint_ned)
+    assert np.linalg.norm(held - flight.bridge.uav_state.position_enu) < 0.2
     watchdog = flight.bridge.config.command_timeout_s
     assert flight.t - stopped <= watchdog + flight.bridge.config.setpoint_period_s + 2 * DT_S
     assert flight.t - stopped >= watchdog - DT_S
     assert any('watchdog' in text for text in flight.log.texts('warning'))
     assert flight.bridge.state == BridgeState.TRACKING  # still ours, and in OFFBOARD
-    flight.run_until(lambda: flight.t > stopped + 2.0, 3.0, 'a hover longer than COM_OF_LOSS_T')
+    flight.run_until(lambda: flight.t > stopped + 6.0, 7.0, 'a hold longer than COM_OF_LOSS_T')
     assert flight.vehicle.in_mode(Px4MainMode.OFFBOARD)  # the stream kept PX4 in OFFBOARD
+    assert np.allclose(frames.ned_to_enu(flight.vehicle.setpoint_ned), held)  # one hold point
+    assert np.linalg.norm(frames.ned_to_enu(flight.vehicle.position_ned) - held) < 0.1
     flight.run_until(lambda: np.allclose(flight.vehicle.setpoint_ned, [0.0, -1.0, 0.0]), 1.0,
                      'commands again',
                      command=lambda f: f.bridge.set_velocity_command([-1.0, 0.0, 0.0], f.t))
@@ -305,7 +317,7 @@ def test_a_stopped_command_stream_gives_hover_setpoints_within_the_watchdog_time
 
 
 def test_a_rejected_arm_is_retried_then_reported(flights):
-    flight = flights(FakeVehicleConfig(arm_rejections=1000), command_retries=2)
+    flight = flights(ideal(arm_rejections=1000), command_retries=2)
     flight.until_state('failed')
     arms = [c for c in flight.vehicle.commands if c[0] == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
     assert len(arms) == 3  # the first request and two retries
@@ -320,14 +332,16 @@ def test_a_rejected_arm_is_retried_then_reported(flights):
 
 
 def test_one_rejected_arm_is_retried_and_the_mission_goes_on(flights):
-    flight = flights(FakeVehicleConfig(arm_rejections=1))
+    flight = flights(ideal(arm_rejections=1))
     flight.until_state('tracking')
     arms = [c for c in flight.vehicle.commands if c[0] == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
     assert len(arms) == 2 and flight.vehicle.armed
 
 
 def test_offboard_is_refused_before_a_second_of_stream_and_retried(flights):
-    flight = flights(offboard_warmup_s=0.0, ack_timeout_s=0.5)
+    # PX4's documented rule (real v1.14.3 accepts OFFBOARD without a stream; see below)
+    flight = flights(ideal(offboard_requires_stream=True), offboard_warmup_s=0.0,
+                     ack_timeout_s=0.5)
     flight.until_state('arming')
     results = [result for command, result in flight.vehicle.acks
                if command == mavlink.MAV_CMD_DO_SET_MODE]
@@ -337,8 +351,17 @@ def test_offboard_is_refused_before_a_second_of_stream_and_retried(flights):
 
 
 def test_an_accepted_but_unconfirmed_offboard_switch_is_sent_again(flights):
-    flight = flights(FakeVehicleConfig(ack_refused_offboard=True), offboard_warmup_s=0.0,
-                     mode_confirm_timeout_s=1.5)
+    flight = flights(offboard_warmup_s=0.0, mode_confirm_timeout_s=1.5)
+    real_set_mode = flight.vehicle._set_mode
+    lies = []
+
+    def ack_without_switching(main, sub=0):  # the first request: ACCEPTED, mode unchanged
+        if not lies:
+            lies.append((main, sub))
+            return
+        real_set_mode(main, sub)
+
+    flight.vehicle._set_mode = ack_without_switching
     flight.until_state('arming')
     set_modes = [c for c in flight.vehicle.commands if c[0] == mavlink.MAV_CMD_DO_SET_MODE]
     assert len(set_modes) >= 2  # the first ACK lied: only the heartbeat is believed
@@ -372,10 +395,21 @@ def test_a_stalled_bridge_makes_the_vehicle_failsafe_and_the_bridge_fail(flights
     stalled = flight.t
     flight.run_until(lambda: not flight.vehicle.in_mode(Px4MainMode.OFFBOARD), 2.0,
                      'the offboard-loss failsafe', bridge=False)
-    assert flight.t - stalled >= 1.0 - DT_S  # COM_OF_LOSS_T
+    # COM_OF_LOSS_T after the last setpoint, sent at most one stream period before the stall
+    assert flight.t - stalled >= 1.0 - flight.bridge.config.setpoint_period_s - DT_S
     assert 'Failsafe activated' in flight.vehicle.statustexts
-    flight.until_state('failed', max_s=3.0)
+    assert flight.vehicle.failsafe
+    # stalled past the next heartbeat, which shows POSCTL (PX4 sends it at 1 Hz)
+    flight.run_until(lambda: flight.t > stalled + 2.2, 3.0, 'a heartbeat in POSCTL', bridge=False)
+    assert flight.vehicle.velocity_ned[2] > 0.5  # descending (NED z down)
+    flight.until_state('failed', max_s=1.0)
     assert 'left OFFBOARD' in flight.bridge.failure and 'POSCTL' in flight.bridge.failure
+    # as on SITL, the resumed stream takes PX4 back into OFFBOARD: the bridge's hold keeps it
+    flight.run_until(lambda: flight.vehicle.in_mode(Px4MainMode.OFFBOARD), 1.0, 'OFFBOARD again')
+    assert flight.vehicle.setpoint_kind == 'position'
+    held = flight.t
+    flight.run_until(lambda: flight.t > held + 3.0, 4.0, 'three seconds of hold')
+    assert abs(flight.vehicle.velocity_ned[2]) < 0.2 and not flight.vehicle.failsafe
 
 
 def test_no_vehicle_keeps_waiting_and_a_failing_connection_is_retried():
@@ -396,14 +430,14 @@ def test_no_vehicle_keeps_waiting_and_a_failing_connection_is_retried():
     try:
         for step in range(200):
             assert quiet.update(step * DT_S) == BridgeState.WAITING_FOR_HEARTBEAT
-        assert quiet.take_uav_state() is None and quiet.last_setpoint_enu is None
+        assert quiet.take_uav_state() is None and quiet.last_setpoint is None
     finally:
         quiet.close()
 
 
 def test_udpout_connects_to_a_vehicle_that_waits_to_be_talked_to():
     log = ListLogger()
-    vehicle = FakeVehicle(FakeVehicleConfig(remote_port=free_udp_port()))  # nobody there
+    vehicle = FakeVehicle(ideal(remote_port=free_udp_port()))  # nobody there
     bridge = MavlinkBridge(BridgeConfig(connection=f'udpout:127.0.0.1:{vehicle.port}'),
                            logger=log)
     try:
@@ -444,12 +478,15 @@ def test_commands_are_bounded_and_checked(flights):
 
 def test_telemetry_is_in_the_map_frame_with_the_local_origin(flights):
     origin = (5.0, -3.0, 0.5)
-    flight = flights(FakeVehicleConfig(yaw_ned_rad=math.pi / 2), local_origin_m=origin)
+    flight = flights(ideal(yaw_ned_rad=math.pi / 2), local_origin_m=origin)
     flight.until_state('tracking')
     state = flight.bridge.uav_state
     assert np.allclose(state.position_enu,
                        frames.ned_to_enu(flight.vehicle.position_ned) + origin, atol=0.05)
-    assert state.position_enu[2] > origin[2] + 1.5  # climbed from the origin's height
+    # the take-off altitude is in map: 2 m in map is 1.5 m above PX4's local origin
+    config = flight.bridge.config
+    assert abs(state.position_enu[2] - config.takeoff_altitude_m) <= config.takeoff_tolerance_m
+    assert abs(flight.vehicle.position_ned[2] + config.takeoff_altitude_m - origin[2]) < 0.25
     # Facing east (NED yaw pi/2) is ENU yaw 0: the identity orientation.
     assert np.allclose(state.orientation_xyzw, [0.0, 0.0, 0.0, 1.0], atol=1e-6)  # float32
     assert flight.bridge.take_uav_state() is state and flight.bridge.take_uav_state() is None
@@ -471,3 +508,244 @@ def test_hover_holds_through_a_small_offset_and_tracks_a_goal_moved_far(flights)
     flight.bridge.set_goal(goal + [3.0, 0.0, 0.0])
     flight.until_state('tracking', max_s=1.0)
     assert any('away from the goal' in text for text in flight.log.texts('info'))
+
+
+# --- the fake vehicle against real PX4 v1.14.3 SITL (docs/px4.md), and the bridge with it ---
+
+
+class RawClient:
+    """A bare pymavlink peer of the fake vehicle: sends exactly what a test says."""
+
+    def __init__(self, vehicle):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(('127.0.0.1', 0))
+        self.sock.setblocking(False)
+        self.vehicle = vehicle
+
+        class Out:
+            def write(inner, buf):
+                self.sock.sendto(buf, ('127.0.0.1', vehicle.port))
+
+        self.mav = mavlink.MAVLink(Out(), srcSystem=255, srcComponent=190)
+
+    def acks(self):
+        received = []
+        while True:
+            try:
+                data = self.sock.recv(65535)
+            except BlockingIOError:
+                return received
+            for msg in self.mav.parse_buffer(data) or []:
+                if msg.get_type() == 'COMMAND_ACK':
+                    received.append((msg.command, msg.result))
+
+    def command(self, command, *params):
+        self.mav.send(proto.command_long(self.mav, 1, 1, command, params))
+
+    def velocity(self, t, velocity_ned):
+        self.mav.send(proto.velocity_setpoint(self.mav, t, 1, 1, velocity_ned))
+
+    def close(self):
+        self.sock.close()
+
+
+def run_vehicle(vehicle, t, until_s, each=None):
+    while t < until_s:
+        if each is not None:
+            each(t)
+        vehicle.step(t)
+        t += DT_S
+    return t
+
+
+def test_like_px4_offboard_is_acked_without_a_stream_and_arming_is_the_gate():
+    vehicle = FakeVehicle(ideal(remote_port=free_udp_port()))
+    client = RawClient(vehicle)
+    try:
+        t = run_vehicle(vehicle, 0.0, 0.1)
+        client.command(mavlink.MAV_CMD_DO_SET_MODE, *proto.set_mode_params(Px4MainMode.OFFBOARD))
+        t = run_vehicle(vehicle, t, t + 0.1)
+        assert vehicle.acks[-1] == (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_ACCEPTED)
+        assert vehicle.in_mode(Px4MainMode.OFFBOARD) and not vehicle.armed
+        t = run_vehicle(vehicle, t, t + 2.0)  # no stream, disarmed: no failsafe, still OFFBOARD
+        assert vehicle.in_mode(Px4MainMode.OFFBOARD) and not vehicle.failsafe
+        client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, *proto.ARM)
+        t = run_vehicle(vehicle, t, t + 0.1)
+        assert vehicle.acks[-1] == (mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                    mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+        t = run_vehicle(vehicle, t, t + 1.5, each=lambda now: client.velocity(now, [0, 0, 0]))
+        client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, *proto.ARM)
+        run_vehicle(vehicle, t, t + 0.1, each=lambda now: client.velocity(now, [0, 0, 0]))
+        assert vehicle.acks[-1] == (mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                    mavlink.MAV_RESULT_ACCEPTED) and vehicle.armed
+    finally:
+        client.close()
+        vehicle.close()
+
+
+def test_like_px4_arming_after_boot_is_retried_with_backoff_until_ready(flights):
+    flight = flights(FakeVehicleConfig(arming_ready_after_s=12.0), arm_retry_max_s=2.0)
+    flight.until_state('tracking', max_s=30.0)
+    arms = [c for c in flight.vehicle.commands if c[0] == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+    refusals = [r for c, r in flight.vehicle.acks if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+                and r == mavlink.MAV_RESULT_TEMPORARILY_REJECTED]
+    # more refusals than command_retries allow, with pauses of 1, 2, 2 ... s (not every ACK)
+    assert len(refusals) > flight.bridge.config.command_retries + 1
+    assert len(arms) == len(refusals) + 1 and len(arms) <= 8
+    logged = [text for text in flight.log.texts('warning') if 'TEMPORARILY_REJECTED' in text]
+    assert len(logged) == len(refusals) and 'retrying in' in logged[-1]
+    assert 'PX4 gave no reason' in logged[0] or 'unhealthy' in logged[0] or 'STATUSTEXT' in logged[0]
+
+
+def test_arming_refused_past_arm_timeout_fails_with_the_reason(flights):
+    flight = flights(FakeVehicleConfig(arming_ready_after_s=100.0), arm_timeout_s=5.0)
+    flight.until_state('failed', max_s=15.0)
+    assert 'TEMPORARILY_REJECTED' in flight.bridge.failure
+    assert flight.t < 5.0 + 2 * 4.0 + 3.0  # boot, the timeout, at most one long pause
+
+
+def test_like_px4_velocity_tracking_is_loose_and_zero_velocity_drifts():
+    flight = Flight(FakeVehicleConfig(arming_ready_after_s=0.0, seed=3),
+                    hold_below_speed_m_s=1e-9)
+    try:
+        flight.until_state('tracking')
+        flight.run_until(lambda: False if flight.t < 60.0 else True, 60.0, 'steady velocity',
+                         command=lambda f: f.bridge.set_velocity_command([2.0, 0.0, 0.0], f.t))
+        ratio = flight.vehicle.velocity_ned[1] / 2.0
+        assert 0.76 <= ratio <= 0.88  # SITL: 77-88 %
+        start = flight.vehicle.position_ned.copy()
+        stop = flight.t + 40.0
+        flight.run_until(lambda: flight.t > stop, 41.0, '40 s of zero velocity',
+                         command=lambda f: f.bridge.set_velocity_command([1e-6, 0, 0], f.t))
+        drift = np.linalg.norm((flight.vehicle.position_ned - start)[:2])
+        assert drift > 1.5  # SITL: 3-9 m in 40 s
+    finally:
+        flight.close()
+
+
+def test_the_planners_zero_command_is_a_position_hold_that_does_not_drift(flights):
+    flight = flights(FakeVehicleConfig(arming_ready_after_s=0.0, seed=3))
+    flight.until_state('tracking')
+    flight.run_until(lambda: flight.t > 20.0, 20.0, 'flying east',
+                     command=lambda f: f.bridge.set_velocity_command([1.0, 0.0, 0.0], f.t))
+    flight.run_until(lambda: flight.vehicle.setpoint_kind == 'position', 1.0, 'the hold',
+                     command=lambda f: f.bridge.set_velocity_command([0.0, 0.0, 0.0], f.t))
+    held = frames.ned_to_enu(flight.vehicle.setpoint_ned)
+    stop = flight.t + 40.0
+    flight.run_until(lambda: flight.t > stop, 41.0, '40 s of hold',
+                     command=lambda f: f.bridge.set_velocity_command([0.0, 0.0, 0.0], f.t))
+    assert np.allclose(frames.ned_to_enu(flight.vehicle.setpoint_ned), held)
+    assert np.linalg.norm(flight.bridge.uav_state.position_enu - held) < 0.3
+
+
+def test_like_px4_the_ground_estimate_wanders_and_take_off_goes_to_the_map_altitude(flights):
+    flight = flights(FakeVehicleConfig(arming_ready_after_s=0.0, seed=5,
+                                       estimate_error_std_m=0.6), offboard_warmup_s=20.0)
+    readings = []
+    flight.run_until(lambda: flight.t > 20.0, 21.0, 'twenty seconds on the ground',
+                     command=lambda f: readings.append(f.vehicle.position_ned[2]))
+    assert np.ptp(readings) > 0.3 and flight.vehicle.true_position_ned[2] == 0.0
+    flight.until_state('tracking', max_s=20.0)
+    z = flight.bridge.uav_state.position_enu[2]
+    assert abs(z - flight.bridge.config.takeoff_altitude_m) <= 0.25  # in map, not from arming
+    assert any('armed at' in text for text in flight.log.texts('info'))
+
+
+def test_like_px4_failsafe_descends_lands_and_disarms(flights):
+    flight = flights()
+    flight.until_state('tracking')
+    stalled = flight.t
+    flight.run_until(lambda: flight.vehicle.failsafe, 2.0, 'failsafe', bridge=False)
+    flight.run_until(lambda: flight.t > stalled + 2.5, 3.0, 'descent', bridge=False)
+    assert flight.vehicle.velocity_ned[2] == pytest.approx(0.7, abs=0.05)
+    flight.run_until(lambda: not flight.vehicle.armed, 10.0, 'landing', bridge=False)
+    assert 'Disarmed by landing' in flight.vehicle.statustexts
+    assert flight.vehicle.true_position_ned[2] == 0.0
+
+
+def test_like_px4_statustext_reaches_only_a_ground_station(flights):
+    vehicle = FakeVehicle(ideal(remote_port=free_udp_port(), arm_rejections=5))
+    client = RawClient(vehicle)  # sends no heartbeat
+    try:
+        run_vehicle(vehicle, 0.0, 0.1)
+        client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, *proto.ARM)
+        run_vehicle(vehicle, 0.1, 0.3)
+        assert 'Arming denied' in vehicle.statustexts and not vehicle._gcs_heard
+    finally:
+        client.close()
+        vehicle.close()
+    flight = flights(ideal(arm_rejections=1))  # the bridge announces itself as a GCS
+    flight.until_state('tracking')
+    assert any('Arming denied' in text for text in flight.log.texts('warning'))
+
+
+def test_like_px4_armed_on_the_ground_it_disarms_after_com_disarm_prflt():
+    vehicle = FakeVehicle(ideal(remote_port=free_udp_port()))
+    client = RawClient(vehicle)
+    try:
+        stream = lambda now: client.velocity(now, [0, 0, 0])  # noqa: E731
+        t = run_vehicle(vehicle, 0.0, 1.5, each=stream)
+        client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, *proto.ARM)
+        t = run_vehicle(vehicle, t, t + 0.1, each=stream)
+        assert vehicle.armed
+        run_vehicle(vehicle, t, t + 10.1, each=stream)
+        assert not vehicle.armed
+        assert 'Disarmed by auto preflight disarming' in vehicle.statustexts
+    finally:
+        client.close()
+        vehicle.close()
+
+
+def test_integer_parameters_are_unpacked_bytewise(flights):
+    flight = flights(vehicle_parameters=('COM_RC_IN_MODE', 'COM_OF_LOSS_T', 'COM_OBL_RC_ACT'))
+    flight.until_state('offboard')
+    flight.run_until(lambda: len(flight.bridge.vehicle_parameters) == 3, 1.0, 'the parameters')
+    values = flight.bridge.vehicle_parameters
+    assert values == {'COM_RC_IN_MODE': 1, 'COM_OF_LOSS_T': 1.0, 'COM_OBL_RC_ACT': 0}
+    assert isinstance(values['COM_RC_IN_MODE'], int)
+    packed = proto.param_float_field(1, mavlink.MAV_PARAM_TYPE_INT32)
+    assert packed == pytest.approx(1.4e-45, rel=0.01)  # what a naive reader sees
+
+
+@pytest.mark.parametrize('on_exit, mode', [('hold', (Px4MainMode.AUTO, Px4AutoSubMode.LOITER)),
+                                           ('land', (Px4MainMode.AUTO, Px4AutoSubMode.LAND))])
+def test_exit_in_flight_leaves_px4_in_the_chosen_mode_never_in_the_failsafe(flights, on_exit,
+                                                                            mode):
+    flight = flights(on_exit=on_exit)
+    flight.until_state('tracking')
+    flight.run_until(lambda: flight.t > 8.0, 5.0, 'flying',
+                     command=lambda f: f.bridge.set_velocity_command([1.5, 0.0, 0.0], f.t))
+    flight.bridge.request_exit(flight.t)
+    flight.until_state('exited', max_s=flight.bridge.config.exit_timeout_s)
+    assert flight.vehicle.in_mode(*mode) and not flight.vehicle.failsafe
+    assert any('PX4 confirms' in text for text in flight.log.texts('info'))
+    # the bridge is gone: PX4 goes on in that mode, and never fails safe
+    gone = flight.t
+    flight.run_until(lambda: flight.t > gone + 5.0, 6.0, 'after the exit', bridge=False)
+    assert flight.vehicle.in_mode(*mode) and 'Failsafe activated' not in flight.vehicle.statustexts
+    if on_exit == 'hold':
+        assert flight.vehicle.armed and flight.vehicle.true_position_ned[2] < -1.5
+        assert np.linalg.norm(flight.vehicle.velocity_ned) < 0.05
+
+
+def test_exit_on_the_ground_is_immediate(flights):
+    flight = flights()
+    flight.until_state('streaming')
+    flight.bridge.request_exit(flight.t)
+    assert flight.bridge.exit_done
+    assert any('nothing to hand over' in text for text in flight.log.texts('info'))
+
+
+@pytest.mark.parametrize('mode, command_enu, yaw_ned', [
+    ('fixed', [1.0, 0.0, 0.0], 0.0),            # yaw_deg 90 (north, ENU) is NED yaw 0
+    ('velocity', [0.0, -1.0, 0.0], math.pi),    # flying south: NED yaw pi
+])
+def test_the_setpoints_command_the_heading(flights, mode, command_enu, yaw_ned):
+    flight = flights(yaw_mode=mode, yaw_deg=90.0)
+    flight.until_state('tracking')
+    flight.run_until(lambda: flight.t > 12.0, 8.0, 'turning',
+                     command=lambda f: f.bridge.set_velocity_command(command_enu, f.t))
+    assert flight.vehicle.yaw_setpoint_ned == pytest.approx(yaw_ned, abs=1e-6) or (
+        abs(abs(flight.vehicle.yaw_setpoint_ned) - math.pi) < 1e-6 and yaw_ned == math.pi)
+    assert abs(math.remainder(flight.vehicle.yaw_ned - yaw_ned, math.tau)) < 0.05
+    assert flight.bridge.last_setpoint.yaw_enu is not None

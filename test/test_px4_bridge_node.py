@@ -3,6 +3,7 @@
 from dataclasses import fields
 from pathlib import Path
 import socket
+import threading
 import time
 
 from geometry_msgs.msg import PoseStamped, Twist
@@ -16,7 +17,8 @@ from std_msgs.msg import String
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.mavlink import BridgeConfig
-from koopman_nav.mavlink.fake_vehicle import FakeVehicle, FakeVehicleConfig
+from koopman_nav.mavlink.fake_vehicle import FakeVehicle, FakeVehicleConfig, IDEAL
+from koopman_nav.mavlink.protocol import Px4AutoSubMode, Px4MainMode
 from koopman_nav.mavlink.frames import ned_to_enu
 from koopman_nav.nodes.px4_bridge_node import GROUPS, NODE_PARAMETERS, Px4BridgeNode
 from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
@@ -81,7 +83,7 @@ def _free_udp_port():
 
 def test_node_flies_the_vehicle_publishes_enu_odometry_and_follows_cmd_vel(context):
     port = _free_udp_port()
-    vehicle = FakeVehicle(FakeVehicleConfig(remote_port=port))
+    vehicle = FakeVehicle(FakeVehicleConfig(**{**IDEAL, 'remote_port': port}))
     node = Px4BridgeNode(context=context, parameter_overrides=[
         Parameter('bridge.connection', value=f'udpin:127.0.0.1:{port}'),
         Parameter('bridge.takeoff_altitude_m', value=TAKEOFF_M),
@@ -119,8 +121,8 @@ def test_node_flies_the_vehicle_publishes_enu_odometry_and_follows_cmd_vel(conte
         bad.linear.x = float('nan')
         cmd_vel.publish(bad)  # dropped with a warning, never a crash
         stopped = time.monotonic()
-        spin_until(executor, flying(lambda: np.allclose(vehicle.setpoint_ned, 0.0)),
-                   'hover setpoints after /cmd_vel stopped')
+        spin_until(executor, flying(lambda: vehicle.setpoint_kind == 'position'),
+                   'position hold setpoints after /cmd_vel stopped')
         assert time.monotonic() - stopped < 1.5
         here = conv.odometry_to_arrays(odoms[-1])[0]
         goal = PoseStamped()
@@ -133,8 +135,26 @@ def test_node_flies_the_vehicle_publishes_enu_odometry_and_follows_cmd_vel(conte
 
         spin_until(executor, flying(at_goal, command=conv.velocity_to_twist(np.zeros(3))),
                    'hover at a /goal_pose')
+        # shutting the node down hands the vehicle to PX4's Hold before it goes
+        stepping = threading.Event()
+
+        def step_vehicle():
+            while not stepping.is_set():
+                vehicle.step(time.monotonic())
+                stepping.wait(0.01)
+
+        stepper = threading.Thread(target=step_vehicle)
+        stepper.start()
+        try:
+            node.destroy_node()
+        finally:
+            stepping.set()
+            stepper.join()
+        node = None
+        assert vehicle.in_mode(Px4MainMode.AUTO, Px4AutoSubMode.LOITER) and vehicle.armed
     finally:
         executor.shutdown()
         probe.destroy_node()
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         vehicle.close()

@@ -1,31 +1,36 @@
-"""MavlinkBridge: flies a PX4 vehicle in OFFBOARD with velocity setpoints, driven by ``update``.
+"""MavlinkBridge: flies a PX4 vehicle in OFFBOARD, driven by ``update``.
 
 The bridge owns one pymavlink connection and does nothing on its own: every call of
 ``update(now_s)`` reads what has arrived (never blocking), advances the mission state machine,
-and sends our HEARTBEAT and the velocity setpoint when they are due. Time is whatever clock the
-caller passes, so the tests step it deterministically and the ROS node calls it from a timer.
+and sends our HEARTBEAT and the setpoint when they are due. Time is whatever clock the caller
+passes, so the tests step it deterministically and the ROS node calls it from a timer.
 
 Mission (each transition logged once; ``state`` holds the :class:`BridgeState`)::
 
     waiting_for_heartbeat -> streaming -> offboard -> arming -> takeoff -> tracking
         -> hover (at the goal) [-> landing -> landed]
+    any state -> exiting -> exited      (request_exit: PX4 left in Hold or Land)
 
-* ``streaming``: zero-velocity setpoints for ``offboard_warmup_s``, as PX4 refuses OFFBOARD
-  before more than 1 s of stream.
-* ``offboard`` and ``arming``: MAV_CMD_DO_SET_MODE (PX4 custom main mode OFFBOARD) and
-  MAV_CMD_COMPONENT_ARM_DISARM, each checked by its COMMAND_ACK, resent up to
-  ``command_retries`` times, and confirmed by the vehicle's HEARTBEAT (custom_mode, armed flag):
-  on PX4 an accepting ACK alone does not prove the switch.
-* ``takeoff``: climb at ``takeoff_speed_m_s`` in OFFBOARD to ``takeoff_altitude_m`` above the
-  position where the vehicle armed.
-* ``tracking``: the latest velocity command (``set_velocity_command``) is streamed; when it is
-  older than ``command_timeout_s`` the watchdog streams zero velocity (hover) and says so.
-* ``hover``: within ``goal_tolerance_m`` of the goal; with ``land_at_goal`` the bridge sends
-  MAV_CMD_NAV_LAND after ``hover_before_land_s`` (``landing``) and ends ``landed`` once the
-  vehicle disarms or reports being on the ground.
+* ``streaming``: zero-velocity setpoints for ``offboard_warmup_s`` (PX4 refuses to arm in
+  OFFBOARD without a stream).
+* ``offboard`` and ``arming``: MAV_CMD_DO_SET_MODE (OFFBOARD) and MAV_CMD_COMPONENT_ARM_DISARM,
+  each checked by its COMMAND_ACK, resent up to ``command_retries`` times, and confirmed by the
+  vehicle's HEARTBEAT. Arming refused as TEMPORARILY_REJECTED (PX4's first seconds after boot)
+  is retried with a doubling pause until ``arm_timeout_s``.
+* ``takeoff``: a position setpoint that climbs at ``takeoff_speed_m_s`` to ``map`` altitude
+  ``takeoff_altitude_m`` above the arming point.
+* ``tracking``: the latest velocity command is streamed. A command older than
+  ``command_timeout_s`` (the watchdog) or slower than ``hold_below_speed_m_s`` (the planner's
+  own hold) becomes a position hold where the hold began: zero velocity is no hover on PX4.
+* ``hover``: a position hold at the goal; with ``land_at_goal`` MAV_CMD_NAV_LAND after
+  ``hover_before_land_s`` (``landing``), ``landed`` once the vehicle disarms or is on the
+  ground.
 * ``link_lost`` (no vehicle HEARTBEAT for ``heartbeat_timeout_s``) and ``failed`` (a command
-  refused after its retries, the vehicle left OFFBOARD or disarmed in flight) are final; the
-  bridge keeps streaming zero velocity in both, so a vehicle that still listens holds still.
+  refused for good, the vehicle left OFFBOARD or disarmed in flight) are final; the bridge
+  keeps streaming its hold, so a vehicle that still listens holds still.
+* ``exiting``: PX4 is switched to ``on_exit`` (Hold or Land) and the hold is streamed until its
+  HEARTBEAT shows that mode; then ``exited`` (silent), so PX4 never meets its offboard-loss
+  failsafe when the bridge stops.
 """
 
 from __future__ import annotations
@@ -52,6 +57,7 @@ OWN_MAV_TYPE = mavlink.MAV_TYPE_GCS
 HOVER_EXIT_TOLERANCES = 2.0
 MAX_MESSAGES_PER_UPDATE = 2000  # bound on the reads of one update (a flood cannot stall it)
 _WARNING_SEVERITY = mavlink.MAV_SEVERITY_WARNING  # STATUSTEXT at or below: logged as warnings
+_ARM_BACKOFF_FACTOR = 2.0  # the pause between TEMPORARILY_REJECTED arm requests doubles
 
 
 class BridgeState(str, enum.Enum):
@@ -68,12 +74,17 @@ class BridgeState(str, enum.Enum):
     LANDED = 'landed'
     LINK_LOST = 'link_lost'
     FAILED = 'failed'
+    EXITING = 'exiting'
+    EXITED = 'exited'
 
 
-FINAL_STATES = frozenset({BridgeState.LANDED, BridgeState.LINK_LOST, BridgeState.FAILED})
+FINAL_STATES = frozenset({BridgeState.LANDED, BridgeState.LINK_LOST, BridgeState.FAILED,
+                          BridgeState.EXITED})
 # States in which the vehicle must stay armed in OFFBOARD under our setpoints.
 _OFFBOARD_FLIGHT = frozenset({BridgeState.TAKEOFF, BridgeState.TRACKING, BridgeState.HOVER})
-_SILENT = frozenset({BridgeState.WAITING_FOR_HEARTBEAT, BridgeState.LANDED})  # no setpoints
+_SILENT = frozenset({BridgeState.WAITING_FOR_HEARTBEAT, BridgeState.LANDED,
+                     BridgeState.EXITED})  # no setpoints
+_EXIT_MODES = {'hold': proto.HOLD_MODE, 'land': (Px4MainMode.AUTO, Px4AutoSubMode.LAND)}
 
 
 @dataclass(frozen=True)
@@ -91,6 +102,16 @@ class UavState:
     received_s: float
 
 
+@dataclass(frozen=True)
+class Setpoint:
+    """What the bridge streams: a velocity [m/s] or a position [m] in ENU ``map``, and the
+    heading ``yaw_enu`` [rad] (REP-103), or None to leave yaw to PX4."""
+
+    kind: str  # 'velocity' or 'position'
+    vector_enu: NDArray[np.float64]
+    yaw_enu: float | None
+
+
 @dataclass
 class _Command:
     """A COMMAND_LONG in flight: its ACKs, resends and confirmation."""
@@ -100,10 +121,12 @@ class _Command:
     what: str
     attempts: int = 0
     sent_s: float | None = None
+    first_sent_s: float | None = None
     result: int | None = None      # the newest ACK result not yet looked at
     accepted_s: float | None = None
     rejected: bool = False
     last_problem: str = 'no COMMAND_ACK'
+    pause_s: float = 0.0           # wait before the next attempt (after a refusal)
 
 
 def open_connection(config: BridgeConfig):
@@ -120,8 +143,9 @@ class MavlinkBridge:
     """The PX4 offboard bridge; see the module docstring for the mission.
 
     Public API: ``update(now_s)``, ``set_velocity_command(velocity_enu, now_s)``,
-    ``set_goal(goal_enu)``, ``take_uav_state()``, ``close()``; read-only ``state``,
-    ``failure``, ``uav_state``, ``last_setpoint_enu``, ``vehicle_mode`` and ``vehicle_armed``.
+    ``set_goal(goal_enu)``, ``take_uav_state()``, ``request_exit(now_s)``, ``close()``;
+    read-only ``state``, ``failure``, ``uav_state``, ``last_setpoint``, ``vehicle_mode``,
+    ``vehicle_armed``, ``home_enu`` and ``vehicle_parameters``.
 
     Args
     ----
@@ -150,17 +174,27 @@ class MavlinkBridge:
         self.vehicle_armed = False
         self._landed_state: int | None = None
         self._attitude_xyzw = np.array([0.0, 0.0, 0.0, 1.0])
+        self._yaw_enu: float | None = None  # the vehicle's heading from ATTITUDE
         self.uav_state: UavState | None = None
         self._uav_state_taken = True
         self._command_enu: NDArray[np.float64] | None = None
         self._command_s: float | None = None
-        self._watchdog_engaged = False
+        self._hold_map: NDArray[np.float64] | None = None  # where the current hold began
+        self._hold_reason: str | None = None
         self._goal: NDArray[np.float64] | None = None
         self._pending: _Command | None = None
+        self._takeoff_from: NDArray[np.float64] | None = None
         self._takeoff_z: float | None = None
+        self._heading_enu: float | None = None  # the heading the setpoints command
         self._next_heartbeat_s = -math.inf
         self._next_setpoint_s = -math.inf
-        self.last_setpoint_enu: NDArray[np.float64] | None = None
+        self._exit_deadline_s: float | None = None
+        self._status_text: str | None = None  # the newest STATUSTEXT
+        self._unhealthy: list[str] = []  # SYS_STATUS: enabled sensors not healthy
+        self._parameters_requested = False
+        self.vehicle_parameters: dict[str, float | int] = {}
+        self.home_enu: NDArray[np.float64] | None = None
+        self.last_setpoint: Setpoint | None = None
         self._v_max = np.asarray(config.max_velocity_m_s, dtype=float)
         self._origin = np.asarray(config.local_origin_m, dtype=float)
 
@@ -196,6 +230,39 @@ class MavlinkBridge:
             return None
         self._uav_state_taken = True
         return self.uav_state
+
+    def request_exit(self, now_s: float) -> None:
+        """Hand the vehicle over before stopping: in flight, switch PX4 to ``on_exit`` (Hold
+        or Land) and keep holding until its HEARTBEAT confirms it; keep calling ``update``
+        until ``exit_done``. On the ground, or with no link, the bridge exits at once."""
+        now_s = float(now_s)
+        if self.state in (BridgeState.EXITING, BridgeState.EXITED):
+            return
+        in_offboard = self._in_mode(Px4MainMode.OFFBOARD)
+        if self._conn is None or self._heartbeat_s is None or not (
+                self.vehicle_armed and in_offboard):
+            self._pending = None
+            why = ('no vehicle link' if self._conn is None or self._heartbeat_s is None
+                   else 'the vehicle is not flying in OFFBOARD (now '
+                        f'{proto.mode_name(self.vehicle_mode or 0)}, armed '
+                        f'{self.vehicle_armed}): nothing to hand over')
+            self._enter(BridgeState.EXITED, now_s, why)
+            return
+        self._begin_hold(f'exiting: {self.config.on_exit}')
+        main, sub = _EXIT_MODES[self.config.on_exit]
+        if self.config.on_exit == 'land':
+            self._pending = _Command(mavlink.MAV_CMD_NAV_LAND, (), 'land at exit')
+        else:
+            self._pending = _Command(mavlink.MAV_CMD_DO_SET_MODE,
+                                     proto.set_mode_params(main, sub), 'switch to Hold')
+        self._exit_deadline_s = now_s + self.config.exit_timeout_s
+        self._enter(BridgeState.EXITING, now_s,
+                    f'stopping: handing the vehicle to PX4 {proto.mode_name(proto.encode_px4_custom_mode(main, sub))}')
+
+    @property
+    def exit_done(self) -> bool:
+        """Whether ``request_exit`` has finished (PX4 confirmed the mode, or it timed out)."""
+        return self.state == BridgeState.EXITED
 
     def close(self) -> None:
         """Close the connection; a later ``update`` opens it again."""
@@ -285,11 +352,39 @@ class MavlinkBridge:
             angles = (msg.roll, msg.pitch, msg.yaw)
             if all(math.isfinite(a) for a in angles):
                 self._attitude_xyzw = frames.euler_ned_frd_to_quaternion_enu_flu(*angles)
+                self._yaw_enu = frames.yaw_ned_to_enu(msg.yaw)
         elif kind == 'EXTENDED_SYS_STATE':
             self._landed_state = int(msg.landed_state)
+        elif kind == 'HOME_POSITION':
+            try:
+                home = frames.ned_to_enu(proto.parse_home_position(msg).position_ned)
+            except ValueError:
+                return
+            home = home + self._origin
+            if self.home_enu is None or np.linalg.norm(home - self.home_enu) > (
+                    self.config.takeoff_tolerance_m):
+                self._log.info(f'vehicle home at {np.round(home, 2).tolist()} m (map)')
+            self.home_enu = home
+        elif kind == 'SYS_STATUS':
+            self._unhealthy = proto.unhealthy_sensors(msg)
+        elif kind == 'PARAM_VALUE':
+            name = proto.param_name(msg)
+            if name in self.config.vehicle_parameters and name not in self.vehicle_parameters:
+                value = proto.param_value(msg)
+                self.vehicle_parameters[name] = value
+                self._log.info(f'vehicle parameter {name} = {value}')
+                self._check_parameter(name, value)
         elif kind == 'STATUSTEXT':
-            text = f'vehicle: {msg.text}'
-            (self._log.warning if msg.severity <= _WARNING_SEVERITY else self._log.info)(text)
+            text = msg.text.decode(errors='replace') if isinstance(msg.text, bytes) else msg.text
+            self._status_text = text
+            (self._log.warning if msg.severity <= _WARNING_SEVERITY else self._log.info)(
+                f'vehicle: {text}')
+
+    def _check_parameter(self, name: str, value: float | int) -> None:
+        if name == 'COM_OF_LOSS_T' and value <= self.config.command_timeout_s:
+            self._log.warning(f'COM_OF_LOSS_T = {value} s is not above command_timeout_s = '
+                              f'{self.config.command_timeout_s} s: PX4 may fail safe before '
+                              f'the watchdog holds')
 
     # --- the state machine --------------------------------------------------------------
 
@@ -305,8 +400,13 @@ class MavlinkBridge:
         self._state_since_s = now_s
 
     def _fail(self, now_s: float, reason: str) -> None:
-        self.failure = reason
         self._pending = None
+        if self.state == BridgeState.EXITING:
+            self._log.error(f'exit: {reason}; PX4 will take its own failsafe')
+            self._enter(BridgeState.EXITED, now_s, reason)
+            return
+        self.failure = reason
+        self._begin_hold('failed')
         self._enter(BridgeState.FAILED, now_s, reason)
 
     def _in_mode(self, main: int, sub: int | None = None) -> bool:
@@ -315,14 +415,35 @@ class MavlinkBridge:
         mode_main, mode_sub = proto.decode_px4_custom_mode(self.vehicle_mode)
         return mode_main == main and (sub is None or mode_sub == sub)
 
+    def _begin_hold(self, reason: str) -> None:
+        """Hold where the vehicle is now (kept until the hold ends)."""
+        if self._hold_map is None and self.uav_state is not None:
+            self._hold_map = self.uav_state.position_enu.copy()
+            self._hold_reason = reason
+
+    def _end_hold(self) -> None:
+        self._hold_map = None
+        self._hold_reason = None
+
     def _advance(self, now_s: float) -> None:
         cfg, state = self.config, self.state
-        if (self._heartbeat_s is not None and state != BridgeState.LINK_LOST
+        if (self._heartbeat_s is not None and state not in (BridgeState.LINK_LOST,
+                                                             BridgeState.EXITED)
                 and now_s - self._heartbeat_s > cfg.heartbeat_timeout_s):
             self._pending = None
-            self._enter(BridgeState.LINK_LOST, now_s,
-                        f'no vehicle heartbeat for {now_s - self._heartbeat_s:.1f} s '
-                        f'(> {cfg.heartbeat_timeout_s} s)')
+            reason = (f'no vehicle heartbeat for {now_s - self._heartbeat_s:.1f} s '
+                      f'(> {cfg.heartbeat_timeout_s} s)')
+            if state == BridgeState.EXITING:
+                self._enter(BridgeState.EXITED, now_s, reason)
+            else:
+                self.failure = reason
+                self._begin_hold('link lost')
+                self._enter(BridgeState.LINK_LOST, now_s, reason)
+            return
+        if self._heartbeat_s is not None and not self._parameters_requested:
+            self._request_parameters()
+        if state == BridgeState.EXITING:
+            self._advance_exit(now_s)
             return
         if state in FINAL_STATES:
             return
@@ -353,9 +474,12 @@ class MavlinkBridge:
                 self._enter(BridgeState.ARMING, now_s, 'heartbeat confirms OFFBOARD; arming')
         elif state == BridgeState.ARMING:
             if self._run_command(now_s, self.vehicle_armed) and self.uav_state is not None:
-                self._takeoff_z = float(self.uav_state.position_enu[2]) + cfg.takeoff_altitude_m
+                self._takeoff_from = self.uav_state.position_enu.copy()
+                self._takeoff_z = cfg.takeoff_altitude_m
+                self._heading_enu = self._initial_heading()
                 self._enter(BridgeState.TAKEOFF, now_s,
-                            f'armed; climbing to z = {self._takeoff_z:.2f} m (map)')
+                            f'armed at {np.round(self._takeoff_from, 2).tolist()} m (map); '
+                            f'climbing to z = {self._takeoff_z:.2f} m (map)')
         elif state == BridgeState.TAKEOFF:
             if self.uav_state is not None and (self.uav_state.position_enu[2]
                                                >= self._takeoff_z - cfg.takeoff_tolerance_m):
@@ -363,9 +487,12 @@ class MavlinkBridge:
                             'at take-off altitude; following the velocity commands')
         elif state == BridgeState.TRACKING:
             if self._at_goal():
-                self._enter(BridgeState.HOVER, now_s, 'at the goal; hovering')
+                self._end_hold()
+                self._begin_hold('at the goal')
+                self._enter(BridgeState.HOVER, now_s, 'at the goal; holding position')
         elif state == BridgeState.HOVER:
             if self._goal is not None and not self._at_goal(HOVER_EXIT_TOLERANCES):
+                self._end_hold()
                 self._enter(BridgeState.TRACKING, now_s,
                             'away from the goal (it moved, or the vehicle drifted); tracking '
                             'again')
@@ -381,6 +508,33 @@ class MavlinkBridge:
             else:
                 self._run_command(now_s, self._in_mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND))
 
+    def _advance_exit(self, now_s: float) -> None:
+        main, sub = _EXIT_MODES[self.config.on_exit]
+        confirmed = self._in_mode(main, sub) or not self.vehicle_armed
+        if self._run_command(now_s, confirmed):
+            self._enter(BridgeState.EXITED, now_s,
+                        f'PX4 confirms {proto.mode_name(self.vehicle_mode)} (armed '
+                        f'{self.vehicle_armed})')
+        elif self.state == BridgeState.EXITING and now_s >= self._exit_deadline_s:
+            self._pending = None
+            self._log.error(f'PX4 did not confirm {self.config.on_exit} within '
+                            f'{self.config.exit_timeout_s} s (mode '
+                            f'{proto.mode_name(self.vehicle_mode or 0)}); it takes its own '
+                            f'failsafe')
+            self._enter(BridgeState.EXITED, now_s, 'exit timed out')
+
+    def _request_parameters(self) -> None:
+        self._parameters_requested = True
+        for name in self.config.vehicle_parameters:
+            self._send(lambda mav, name=name: mav.param_request_read_encode(
+                self._target_system, self._target_component, name.encode(), -1))
+
+    def _initial_heading(self) -> float | None:
+        cfg = self.config
+        if cfg.yaw_mode == 'fixed':
+            return math.radians(cfg.yaw_deg)
+        return self._yaw_enu if self._yaw_enu is not None else 0.0
+
     def _at_goal(self, tolerances: float = 1.0) -> bool:
         """Within ``tolerances`` goal tolerances of the goal."""
         return (self._goal is not None and self.uav_state is not None
@@ -392,7 +546,9 @@ class MavlinkBridge:
 
         Sends it, reads its ACKs, resends it after a rejection or ``ack_timeout_s`` without an
         ACK, or when an accepted command is not confirmed within ``mode_confirm_timeout_s``;
-        after ``1 + command_retries`` attempts the bridge fails with the reason.
+        after ``1 + command_retries`` attempts the bridge fails with the reason. An arm request
+        refused as TEMPORARILY_REJECTED is retried with a doubling pause until
+        ``arm_timeout_s`` instead, each refusal logged with what PX4 said.
         """
         command, cfg = self._pending, self.config
         if command is None:
@@ -400,6 +556,7 @@ class MavlinkBridge:
         if confirmed:
             self._pending = None
             return True
+        arming = command.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
         if command.result is not None:
             result, command.result = command.result, None
             if result == mavlink.MAV_RESULT_ACCEPTED:
@@ -409,8 +566,24 @@ class MavlinkBridge:
                 command.rejected = True
                 command.accepted_s = None
                 command.last_problem = proto.result_name(result)
-                self._log.warning(f'{command.what}: refused ({command.last_problem}), '
-                                  f'attempt {command.attempts} of {1 + cfg.command_retries}')
+                if arming and result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
+                    command.attempts -= 1  # not a try: PX4 is not ready yet
+                    command.pause_s = min(cfg.arm_retry_max_s, max(
+                        cfg.ack_timeout_s, command.pause_s * _ARM_BACKOFF_FACTOR))
+                    waited = now_s - (command.first_sent_s or now_s)
+                    self._log.warning(
+                        f'{command.what}: {command.last_problem} after {waited:.1f} s '
+                        f'({self._refusal_reason()}); retrying in {command.pause_s:.1f} s, '
+                        f'until {cfg.arm_timeout_s:.0f} s')
+                    if waited >= cfg.arm_timeout_s:
+                        self._fail(now_s, f'{command.what}: still {command.last_problem} '
+                                          f'after {waited:.1f} s ({self._refusal_reason()})')
+                        return False
+                else:
+                    command.pause_s = cfg.ack_timeout_s
+                    self._log.warning(f'{command.what}: refused ({command.last_problem}; '
+                                      f'{self._refusal_reason()}), attempt {command.attempts} '
+                                      f'of {1 + cfg.command_retries}')
         if command.accepted_s is not None:
             if now_s - command.accepted_s < cfg.mode_confirm_timeout_s:
                 return False
@@ -420,7 +593,8 @@ class MavlinkBridge:
                               f'{cfg.mode_confirm_timeout_s} s')
             due = True
         else:
-            due = command.sent_s is None or now_s - command.sent_s >= cfg.ack_timeout_s
+            wait_s = command.pause_s if command.rejected else cfg.ack_timeout_s
+            due = command.sent_s is None or now_s - command.sent_s >= wait_s
             if due and command.sent_s is not None and not command.rejected:
                 command.last_problem = 'no COMMAND_ACK'
                 self._log.warning(f'{command.what}: no COMMAND_ACK within '
@@ -433,32 +607,71 @@ class MavlinkBridge:
             return False
         self._send(lambda mav: proto.command_long(
             mav, self._target_system, self._target_component, command.command, command.params,
-            confirmation=command.attempts))
+            confirmation=min(command.attempts, _UINT8_MAX)))
         command.attempts += 1
         command.sent_s = now_s
+        if command.first_sent_s is None:
+            command.first_sent_s = now_s
         command.rejected = False
         return False
 
+    def _refusal_reason(self) -> str:
+        parts = []
+        if self._status_text:
+            parts.append(f'last STATUSTEXT: {self._status_text!r}')
+        if self._unhealthy:
+            parts.append(f"unhealthy: {', '.join(self._unhealthy)}")
+        return '; '.join(parts) if parts else 'PX4 gave no reason'
+
     # --- output -------------------------------------------------------------------------
 
-    def _setpoint_enu(self, now_s: float) -> NDArray[np.float64]:
-        if self.state == BridgeState.TAKEOFF:
-            return np.array([0.0, 0.0, self.config.takeoff_speed_m_s])
-        if self.state != BridgeState.TRACKING:
-            return np.zeros(frames.AXES)
+    def _hold(self, reason: str) -> Setpoint:
+        self._begin_hold(reason)
+        if self._hold_map is None:  # no position yet: nothing better than zero velocity
+            return Setpoint('velocity', np.zeros(frames.AXES), self._heading_enu)
+        return Setpoint('position', self._hold_map, self._heading_enu)
+
+    def _setpoint(self, now_s: float) -> Setpoint:
+        state, cfg = self.state, self.config
+        if state == BridgeState.TAKEOFF:
+            climbed = cfg.takeoff_speed_m_s * (now_s - self._state_since_s)
+            start_z = float(self._takeoff_from[2])
+            z = (min(self._takeoff_z, start_z + climbed) if self._takeoff_z >= start_z
+                 else max(self._takeoff_z, start_z - climbed))
+            target = np.array([self._takeoff_from[0], self._takeoff_from[1], z])
+            return Setpoint('position', target, self._heading_enu)
+        if state in (BridgeState.HOVER, BridgeState.EXITING, BridgeState.FAILED,
+                     BridgeState.LINK_LOST):
+            return self._hold(state.value)
+        if state != BridgeState.TRACKING:
+            return Setpoint('velocity', np.zeros(frames.AXES), self._heading_enu)
         age = None if self._command_s is None else now_s - self._command_s
-        if age is not None and age <= self.config.command_timeout_s:
-            if self._watchdog_engaged:
+        if age is None or age > cfg.command_timeout_s:
+            if self._hold_reason != 'watchdog':
+                self._end_hold()
+                why = ('no velocity command yet' if age is None
+                       else f'the latest velocity command is {age:.2f} s old')
+                self._log.warning(f'watchdog: {why} (> {cfg.command_timeout_s} s); holding '
+                                  f'position')
+            return self._hold('watchdog')
+        if float(np.linalg.norm(self._command_enu)) < cfg.hold_below_speed_m_s:
+            if self._hold_reason != 'planner':
+                self._end_hold()
+            return self._hold('planner')
+        if self._hold_reason is not None:
+            if self._hold_reason == 'watchdog':
                 self._log.info('watchdog: velocity commands are fresh again; following them')
-                self._watchdog_engaged = False
-            return self._command_enu
-        if not self._watchdog_engaged:
-            why = ('no velocity command yet' if age is None
-                   else f'the latest velocity command is {age:.2f} s old')
-            self._log.warning(f'watchdog: {why} (> {self.config.command_timeout_s} s); '
-                              f'streaming zero velocity (hover)')
-            self._watchdog_engaged = True
-        return np.zeros(frames.AXES)
+            self._end_hold()
+        velocity = np.clip(self._command_enu, -self._v_max, self._v_max)
+        if cfg.yaw_mode == 'velocity' and float(np.hypot(*velocity[:2])) >= (
+                cfg.yaw_min_speed_m_s):
+            self._heading_enu = math.atan2(velocity[1], velocity[0])
+        return Setpoint('velocity', velocity, self._heading_enu)
+
+    @property
+    def watchdog_engaged(self) -> bool:
+        """Whether the watchdog holds the vehicle (the velocity commands are stale)."""
+        return self._hold_reason == 'watchdog'
 
     def _send_due(self, now_s: float) -> None:
         if now_s >= self._next_heartbeat_s:
@@ -467,12 +680,22 @@ class MavlinkBridge:
                                                self.config.heartbeat_period_s, now_s)
         if self.state in _SILENT or now_s < self._next_setpoint_s:
             return
-        velocity = np.clip(self._setpoint_enu(now_s), -self._v_max, self._v_max)
-        self.last_setpoint_enu = velocity
+        setpoint = self._setpoint(now_s)
+        if setpoint.kind == 'velocity':
+            setpoint = Setpoint('velocity', np.clip(setpoint.vector_enu, -self._v_max,
+                                                    self._v_max), setpoint.yaw_enu)
+        self.last_setpoint = setpoint
         elapsed_s = now_s - self._start_s
-        self._send(lambda mav: proto.velocity_setpoint(
-            mav, elapsed_s, self._target_system, self._target_component,
-            frames.enu_to_ned(velocity)))
+        yaw_ned = None if setpoint.yaw_enu is None else frames.yaw_enu_to_ned(setpoint.yaw_enu)
+        if setpoint.kind == 'position':
+            position_ned = frames.enu_to_ned(setpoint.vector_enu - self._origin)
+            self._send(lambda mav: proto.position_setpoint(
+                mav, elapsed_s, self._target_system, self._target_component, position_ned,
+                0.0 if yaw_ned is None else yaw_ned))
+        else:
+            self._send(lambda mav: proto.velocity_setpoint(
+                mav, elapsed_s, self._target_system, self._target_component,
+                frames.enu_to_ned(setpoint.vector_enu), yaw_ned))
         self._next_setpoint_s = _next_due(self._next_setpoint_s,
                                           self.config.setpoint_period_s, now_s)
 
@@ -485,6 +708,9 @@ class MavlinkBridge:
         except OSError as error:
             self._log.error(f'MAVLink write failed: {error}; reopening the connection')
             self.close()
+
+
+_UINT8_MAX = 255  # COMMAND_LONG.confirmation is a uint8
 
 
 def _next_due(previous_s: float, period_s: float, now_s: float) -> float:

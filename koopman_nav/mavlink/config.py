@@ -21,6 +21,9 @@ from koopman_nav.validation import integer
 _AXES = 3
 _MAX_MAVLINK_ID = 255  # system and component ids are uint8
 CONNECTION_PREFIXES = ('udpin:', 'udpout:', 'udp:', 'tcp:', 'tcpin:', '/dev/', 'COM')
+ON_EXIT_MODES = ('hold', 'land')
+YAW_MODES = ('initial', 'fixed', 'velocity')
+_PARAM_ID_LENGTH = 16  # PARAM_REQUEST_READ.param_id is char[16]
 
 
 @dataclass(frozen=True)
@@ -43,8 +46,10 @@ class BridgeConfig:
         (MAVLink's heartbeat service: about 4-5 missed beats).
     setpoint_rate_hz: rate of the velocity setpoint stream [Hz]; PX4 needs more than 2 Hz and
         leaves OFFBOARD after COM_OF_LOSS_T without it.
-    command_timeout_s: the watchdog: a /cmd_vel command older than this is replaced by zero
-        velocity (hover) [s]; keep it below COM_OF_LOSS_T.
+    command_timeout_s: the watchdog: a /cmd_vel command older than this is replaced by a
+        position hold where the hold began [s]; keep it below COM_OF_LOSS_T.
+    hold_below_speed_m_s: a /cmd_vel slower than this is the planner's hold and is flown as
+        a position hold too [m/s]: PX4 drifts under zero-velocity setpoints.
     offboard_warmup_s: how long setpoints are streamed before OFFBOARD is requested [s]; PX4
         refuses OFFBOARD before more than 1 s of stream.
     ack_timeout_s: how long a command waits for its COMMAND_ACK before it is sent again, and
@@ -52,8 +57,13 @@ class BridgeConfig:
     command_retries: resends of a refused or unanswered command before the bridge fails [-].
     mode_confirm_timeout_s: how long after an accepting ACK the HEARTBEAT may take to show the
         new mode or armed state before the command is sent again [s] (heartbeats come at 1 Hz).
-    takeoff_altitude_m: climb above the position where the vehicle was armed [m].
-    takeoff_speed_m_s: climb rate of the take-off in OFFBOARD [m/s].
+    arm_timeout_s: how long arming is retried, with a growing pause, while PX4 answers
+        MAV_RESULT_TEMPORARILY_REJECTED (as it does in its first seconds after boot) [s].
+    arm_retry_max_s: the longest pause between two arm requests [s]; the pause starts at
+        ``ack_timeout_s`` and doubles.
+    takeoff_altitude_m: take-off altitude in ``map`` [m] (z of the scenario's start): PX4's
+        local origin anchors ``map``, not the wandering estimate at arming.
+    takeoff_speed_m_s: climb rate of the take-off's position setpoint [m/s].
     takeoff_tolerance_m: the take-off ends this far below its altitude [m].
     max_velocity_m_s: per-axis bound (x, y, z in ENU) on every velocity setpoint sent [m/s].
     local_origin_m: where PX4's local NED origin (normally its position at boot) lies in the
@@ -62,6 +72,17 @@ class BridgeConfig:
         so the simulator's mission ends at the goal before the bridge stops following the MPC.
     hover_before_land_s: hover this long at the goal before landing [s].
     land_at_goal: land (MAV_CMD_NAV_LAND) after the hover at the goal; else hover there.
+    on_exit: what PX4 is left in when the bridge stops in flight: 'hold' (AUTO.LOITER) or
+        'land' (AUTO.LAND), requested and confirmed in the HEARTBEAT before the bridge exits,
+        so PX4 never falls into its offboard-loss failsafe.
+    exit_timeout_s: how long the bridge waits at exit for PX4 to confirm that mode [s].
+    yaw_mode: the heading every setpoint commands: 'initial' (the heading at arming), 'fixed'
+        (``yaw_deg``) or 'velocity' (along the horizontal velocity command).
+    yaw_deg: the 'fixed' heading in ``map`` [deg] (REP-103: 0 = east, counter-clockwise).
+    yaw_min_speed_m_s: in 'velocity' mode, slower horizontal commands keep the last heading
+        [m/s].
+    vehicle_parameters: PX4 parameters read and logged once connected (their values decide
+        what PX4 does when the stream stops).
     """
 
     connection: str = 'udpin:127.0.0.1:14540'
@@ -74,6 +95,7 @@ class BridgeConfig:
     heartbeat_timeout_s: float = 5.0
     setpoint_rate_hz: float = 20.0
     command_timeout_s: float = 0.5
+    hold_below_speed_m_s: float = 0.01
     offboard_warmup_s: float = 1.5
     ack_timeout_s: float = 1.0
     command_retries: int = 3
@@ -86,6 +108,15 @@ class BridgeConfig:
     goal_tolerance_m: float = 0.25
     hover_before_land_s: float = 2.0
     land_at_goal: bool = False
+    arm_timeout_s: float = 30.0
+    arm_retry_max_s: float = 4.0
+    on_exit: str = 'hold'
+    exit_timeout_s: float = 4.0
+    yaw_mode: str = 'initial'
+    yaw_deg: float = 0.0
+    yaw_min_speed_m_s: float = 0.3
+    vehicle_parameters: tuple[str, ...] = ('COM_OF_LOSS_T', 'COM_OBL_RC_ACT', 'NAV_DLL_ACT',
+                                           'COM_DISARM_PRFLT')
 
     def __post_init__(self) -> None:
         if not isinstance(self.connection, str) or not self.connection.startswith(
@@ -100,15 +131,32 @@ class BridgeConfig:
             object.__setattr__(self, name, integer(getattr(self, name), name, low, high))
         for name in ('heartbeat_period_s', 'heartbeat_timeout_s', 'setpoint_rate_hz',
                      'command_timeout_s', 'ack_timeout_s', 'mode_confirm_timeout_s',
-                     'takeoff_altitude_m', 'takeoff_speed_m_s', 'goal_tolerance_m'):
+                     'takeoff_altitude_m', 'takeoff_speed_m_s', 'goal_tolerance_m',
+                     'hold_below_speed_m_s',
+                     'arm_timeout_s', 'arm_retry_max_s', 'exit_timeout_s'):
             object.__setattr__(self, name, _number(getattr(self, name), name, positive=True))
-        for name in ('offboard_warmup_s', 'takeoff_tolerance_m', 'hover_before_land_s'):
+        for name in ('offboard_warmup_s', 'takeoff_tolerance_m', 'hover_before_land_s',
+                     'yaw_min_speed_m_s'):
             object.__setattr__(self, name, _number(getattr(self, name), name, positive=False))
         object.__setattr__(self, 'max_velocity_m_s',
                            _axes(self.max_velocity_m_s, 'max_velocity_m_s', positive=True))
         object.__setattr__(self, 'local_origin_m', _axes(self.local_origin_m, 'local_origin_m'))
         if not isinstance(self.land_at_goal, bool):
             raise ValueError(f'land_at_goal: expected true or false, got {self.land_at_goal!r}')
+        for name, choices in (('on_exit', ON_EXIT_MODES), ('yaw_mode', YAW_MODES)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f'{name}: expected one of {choices}, got '
+                                 f'{getattr(self, name)!r}')
+        object.__setattr__(self, 'yaw_deg', _number_any(self.yaw_deg, 'yaw_deg'))
+        try:
+            names = tuple(self.vehicle_parameters)
+        except TypeError:
+            names = None
+        if names is None or not all(isinstance(n, str) and 0 < len(n) <= _PARAM_ID_LENGTH
+                                    for n in names):
+            raise ValueError(f'vehicle_parameters: expected PX4 parameter names of 1 to '
+                             f'{_PARAM_ID_LENGTH} characters, got {self.vehicle_parameters!r}')
+        object.__setattr__(self, 'vehicle_parameters', names)
 
     @classmethod
     def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'bridge'
@@ -137,6 +185,13 @@ def _axes(value: object, name: str, positive: bool | None = None) -> tuple[float
            or not math.isfinite(item) for item in items):
         raise ValueError(f'{name}: expected {_AXES} finite numbers, got {items!r}')
     return tuple(float(item) for item in items)
+
+
+def _number_any(value: object, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(
+            value):
+        raise ValueError(f'{name}: expected a finite number, got {value!r}')
+    return float(value)
 
 
 def _number(value: object, name: str, positive: bool) -> float:

@@ -1,22 +1,26 @@
 """A PX4-like test vehicle over real MAVLink 2 on UDP: the bridge's counterpart without PX4.
 
-It behaves as the PX4 documentation describes the offboard interface, and as PX4 v1.14 SITL
-was seen to behave, with a kinematic multicopter that follows velocity setpoints through
-PX4's velocity loop (gain MPC_XY_VEL_P_ACC, acceleration bound MPC_ACC_HOR):
+It copies what real PX4 v1.14.3 SITL (SIH quadrotor) was seen to do over its offboard link
+(docs/px4.md, "The fake vehicle against real PX4"), with a kinematic multicopter:
 
-* it binds its own UDP port and sends to the bridge's, as SITL's offboard link sends from
-  14580 to 14540, and answers the address that last talked to it;
-* it takes SET_POSITION_TARGET_LOCAL_NED only with MAV_FRAME_LOCAL_NED and the velocity-only
-  type mask, and counts (and otherwise ignores) anything else;
-* it refuses OFFBOARD (MAV_RESULT_TEMPORARILY_REJECTED, or, with ``ack_refused_offboard``,
-  an accepting ACK without the switch, as PX4 v1.14 SITL does) unless setpoints have streamed
-  above 2 Hz for more than 1 s, and leaves OFFBOARD when the stream stops for COM_OF_LOSS_T: the
-  failsafe of COM_OBL_RC_ACT = 0 (Position mode) which, without RC, descends, lands and
-  disarms, with the "Failsafe activated" STATUSTEXT;
-* it acknowledges MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM (refusing the first
-  ``arm_rejections`` arm requests) and MAV_CMD_NAV_LAND, and answers UNSUPPORTED otherwise;
-* it sends HEARTBEAT (PX4 custom mode, armed flag), LOCAL_POSITION_NED, ATTITUDE and
-  EXTENDED_SYS_STATE.
+* it binds its own UDP port and sends to the bridge's (SITL: 14580 -> 14540), answering the
+  address that last talked to it; STATUSTEXT goes only to a peer that sent a GCS HEARTBEAT;
+* it takes SET_POSITION_TARGET_LOCAL_NED velocity or position setpoints (yaw optional) in
+  MAV_FRAME_LOCAL_NED only, and counts and ignores anything else;
+* OFFBOARD is ACKed and shown in the HEARTBEAT even with no stream and disarmed; arming is the
+  gate: TEMPORARILY_REJECTED during the first ``arming_ready_after_s`` after boot, and without
+  more than a second of setpoint stream;
+* velocity setpoints are followed loosely (``velocity_tracking_ratio``) and a slow disturbance
+  makes zero velocity drift; position setpoints (and Hold) are held by a position loop;
+* the position estimate wanders from the truth (``estimate_error_std_m``); the telemetry
+  reports the estimate, ``true_position_ned`` keeps the truth;
+* COM_OF_LOSS_T after the last setpoint, armed in OFFBOARD: "Failsafe activated", Position
+  mode (without RC: descend at ``descent_speed_m_s``), land, "Disarmed by landing";
+* it disarms on the ground after COM_DISARM_PRFLT without a take-off;
+* it answers MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM and MAV_CMD_NAV_LAND, and
+  PARAM_REQUEST_READ with integer parameters bit-packed into the float field;
+* it sends HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE, EXTENDED_SYS_STATE, SYS_STATUS and
+  HOME_POSITION (home is set at arming).
 
 ``step(now_s)`` does one cycle at the caller's clock, so tests run it deterministically. Run it
 standalone (wall clock) to try the bridge without PX4::
@@ -40,31 +44,58 @@ from koopman_nav.mavlink.protocol import mavlink, Px4AutoSubMode, Px4MainMode
 LOCALHOST = '127.0.0.1'
 UDP_MAX_PACKET_BYTES = 65535
 MAX_STEP_S = 0.1  # [s] longer gaps between steps are integrated as this (a paused process)
-GROUND_EPSILON_M = 0.05  # [m] this close above the ground (NED z >= -epsilon) is on it
+GROUND_EPSILON_M = 0.05  # [m] this close above the ground (true NED z >= -epsilon) is on it
+TAKEOFF_HEIGHT_M = 0.3  # [m] above this the vehicle counts as taken off (no preflight disarm)
 PRINT_PERIOD_S = 1.0  # [s] status line period of the standalone run
 STANDALONE_RATE_HZ = 100.0  # [Hz] step rate of the standalone run
+# PX4 parameters it answers (name: (value, MAV_PARAM_TYPE)), PX4 v1.14.3 defaults.
+PARAMETERS = {
+    'COM_OF_LOSS_T': (1.0, mavlink.MAV_PARAM_TYPE_REAL32),
+    'COM_OBL_RC_ACT': (0, mavlink.MAV_PARAM_TYPE_INT32),
+    'NAV_DLL_ACT': (0, mavlink.MAV_PARAM_TYPE_INT32),
+    'COM_DISARM_PRFLT': (10.0, mavlink.MAV_PARAM_TYPE_REAL32),
+    'COM_RC_IN_MODE': (1, mavlink.MAV_PARAM_TYPE_INT32),
+}
+# SYS_STATUS sensors reported present, enabled and healthy.
+_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_GPS)
 
 
 @dataclass(frozen=True)
 class FakeVehicleConfig:
-    """Parameters of :class:`FakeVehicle` (PX4 names in brackets).
+    """Parameters of :class:`FakeVehicle` (PX4 names in brackets); the defaults are what PX4
+    v1.14.3 SITL was measured to do.
 
     local_port: UDP port it binds on 127.0.0.1 (0: any free port; SITL: 14580).
     remote_port: UDP port it sends to until someone talks to it (SITL: 14540).
     system_id, component_id: its MAVLink ids (PX4: 1, MAV_COMP_ID_AUTOPILOT1).
-    heartbeat_rate_hz: HEARTBEAT and EXTENDED_SYS_STATE rate [Hz] (PX4: 1).
+    heartbeat_rate_hz: HEARTBEAT, EXTENDED_SYS_STATE, SYS_STATUS, HOME_POSITION rate [Hz].
     telemetry_rate_hz: LOCAL_POSITION_NED and ATTITUDE rate [Hz].
-    velocity_gain_per_s: [MPC_XY_VEL_P_ACC] gain of its velocity loop, dv/dt = K (v_sp - v)
-        [1/s]; 1.8, PX4's default and the MPC's model.
+    velocity_gain_per_s: [MPC_XY_VEL_P_ACC] gain of its velocity loop [1/s].
     max_acceleration_m_s2: [MPC_ACC_HOR] bound on the norm of that acceleration [m/s^2].
+    velocity_tracking_ratio: the steady velocity reached for a velocity setpoint, as a share
+        of it (SITL: 0.76-0.88).
+    position_gain_per_s: [MPC_XY_P] gain of the position loop of position setpoints and Hold.
+    max_hold_speed_m_s: speed bound of that position loop [m/s].
+    drift_speed_std_m_s: stationary std of the disturbance velocity that velocity control does
+        not reject (SITL: 3-9 m in 40 s under zero velocity) [m/s].
+    drift_time_constant_s: its correlation time [s].
+    estimate_error_std_m: stationary std of the position estimate's error per axis (SITL: up
+        to 0.9 m on the ground, -1.9 to +1.3 m in flight) [m].
+    estimate_time_constant_s: its correlation time [s].
+    yaw_rate_rad_s: the turn rate toward a yaw setpoint [rad/s].
     min_setpoint_rate_hz: the proof-of-life rate of the setpoint stream [Hz] (PX4: 2).
-    offboard_min_stream_s: stream needed before OFFBOARD is accepted [s] (PX4: 1).
+    arm_min_stream_s: stream needed before arming in OFFBOARD is accepted [s].
+    arming_ready_after_s: arming is TEMPORARILY_REJECTED this long after boot [s] (SITL: ~7).
     offboard_loss_timeout_s: [COM_OF_LOSS_T] stream gap that leaves OFFBOARD [s] (PX4: 1).
     descent_speed_m_s: landing and failsafe descent speed [m/s] (SITL: about 0.7).
+    disarm_after_landing_s: disarm this long after touching down [s] (SITL: 2).
+    preflight_disarm_s: [COM_DISARM_PRFLT] disarm when armed this long without take-off [s].
     arm_rejections: how many arm requests it refuses (MAV_RESULT_DENIED) before accepting.
-    ack_refused_offboard: acknowledge a refused OFFBOARD request with MAV_RESULT_ACCEPTED and
-        stay in the old mode (PX4 v1.14 SITL: only the HEARTBEAT tells).
-    yaw_ned_rad: its constant heading in NED [rad].
+    offboard_requires_stream: refuse OFFBOARD (TEMPORARILY_REJECTED) without a stream, as the
+        PX4 documentation says; real v1.14.3 accepts it, so the default is False.
+    yaw_ned_rad: its heading at boot in NED [rad].
+    seed: seed of the drift and the estimate error.
     """
 
     local_port: int = 0
@@ -75,13 +106,31 @@ class FakeVehicleConfig:
     telemetry_rate_hz: float = 30.0
     velocity_gain_per_s: float = 1.8
     max_acceleration_m_s2: float = 3.0
+    velocity_tracking_ratio: float = 0.82
+    position_gain_per_s: float = 0.95
+    max_hold_speed_m_s: float = 2.0
+    drift_speed_std_m_s: float = 0.15
+    drift_time_constant_s: float = 20.0
+    estimate_error_std_m: float = 0.4
+    estimate_time_constant_s: float = 30.0
+    yaw_rate_rad_s: float = 1.0
     min_setpoint_rate_hz: float = 2.0
-    offboard_min_stream_s: float = 1.0
+    arm_min_stream_s: float = 1.0
+    arming_ready_after_s: float = 7.0
     offboard_loss_timeout_s: float = 1.0
     descent_speed_m_s: float = 0.7
+    disarm_after_landing_s: float = 2.0
+    preflight_disarm_s: float = 10.0
     arm_rejections: int = 0
-    ack_refused_offboard: bool = False
+    offboard_requires_stream: bool = False
     yaw_ned_rad: float = 0.0
+    seed: int = 0
+
+
+IDEAL = dict(velocity_tracking_ratio=1.0, drift_speed_std_m_s=0.0, estimate_error_std_m=0.0,
+             arming_ready_after_s=0.0)
+"""Options that turn off the imperfections (loose tracking, drift, estimate error, the boot
+delay): for tests of the protocol alone."""
 
 
 class _Sender:
@@ -103,11 +152,13 @@ class _Sender:
 class FakeVehicle:
     """The PX4-like vehicle; see the module docstring. Close it with ``close()``.
 
-    Inspectable state: ``position_ned``, ``velocity_ned``, ``setpoint_ned``, ``armed``,
-    ``custom_mode``, ``accepted_setpoints``, ``ignored_setpoints``, ``commands`` (every
-    (command, param1, param2, param3) received), ``acks`` ((command, result) sent),
-    ``statustexts``, ``heartbeats_received``, ``wire_markers`` (the first byte of every datagram
-    received: 0xFD is MAVLink 2, 0xFE MAVLink 1).
+    Inspectable state: ``position_ned`` (the estimate it reports), ``true_position_ned``,
+    ``velocity_ned``, ``setpoint_ned``, ``setpoint_kind`` ('velocity' or 'position'),
+    ``yaw_setpoint_ned``, ``yaw_ned``, ``armed``, ``custom_mode``, ``failsafe``,
+    ``accepted_setpoints``, ``ignored_setpoints``, ``commands`` (every (command, param1,
+    param2, param3) received), ``acks`` ((command, result) sent), ``statustexts``,
+    ``heartbeats_received``, ``wire_markers`` (the first byte of every datagram received: 0xFD
+    is MAVLink 2, 0xFE MAVLink 1).
     """
 
     def __init__(self, config: FakeVehicleConfig = FakeVehicleConfig()) -> None:
@@ -118,11 +169,18 @@ class FakeVehicle:
         self._sender = _Sender(self._sock, (LOCALHOST, config.remote_port))
         self.mav = mavlink.MAVLink(self._sender, srcSystem=config.system_id,
                                    srcComponent=config.component_id)
-        self.position_ned = np.zeros(3)
+        self._rng = np.random.default_rng(config.seed)
+        self.true_position_ned = np.zeros(3)
+        self._estimate_error = np.zeros(3)
+        self._drift_ned = np.zeros(3)
         self.velocity_ned = np.zeros(3)
         self.setpoint_ned = np.zeros(3)
+        self.setpoint_kind = 'velocity'
+        self.yaw_setpoint_ned: float | None = None
+        self.yaw_ned = float(config.yaw_ned_rad)
         self.armed = False
         self.custom_mode = proto.encode_px4_custom_mode(Px4MainMode.AUTO, Px4AutoSubMode.LOITER)
+        self.failsafe = False
         self.accepted_setpoints = 0
         self.ignored_setpoints = 0
         self.commands: list[tuple[int, float, float, float]] = []
@@ -130,12 +188,17 @@ class FakeVehicle:
         self.statustexts: list[str] = []
         self.heartbeats_received = 0
         self.wire_markers: set[int] = set()
+        self._gcs_heard = False
         self._arm_rejections_left = config.arm_rejections
         self._last_setpoint_s: float | None = None
         self._stream_since_s: float | None = None
-        self._failsafe = False
         self._last_step_s: float | None = None
         self._start_s: float | None = None
+        self._armed_s: float | None = None
+        self._took_off = False
+        self._touchdown_s: float | None = None
+        self._hold_ned: np.ndarray | None = None
+        self._home_ned = np.zeros(3)
         self._next_heartbeat_s = -math.inf
         self._next_telemetry_s = -math.inf
 
@@ -143,6 +206,11 @@ class FakeVehicle:
     def port(self) -> int:
         """The UDP port it listens on."""
         return self._sock.getsockname()[1]
+
+    @property
+    def position_ned(self) -> np.ndarray:
+        """The position estimate [m, local NED]: the truth plus the estimate's error."""
+        return self.true_position_ned + self._estimate_error
 
     def mute(self) -> None:
         """Stop sending anything (a lost link); it still listens."""
@@ -158,14 +226,14 @@ class FakeVehicle:
         return mode_main == main and (sub is None or mode_sub == sub)
 
     def step(self, now_s: float) -> None:
-        """Receive, apply the offboard rules, integrate the motion and send what is due."""
+        """Receive, apply PX4's rules, integrate the motion and send what is due."""
         if self._start_s is None:
             self._start_s = self._last_step_s = now_s
         self._receive(now_s)
         self._check_offboard_loss(now_s)
         dt = min(max(now_s - self._last_step_s, 0.0), MAX_STEP_S)
         self._last_step_s = now_s
-        self._move(dt)
+        self._move(dt, now_s)
         self._send_due(now_s)
 
     # --- input --------------------------------------------------------------------------
@@ -188,10 +256,13 @@ class FakeVehicle:
         kind = msg.get_type()
         if kind == 'HEARTBEAT':
             self.heartbeats_received += 1
+            self._gcs_heard = self._gcs_heard or msg.type == mavlink.MAV_TYPE_GCS
         elif kind == 'SET_POSITION_TARGET_LOCAL_NED' and self._addressed(msg):
             self._on_setpoint(msg, now_s)
         elif kind == 'COMMAND_LONG' and self._addressed(msg):
             self._on_command(msg, now_s)
+        elif kind == 'PARAM_REQUEST_READ' and self._addressed(msg):
+            self._on_param_request(msg)
 
     def _addressed(self, msg) -> bool:
         return (msg.target_system in (0, self.config.system_id)
@@ -201,20 +272,30 @@ class FakeVehicle:
         return self._last_setpoint_s is not None and now_s - self._last_setpoint_s <= gap_s
 
     def _on_setpoint(self, msg, now_s: float) -> None:
-        velocity = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-        if not proto.is_velocity_setpoint(msg.type_mask, msg.coordinate_frame) or not np.all(
-                np.isfinite(velocity)):
+        if proto.is_velocity_setpoint(msg.type_mask, msg.coordinate_frame):
+            kind, vector = 'velocity', np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+        elif proto.is_position_setpoint(msg.type_mask, msg.coordinate_frame):
+            kind, vector = 'position', np.array([msg.x, msg.y, msg.z], dtype=float)
+        else:
+            kind, vector = None, None
+        yaw = float(msg.yaw) if proto.uses_yaw(msg.type_mask) else None
+        if kind is None or not np.all(np.isfinite(vector)) or (
+                yaw is not None and not math.isfinite(yaw)):
             self.ignored_setpoints += 1
             return
         if not self._stream_alive(now_s, 1.0 / self.config.min_setpoint_rate_hz):
             self._stream_since_s = now_s  # a new stream starts: proof of life from now on
         self._last_setpoint_s = now_s
-        self.setpoint_ned = velocity
+        self.setpoint_kind, self.setpoint_ned, self.yaw_setpoint_ned = kind, vector, yaw
         self.accepted_setpoints += 1
+        if self.failsafe and self.in_mode(Px4MainMode.POSCTL):
+            # Seen on SITL: a resumed stream takes the vehicle back into OFFBOARD control.
+            self.failsafe = False
+            self.custom_mode = proto.encode_px4_custom_mode(Px4MainMode.OFFBOARD)
 
-    def _offboard_ready(self, now_s: float) -> bool:
+    def _stream_ready(self, now_s: float, needed_s: float) -> bool:
         return (self._stream_alive(now_s, 1.0 / self.config.min_setpoint_rate_hz)
-                and now_s - self._stream_since_s > self.config.offboard_min_stream_s)
+                and now_s - self._stream_since_s > needed_s)
 
     def _on_command(self, msg, now_s: float) -> None:
         self.commands.append((msg.command, msg.param1, msg.param2, msg.param3))
@@ -223,24 +304,18 @@ class FakeVehicle:
             main, sub = int(msg.param2), int(msg.param3)
             if not int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 result = mavlink.MAV_RESULT_UNSUPPORTED
-            elif main == Px4MainMode.OFFBOARD and not self._offboard_ready(now_s):
-                result = (mavlink.MAV_RESULT_ACCEPTED if self.config.ack_refused_offboard
-                          else mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
-                self._statustext(mavlink.MAV_SEVERITY_CRITICAL,
-                                 'Switching to Offboard is currently not available')
+            elif (main == Px4MainMode.OFFBOARD and self.config.offboard_requires_stream
+                  and not self._stream_ready(now_s, self.config.arm_min_stream_s)):
+                result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
             else:
-                self.custom_mode = proto.encode_px4_custom_mode(main, sub)
-                self._failsafe = False
+                self._set_mode(main, sub)
         elif msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            if msg.param1 == proto.ARM[0] and self._arm_rejections_left > 0:
-                self._arm_rejections_left -= 1
-                result = mavlink.MAV_RESULT_DENIED
-                self._statustext(mavlink.MAV_SEVERITY_CRITICAL, 'Arming denied')
+            if msg.param1 == proto.ARM[0]:
+                result = self._arm(now_s)
             else:
-                self.armed = msg.param1 == proto.ARM[0]
+                self.armed = False
         elif msg.command == mavlink.MAV_CMD_NAV_LAND:
-            self.custom_mode = proto.encode_px4_custom_mode(Px4MainMode.AUTO,
-                                                            Px4AutoSubMode.LAND)
+            self._set_mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND)
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
         self.acks.append((msg.command, result))
@@ -248,27 +323,85 @@ class FakeVehicle:
                                                   target_system=msg.get_srcSystem(),
                                                   target_component=msg.get_srcComponent()))
 
+    def _arm(self, now_s: float) -> int:
+        if now_s - self._start_s < self.config.arming_ready_after_s:
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # no reason given, as on SITL
+        if self.in_mode(Px4MainMode.OFFBOARD) and not self._stream_ready(
+                now_s, self.config.arm_min_stream_s):
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        if self._arm_rejections_left > 0:
+            self._arm_rejections_left -= 1
+            self._statustext(mavlink.MAV_SEVERITY_CRITICAL, 'Arming denied')
+            return mavlink.MAV_RESULT_DENIED
+        if not self.armed:
+            self.armed = True
+            self._armed_s = now_s
+            self._took_off = False
+            self._home_ned = self.position_ned.copy()
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _set_mode(self, main: int, sub: int = 0) -> None:
+        self.custom_mode = proto.encode_px4_custom_mode(main, sub)
+        self.failsafe = False
+        self._hold_ned = (self.position_ned.copy()
+                          if self.in_mode(Px4MainMode.AUTO, Px4AutoSubMode.LOITER) else None)
+
+    def _on_param_request(self, msg) -> None:
+        name = proto.param_name(msg)
+        if name not in PARAMETERS:
+            return  # PX4 stays silent about an unknown parameter
+        value, kind = PARAMETERS[name]
+        index = list(PARAMETERS).index(name)
+        self.mav.send(self.mav.param_value_encode(name.encode(),
+                                                  proto.param_float_field(value, kind), kind,
+                                                  len(PARAMETERS), index))
+
     # --- behaviour ----------------------------------------------------------------------
 
     def _check_offboard_loss(self, now_s: float) -> None:
-        if self.in_mode(Px4MainMode.OFFBOARD) and not self._stream_alive(
+        if self.armed and self.in_mode(Px4MainMode.OFFBOARD) and not self._stream_alive(
                 now_s, self.config.offboard_loss_timeout_s):
             # COM_OBL_RC_ACT = 0: Position mode; with no RC it can only descend and land.
             self.custom_mode = proto.encode_px4_custom_mode(Px4MainMode.POSCTL)
-            self._failsafe = True
+            self.failsafe = True
             self._statustext(mavlink.MAV_SEVERITY_CRITICAL, 'Failsafe activated')
 
-    def _velocity_target(self) -> np.ndarray:
-        if not self.armed:
-            return np.zeros(3)
-        if self._failsafe or self.in_mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND):
-            return np.array([0.0, 0.0, self.config.descent_speed_m_s])  # NED: down
-        if self.in_mode(Px4MainMode.OFFBOARD):
-            return self.setpoint_ned
-        return np.zeros(3)  # any other mode holds
+    def _position_loop(self, target_ned: np.ndarray) -> np.ndarray:
+        velocity = self.config.position_gain_per_s * (target_ned - self.position_ned)
+        speed = float(np.linalg.norm(velocity))
+        if speed > self.config.max_hold_speed_m_s:
+            velocity *= self.config.max_hold_speed_m_s / speed
+        return velocity
 
-    def _move(self, dt: float) -> None:
-        target = self._velocity_target()
+    def _velocity_target(self) -> tuple[np.ndarray, bool]:
+        """The velocity the inner loop tracks, and whether it is under position control."""
+        if not self.armed:
+            return np.zeros(3), True
+        if self.failsafe or self.in_mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND):
+            return np.array([0.0, 0.0, self.config.descent_speed_m_s]), False  # NED: down
+        if self.in_mode(Px4MainMode.OFFBOARD):
+            if self.setpoint_kind == 'position':
+                return self._position_loop(self.setpoint_ned), True
+            return self.config.velocity_tracking_ratio * self.setpoint_ned, False
+        if self._hold_ned is None:
+            self._hold_ned = self.position_ned.copy()
+        return self._position_loop(self._hold_ned), True  # any other mode holds
+
+    def _advance_random(self, dt: float) -> None:
+        cfg = self.config
+        for state, std, tau in ((self._drift_ned, cfg.drift_speed_std_m_s,
+                                 cfg.drift_time_constant_s),
+                                (self._estimate_error, cfg.estimate_error_std_m,
+                                 cfg.estimate_time_constant_s)):
+            if std > 0.0 and dt > 0.0:  # Ornstein-Uhlenbeck, exact discretisation
+                decay = math.exp(-dt / tau)
+                state *= decay
+                state += std * math.sqrt(1.0 - decay * decay) * self._rng.standard_normal(3)
+        self._drift_ned[2] = 0.0  # the altitude loop holds height against it
+
+    def _move(self, dt: float, now_s: float) -> None:
+        self._advance_random(dt)
+        target, position_controlled = self._velocity_target()
         acceleration = self.config.velocity_gain_per_s * (target - self.velocity_ned)
         norm = float(np.linalg.norm(acceleration))
         if norm > self.config.max_acceleration_m_s2:
@@ -278,25 +411,50 @@ class FakeVehicle:
         reach = target - self.velocity_ned
         self.velocity_ned = np.where(np.abs(step) > np.abs(reach), target,
                                      self.velocity_ned + step)
-        self.position_ned = self.position_ned + dt * self.velocity_ned
-        if self.position_ned[2] >= 0.0:  # the ground (NED z = 0) stops the descent
-            self.position_ned[2] = 0.0
+        airborne = self.true_position_ned[2] < -GROUND_EPSILON_M
+        # The disturbance moves the vehicle unless its position loop (on the estimate) holds.
+        drift = self._drift_ned if (airborne and not position_controlled) else 0.0
+        self.true_position_ned = self.true_position_ned + dt * (self.velocity_ned + drift)
+        if self.true_position_ned[2] >= 0.0:  # the ground (NED z = 0) stops the descent
+            self.true_position_ned[2] = 0.0
             self.velocity_ned[2] = min(self.velocity_ned[2], 0.0)
             if not self.armed:
                 self.velocity_ned[:] = 0.0
-        landing = self._failsafe or self.in_mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND)
-        if self.armed and landing and self._on_ground():
+        if self.yaw_setpoint_ned is not None and self.in_mode(Px4MainMode.OFFBOARD):
+            error = math.remainder(self.yaw_setpoint_ned - self.yaw_ned, math.tau)
+            turn = self.config.yaw_rate_rad_s * dt
+            self.yaw_ned = math.remainder(self.yaw_ned + max(-turn, min(turn, error)), math.tau)
+        self._ground_rules(now_s)
+
+    def _ground_rules(self, now_s: float) -> None:
+        if not self.armed:
+            return
+        if -self.true_position_ned[2] > TAKEOFF_HEIGHT_M:
+            self._took_off = True
+        on_ground = self._on_ground()
+        if not self._took_off and now_s - self._armed_s >= self.config.preflight_disarm_s:
+            self.armed = False
+            self._statustext(mavlink.MAV_SEVERITY_INFO, 'Disarmed by auto preflight disarming')
+            return
+        landing = self.failsafe or self.in_mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND)
+        if not (landing and on_ground and self._took_off):
+            self._touchdown_s = None
+            return
+        if self._touchdown_s is None:
+            self._touchdown_s = now_s
+        elif now_s - self._touchdown_s >= self.config.disarm_after_landing_s:
             self.armed = False
             self._statustext(mavlink.MAV_SEVERITY_INFO, 'Disarmed by landing')
 
     def _on_ground(self) -> bool:
-        return self.position_ned[2] >= -GROUND_EPSILON_M
+        return self.true_position_ned[2] >= -GROUND_EPSILON_M
 
     # --- output -------------------------------------------------------------------------
 
     def _statustext(self, severity: int, text: str) -> None:
         self.statustexts.append(text)
-        self.mav.send(self.mav.statustext_encode(severity, text.encode()))
+        if self._gcs_heard:  # PX4 sends STATUSTEXT only to a link with a GCS peer
+            self.mav.send(self.mav.statustext_encode(severity, text.encode()))
 
     def _send_due(self, now_s: float) -> None:
         boot_ms = proto.time_boot_ms(now_s - self._start_s)
@@ -304,7 +462,8 @@ class FakeVehicle:
             self._next_heartbeat_s = now_s + 1.0 / self.config.heartbeat_rate_hz
             base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
                 mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
-            status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+            status = (mavlink.MAV_STATE_CRITICAL if self.failsafe else
+                      mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY)
             self.mav.send(self.mav.heartbeat_encode(
                 mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base_mode,
                 self.custom_mode, status))
@@ -312,11 +471,16 @@ class FakeVehicle:
                       else mavlink.MAV_LANDED_STATE_IN_AIR)
             self.mav.send(self.mav.extended_sys_state_encode(
                 mavlink.MAV_VTOL_STATE_UNDEFINED, landed))
+            self.mav.send(self.mav.sys_status_encode(_SENSORS, _SENSORS, _SENSORS, 0, 0, -1, -1,
+                                                     0, 0, 0, 0, 0, 0))
+            h = self._home_ned
+            self.mav.send(self.mav.home_position_encode(0, 0, 0, *h, [1.0, 0.0, 0.0, 0.0],
+                                                        0.0, 0.0, 0.0))
         if now_s >= self._next_telemetry_s:
             self._next_telemetry_s = now_s + 1.0 / self.config.telemetry_rate_hz
             p, v = self.position_ned, self.velocity_ned
             self.mav.send(self.mav.local_position_ned_encode(boot_ms, *p, *v))
-            self.mav.send(self.mav.attitude_encode(boot_ms, 0.0, 0.0, self.config.yaw_ned_rad,
+            self.mav.send(self.mav.attitude_encode(boot_ms, 0.0, 0.0, self.yaw_ned,
                                                    0.0, 0.0, 0.0))
 
 
@@ -329,12 +493,22 @@ def main(argv: list[str] | None = None) -> None:
                         help="the bridge's UDP port (SITL: 14540)")
     parser.add_argument('--arm-rejections', type=int, default=0,
                         help='refuse this many arm requests first')
+    parser.add_argument('--arming-ready-after', type=float,
+                        default=FakeVehicleConfig.arming_ready_after_s, metavar='S',
+                        help='arming is TEMPORARILY_REJECTED this long after start '
+                             '(default: %(default)s s, as PX4 SITL after boot)')
+    parser.add_argument('--ideal', action='store_true',
+                        help='no loose tracking, drift, estimate error or boot delay')
+    parser.add_argument('--seed', type=int, default=0, help='seed of the drift and estimate')
     parser.add_argument('--duration', type=float, default=0.0,
                         help='stop after this many seconds (0: run until Ctrl-C)')
     args = parser.parse_args(argv)
-    vehicle = FakeVehicle(FakeVehicleConfig(local_port=args.local_port,
-                                            remote_port=args.remote_port,
-                                            arm_rejections=args.arm_rejections))
+    options = dict(local_port=args.local_port, remote_port=args.remote_port,
+                   arm_rejections=args.arm_rejections, seed=args.seed,
+                   arming_ready_after_s=args.arming_ready_after)
+    if args.ideal:
+        options.update(IDEAL)
+    vehicle = FakeVehicle(FakeVehicleConfig(**options))
     start = time.monotonic()
     next_print = start
     try:

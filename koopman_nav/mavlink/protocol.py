@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import enum
 import math
 import os
+import struct
 
 # pymavlink chooses the wire protocol from this variable when a dialect is loaded; PX4 speaks
 # MAVLink 2, so it is set before pymavlink is imported (and before any dialect is loaded).
@@ -45,8 +46,13 @@ ACCELERATION_IGNORE = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
                        | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
 YAW_IGNORE = (mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
               | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+YAW_RATE_IGNORE = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 # vx, vy, vz used; position, acceleration (and force), yaw and yaw rate ignored: 3527.
 VELOCITY_ONLY_TYPE_MASK = POSITION_IGNORE | ACCELERATION_IGNORE | YAW_IGNORE
+# vx, vy, vz and yaw used (the vehicle turns to the commanded heading): 2503.
+VELOCITY_YAW_TYPE_MASK = POSITION_IGNORE | ACCELERATION_IGNORE | YAW_RATE_IGNORE
+# x, y, z and yaw used: a position setpoint (PX4's position loop holds it): 2552.
+POSITION_YAW_TYPE_MASK = VELOCITY_IGNORE | ACCELERATION_IGNORE | YAW_RATE_IGNORE
 SETPOINT_FRAME = mavlink.MAV_FRAME_LOCAL_NED
 _SETPOINT_GROUPS = POSITION_IGNORE | VELOCITY_IGNORE | ACCELERATION_IGNORE
 _UINT32_MODULUS = 1 << 32  # time_boot_ms is a uint32 that wraps
@@ -118,21 +124,62 @@ def is_velocity_setpoint(type_mask: int, coordinate_frame: int) -> bool:
             and groups == POSITION_IGNORE | ACCELERATION_IGNORE)
 
 
+def is_position_setpoint(type_mask: int, coordinate_frame: int) -> bool:
+    """Whether PX4 takes a SET_POSITION_TARGET_LOCAL_NED as a pure local-NED position setpoint:
+    the local NED frame, no position bit set, every velocity and acceleration bit set."""
+    groups = int(type_mask) & _SETPOINT_GROUPS
+    return (int(coordinate_frame) == SETPOINT_FRAME
+            and groups == VELOCITY_IGNORE | ACCELERATION_IGNORE)
+
+
+def uses_yaw(type_mask: int) -> bool:
+    """Whether a setpoint's yaw field is used (its YAW_IGNORE bit is clear)."""
+    return not int(type_mask) & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+
+
 def time_boot_ms(elapsed_s: float) -> int:
     """A MAVLink time_boot_ms (uint32, wrapping) from seconds since start."""
     return int(round(elapsed_s * MILLISECONDS_PER_SECOND)) % _UINT32_MODULUS
 
 
+def _finite3(vector: ArrayLike, name: str) -> tuple[float, float, float]:
+    x, y, z = (float(c) for c in np.asarray(vector, dtype=float))
+    if not all(math.isfinite(c) for c in (x, y, z)):
+        raise ValueError(f'{name}: expected finite values, got {(x, y, z)}')
+    return x, y, z
+
+
 def velocity_setpoint(mav: mavlink.MAVLink, elapsed_s: float, target_system: int,
-                      target_component: int, velocity_ned: ArrayLike
+                      target_component: int, velocity_ned: ArrayLike,
+                      yaw_ned: float | None = None
                       ) -> mavlink.MAVLink_set_position_target_local_ned_message:
-    """SET_POSITION_TARGET_LOCAL_NED: a velocity (3,) [m/s] in MAV_FRAME_LOCAL_NED."""
-    vx, vy, vz = (float(c) for c in np.asarray(velocity_ned, dtype=float))
-    if not all(math.isfinite(c) for c in (vx, vy, vz)):
-        raise ValueError(f'velocity_ned: expected finite values, got {(vx, vy, vz)}')
+    """SET_POSITION_TARGET_LOCAL_NED: a velocity (3,) [m/s] in MAV_FRAME_LOCAL_NED, with the
+    heading ``yaw_ned`` [rad] when given (else yaw is left to PX4)."""
+    vx, vy, vz = _finite3(velocity_ned, 'velocity_ned')
+    mask, yaw = ((VELOCITY_ONLY_TYPE_MASK, 0.0) if yaw_ned is None
+                 else (VELOCITY_YAW_TYPE_MASK, _finite_yaw(yaw_ned)))
     return mav.set_position_target_local_ned_encode(
         time_boot_ms(elapsed_s), target_system, target_component, SETPOINT_FRAME,
-        VELOCITY_ONLY_TYPE_MASK, 0.0, 0.0, 0.0, vx, vy, vz, 0.0, 0.0, 0.0, 0.0, 0.0)
+        mask, 0.0, 0.0, 0.0, vx, vy, vz, 0.0, 0.0, 0.0, yaw, 0.0)
+
+
+def position_setpoint(mav: mavlink.MAVLink, elapsed_s: float, target_system: int,
+                      target_component: int, position_ned: ArrayLike, yaw_ned: float
+                      ) -> mavlink.MAVLink_set_position_target_local_ned_message:
+    """SET_POSITION_TARGET_LOCAL_NED: a position (3,) [m] in MAV_FRAME_LOCAL_NED and the
+    heading ``yaw_ned`` [rad]; PX4's position loop holds it (a zero velocity does not)."""
+    x, y, z = _finite3(position_ned, 'position_ned')
+    return mav.set_position_target_local_ned_encode(
+        time_boot_ms(elapsed_s), target_system, target_component, SETPOINT_FRAME,
+        POSITION_YAW_TYPE_MASK, x, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, _finite_yaw(yaw_ned),
+        0.0)
+
+
+def _finite_yaw(yaw: float) -> float:
+    yaw = float(yaw)
+    if not math.isfinite(yaw):
+        raise ValueError(f'yaw_ned: expected a finite angle, got {yaw}')
+    return yaw
 
 
 def heartbeat(mav: mavlink.MAVLink, mav_type: int) -> mavlink.MAVLink_heartbeat_message:
@@ -160,6 +207,7 @@ def set_mode_params(main_mode: int, sub_mode: int = 0) -> tuple[float, ...]:
 
 ARM = (1.0,)     # MAV_CMD_COMPONENT_ARM_DISARM param1: 1 arms
 DISARM = (0.0,)  # ... and 0 disarms
+HOLD_MODE = (Px4MainMode.AUTO, Px4AutoSubMode.LOITER)  # PX4's Hold mode
 
 
 def is_armed(base_mode: int) -> bool:
@@ -179,10 +227,67 @@ def result_name(result: int) -> str:
     return entry.name if entry is not None else f'MAV_RESULT {result}'
 
 
-def command_name(command: int) -> str:
-    """The MAV_CMD name of a command id, e.g. 'MAV_CMD_DO_SET_MODE'."""
-    entry = mavlink.enums['MAV_CMD'].get(int(command))
-    return entry.name if entry is not None else f'MAV_CMD {command}'
+def param_value(msg) -> float | int:
+    """The value of a PARAM_VALUE: integer types are bit-packed into its float field (the
+    MAVLink parameter protocol's bytewise encoding, which PX4 uses), so they are unpacked."""
+    kind = int(msg.param_type)
+    if kind in _PARAM_INTEGER_FORMATS:
+        raw = struct.pack('<f', float(msg.param_value))
+        return struct.unpack(_PARAM_INTEGER_FORMATS[kind], raw[:struct.calcsize(
+            _PARAM_INTEGER_FORMATS[kind])])[0]
+    return float(msg.param_value)
+
+
+def param_name(msg) -> str:
+    """The name of a PARAM_VALUE (pymavlink may hand bytes or str, NUL-padded)."""
+    name = msg.param_id
+    if isinstance(name, bytes):
+        name = name.decode('ascii', errors='replace')
+    return name.rstrip('\x00')
+
+
+def param_float_field(value: float | int, param_type: int) -> float:
+    """PARAM_VALUE's float field carrying ``value`` of ``param_type`` (bytewise for integers)."""
+    kind = int(param_type)
+    if kind in _PARAM_INTEGER_FORMATS:
+        fmt = _PARAM_INTEGER_FORMATS[kind]
+        raw = struct.pack(fmt, int(value)).ljust(4, b'\x00')
+        return struct.unpack('<f', raw)[0]
+    return float(value)
+
+
+_PARAM_INTEGER_FORMATS = {
+    mavlink.MAV_PARAM_TYPE_UINT8: '<B', mavlink.MAV_PARAM_TYPE_INT8: '<b',
+    mavlink.MAV_PARAM_TYPE_UINT16: '<H', mavlink.MAV_PARAM_TYPE_INT16: '<h',
+    mavlink.MAV_PARAM_TYPE_UINT32: '<I', mavlink.MAV_PARAM_TYPE_INT32: '<i',
+}
+
+
+def unhealthy_sensors(msg) -> list[str]:
+    """The MAV_SYS_STATUS_SENSOR names that a SYS_STATUS reports enabled but not healthy."""
+    enabled = int(msg.onboard_control_sensors_enabled)
+    healthy = int(msg.onboard_control_sensors_health)
+    bad = enabled & ~healthy
+    names = []
+    for bit, entry in mavlink.enums['MAV_SYS_STATUS_SENSOR'].items():
+        if bit & bad and bit & (bit - 1) == 0:
+            names.append(entry.name.replace('MAV_SYS_STATUS_', ''))
+    return names
+
+
+@dataclass(frozen=True)
+class HomePosition:
+    """HOME_POSITION's local part: where home lies in PX4's local NED frame [m]."""
+
+    position_ned: NDArray[np.float64]
+
+
+def parse_home_position(msg) -> HomePosition:
+    """The local NED position of a HOME_POSITION; ValueError if not finite."""
+    position = np.array([msg.x, msg.y, msg.z], dtype=float)
+    if not np.all(np.isfinite(position)):
+        raise ValueError('HOME_POSITION: non-finite local position')
+    return HomePosition(position)
 
 
 @dataclass(frozen=True)

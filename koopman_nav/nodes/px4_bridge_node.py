@@ -8,10 +8,15 @@ vehicle's LOCAL_POSITION_NED and ATTITUDE), ``/px4_bridge/state`` (String, latch
 state machine's state) and its cycle times on ``/diagnostics``. Parameters: ``goal``,
 ``update_rate_hz`` and the ``bridge.*`` group of :class:`koopman_nav.mavlink.BridgeConfig`.
 
+``/px4_bridge/failure`` (String, latched) says why the bridge ended in ``failed`` or
+``link_lost``.
+
 The bridge and its timer run on the monotonic wall clock, not the ROS clock: PX4's offboard
 rules (stream rate, COM_OF_LOSS_T, heartbeats) are in real time even when ROS uses simulated
 time. Message stamps use the ROS clock. With no vehicle present the node starts anyway and
-waits for a heartbeat; a malformed message is dropped with a throttled warning.
+waits for a heartbeat; a malformed message is dropped with a throttled warning. On shutdown
+(SIGINT or SIGTERM) the node hands a flying vehicle to PX4's Hold or Land (``bridge.on_exit``)
+and exits once PX4 confirmed it, so PX4 never falls into its offboard-loss failsafe.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from koopman_nav import ros_conversions as conv
-from koopman_nav.mavlink import BridgeConfig, MavlinkBridge
+from koopman_nav.mavlink import BridgeConfig, BridgeState, MavlinkBridge
 from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 
@@ -51,9 +56,11 @@ class Px4BridgeNode(Node):
                                     logger=self.get_logger())
         self.bridge.set_goal(parameters['goal'])
         self._published_state = None
+        self._exit_period_s = 1.0 / rate_hz
         self.cycle_times = CycleTimes(self)  # /diagnostics: the work of each timer step
         self.odom_pub = self.create_publisher(Odometry, '/uav/odom', STATE_QOS)
         self.state_pub = self.create_publisher(String, '/px4_bridge/state', LATCHED_QOS)
+        self.failure_pub = self.create_publisher(String, '/px4_bridge/failure', LATCHED_QOS)
         self.create_subscription(Twist, '/cmd_vel', self._on_cmd_vel, COMMAND_QOS)
         self.create_subscription(PoseStamped, '/goal_pose', self._on_goal, STATE_QOS)
         # A steady-clock timer: it keeps the stream alive even when /clock (sim time) stalls.
@@ -89,12 +96,27 @@ class Px4BridgeNode(Node):
     def _publish_state(self) -> None:
         if self.bridge.state != self._published_state:
             self._published_state = self.bridge.state
+            if self.bridge.state in (BridgeState.FAILED, BridgeState.LINK_LOST):
+                self.failure_pub.publish(String(data=self.bridge.failure or ''))
             self.state_pub.publish(String(data=self.bridge.state.value))
 
+    def hand_over(self) -> None:
+        """Leave PX4 in the ``on_exit`` mode before the node goes (ROS may be down already:
+        this needs only the MAVLink link)."""
+        bridge = self.bridge
+        bridge.request_exit(time.monotonic())
+        deadline = time.monotonic() + bridge.config.exit_timeout_s + self._exit_period_s
+        while not bridge.exit_done and time.monotonic() < deadline:
+            bridge.update(time.monotonic())
+            time.sleep(self._exit_period_s)
+
     def destroy_node(self) -> None:
-        """Close the MAVLink connection with the node."""
-        self.bridge.close()
-        super().destroy_node()
+        """Hand the vehicle over, then close the MAVLink connection with the node."""
+        try:
+            self.hand_over()
+        finally:
+            self.bridge.close()
+            super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:
