@@ -89,15 +89,17 @@ simulator:
     real_time_factor: 1.0           # [-] simulated seconds per wall-clock second (free-running)
     lockstep: false                 # advance one control period (ts) only once its command came
     lockstep_timeout_s: 1.0         # [s] wall time a lockstep period waits before stepping anyway
-    lockstep_wait_for_graph: true   # lockstep starts once perception, tracker and MPC listen
-    lockstep_start_timeout_s: 30.0  # [s] wall time lockstep waits for them at most
-    lockstep_settle_s: 2.0          # [s] and this long after they are up (DDS endpoint matching)
+    wait_for_graph: true            # the world starts once perception, tracker and MPC listen
+    start_timeout_s: 30.0           # [s] wall time the world waits for them at most
+    settle_s: 2.0                   # [s] and this long after they are up (DDS endpoint matching)
     stale_command_s: 0.5            # [s] a command older than this makes the UAV hold position
     odom_rate_hz: 50.0              # [Hz] /uav/odom publishing rate (simulated time)
     physics_step_s: 0.01            # [s] world step of the free-running loop (UAV at uav rate)
     vehicle: sim                    # 'sim' (simulated UAV) or 'external' (UAV pose from /uav/odom,
                                     # flown by px4_bridge + PX4); external free-runs
     external_start_state: tracking  # external: the world starts at this /px4_bridge/state
+    vehicle_timeout_s: 1.0          # [s] external: no /uav/odom this long ends as vehicle_lost
+    max_catch_up_s: 0.5             # [s] free-running: most simulated time one tick catches up
     publish_tf: true                # /tf map -> base_link -> lidar (when tf2_ros is installed)
     # PX4-like UAV model (koopman_nav.sim.UavSimConfig); PX4 parameter names in brackets.
     uav:

@@ -65,11 +65,14 @@ EXIT_SUCCESS, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 STARTUP_ALLOWANCE_S = 60.0  # [s] wall time for the processes to start and discover each other
 LOCKSTEP_PERIOD_BOUND_S = 1.0  # [s] a lockstep period waits at most this (lockstep_timeout_s)
 STOP_GRACE_S = 5.0  # [s] a node gets this long after SIGINT (then SIGTERM, as long again)
+# [s] px4_bridge's grace: above its exit_timeout_s (4 s), the wait for PX4 to confirm Hold
+BRIDGE_STOP_GRACE_S = 10.0
 PROGRESS_PERIOD_S = 1.0  # [s] wall time between two progress lines
 # [s] after the mission, wait this long for every node's next /diagnostics report (they come
 # every DIAGNOSTICS_PERIOD_S = 1 s, koopman_nav.nodes.common)
 REPORT_WAIT_S = 2.0
 SPIN_PERIOD_S = 0.05  # [s] the monitor's spin timeout (how fast it notices an ended mission)
+FIRST_DOMAIN, DOMAIN_SPAN = 10, 90  # a free ROS domain: 10..99 (Fast DDS ports need <= 101)
 PREDICTIONS_NAMESPACE = 'predictions'  # koopman_mpc's marker namespace of predicted paths
 
 
@@ -104,6 +107,8 @@ def node_commands(scenario_path: Path, scenario: Scenario, *, params: Path,
                 overrides.append(f'seed:={int(seed)}')
         if name in ('koopman_mpc', 'px4_bridge'):
             overrides.append(f'goal:={goal}')
+        if name == 'px4_bridge':  # take off to the scenario's start altitude in map
+            overrides.append(f'bridge.takeoff_altitude_m:={float(scenario.uav.start[2])!r}')
         if name == 'koopman_mpc' and predictor is not None:
             overrides.append(f'pipeline.predictor:={predictor}')
         argv = [python, '-m', NODE_MODULES[name], '--ros-args', '-r', f'__node:={name}',
@@ -126,8 +131,10 @@ def format_progress(status: MissionStatus) -> str:
 class Outcome:
     """How the launch ended.
 
-    ``reason``: 'goal_reached', 'collision', 'time_limit' (the mission's), 'node_exited',
-    'timeout' (wall clock), 'no_status' (the simulator never reported) or 'interrupted';
+    ``reason``: 'goal_reached', 'collision', 'time_limit' (the mission's), 'vehicle_lost'
+    (its telemetry stopped), 'vehicle_failed' (px4_bridge gave up: a refused command, PX4 left
+    OFFBOARD), 'node_exited', 'timeout' (wall clock), 'no_status' (the simulator never
+    reported) or 'interrupted';
     ``status``: the last mission status; ``cycle_ms``: node -> {count, p50_ms, p99_ms, max_ms};
     ``detail``: a sentence on what happened.
     """
@@ -197,10 +204,12 @@ class NodeProcess:
     def __init__(self, command: NodeCommand, env: dict[str, str], out: TextIO,
                  lock: threading.Lock) -> None:
         self.name = command.name
+        self._interrupted = False
         # Its own session: Ctrl-C reaches the launcher only, which stops the nodes in order.
         self.process = subprocess.Popen(command.argv, env=env, stdout=subprocess.PIPE,
                                         stderr=subprocess.STDOUT, text=True, bufsize=1,
-                                        start_new_session=True)
+                                        start_new_session=True,
+                                        preexec_fn=_interrupt_when_parent_dies)
         self._thread = threading.Thread(target=self._forward, args=(out, lock), daemon=True)
         self._thread.start()
 
@@ -214,22 +223,49 @@ class NodeProcess:
         """None while running, else the exit status."""
         return self.process.poll()
 
-    def stop(self) -> int:
-        """SIGINT (a node's clean shutdown), then SIGTERM, then SIGKILL; the exit status."""
+    def interrupt(self) -> None:
+        """SIGINT: the node's clean shutdown begins (``stop`` then sends no second one)."""
+        self._interrupted = self._signal(signal.SIGINT)
+
+    def _signal(self, sig: int) -> bool:
+        if self.process.poll() is not None:
+            return False
+        try:
+            os.killpg(self.process.pid, sig)
+        except ProcessLookupError:
+            return False
+        return True
+
+    def stop(self, grace_s: float = STOP_GRACE_S) -> int:
+        """SIGINT (a node's clean shutdown), then SIGTERM, then SIGKILL, each given
+        ``grace_s``; the exit status."""
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if self.process.poll() is not None:
+            if sig == signal.SIGINT and self._interrupted:
+                pass  # already sent by interrupt(): give it its grace
+            elif not self._signal(sig):
                 break
             try:
-                os.killpg(self.process.pid, sig)
-            except ProcessLookupError:
+                self.process.wait(timeout=grace_s)
                 break
-            try:
-                self.process.wait(timeout=STOP_GRACE_S)
             except subprocess.TimeoutExpired:
                 continue
         self.process.wait()
         self._thread.join(timeout=STOP_GRACE_S)
         return self.process.returncode
+
+
+_PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
+
+
+def _interrupt_when_parent_dies() -> None:
+    """In the child before exec: SIGINT when the launcher dies, even by SIGKILL, so no node is
+    orphaned (and px4_bridge still hands the vehicle over). Linux only; elsewhere a no-op."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGINT, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
 
 
 def child_environment() -> dict[str, str]:
@@ -259,7 +295,7 @@ class MissionMonitor:
         from visualization_msgs.msg import MarkerArray
 
         from koopman_nav import ros_conversions
-        from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
+        from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 
         self._conv = ros_conversions  # imported here: the launcher's pure parts need no messages
         self._context = Context()
@@ -268,13 +304,19 @@ class MissionMonitor:
         self.executor = SingleThreadedExecutor(context=self._context)
         self.executor.add_node(self.node)
         self.status: MissionStatus | None = None
+        self.bridge_state: str | None = None
+        self.bridge_failure = ''
         self.cycle_ms: dict[str, dict[str, float]] = {}
         self._record = record
         self._record_closed = False
         self._command = None
         self._truth = None
         self._predictions: list[list[float]] = []
-        self.node.create_subscription(String, '/sim/mission', self._on_mission, STATE_QOS)
+        self.node.create_subscription(String, '/sim/mission', self._on_mission, LATCHED_QOS)
+        self.node.create_subscription(String, '/px4_bridge/state', self._on_bridge_state,
+                                      LATCHED_QOS)
+        self.node.create_subscription(String, '/px4_bridge/failure', self._on_bridge_failure,
+                                      LATCHED_QOS)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
                                       STATE_QOS)
         if record is not None:
@@ -295,11 +337,19 @@ class MissionMonitor:
             self._record_closed = status.finished  # the record ends with the outcome
             self._record.write(json.dumps({
                 'time_s': status.time_s, 'outcome': status.outcome,
+                'stamp_s': self.node.get_clock().now().nanoseconds * 1e-9,
+                'bridge_state': self.bridge_state,
                 'position': status.position.tolist(),
                 'distance_to_goal_m': status.distance_to_goal_m,
                 'clearance_m': status.clearance_m if math.isfinite(status.clearance_m) else None,
                 'collisions': status.collisions, 'command': self._command,
                 'obstacles': self._truth, 'predictions': self._predictions}) + '\n')
+
+    def _on_bridge_state(self, msg) -> None:
+        self.bridge_state = msg.data
+
+    def _on_bridge_failure(self, msg) -> None:
+        self.bridge_failure = msg.data
 
     def _on_diagnostics(self, msg) -> None:
         self.cycle_ms.update(self._conv.cycle_times_from_diagnostics(msg))
@@ -340,7 +390,8 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
     monitor = MissionMonitor(record)
     processes: list[NodeProcess] = []
     interrupted = threading.Event()
-    previous_handler = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    previous_handlers = {sig: signal.signal(sig, lambda *_: interrupted.set())
+                         for sig in (signal.SIGINT, signal.SIGTERM)}
 
     def say(text: str) -> None:
         with lock:
@@ -360,9 +411,15 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
             now = time.monotonic()
             status = monitor.status
             if interrupted.is_set():
-                outcome = Outcome('interrupted', status, detail='Ctrl-C')
+                outcome = Outcome('interrupted', status, detail='Ctrl-C or SIGTERM')
             elif status is not None and status.finished:
                 outcome = Outcome(status.outcome, status)
+            elif monitor.bridge_state == 'failed':
+                outcome = Outcome('vehicle_failed', status, detail='px4_bridge failed: '
+                                  + (monitor.bridge_failure or 'see its log'))
+            elif monitor.bridge_state == 'link_lost':
+                outcome = Outcome('vehicle_lost', status, detail='px4_bridge lost the vehicle: '
+                                  + (monitor.bridge_failure or 'see its log'))
             elif (dead := [p for p in processes if p.returncode() is not None]):
                 outcome = Outcome('node_exited', status, detail=', '.join(
                     f'{p.name} exited with status {p.returncode()}' for p in dead))
@@ -381,13 +438,19 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
                 monitor.spin_once(SPIN_PERIOD_S)
         outcome.cycle_ms = dict(monitor.cycle_ms)
     finally:
-        for process in processes:
-            status_code = process.stop()
+        # All at once, the bridge first: it hands PX4 over (Hold or Land) while it exits.
+        ordered = sorted(processes, key=lambda p: p.name != 'px4_bridge')
+        for process in ordered:
+            process.interrupt()
+        for process in ordered:
+            grace_s = BRIDGE_STOP_GRACE_S if process.name == 'px4_bridge' else STOP_GRACE_S
+            status_code = process.stop(grace_s)
             say(f'stopped {process.name} (exit status {status_code})')
         monitor.close()
         if record is not None:
             record.close()
-        signal.signal(signal.SIGINT, previous_handler)
+        for sig, handler in previous_handlers.items():
+            signal.signal(sig, handler)
     return outcome
 
 
@@ -444,8 +507,16 @@ def default_timeout_s(scenario: Scenario, lockstep: bool, real_time_factor: floa
     return scenario.duration_s / real_time_factor + STARTUP_ALLOWANCE_S
 
 
+def isolate_dds(environ=os.environ) -> None:
+    """DDS on loopback and a domain of its own unless the caller chose them: this process (the
+    monitor) and every node then meet only each other."""
+    environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % DOMAIN_SPAN + FIRST_DOMAIN))
+
+
 def main(argv: list[str] | None = None) -> int:
     """The command line; returns the exit status."""
+    isolate_dds()
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.launch',
                                      description=__doc__.splitlines()[0])
     parser.add_argument('--scenario', default=str(DEFAULT_SCENARIO),

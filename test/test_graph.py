@@ -12,6 +12,7 @@ import json
 import math
 import os
 from pathlib import Path
+import signal
 import subprocess
 import sys
 import time
@@ -168,28 +169,36 @@ def _free_udp_port():
 @pytest.mark.ros
 @pytest.mark.slow
 def test_launcher_flies_the_fake_px4_through_px4_bridge(tmp_path):
-    """--vehicle px4: the bridge takes the PX4-like test vehicle through take-off to tracking,
-    the simulator's world starts then, and the mission is flown to its end."""
+    """--vehicle px4: the bridge takes the PX4-like test vehicle (refusing to arm for its first
+    8 s after boot, like PX4 SITL) through take-off to tracking about 10 s after launch; the
+    simulator's world starts then, on the same clock as the vehicle's odometry, and the
+    mission reaches the goal; at the end the bridge leaves the vehicle in Hold."""
     port = _free_udp_port()
     params = tmp_path / 'px4.yaml'
     text = (REPO_ROOT / 'config' / 'koopman_nav.yaml').read_text(encoding='utf-8')
     assert 'udpin:127.0.0.1:14540' in text
     params.write_text(text.replace('udpin:127.0.0.1:14540', f'udpin:127.0.0.1:{port}'))
     vehicle = subprocess.Popen([sys.executable, '-m', 'koopman_nav.mavlink.fake_vehicle',
-                                '--local-port', '0', '--remote-port', str(port)],
-                               cwd=REPO_ROOT, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
+                                '--local-port', '0', '--remote-port', str(port),
+                                '--arming-ready-after', '8'],
+                               cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               text=True)
     try:
         result, summary = _launch(['--scenario', str(SHORT_MISSION), '--vehicle', 'px4',
                                    '--params', str(params), '--timeout', str(3 * DEADLINE_S)],
                                   5 * DEADLINE_S, tmp_path)
     finally:
-        vehicle.terminate()
-        vehicle.wait(timeout=DEADLINE_S)
+        vehicle.send_signal(signal.SIGINT)
+        vehicle_output = vehicle.communicate(timeout=DEADLINE_S)[0]
     output = result.stdout + result.stderr
     assert 'takeoff -> tracking' in output, output[-4000:]
-    assert 'the vehicle is tracking: the world starts' in output
+    assert 'TEMPORARILY_REJECTED' in output  # the boot delay was waited out
+    assert 'the vehicle is tracking' in output and 'the world starts' in output
+    assert 'skipped a scan' not in output, output[-4000:]  # every scan found its pose
     assert summary is not None, output[-3000:]
-    assert summary['outcome'] in ('goal_reached', 'collision'), output[-3000:]
+    assert summary['outcome'] == 'goal_reached', output[-3000:]
+    assert summary['collisions'] == 0 and result.returncode == 0
     assert 'px4_bridge' in summary['cycle_ms']
-    assert result.returncode == (0 if summary['outcome'] == 'goal_reached' else 1)
+    assert 'exiting -> exited: PX4 confirms AUTO.LOITER' in output, output[-3000:]
+    last_status = [line for line in vehicle_output.splitlines() if 'armed=' in line][-1]
+    assert 'AUTO.LOITER' in last_status and 'armed=True' in last_status

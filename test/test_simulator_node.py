@@ -27,7 +27,7 @@ def test_simulator_publishes_and_follows_cmd_vel(context, lockstep):
     simulator = SimulatorNode(context=context, parameter_overrides=[
         Parameter('scenario', value=str(SCENARIO)), Parameter('seed', value=3),
         Parameter('real_time_factor', value=4.0), Parameter('lockstep', value=lockstep),
-        Parameter('lockstep_wait_for_graph', value=False),
+        Parameter('wait_for_graph', value=False),
         Parameter('lidar.horizontal_samples', value=360)])
     probe = rclpy.create_node('probe', context=context)
     executor = SingleThreadedExecutor(context=context)
@@ -86,7 +86,7 @@ def test_lockstep_advances_one_period_per_command_and_publishes_clock(context):
 
     simulator = SimulatorNode(context=context, parameter_overrides=[
         Parameter('scenario', value=str(SCENARIO)), Parameter('lockstep', value=True),
-        Parameter('lockstep_wait_for_graph', value=False),
+        Parameter('wait_for_graph', value=False),
         Parameter('lockstep_timeout_s', value=DEADLINE_S), Parameter('use_sim_time', value=True),
         Parameter('lidar.horizontal_samples', value=360)])
     probe = rclpy.create_node('probe', context=context)
@@ -147,3 +147,118 @@ def test_transforms_go_out_with_the_odometry_where_tf2_ros_exists(context, monke
     first = sent[0].transform.translation
     assert [first.x, first.y, first.z] == pytest.approx(start, abs=0.01)
     assert sent[1].transform.rotation.w == 1.0
+
+
+def _external_simulator(context, **overrides):
+    from rclpy.clock import Clock, ClockType
+    from std_msgs.msg import String
+
+    from koopman_nav.nodes.qos import LATCHED_QOS
+
+    simulator = SimulatorNode(context=context, parameter_overrides=[
+        Parameter('scenario', value=str(SCENARIO)), Parameter('vehicle', value='external'),
+        Parameter('wait_for_graph', value=False), Parameter('lidar.horizontal_samples',
+                                                               value=360)]
+        + [Parameter(name, value=value) for name, value in overrides.items()])
+    probe = rclpy.create_node('probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(simulator)
+    executor.add_node(probe)
+    received = {'clouds': [], 'missions': []}
+    probe.create_subscription(PointCloud2, '/lidar/points', received['clouds'].append,
+                              SENSOR_QOS)
+    probe.create_subscription(String, '/sim/mission',
+                              lambda msg: received['missions'].append(
+                                  conv.mission_from_msg(msg)), LATCHED_QOS)
+    odom_pub = probe.create_publisher(Odometry, '/uav/odom', STATE_QOS)
+    state_pub = probe.create_publisher(String, '/px4_bridge/state', LATCHED_QOS)
+    steady = Clock(clock_type=ClockType.STEADY_TIME)
+
+    def publish_odom(position):
+        stamp_s = probe.get_clock().now().nanoseconds * 1e-9
+        odom_pub.publish(conv.odometry_from_state(position, np.zeros(3),
+                                                  [0.0, 0.0, 0.0, 1.0], stamp_s))
+        return stamp_s
+
+    return simulator, probe, executor, received, publish_odom, state_pub, steady
+
+
+def test_an_external_vehicle_that_starts_late_gets_scans_stamped_on_its_own_clock(context):
+    """The world starts at 'tracking' seconds after launch: the scans are stamped then, as the
+    vehicle's odometry, so perception finds the pose of every scan."""
+    from std_msgs.msg import String
+
+    simulator, probe, executor, received, publish_odom, state_pub, steady = (
+        _external_simulator(context))
+    start = np.asarray(simulator.scenario.uav.start, dtype=float)
+    try:
+        spin_until(executor, lambda: state_pub.get_subscription_count() > 0, 'the state match')
+        created = steady.now().nanoseconds * 1e-9
+        spin_until(executor, lambda: (publish_odom(start) and steady.now().nanoseconds * 1e-9
+                                      - created > 1.5), 'a take-off of 1.5 s')
+        assert simulator.world.time_s == 0.0 and not received['clouds']  # not started yet
+        state_pub.publish(String(data='tracking'))
+        stamps = []
+
+        def scans():
+            stamps.append(publish_odom(start))
+            return len(received['clouds']) >= 5
+
+        spin_until(executor, scans, 'five scans')
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        simulator.destroy_node()
+    odom_stamps = np.array(stamps)
+    for cloud in received['clouds']:
+        stamp = conv.stamp_to_seconds(cloud.header.stamp)
+        assert np.min(np.abs(odom_stamps - stamp)) < 0.1  # perception's max_pose_age_s
+
+
+def test_a_vehicle_whose_odometry_stops_ends_the_mission_as_lost_not_in_a_collision(context):
+    from std_msgs.msg import String
+
+    simulator, probe, executor, received, publish_odom, state_pub, steady = (
+        _external_simulator(context, vehicle_timeout_s=0.5))
+    start = np.asarray(simulator.scenario.uav.start, dtype=float)
+    try:
+        spin_until(executor, lambda: state_pub.get_subscription_count() > 0, 'the state match')
+        state_pub.publish(String(data='tracking'))
+        spin_until(executor, lambda: publish_odom(start) and len(received['clouds']) >= 2,
+                   'flying')
+        spin_until(executor, lambda: received['missions'] and received['missions'][-1].outcome
+                   == 'vehicle_lost', 'vehicle_lost after the odometry stopped')
+        frozen = simulator.world.time_s
+        spin_until(executor, lambda: len(received['missions']) > 0 and
+                   steady.now().nanoseconds > 0 and simulator.world.time_s == frozen
+                   and executor.spin_once(timeout_sec=0.3) is None, 'the world stopped')
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        simulator.destroy_node()
+    assert simulator.world.time_s == frozen
+    assert all(m.outcome in ('flying', 'vehicle_lost') for m in received['missions'])
+    assert received['missions'][-1].collisions == 0
+
+
+def test_the_final_outcome_is_latched(context):
+    from std_msgs.msg import String
+
+    simulator, probe, executor, received, publish_odom, state_pub, steady = (
+        _external_simulator(context))
+    goal = np.asarray(simulator.scenario.uav.goal, dtype=float)
+    try:
+        spin_until(executor, lambda: state_pub.get_subscription_count() > 0, 'the state match')
+        state_pub.publish(String(data='tracking'))
+        spin_until(executor, lambda: publish_odom(goal) and received['missions'] and
+                   received['missions'][-1].outcome == 'goal_reached', 'the goal')
+        count = len(received['missions'])
+        spin_until(executor, lambda: publish_odom(goal + [2.0, 0.0, 0.0]) and
+                   len(received['missions']) > count + 3, 'reports after leaving the goal')
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        simulator.destroy_node()
+    outcomes = [m.outcome for m in received['missions']]
+    first = outcomes.index('goal_reached')
+    assert set(outcomes[first:]) == {'goal_reached'}

@@ -259,6 +259,10 @@ class MavlinkBridge:
         self._enter(BridgeState.EXITING, now_s,
                     f'stopping: handing the vehicle to PX4 {proto.mode_name(proto.encode_px4_custom_mode(main, sub))}')
 
+    def set_logger(self, logger) -> None:
+        """Log to ``logger`` from now on (e.g. a console logger once ROS is shut down)."""
+        self._log = logger
+
     @property
     def exit_done(self) -> bool:
         """Whether ``request_exit`` has finished (PX4 confirmed the mode, or it timed out)."""

@@ -21,11 +21,13 @@ and exits once PX4 confirmed it, so PX4 never falls into its offboard-loss fails
 
 from __future__ import annotations
 
+import signal
 import time
 
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry
 import numpy as np
+import rclpy.logging
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
@@ -101,14 +103,20 @@ class Px4BridgeNode(Node):
             self.state_pub.publish(String(data=self.bridge.state.value))
 
     def hand_over(self) -> None:
-        """Leave PX4 in the ``on_exit`` mode before the node goes (ROS may be down already:
-        this needs only the MAVLink link)."""
+        """Leave PX4 in the ``on_exit`` mode before the node goes. ROS may be down already:
+        this needs only the MAVLink link, logs to the console, and a second Ctrl-C does not cut
+        it short (it is bounded by ``exit_timeout_s``)."""
         bridge = self.bridge
-        bridge.request_exit(time.monotonic())
-        deadline = time.monotonic() + bridge.config.exit_timeout_s + self._exit_period_s
-        while not bridge.exit_done and time.monotonic() < deadline:
-            bridge.update(time.monotonic())
-            time.sleep(self._exit_period_s)
+        bridge.set_logger(rclpy.logging.get_logger(self.get_name()))
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            bridge.request_exit(time.monotonic())
+            deadline = time.monotonic() + bridge.config.exit_timeout_s + self._exit_period_s
+            while not bridge.exit_done and time.monotonic() < deadline:
+                bridge.update(time.monotonic())
+                time.sleep(self._exit_period_s)
+        finally:
+            signal.signal(signal.SIGINT, previous)
 
     def destroy_node(self) -> None:
         """Hand the vehicle over, then close the MAVLink connection with the node."""

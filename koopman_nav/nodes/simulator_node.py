@@ -15,16 +15,23 @@ of wall time.
 With ``vehicle: external`` another node flies the UAV (px4_bridge with PX4 SITL or a real
 PX4): the simulator then subscribes ``/uav/odom`` instead of publishing it, puts the UAV where
 the vehicle reports it, and keeps the obstacles, the LiDAR and the mission bookkeeping; it
-free-runs (lockstep needs a simulated vehicle) and ignores ``/cmd_vel``. The world (the
-obstacles' clock) starts when ``/px4_bridge/state`` reports ``external_start_state`` (default
-'tracking': the vehicle has taken off and follows /cmd_vel), so the mission meets the obstacles
-as the simulated UAV would, not after the take-off; until the first odometry arrives the UAV is
-taken at the scenario's start.
+free-runs in real time (lockstep needs a simulated vehicle) and ignores ``/cmd_vel``. The world
+(the obstacles' clock) starts when ``/px4_bridge/state`` reports ``external_start_state``
+(default 'tracking': the vehicle has taken off and follows /cmd_vel). When the vehicle's
+odometry stops for ``vehicle_timeout_s``, or the bridge reports ``link_lost``, the mission ends
+as 'vehicle_lost' and the world stops: a frozen UAV is never scored into a collision.
+
+One clock: every stamp (scans, odometry, truth, /tf) is the ROS time of the world's instant.
+Free-running, the world follows the steady clock from the moment it starts (it catches up
+in physics steps, at most ``max_catch_up_s`` per tick), and the stamps' epoch is set then, so
+a world started seconds after launch stamps its scans as the odometry of that time. Under
+use_sim_time the stamps are the world's time, published on ``/clock``. The first final
+outcome of ``/sim/mission`` is latched (transient local) and never changes afterwards.
 """
 
 from __future__ import annotations
 
-from dataclasses import fields
+from dataclasses import fields, replace
 import math
 from pathlib import Path
 
@@ -53,18 +60,22 @@ NODE_PARAMETERS = {  # name: (default, description)
     'odom_rate_hz': (50.0, '[Hz] /uav/odom rate in simulated time'),
     'physics_step_s': (0.01, '[s] world step of the simulation loop'),
     'vehicle': ('sim', "'sim' (the simulated UAV) or 'external' (the UAV from /uav/odom)"),
-    'lockstep_wait_for_graph': (True, 'lockstep starts once the pipeline nodes are up'),
-    'lockstep_start_timeout_s': (30.0, '[s] wall time lockstep waits for them at most'),
-    'lockstep_settle_s': (2.0, '[s] wall time lockstep waits after they are up'),
+    'wait_for_graph': (True, 'the world starts once the pipeline nodes are up'),
+    'start_timeout_s': (30.0, '[s] wall time the world waits for them at most'),
+    'settle_s': (2.0, '[s] wall time the world waits after they are up'),
     'publish_tf': (True, 'broadcast map -> base_link -> lidar when tf2_ros is installed'),
     'external_start_state': ('tracking', "external vehicle: the world starts when "
                              "/px4_bridge/state says this ('' = at once)"),
+    'vehicle_timeout_s': (1.0, '[s] external vehicle: no /uav/odom this long ends the '
+                          "mission as 'vehicle_lost'"),
+    'max_catch_up_s': (0.5, '[s] free-running: most simulated time one tick catches up'),
 }
-# In lockstep the world starts only when every stage of the pipeline is up (the perception,
-# the tracker and the MPC take seconds to import and start): these topics need a publisher and
-# a subscriber, and /lidar/points a matched subscriber, or the first seconds of the mission fly
-# blind. The nodes' own publishers match their subscribers up to ~2 s after the graph shows
-# both (Fast DDS endpoint discovery), which the simulator cannot see: lockstep_settle_s.
+VEHICLE_LOST_STATES = ('link_lost',)  # /px4_bridge/state values that end the mission
+# The world starts only when every stage of the pipeline is up (the perception, the tracker and
+# the MPC take seconds to import and start): these topics need a publisher and a subscriber,
+# and /lidar/points a matched subscriber, or the first seconds of the mission fly blind. The
+# nodes' own publishers match their subscribers up to ~2 s after the graph shows both (Fast
+# DDS endpoint discovery), which the simulator cannot see: settle_s.
 LOCKSTEP_GRAPH_TOPICS = ('/obstacles/detections', '/obstacles/tracks', '/cmd_vel')
 VEHICLES = ('sim', 'external')
 IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
@@ -112,15 +123,23 @@ class SimulatorNode(Node):
         if self._external and p['lockstep']:
             self.get_logger().warn('lockstep needs the simulated vehicle: free-running instead')
             p['lockstep'] = False
+        if self._external and p['real_time_factor'] != 1.0:
+            self.get_logger().warn('an external vehicle flies in real time: '
+                                   'real_time_factor 1')
+            p['real_time_factor'] = 1.0
         self._p = p
         self._vehicle_state = None  # (position, velocity, orientation) from /uav/odom
+        self._vehicle_odom_s = None  # steady time of the newest /uav/odom
+        self._vehicle_lost: str | None = None
+        self._final_status = None  # the first final mission status, latched
         self._use_sim_time = bool(self.get_parameter('use_sim_time').value)
-        self._epoch_s = 0.0 if self._use_sim_time else self.get_clock().now().nanoseconds * 1e-9
+        self._epoch_s = 0.0  # ROS time of the world's t = 0 (set when the world starts)
+        self._world_started_s = None  # steady time the world started (free-running)
         self._command = None
         self._command_time_s = -math.inf  # simulated time the last command arrived
         self._fresh_command = False
         self._period_start = None
-        self._graph_ready = not p['lockstep_wait_for_graph']
+        self._graph_ready = not p['wait_for_graph']
         self._created_s = None
         self._up_since_s = None
         self._next_odom_s = 0.0
@@ -129,7 +148,7 @@ class SimulatorNode(Node):
         self.odom_pub = (None if self._external
                          else self.create_publisher(Odometry, '/uav/odom', STATE_QOS))
         self.truth_pub = self.create_publisher(PointCloud2, '/sim/obstacles', STATE_QOS)
-        self.mission_pub = self.create_publisher(String, '/sim/mission', STATE_QOS)
+        self.mission_pub = self.create_publisher(String, '/sim/mission', LATCHED_QOS)
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
                           if self._use_sim_time else None)
         self._vehicle_ready = not (self._external and p['external_start_state'])
@@ -158,12 +177,20 @@ class SimulatorNode(Node):
     def _on_vehicle_state(self, msg: String) -> None:
         if not self._vehicle_ready and msg.data == self._p['external_start_state']:
             self._vehicle_ready = True
-            self.get_logger().info(f'the vehicle is {msg.data}: the world starts')
+            self.get_logger().info(f'the vehicle is {msg.data}')
+        if msg.data in VEHICLE_LOST_STATES and self._vehicle_lost is None:
+            self._lose_vehicle(f'px4_bridge reports {msg.data}')
+
+    def _lose_vehicle(self, reason: str) -> None:
+        self._vehicle_lost = reason
+        self.get_logger().error(f'vehicle lost ({reason}): the mission ends, the world stops')
+        self._publish_mission()
 
     def _on_vehicle_odom(self, msg: Odometry) -> None:
         position, velocity, orientation, _ = conv.odometry_to_arrays(msg)
         if all(np.all(np.isfinite(v)) for v in (position, velocity, orientation)):
             self._vehicle_state = (position, velocity, orientation)
+            self._vehicle_odom_s = self._steady_s()
         else:
             self.get_logger().warn('dropped non-finite /uav/odom',
                                    throttle_duration_sec=WARN_PERIOD_S)
@@ -178,31 +205,28 @@ class SimulatorNode(Node):
         self._command_time_s = self.world.time_s
         self._fresh_command = True
 
+    def _steady_s(self) -> float:
+        return self._steady.now().nanoseconds * 1e-9
+
     def _on_tick(self) -> None:
         with self.cycle_times.measure():
             self._tick()
 
     def _tick(self) -> None:
-        if not self._vehicle_ready:
+        if not self._vehicle_ready or self._vehicle_lost is not None:
+            return
+        now_s = self._steady_s()
+        if not self._graph_ready and not self._wait_for_graph(now_s):
+            return
+        if self._world_started_s is None:
+            self._start_world(now_s)
+        if self._external and now_s - (self._vehicle_odom_s or self._world_started_s) > (
+                self._p['vehicle_timeout_s']):
+            self._lose_vehicle(f"no /uav/odom for {self._p['vehicle_timeout_s']} s")
             return
         if not self._p['lockstep']:
-            self._advance(self._p['physics_step_s'])
+            self._follow_clock(now_s)
             return
-        now_s = self._steady.now().nanoseconds * 1e-9
-        if not self._graph_ready:
-            self._created_s = now_s if self._created_s is None else self._created_s
-            if self._up_since_s is None and self._pipeline_is_up():
-                self._up_since_s = now_s
-            if self._up_since_s is not None:
-                if now_s - self._up_since_s < self._p['lockstep_settle_s']:
-                    return
-                self.get_logger().info('the pipeline is up: lockstep starts')
-            elif now_s - self._created_s < self._p['lockstep_start_timeout_s']:
-                return
-            else:
-                self.get_logger().warn('the pipeline is not up after '
-                                       f"{self._p['lockstep_start_timeout_s']} s: starting")
-            self._graph_ready = True
         if self._period_start is None:
             self._period_start = now_s
         if self._fresh_command or now_s - self._period_start >= self._p['lockstep_timeout_s']:
@@ -211,6 +235,48 @@ class SimulatorNode(Node):
             steps = max(1, round(self.scenario.ts / self._p['physics_step_s']))
             for step in range(steps):
                 self._advance(self.scenario.ts / steps, period_end=step == steps - 1)
+
+    def _start_world(self, now_s: float) -> None:
+        """The world's t = 0 is now: in ROS time (the stamps' epoch) and on the steady clock."""
+        self._world_started_s = now_s
+        if not self._use_sim_time:
+            self._epoch_s = self.get_clock().now().nanoseconds * 1e-9 - self.world.time_s
+        self.get_logger().info(f'the world starts (stamps from {self._epoch_s:.3f} s)')
+
+    def _follow_clock(self, now_s: float) -> None:
+        """Free-running: step the world up to the steady clock's time since the start."""
+        step_s = self._p['physics_step_s']
+        target_s = (now_s - self._world_started_s) * self._p['real_time_factor']
+        behind_s = target_s - self.world.time_s
+        if behind_s > self._p['max_catch_up_s']:
+            # Too far behind (a stalled process): drop the lag rather than race through it;
+            # the stamps keep following the world's time.
+            dropped = behind_s - self._p['max_catch_up_s']
+            self._world_started_s += dropped / self._p['real_time_factor']
+            if not self._use_sim_time:
+                self._epoch_s += dropped / self._p['real_time_factor']
+            self.get_logger().warn(f'the simulator fell {behind_s:.2f} s behind real time; '
+                                   f'dropping {dropped:.2f} s', throttle_duration_sec=WARN_PERIOD_S)
+            target_s -= dropped
+        while self.world.time_s + step_s / 2.0 <= target_s:
+            self._advance(step_s)
+
+    def _wait_for_graph(self, now_s: float) -> bool:
+        """Whether the pipeline is up (and settled), or the wait timed out."""
+        self._created_s = now_s if self._created_s is None else self._created_s
+        if self._up_since_s is None and self._pipeline_is_up():
+            self._up_since_s = now_s
+        if self._up_since_s is not None:
+            if now_s - self._up_since_s < self._p['settle_s']:
+                return False
+            self.get_logger().info('the pipeline is up')
+        elif now_s - self._created_s < self._p['start_timeout_s']:
+            return False
+        else:
+            self.get_logger().warn(f"the pipeline is not up after {self._p['start_timeout_s']}"
+                                   f' s: starting')
+        self._graph_ready = True
+        return True
 
     def _advance(self, dt_s: float, period_end: bool | None = None) -> None:
         """Step the world by ``dt_s`` and publish what is due.
@@ -259,9 +325,24 @@ class SimulatorNode(Node):
             values = np.column_stack([truth.centers, truth.radii, truth.velocities])
             self.truth_pub.publish(conv.array_to_cloud(values, conv.OBSTACLE_FIELDS, 'map',
                                                        stamp_s))
-            self.mission_pub.publish(conv.mission_to_msg(self.world.mission()))
+            self._publish_mission()
         if self.clock_pub is not None and period_end is not False:
             self.clock_pub.publish(ClockMsg(clock=conv.seconds_to_stamp(time_s)))
+
+
+    def _publish_mission(self) -> None:
+        """The mission status; its first final outcome (or the vehicle's loss) is latched."""
+        if self._final_status is None:
+            status = self.world.mission()
+            if self._vehicle_lost is not None:
+                status = replace(status, outcome='vehicle_lost')
+            if status.finished:
+                self._final_status = status
+                self.get_logger().info(f'mission over: {status.outcome} at t = '
+                                       f'{status.time_s:.1f} s')
+        else:
+            status = self._final_status
+        self.mission_pub.publish(conv.mission_to_msg(status))
 
 
 def main(args: list[str] | None = None) -> None:

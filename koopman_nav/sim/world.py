@@ -58,7 +58,7 @@ class ObstaclesTruth:
     heights: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
 
-MISSION_OUTCOMES = ('flying', 'goal_reached', 'collision', 'time_limit')
+MISSION_OUTCOMES = ('flying', 'goal_reached', 'collision', 'time_limit', 'vehicle_lost')
 TIME_EPS_S = 1e-9  # [s] float slack of the time-limit test (times are sums of steps)
 GROUND_Z_M = 0.0  # [m] height of the ground plane in map (koopman_nav.sim.uav stops the UAV there)
 
