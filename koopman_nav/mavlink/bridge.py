@@ -256,8 +256,8 @@ class MavlinkBridge:
             self._pending = _Command(mavlink.MAV_CMD_DO_SET_MODE,
                                      proto.set_mode_params(main, sub), 'switch to Hold')
         self._exit_deadline_s = now_s + self.config.exit_timeout_s
-        self._enter(BridgeState.EXITING, now_s,
-                    f'stopping: handing the vehicle to PX4 {proto.mode_name(proto.encode_px4_custom_mode(main, sub))}')
+        target = proto.mode_name(proto.encode_px4_custom_mode(main, sub))
+        self._enter(BridgeState.EXITING, now_s, f'stopping: handing the vehicle to PX4 {target}')
 
     def set_logger(self, logger) -> None:
         """Log to ``logger`` from now on (e.g. a console logger once ROS is shut down)."""

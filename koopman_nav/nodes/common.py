@@ -54,6 +54,11 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # A message taken while a signal shuts the context down fails in rclpy's C layer;
+        # at shutdown that is no error (any other time it is, and is raised).
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -21,13 +21,14 @@ and exits once PX4 confirmed it, so PX4 never falls into its offboard-loss fails
 
 from __future__ import annotations
 
+import logging
 import signal
+import sys
 import time
 
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry
 import numpy as np
-import rclpy.logging
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
@@ -42,6 +43,19 @@ NODE_PARAMETERS = {  # name: (default, description)
     'update_rate_hz': (50.0, '[Hz] rate of the bridge step: reads, state machine, sends'),
 }
 GROUPS = (('bridge', BridgeConfig),)
+
+
+def console_logger(name: str) -> logging.Logger:
+    """A plain stderr logger for after ROS shut down (its node logger then fails to publish)."""
+    logger = logging.getLogger(f'koopman_nav.{name}.exit')
+    if not logger.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter('[%(levelname)s] [%(created).9f] [' + name
+                                               + ']: %(message)s'))
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+        logger.propagate = False
+    return logger
 
 
 class Px4BridgeNode(Node):
@@ -107,7 +121,7 @@ class Px4BridgeNode(Node):
         this needs only the MAVLink link, logs to the console, and a second Ctrl-C does not cut
         it short (it is bounded by ``exit_timeout_s``)."""
         bridge = self.bridge
-        bridge.set_logger(rclpy.logging.get_logger(self.get_name()))
+        bridge.set_logger(console_logger(self.get_name()))
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
             bridge.request_exit(time.monotonic())

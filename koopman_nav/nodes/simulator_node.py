@@ -256,7 +256,8 @@ class SimulatorNode(Node):
             if not self._use_sim_time:
                 self._epoch_s += dropped / self._p['real_time_factor']
             self.get_logger().warn(f'the simulator fell {behind_s:.2f} s behind real time; '
-                                   f'dropping {dropped:.2f} s', throttle_duration_sec=WARN_PERIOD_S)
+                                   f'dropping {dropped:.2f} s',
+                                   throttle_duration_sec=WARN_PERIOD_S)
             target_s -= dropped
         while self.world.time_s + step_s / 2.0 <= target_s:
             self._advance(step_s)
