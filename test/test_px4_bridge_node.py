@@ -158,3 +158,21 @@ def test_node_flies_the_vehicle_publishes_enu_odometry_and_follows_cmd_vel(conte
         if node is not None:
             node.destroy_node()
         vehicle.close()
+
+
+def test_statustexts_of_mixed_severity_do_not_break_an_rclpy_logger():
+    """rclpy refuses one logging call site used with two severities: the bridge has two."""
+    import rclpy.logging
+
+    from koopman_nav.mavlink import MavlinkBridge
+    from koopman_nav.mavlink.protocol import mavlink
+
+    bridge = MavlinkBridge(BridgeConfig(), logger=rclpy.logging.get_logger('statustext_test'),
+                           connect=lambda config: None)
+    bridge._target_system = 1
+    packer = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    for severity in (mavlink.MAV_SEVERITY_INFO, mavlink.MAV_SEVERITY_CRITICAL,
+                     mavlink.MAV_SEVERITY_INFO):
+        message = packer.statustext_encode(severity, b'hello')
+        message._header = mavlink.MAVLink_header(message.id, srcSystem=1, srcComponent=1)
+        bridge._handle(message, 0.0)

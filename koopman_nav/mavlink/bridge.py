@@ -381,8 +381,11 @@ class MavlinkBridge:
         elif kind == 'STATUSTEXT':
             text = msg.text.decode(errors='replace') if isinstance(msg.text, bytes) else msg.text
             self._status_text = text
-            (self._log.warning if msg.severity <= _WARNING_SEVERITY else self._log.info)(
-                f'vehicle: {text}')
+            # Two call sites: rclpy's logger refuses one site with two severities.
+            if msg.severity <= _WARNING_SEVERITY:
+                self._log.warning(f'vehicle: {text}')
+            else:
+                self._log.info(f'vehicle: {text}')
 
     def _check_parameter(self, name: str, value: float | int) -> None:
         if name == 'COM_OF_LOSS_T' and value <= self.config.command_timeout_s:

@@ -101,7 +101,11 @@ class Px4BridgeNode(Node):
 
     def _on_timer(self) -> None:
         with self.cycle_times.measure():
-            self.bridge.update(time.monotonic())
+            try:
+                self.bridge.update(time.monotonic())
+            except Exception as error:  # noqa: BLE001 - the stream must outlive one bad step
+                self.get_logger().error(f'bridge step failed: {error!r}; going on',
+                                        throttle_duration_sec=WARN_PERIOD_S)
             self._publish_state()
             uav = self.bridge.take_uav_state()
             if uav is not None:
