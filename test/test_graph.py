@@ -202,3 +202,35 @@ def test_launcher_flies_the_fake_px4_through_px4_bridge(tmp_path):
     assert 'exiting -> exited: PX4 confirms AUTO.LOITER' in output, output[-3000:]
     last_status = [line for line in vehicle_output.splitlines() if 'armed=' in line][-1]
     assert 'AUTO.LOITER' in last_status and 'armed=True' in last_status
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_launcher_exits_at_once_when_px4_bridge_fails(tmp_path):
+    """A vehicle that refuses to arm: px4_bridge reaches 'failed' and the launcher exits 1 with
+    the reason, long before its timeout."""
+    port = _free_udp_port()
+    params = tmp_path / 'px4.yaml'
+    text = (REPO_ROOT / 'config' / 'koopman_nav.yaml').read_text(encoding='utf-8')
+    params.write_text(text.replace('udpin:127.0.0.1:14540', f'udpin:127.0.0.1:{port}'))
+    vehicle = subprocess.Popen([sys.executable, '-m', 'koopman_nav.mavlink.fake_vehicle',
+                                '--local-port', '0', '--remote-port', str(port), '--ideal',
+                                '--arm-rejections', '1000'],
+                               cwd=REPO_ROOT, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    timeout_s = 5 * DEADLINE_S
+    try:
+        started = time.monotonic()
+        result, summary = _launch(['--scenario', str(SHORT_MISSION), '--vehicle', 'px4',
+                                   '--params', str(params), '--timeout', str(timeout_s)],
+                                  2 * timeout_s, tmp_path)
+        elapsed = time.monotonic() - started
+    finally:
+        vehicle.terminate()
+        vehicle.wait(timeout=DEADLINE_S)
+    output = result.stdout + result.stderr
+    assert result.returncode == 1, output[-3000:]
+    assert summary['outcome'] == 'vehicle_failed', output[-3000:]
+    assert 'arm failed after 4 attempts' in summary['detail']
+    assert 'MAV_RESULT_DENIED' in summary['detail']
+    assert elapsed < timeout_s / 2

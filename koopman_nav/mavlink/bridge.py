@@ -189,7 +189,7 @@ class MavlinkBridge:
         self._next_heartbeat_s = -math.inf
         self._next_setpoint_s = -math.inf
         self._exit_deadline_s: float | None = None
-        self._status_text: str | None = None  # the newest STATUSTEXT
+        self._status_text: tuple[str, float] | None = None  # the newest STATUSTEXT, its time
         self._unhealthy: list[str] = []  # SYS_STATUS: enabled sensors not healthy
         self._parameters_requested = False
         self.vehicle_parameters: dict[str, float | int] = {}
@@ -380,7 +380,7 @@ class MavlinkBridge:
                 self._check_parameter(name, value)
         elif kind == 'STATUSTEXT':
             text = msg.text.decode(errors='replace') if isinstance(msg.text, bytes) else msg.text
-            self._status_text = text
+            self._status_text = (text, now_s)
             # Two call sites: rclpy's logger refuses one site with two severities.
             if msg.severity <= _WARNING_SEVERITY:
                 self._log.warning(f'vehicle: {text}')
@@ -580,17 +580,18 @@ class MavlinkBridge:
                     waited = now_s - (command.first_sent_s or now_s)
                     self._log.warning(
                         f'{command.what}: {command.last_problem} after {waited:.1f} s '
-                        f'({self._refusal_reason()}); retrying in {command.pause_s:.1f} s, '
-                        f'until {cfg.arm_timeout_s:.0f} s')
+                        f'({self._refusal_reason(command)}); retrying in '
+                        f'{command.pause_s:.1f} s, until {cfg.arm_timeout_s:.0f} s')
                     if waited >= cfg.arm_timeout_s:
                         self._fail(now_s, f'{command.what}: still {command.last_problem} '
-                                          f'after {waited:.1f} s ({self._refusal_reason()})')
+                                          f'after {waited:.1f} s '
+                                          f'({self._refusal_reason(command)})')
                         return False
                 else:
                     command.pause_s = cfg.ack_timeout_s
                     self._log.warning(f'{command.what}: refused ({command.last_problem}; '
-                                      f'{self._refusal_reason()}), attempt {command.attempts} '
-                                      f'of {1 + cfg.command_retries}')
+                                      f'{self._refusal_reason(command)}), attempt '
+                                      f'{command.attempts} of {1 + cfg.command_retries}')
         if command.accepted_s is not None:
             if now_s - command.accepted_s < cfg.mode_confirm_timeout_s:
                 return False
@@ -622,10 +623,12 @@ class MavlinkBridge:
         command.rejected = False
         return False
 
-    def _refusal_reason(self) -> str:
+    def _refusal_reason(self, command: _Command) -> str:
+        """What PX4 said since the command was first sent, and its unhealthy sensors."""
         parts = []
-        if self._status_text:
-            parts.append(f'last STATUSTEXT: {self._status_text!r}')
+        if self._status_text is not None and self._status_text[1] >= (
+                command.first_sent_s or 0.0):
+            parts.append(f'STATUSTEXT: {self._status_text[0].strip()!r}')
         if self._unhealthy:
             parts.append(f"unhealthy: {', '.join(self._unhealthy)}")
         return '; '.join(parts) if parts else 'PX4 gave no reason'
