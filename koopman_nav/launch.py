@@ -24,6 +24,9 @@ simulation.launch.py`` starts the same nodes with the same parameter file.
 - ``--record FILE``: one JSON object per line, at every mission report (the LiDAR rate): the
   status, the UAV velocity command, the true obstacles and the predicted obstacle paths;
   :func:`read_record` loads it, :func:`record_figures` draws the mission figures from it.
+  ``--record FILE.mcap``: a ROS 2 MCAP (rosbag2's profile) of the graph's topics instead, which
+  ``ros2 bag``, Foxglove and ``python -m koopman_nav.replay`` open (:mod:`koopman_nav.recording`,
+  docs/recording.md); :func:`read_record` reads the same rows from it.
 """
 
 from __future__ import annotations
@@ -383,11 +386,24 @@ class MissionMonitor:
 
 def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
                 record_path: Path | None = None, out: TextIO = sys.stdout,
-                progress_period_s: float = PROGRESS_PERIOD_S) -> Outcome:
-    """Start ``commands``, watch the mission until it ends, stop every node; the outcome."""
+                progress_period_s: float = PROGRESS_PERIOD_S,
+                record_metadata: dict[str, Any] | None = None) -> Outcome:
+    """Start ``commands``, watch the mission until it ends, stop every node; the outcome.
+
+    A ``record_path`` ending in ``.mcap`` records the graph's topics as a ROS 2 MCAP (with
+    ``record_metadata``, e.g. the goal, in its ``koopman_nav`` metadata) until the nodes stop;
+    any other path gets the JSON lines."""
     lock = threading.Lock()
-    record = record_path.open('w', encoding='utf-8') if record_path else None
+    bag = None
+    if record_path is not None and record_path.suffix == '.mcap':
+        from koopman_nav import recording
+        bag = recording.McapRecorder(record_path, metadata=record_metadata)
+        record = None
+    else:
+        record = record_path.open('w', encoding='utf-8') if record_path else None
     monitor = MissionMonitor(record)
+    if bag is not None:
+        recording.subscribe_all(monitor.node, bag)
     processes: list[NodeProcess] = []
     interrupted = threading.Event()
     previous_handlers = {sig: signal.signal(sig, lambda *_: interrupted.set())
@@ -449,6 +465,8 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
         monitor.close()
         if record is not None:
             record.close()
+        if bag is not None:
+            bag.close()
         for sig, handler in previous_handlers.items():
             signal.signal(sig, handler)
     return outcome
@@ -457,7 +475,11 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
 # --- the record ---------------------------------------------------------------------------------
 
 def read_record(path: str | Path) -> list[dict[str, Any]]:
-    """The lines of a ``--record`` file as dicts (a truncated last line is skipped)."""
+    """The lines of a ``--record`` file as dicts (a truncated last line is skipped); of an
+    ``.mcap``, the same rows from its recorded topics."""
+    if Path(path).suffix == '.mcap':
+        from koopman_nav.recording import mission_rows
+        return mission_rows(path)
     rows = []
     for line in Path(path).read_text(encoding='utf-8').splitlines():
         try:
@@ -523,7 +545,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='scenario YAML (default: the paper mission, %(default)s)')
     parser.add_argument('--lockstep', action='store_true',
                         help='advance the world one period per command, nodes on /clock')
-    parser.add_argument('--record', metavar='FILE', help='write the mission as JSON lines')
+    parser.add_argument('--record', metavar='FILE',
+                        help='write the mission as JSON lines, or as a ROS 2 MCAP of every '
+                             'topic when FILE ends in .mcap')
     parser.add_argument('--vehicle', choices=VEHICLES, default='sim',
                         help="'sim' (simulated UAV) or 'px4' (px4_bridge to PX4 SITL/real)")
     parser.add_argument('--seed', type=int, default=None,
@@ -559,7 +583,11 @@ def main(argv: list[str] | None = None) -> int:
         record_path = Path(args.figures) / 'record.jsonl'
     if record_path is not None:
         record_path.parent.mkdir(parents=True, exist_ok=True)
-    outcome = run_mission(commands, timeout_s=timeout_s, record_path=record_path)
+    outcome = run_mission(commands, timeout_s=timeout_s, record_path=record_path,
+                          record_metadata={'goal': [float(c) for c in scenario.uav.goal],
+                                           'scenario': str(scenario_path), 'seed': args.seed,
+                                           'params': str(params), 'vehicle': args.vehicle,
+                                           'lockstep': args.lockstep})
     for line in format_summary(outcome):
         print(f'[launch] {line}', flush=True)
     if args.figures:

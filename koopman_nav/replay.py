@@ -1,0 +1,507 @@
+"""Offline replay of a recorded flight: perception, tracking, prediction and planning again.
+
+``python -m koopman_nav.replay FILE.mcap [--params FILE] [--predictor NAME] [--goal X Y Z]
+[--lidar-topic T] [--odom-topic T] [--cmd-topic T] [--tracks-topic T] [--json FILE]
+[--tolerance M_S]`` reads a ROS 2 MCAP recording (``--record FILE.mcap`` of the launcher,
+``ros2 bag record -s mcap`` of a real flight), feeds its LiDAR clouds and odometry through the
+cores the nodes run, with the parameters of ``config/koopman_nav.yaml`` (or ``--params``), and
+prints how the replayed velocity commands compare with the recorded ``cmd_vel``: RMSE per axis,
+the largest difference, how many commands. This is how a flight is debugged: change a parameter
+or the code, replay, and see where the commands move.
+
+What runs, as the graph runs it (:class:`ReplayCore`):
+
+- perception_module: each cloud with the odometry pose nearest its stamp (within
+  ``max_pose_age_s``), :func:`koopman_nav.perception.detect`; the detections pass through the
+  float32 cloud of ``obstacles/detections``;
+- obstacle_tracker: :class:`koopman_nav.tracking.Tracker` with the same pose; its confirmed
+  tracks pass through the float32 rows of ``obstacles/tracks``
+  (:func:`koopman_nav.tracking.tracks_from_rows`), as koopman_mpc receives them;
+- koopman_mpc: :class:`koopman_nav.pipeline.ControlStep` once per recorded command, with the
+  newest odometry received before it, the tracks of the scans whose tracks had arrived (by the
+  recorded ``obstacles/tracks`` stamps when they were recorded, else the scans logged before
+  the command) and the goal; inputs older than ``stale_input_s`` (by log time) give a zero
+  command, as the node does. The command is clipped to +-v_max.
+
+Without a recorded ``cmd_vel`` one step runs per scan (state: the odometry at the scan's stamp)
+and only the replayed commands are reported. The goal is ``--goal``, else the one the recording's
+``koopman_nav`` metadata holds, else the ``goal`` parameter of koopman_mpc; ``goal_pose``
+messages in the file move it as they move the node's.
+
+Exit status: 0 replayed; 1 ``--tolerance`` given and a command differs by more; 2 a bad
+file (not an MCAP, no LiDAR or odometry topic) or bad arguments, with the reason on stderr.
+
+:func:`record_scenario` writes such a file from the headless loop (simulator, the same core,
+one command per period), which the tests replay.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+import json
+import math
+from pathlib import Path
+import sys
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from koopman_nav import recording
+from koopman_nav.evaluate import DEFAULT_PARAMETERS, load_configs, LoopConfigs
+from koopman_nav.parameters import read_node_parameters
+from koopman_nav.perception import Detections, detect, Pose
+from koopman_nav.pipeline import ControlOutput, ControlStep, PREDICTORS
+from koopman_nav.tracking import Tracker, tracks_from_rows
+
+EXIT_OK, EXIT_DIFFERS, EXIT_USAGE = 0, 1, 2
+AXES = ('x', 'y', 'z')
+DEFAULT_MAX_POSE_AGE_S = 0.1  # [s] perception_module's and obstacle_tracker's default
+DEFAULT_STALE_INPUT_S = 0.5  # [s] koopman_mpc's default
+# [s] a tracks stamp and a scan stamp this close are the same scan (stamps are float seconds)
+SAME_STAMP_S = 1e-6
+COMMAND_LAG_NS = 1_000_000  # [ns] record_scenario logs a command this long after its scan
+
+
+@dataclass(frozen=True)
+class ReplayParameters:
+    """The nodes' parameters the replay needs besides the cores' configs."""
+
+    max_pose_age_s: float = DEFAULT_MAX_POSE_AGE_S
+    stale_input_s: float = DEFAULT_STALE_INPUT_S
+    goal: tuple[float, float, float] | None = None
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> 'ReplayParameters':
+        """Read them from the nodes' parameter file."""
+        perception = read_node_parameters(path, 'perception_module')
+        mpc = read_node_parameters(path, 'koopman_mpc')
+        goal = mpc.get('goal')
+        return cls(float(perception.get('max_pose_age_s', DEFAULT_MAX_POSE_AGE_S)),
+                   float(mpc.get('stale_input_s', DEFAULT_STALE_INPUT_S)),
+                   None if goal is None else tuple(float(c) for c in goal))
+
+
+def _through_float32(values: ArrayLike) -> NDArray[np.float64]:
+    """What a float32 PointCloud2 field does to float64 values."""
+    return np.asarray(values, dtype=np.float64).astype(np.float32).astype(np.float64)
+
+
+class ReplayCore:
+    """Perception, tracker and control step, fed as the graph feeds them; no rclpy.
+
+    ``add_odometry`` every pose first (or as they come), ``add_scan`` each cloud, ``control``
+    for each command.
+    """
+
+    def __init__(self, configs: LoopConfigs, goal: ArrayLike,
+                 max_pose_age_s: float = DEFAULT_MAX_POSE_AGE_S) -> None:
+        self.configs = configs
+        self.goal = np.asarray(goal, dtype=np.float64).reshape(3)
+        self.max_pose_age_s = float(max_pose_age_s)
+        self.tracker = Tracker(configs.tracking)
+        self.control_step = ControlStep(configs.mpc, configs.prediction, configs.pipeline)
+        self.v_max = np.asarray(configs.mpc.max_velocity_m_s, dtype=np.float64)
+        self._stamps: list[float] = []
+        self._poses: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
+        self.tracks_stamp_s: float | None = None
+        self.tracks: list = []
+        self.scans = 0
+        self.skipped_scans = 0
+        self.detections = 0
+        self.fallbacks = 0  # replayed plans that fell back (a solver limit, infeasibility)
+
+    def add_odometry(self, stamp_s: float, position: ArrayLike, orientation: ArrayLike) -> None:
+        """A pose [m, map] and quaternion xyzw at ``stamp_s``."""
+        self._stamps.append(float(stamp_s))
+        self._poses.append((np.asarray(position, dtype=np.float64),
+                            np.asarray(orientation, dtype=np.float64)))
+
+    def pose_at(self, stamp_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The pose nearest ``stamp_s`` within max_pose_age_s, else None."""
+        if not self._stamps:
+            return None
+        stamps = np.asarray(self._stamps)
+        index = int(np.argmin(np.abs(stamps - stamp_s)))
+        if abs(stamps[index] - stamp_s) > self.max_pose_age_s:
+            return None
+        return self._poses[index]
+
+    def add_scan(self, stamp_s: float, points: ArrayLike) -> bool:
+        """Detect and track one cloud (N, 3) [m, sensor frame]; False when skipped (no pose,
+        or not after the previous scan)."""
+        pose = self.pose_at(stamp_s)
+        if pose is None:
+            self.skipped_scans += 1
+            return False
+        position, orientation = pose
+        found = detect(np.asarray(points), Pose(position, orientation), self.configs.perception)
+        values = _through_float32(np.column_stack([found.centres, found.radii]))
+        skipped = self.tracker.stats.skipped_times
+        self.tracker.update(stamp_s, Detections(values[:, :3], values[:, 3]), position,
+                            orientation)
+        if self.tracker.stats.skipped_times > skipped:
+            self.skipped_scans += 1
+            return False
+        self.scans += 1
+        self.detections += len(found.radii)
+        confirmed = [t for t in self.tracker.tracks if t.confirmed]
+        rows = [np.column_stack([np.full(len(t.times_s), t.track_id), stamp_s - t.times_s,
+                                 t.positions, np.full(len(t.times_s), t.radius)])
+                for t in confirmed]
+        table = _through_float32(np.vstack(rows)) if rows else np.zeros((0, 6))
+        self.tracks = tracks_from_rows(table, stamp_s)
+        self.tracks_stamp_s = float(stamp_s)
+        return True
+
+    def control(self, position: ArrayLike, velocity: ArrayLike) -> tuple[NDArray[np.float64],
+                                                                           ControlOutput]:
+        """One control period with the newest tracks: (command clipped to +-v_max, output)."""
+        t = self.tracks_stamp_s if self.tracks_stamp_s is not None else 0.0
+        output = self.control_step.step(t, position, velocity, self.goal, self.tracks)
+        self.fallbacks += bool(output.plan.fallback)
+        command = np.asarray(output.command, dtype=np.float64)
+        if not np.all(np.isfinite(command)):
+            command = np.zeros(3)
+        return np.clip(command, -self.v_max, self.v_max), output
+
+
+@dataclass
+class ReplayResult:
+    """What :func:`replay` found. ``recorded`` and ``replayed`` are (N, 3) [m/s], one row per
+    recorded command (or per scan without them); ``active`` (N,) whether the replay ran a
+    control step there (False: stale inputs, zero command); ``times_s`` (N,) log times [s]
+    from the file's first message."""
+
+    path: Path
+    topics: dict[str, str | None]
+    times_s: NDArray[np.float64]
+    recorded: NDArray[np.float64] | None
+    replayed: NDArray[np.float64]
+    active: NDArray[np.bool_]
+    counts: dict[str, int] = field(default_factory=dict)
+    goal: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+
+    def comparison(self) -> dict[str, Any]:
+        """RMSE and largest |difference| per axis [m/s] over the commands where a step ran,
+        the largest difference norm, and the counts."""
+        result: dict[str, Any] = {'commands': int(self.replayed.shape[0]),
+                                  'compared': int(self.active.sum()),
+                                  'stale': int((~self.active).sum())}
+        if self.recorded is None or not self.active.any():
+            return result
+        diff = self.replayed[self.active] - self.recorded[self.active]
+        result['rmse_m_s'] = dict(zip(AXES, np.sqrt(np.mean(diff ** 2, axis=0)).tolist()))
+        result['max_abs_m_s'] = dict(zip(AXES, np.abs(diff).max(axis=0).tolist()))
+        norms = np.linalg.norm(diff, axis=1)
+        result['max_norm_m_s'] = float(norms.max())
+        result['max_norm_time_s'] = float(self.times_s[self.active][int(np.argmax(norms))])
+        result['rmse_norm_m_s'] = float(np.sqrt(np.mean(norms ** 2)))
+        stale_recorded = self.recorded[~self.active]
+        result['stale_recorded_nonzero'] = int(np.count_nonzero(
+            np.linalg.norm(stale_recorded, axis=1) > 1e-9)) if stale_recorded.size else 0
+        return result
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON object ``--json`` writes."""
+        return {'file': str(self.path), 'topics': self.topics, 'counts': self.counts,
+                'goal': self.goal.tolist(), **self.comparison()}
+
+
+def _odometry_table(path: Path, topic: str):
+    from koopman_nav import ros_conversions as conv
+
+    log_s, stamps, positions, velocities, orientations = [], [], [], [], []
+    for item in recording.read_messages(path, [topic]):
+        position, velocity, orientation, stamp_s = conv.odometry_to_arrays(item.message)
+        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))):
+            continue
+        log_s.append(item.log_time_s)
+        stamps.append(stamp_s)
+        positions.append(position)
+        velocities.append(velocity)
+        orientations.append(orientation)
+    return (np.asarray(log_s), np.asarray(stamps), np.asarray(positions).reshape(-1, 3),
+            np.asarray(velocities).reshape(-1, 3), np.asarray(orientations).reshape(-1, 4))
+
+
+def replay(path: str | Path, configs: LoopConfigs | None = None,
+           parameters: ReplayParameters | None = None, goal: ArrayLike | None = None,
+           lidar_topic: str = recording.LIDAR_TOPIC, odom_topic: str = recording.ODOM_TOPIC,
+           cmd_topic: str = recording.CMD_TOPIC, tracks_topic: str = recording.TRACKS_TOPIC,
+           goal_topic: str = recording.GOAL_TOPIC) -> ReplayResult:
+    """Replay the recording at ``path``; see the module docstring.
+
+    Raises
+    ------
+    recording.RecordingError: not a ROS 2 MCAP, or no LiDAR or odometry topic in it.
+    """
+    from koopman_nav import ros_conversions as conv
+
+    path = Path(path)
+    configs = configs or load_configs()
+    parameters = parameters or ReplayParameters()
+    names = {'lidar': lidar_topic, 'odom': odom_topic, 'cmd': cmd_topic,
+             'tracks': tracks_topic, 'goal': goal_topic}
+    resolved = recording.resolve_topics(path, names.values())
+    topics = {key: resolved[name] for key, name in names.items()}
+    for key in ('lidar', 'odom'):
+        if topics[key] is None:
+            raise recording.RecordingError(
+                f'{path}: no {names[key]!r} topic (it holds '
+                f'{sorted(recording.file_topics(path)) or "no topics"}); name it with '
+                f'--{key}-topic')
+    if goal is None:
+        goal = recording.read_metadata(path).get('goal')
+    if goal is None:
+        goal = parameters.goal
+    if goal is None:
+        raise recording.RecordingError(f'{path}: no goal in the file; give --goal X Y Z')
+    core = ReplayCore(configs, goal, parameters.max_pose_age_s)
+    odom_log, odom_stamp, odom_p, odom_v, odom_q = _odometry_table(path, topics['odom'])
+    if odom_stamp.size == 0:
+        raise recording.RecordingError(f'{path}: {topics["odom"]} holds no valid odometry')
+    for stamp_s, position, orientation in zip(odom_stamp, odom_p, odom_q):
+        core.add_odometry(stamp_s, position, orientation)
+
+    wanted = [topics[k] for k in ('lidar', 'cmd', 'tracks', 'goal') if topics[k]]
+    has_commands = topics['cmd'] is not None
+    pending: list[tuple[float, float, Any]] = []  # (stamp_s, log_s, cloud) not yet processed
+    tracks_ready_stamp = -math.inf  # newest recorded tracks stamp so far
+    last_input_log_s: float | None = None  # log time of the newest processed scan
+    recorded, replayed, active, times = [], [], [], []
+    counts = {'scans': 0, 'commands': 0, 'odometry': int(odom_stamp.size), 'tracks': 0}
+    start_s: float | None = None
+
+    def process(until_stamp: float | None, until_log: float | None) -> None:
+        nonlocal last_input_log_s
+        keep = []
+        for stamp_s, log_s, cloud in pending:
+            due = ((until_stamp is not None and stamp_s <= until_stamp + SAME_STAMP_S)
+                   or (until_log is not None and log_s <= until_log))
+            if not due:
+                keep.append((stamp_s, log_s, cloud))
+                continue
+            try:
+                points = conv.cloud_to_array(cloud)
+            except ValueError:
+                core.skipped_scans += 1
+                continue
+            if core.add_scan(stamp_s, points):
+                last_input_log_s = log_s
+        pending[:] = keep
+
+    for item in recording.read_messages(path, wanted):
+        if start_s is None:
+            start_s = item.log_time_s
+        msg = item.message
+        if item.topic == topics['lidar']:
+            counts['scans'] += 1
+            pending.append((conv.stamp_to_seconds(msg.header.stamp), item.log_time_s, msg))
+            if not has_commands:
+                stamp_s = pending[-1][0]
+                process(stamp_s, None)
+                index = int(np.argmin(np.abs(odom_stamp - stamp_s)))
+                command, _ = core.control(odom_p[index], odom_v[index])
+                replayed.append(command)
+                active.append(True)
+                times.append(item.log_time_s - start_s)
+        elif item.topic == topics['tracks']:
+            counts['tracks'] += 1
+            tracks_ready_stamp = max(tracks_ready_stamp, conv.stamp_to_seconds(msg.header.stamp))
+        elif item.topic == topics['goal']:
+            position = msg.pose.position
+            new_goal = np.array([position.x, position.y, position.z])
+            if np.all(np.isfinite(new_goal)):
+                core.goal = new_goal
+        elif item.topic == topics['cmd']:
+            counts['commands'] += 1
+            log_s = item.log_time_s
+            if topics['tracks'] is not None:
+                process(tracks_ready_stamp, None)
+            else:
+                process(None, log_s)
+            index = int(np.searchsorted(odom_log, log_s, side='right')) - 1
+            fresh = (index >= 0 and last_input_log_s is not None
+                     and log_s - odom_log[index] <= parameters.stale_input_s
+                     and log_s - last_input_log_s <= parameters.stale_input_s)
+            if fresh:
+                command, _ = core.control(odom_p[index], odom_v[index])
+            else:
+                command = np.zeros(3)
+            recorded.append(conv.twist_to_velocity(msg) if all(
+                math.isfinite(v) for v in (msg.linear.x, msg.linear.y, msg.linear.z))
+                else np.full(3, np.nan))
+            replayed.append(command)
+            active.append(bool(fresh))
+            times.append(log_s - start_s)
+    counts['scans_processed'] = core.scans
+    counts['scans_skipped'] = core.skipped_scans
+    counts['detections'] = core.detections
+    counts['refits'] = core.control_step.predictors.refits
+    counts['fallbacks'] = core.fallbacks
+    return ReplayResult(
+        path=path, topics=topics, times_s=np.asarray(times, dtype=np.float64),
+        recorded=np.asarray(recorded, dtype=np.float64).reshape(-1, 3) if has_commands
+        else None,
+        replayed=np.asarray(replayed, dtype=np.float64).reshape(-1, 3),
+        active=np.asarray(active, dtype=bool), counts=counts, goal=core.goal.copy())
+
+
+def format_result(result: ReplayResult) -> list[str]:
+    """The printed report: inputs, then the per-axis table."""
+    counts, topics = result.counts, result.topics
+    lines = [f'replay of {result.path}',
+             f"  {topics['lidar']}: {counts['scans']} clouds ({counts['scans_processed']} "
+             f"processed, {counts['scans_skipped']} skipped), {counts['detections']} detections",
+             f"  {topics['odom']}: {counts['odometry']} odometry messages",
+             f"  goal: {np.array2string(result.goal, precision=2)}; replayed plans that fell "
+             f"back: {counts['fallbacks']} (a solver time limit on a busy machine differs "
+             'from the flight)']
+    data = result.comparison()
+    if result.recorded is None:
+        lines.append(f"  no {recording.CMD_TOPIC} recorded: {data['commands']} commands "
+                     'replayed (one per cloud), nothing to compare')
+        return lines
+    lines.append(f"  {topics['cmd']}: {data['commands']} recorded commands, {data['compared']} "
+                 f"compared, {data['stale']} with stale inputs (replayed as zero; "
+                 f"{data.get('stale_recorded_nonzero', 0)} recorded non-zero)")
+    if 'rmse_m_s' not in data:
+        lines.append('  no command to compare')
+        return lines
+    lines.append('')
+    lines.append(f"{'axis':<6}{'RMSE [m/s]':>14}{'max |diff| [m/s]':>20}")
+    for axis in AXES:
+        lines.append(f"{axis:<6}{data['rmse_m_s'][axis]:>14.5f}{data['max_abs_m_s'][axis]:>20.5f}")
+    lines.append(f"{'norm':<6}{data['rmse_norm_m_s']:>14.5f}{data['max_norm_m_s']:>20.5f}"
+                 f"   (largest at t = {data['max_norm_time_s']:.1f} s)")
+    return lines
+
+
+# --- a recording from the headless loop ---------------------------------------------------------
+
+def record_scenario(scenario: Any, path: str | Path, configs: LoopConfigs | None = None,
+                    seed: int | None = None, max_steps: int | None = None,
+                    odom_per_period: int = 1) -> dict[str, int]:
+    """Fly ``scenario`` (a Scenario or its YAML path) in lockstep through the simulator and the
+    :class:`ReplayCore` (one command per period Ts) and record it as the graph would: LiDAR
+    clouds, odometry, commands, detections, tracks, the true obstacles, the mission and the
+    predicted paths; the goal, scenario and seed in the ``koopman_nav`` metadata.
+
+    Log time of period k is k Ts (the command 1 ms later). Returns the message counts per topic.
+    """
+    from koopman_nav import ros_conversions as conv
+    from koopman_nav.sim import load_scenario, Scenario, World
+
+    configs = configs or load_configs()
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario, lidar_defaults=configs.lidar)
+    world = World(scenario, seed=seed, uav_config=configs.uav)
+    goal = np.asarray(scenario.uav.goal, dtype=np.float64)
+    core = ReplayCore(configs, goal)
+    ts = scenario.ts
+    ns_per_s = 1_000_000_000
+    steps = int(math.floor(scenario.duration_s / ts + 1e-9))
+    if max_steps is not None:
+        steps = min(steps, max_steps)
+    metadata = {'goal': goal.tolist(), 'scenario': scenario.name, 'seed': world.seed,
+                'source': 'koopman_nav.replay.record_scenario'}
+    with recording.McapRecorder(path, metadata=metadata) as recorder:
+        for k in range(steps):
+            t = world.time_s
+            log_ns = int(round(t * ns_per_s))
+            state = world.uav_state()
+            recorder.write(recording.ODOM_TOPIC, conv.odometry_from_state(
+                state.position, state.velocity, state.orientation, t), log_ns)
+            core.add_odometry(t, state.position, state.orientation)
+            scan = world.lidar_scan()
+            cloud = conv.points_to_cloud(scan.points, 'lidar', t)
+            recorder.write(recording.LIDAR_TOPIC, cloud, log_ns)
+            truth = world.obstacles_truth()
+            recorder.write(recording.TRUTH_TOPIC, conv.array_to_cloud(
+                np.column_stack([truth.centers, truth.radii, truth.velocities]),
+                conv.OBSTACLE_FIELDS, 'map', t), log_ns)
+            recorder.write(recording.MISSION_TOPIC, conv.mission_to_msg(world.mission()),
+                           log_ns)
+            if world.mission().finished:
+                break
+            core.add_scan(t, conv.cloud_to_array(cloud))  # float32, as perception reads it
+            recorder.write(recording.TRACKS_TOPIC, conv.array_to_cloud(
+                _track_rows(core), conv.TRACK_FIELDS, 'map', t), log_ns)
+            command, output = core.control(state.position, state.velocity)
+            recorder.write(recording.CMD_TOPIC, conv.velocity_to_twist(command),
+                           log_ns + COMMAND_LAG_NS)
+            paths = [p.positions for p in output.predictions]
+            recorder.write(recording.MARKERS_TOPIC, conv.plan_to_markers(
+                paths, np.zeros((len(paths), 3)), np.tile([1.0, 0.0, 0.0], (len(paths), 1)),
+                'map', t), log_ns + COMMAND_LAG_NS)
+            world.step(command, ts)
+            for j in range(1, odom_per_period):  # odometry between scans: the state held
+                sub_ns = log_ns + int(j * ts * ns_per_s / odom_per_period)
+                recorder.write(recording.ODOM_TOPIC, conv.odometry_from_state(
+                    state.position, state.velocity, state.orientation, sub_ns / ns_per_s),
+                    sub_ns)
+        counts = dict(recorder.counts)
+    return counts
+
+
+def _track_rows(core: ReplayCore) -> NDArray[np.float64]:
+    """The rows of ``obstacles/tracks`` for the core's current tracks."""
+    stamp = core.tracks_stamp_s or 0.0
+    rows = [np.column_stack([np.full(len(t.times_s), t.track_id), stamp - t.times_s,
+                             t.positions, np.full(len(t.times_s), t.radius)])
+            for t in core.tracks]
+    return np.vstack(rows) if rows else np.zeros((0, 6))
+
+
+# --- command line -------------------------------------------------------------------------------
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The command line; returns the exit status."""
+    parser = argparse.ArgumentParser(prog='python -m koopman_nav.replay',
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument('file', help='ROS 2 MCAP recording (.mcap)')
+    parser.add_argument('--params', default=str(DEFAULT_PARAMETERS),
+                        help='ROS 2 parameter file of the nodes (default: %(default)s)')
+    parser.add_argument('--predictor', choices=PREDICTORS, default=None,
+                        help='obstacle predictor (default: the parameter file)')
+    parser.add_argument('--goal', type=float, nargs=3, metavar=('X', 'Y', 'Z'),
+                        help="goal [m, map] (default: the recording's, else the parameter "
+                             "file's)")
+    parser.add_argument('--lidar-topic', default=recording.LIDAR_TOPIC)
+    parser.add_argument('--odom-topic', default=recording.ODOM_TOPIC)
+    parser.add_argument('--cmd-topic', default=recording.CMD_TOPIC)
+    parser.add_argument('--tracks-topic', default=recording.TRACKS_TOPIC)
+    parser.add_argument('--json', metavar='FILE', help='also write the comparison as JSON')
+    parser.add_argument('--tolerance', type=float, metavar='M_S', default=None,
+                        help='exit 1 when a compared command differs by more than this [m/s]')
+    args = parser.parse_args(argv)
+    try:
+        configs = load_configs(args.params, args.predictor)
+        parameters = ReplayParameters.from_file(args.params)
+    except (OSError, ValueError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        result = replay(args.file, configs, parameters, args.goal,
+                        lidar_topic=args.lidar_topic, odom_topic=args.odom_topic,
+                        cmd_topic=args.cmd_topic, tracks_topic=args.tracks_topic)
+    except recording.RecordingError as error:
+        print(f'error: {error}', file=sys.stderr)
+        return EXIT_USAGE
+    for line in format_result(result):
+        print(line)
+    if args.json:
+        Path(args.json).write_text(json.dumps(result.summary()) + '\n', encoding='utf-8')
+    data = result.comparison()
+    if args.tolerance is not None and data.get('max_norm_m_s', 0.0) > args.tolerance:
+        print(f"replayed commands differ by up to {data['max_norm_m_s']:.4f} m/s > "
+              f'{args.tolerance} m/s', file=sys.stderr)
+        return EXIT_DIFFERS
+    return EXIT_OK
+
+
+if __name__ == '__main__':
+    sys.exit(main())
