@@ -468,7 +468,8 @@ def _qos_for(topic: str):
 
     bare = topic.lstrip('/')
     if bare in LATCHED_TOPICS:
-        return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+        # deep: every report is kept (the latched publisher keeps its last one for late joiners)
+        return QoSProfile(depth=RECORD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
     reliability = (ReliabilityPolicy.BEST_EFFORT if bare in BEST_EFFORT_TOPICS
                    else ReliabilityPolicy.RELIABLE)

@@ -18,10 +18,18 @@ What runs, as the graph runs it (:class:`ReplayCore`):
   tracks pass through the float32 rows of ``obstacles/tracks``
   (:func:`koopman_nav.tracking.tracks_from_rows`), as koopman_mpc receives them;
 - koopman_mpc: :class:`koopman_nav.pipeline.ControlStep` once per recorded command, with the
-  newest odometry received before it, the tracks of the scans whose tracks had arrived (by the
-  recorded ``obstacles/tracks`` stamps when they were recorded, else the scans logged before
-  the command) and the goal; inputs older than ``stale_input_s`` (by log time) give a zero
-  command, as the node does. The command is clipped to +-v_max.
+  inputs the node had: the odometry whose position starts the ``koopman_mpc/plan`` it
+  published with the command, and the tracks up to the scan whose newest sample starts its
+  predicted paths (``koopman_mpc/markers``); no plan after a command means the node commanded
+  zero on stale inputs. Without those topics (``--align receipt``) the inputs are aligned by
+  log time: the newest odometry logged before the command, the scans up to the newest
+  ``obstacles/tracks`` stamp logged before it (else the scans logged before it), zero when
+  older than ``stale_input_s``. The command is clipped to +-v_max.
+
+Aligned by log time alone, a lockstep recording of head_on replayed with an RMSE of 0.33 m/s:
+which message a node had taken when its timer fired is not in the file, and the planner
+switches at those instants. Aligned by the node's own outputs, 72 of 73 commands agreed within
+1e-3 m/s (docs/recording.md).
 
 Without a recorded ``cmd_vel`` one step runs per scan (state: the odometry at the scan's stamp)
 and only the replayed commands are reported. The goal is ``--goal``, else the one the recording's
@@ -62,7 +70,14 @@ DEFAULT_MAX_POSE_AGE_S = 0.1  # [s] perception_module's and obstacle_tracker's d
 DEFAULT_STALE_INPUT_S = 0.5  # [s] koopman_mpc's default
 # [s] a tracks stamp and a scan stamp this close are the same scan (stamps are float seconds)
 SAME_STAMP_S = 1e-6
+ALIGNMENTS = ('auto', 'node', 'receipt')
+# [m] a plan's first pose is its odometry's position up to the QP's tolerance on the initial
+# state equality (seen: 1.1e-6 m); odometry 20 ms apart at 2 m/s lies 40 mm apart
+PLAN_MATCH_M = 1e-3
+# [m] a predicted path's first point is a track's newest sample, exactly (float32 rows)
+TRACK_MATCH_M = 1e-6
 COMMAND_LAG_NS = 1_000_000  # [ns] record_scenario logs a command this long after its scan
+AGREEMENT_M_S = 1e-3  # [m/s] a replayed command this close to a recorded one agrees
 
 
 @dataclass(frozen=True)
@@ -199,6 +214,8 @@ class ReplayResult:
         result['max_norm_m_s'] = float(norms.max())
         result['max_norm_time_s'] = float(self.times_s[self.active][int(np.argmax(norms))])
         result['rmse_norm_m_s'] = float(np.sqrt(np.mean(norms ** 2)))
+        result['median_norm_m_s'] = float(np.median(norms))
+        result['within_agreement'] = int(np.count_nonzero(norms <= AGREEMENT_M_S))
         stale_recorded = self.recorded[~self.active]
         result['stale_recorded_nonzero'] = int(np.count_nonzero(
             np.linalg.norm(stale_recorded, axis=1) > 1e-9)) if stale_recorded.size else 0
@@ -227,12 +244,92 @@ def _odometry_table(path: Path, topic: str):
             np.asarray(velocities).reshape(-1, 3), np.asarray(orientations).reshape(-1, 4))
 
 
+@dataclass
+class _NodeInputs:
+    """What koopman_mpc used for one recorded command, read off what it published with it:
+    ``odometry`` the index of the odometry (-1 unknown), ``tracks_stamp_s`` the stamp of the
+    tracks message (None unknown); ``planned`` False when no plan followed the command (the
+    node commanded zero on stale inputs)."""
+
+    planned: bool = True
+    odometry: int = -1
+    tracks_stamp_s: float | None = None
+
+
+def _node_inputs(path: Path, topics: dict[str, str | None], odom_log: NDArray[np.float64],
+                 odom_p: NDArray[np.float64]) -> list[_NodeInputs]:
+    """Per recorded command, the inputs koopman_mpc planned from. The plan published after
+    the command (before the next) starts at the measured position: the odometry with that
+    position, logged by then (the nearest, within PLAN_MATCH_M). Its markers' first
+    predicted point is a track's newest sample: the tracks message (logged by then) holding it
+    gives the stamp. Either may stay unknown (then the replay aligns by log time)."""
+    from koopman_nav import ros_conversions as conv
+
+    names = [topics[k] for k in ('cmd', 'plan', 'markers', 'tracks') if topics[k]]
+    events: list[dict[str, Any]] = []
+    tracks: list[tuple[float, float, NDArray[np.float64]]] = []  # (log, stamp, newest rows)
+    for item in recording.read_messages(path, names):
+        msg = item.message
+        if item.topic == topics['cmd']:
+            events.append({})
+        elif item.topic == topics['tracks']:
+            try:
+                rows = conv.cloud_to_array(msg, conv.TRACK_FIELDS).astype(np.float64)
+            except ValueError:
+                continue
+            newest = [rows[rows[:, 0] == i][np.argmin(rows[rows[:, 0] == i][:, 1]), 2:5]
+                      for i in np.unique(rows[:, 0])]
+            tracks.append((item.log_time_s, conv.stamp_to_seconds(msg.header.stamp),
+                           np.asarray(newest).reshape(-1, 3)))
+        elif not events:
+            continue
+        elif item.topic == topics['plan'] and 'plan' not in events[-1] and msg.poses:
+            point = msg.poses[0].pose.position
+            events[-1]['plan'] = (item.log_time_s, np.array([point.x, point.y, point.z]))
+        elif item.topic == topics['markers'] and 'markers' not in events[-1]:
+            firsts = [m.points[0] for m in msg.markers
+                      if m.ns == recording.PREDICTIONS_NAMESPACE and m.points]
+            if firsts:
+                events[-1]['markers'] = (item.log_time_s,
+                                         np.array([firsts[0].x, firsts[0].y, firsts[0].z]))
+    inputs = []
+    for number, event in enumerate(events):
+        if 'plan' not in event:  # the last command's plan may have come after the recording
+            inputs.append(_NodeInputs(planned=number == len(events) - 1))
+            continue
+        found = _NodeInputs()
+        plan_log_s, position = event['plan']
+        count = int(np.searchsorted(odom_log, plan_log_s, side='right'))
+        if count:
+            gaps = np.linalg.norm(odom_p[:count] - position, axis=1)
+            best = float(gaps.min())
+            if best <= PLAN_MATCH_M:  # the newest of equals (a vehicle at rest)
+                found.odometry = int(np.flatnonzero(gaps <= best + 1e-12)[-1])
+        if 'markers' in event:
+            marker_log_s, point = event['markers']
+            for log_s, stamp_s, newest in reversed(tracks):
+                if log_s <= marker_log_s and newest.size and float(
+                        np.abs(newest - point).max(axis=1).min()) <= TRACK_MATCH_M:
+                    found.tracks_stamp_s = stamp_s
+                    break
+        inputs.append(found)
+    return inputs
+
+
 def replay(path: str | Path, configs: LoopConfigs | None = None,
            parameters: ReplayParameters | None = None, goal: ArrayLike | None = None,
            lidar_topic: str = recording.LIDAR_TOPIC, odom_topic: str = recording.ODOM_TOPIC,
            cmd_topic: str = recording.CMD_TOPIC, tracks_topic: str = recording.TRACKS_TOPIC,
-           goal_topic: str = recording.GOAL_TOPIC) -> ReplayResult:
+           goal_topic: str = recording.GOAL_TOPIC, plan_topic: str = recording.PLAN_TOPIC,
+           markers_topic: str = recording.MARKERS_TOPIC, align: str = 'auto') -> ReplayResult:
     """Replay the recording at ``path``; see the module docstring.
+
+    ``align``: which inputs each control step gets. 'receipt': by log time, the newest
+    odometry logged before the command and the scans of the tracks logged before it. 'node'
+    (what 'auto', the default, means when ``koopman_mpc/plan`` was recorded): the inputs the
+    node used, read off the plan and markers it published with the command (see
+    :func:`_node_inputs`; what stays unknown is aligned by log time), and a command with no plan
+    after it had stale inputs.
 
     Raises
     ------
@@ -243,8 +340,11 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
     path = Path(path)
     configs = configs or load_configs()
     parameters = parameters or ReplayParameters()
+    if align not in ALIGNMENTS:
+        raise ValueError(f'align: expected one of {ALIGNMENTS}, got {align!r}')
     names = {'lidar': lidar_topic, 'odom': odom_topic, 'cmd': cmd_topic,
-             'tracks': tracks_topic, 'goal': goal_topic}
+             'tracks': tracks_topic, 'goal': goal_topic, 'plan': plan_topic,
+             'markers': markers_topic}
     resolved = recording.resolve_topics(path, names.values())
     topics = {key: resolved[name] for key, name in names.items()}
     for key in ('lidar', 'odom'):
@@ -268,6 +368,12 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
 
     wanted = [topics[k] for k in ('lidar', 'cmd', 'tracks', 'goal') if topics[k]]
     has_commands = topics['cmd'] is not None
+    if align == 'auto':
+        align = 'node' if topics['plan'] is not None and has_commands else 'receipt'
+    if align == 'node' and topics['plan'] is None:
+        raise recording.RecordingError(f'{path}: no {plan_topic!r} topic to align by')
+    node_inputs = _node_inputs(path, topics, odom_log, odom_p) if align == 'node' else None
+    aligned = {'odometry_from_plan': 0, 'tracks_from_markers': 0}
     pending: list[tuple[float, float, Any]] = []  # (stamp_s, log_s, cloud) not yet processed
     tracks_ready_stamp = -math.inf  # newest recorded tracks stamp so far
     last_input_log_s: float | None = None  # log time of the newest processed scan
@@ -319,7 +425,11 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
         elif item.topic == topics['cmd']:
             counts['commands'] += 1
             log_s = item.log_time_s
-            if topics['tracks'] is not None:
+            used = node_inputs[counts['commands'] - 1] if node_inputs else _NodeInputs()
+            if used.tracks_stamp_s is not None:
+                process(used.tracks_stamp_s, None)
+                aligned['tracks_from_markers'] += 1
+            elif topics['tracks'] is not None:
                 process(tracks_ready_stamp, None)
             else:
                 process(None, log_s)
@@ -327,6 +437,11 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
             fresh = (index >= 0 and last_input_log_s is not None
                      and log_s - odom_log[index] <= parameters.stale_input_s
                      and log_s - last_input_log_s <= parameters.stale_input_s)
+            if node_inputs is not None:
+                fresh = used.planned and last_input_log_s is not None
+                if used.odometry >= 0:
+                    index = used.odometry
+                    aligned['odometry_from_plan'] += 1
             if fresh:
                 command, _ = core.control(odom_p[index], odom_v[index])
             else:
@@ -342,6 +457,7 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
     counts['detections'] = core.detections
     counts['refits'] = core.control_step.predictors.refits
     counts['fallbacks'] = core.fallbacks
+    counts.update(aligned)
     return ReplayResult(
         path=path, topics=topics, times_s=np.asarray(times, dtype=np.float64),
         recorded=np.asarray(recorded, dtype=np.float64).reshape(-1, 3) if has_commands
@@ -358,8 +474,7 @@ def format_result(result: ReplayResult) -> list[str]:
              f"processed, {counts['scans_skipped']} skipped), {counts['detections']} detections",
              f"  {topics['odom']}: {counts['odometry']} odometry messages",
              f"  goal: {np.array2string(result.goal, precision=2)}; replayed plans that fell "
-             f"back: {counts['fallbacks']} (a solver time limit on a busy machine differs "
-             'from the flight)']
+             f"back: {counts['fallbacks']}"]
     data = result.comparison()
     if result.recorded is None:
         lines.append(f"  no {recording.CMD_TOPIC} recorded: {data['commands']} commands "
@@ -377,6 +492,11 @@ def format_result(result: ReplayResult) -> list[str]:
         lines.append(f"{axis:<6}{data['rmse_m_s'][axis]:>14.5f}{data['max_abs_m_s'][axis]:>20.5f}")
     lines.append(f"{'norm':<6}{data['rmse_norm_m_s']:>14.5f}{data['max_norm_m_s']:>20.5f}"
                  f"   (largest at t = {data['max_norm_time_s']:.1f} s)")
+    lines.append('')
+    lines.append(f"{data['within_agreement']} of {data['compared']} commands within "
+                 f"{AGREEMENT_M_S} m/s (median difference {data['median_norm_m_s']:.2e} m/s); "
+                 f"inputs read off the node's plan: odometry {counts['odometry_from_plan']}, "
+                 f"tracks {counts['tracks_from_markers']} (the rest aligned by log time)")
     return lines
 
 
@@ -433,6 +553,8 @@ def record_scenario(scenario: Any, path: str | Path, configs: LoopConfigs | None
             command, output = core.control(state.position, state.velocity)
             recorder.write(recording.CMD_TOPIC, conv.velocity_to_twist(command),
                            log_ns + COMMAND_LAG_NS)
+            recorder.write(recording.PLAN_TOPIC, conv.positions_to_path(
+                output.plan.states[:, :3], 'map', t), log_ns + COMMAND_LAG_NS)
             paths = [p.positions for p in output.predictions]
             recorder.write(recording.MARKERS_TOPIC, conv.plan_to_markers(
                 paths, np.zeros((len(paths), 3)), np.tile([1.0, 0.0, 0.0], (len(paths), 1)),
@@ -474,6 +596,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--odom-topic', default=recording.ODOM_TOPIC)
     parser.add_argument('--cmd-topic', default=recording.CMD_TOPIC)
     parser.add_argument('--tracks-topic', default=recording.TRACKS_TOPIC)
+    parser.add_argument('--align', choices=ALIGNMENTS, default='auto',
+                        help="inputs of each step: 'node' (read off koopman_mpc's plan and "
+                             "markers), 'receipt' (by log time); 'auto': 'node' when the plan "
+                             'was recorded')
     parser.add_argument('--json', metavar='FILE', help='also write the comparison as JSON')
     parser.add_argument('--tolerance', type=float, metavar='M_S', default=None,
                         help='exit 1 when a compared command differs by more than this [m/s]')
@@ -487,7 +613,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         result = replay(args.file, configs, parameters, args.goal,
                         lidar_topic=args.lidar_topic, odom_topic=args.odom_topic,
-                        cmd_topic=args.cmd_topic, tracks_topic=args.tracks_topic)
+                        cmd_topic=args.cmd_topic, tracks_topic=args.tracks_topic,
+                        align=args.align)
     except recording.RecordingError as error:
         print(f'error: {error}', file=sys.stderr)
         return EXIT_USAGE
