@@ -57,6 +57,9 @@ PLAN_TOPIC = 'koopman_mpc/plan'
 TRACK_MARKERS_TOPIC = 'obstacles/markers'
 GOAL_TOPIC = 'goal_pose'
 BRIDGE_STATE_TOPIC = 'px4_bridge/state'
+CLOCK_TOPIC = 'clock'
+TF_TOPIC = 'tf'
+TF_STATIC_TOPIC = 'tf_static'
 
 # topic: ROS 2 type of every topic the launcher records
 GRAPH_TOPICS = {
@@ -73,9 +76,12 @@ GRAPH_TOPICS = {
     TRACK_MARKERS_TOPIC: 'visualization_msgs/msg/MarkerArray',
     GOAL_TOPIC: 'geometry_msgs/msg/PoseStamped',
     BRIDGE_STATE_TOPIC: 'std_msgs/msg/String',
+    CLOCK_TOPIC: 'rosgraph_msgs/msg/Clock',  # lockstep: the sim time, played back with the rest
+    TF_TOPIC: 'tf2_msgs/msg/TFMessage',  # these two only where tf2_msgs is installed
+    TF_STATIC_TOPIC: 'tf2_msgs/msg/TFMessage',
 }
 # Topics published latched (transient local): recorded with a transient-local subscription.
-LATCHED_TOPICS = frozenset({MISSION_TOPIC, BRIDGE_STATE_TOPIC})
+LATCHED_TOPICS = frozenset({MISSION_TOPIC, BRIDGE_STATE_TOPIC, TF_STATIC_TOPIC})
 # Topics published best effort (sensor data): recorded with a best-effort subscription.
 BEST_EFFORT_TOPICS = frozenset({LIDAR_TOPIC})
 RECORD_DEPTH = 100  # [-] queue depth of the recording subscriptions (bursts in lockstep)
@@ -481,10 +487,15 @@ def subscribe_all(node: Any, recorder: McapRecorder,
     """Record ``topics`` ({name: type}) of a live graph into ``recorder`` from ``node``: one raw
     subscription per topic (the CDR bytes as received, written unchanged), stamped on receipt
     with the system clock. Names resolve against the node's namespace; the stored topic is the
-    resolved one. Returns the subscriptions."""
+    resolved one. A type whose package is not installed (tf2_msgs with rclpy from PyPI) is
+    left out. Returns the subscriptions."""
     subscriptions = []
     for topic, type_name in topics.items():
-        cls = message_class(type_name)
+        try:
+            cls = message_class(type_name)
+            message_definition(type_name)
+        except RecordingError:
+            continue
         holder: dict[str, str] = {}
 
         def on_message(data: bytes, holder=holder, type_name=type_name) -> None:

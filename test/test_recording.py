@@ -74,6 +74,8 @@ def flight(tmp_path_factory, exact_configs):
 @pytest.mark.parametrize('type_name', sorted(set(recording.GRAPH_TOPICS.values())))
 def test_every_definition_decodes_its_message(type_name):
     """The ros2msg text of every recorded type is complete: mcap_ros2 decodes rclpy's CDR."""
+    if type_name.startswith('tf2_msgs/'):
+        pytest.importorskip('tf2_msgs', reason='tf2_msgs is not in the venv (no tf2 on PyPI)')
     from mcap.records import Schema
     from mcap_ros2.decoder import DecoderFactory
     from rclpy.serialization import serialize_message
