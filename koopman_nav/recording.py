@@ -341,21 +341,58 @@ def _open_reader(path: str | Path):
     return handle, reader, header
 
 
+def _summary(reader: Any) -> Any:
+    """The file's summary, or None when it has none or it is unreadable (a recording that was
+    not closed: killed, or the disk filled)."""
+    try:
+        return reader.get_summary()
+    except Exception:  # noqa: BLE001 (garbage where the footer should be)
+        return None
+
+
+def is_complete(path: str | Path) -> bool:
+    """Whether the file has its summary (it was closed); a file without one is read record by
+    record up to its last complete chunk."""
+    handle, reader, _ = _open_reader(path)
+    with handle:
+        return _summary(reader) is not None
+
+
+def _iter_records(path: str | Path) -> Iterator[tuple[Any, Any, Any]]:
+    """(schema, channel, message) of every message: in log-time order through the summary's
+    index, or, without a summary, in file order up to the first incomplete record."""
+    from mcap.reader import NonSeekingReader
+
+    handle, reader, header = _open_reader(path)
+    with handle:
+        if header.profile and header.profile != PROFILE:
+            raise RecordingError(f'{path}: MCAP profile {header.profile!r}, expected '
+                                 f'{PROFILE!r} (a ROS 2 recording)')
+        if _summary(reader) is not None:
+            try:
+                yield from reader.iter_messages(log_time_order=True)
+            except Exception as error:  # noqa: BLE001 (corrupt chunks)
+                raise RecordingError(f'{path}: unreadable MCAP data ({error})') from error
+            return
+        handle.seek(0)
+        try:
+            yield from NonSeekingReader(handle).iter_messages(log_time_order=False)
+        except Exception:  # noqa: BLE001 (the truncated end of a recording that was cut off)
+            return
+
+
 def file_topics(path: str | Path) -> dict[str, str]:
     """{topic: type name} of every channel in the file."""
     handle, reader, _ = _open_reader(path)
     with handle:
-        try:
-            summary = reader.get_summary()
-        except Exception as error:  # noqa: BLE001
-            raise RecordingError(f'{path}: unreadable summary ({error})') from error
+        summary = _summary(reader)
         if summary is not None:
             return {c.topic: summary.schemas[c.schema_id].name
                     for c in summary.channels.values() if c.schema_id in summary.schemas}
-        topics = {}
-        for schema, channel, _ in reader.iter_messages():
-            topics[channel.topic] = schema.name if schema else ''
-        return topics
+    topics = {}
+    for schema, channel, _ in _iter_records(path):
+        topics.setdefault(channel.topic, schema.name if schema else '')
+    return topics
 
 
 def resolve_topics(path: str | Path, wanted: Iterable[str]) -> dict[str, str | None]:
@@ -376,13 +413,22 @@ def resolve_topics(path: str | Path, wanted: Iterable[str]) -> dict[str, str | N
 
 def read_metadata(path: str | Path) -> dict[str, Any]:
     """The ``koopman_nav`` metadata record (goal, scenario, ...), {} when absent."""
+    from mcap.records import Metadata
+    from mcap.stream_reader import StreamReader
+
     handle, reader, _ = _open_reader(path)
     with handle:
+        records: Iterable[Any]
+        if _summary(reader) is not None:
+            records = reader.iter_metadata()
+        else:  # no index: the records as they come, up to the cut
+            handle.seek(0)
+            records = StreamReader(handle).records
         try:
-            for record in reader.iter_metadata():
-                if record.name == METADATA_NAME:
+            for record in records:
+                if isinstance(record, Metadata) and record.name == METADATA_NAME:
                     return {k: json.loads(v) for k, v in record.metadata.items()}
-        except Exception:  # noqa: BLE001 (no summary: metadata unreachable)
+        except Exception:  # noqa: BLE001 (a truncated end, or unparsable values)
             return {}
     return {}
 
@@ -390,33 +436,28 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
 def read_messages(path: str | Path, topics: Iterable[str] | None = None
                   ) -> Iterator[RecordedMessage]:
     """The messages of ``topics`` (names as :func:`topic_matches` takes them; None: all), in
-    log-time order, deserialised with rclpy."""
+    log-time order (file order in a file without summary, see :func:`is_complete`),
+    deserialised with rclpy."""
     from rclpy.serialization import deserialize_message
 
     wanted = None if topics is None else list(topics)
-    handle, reader, header = _open_reader(path)
-    with handle:
-        if header.profile and header.profile != PROFILE:
-            raise RecordingError(f'{path}: MCAP profile {header.profile!r}, expected '
-                                 f'{PROFILE!r} (a ROS 2 recording)')
-        classes: dict[str, type] = {}
+    classes: dict[str, type] = {}
+    for schema, channel, message in _iter_records(path):
+        if wanted is not None and not any(topic_matches(channel.topic, name)
+                                          for name in wanted):
+            continue
+        if channel.message_encoding != MESSAGE_ENCODING or schema is None:
+            raise RecordingError(f'{path}: {channel.topic} is encoded '
+                                 f'{channel.message_encoding!r}, expected cdr')
+        cls = classes.get(schema.name)
+        if cls is None:
+            cls = classes[schema.name] = message_class(schema.name)
         try:
-            for schema, channel, message in reader.iter_messages(log_time_order=True):
-                if wanted is not None and not any(topic_matches(channel.topic, name)
-                                                  for name in wanted):
-                    continue
-                if channel.message_encoding != MESSAGE_ENCODING or schema is None:
-                    raise RecordingError(f'{path}: {channel.topic} is encoded '
-                                         f'{channel.message_encoding!r}, expected cdr')
-                cls = classes.get(schema.name)
-                if cls is None:
-                    cls = classes[schema.name] = message_class(schema.name)
-                yield RecordedMessage(channel.topic, schema.name, message.log_time,
-                                      deserialize_message(message.data, cls))
-        except RecordingError:
-            raise
-        except Exception as error:  # noqa: BLE001 (truncated or corrupt chunks)
-            raise RecordingError(f'{path}: unreadable MCAP data ({error})') from error
+            decoded = deserialize_message(message.data, cls)
+        except Exception as error:  # noqa: BLE001 (bytes that are not this type's CDR)
+            raise RecordingError(f'{path}: a {schema.name} on {channel.topic} does not '
+                                 f'deserialise ({error})') from error
+        yield RecordedMessage(channel.topic, schema.name, message.log_time, decoded)
 
 
 def mission_rows(path: str | Path) -> list[dict[str, Any]]:
@@ -512,7 +553,7 @@ def summarise(path: str | Path) -> dict[str, Any]:
     """{'topics': {topic: {'type', 'count'}}, 'messages', 'duration_s', 'bytes'} of a file."""
     handle, reader, _ = _open_reader(path)
     with handle:
-        summary = reader.get_summary()
+        summary = _summary(reader)
     if summary is None or summary.statistics is None:
         raise RecordingError(f'{path}: no summary (was the recording closed?)')
     stats = summary.statistics

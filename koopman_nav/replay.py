@@ -198,6 +198,7 @@ class ReplayResult:
     active: NDArray[np.bool_]
     counts: dict[str, int] = field(default_factory=dict)
     goal: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    complete: bool = True  # False: the file has no summary (the recording was cut off)
 
     def comparison(self) -> dict[str, Any]:
         """RMSE and largest |difference| per axis [m/s] over the commands where a step ran,
@@ -223,7 +224,8 @@ class ReplayResult:
 
     def summary(self) -> dict[str, Any]:
         """The JSON object ``--json`` writes."""
-        return {'file': str(self.path), 'topics': self.topics, 'counts': self.counts,
+        return {'file': str(self.path), 'complete': self.complete, 'topics': self.topics,
+                'counts': self.counts,
                 'goal': self.goal.tolist(), **self.comparison()}
 
 
@@ -463,13 +465,15 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
         recorded=np.asarray(recorded, dtype=np.float64).reshape(-1, 3) if has_commands
         else None,
         replayed=np.asarray(replayed, dtype=np.float64).reshape(-1, 3),
-        active=np.asarray(active, dtype=bool), counts=counts, goal=core.goal.copy())
+        active=np.asarray(active, dtype=bool), counts=counts, goal=core.goal.copy(),
+        complete=recording.is_complete(path))
 
 
 def format_result(result: ReplayResult) -> list[str]:
     """The printed report: inputs, then the per-axis table."""
     counts, topics = result.counts, result.topics
-    lines = [f'replay of {result.path}',
+    lines = [f'replay of {result.path}' + ('' if result.complete else
+                                           ' (no summary: read up to its last complete chunk)'),
              f"  {topics['lidar']}: {counts['scans']} clouds ({counts['scans_processed']} "
              f"processed, {counts['scans_skipped']} skipped), {counts['detections']} detections",
              f"  {topics['odom']}: {counts['odometry']} odometry messages",

@@ -226,6 +226,22 @@ def test_replay_without_commands_runs_one_step_per_scan(tmp_path, exact_configs)
     assert 'nothing to compare' in '\n'.join(format_result(result))
 
 
+def test_a_recording_cut_off_without_its_summary_still_replays(flight, exact_configs, tmp_path):
+    """A recording that was never closed (killed, disk full) has no summary: it is read record
+    by record up to its last complete chunk, as a crashed flight's must be."""
+    path, _ = flight
+    cut = tmp_path / 'cut.mcap'
+    data = path.read_bytes()
+    cut.write_bytes(data[:len(data) * 2 // 3])
+    assert not recording.is_complete(cut) and recording.is_complete(path)
+    assert recording.read_metadata(cut)['goal'] == list(load_scenario(SCENARIO).uav.goal)
+    result = replay(cut, exact_configs)
+    data = result.comparison()
+    assert 5 < data['commands'] < REPLAY_STEPS, data
+    assert data['max_norm_m_s'] <= SAME_RUN_TOLERANCE_M_S
+    assert 'no summary' in format_result(result)[0]
+
+
 def test_replay_command_line(flight, tmp_path, capsys):
     path, _ = flight
     out = tmp_path / 'replay.json'
