@@ -504,6 +504,16 @@ def format_result(result: ReplayResult) -> list[str]:
     return lines
 
 
+def write_csv(result: ReplayResult, path: str | Path) -> None:
+    """One row per command: t_s, compared (1/0), recorded x y z, replayed x y z [m/s]."""
+    recorded = (result.recorded if result.recorded is not None
+                else np.full_like(result.replayed, np.nan))
+    header = 't_s,compared,recorded_x,recorded_y,recorded_z,replayed_x,replayed_y,replayed_z'
+    rows = np.column_stack([result.times_s, result.active.astype(float), recorded,
+                            result.replayed])
+    np.savetxt(path, rows, delimiter=',', header=header, comments='', fmt='%.9g')
+
+
 # --- a recording from the headless loop ---------------------------------------------------------
 
 def record_scenario(scenario: Any, path: str | Path, configs: LoopConfigs | None = None,
@@ -605,6 +615,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "markers), 'receipt' (by log time); 'auto': 'node' when the plan "
                              'was recorded')
     parser.add_argument('--json', metavar='FILE', help='also write the comparison as JSON')
+    parser.add_argument('--csv', metavar='FILE',
+                        help='also write one row per command: t_s, compared, recorded and '
+                             'replayed x y z [m/s] (to plot where they part)')
     parser.add_argument('--tolerance', type=float, metavar='M_S', default=None,
                         help='exit 1 when a compared command differs by more than this [m/s]')
     args = parser.parse_args(argv)
@@ -626,6 +639,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(line)
     if args.json:
         Path(args.json).write_text(json.dumps(result.summary()) + '\n', encoding='utf-8')
+    if args.csv:
+        write_csv(result, args.csv)
     data = result.comparison()
     if args.tolerance is not None and data.get('max_norm_m_s', 0.0) > args.tolerance:
         print(f"replayed commands differ by up to {data['max_norm_m_s']:.4f} m/s > "

@@ -251,6 +251,15 @@ def test_replay_command_line(flight, tmp_path, capsys):
     assert 'max |diff| [m/s]' in printed and 'norm' in printed
     data = json.loads(out.read_text())
     assert data['commands'] == REPLAY_STEPS and set(data['rmse_m_s']) == {'x', 'y', 'z'}
+    # As a user runs it: python -m koopman_nav.replay, with a CSV of every command.
+    table = tmp_path / 'commands.csv'
+    run = subprocess.run([sys.executable, '-m', 'koopman_nav.replay', str(path), '--csv',
+                          str(table)], cwd=REPO_ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert 'RMSE [m/s]' in run.stdout
+    rows = np.loadtxt(table, delimiter=',', skiprows=1)
+    assert rows.shape == (REPLAY_STEPS, 8) and rows[:, 1].all()
 
 
 def test_replay_exits_2_on_a_bad_file(tmp_path, capsys):
