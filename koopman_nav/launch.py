@@ -67,6 +67,10 @@ LOCKSTEP_PERIOD_BOUND_S = 1.0  # [s] a lockstep period waits at most this (locks
 STOP_GRACE_S = 5.0  # [s] a node gets this long after SIGINT (then SIGTERM, as long again)
 # [s] px4_bridge's grace: above its exit_timeout_s (4 s), the wait for PX4 to confirm Hold
 BRIDGE_STOP_GRACE_S = 10.0
+# px4_bridge states that end the mission: (outcome, what the bridge did)
+BRIDGE_END_STATES = {'failed': ('vehicle_failed', 'failed'),
+                     'link_lost': ('vehicle_lost', 'lost the vehicle')}
+REASON_WAIT_S = 1.0  # [s] wait this long for the bridge's reason after its final state
 PROGRESS_PERIOD_S = 1.0  # [s] wall time between two progress lines
 # [s] after the mission, wait this long for every node's next /diagnostics report (they come
 # every DIAGNOSTICS_PERIOD_S = 1 s, koopman_nav.nodes.common)
@@ -399,6 +403,14 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
             out.flush()
 
     outcome = None
+    end_seen: list[float] = []
+
+    def bridge_end_seen(now: float) -> float:
+        """When the bridge's final state was first seen (its reason comes on another topic)."""
+        if not end_seen:
+            end_seen.append(now)
+        return end_seen[0]
+
     try:
         env = child_environment()
         for command in commands:
@@ -414,11 +426,10 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
                 outcome = Outcome('interrupted', status, detail='Ctrl-C or SIGTERM')
             elif status is not None and status.finished:
                 outcome = Outcome(status.outcome, status)
-            elif monitor.bridge_state == 'failed':
-                outcome = Outcome('vehicle_failed', status, detail='px4_bridge failed: '
-                                  + (monitor.bridge_failure or 'see its log'))
-            elif monitor.bridge_state == 'link_lost':
-                outcome = Outcome('vehicle_lost', status, detail='px4_bridge lost the vehicle: '
+            elif monitor.bridge_state in BRIDGE_END_STATES and (
+                    monitor.bridge_failure or now - bridge_end_seen(now) > REASON_WAIT_S):
+                reason, what = BRIDGE_END_STATES[monitor.bridge_state]
+                outcome = Outcome(reason, status, detail=f'px4_bridge {what}: '
                                   + (monitor.bridge_failure or 'see its log'))
             elif (dead := [p for p in processes if p.returncode() is not None]):
                 outcome = Outcome('node_exited', status, detail=', '.join(
