@@ -8,26 +8,23 @@ package_name = 'koopman_nav'
 _HERE = Path(__file__).resolve().parent
 
 
-def _config_data_files():
-    """Install every file under config/, keeping its sub-directories.
+def _share_data_files():
+    """Install every file under config/ and launch/, keeping their sub-directories.
 
     config/foo.yaml lands in share/koopman_nav/config, config/scenarios/bar.yaml in
-    share/koopman_nav/config/scenarios, and any launch file (config/**/*.launch.py) in
-    share/koopman_nav/launch. Globbing means new config files need no change here; an empty
-    or missing config/ installs nothing.
+    share/koopman_nav/config/scenarios, launch/simulation.launch.py in share/koopman_nav/launch.
+    Globbing means new files need no change here; a missing directory installs nothing.
     """
     groups = {}
-    config = _HERE / 'config'
-    files = sorted(config.rglob('*')) if config.is_dir() else []
-    for path in files:
-        if not path.is_file() or path.name.startswith('.') or '__pycache__' in path.parts:
-            continue
-        rel = path.relative_to(_HERE)
-        if path.name.endswith('.launch.py'):
-            target = f'share/{package_name}/launch'
-        else:
+    for top in ('config', 'launch'):
+        directory = _HERE / top
+        files = sorted(directory.rglob('*')) if directory.is_dir() else []
+        for path in files:
+            if not path.is_file() or path.name.startswith('.') or '__pycache__' in path.parts:
+                continue
+            rel = path.relative_to(_HERE)
             target = (Path('share', package_name) / rel.parent).as_posix()
-        groups.setdefault(target, []).append(rel.as_posix())
+            groups.setdefault(target, []).append(rel.as_posix())
     return sorted(groups.items())
 
 
@@ -38,7 +35,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        *_config_data_files(),
+        *_share_data_files(),
     ],
     # Like every ROS 2 Python package: the Python dependencies come from rosdep (package.xml)
     # or pip (requirements.txt), not from setuptools.

@@ -100,6 +100,8 @@ simulator:
     external_start_state: tracking  # external: the world starts at this /px4_bridge/state
     vehicle_timeout_s: 1.0          # [s] external: no /uav/odom this long ends as vehicle_lost
     max_catch_up_s: 0.5             # [s] free-running: most simulated time one tick catches up
+    exit_on_mission_end: false      # exit once the final outcome is out (the launch then ends)
+    exit_delay_s: 1.0               # [s] the final outcome stays latched this long before
     publish_tf: true                # /tf map -> base_link -> lidar (when tf2_ros is installed)
     # PX4-like UAV model (koopman_nav.sim.UavSimConfig); PX4 parameter names in brackets.
     uav:

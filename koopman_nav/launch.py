@@ -35,6 +35,7 @@ import json
 import math
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -46,6 +47,7 @@ import numpy as np
 
 from koopman_nav.pipeline import PREDICTORS
 from koopman_nav.sim import load_scenario, MissionStatus, Scenario
+from koopman_nav.nodes import topics
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_PARAMETERS = PACKAGE_ROOT / 'config' / 'koopman_nav.yaml'
@@ -70,6 +72,7 @@ BRIDGE_STOP_GRACE_S = 10.0
 # px4_bridge states that end the mission: (outcome, what the bridge did)
 BRIDGE_END_STATES = {'failed': ('vehicle_failed', 'failed'),
                      'link_lost': ('vehicle_lost', 'lost the vehicle')}
+NAMESPACE_PATTERN = re.compile(r'/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*')
 REASON_WAIT_S = 1.0  # [s] wait this long for the bridge's reason after its final state
 PROGRESS_PERIOD_S = 1.0  # [s] wall time between two progress lines
 # [s] after the mission, wait this long for every node's next /diagnostics report (they come
@@ -90,12 +93,13 @@ class NodeCommand:
 
 def node_commands(scenario_path: Path, scenario: Scenario, *, params: Path,
                   lockstep: bool = False, vehicle: str = 'sim', seed: int | None = None,
-                  predictor: str | None = None, python: str = sys.executable
-                  ) -> list[NodeCommand]:
+                  predictor: str | None = None, namespace: str = '',
+                  python: str = sys.executable) -> list[NodeCommand]:
     """The processes of the mission, each with the ``--ros-args`` that ros2 launch would pass.
 
     Every node reads ``params`` (the one parameter file); the launcher adds only what the
-    scenario fixes (the goal, the scenario file, the seed) and the mode (lockstep, vehicle).
+    scenario fixes (the goal, the scenario file, the seed), the mode (lockstep, vehicle) and
+    the namespace the whole graph lives in ('' = the root).
     """
     goal = '[' + ', '.join(repr(float(c)) for c in scenario.uav.goal) + ']'  # DOUBLE_ARRAY
     names = PX4_NODES if vehicle == 'px4' else SIM_NODES
@@ -115,8 +119,10 @@ def node_commands(scenario_path: Path, scenario: Scenario, *, params: Path,
             overrides.append(f'bridge.takeoff_altitude_m:={float(scenario.uav.start[2])!r}')
         if name == 'koopman_mpc' and predictor is not None:
             overrides.append(f'pipeline.predictor:={predictor}')
-        argv = [python, '-m', NODE_MODULES[name], '--ros-args', '-r', f'__node:={name}',
-                '--params-file', str(params)]
+        argv = [python, '-m', NODE_MODULES[name], '--ros-args', '-r', f'__node:={name}']
+        if namespace:
+            argv += ['-r', f'__ns:={namespace}']
+        argv += ['--params-file', str(params)]
         for override in overrides:
             argv += ['-p', override]
         commands.append(NodeCommand(name, argv))
@@ -288,7 +294,7 @@ def child_environment() -> dict[str, str]:
 class MissionMonitor:
     """An rclpy node in the launcher: the mission status, cycle times and the record."""
 
-    def __init__(self, record: TextIO | None) -> None:
+    def __init__(self, record: TextIO | None, namespace: str = '') -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Twist
@@ -304,7 +310,8 @@ class MissionMonitor:
         self._conv = ros_conversions  # imported here: the launcher's pure parts need no messages
         self._context = Context()
         rclpy.init(args=[], context=self._context)
-        self.node = rclpy.create_node('koopman_nav_launch', context=self._context)
+        self.node = rclpy.create_node('koopman_nav_launch', namespace=namespace or None,
+                                      context=self._context)
         self.executor = SingleThreadedExecutor(context=self._context)
         self.executor.add_node(self.node)
         self.status: MissionStatus | None = None
@@ -316,18 +323,18 @@ class MissionMonitor:
         self._command = None
         self._truth = None
         self._predictions: list[list[float]] = []
-        self.node.create_subscription(String, '/sim/mission', self._on_mission, LATCHED_QOS)
-        self.node.create_subscription(String, '/px4_bridge/state', self._on_bridge_state,
+        self.node.create_subscription(String, topics.SIM_MISSION, self._on_mission, LATCHED_QOS)
+        self.node.create_subscription(String, topics.BRIDGE_STATE, self._on_bridge_state,
                                       LATCHED_QOS)
-        self.node.create_subscription(String, '/px4_bridge/failure', self._on_bridge_failure,
+        self.node.create_subscription(String, topics.BRIDGE_FAILURE, self._on_bridge_failure,
                                       LATCHED_QOS)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
                                       STATE_QOS)
         if record is not None:
-            self.node.create_subscription(Twist, '/cmd_vel', self._on_command, COMMAND_QOS)
-            self.node.create_subscription(PointCloud2, '/sim/obstacles', self._on_truth,
+            self.node.create_subscription(Twist, topics.CMD_VEL, self._on_command, COMMAND_QOS)
+            self.node.create_subscription(PointCloud2, topics.SIM_OBSTACLES, self._on_truth,
                                           STATE_QOS)
-            self.node.create_subscription(MarkerArray, '/koopman_mpc/markers',
+            self.node.create_subscription(MarkerArray, topics.PLAN_MARKERS,
                                           self._on_markers, STATE_QOS)
 
     def _on_mission(self, msg) -> None:
@@ -387,11 +394,11 @@ class MissionMonitor:
 
 def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
                 record_path: Path | None = None, out: TextIO = sys.stdout,
-                progress_period_s: float = PROGRESS_PERIOD_S) -> Outcome:
+                progress_period_s: float = PROGRESS_PERIOD_S, namespace: str = '') -> Outcome:
     """Start ``commands``, watch the mission until it ends, stop every node; the outcome."""
     lock = threading.Lock()
     record = record_path.open('w', encoding='utf-8') if record_path else None
-    monitor = MissionMonitor(record)
+    monitor = MissionMonitor(record, namespace)
     processes: list[NodeProcess] = []
     interrupted = threading.Event()
     previous_handlers = {sig: signal.signal(sig, lambda *_: interrupted.set())
@@ -546,6 +553,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--timeout', type=float, default=None, metavar='S',
                         help='wall-clock limit [s] (default: the mission duration at its '
                              'slowest plus start-up)')
+    parser.add_argument('--namespace', default='', metavar='NS',
+                        help='ROS namespace of the whole graph, e.g. /uav1 (default: none)')
     parser.add_argument('--summary-json', metavar='FILE', help='also write the outcome as JSON')
     parser.add_argument('--figures', metavar='DIR',
                         help="write the mission figures (the paper's Figs. 6-8) from the record "
@@ -562,15 +571,24 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as error:
         print(f'error: {error}', file=sys.stderr)
         return EXIT_USAGE
+    namespace = args.namespace.strip()
+    if namespace and not NAMESPACE_PATTERN.fullmatch(namespace):
+        print(f'error: --namespace: {namespace!r} is not a ROS namespace (letters, digits, '
+              f'_ and / separated names, e.g. /uav1)', file=sys.stderr)
+        return EXIT_USAGE
+    if namespace and not namespace.startswith('/'):
+        namespace = '/' + namespace
     commands = node_commands(scenario_path, scenario, params=params, lockstep=args.lockstep,
-                             vehicle=args.vehicle, seed=args.seed, predictor=args.predictor)
+                             vehicle=args.vehicle, seed=args.seed, predictor=args.predictor,
+                             namespace=namespace)
     timeout_s = args.timeout or default_timeout_s(scenario, args.lockstep)
     record_path = Path(args.record) if args.record else None
     if args.figures and record_path is None:
         record_path = Path(args.figures) / 'record.jsonl'
     if record_path is not None:
         record_path.parent.mkdir(parents=True, exist_ok=True)
-    outcome = run_mission(commands, timeout_s=timeout_s, record_path=record_path)
+    outcome = run_mission(commands, timeout_s=timeout_s, record_path=record_path,
+                          namespace=namespace)
     for line in format_summary(outcome):
         print(f'[launch] {line}', flush=True)
     if args.figures:

@@ -24,6 +24,7 @@ from std_msgs.msg import Header, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from koopman_nav.sim.uav import quaternion_from_z_axis
+from koopman_nav.mavlink.frames import quaternion_xyzw_to_matrix
 from koopman_nav.sim.world import MISSION_OUTCOMES, MissionStatus
 
 FLOAT32_BYTES = 4  # [bytes] size of a float32 field
@@ -120,12 +121,13 @@ def cloud_to_array(msg: PointCloud2, field_names: Sequence[str] = XYZ) -> NDArra
 def odometry_from_state(position: ArrayLike, velocity: ArrayLike, orientation_xyzw: ArrayLike,
                         stamp_s: float, frame_id: str = 'map',
                         child_frame_id: str = 'base_link') -> Odometry:
-    """nav_msgs/Odometry: pose and twist of the UAV.
+    """nav_msgs/Odometry: pose and twist of the UAV, as nav_msgs defines them.
 
     Args
     ----
-    position: (3,) [m] in ``frame_id``; velocity: (3,) [m/s] in ``frame_id`` (the twist is
-        written in the parent frame, as the simulator knows it); orientation_xyzw: (4,).
+    position: (3,) [m] in ``frame_id``; velocity: (3,) [m/s] in ``frame_id``, written into the
+        twist in ``child_frame_id`` (nav_msgs: the twist is in the child frame), i.e. rotated
+        by the inverse of the orientation; orientation_xyzw: (4,) of the child in the parent.
     stamp_s: the header stamp [s].
     """
     msg = Odometry()
@@ -138,8 +140,17 @@ def odometry_from_state(position: ArrayLike, velocity: ArrayLike, orientation_xy
     (pose.orientation.x, pose.orientation.y, pose.orientation.z,
      pose.orientation.w) = (float(c) for c in q)
     linear = msg.twist.twist.linear
-    linear.x, linear.y, linear.z = (float(c) for c in v)
+    linear.x, linear.y, linear.z = (float(c) for c in _child_rotation(q).T @ v)
     return msg
+
+
+def _child_rotation(orientation_xyzw: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The rotation of the child frame in the parent; all-NaN for a degenerate quaternion, so
+    a velocity rotated by it is non-finite and consumers drop it."""
+    try:
+        return quaternion_xyzw_to_matrix(orientation_xyzw)
+    except ValueError:
+        return np.full((3, 3), np.nan)
 
 
 def transform_from_pose(position: ArrayLike, orientation_xyzw: ArrayLike, stamp_s: float,
@@ -157,11 +168,15 @@ def transform_from_pose(position: ArrayLike, orientation_xyzw: ArrayLike, stamp_
 
 def odometry_to_arrays(msg: Odometry) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                                 NDArray[np.float64], float]:
-    """(position (3,), velocity (3,), orientation xyzw (4,), stamp [s]) of an Odometry."""
+    """(position (3,), velocity (3,), orientation xyzw (4,), stamp [s]) of an Odometry, all in
+    its parent frame (``map``): the twist, which nav_msgs puts in the child frame, is rotated
+    back by the orientation (non-finite if that quaternion is degenerate)."""
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
     v = msg.twist.twist.linear
-    return (np.array([p.x, p.y, p.z]), np.array([v.x, v.y, v.z]),
-            np.array([q.x, q.y, q.z, q.w]), stamp_to_seconds(msg.header.stamp))
+    orientation = np.array([q.x, q.y, q.z, q.w])
+    velocity_child = np.array([v.x, v.y, v.z])
+    return (np.array([p.x, p.y, p.z]), _child_rotation(orientation) @ velocity_child,
+            orientation, stamp_to_seconds(msg.header.stamp))
 
 
 def twist_to_velocity(msg: Twist) -> NDArray[np.float64]:

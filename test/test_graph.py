@@ -120,8 +120,10 @@ def _launch(args, timeout_s, tmp_path):
 @pytest.mark.slow
 def test_launcher_flies_a_short_mission_in_processes(tmp_path):
     record = tmp_path / 'record.jsonl'
+    # under a namespace: the launcher's monitor follows the graph there
     result, summary = _launch(['--scenario', str(SHORT_MISSION), '--lockstep',
-                               '--record', str(record), '--timeout', str(4 * DEADLINE_S)],
+                               '--record', str(record), '--timeout', str(4 * DEADLINE_S),
+                               '--namespace', '/uav1'],
                               6 * DEADLINE_S, tmp_path)
     output = result.stdout + result.stderr
     assert result.returncode == 0, output[-4000:]

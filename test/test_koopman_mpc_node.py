@@ -104,3 +104,29 @@ def test_commands_toward_the_goal_around_a_track_and_zero_without_fresh_inputs(c
                           for p in plans[-1].poses])
     clearance = np.linalg.norm(positions - [4.0, 0.0, 2.0], axis=1) - 0.5
     assert plans[-1].header.frame_id == 'map' and clearance.min() > 0.0
+
+
+def test_goal_speed_and_margin_are_settable_at_run_time_and_validated(context):
+    """ros2 param set: the goal, mpc.max_velocity_m_s and mpc.safety_margin_m are applied
+    after validation; a bad value and a read-only parameter are refused with the reason."""
+    from rclpy.parameter import Parameter
+
+    node = KoopmanMpcNode(context=context)
+    try:
+        result = node.set_parameters([Parameter('goal', value=[5.0, 1.0, 2.5])])[0]
+        assert result.successful and node.goal.tolist() == [5.0, 1.0, 2.5]
+        result = node.set_parameters([Parameter('mpc.safety_margin_m', value=0.5),
+                                      Parameter('mpc.max_velocity_m_s',
+                                                value=[1.0, 1.0, 0.5])])
+        assert all(r.successful for r in result)
+        assert node.control.config.safety_margin_m == 0.5
+        assert node.control.config.max_velocity_m_s == (1.0, 1.0, 0.5)
+        refused = node.set_parameters([Parameter('mpc.safety_margin_m', value=-1.0)])[0]
+        assert not refused.successful and 'safety_margin_m' in refused.reason
+        assert node.control.config.safety_margin_m == 0.5  # unchanged
+        refused = node.set_parameters([Parameter('goal', value=[1.0, float('nan'), 2.0])])[0]
+        assert not refused.successful and 'goal' in refused.reason
+        refused = node.set_parameters([Parameter('mpc.horizon_steps', value=10)])[0]
+        assert not refused.successful and 'read-only' in refused.reason.lower()
+    finally:
+        node.destroy_node()

@@ -34,7 +34,7 @@ SCRIPT_DIR = '$base/lib/koopman_nav'
 ROS_ADAPTER_PACKAGES = ('koopman_nav.nodes',)
 # What the colcon test copies into its workspace: the package's build inputs and nothing else.
 PACKAGE_INPUTS = ('package.xml', 'setup.py', 'setup.cfg', 'LICENSE', 'resource', PACKAGE,
-                  'config')
+                  'config', 'launch')
 
 
 def _setup_keywords(setup_py, monkeypatch):
@@ -104,7 +104,7 @@ def test_setup_py_keywords(monkeypatch):
 
 
 @pytest.mark.parametrize('layout', ['missing', 'empty', 'populated'])
-def test_setup_py_installs_every_config_file(tmp_path, monkeypatch, layout):
+def test_setup_py_installs_every_config_and_launch_file(tmp_path, monkeypatch, layout):
     shutil.copy(REPO_ROOT / 'setup.py', tmp_path / 'setup.py')
     expected = {}
     if layout != 'missing':
@@ -114,7 +114,7 @@ def test_setup_py_installs_every_config_file(tmp_path, monkeypatch, layout):
             'config/prediction.yaml': 'share/koopman_nav/config',
             'config/scenarios/crossing.yaml': 'share/koopman_nav/config/scenarios',
             'config/scenarios/deep/a.yaml': 'share/koopman_nav/config/scenarios/deep',
-            'config/demo.launch.py': 'share/koopman_nav/launch',
+            'launch/demo.launch.py': 'share/koopman_nav/launch',
         }
         for rel, target in files.items():
             (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
@@ -317,7 +317,7 @@ def test_colcon_build_installs_an_ament_python_package(tmp_path):
     probes = {
         'config/zz_colcon_probe.yaml': 'share/koopman_nav/config/zz_colcon_probe.yaml',
         'config/scenarios/zz_probe.yaml': 'share/koopman_nav/config/scenarios/zz_probe.yaml',
-        'config/zz_probe.launch.py': 'share/koopman_nav/launch/zz_probe.launch.py',
+        'launch/zz_probe.launch.py': 'share/koopman_nav/launch/zz_probe.launch.py',
     }
     for rel in probes:
         (src / rel).parent.mkdir(parents=True, exist_ok=True)
@@ -417,7 +417,7 @@ def test_launch_file_compiles_and_starts_every_node(repo_root):
     import ast
     import re
 
-    path = repo_root / 'config' / 'simulation.launch.py'
+    path = repo_root / 'launch' / 'simulation.launch.py'
     tree = ast.parse(path.read_text(encoding='utf-8'), filename=str(path))
     compile(tree, str(path), 'exec')
     names = next(node.value for node in ast.walk(tree) if isinstance(node, ast.Assign)
@@ -439,9 +439,9 @@ def test_rviz_config_shows_the_package_topics_in_map(repo_root):
     manager = config['Visualization Manager']
     assert manager['Global Options']['Fixed Frame'] == 'map'
     topics = {d['Topic']['Value'] for d in manager['Displays'] if 'Topic' in d}
-    assert topics == {'/lidar/points', '/obstacles/markers', '/koopman_mpc/markers',
-                      '/koopman_mpc/plan', '/uav/odom'}
+    assert topics == {'lidar/points', 'obstacles/markers', 'koopman_mpc/markers',
+                      'koopman_mpc/plan', 'uav/odom'}
     sources = '\n'.join(p.read_text() for p in (repo_root / 'koopman_nav' / 'nodes').glob('*.py'))
     assert all(f"'{topic}'" in sources for topic in topics)  # every one is published
-    launch = (repo_root / 'config' / 'simulation.launch.py').read_text()
+    launch = (repo_root / 'launch' / 'simulation.launch.py').read_text()
     assert "'koopman_nav.rviz'" in launch and "package='rviz2'" in launch

@@ -82,6 +82,21 @@ def test_odometry_twist_and_stamps_round_trip():
         conv.seconds_to_stamp(-1.0)
 
 
+def test_odometry_twist_is_in_the_child_frame_as_nav_msgs_says():
+    """REP-105 / nav_msgs: the twist is in child_frame_id (base_link); facing north (yaw 90
+    degrees), a velocity east in map is -y in the body frame (FLU: y is left)."""
+    yaw = math.pi / 2
+    north = [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]
+    msg = conv.odometry_from_state([0, 0, 2], [1.0, 0.0, 0.5], north, 1.0)
+    linear = msg.twist.twist.linear
+    assert [linear.x, linear.y, linear.z] == pytest.approx([0.0, -1.0, 0.5])
+    _, velocity, _, _ = conv.odometry_to_arrays(msg)
+    assert velocity == pytest.approx([1.0, 0.0, 0.5])  # back in map for every consumer
+    msg.pose.pose.orientation.w = 0.0
+    msg.pose.pose.orientation.z = 0.0  # a degenerate quaternion: the velocity is unusable
+    assert not np.all(np.isfinite(conv.odometry_to_arrays(msg)[1]))
+
+
 def test_mission_status_round_trips_and_malformed_status_is_rejected():
     from std_msgs.msg import String
 

@@ -17,6 +17,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.nodes.qos import STATE_QOS
+from koopman_nav.nodes import topics
 
 WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
 DIAGNOSTICS_PERIOD_S = 1.0  # [s] wall time between two /diagnostics cycle reports
@@ -24,8 +25,12 @@ CYCLE_WINDOW = 500  # [-] newest cycle times a report summarises
 
 
 def declare(node: Node, extra: Mapping[str, tuple[object, str]],
-            groups: Sequence[tuple[str, object]] = ()) -> dict[str, object]:
-    """Declare the node's parameters read-only and return {name: value}.
+            groups: Sequence[tuple[str, object]] = (),
+            runtime: Sequence[str] = ()) -> dict[str, object]:
+    """Declare the node's parameters and return {name: value}.
+
+    Every parameter is read-only except those named in ``runtime``, which ``ros2 param set``
+    may change while the node runs (the node validates and applies them).
 
     Args
     ----
@@ -33,14 +38,19 @@ def declare(node: Node, extra: Mapping[str, tuple[object, str]],
     groups: (prefix, defaults) pairs; every field of the dataclass instance ``defaults`` is
         declared as ``prefix.field`` with its value as the default (tuples as lists, as ROS
         parameters hold arrays).
+    runtime: the names that stay settable at run time.
     """
     declared = [(name, default, text) for name, (default, text) in extra.items()]
     for prefix, defaults in groups:
         declared += [(f'{prefix}.{f.name}', getattr(defaults, f.name),
                       f'{type(defaults).__name__}.{f.name}') for f in fields(defaults)]
+    unknown = set(runtime) - {name for name, _, _ in declared}
+    if unknown:
+        raise ValueError(f'runtime parameters {sorted(unknown)} are not declared')
     parameters = node.declare_parameters('', [
         (name, list(value) if isinstance(value, tuple) else value,
-         ParameterDescriptor(description=text, read_only=True))
+         ParameterDescriptor(description=text + (' (settable at run time)' if name in runtime
+                                                 else ''), read_only=name not in runtime))
         for name, value, text in declared])
     return {parameter.name: parameter.value for parameter in parameters}
 
@@ -78,7 +88,7 @@ class CycleTimes:
         self._node = node
         self._durations_s: deque[float] = deque(maxlen=CYCLE_WINDOW)
         self._count = 0
-        self._publisher = node.create_publisher(DiagnosticArray, '/diagnostics', STATE_QOS)
+        self._publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, STATE_QOS)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         node.create_timer(DIAGNOSTICS_PERIOD_S, self._report, clock=self._steady)
 

@@ -14,27 +14,33 @@ blind. The command is always finite and within the planner's velocity bound.
 
 from __future__ import annotations
 
+import dataclasses
+
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry, Path
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from koopman_nav import ros_conversions as conv
-from koopman_nav.mpc import MpcConfig
+from koopman_nav.mpc import MpcConfig, MpcPlanner
 from koopman_nav.mpc.polytope import select_normals
 from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
 from koopman_nav.pipeline import ControlStep, PipelineConfig
 from koopman_nav.prediction import KoopmanConfig
 from koopman_nav.tracking import tracks_from_rows
+from koopman_nav.nodes import topics
 
 NODE_PARAMETERS = {  # name: (default, description)
     'goal': ([20.0, 0.0, 2.0], '[m] initial goal in map; /goal_pose moves it'),
     'stale_input_s': (0.5, '[s] odometry or tracks older than this give a zero command'),
 }
 GROUPS = (('prediction', KoopmanConfig), ('mpc', MpcConfig), ('pipeline', PipelineConfig))
+# Settable with `ros2 param set` while flying, validated first; every other one is read-only.
+RUNTIME_PARAMETERS = ('goal', 'mpc.max_velocity_m_s', 'mpc.safety_margin_m')
 
 
 class KoopmanMpcNode(Node):
@@ -43,7 +49,8 @@ class KoopmanMpcNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('koopman_mpc', **kwargs)
         parameters = declare(self, NODE_PARAMETERS, [(prefix, config_type())
-                                                     for prefix, config_type in GROUPS])
+                                                     for prefix, config_type in GROUPS],
+                             runtime=RUNTIME_PARAMETERS)
         mpc = MpcConfig.from_parameters(parameters, 'mpc')
         self.control = ControlStep(mpc, KoopmanConfig.from_parameters(parameters, 'prediction'),
                                    PipelineConfig.from_parameters(parameters, 'pipeline'))
@@ -54,14 +61,45 @@ class KoopmanMpcNode(Node):
         self._tracks = []
         self._tracks_stamp_s = None
         self._tracks_received_s = None  # node-clock time the newest tracks arrived
-        self.cmd_pub = self.create_publisher(Twist, '/cmd_vel', COMMAND_QOS)
-        self.plan_pub = self.create_publisher(Path, '/koopman_mpc/plan', STATE_QOS)
-        self.markers_pub = self.create_publisher(MarkerArray, '/koopman_mpc/markers', STATE_QOS)
-        self.create_subscription(PointCloud2, '/obstacles/tracks', self._on_tracks, STATE_QOS)
-        self.create_subscription(Odometry, '/uav/odom', self._on_odom, STATE_QOS)
-        self.create_subscription(PoseStamped, '/goal_pose', self._on_goal, STATE_QOS)
+        self.cmd_pub = self.create_publisher(Twist, topics.CMD_VEL, COMMAND_QOS)
+        self.plan_pub = self.create_publisher(Path, topics.PLAN, STATE_QOS)
+        self.markers_pub = self.create_publisher(MarkerArray, topics.PLAN_MARKERS, STATE_QOS)
+        self.create_subscription(PointCloud2, topics.TRACKS, self._on_tracks, STATE_QOS)
+        self.create_subscription(Odometry, topics.UAV_ODOM, self._on_odom, STATE_QOS)
+        self.create_subscription(PoseStamped, topics.GOAL_POSE, self._on_goal, STATE_QOS)
         self.create_timer(mpc.ts, self._on_timer)
         self.cycle_times = CycleTimes(self)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        """Validate and apply a runtime change of the goal, the speed bound or the margin; a
+        refusal says why (ros2 param set prints it)."""
+        goal = self.goal
+        changes = {}
+        for parameter in parameters:
+            name, value = parameter.name, parameter.value
+            if name not in RUNTIME_PARAMETERS:
+                return SetParametersResult(successful=False, reason=(
+                    f'{name} is read-only; settable at run time: {", ".join(RUNTIME_PARAMETERS)}'))
+            if name == 'goal':
+                goal = np.asarray(value, dtype=float) if value is not None else None
+                if goal is None or goal.shape != (3,) or not np.all(np.isfinite(goal)):
+                    return SetParametersResult(successful=False,
+                                               reason=f'goal: expected 3 finite numbers [m], got '
+                                                      f'{value!r}')
+            else:
+                field = name.split('.', 1)[1]
+                changes[field] = tuple(value) if isinstance(value, (list, tuple)) else value
+        if changes:
+            try:
+                planner = MpcPlanner(dataclasses.replace(self.control.config, **changes))
+            except (TypeError, ValueError) as error:
+                return SetParametersResult(successful=False, reason=str(error))
+            self.control.planner = planner
+            self._v_max = np.asarray(planner.config.max_velocity_m_s)
+        self.goal = goal
+        self.get_logger().info(f'set at run time: {", ".join(p.name for p in parameters)}')
+        return SetParametersResult(successful=True)
 
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

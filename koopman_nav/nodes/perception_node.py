@@ -22,6 +22,7 @@ from koopman_nav import ros_conversions as conv
 from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import SENSOR_QOS, STATE_QOS
 from koopman_nav.perception import detect, PerceptionConfig, Pose
+from koopman_nav.nodes import topics
 
 POSE_BUFFER = 200  # [-] odometry messages kept to look up the pose at a scan's stamp
 # Odometry comes at 50 Hz and in bursts (lockstep): a queue as deep as the pose buffer keeps
@@ -43,10 +44,10 @@ class PerceptionNode(Node):
         self._max_pose_age_s = float(p['max_pose_age_s'])
         self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, Pose)
         self._waiting: deque = deque()  # scans newer than every pose, oldest first
-        self.detections_pub = self.create_publisher(PointCloud2, '/obstacles/detections',
+        self.detections_pub = self.create_publisher(PointCloud2, topics.DETECTIONS,
                                                     STATE_QOS)
-        self.create_subscription(Odometry, '/uav/odom', self._on_odom, POSE_QOS)
-        self.create_subscription(PointCloud2, '/lidar/points', self._on_cloud, SENSOR_QOS)
+        self.create_subscription(Odometry, topics.UAV_ODOM, self._on_odom, POSE_QOS)
+        self.create_subscription(PointCloud2, topics.LIDAR_POINTS, self._on_cloud, SENSOR_QOS)
         self.cycle_times = CycleTimes(self)
 
     def _warn(self, text: str) -> None:

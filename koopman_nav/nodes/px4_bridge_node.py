@@ -37,6 +37,7 @@ from koopman_nav import ros_conversions as conv
 from koopman_nav.mavlink import BridgeConfig, BridgeState, MavlinkBridge
 from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
+from koopman_nav.nodes import topics
 
 NODE_PARAMETERS = {  # name: (default, description)
     'goal': ([20.0, 0.0, 2.0], '[m] initial goal in map (ENU); /goal_pose moves it'),
@@ -74,11 +75,11 @@ class Px4BridgeNode(Node):
         self._published_state = None
         self._exit_period_s = 1.0 / rate_hz
         self.cycle_times = CycleTimes(self)  # /diagnostics: the work of each timer step
-        self.odom_pub = self.create_publisher(Odometry, '/uav/odom', STATE_QOS)
-        self.state_pub = self.create_publisher(String, '/px4_bridge/state', LATCHED_QOS)
-        self.failure_pub = self.create_publisher(String, '/px4_bridge/failure', LATCHED_QOS)
-        self.create_subscription(Twist, '/cmd_vel', self._on_cmd_vel, COMMAND_QOS)
-        self.create_subscription(PoseStamped, '/goal_pose', self._on_goal, STATE_QOS)
+        self.odom_pub = self.create_publisher(Odometry, topics.UAV_ODOM, STATE_QOS)
+        self.state_pub = self.create_publisher(String, topics.BRIDGE_STATE, LATCHED_QOS)
+        self.failure_pub = self.create_publisher(String, topics.BRIDGE_FAILURE, LATCHED_QOS)
+        self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, COMMAND_QOS)
+        self.create_subscription(PoseStamped, topics.GOAL_POSE, self._on_goal, STATE_QOS)
         # A steady-clock timer: it keeps the stream alive even when /clock (sim time) stalls.
         self.create_timer(1.0 / rate_hz, self._on_timer,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))

@@ -48,6 +48,7 @@ from koopman_nav import ros_conversions as conv
 from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS
 from koopman_nav.sim import LidarSpec, load_scenario, UavSimConfig, World
+from koopman_nav.nodes import topics
 
 DEFAULT_SCENARIO = 'paper_three_movers.yaml'
 NODE_PARAMETERS = {  # name: (default, description)
@@ -69,6 +70,9 @@ NODE_PARAMETERS = {  # name: (default, description)
     'vehicle_timeout_s': (1.0, '[s] external vehicle: no /uav/odom this long ends the '
                           "mission as 'vehicle_lost'"),
     'max_catch_up_s': (0.5, '[s] free-running: most simulated time one tick catches up'),
+    'exit_on_mission_end': (False, 'exit once the final outcome is out (a launch that waits '
+                            'on this node then shuts down)'),
+    'exit_delay_s': (1.0, '[s] wall time the final outcome stays latched before that exit'),
 }
 VEHICLE_LOST_STATES = ('link_lost',)  # /px4_bridge/state values that end the mission
 # The world starts only when every stage of the pipeline is up (the perception, the tracker and
@@ -76,7 +80,7 @@ VEHICLE_LOST_STATES = ('link_lost',)  # /px4_bridge/state values that end the mi
 # and /lidar/points a matched subscriber, or the first seconds of the mission fly blind. The
 # nodes' own publishers match their subscribers up to ~2 s after the graph shows both (Fast
 # DDS endpoint discovery), which the simulator cannot see: settle_s.
-LOCKSTEP_GRAPH_TOPICS = ('/obstacles/detections', '/obstacles/tracks', '/cmd_vel')
+LOCKSTEP_GRAPH_TOPICS = (topics.DETECTIONS, topics.TRACKS, topics.CMD_VEL)
 VEHICLES = ('sim', 'external')
 IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
 
@@ -144,20 +148,20 @@ class SimulatorNode(Node):
         self._up_since_s = None
         self._next_odom_s = 0.0
         self._next_scan_s = 0.0
-        self.lidar_pub = self.create_publisher(PointCloud2, '/lidar/points', SENSOR_QOS)
+        self.lidar_pub = self.create_publisher(PointCloud2, topics.LIDAR_POINTS, SENSOR_QOS)
         self.odom_pub = (None if self._external
-                         else self.create_publisher(Odometry, '/uav/odom', STATE_QOS))
-        self.truth_pub = self.create_publisher(PointCloud2, '/sim/obstacles', STATE_QOS)
-        self.mission_pub = self.create_publisher(String, '/sim/mission', LATCHED_QOS)
-        self.clock_pub = (self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
+                         else self.create_publisher(Odometry, topics.UAV_ODOM, STATE_QOS))
+        self.truth_pub = self.create_publisher(PointCloud2, topics.SIM_OBSTACLES, STATE_QOS)
+        self.mission_pub = self.create_publisher(String, topics.SIM_MISSION, LATCHED_QOS)
+        self.clock_pub = (self.create_publisher(ClockMsg, topics.CLOCK, CLOCK_QOS)
                           if self._use_sim_time else None)
         self._vehicle_ready = not (self._external and p['external_start_state'])
         if self._external:
-            self.create_subscription(Odometry, '/uav/odom', self._on_vehicle_odom, STATE_QOS)
-            self.create_subscription(String, '/px4_bridge/state', self._on_vehicle_state,
+            self.create_subscription(Odometry, topics.UAV_ODOM, self._on_vehicle_odom, STATE_QOS)
+            self.create_subscription(String, topics.BRIDGE_STATE, self._on_vehicle_state,
                                      LATCHED_QOS)
         else:
-            self.create_subscription(Twist, '/cmd_vel', self._on_cmd_vel, COMMAND_QOS)
+            self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, COMMAND_QOS)
         self.cycle_times = CycleTimes(self)
         self.tf_broadcaster = transform_broadcaster(self) if p['publish_tf'] else None
         if p['publish_tf'] and self.tf_broadcaster is None:
@@ -331,6 +335,10 @@ class SimulatorNode(Node):
             self.clock_pub.publish(ClockMsg(clock=conv.seconds_to_stamp(time_s)))
 
 
+    def _exit(self) -> None:
+        self.get_logger().info('exit_on_mission_end: the simulator exits')
+        self.context.try_shutdown()
+
     def _publish_mission(self) -> None:
         """The mission status; its first final outcome (or the vehicle's loss) is latched."""
         if self._final_status is None:
@@ -341,6 +349,8 @@ class SimulatorNode(Node):
                 self._final_status = status
                 self.get_logger().info(f'mission over: {status.outcome} at t = '
                                        f'{status.time_s:.1f} s')
+                if self._p['exit_on_mission_end']:
+                    self.create_timer(self._p['exit_delay_s'], self._exit, clock=self._steady)
         else:
             status = self._final_status
         self.mission_pub.publish(conv.mission_to_msg(status))

@@ -28,6 +28,7 @@ from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import STATE_QOS
 from koopman_nav.perception import Detections
 from koopman_nav.tracking import Tracker, TrackerConfig
+from koopman_nav.nodes import topics
 
 POSE_BUFFER = 200  # [-] odometry messages kept (4 s at 50 Hz) to look up a cloud's pose
 POSE_QOS = QoSProfile(depth=POSE_BUFFER, reliability=ReliabilityPolicy.RELIABLE)
@@ -48,11 +49,11 @@ class TrackerNode(Node):
         self._stamp_s = None
         self._max_pose_age_s = float(p['max_pose_age_s'])
         self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, position, orientation)
-        self.tracks_pub = self.create_publisher(PointCloud2, '/obstacles/tracks', STATE_QOS)
-        self.markers_pub = self.create_publisher(MarkerArray, '/obstacles/markers', STATE_QOS)
-        self.create_subscription(PointCloud2, '/obstacles/detections', self._on_detections,
+        self.tracks_pub = self.create_publisher(PointCloud2, topics.TRACKS, STATE_QOS)
+        self.markers_pub = self.create_publisher(MarkerArray, topics.TRACK_MARKERS, STATE_QOS)
+        self.create_subscription(PointCloud2, topics.DETECTIONS, self._on_detections,
                                  STATE_QOS)
-        self.create_subscription(Odometry, '/uav/odom', self._on_odom, POSE_QOS)
+        self.create_subscription(Odometry, topics.UAV_ODOM, self._on_odom, POSE_QOS)
         self.create_timer(self._period_s, self._on_timer)
         self.cycle_times = CycleTimes(self)
 

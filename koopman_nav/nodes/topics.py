@@ -1,0 +1,25 @@
+"""The graph's topic names, in one place.
+
+They are relative, so a namespace (``ros2 run ... --ros-args -r __ns:=/uav1``, the launch file's
+``namespace:=``, the launcher's ``--namespace``) moves the whole graph, and two vehicles can
+fly side by side. Global by ROS convention, and so outside a namespace: ``/clock`` (what
+use_sim_time listens to), ``/tf`` and ``/tf_static`` (tf2_ros's own names; remap them with
+``-r /tf:=tf -r /tf_static:=tf_static`` for one tree per vehicle), ``/rosout`` and
+``/parameter_events``.
+"""
+
+LIDAR_POINTS = 'lidar/points'          # sensor_msgs/PointCloud2, the LiDAR frame
+UAV_ODOM = 'uav/odom'                  # nav_msgs/Odometry, map -> base_link
+CMD_VEL = 'cmd_vel'                    # geometry_msgs/Twist, the velocity reference in map
+GOAL_POSE = 'goal_pose'                # geometry_msgs/PoseStamped, the goal in map
+DETECTIONS = 'obstacles/detections'    # sensor_msgs/PointCloud2 x y z radius, map
+TRACKS = 'obstacles/tracks'            # sensor_msgs/PointCloud2 of tracks, map
+TRACK_MARKERS = 'obstacles/markers'    # visualization_msgs/MarkerArray
+PLAN = 'koopman_mpc/plan'              # nav_msgs/Path, the planned positions
+PLAN_MARKERS = 'koopman_mpc/markers'   # visualization_msgs/MarkerArray
+SIM_OBSTACLES = 'sim/obstacles'        # sensor_msgs/PointCloud2, the simulator's ground truth
+SIM_MISSION = 'sim/mission'            # std_msgs/String JSON, latched
+BRIDGE_STATE = 'px4_bridge/state'      # std_msgs/String, latched
+BRIDGE_FAILURE = 'px4_bridge/failure'  # std_msgs/String, latched
+DIAGNOSTICS = 'diagnostics'            # diagnostic_msgs/DiagnosticArray, cycle times
+CLOCK = '/clock'                       # rosgraph_msgs/Clock (global: use_sim_time)
