@@ -81,6 +81,10 @@ koopman_mpc:
       cvxpy_solver: CLARABEL        # solver of the cvxpy backend: CLARABEL, OSQP or SCS
 simulator:
   ros__parameters:
+    # base_link -> lidar (koopman_nav.extrinsics.SensorMount); the same in every node
+    lidar_mount:
+      translation_m: [0.0, 0.0, 0.0]  # [m] sensor origin in base_link (x forward, y left, z up)
+      rpy_deg: [0.0, 0.0, 0.0]        # [deg] roll, pitch, yaw of the sensor on base_link
     # The simulated world (koopman_nav.nodes.simulator_node; core in koopman_nav.sim).
     # scenario YAML; '' = config/scenarios/paper_three_movers.yaml in share/koopman_nav
     # (in this checkout's config/ when the package is not installed)
@@ -133,6 +137,10 @@ simulator:
       self_points: 0                # [-] airframe returns per scan (perception drops them)
 perception_module:
   ros__parameters:
+    # base_link -> lidar (koopman_nav.extrinsics.SensorMount); the same in every node
+    lidar_mount:
+      translation_m: [0.0, 0.0, 0.0]  # [m] sensor origin in base_link (x forward, y left, z up)
+      rpy_deg: [0.0, 0.0, 0.0]        # [deg] roll, pitch, yaw of the sensor on base_link
     # LiDAR perception (koopman_nav.nodes.perception_node; core koopman_nav.perception.detect).
     # How the defaults were chosen: python -m koopman_nav.bench.perception.
     max_pose_age_s: 0.1             # [s] largest |odometry stamp - scan stamp| of the pose used
@@ -159,6 +167,10 @@ perception_module:
       sphere_fit_max_condition: 10000.0  # [-] worse-conditioned fits (arcs) fall back
 obstacle_tracker:
   ros__parameters:
+    # base_link -> lidar (koopman_nav.extrinsics.SensorMount); the same in every node
+    lidar_mount:
+      translation_m: [0.0, 0.0, 0.0]  # [m] sensor origin in base_link (x forward, y left, z up)
+      rpy_deg: [0.0, 0.0, 0.0]        # [deg] roll, pitch, yaw of the sensor on base_link
     # Obstacle tracker (koopman_nav.nodes.tracker_node; core koopman_nav.tracking.Tracker).
     publish_rate_hz: 5.0            # [Hz] rate of /obstacles/tracks and /obstacles/markers
     max_pose_age_s: 0.1             # [s] largest |odometry stamp - detections stamp| of the pose

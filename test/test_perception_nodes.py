@@ -127,6 +127,7 @@ def test_tracker_node_keeps_a_track_out_of_view_with_odometry(context):
 def test_node_parameters_equal_the_parameter_file():
     from dataclasses import fields
 
+    from koopman_nav.extrinsics import SensorMount
     from koopman_nav.nodes import perception_node, tracker_node
     from koopman_nav.parameters import read_node_parameters
     from koopman_nav.perception import PerceptionConfig
@@ -141,5 +142,6 @@ def test_node_parameters_equal_the_parameter_file():
         expected = {name: default for name, (default, _) in extra.items()}
         expected.update({f'{prefix}.{f.name}': list(f.default) if isinstance(f.default, tuple)
                          else f.default for f in fields(config_type)})
+        expected.update({f'lidar_mount.{f.name}': list(f.default) for f in fields(SensorMount)})
         assert params == expected, node
         assert config_type.from_parameters(params, prefix) == config_type()

@@ -117,36 +117,46 @@ def test_lockstep_advances_one_period_per_command_and_publishes_clock(context):
 
 
 def test_transforms_go_out_with_the_odometry_where_tf2_ros_exists(context, monkeypatch):
-    """tf2_ros is not on PyPI: a stand-in module records what a real broadcaster would send."""
+    """tf2_ros is not on PyPI: stand-in broadcasters record what real ones would send: map ->
+    base_link with every odometry on /tf, the LiDAR mount once on /tf_static."""
+    import math
     import sys
     import types
 
-    sent = []
+    sent, static = [], []
 
     class Broadcaster:
         def __init__(self, node):
             self.node = node
 
         def sendTransform(self, transforms):  # noqa: N802 (tf2_ros's name)
-            sent.extend(transforms)
+            sent.extend(transforms if isinstance(transforms, list) else [transforms])
+
+    class StaticBroadcaster(Broadcaster):
+        def sendTransform(self, transforms):  # noqa: N802
+            static.extend(transforms if isinstance(transforms, list) else [transforms])
 
     monkeypatch.setitem(sys.modules, 'tf2_ros', types.SimpleNamespace(
-        TransformBroadcaster=Broadcaster))
+        TransformBroadcaster=Broadcaster, StaticTransformBroadcaster=StaticBroadcaster))
     simulator = SimulatorNode(context=context, parameter_overrides=[
         Parameter('scenario', value=str(SCENARIO)), Parameter('lidar.horizontal_samples',
-                                                              value=360)])
+                                                              value=360),
+        Parameter('lidar_mount.translation_m', value=[0.1, 0.0, 0.0]),
+        Parameter('lidar_mount.rpy_deg', value=[0.0, 10.0, 0.0])])
     try:
         for _ in range(3):
             simulator._advance(0.02)  # one odometry period each (50 Hz)
     finally:
         simulator.destroy_node()
-    frames = [(t.header.frame_id, t.child_frame_id) for t in sent]
-    assert frames[:2] == [('map', 'base_link'), ('base_link', 'lidar')]
-    assert len(sent) == 6
+    assert [(t.header.frame_id, t.child_frame_id) for t in sent] == [('map', 'base_link')] * 3
     start = simulator.scenario.uav.start
     first = sent[0].transform.translation
     assert [first.x, first.y, first.z] == pytest.approx(start, abs=0.01)
-    assert sent[1].transform.rotation.w == 1.0
+    assert len(static) == 1 and (static[0].header.frame_id, static[0].child_frame_id) == (
+        'base_link', 'lidar')
+    mount = static[0].transform
+    assert mount.translation.x == pytest.approx(0.1)
+    assert mount.rotation.y == pytest.approx(math.sin(math.radians(10.0) / 2))
 
 
 def _external_simulator(context, **overrides):

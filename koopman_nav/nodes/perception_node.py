@@ -19,6 +19,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
 from koopman_nav import ros_conversions as conv
+from koopman_nav.extrinsics import SensorMount
 from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import SENSOR_QOS, STATE_QOS
 from koopman_nav.perception import detect, PerceptionConfig, Pose
@@ -39,7 +40,9 @@ class PerceptionNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('perception_module', **kwargs)
-        p = declare(self, NODE_PARAMETERS, [('perception', PerceptionConfig())])
+        p = declare(self, NODE_PARAMETERS, [('perception', PerceptionConfig()),
+                                             ('lidar_mount', SensorMount())])
+        self.lidar_mount = SensorMount.from_parameters(p)
         self.config = PerceptionConfig.from_parameters(p, 'perception')
         self._max_pose_age_s = float(p['max_pose_age_s'])
         self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, Pose)
@@ -55,8 +58,9 @@ class PerceptionNode(Node):
 
     def _on_odom(self, msg: Odometry) -> None:
         position, _, orientation, stamp_s = conv.odometry_to_arrays(msg)
-        try:
-            self._poses.append((stamp_s, Pose(position, orientation)))
+        try:  # the sensor's pose: the base's composed with the mount (base_link -> lidar)
+            self._poses.append((stamp_s, Pose(*self.lidar_mount.sensor_pose(position,
+                                                                            orientation))))
         except ValueError as error:
             self._warn(f'dropped /uav/odom: {error}')
             return

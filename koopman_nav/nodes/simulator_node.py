@@ -45,6 +45,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
 from koopman_nav import ros_conversions as conv
+from koopman_nav.extrinsics import SensorMount
 from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS
 from koopman_nav.sim import LidarSpec, load_scenario, UavSimConfig, World
@@ -82,17 +83,17 @@ VEHICLE_LOST_STATES = ('link_lost',)  # /px4_bridge/state values that end the mi
 # DDS endpoint discovery), which the simulator cannot see: settle_s.
 LOCKSTEP_GRAPH_TOPICS = (topics.DETECTIONS, topics.TRACKS, topics.CMD_VEL)
 VEHICLES = ('sim', 'external')
-IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
-def transform_broadcaster(node: Node):
-    """A tf2_ros TransformBroadcaster, or None where tf2_ros is missing (rclpy from PyPI has
-    no tf2; every real Jazzy install has it, and RViz needs the transforms)."""
+def transform_broadcaster(node: Node, static: bool = False):
+    """A tf2_ros TransformBroadcaster (or StaticTransformBroadcaster), or None where tf2_ros is
+    missing (rclpy from PyPI has no tf2; every real Jazzy install has it, and RViz needs the
+    transforms)."""
     try:
-        from tf2_ros import TransformBroadcaster
+        from tf2_ros import StaticTransformBroadcaster, TransformBroadcaster
     except ImportError:
         return None
-    return TransformBroadcaster(node)
+    return (StaticTransformBroadcaster if static else TransformBroadcaster)(node)
 
 
 def default_scenario_path() -> Path:
@@ -110,7 +111,8 @@ class SimulatorNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('simulator', **kwargs)
-        p = declare(self, NODE_PARAMETERS, [('uav', UavSimConfig()), ('lidar', LidarSpec())])
+        p = declare(self, NODE_PARAMETERS, [('uav', UavSimConfig()), ('lidar', LidarSpec()),
+                                             ('lidar_mount', SensorMount())])
         uav = UavSimConfig(**{f.name: type(f.default)(p[f'uav.{f.name}'])
                               for f in fields(UavSimConfig)})
         lidar = LidarSpec(**{f.name: (tuple(p[f'lidar.{f.name}'])
@@ -120,7 +122,8 @@ class SimulatorNode(Node):
         path = p['scenario'] or str(default_scenario_path())
         self.scenario = load_scenario(path, lidar_defaults=lidar)
         seed = None if p['seed'] < 0 else p['seed']
-        self.world = World(self.scenario, seed=seed, uav_config=uav)
+        self.lidar_mount = SensorMount.from_parameters(p)
+        self.world = World(self.scenario, seed=seed, uav_config=uav, lidar_mount=self.lidar_mount)
         if p['vehicle'] not in VEHICLES:
             raise ValueError(f"vehicle: expected one of {VEHICLES}, got {p['vehicle']!r}")
         self._external = p['vehicle'] == 'external'
@@ -166,6 +169,11 @@ class SimulatorNode(Node):
         self.tf_broadcaster = transform_broadcaster(self) if p['publish_tf'] else None
         if p['publish_tf'] and self.tf_broadcaster is None:
             self.get_logger().info('tf2_ros is not installed: no /tf (RViz needs it)')
+        static = transform_broadcaster(self, static=True) if p['publish_tf'] else None
+        if static is not None:  # base_link -> lidar: the mount, once, latched
+            static.sendTransform(conv.transform_from_pose(
+                self.lidar_mount.translation_m, self.lidar_mount.quaternion_xyzw(), 0.0,
+                'base_link', 'lidar'))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         period_s = p['physics_step_s'] / (1.0 if p['lockstep'] else p['real_time_factor'])
         self.create_timer(period_s, self._on_tick, clock=self._steady)
@@ -315,13 +323,10 @@ class SimulatorNode(Node):
             if self.odom_pub is not None:
                 self.odom_pub.publish(conv.odometry_from_state(
                     state.position, state.velocity, state.orientation, stamp_s))
-            if self.tf_broadcaster is not None:
-                # The sensor sits at the UAV centre with its attitude: lidar = base_link.
+            if self.tf_broadcaster is not None:  # base_link -> lidar is on /tf_static
                 self.tf_broadcaster.sendTransform([
                     conv.transform_from_pose(state.position, state.orientation, stamp_s, 'map',
-                                             'base_link'),
-                    conv.transform_from_pose(np.zeros(3), IDENTITY_XYZW, stamp_s, 'base_link',
-                                             'lidar')])
+                                             'base_link')])
         if time_s + 1e-9 >= self._next_scan_s:
             self._next_scan_s += 1.0 / self.scenario.lidar.rate_hz
             self.lidar_pub.publish(conv.points_to_cloud(self.world.lidar_scan().points, 'lidar',

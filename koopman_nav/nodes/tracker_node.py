@@ -24,6 +24,7 @@ from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from koopman_nav import ros_conversions as conv
+from koopman_nav.extrinsics import SensorMount
 from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import STATE_QOS
 from koopman_nav.perception import Detections
@@ -43,7 +44,9 @@ class TrackerNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('obstacle_tracker', **kwargs)
-        p = declare(self, NODE_PARAMETERS, [('tracking', TrackerConfig())])
+        p = declare(self, NODE_PARAMETERS, [('tracking', TrackerConfig()),
+                                             ('lidar_mount', SensorMount())])
+        self.lidar_mount = SensorMount.from_parameters(p)
         self.tracker = Tracker(TrackerConfig.from_parameters(p, 'tracking'))
         self._period_s = 1.0 / float(p['publish_rate_hz'])
         self._stamp_s = None
@@ -59,7 +62,11 @@ class TrackerNode(Node):
 
     def _on_odom(self, msg: Odometry) -> None:
         position, _, orientation, stamp_s = conv.odometry_to_arrays(msg)
-        self._poses.append((stamp_s, position, orientation))
+        try:  # the visibility checks need the sensor's pose: the base's with the mount
+            self._poses.append((stamp_s, *self.lidar_mount.sensor_pose(position, orientation)))
+        except ValueError:
+            self.get_logger().warn('dropped odometry with a degenerate orientation',
+                                   throttle_duration_sec=WARN_PERIOD_S)
 
     def _pose_at(self, stamp_s: float) -> tuple[np.ndarray | None, np.ndarray | None]:
         """The buffered (position, orientation) nearest to ``stamp_s``, or (None, None) if none

@@ -14,6 +14,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from koopman_nav.extrinsics import SensorMount
 from koopman_nav.sim.lidar import Lidar, Shapes
 from koopman_nav.sim.motion import make_motion
 from koopman_nav.sim.scenario import Scenario
@@ -116,10 +117,12 @@ class World:
     scenario: the obstacles, the mission, the LiDAR and the wind.
     seed: the seed of every random stream; None uses the scenario's seed (or 0).
     uav_config: the UAV model's parameters (default: PX4 defaults, see koopman_nav.sim.uav).
+    lidar_mount: the LiDAR's base_link -> lidar transform (default: at the UAV centre, level).
     """
 
     def __init__(self, scenario: Scenario, seed: int | None = 0,
-                 uav_config: UavSimConfig | None = None) -> None:
+                 uav_config: UavSimConfig | None = None,
+                 lidar_mount: SensorMount | None = None) -> None:
         if seed is None:
             seed = scenario.seed if scenario.seed is not None else 0
         self.scenario = scenario
@@ -138,6 +141,7 @@ class World:
                             scenario.wind.mean, scenario.wind.gust_std,
                             np.random.default_rng(streams[0]))
         self.lidar = Lidar(scenario.lidar, np.random.default_rng(streams[1]))
+        self.lidar_mount = lidar_mount or SensorMount()
         self._steps = 0
         self._time_s = 0.0
         self.collision_steps = 0
@@ -217,10 +221,11 @@ class World:
             self.ground_collision_steps += 1
 
     def lidar_scan(self) -> LidarScan:
-        """A scan at the current instant, from the sensor at the UAV centre."""
-        orientation = self.uav.orientation_xyzw()
-        points = self.lidar.scan(self.uav.position, orientation, self._shapes)
-        return LidarScan(points, self.uav.position.copy(), orientation, self._time_s)
+        """A scan at the current instant, from the sensor where ``lidar_mount`` puts it."""
+        position, orientation = self.lidar_mount.sensor_pose(self.uav.position,
+                                                             self.uav.orientation_xyzw())
+        points = self.lidar.scan(position, orientation, self._shapes)
+        return LidarScan(points, position, orientation, self._time_s)
 
     def uav_state(self) -> UavState:
         """The UAV's position, velocity and attitude now."""
