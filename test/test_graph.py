@@ -172,7 +172,8 @@ def _free_udp_port():
 @pytest.mark.slow
 def test_launcher_flies_the_fake_px4_through_px4_bridge(tmp_path):
     """--vehicle px4: the bridge takes the PX4-like test vehicle (refusing to arm for its first
-    8 s after boot, like PX4 SITL) through take-off to tracking about 10 s after launch; the
+    12 s after boot, like PX4 SITL, and longer than the nodes take to start on a loaded machine)
+    through take-off to tracking about 14 s after launch; the
     simulator's world starts then, on the same clock as the vehicle's odometry, and the
     mission reaches the goal; at the end the bridge leaves the vehicle in Hold."""
     port = _free_udp_port()
@@ -182,7 +183,7 @@ def test_launcher_flies_the_fake_px4_through_px4_bridge(tmp_path):
     params.write_text(text.replace('udpin:127.0.0.1:14540', f'udpin:127.0.0.1:{port}'))
     vehicle = subprocess.Popen([sys.executable, '-m', 'koopman_nav.mavlink.fake_vehicle',
                                 '--local-port', '0', '--remote-port', str(port),
-                                '--arming-ready-after', '8'],
+                                '--arming-ready-after', '12'],
                                cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                text=True)
     try:

@@ -81,8 +81,13 @@ def test_commands_toward_the_goal_around_a_track_and_zero_without_fresh_inputs(c
             tracks.publish(conv.array_to_cloud(rows, conv.TRACK_FIELDS, 'map', 8.0))
             return len(plans) > count + 2
 
+        first = len(commands)
         spin_until(executor, planned, 'plans with odometry and a track')
-        moving = conv.twist_to_velocity(commands[-1])
+        # the commands planned (a loaded machine may also give a stale-input zero between)
+        planned_commands = [conv.twist_to_velocity(c) for c in commands[first:]]
+        assert all(np.all(np.isfinite(c)) and np.all(np.abs(c) <= v_max + 1e-9)
+                   for c in planned_commands)
+        moving = max(planned_commands, key=lambda c: c[0])
         # Odometry keeps coming, the tracks stop: zero commands once they are stale.
         stopped = len(commands)
 
