@@ -1,9 +1,12 @@
 """The one module that converts ROS 2 messages to numpy arrays and back.
 
 It imports message classes but not rclpy, so it is unit-tested without ``rclpy.init``.
-PointCloud2 clouds are unorganised or organised clouds of named float32 fields, little-endian;
-``cloud_to_array`` rejects anything else with a ValueError that names the problem (sensor_msgs_py
-is not available, so this is the package's only PointCloud2 reader and writer).
+PointCloud2 clouds are written as unorganised clouds of named float32 fields, little-endian.
+They are read in any layout a LiDAR driver publishes (docs/lidar.md): organised or not, extra
+fields, padding between fields or at row ends, any PointField datatype, either byte order;
+``cloud_to_points`` also drops the drivers' no-return placeholders (NaN or (0, 0, 0)). A
+malformed cloud raises a ValueError that names the problem (sensor_msgs_py is not available,
+so this is the package's only PointCloud2 reader and writer).
 """
 
 from __future__ import annotations
@@ -77,27 +80,51 @@ def points_to_cloud(points: ArrayLike, frame_id: str, stamp_s: float) -> PointCl
     return array_to_cloud(points, XYZ, frame_id, stamp_s)
 
 
-def cloud_to_array(msg: PointCloud2, field_names: Sequence[str] = XYZ) -> NDArray[np.float32]:
-    """The named float32 fields of a PointCloud2 as an (height * width, F) array.
+# PointField datatype -> numpy type (sensor_msgs/PointField INT8 .. FLOAT64); the byte order
+# comes from the cloud's is_bigendian.
+POINT_FIELD_TYPES = {PointField.INT8: 'i1', PointField.UINT8: 'u1', PointField.INT16: 'i2',
+                     PointField.UINT16: 'u2', PointField.INT32: 'i4', PointField.UINT32: 'u4',
+                     PointField.FLOAT32: 'f4', PointField.FLOAT64: 'f8'}
+POINT_FIELD_NAMES = {PointField.INT8: 'int8', PointField.UINT8: 'uint8',
+                     PointField.INT16: 'int16', PointField.UINT16: 'uint16',
+                     PointField.INT32: 'int32', PointField.UINT32: 'uint32',
+                     PointField.FLOAT32: 'float32', PointField.FLOAT64: 'float64'}
+
+
+def cloud_field_views(msg: PointCloud2, field_names: Sequence[str] = XYZ
+                      ) -> list[NDArray[np.generic]]:
+    """Zero-copy (height, width) views of the named fields of a PointCloud2, in its own types.
+
+    Each view reads the message's data buffer in place with the field's offset, the cloud's
+    point_step and row_step as strides (so row padding and bytes between fields are skipped
+    without copying) and its byte order (is_bigendian). Any PointField datatype INT8..FLOAT64
+    is read; a field must hold one value (count 1).
 
     Raises
     ------
-    ValueError when the cloud is big-endian, a field is missing, is not a single float32 or
-    does not fit in point_step, or row_step or the data length disagree with the layout.
+    ValueError naming the problem when a field is missing, has an unknown datatype, a count
+    other than 1 or does not fit in point_step, or row_step or the data length disagree with
+    the layout.
     """
-    if msg.is_bigendian:
-        raise ValueError('PointCloud2: big-endian clouds are not supported')
     fields = {field.name: field for field in msg.fields}
+    order = '>' if msg.is_bigendian else '<'
+    types = []
     for name in field_names:
         if name not in fields:
             raise ValueError(f'PointCloud2: missing field {name!r} (has {sorted(fields)})')
         field = fields[name]
-        if field.datatype != PointField.FLOAT32 or field.count != 1:
-            raise ValueError(f'PointCloud2: field {name!r} is not a single float32 '
-                             f'(datatype {field.datatype}, count {field.count})')
-        if field.offset + FLOAT32_BYTES > msg.point_step:
+        if field.datatype not in POINT_FIELD_TYPES:
+            raise ValueError(f'PointCloud2: field {name!r} has an unknown datatype '
+                             f'{field.datatype} (expected 1..8, INT8..FLOAT64)')
+        if field.count != 1:
+            raise ValueError(f'PointCloud2: field {name!r} is not a single '
+                             f'{POINT_FIELD_NAMES[field.datatype]} (datatype {field.datatype}, '
+                             f'count {field.count})')
+        dtype = np.dtype(order + POINT_FIELD_TYPES[field.datatype])
+        if field.offset + dtype.itemsize > msg.point_step:
             raise ValueError(f'PointCloud2: field {name!r} at offset {field.offset} does not '
                              f'fit in point_step {msg.point_step}')
+        types.append((field.offset, dtype))
     if msg.row_step < msg.width * msg.point_step:
         raise ValueError(f'PointCloud2: row_step {msg.row_step} < width {msg.width} * '
                          f'point_step {msg.point_step}')
@@ -105,16 +132,57 @@ def cloud_to_array(msg: PointCloud2, field_names: Sequence[str] = XYZ) -> NDArra
     if len(msg.data) != expected:
         raise ValueError(f'PointCloud2: data has {len(msg.data)} bytes, expected row_step * '
                          f'height = {expected}')
-    count = msg.width * msg.height
-    if count == 0:
-        return np.zeros((0, len(field_names)), dtype=np.float32)
-    raw = np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.row_step)
-    raw = np.ascontiguousarray(raw[:, :msg.width * msg.point_step])
-    layout = np.dtype({'names': list(field_names), 'formats': ['<f4'] * len(field_names),
-                       'offsets': [fields[name].offset for name in field_names],
-                       'itemsize': msg.point_step})
-    records = raw.reshape(-1).view(layout)
-    return np.stack([records[name] for name in field_names], axis=1).astype(np.float32)
+    shape = (msg.height, msg.width)
+    if msg.width * msg.height == 0:
+        return [np.zeros(shape, dtype) for _, dtype in types]
+    return [np.ndarray(shape, dtype, buffer=msg.data, offset=offset,
+                       strides=(msg.row_step, msg.point_step)) for offset, dtype in types]
+
+
+def cloud_to_array(msg: PointCloud2, field_names: Sequence[str] = XYZ) -> NDArray[np.float32]:
+    """The named fields of a PointCloud2 as a float32 (height * width, F) array.
+
+    Rows are the points in the message's order (row by row for an organised cloud, invalid
+    returns included: see :func:`cloud_to_points`). Fields of any datatype (INT8..FLOAT64) and
+    either byte order are converted to float32, in one copy into the result.
+
+    Raises
+    ------
+    ValueError as :func:`cloud_field_views`.
+    """
+    views = cloud_field_views(msg, field_names)
+    result = np.empty((msg.width * msg.height, len(field_names)), dtype=np.float32)
+    for column, view in enumerate(views):
+        result[:, column] = view.reshape(-1)
+    return result
+
+
+def valid_points_mask(points: ArrayLike) -> NDArray[np.bool_]:
+    """(N,) True for the real returns of (N, 3) points: finite and not exactly (0, 0, 0).
+
+    LiDAR drivers keep a cloud organised by writing a placeholder where a beam saw nothing:
+    NaN (velodyne_pointcloud's organised cloud, ouster-ros since 2024) or (0, 0, 0) (the
+    Ouster SDK's earlier default, Livox sensors, unwritten cells of an organised cloud).
+    """
+    values = np.asarray(points)
+    return np.all(np.isfinite(values), axis=1) & np.any(values != 0, axis=1)
+
+
+def cloud_to_points(msg: PointCloud2) -> NDArray[np.float32]:
+    """The real returns of a LiDAR cloud: float32 (M, 3) x y z [m] in the cloud's frame.
+
+    Reads any layout :func:`cloud_to_array` reads (organised or not, extra fields, padding,
+    FLOAT64 or big-endian coordinates) and drops the no-return placeholders (NaN or inf
+    coordinates and exact (0, 0, 0) points, see :func:`valid_points_mask`); the order of the
+    kept points is the message's. ``is_dense`` is not trusted (drivers set it either way).
+
+    Raises
+    ------
+    ValueError as :func:`cloud_field_views`.
+    """
+    points = cloud_to_array(msg, XYZ)
+    mask = valid_points_mask(points)
+    return points if mask.all() else points[mask]
 
 
 def odometry_from_state(position: ArrayLike, velocity: ArrayLike, orientation_xyzw: ArrayLike,

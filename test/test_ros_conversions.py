@@ -51,10 +51,13 @@ def _broken(change):
 
 
 @pytest.mark.parametrize('change, message', [
-    (lambda m: setattr(m, 'is_bigendian', True), 'big-endian'),
     (lambda m: setattr(m, 'fields', m.fields[:2]), "missing field 'z'"),
-    (lambda m: setattr(m.fields[1], 'datatype', PointField.FLOAT64), "field 'y' is not a"),
+    (lambda m: setattr(m.fields[1], 'datatype', 9), "field 'y' has an unknown datatype 9"),
+    (lambda m: setattr(m.fields[1], 'datatype', 0), "field 'y' has an unknown datatype 0"),
+    (lambda m: setattr(m.fields[2], 'datatype', PointField.FLOAT64),
+     "field 'z' at offset 8 does not fit in point_step 12"),
     (lambda m: setattr(m.fields[2], 'count', 3), "field 'z' is not a single float32"),
+    (lambda m: setattr(m.fields[2], 'count', 0), "field 'z' is not a single float32"),
     (lambda m: setattr(m, 'point_step', 8), 'does not fit in point_step'),
     (lambda m: setattr(m, 'data', m.data[:-1]), 'data has 47 bytes, expected'),
     (lambda m: setattr(m, 'row_step', 12), 'row_step 12 < width 4'),

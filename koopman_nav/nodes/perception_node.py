@@ -84,7 +84,7 @@ class PerceptionNode(Node):
                        f'its stamp {stamp_s:.3f} s')
             return
         try:
-            found = detect(conv.cloud_to_array(msg), pose, self.config)
+            found = detect(conv.cloud_to_points(msg), pose, self.config)
         except ValueError as error:
             self._warn(f'skipped a malformed cloud: {error}')
             return
