@@ -1,14 +1,16 @@
-"""Message <-> numpy conversions, without rclpy.init: round trips and malformed clouds."""
+"""Message <-> numpy conversions, without rclpy.init: round trips, malformed clouds, and the
+PointCloud2 layouts of the Ouster, Velodyne and Livox ROS 2 drivers."""
 
 import array
 import math
+import struct
 import subprocess
 import sys
 
 from geometry_msgs.msg import Twist
 import numpy as np
 import pytest
-from sensor_msgs.msg import PointField
+from sensor_msgs.msg import PointCloud2, PointField
 
 from koopman_nav import ros_conversions as conv
 
@@ -128,3 +130,231 @@ def test_plan_markers_hold_paths_and_constraint_planes():
     assert local_z == pytest.approx(normal[0])
     path = conv.positions_to_path(paths[0], 'map', 1.0)
     assert len(path.poses) == 4 and path.poses[3].pose.position.x == 3.0
+
+
+# --- Real LiDAR drivers' layouts ------------------------------------------------------------
+# Each layout below is copied from the driver's source (the file is cited), packed here with
+# numpy structured arrays (or struct) independently of the reader, then read back.
+
+NUMPY_TYPES = {PointField.INT8: 'i1', PointField.UINT8: 'u1', PointField.INT16: 'i2',
+               PointField.UINT16: 'u2', PointField.INT32: 'i4', PointField.UINT32: 'u4',
+               PointField.FLOAT32: 'f4', PointField.FLOAT64: 'f8'}
+
+
+def _driver_cloud(layout, point_step, columns, height, width, row_padding=0, bigendian=False,
+                  is_dense=False):
+    """A PointCloud2 with ``layout`` [(name, datatype, offset)], the values ``columns``
+    {name: (height * width,) array} (points row by row), and ``row_padding`` bytes after each
+    row."""
+    order = '>' if bigendian else '<'
+    dtype = np.dtype({'names': [name for name, _, _ in layout],
+                      'formats': [order + NUMPY_TYPES[kind] for _, kind, _ in layout],
+                      'offsets': [offset for _, _, offset in layout], 'itemsize': point_step})
+    records = np.zeros(height * width, dtype)
+    for name, values in columns.items():
+        records[name] = values
+    rows = records.view(np.uint8).reshape(height, width * point_step)
+    rows = np.hstack([rows, np.full((height, row_padding), 0xAB, np.uint8)])
+    msg = PointCloud2(height=height, width=width, point_step=point_step,
+                      row_step=width * point_step + row_padding, is_bigendian=bigendian,
+                      is_dense=is_dense,
+                      fields=[PointField(name=name, offset=offset, datatype=kind, count=1)
+                              for name, kind, offset in layout])
+    msg.data = array.array('B', rows.tobytes())
+    return msg
+
+
+def _scan_grid(rng, beams, columns, no_return_fraction=0.2):
+    """(beams * columns, 3) points of a spinning LiDAR, row = beam, and the no-return mask."""
+    elevation = np.deg2rad(np.linspace(-22.5, 22.5, beams))[:, None]
+    azimuth = np.linspace(0.0, 2 * np.pi, columns, endpoint=False)[None, :]
+    distance = rng.uniform(1.0, 60.0, size=(beams, columns))
+    points = np.stack([distance * np.cos(elevation) * np.cos(azimuth),
+                       distance * np.cos(elevation) * np.sin(azimuth),
+                       distance * np.sin(elevation) * np.ones_like(azimuth)], axis=-1)
+    no_return = rng.random((beams, columns)) < no_return_fraction
+    return points.reshape(-1, 3).astype(np.float32), no_return.reshape(-1), distance.reshape(-1)
+
+
+# ouster-lidar/ouster-ros, ouster-ros/include/ouster_ros/os_point.h (jazzy-devel): the default
+# point_type 'original', ouster_ros::Point, EIGEN_ALIGN16 { PCL_ADD_POINT4D (x y z + 4 bytes);
+# float intensity; uint32_t t; uint16_t reflectivity; uint16_t ring; uint16_t ambient;
+# uint32_t range }, 48 bytes. Organised: height = pixels_per_column (beams), width =
+# columns_per_frame (ouster-ros/src/point_cloud_processor.h).
+OUSTER_LAYOUT = [('x', PointField.FLOAT32, 0), ('y', PointField.FLOAT32, 4),
+                 ('z', PointField.FLOAT32, 8), ('intensity', PointField.FLOAT32, 16),
+                 ('t', PointField.UINT32, 20), ('reflectivity', PointField.UINT16, 24),
+                 ('ring', PointField.UINT16, 26), ('ambient', PointField.UINT16, 28),
+                 ('range', PointField.UINT32, 32)]
+OUSTER_POINT_STEP = 48
+
+
+# A beam without a return: ouster-ros since 2024 writes NaN x y z (src/impl/cartesian.h,
+# CHANGELOG "[BREAKING] Set xyz values ... to NaNs when range is zero"); the Ouster SDK's
+# cartesianT before it wrote (0, 0, 0) (ouster-sdk issue #429: "0 in the range gets mapped to
+# 0,0,0").
+@pytest.mark.parametrize('placeholder', [math.nan, 0.0])
+def test_an_organised_ouster_os1_128_cloud_is_read(rng, placeholder):
+    beams, columns = 128, 1024
+    points, no_return, distance = _scan_grid(rng, beams, columns)
+    points[no_return] = placeholder
+    count = beams * columns
+    values = {'x': points[:, 0], 'y': points[:, 1], 'z': points[:, 2],
+              'intensity': rng.uniform(0, 3000, count),
+              't': np.tile(np.arange(columns, dtype=np.uint32) * 97_656, beams),  # [ns]
+              'reflectivity': rng.integers(0, 256, count),
+              'ring': np.repeat(np.arange(beams), columns),
+              'ambient': rng.integers(0, 65536, count),
+              'range': np.where(no_return, 0, np.round(distance * 1000)).astype(np.uint32)}
+    msg = _driver_cloud(OUSTER_LAYOUT, OUSTER_POINT_STEP, values, beams, columns)
+    assert len(msg.data) == count * 48 and msg.row_step == columns * 48
+
+    xyz = conv.cloud_to_array(msg)
+    assert xyz.dtype == np.float32 and xyz.shape == (count, 3)
+    assert np.array_equal(xyz, points, equal_nan=True)  # every cell, row by row
+    names = ('ring', 'range', 'reflectivity', 'ambient', 'intensity', 't')
+    extra = conv.cloud_to_array(msg, names)
+    for column, name in enumerate(names):
+        assert np.array_equal(extra[:, column], np.asarray(values[name]).astype(np.float32))
+    assert extra[columns, 0] == 1.0 and extra[count - 1, 0] == beams - 1
+
+    kept = conv.cloud_to_points(msg)
+    assert np.array_equal(kept, points[~no_return])
+    assert kept.shape[0] == count - no_return.sum() > 0.75 * count
+
+
+# ros-drivers/velodyne (ros2 humble-devel), velodyne_pointcloud/src/lib/pointcloudXYZIRT.cpp
+# and organized_cloudXYZIRT.cpp: fields x y z intensity FLOAT32, ring UINT16, time FLOAT32,
+# laid out by sensor_msgs' addPointField (each field right after the previous one, no
+# alignment): time sits at the unaligned offset 18 and point_step is 22. The organised cloud
+# has width = lasers, one row per firing, is_dense false and NaN x y z intensity for a return
+# out of range; its buffer starts zero-filled (datacontainerbase.hpp, setup()), so a cell never
+# written stays (0, 0, 0). The unorganised cloud (height 1) holds only returns in range.
+VELODYNE_LAYOUT = [('x', PointField.FLOAT32, 0), ('y', PointField.FLOAT32, 4),
+                   ('z', PointField.FLOAT32, 8), ('intensity', PointField.FLOAT32, 12),
+                   ('ring', PointField.UINT16, 16), ('time', PointField.FLOAT32, 18)]
+VELODYNE_POINT_STEP = 22
+
+
+def test_an_organised_velodyne_vlp16_cloud_with_nan_returns_is_read(rng):
+    lasers, firings = 16, 1808
+    points, no_return, _ = _scan_grid(rng, firings, lasers)  # row = firing, column = laser
+    intensity = rng.uniform(0, 255, points.shape[0]).astype(np.float32)
+    points[no_return] = math.nan
+    intensity[no_return] = math.nan
+    unwritten = np.zeros(points.shape[0], bool)
+    unwritten[-5:] = True  # the last cells of the scan were never written
+    points[unwritten] = 0.0
+    intensity[unwritten] = 0.0
+    time = np.repeat(np.arange(firings) * 55.296e-6, lasers).astype(np.float32)  # [s]
+    values = {'x': points[:, 0], 'y': points[:, 1], 'z': points[:, 2], 'intensity': intensity,
+              'ring': np.tile(np.arange(lasers), firings), 'time': time}
+    msg = _driver_cloud(VELODYNE_LAYOUT, VELODYNE_POINT_STEP, values, firings, lasers)
+    assert msg.row_step == lasers * 22 and not msg.is_dense
+
+    assert np.array_equal(conv.cloud_to_array(msg), points, equal_nan=True)
+    rings_times = conv.cloud_to_array(msg, ('ring', 'time'))
+    assert np.array_equal(rings_times[:, 0], values['ring'].astype(np.float32))
+    assert np.array_equal(rings_times[:, 1], time)
+    valid = ~no_return & ~unwritten
+    assert np.array_equal(conv.cloud_to_points(msg), points[valid])
+
+
+def test_an_unorganised_velodyne_cloud_is_read(rng):
+    points, no_return, _ = _scan_grid(rng, 100, 16)
+    points = points[~no_return]
+    values = {'x': points[:, 0], 'y': points[:, 1], 'z': points[:, 2],
+              'intensity': np.full(len(points), 7.0), 'ring': np.arange(len(points)) % 16,
+              'time': np.linspace(0.0, 0.1, len(points))}
+    msg = _driver_cloud(VELODYNE_LAYOUT, VELODYNE_POINT_STEP, values, 1, len(points),
+                        is_dense=True)
+    assert np.array_equal(conv.cloud_to_points(msg), points)
+    assert np.array_equal(conv.cloud_to_array(msg, ('intensity',))[:, 0],
+                          np.full(len(points), 7.0, np.float32))
+
+
+# Livox-SDK/livox_ros_driver2 (1.2.6), src/lddc.cpp InitPointcloud2MsgHeader and src/comm/comm.h
+# LivoxPointXyzrtlt (#pragma pack(1)): x y z FLOAT32, intensity FLOAT32 (the reflectivity),
+# tag UINT8, line UINT8, timestamp FLOAT64 at the unaligned offset 18; point_step 26, height 1,
+# is_dense true. A shot with no return is published at (0, 0, 0) (livox_ros_driver2 issue #88:
+# "points, which are published in the origin are actually measurements with no return").
+LIVOX_LAYOUT = [('x', PointField.FLOAT32, 0), ('y', PointField.FLOAT32, 4),
+                ('z', PointField.FLOAT32, 8), ('intensity', PointField.FLOAT32, 12),
+                ('tag', PointField.UINT8, 16), ('line', PointField.UINT8, 17),
+                ('timestamp', PointField.FLOAT64, 18)]
+LIVOX_POINT_STEP = 26
+
+
+def test_a_livox_mid360_cloud_with_zero_returns_is_read(rng):
+    count = 20_000
+    points = rng.uniform(-40.0, 40.0, size=(count, 3)).astype(np.float32)
+    no_return = rng.random(count) < 0.1
+    points[no_return] = 0.0
+    points[7] = (0.0, 0.0, 2.5)  # a real return on the z axis is not a placeholder
+    no_return[7] = False
+    timestamp = 1.7e18 + np.arange(count) * 5000.0  # [ns] as a float64 (offset_time)
+    values = {'x': points[:, 0], 'y': points[:, 1], 'z': points[:, 2],
+              'intensity': rng.integers(0, 256, count), 'tag': rng.integers(0, 4, count),
+              'line': np.arange(count) % 4, 'timestamp': timestamp}
+    msg = _driver_cloud(LIVOX_LAYOUT, LIVOX_POINT_STEP, values, 1, count, is_dense=True)
+    assert msg.point_step == 26 and msg.row_step == count * 26
+
+    assert np.array_equal(conv.cloud_to_array(msg), points)
+    kept = conv.cloud_to_points(msg)
+    assert np.array_equal(kept, points[~no_return]) and [0.0, 0.0, 2.5] in kept.tolist()
+    tag_line_time = conv.cloud_to_array(msg, ('tag', 'line', 'timestamp'))
+    assert np.array_equal(tag_line_time[:, 1], values['line'].astype(np.float32))
+    assert np.array_equal(tag_line_time[:, 2], timestamp.astype(np.float32))
+
+
+def test_a_big_endian_float64_cloud_with_row_padding_is_read():
+    """x y z FLOAT64 big-endian and an INT16 field, 3 rows of 2 points, 5 bytes after each
+    row; packed with struct so the reader is checked against an independent writer."""
+    points = [(1.5, -2.25, 3.0), (math.nan, math.nan, math.nan), (0.0, 0.0, 0.0),
+              (1e-3, 123456.789, -7.0), (-0.5, 0.25, 1e6), (4.0, 5.0, 6.0)]
+    labels = [-3, 0, 7, 300, -32768, 32767]
+    point_step, width, height, padding = 28, 2, 3, 5
+    data = bytearray()
+    for row in range(height):
+        for column in range(width):
+            index = row * width + column
+            data += struct.pack('>dddh2x', *points[index], labels[index])
+        data += b'\x00' * padding
+    msg = PointCloud2(height=height, width=width, point_step=point_step, is_bigendian=True,
+                      row_step=width * point_step + padding, is_dense=False, fields=[
+                          PointField(name='label', offset=24, datatype=PointField.INT16,
+                                     count=1)] + [
+                          PointField(name=name, offset=8 * index, datatype=PointField.FLOAT64,
+                                     count=1) for index, name in enumerate('xyz')])
+    msg.data = array.array('B', bytes(data))
+
+    expected = np.array(points, dtype=np.float32)
+    assert np.array_equal(conv.cloud_to_array(msg), expected, equal_nan=True)
+    assert conv.cloud_to_array(msg, ('label',))[:, 0].tolist() == labels
+    assert np.array_equal(conv.cloud_to_points(msg), expected[[0, 3, 4, 5]])
+    little = bytearray()
+    for index in range(width * height):
+        little += struct.pack('<dddh2x', *points[index], labels[index])
+        if index % width == width - 1:
+            little += b'\x00' * padding
+    msg.is_bigendian, msg.data = False, array.array('B', bytes(little))
+    assert np.array_equal(conv.cloud_to_array(msg), expected, equal_nan=True)
+
+
+def test_the_fields_are_read_in_place_and_converted_in_one_copy():
+    msg = conv.points_to_cloud(np.arange(12.0).reshape(4, 3), 'lidar', 0.0)
+    x, z = conv.cloud_field_views(msg, ('x', 'z'))
+    assert x.shape == (1, 4) and np.shares_memory(x, np.frombuffer(msg.data, np.uint8))
+    msg.data[0:4] = array.array('B', struct.pack('<f', -1.0))
+    assert x[0, 0] == -1.0 and z[0, 3] == 11.0
+    result = conv.cloud_to_array(msg, ('z', 'x'))
+    assert result.flags.c_contiguous and not np.shares_memory(result, x)
+    assert result[:, 1].tolist() == [-1.0, 3.0, 6.0, 9.0]
+    empty = conv.points_to_cloud(np.zeros((0, 3)), 'lidar', 0.0)
+    assert conv.cloud_to_points(empty).shape == (0, 3)
+
+
+def test_valid_points_mask_drops_only_placeholders():
+    points = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -0.0], [math.nan, 1.0, 1.0],
+                       [1.0, math.inf, 1.0], [0.0, 0.0, 1e-6], [-2.0, 0.0, 0.0]])
+    assert conv.valid_points_mask(points).tolist() == [False, False, False, False, True, True]
