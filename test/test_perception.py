@@ -146,3 +146,72 @@ def test_malformed_points_and_config_raise():
     with pytest.raises(ValueError, match='unknown'):
         PerceptionConfig.from_parameters({'perception.nope': 1})
     assert PerceptionConfig.from_parameters({'perception.voxel_size_m': 0.2}).voxel_size_m == 0.2
+
+
+def _ouster_like(points, rng, height=16, placeholder=np.nan):
+    """The scan's points in an organised ouster-ros cloud (os_point.h layout, see
+    lidar_layouts.py), in order, between no-return cells holding ``placeholder``."""
+    from lidar_layouts import driver_cloud, OUSTER_LAYOUT, OUSTER_POINT_STEP
+
+    width = -(-len(points) * 5 // 4 // height)  # about one cell in five has no return
+    cells = np.full((height * width, 3), placeholder, dtype=np.float32)
+    hit = np.sort(rng.choice(height * width, size=len(points), replace=False))
+    cells[hit] = points
+    values = {name: cells[:, axis] for axis, name in enumerate('xyz')}
+    values['ring'] = np.repeat(np.arange(height), width)
+    return driver_cloud(OUSTER_LAYOUT, OUSTER_POINT_STEP, values, height, width)
+
+
+def _livox_like(points, rng):
+    """The scan's points in a livox_ros_driver2 cloud (height 1), with (0, 0, 0) no-returns."""
+    from lidar_layouts import driver_cloud, LIVOX_LAYOUT, LIVOX_POINT_STEP
+
+    cells = np.zeros((len(points) + len(points) // 10, 3), dtype=np.float32)
+    hit = np.sort(rng.choice(len(cells), size=len(points), replace=False))
+    cells[hit] = points
+    values = {name: cells[:, axis] for axis, name in enumerate('xyz')}
+    values['timestamp'] = np.arange(len(cells)) * 1e4
+    return driver_cloud(LIVOX_LAYOUT, LIVOX_POINT_STEP, values, 1, len(cells), is_dense=True)
+
+
+def _float64_big_endian(points):
+    """The scan's points as big-endian FLOAT64 x y z with a padded organised layout."""
+    from lidar_layouts import driver_cloud
+    from sensor_msgs.msg import PointField
+
+    layout = [(name, PointField.FLOAT64, 8 * axis) for axis, name in enumerate('xyz')]
+    height = 4
+    cells = np.full((height * (len(points) // height + 2), 3), np.nan)  # NaN cells at the end
+    cells[:len(points)] = points
+    values = {name: cells[:, axis] for axis, name in enumerate('xyz')}
+    return driver_cloud(layout, 32, values, height, len(cells) // height, row_padding=6,
+                        bigendian=True)
+
+
+@pytest.mark.parametrize('layout', ['ouster_nan', 'ouster_zero', 'livox', 'float64_be'])
+def test_driver_layouts_give_the_detections_of_the_plain_cloud(rng, layout):
+    """A simulator scan packed as a driver publishes it (no-return cells between the returns)
+    and read with cloud_to_points, as perception_node does, gives the same detections as the
+    plain cloud, each in-view obstacle found near its true centre."""
+    from koopman_nav import ros_conversions as conv
+
+    checked = 0
+    for scan, truth in _scans('paper_three_movers', 3):
+        points = scan.points.astype(np.float32)
+        msg = {'ouster_nan': lambda: _ouster_like(points, rng),
+               'ouster_zero': lambda: _ouster_like(points, rng, placeholder=0.0),
+               'livox': lambda: _livox_like(points, rng),
+               'float64_be': lambda: _float64_big_endian(points)}[layout]()
+        assert conv.cloud_to_array(msg).shape[0] > len(points)
+        read = conv.cloud_to_points(msg)
+        np.testing.assert_array_equal(read, points)
+        pose = Pose(scan.position, scan.orientation)
+        found, plain = detect(read, pose), detect(points, pose)
+        assert found.stats.nonfinite_points == 0 and found.stats.input_points == len(points)
+        np.testing.assert_array_equal(found.centres, plain.centres)
+        np.testing.assert_array_equal(found.radii, plain.radii)
+        for index in _in_view(scan, truth):
+            assert np.linalg.norm(found.centres - truth.centers[index], axis=1).min() < (
+                CENTRE_BOUND_M)
+            checked += 1
+    assert checked >= 3

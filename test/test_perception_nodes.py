@@ -83,6 +83,56 @@ def test_cloud_in_detections_then_tracks_out(context):
     assert markers and markers[-1].markers[0].action == markers[-1].markers[0].DELETEALL
 
 
+def test_perception_node_reads_a_driver_layout_cloud(context):
+    """An organised ouster-ros layout (lidar_layouts.py) whose x y z are big-endian FLOAT64,
+    with NaN and (0, 0, 0) no-return cells: the node detects what it detects in the plain
+    cloud of the same scan."""
+    from lidar_layouts import driver_cloud, OUSTER_LAYOUT, OUSTER_POINT_STEP
+    from sensor_msgs.msg import PointField
+
+    perception = PerceptionNode(context=context)
+    probe = rclpy.create_node('probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    for node in (perception, probe):
+        executor.add_node(node)
+    detections = []
+    probe.create_subscription(PointCloud2, '/obstacles/detections', detections.append,
+                              STATE_QOS)
+    clouds = probe.create_publisher(PointCloud2, '/lidar/points', SENSOR_QOS)
+    odom = probe.create_publisher(Odometry, '/uav/odom', STATE_QOS)
+    scan = World(load_scenario(SCENARIO), seed=1).lidar_scan()
+    height = 16
+    width = len(scan.points) * 3 // 2 // height + 2
+    cells = np.full((height * width, 3), np.nan)  # NaN cells at the end
+    cells[1::3] = 0.0  # every third cell a (0, 0, 0) no-return
+    cells[np.flatnonzero(np.arange(height * width) % 3 != 1)[:len(scan.points)]] = scan.points
+    layout = [(name, PointField.FLOAT64, 8 * axis) for axis, name in enumerate('xyz')]
+    layout += [(name, kind, offset + 8) for name, kind, offset in OUSTER_LAYOUT
+               if name not in ('x', 'y', 'z')]
+    values = {name: cells[:, axis] for axis, name in enumerate('xyz')}
+    values['ring'] = np.repeat(np.arange(height), width)
+    driver = driver_cloud(layout, OUSTER_POINT_STEP + 8, values, height, width, bigendian=True)
+    driver.header = conv.points_to_cloud(scan.points, 'lidar', 2.0).header
+    try:
+        spin_until(executor, lambda: (clouds.get_subscription_count() > 0
+                                       and odom.get_subscription_count() > 0
+                                       and probe.count_publishers('/obstacles/detections')),
+                   'the topics to match')
+        for stamp_s, msg in ((1.0, conv.points_to_cloud(scan.points, 'lidar', 1.0)),
+                             (2.0, driver)):
+            odom.publish(conv.odometry_from_state(scan.position, np.zeros(3),
+                                                  scan.orientation, stamp_s))
+            clouds.publish(msg)
+            count = len(detections) + 1
+            spin_until(executor, lambda: len(detections) == count, f'detections at {stamp_s}')
+    finally:
+        executor.shutdown()
+        for node in (probe, perception):
+            node.destroy_node()
+    plain, read = (conv.cloud_to_array(msg, conv.DETECTION_FIELDS) for msg in detections)
+    assert plain.shape[0] >= 2 and np.array_equal(read, plain)
+
+
 def _feed_tracker(context, with_odometry):
     """An obstacle 3 m above the UAV (out of the +-15 deg beams) detected in 4 scans, then in
     none for 2 s (> delete_after_s): the tracker node's Tracker afterwards."""

@@ -13,6 +13,8 @@ import pytest
 from sensor_msgs.msg import PointCloud2, PointField
 
 from koopman_nav import ros_conversions as conv
+from lidar_layouts import (driver_cloud, LIVOX_LAYOUT, LIVOX_POINT_STEP, OUSTER_LAYOUT,
+                           OUSTER_POINT_STEP, VELODYNE_LAYOUT, VELODYNE_POINT_STEP)
 
 
 def test_the_module_does_not_import_rclpy():
@@ -133,35 +135,8 @@ def test_plan_markers_hold_paths_and_constraint_planes():
 
 
 # --- Real LiDAR drivers' layouts ------------------------------------------------------------
-# Each layout below is copied from the driver's source (the file is cited), packed here with
-# numpy structured arrays (or struct) independently of the reader, then read back.
-
-NUMPY_TYPES = {PointField.INT8: 'i1', PointField.UINT8: 'u1', PointField.INT16: 'i2',
-               PointField.UINT16: 'u2', PointField.INT32: 'i4', PointField.UINT32: 'u4',
-               PointField.FLOAT32: 'f4', PointField.FLOAT64: 'f8'}
-
-
-def _driver_cloud(layout, point_step, columns, height, width, row_padding=0, bigendian=False,
-                  is_dense=False):
-    """A PointCloud2 with ``layout`` [(name, datatype, offset)], the values ``columns``
-    {name: (height * width,) array} (points row by row), and ``row_padding`` bytes after each
-    row."""
-    order = '>' if bigendian else '<'
-    dtype = np.dtype({'names': [name for name, _, _ in layout],
-                      'formats': [order + NUMPY_TYPES[kind] for _, kind, _ in layout],
-                      'offsets': [offset for _, _, offset in layout], 'itemsize': point_step})
-    records = np.zeros(height * width, dtype)
-    for name, values in columns.items():
-        records[name] = values
-    rows = records.view(np.uint8).reshape(height, width * point_step)
-    rows = np.hstack([rows, np.full((height, row_padding), 0xAB, np.uint8)])
-    msg = PointCloud2(height=height, width=width, point_step=point_step,
-                      row_step=width * point_step + row_padding, is_bigendian=bigendian,
-                      is_dense=is_dense,
-                      fields=[PointField(name=name, offset=offset, datatype=kind, count=1)
-                              for name, kind, offset in layout])
-    msg.data = array.array('B', rows.tobytes())
-    return msg
+# Each layout is copied from the driver's source (cited in lidar_layouts.py), packed with numpy
+# structured arrays (or struct) independently of the reader, then read back.
 
 
 def _scan_grid(rng, beams, columns, no_return_fraction=0.2):
@@ -174,19 +149,6 @@ def _scan_grid(rng, beams, columns, no_return_fraction=0.2):
                        distance * np.sin(elevation) * np.ones_like(azimuth)], axis=-1)
     no_return = rng.random((beams, columns)) < no_return_fraction
     return points.reshape(-1, 3).astype(np.float32), no_return.reshape(-1), distance.reshape(-1)
-
-
-# ouster-lidar/ouster-ros, ouster-ros/include/ouster_ros/os_point.h (jazzy-devel): the default
-# point_type 'original', ouster_ros::Point, EIGEN_ALIGN16 { PCL_ADD_POINT4D (x y z + 4 bytes);
-# float intensity; uint32_t t; uint16_t reflectivity; uint16_t ring; uint16_t ambient;
-# uint32_t range }, 48 bytes. Organised: height = pixels_per_column (beams), width =
-# columns_per_frame (ouster-ros/src/point_cloud_processor.h).
-OUSTER_LAYOUT = [('x', PointField.FLOAT32, 0), ('y', PointField.FLOAT32, 4),
-                 ('z', PointField.FLOAT32, 8), ('intensity', PointField.FLOAT32, 16),
-                 ('t', PointField.UINT32, 20), ('reflectivity', PointField.UINT16, 24),
-                 ('ring', PointField.UINT16, 26), ('ambient', PointField.UINT16, 28),
-                 ('range', PointField.UINT32, 32)]
-OUSTER_POINT_STEP = 48
 
 
 # A beam without a return: ouster-ros since 2024 writes NaN x y z (src/impl/cartesian.h,
@@ -206,7 +168,7 @@ def test_an_organised_ouster_os1_128_cloud_is_read(rng, placeholder):
               'ring': np.repeat(np.arange(beams), columns),
               'ambient': rng.integers(0, 65536, count),
               'range': np.where(no_return, 0, np.round(distance * 1000)).astype(np.uint32)}
-    msg = _driver_cloud(OUSTER_LAYOUT, OUSTER_POINT_STEP, values, beams, columns)
+    msg = driver_cloud(OUSTER_LAYOUT, OUSTER_POINT_STEP, values, beams, columns)
     assert len(msg.data) == count * 48 and msg.row_step == columns * 48
 
     xyz = conv.cloud_to_array(msg)
@@ -223,19 +185,6 @@ def test_an_organised_ouster_os1_128_cloud_is_read(rng, placeholder):
     assert kept.shape[0] == count - no_return.sum() > 0.75 * count
 
 
-# ros-drivers/velodyne (ros2 humble-devel), velodyne_pointcloud/src/lib/pointcloudXYZIRT.cpp
-# and organized_cloudXYZIRT.cpp: fields x y z intensity FLOAT32, ring UINT16, time FLOAT32,
-# laid out by sensor_msgs' addPointField (each field right after the previous one, no
-# alignment): time sits at the unaligned offset 18 and point_step is 22. The organised cloud
-# has width = lasers, one row per firing, is_dense false and NaN x y z intensity for a return
-# out of range; its buffer starts zero-filled (datacontainerbase.hpp, setup()), so a cell never
-# written stays (0, 0, 0). The unorganised cloud (height 1) holds only returns in range.
-VELODYNE_LAYOUT = [('x', PointField.FLOAT32, 0), ('y', PointField.FLOAT32, 4),
-                   ('z', PointField.FLOAT32, 8), ('intensity', PointField.FLOAT32, 12),
-                   ('ring', PointField.UINT16, 16), ('time', PointField.FLOAT32, 18)]
-VELODYNE_POINT_STEP = 22
-
-
 def test_an_organised_velodyne_vlp16_cloud_with_nan_returns_is_read(rng):
     lasers, firings = 16, 1808
     points, no_return, _ = _scan_grid(rng, firings, lasers)  # row = firing, column = laser
@@ -249,7 +198,7 @@ def test_an_organised_velodyne_vlp16_cloud_with_nan_returns_is_read(rng):
     time = np.repeat(np.arange(firings) * 55.296e-6, lasers).astype(np.float32)  # [s]
     values = {'x': points[:, 0], 'y': points[:, 1], 'z': points[:, 2], 'intensity': intensity,
               'ring': np.tile(np.arange(lasers), firings), 'time': time}
-    msg = _driver_cloud(VELODYNE_LAYOUT, VELODYNE_POINT_STEP, values, firings, lasers)
+    msg = driver_cloud(VELODYNE_LAYOUT, VELODYNE_POINT_STEP, values, firings, lasers)
     assert msg.row_step == lasers * 22 and not msg.is_dense
 
     assert np.array_equal(conv.cloud_to_array(msg), points, equal_nan=True)
@@ -266,23 +215,11 @@ def test_an_unorganised_velodyne_cloud_is_read(rng):
     values = {'x': points[:, 0], 'y': points[:, 1], 'z': points[:, 2],
               'intensity': np.full(len(points), 7.0), 'ring': np.arange(len(points)) % 16,
               'time': np.linspace(0.0, 0.1, len(points))}
-    msg = _driver_cloud(VELODYNE_LAYOUT, VELODYNE_POINT_STEP, values, 1, len(points),
+    msg = driver_cloud(VELODYNE_LAYOUT, VELODYNE_POINT_STEP, values, 1, len(points),
                         is_dense=True)
     assert np.array_equal(conv.cloud_to_points(msg), points)
     assert np.array_equal(conv.cloud_to_array(msg, ('intensity',))[:, 0],
                           np.full(len(points), 7.0, np.float32))
-
-
-# Livox-SDK/livox_ros_driver2 (1.2.6), src/lddc.cpp InitPointcloud2MsgHeader and src/comm/comm.h
-# LivoxPointXyzrtlt (#pragma pack(1)): x y z FLOAT32, intensity FLOAT32 (the reflectivity),
-# tag UINT8, line UINT8, timestamp FLOAT64 at the unaligned offset 18; point_step 26, height 1,
-# is_dense true. A shot with no return is published at (0, 0, 0) (livox_ros_driver2 issue #88:
-# "points, which are published in the origin are actually measurements with no return").
-LIVOX_LAYOUT = [('x', PointField.FLOAT32, 0), ('y', PointField.FLOAT32, 4),
-                ('z', PointField.FLOAT32, 8), ('intensity', PointField.FLOAT32, 12),
-                ('tag', PointField.UINT8, 16), ('line', PointField.UINT8, 17),
-                ('timestamp', PointField.FLOAT64, 18)]
-LIVOX_POINT_STEP = 26
 
 
 def test_a_livox_mid360_cloud_with_zero_returns_is_read(rng):
@@ -296,7 +233,7 @@ def test_a_livox_mid360_cloud_with_zero_returns_is_read(rng):
     values = {'x': points[:, 0], 'y': points[:, 1], 'z': points[:, 2],
               'intensity': rng.integers(0, 256, count), 'tag': rng.integers(0, 4, count),
               'line': np.arange(count) % 4, 'timestamp': timestamp}
-    msg = _driver_cloud(LIVOX_LAYOUT, LIVOX_POINT_STEP, values, 1, count, is_dense=True)
+    msg = driver_cloud(LIVOX_LAYOUT, LIVOX_POINT_STEP, values, 1, count, is_dense=True)
     assert msg.point_step == 26 and msg.row_step == count * 26
 
     assert np.array_equal(conv.cloud_to_array(msg), points)
