@@ -151,10 +151,10 @@ def _scan_grid(rng, beams, columns, no_return_fraction=0.2):
     return points.reshape(-1, 3).astype(np.float32), no_return.reshape(-1), distance.reshape(-1)
 
 
-# A beam without a return: ouster-ros since 2024 writes NaN x y z (src/impl/cartesian.h,
-# CHANGELOG "[BREAKING] Set xyz values ... to NaNs when range is zero"); the Ouster SDK's
-# cartesianT before it wrote (0, 0, 0) (ouster-sdk issue #429: "0 in the range gets mapped to
-# 0,0,0").
+# A beam without a return: ouster-ros since v0.13.0 (2024) writes NaN x y z
+# (src/impl/cartesian.h; CHANGELOG "[BREAKING]: Set xyz values ... to NaNs when range is
+# zero"); the Ouster SDK's cartesianT before it wrote (0, 0, 0) (ouster-sdk issue #429: "0 in
+# the range gets mapped to 0,0,0").
 @pytest.mark.parametrize('placeholder', [math.nan, 0.0])
 def test_an_organised_ouster_os1_128_cloud_is_read(rng, placeholder):
     beams, columns = 128, 1024
