@@ -144,6 +144,8 @@ perception_module:
     # LiDAR perception (koopman_nav.nodes.perception_node; core koopman_nav.perception.detect).
     # How the defaults were chosen: python -m koopman_nav.bench.perception.
     max_pose_age_s: 0.1             # [s] largest |odometry stamp - scan stamp| of the pose used
+    lidar_frame: lidar              # clouds in another frame_id are rejected
+    max_points: 300000              # [-] larger clouds are thinned evenly to this many points
     perception:
       self_filter_shape: sphere     # 'sphere' or 'box' around the sensor: the airframe's returns
       self_filter_radius_m: 0.5     # [m] radius of the 'sphere' self filter (sensor frame)
@@ -174,6 +176,8 @@ obstacle_tracker:
     # Obstacle tracker (koopman_nav.nodes.tracker_node; core koopman_nav.tracking.Tracker).
     publish_rate_hz: 5.0            # [Hz] rate of /obstacles/tracks and /obstacles/markers
     max_pose_age_s: 0.1             # [s] largest |odometry stamp - detections stamp| of the pose
+    max_future_s: 0.5               # [s] detections stamped further ahead of the clock: rejected
+    detections_timeout_s: 1.0       # [s] no detections this long: tracks withheld (MPC holds)
     tracking:
       ts: 0.2                       # [s] Ts, sampling period of the track histories
       gate_m: 1.0                   # [m] association gate around the predicted position

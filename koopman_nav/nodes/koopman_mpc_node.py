@@ -147,10 +147,19 @@ class KoopmanMpcNode(Node):
             return
         position, velocity, _ = self._odom
         t = self._tracks_stamp_s if self._tracks_stamp_s is not None else 0.0
-        output = self.control.step(t, position, velocity, self.goal, self._tracks)
+        try:
+            output = self.control.step(t, position, velocity, self.goal, self._tracks)
+        except Exception as error:  # noqa: BLE001 - a planner bug must not stop the commands
+            self.get_logger().error(f'the control step raised {error!r}: commanding zero '
+                                    f'velocity (a hold)', throttle_duration_sec=WARN_PERIOD_S)
+            self.cmd_pub.publish(conv.velocity_to_twist(np.zeros(3)))
+            return
         command = output.command
         if not np.all(np.isfinite(command)):  # the planner guarantees it; the node re-checks
             command = np.zeros(3)
+        if output.plan.fallback:
+            self.get_logger().warn(f'plan fallback: {output.plan.status}',
+                                   throttle_duration_sec=WARN_PERIOD_S)
         self.cmd_pub.publish(conv.velocity_to_twist(np.clip(command, -self._v_max, self._v_max)))
         stamp_s = self._now_s()
         self.plan_pub.publish(conv.positions_to_path(output.plan.states[:, :3], 'map', stamp_s))

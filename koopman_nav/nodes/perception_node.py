@@ -32,6 +32,9 @@ WAITING_SCANS = 5  # [-] scans kept while their odometry is on its way (1 s at 5
 POSE_QOS = QoSProfile(depth=POSE_BUFFER, reliability=ReliabilityPolicy.RELIABLE)
 NODE_PARAMETERS = {  # name: (default, description)
     'max_pose_age_s': (0.1, '[s] largest |odometry stamp - scan stamp| of the pose used'),
+    'lidar_frame': ('lidar', "clouds in another frame_id are rejected (they are not the "
+                    "mounted LiDAR's)"),
+    'max_points': (300000, '[-] larger clouds are thinned evenly to this many points'),
 }
 
 
@@ -45,6 +48,10 @@ class PerceptionNode(Node):
         self.lidar_mount = SensorMount.from_parameters(p)
         self.config = PerceptionConfig.from_parameters(p, 'perception')
         self._max_pose_age_s = float(p['max_pose_age_s'])
+        self._lidar_frame = str(p['lidar_frame'])
+        self._max_points = int(p['max_points'])
+        if self._max_points <= 0:
+            raise ValueError(f'max_points: expected a positive number, got {self._max_points}')
         self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, Pose)
         self._waiting: deque = deque()  # scans newer than every pose, oldest first
         self.detections_pub = self.create_publisher(PointCloud2, topics.DETECTIONS,
@@ -73,6 +80,10 @@ class PerceptionNode(Node):
             self._detect(msg)
 
     def _detect(self, msg: PointCloud2, may_wait: bool = True) -> None:
+        if msg.header.frame_id != self._lidar_frame:
+            self._warn(f'rejected a cloud in frame {msg.header.frame_id!r}: the LiDAR frame is '
+                       f'{self._lidar_frame!r}')
+            return
         stamp_s = conv.stamp_to_seconds(msg.header.stamp)
         pose = self._pose_at(stamp_s)
         if pose is None and may_wait and (not self._poses or self._poses[-1][0] < stamp_s):
@@ -89,7 +100,13 @@ class PerceptionNode(Node):
                        f'its stamp {stamp_s:.3f} s')
             return
         try:
-            found = detect(conv.cloud_to_points(msg), pose, self.config)
+            points = conv.cloud_to_points(msg)
+            if len(points) > self._max_points:  # bounded work per scan, whatever arrives
+                stride = -(-len(points) // self._max_points)
+                self._warn(f'a cloud of {len(points)} points: thinned to every {stride}th '
+                           f'(max_points {self._max_points})')
+                points = points[::stride]
+            found = detect(points, pose, self.config)
         except ValueError as error:
             self._warn(f'skipped a malformed cloud: {error}')
             return

@@ -10,11 +10,19 @@ detection cloud is fed with the odometry pose nearest to its stamp (within ``max
 so a track out of the LiDAR's field of view coasts longer (``tracking.unseen_delete_after_s``);
 without such a pose it is fed without one (every miss counts). A malformed cloud is logged
 (throttled) and skipped. The core is :class:`koopman_nav.tracking.Tracker`.
+
+Bad input never drops a real scan: a second cloud with the stamp of the last one is merged
+into that update (the tracker is rewound to before it and fed the union), a cloud stamped
+more than ``max_future_s`` ahead of the node's clock is rejected (it would make every real
+scan look late), and an older one is skipped with a warning. When no detections came for
+``detections_timeout_s`` (perception dead or silent) no tracks are published, so koopman_mpc
+sees them go stale and holds.
 """
 
 from __future__ import annotations
 
 from collections import deque
+import copy
 
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -36,6 +44,8 @@ POSE_QOS = QoSProfile(depth=POSE_BUFFER, reliability=ReliabilityPolicy.RELIABLE)
 NODE_PARAMETERS = {  # name: (default, description)
     'publish_rate_hz': (5.0, '[Hz] rate of /obstacles/tracks and /obstacles/markers'),
     'max_pose_age_s': (0.1, '[s] largest |odometry stamp - detections stamp| of the pose used'),
+    'max_future_s': (0.5, '[s] detections stamped further ahead of the clock are rejected'),
+    'detections_timeout_s': (1.0, '[s] no detections this long: tracks are withheld (stale)'),
 }
 
 
@@ -51,6 +61,10 @@ class TrackerNode(Node):
         self._period_s = 1.0 / float(p['publish_rate_hz'])
         self._stamp_s = None
         self._max_pose_age_s = float(p['max_pose_age_s'])
+        self._max_future_s = float(p['max_future_s'])
+        self._detections_timeout_s = float(p['detections_timeout_s'])
+        self._last_detections = None  # (stamp_s, values, the tracker before that update)
+        self._detections_received_s = None  # node-clock time of the newest detections
         self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, position, orientation)
         self.tracks_pub = self.create_publisher(PointCloud2, topics.TRACKS, STATE_QOS)
         self.markers_pub = self.create_publisher(MarkerArray, topics.TRACK_MARKERS, STATE_QOS)
@@ -82,6 +96,9 @@ class TrackerNode(Node):
         with self.cycle_times.measure():
             self._update(msg)
 
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _update(self, msg: PointCloud2) -> None:
         try:
             values = conv.cloud_to_array(msg, conv.DETECTION_FIELDS).astype(np.float64)
@@ -90,6 +107,20 @@ class TrackerNode(Node):
                                    throttle_duration_sec=WARN_PERIOD_S)
             return
         stamp_s = conv.stamp_to_seconds(msg.header.stamp)
+        now_s = self._now_s()
+        if stamp_s > now_s + self._max_future_s:
+            self.get_logger().warn(f'rejected detections stamped {stamp_s - now_s:.2f} s in the '
+                                   f'future (> max_future_s {self._max_future_s} s)',
+                                   throttle_duration_sec=WARN_PERIOD_S)
+            return
+        if self._last_detections is not None and stamp_s == self._last_detections[0]:
+            # Two clouds of one instant: redo that update with both (never drop either).
+            _, previous, before = self._last_detections
+            values = np.vstack([previous, values])
+            self.tracker = copy.deepcopy(before)
+            self.get_logger().warn(f'two detection clouds stamped {stamp_s:.3f} s: merged',
+                                   throttle_duration_sec=WARN_PERIOD_S)
+        before = copy.deepcopy(self.tracker)
         skipped = self.tracker.stats.skipped_times
         position, orientation = self._pose_at(stamp_s)
         self.tracker.update(stamp_s, Detections(values[:, :3], values[:, 3]), position,
@@ -99,9 +130,16 @@ class TrackerNode(Node):
                                    'previous ones', throttle_duration_sec=WARN_PERIOD_S)
         else:
             self._stamp_s = stamp_s
+            self._last_detections = (stamp_s, values, before)
+            self._detections_received_s = now_s
 
     def _on_timer(self) -> None:
         if self._stamp_s is None:
+            return
+        silent_s = self._now_s() - self._detections_received_s
+        if silent_s > self._detections_timeout_s:
+            self.get_logger().warn(f'no detections for {silent_s:.1f} s (perception silent?): '
+                                   f'tracks withheld', throttle_duration_sec=WARN_PERIOD_S)
             return
         tracks = [track for track in self.tracker.tracks if track.confirmed]
         rows = [np.column_stack([np.full(len(t.times_s), t.track_id), self._stamp_s - t.times_s,
