@@ -52,7 +52,7 @@ koopman_mpc:
     mpc:
       horizon_steps: 15             # [steps] H, prediction horizon (3 s at Ts)
       ts: 0.2                       # [s] sampling period Ts of the planner and the predictions
-      backend: osqp                 # 'osqp' (sparse QP set up once) or 'cvxpy' (DPP oracle)
+      backend: daqp                 # 'daqp' (active set, condensed QP), 'osqp' (ADMM) or 'cvxpy'
       max_obstacles: 10             # [-] M_max, obstacles one QP holds; the nearest are kept
       velocity_gain_per_s: [1.8, 1.8, 1.8]  # [1/s] K_vel of the velocity loop (PX4 default)
       max_velocity_m_s: [2.0, 2.0, 1.0]     # [m/s] v_max, bounds velocities and commands
@@ -79,6 +79,8 @@ koopman_mpc:
       polishing: true               # OSQP solution polishing
       warm_start: true              # start from the previous solution shifted by one step
       cvxpy_solver: CLARABEL        # solver of the cvxpy backend: CLARABEL, OSQP or SCS
+      daqp_max_iter: 1000           # [-] DAQP iteration budget; beyond it the plan falls back
+      daqp_primal_tol: 1.0e-06      # [m, m/s^2] DAQP's largest accepted constraint violation
 simulator:
   ros__parameters:
     # The simulated world (koopman_nav.nodes.simulator_node; core in koopman_nav.sim).

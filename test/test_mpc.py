@@ -13,6 +13,9 @@ from koopman_nav.mpc import (
 from koopman_nav.mpc.cvxpy_backend import CvxpyBackend
 from koopman_nav.mpc.osqp_backend import OsqpBackend
 
+# The backends checked against the CVXPY oracle.
+FAST_BACKENDS = ('osqp', 'daqp')
+
 H = 15
 # Generous time budget for the tests: they must not depend on the machine's load.
 TEST_TIME_LIMIT_S = 10.0
@@ -50,7 +53,7 @@ def crossing_instance(rng, obstacles=3, horizon=H, ts=0.2):
 
 def test_default_config_is_valid_and_documented_defaults_hold():
     cfg = MpcConfig()
-    assert cfg.horizon_steps == 15 and cfg.ts == 0.2 and cfg.backend == 'osqp'
+    assert cfg.horizon_steps == 15 and cfg.ts == 0.2 and cfg.backend == 'daqp'
     assert cfg.max_obstacles == 10 and cfg.polytope == 'dodecahedron'
     assert cfg.horizon_s == pytest.approx(3.0)
     assert cfg.altitude_floor and cfg.min_altitude_m == 0.5 > cfg.uav_radius_m
@@ -172,14 +175,20 @@ def planners():
 
 
 @pytest.fixture(scope='module')
+def fast_planners():
+    """One planner per backend checked against the oracle, by name."""
+    return {backend: MpcPlanner(config(backend=backend)) for backend in FAST_BACKENDS}
+
+
+@pytest.fixture(scope='module')
 def instances():
     rng = np.random.default_rng(2024)
     return [crossing_instance(rng, obstacles=int(rng.integers(0, 6))) for _ in range(12)]
 
 
 def _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles):
-    """Both backends' plans of one instance (OSQP cold), after checking that they agree on the
-    status, the optimal cost and the first command."""
+    """Both backends' plans of one instance (the first one cold), after checking that they
+    agree on the status, the optimal cost and the first command."""
     osqp_planner.reset()
     ours, oracle = osqp_planner.plan(state, goal, obstacles), cvxpy_planner.plan(
         state, goal, obstacles)
@@ -189,13 +198,15 @@ def _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles):
     return ours, oracle
 
 
-def test_osqp_and_cvxpy_agree_on_cost_and_first_command(planners, instances):
-    osqp_planner, cvxpy_planner, _ = planners
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_backends_and_cvxpy_agree_on_cost_and_first_command(planners, fast_planners, instances,
+                                                           backend):
+    cvxpy_planner = planners[1]
     for state, goal, obstacles in instances:
-        _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles)
+        _agreeing_plans(fast_planners[backend], cvxpy_planner, state, goal, obstacles)
 
 
-def test_plans_satisfy_dynamics_bounds_and_half_spaces(planners, instances):
+def test_plans_satisfy_dynamics_bounds_and_half_spaces(planners, fast_planners, instances):
     osqp_planner, cvxpy_planner, hard = planners
     cfg = osqp_planner.config
     v_max, a_max = np.array(cfg.max_velocity_m_s), np.array(cfg.max_acceleration_m_s2)
@@ -203,7 +214,7 @@ def test_plans_satisfy_dynamics_bounds_and_half_spaces(planners, instances):
     feasible = 0
     for state, goal, obstacles in instances:
         hard_solution = hard.solve(osqp_planner.qp_data(state, goal, obstacles)[0])
-        for planner in (osqp_planner, cvxpy_planner):
+        for planner in (*fast_planners.values(), cvxpy_planner):
             plan = planner.plan(state, goal, obstacles)
             assert not plan.fallback
             assert plan.states.shape == (H + 1, 6) and plan.inputs.shape == (H, 3)
@@ -249,11 +260,13 @@ def inside_margin_instance():
                                                                  0.5)]
 
 
-def test_osqp_agrees_with_cvxpy_when_slacks_are_positive(planners):
-    """The OSQP QP leaves out the mu = 0 rows (their slack is a constant it computes) and
-    solves for the slacks in units of slack_unit_m; neither changes the soft problem's
-    solution, also where the penalty is active."""
-    osqp_planner, cvxpy_planner, _ = planners
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_backends_agree_with_cvxpy_when_slacks_are_positive(planners, fast_planners, backend):
+    """The OSQP and DAQP QPs leave out the mu = 0 rows (their slack is a constant they
+    compute), OSQP solves for the slacks in units of slack_unit_m, DAQP's condensed QP
+    eliminates the states; none of this changes the soft problem's solution, also where the penalty is
+    active."""
+    osqp_planner, cvxpy_planner = fast_planners[backend], planners[1]
     state, goal, obstacles = inside_margin_instance()
     data = osqp_planner.qp_data(state, goal, obstacles)[0]
     osqp_planner.reset()
@@ -272,7 +285,7 @@ def test_osqp_agrees_with_cvxpy_when_slacks_are_positive(planners):
 @pytest.mark.parametrize('slack_unit_m', [1.0, 0.3])
 def test_the_slack_unit_does_not_change_the_plan(planners, instances, slack_unit_m):
     reference_planner = planners[1]
-    planner = MpcPlanner(config(slack_unit_m=slack_unit_m))
+    planner = MpcPlanner(config(backend='osqp', slack_unit_m=slack_unit_m))
     for state, goal, obstacles in instances[:6] + [inside_margin_instance()]:
         planner.reset()
         plan, oracle = planner.plan(state, goal, obstacles), reference_planner.plan(
@@ -286,8 +299,9 @@ def test_a_large_primal_residual_is_refined_below_the_bound(instances):
     violations far above the bound; the continuation at refine_eps brings every one below."""
     loose = dict(eps_abs=1e-2, eps_rel=1e-2, polishing=False)
     bound = 1e-5
-    backends = {False: MpcPlanner(config(max_primal_residual_m=1.0, **loose)),
-                True: MpcPlanner(config(max_primal_residual_m=bound, refine_eps=1e-7, **loose))}
+    backends = {False: MpcPlanner(config(backend='osqp', max_primal_residual_m=1.0, **loose)),
+                True: MpcPlanner(config(backend='osqp', max_primal_residual_m=bound,
+                                        refine_eps=1e-7, **loose))}
     worst = {True: 0.0, False: 0.0}
     for state, goal, obstacles in instances + [inside_margin_instance()]:
         for refined, planner in backends.items():
@@ -316,10 +330,12 @@ def _row_violation(planner, data, solution):
         -margins.min(initial=0.0), -slacks.min(), -floor.min(), -floor_slacks.min()))
 
 
-def test_switched_off_slots_do_not_change_the_plan(planners):
-    """Three obstacles, then one: the two freed slots keep their old normals in A (only their
-    bounds are switched off), and the plan still agrees with the oracle's."""
-    osqp_planner, cvxpy_planner, _ = planners
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_switched_off_slots_do_not_change_the_plan(planners, fast_planners, backend):
+    """Three obstacles, then one: the two freed slots keep their old normals in OSQP's A (only
+    their bounds are switched off), DAQP's condensed QP drops their rows, and the plan still
+    agrees with the oracle's (the warm start carried across the changes)."""
+    osqp_planner, cvxpy_planner = fast_planners[backend], planners[1]
     rng = np.random.default_rng(11)
     state, goal, obstacles = crossing_instance(rng, obstacles=3)
     osqp_planner.reset()
@@ -353,7 +369,7 @@ def low_instances():
             for _ in range(12)]
 
 
-@pytest.mark.parametrize('backend', ['osqp', 'cvxpy'])
+@pytest.mark.parametrize('backend', FAST_BACKENDS + ('cvxpy',))
 def test_floor_holds_a_dive_towards_a_goal_below_it(backend):
     """Descending at 1 m/s towards a goal on the ground: the plan levels off at the floor (and
     without the floor it goes down to the goal)."""
@@ -375,10 +391,11 @@ def test_floor_holds_a_dive_towards_a_goal_below_it(backend):
     assert FLOOR_M - TOLERANCE <= lowest < FLOOR_M + 0.05
 
 
-def test_a_start_on_the_ground_climbs_to_the_floor(planners):
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_a_start_on_the_ground_climbs_to_the_floor(planners, fast_planners, backend):
     """At rest on the ground (z = 0, below the floor: the hard problem is infeasible), with a
     goal on the ground: the plan climbs as fast as the bounds allow and stays at the floor."""
-    osqp_planner, cvxpy_planner, _ = planners
+    osqp_planner, cvxpy_planner = fast_planners[backend], planners[1]
     state, goal = np.zeros(6), np.array([4.0, 0.0, 0.0])
     v_max_z = osqp_planner.config.max_velocity_m_s[2]
     for planner in (osqp_planner, cvxpy_planner):
@@ -400,7 +417,7 @@ def test_a_start_on_the_ground_climbs_to_the_floor(planners):
     assert cost == pytest.approx(qp_cost(osqp_planner.config, data, oracle.states,
                                          oracle.inputs, oracle.slacks_m), rel=TOLERANCE)
     # Flown on the exact model, the UAV is above the floor within a second and stays there.
-    planner = MpcPlanner(config())
+    planner = MpcPlanner(config(backend=backend))
     heights = []
     for _ in range(15):
         plan = planner.plan(state, goal)
@@ -409,8 +426,10 @@ def test_a_start_on_the_ground_climbs_to_the_floor(planners):
     assert min(heights[5:]) >= FLOOR_M - TOLERANCE
 
 
-def test_osqp_and_cvxpy_agree_with_the_floor_active(planners, low_instances):
-    osqp_planner, cvxpy_planner, _ = planners
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_backends_and_cvxpy_agree_with_the_floor_active(planners, fast_planners, low_instances,
+                                                       backend):
+    osqp_planner, cvxpy_planner = fast_planners[backend], planners[1]
     pressed = 0
     for state, goal, obstacles in low_instances:
         ours, oracle = _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles)
@@ -442,7 +461,7 @@ def test_the_floor_does_not_change_plans_far_above_it(planners, instances):
     """At 2 m (the floor within the horizon's reach, its rows on, not binding) the plans are
     those of a planner without a floor; at 6 m the rows are switched off."""
     osqp_planner = planners[0]
-    unfloored = MpcPlanner(config(altitude_floor=False))
+    unfloored = MpcPlanner(config(backend='osqp', altitude_floor=False))
     up = np.array([0.0, 0.0, 4.0])
     compared = 0
     for state, goal, obstacles in instances:
@@ -469,7 +488,7 @@ def test_a_shifted_plan_below_the_floor_is_not_reused():
     floor is replaced by braking."""
     planner = MpcPlanner(config(altitude_floor=False))
     first = planner.plan(*DIVE)
-    floored = MpcPlanner(config())
+    floored = MpcPlanner(config(backend='osqp'))
     floored._last_plan = first
     floored.backend._solver.update_settings(max_iter=1)
     state = planner.a_matrix @ DIVE[0] + planner.b_matrix @ first.command
@@ -529,8 +548,13 @@ def test_uav_inside_the_safety_distance_moves_away():
     assert np.linalg.norm(plan.states[-1, :3] - obstacle) > 1.1 - TOLERANCE
 
 
-def test_solver_failure_falls_back_to_a_finite_bounded_command(rng):
-    cfg = config(max_iter=1)
+# An iteration budget of one, per backend: the solve fails.
+ONE_ITERATION = {'osqp': dict(max_iter=1), 'daqp': dict(daqp_max_iter=1)}
+
+
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_solver_failure_falls_back_to_a_finite_bounded_command(rng, backend):
+    cfg = config(backend=backend, **ONE_ITERATION[backend])
     v_max = np.array(cfg.max_velocity_m_s)
     state, goal, obstacles = crossing_instance(rng)
     state[3:] = [3.5, -0.5, 1.4]  # faster than v_max: braking must still give a valid command
@@ -541,18 +565,23 @@ def test_solver_failure_falls_back_to_a_finite_bounded_command(rng):
     assert np.all(np.abs(plan.states[-1, 3:]) < np.abs(state[3:]))  # it brakes
 
 
-def test_failure_after_a_good_plan_shifts_the_previous_plan():
-    planner = MpcPlanner(config())
+@pytest.mark.parametrize('backend, message', [('osqp', 'maximum iterations'),
+                                              ('daqp', 'iteration limit')])
+def test_failure_after_a_good_plan_shifts_the_previous_plan(backend, message):
+    planner = MpcPlanner(config(backend=backend))
     state, goal = np.array([0.0, 0.0, 1.5, 1.0, 0.0, 0.0]), np.array([8.0, 0.0, 1.5])
     first = planner.plan(state, goal, [])
     assert first.status == 'solved'
-    # Force the next solve to fail: an iteration budget of one.
-    planner.backend._solver.update_settings(max_iter=1)
+    # Force the next solve to fail: an iteration budget of one (the backend's copy of the
+    # configuration, as the planner's own is frozen).
+    planner.backend.config = replace(planner.config, **ONE_ITERATION[backend])
+    if backend == 'osqp':
+        planner.backend._solver.update_settings(max_iter=1)
     state = planner.a_matrix @ state + planner.b_matrix @ first.command
     second = planner.plan(state, goal, [])
     assert second.fallback and second.status.endswith('previous plan shifted')
     np.testing.assert_allclose(second.command, first.inputs[1])
-    assert 'max iter' in second.status or 'maximum iterations' in second.status
+    assert message in second.status
 
 
 def test_warm_start_cuts_the_iterations_of_a_repeated_solve(rng):
@@ -577,7 +606,7 @@ def test_receding_horizon_warm_start_does_not_cost_iterations():
     for seed in range(1, 31):
         state, goal, obstacles = crossing_instance(np.random.default_rng(seed), obstacles=2)
         for warm_start in (True, False):
-            planner = MpcPlanner(config(warm_start=warm_start))
+            planner = MpcPlanner(config(backend='osqp', warm_start=warm_start))
             x = state.copy()
             for step in range(10):
                 shifted = [replace(o, positions=np.vstack([o.positions[step:],

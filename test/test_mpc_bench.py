@@ -5,25 +5,43 @@ from __future__ import annotations
 from dataclasses import replace
 
 from koopman_nav.bench import mpc as bench
+from koopman_nav.mpc import BACKENDS
 
 TINY = replace(bench.QUICK, horizons=(5,), obstacle_counts=(0, 2), steps=4, weight_episodes=1,
-               weight_steps=6, target_horizon=5, target_obstacles=2)
+               weight_steps=6, target_horizon=5, target_obstacles=2, target_episodes=1,
+               target_repeats=2, load_processes=1)
 
 
-def test_tiny_benchmark_reports_both_backends_and_targets(tmp_path):
+def test_tiny_benchmark_reports_every_backend_and_targets(tmp_path):
     grid = bench.run_grid(TINY)
     assert set(grid) == {(5, 0), (5, 2)}
     for timing in grid.values():
-        assert set(timing) == {'osqp', 'cvxpy'}
-        assert timing['osqp'].plan_s.shape == timing['cvxpy'].plan_s.shape == (TINY.steps,)
-        assert timing['osqp'].fallbacks == timing['cvxpy'].fallbacks == 0
+        assert set(timing) == set(BACKENDS)
+        assert all(t.plan_s.shape == (TINY.steps,) and t.fallbacks == 0
+                   for t in timing.values())
+    episodes = bench.target_episodes(TINY)
+    targets = bench.run_targets(TINY, episodes)
+    assert all(t.plan_s.shape == (TINY.target_repeats * TINY.steps,) for t in targets.values())
+    loads = bench.load_check(TINY, episodes, targets)
+    assert set(loads) == set(BACKENDS)
     weights = bench.weight_study(TINY)
     assert [row['variant'] for row in weights] == [name for name, _ in bench.WEIGHT_VARIANTS]
-    report = bench.render_report(TINY, grid, weights, quick=True)
-    assert '## Targets (H = 5, M = 2)' in report
-    assert report.count('PASS') + report.count('MISS') == 4
+    report = bench.render_report(TINY, grid, weights, True, targets, loads)
+    assert '## Targets (H = 5, M = 2)' in report and '## Under load' in report
+    assert report.count('PASS') + report.count('MISS') == 5
     bench.plot_scaling(TINY, grid, tmp_path / 'scaling.png')
     assert (tmp_path / 'scaling.png').stat().st_size > 0
+
+
+def test_the_default_backend_gives_the_same_commands_under_load():
+    """Iteration-limited, no wall clock: a replay with the machine loaded gives bit-identical
+    commands (the replay also repeats the idle one exactly)."""
+    episodes = bench.target_episodes(TINY)
+    idle = bench.run_targets(TINY, episodes)
+    default = TINY.backends[0]
+    steps = TINY.steps
+    assert (idle[default].commands[:steps] == idle[default].commands[steps:]).all()
+    assert bench.load_check(TINY, episodes, idle)[default].identical
 
 
 def test_episodes_are_seeded():

@@ -1,18 +1,23 @@
-"""MPC planner benchmark: solve time of the OSQP backend against the CVXPY backend, and targets.
+"""MPC planner benchmark: solve time of the DAQP, OSQP and CVXPY backends, ratios and targets.
 
 Run ``python -m koopman_nav.bench.mpc [--quick] [--out DIR]``. It prints a Markdown report and
 writes ``report.md`` and ``scaling.png`` to DIR (default ``results/mpc``).
 
-Protocol: for every horizon H and obstacle count M, seeded episodes put a UAV at rest 20 m
-from its goal with M obstacles crossing its route on straight or curved (constant turn rate)
-paths, timed to meet it; the obstacles' true future positions are their predictions. Each
-episode is flown in closed loop (the exact discrete model) by an OSQP planner, which records
-the sequence of consecutive instances (state, goal, predictions). Both backends, each set up
-once per episode (M_max = max(10, M)), then re-plan the same sequences in order, as a 5 Hz
-loop does, so the OSQP warm start works as it would on the vehicle. Timed is the wall time of
-``MpcPlanner.plan`` (validation, face selection, QP update and solve) and, for OSQP, its own
-solve time. A second table flies the same crossing episodes with the paper's cost and with the
-extra weights, to show what the terminal and input-rate weights do. BLAS runs single-threaded.
+Protocol: for every horizon H and obstacle count M, seeded episodes put a UAV at rest 20 m from
+its goal with M obstacles crossing its route on straight or curved (constant turn rate) paths,
+timed to meet it; the obstacles' true future positions are their predictions. Each episode is
+flown in closed loop (the exact discrete model) by an OSQP planner, which records the sequence
+of consecutive instances (state, goal, predictions). Every backend, set up once per episode
+(M_max = max(10, M)), then re-plans the same sequences in order, as a 5 Hz loop does, so the
+warm starts work as they would on the vehicle; the backends take turns episode by episode, in
+one process, so they share the machine's load. Timed is the wall time of ``MpcPlanner.plan``
+(validation, face selection, QP update and solve) and the solver's own solve time. The targets
+are measured on a larger set of the target cell's episodes, replayed ``target_repeats`` times
+(all calls pooled), and the same set is replayed once more while ``load_processes`` busy
+processes load the machine: the commands of each backend must come out bit-identical (no
+wall-clock dependent outcome). A last table flies the same crossing episodes with the paper's
+cost and with the extra weights, to show what the terminal and input-rate weights do. BLAS runs
+single-threaded.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import argparse
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 import math
+from multiprocessing import Event, Process
 import os
 from pathlib import Path
 import platform
@@ -32,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
-from koopman_nav.mpc import MpcConfig, MpcPlanner, ObstaclePrediction, Plan
+from koopman_nav.mpc import BACKENDS, MpcConfig, MpcPlanner, ObstaclePrediction, Plan
 
 
 @dataclass(frozen=True)
@@ -52,8 +58,12 @@ class BenchConfig:
     weight_episodes: episodes of the cost-weight table.
     weight_steps: planner calls per episode of the cost-weight table (75: 15 s, time to arrive).
     target_horizon, target_obstacles: the grid cell of the targets.
-    target_p50_s, target_p99_s: OSQP plan() time targets [s].
-    target_speedup: required ratio of CVXPY to OSQP p50 plan() time.
+    target_episodes: episodes of the target set (each ``steps`` calls).
+    target_repeats: replays of the target set per backend.
+    target_p50_s, target_p99_s: plan() time targets of the default backend [s].
+    target_speedup: required ratio of CVXPY to the default backend's p50 plan() time.
+    load_processes: busy processes of the load check (0: no check).
+    backends: the backends compared, the default first.
     """
 
     horizons: tuple[int, ...] = (10, 15, 20, 30)
@@ -68,13 +78,18 @@ class BenchConfig:
     weight_steps: int = 75
     target_horizon: int = 15
     target_obstacles: int = 5
-    target_p50_s: float = 2e-3
-    target_p99_s: float = 5e-3
+    target_episodes: int = 4
+    target_repeats: int = 3
+    target_p50_s: float = 1e-3
+    target_p99_s: float = 3e-3
     target_speedup: float = 20.0
+    load_processes: int = 2
+    backends: tuple[str, ...] = BACKENDS
 
 
 FULL = BenchConfig()
-QUICK = replace(FULL, episodes=1, steps=25, weight_episodes=2)
+QUICK = replace(FULL, episodes=1, steps=25, weight_episodes=2, target_episodes=2,
+                target_repeats=1)
 
 # Obstacles meet the route between these fractions of its length, within this lateral and
 # vertical scatter [m] of it, and have radii in this range [m].
@@ -162,7 +177,8 @@ def fly(planner: MpcPlanner, goal: NDArray[np.float64], paths: Sequence[Obstacle
 
 
 def _config(horizon: int, backend: str, obstacles: int) -> MpcConfig:
-    """The default planner for a grid cell, with room for its M obstacles (M_max >= M)."""
+    """The default planner for a grid cell, with room for its M obstacles (M_max >= M), for
+    the exact discrete model the episodes fly (no command latency to compensate)."""
     return MpcConfig(horizon_steps=horizon, backend=backend,
                      max_obstacles=max(MpcConfig().max_obstacles, obstacles))
 
@@ -213,15 +229,88 @@ def replay(backend: str, horizon: int, episodes: Sequence[Episode]) -> Timing:
                   np.array(costs), np.array(commands))
 
 
+def _joined(timings: Sequence[Timing]) -> Timing:
+    """The calls of several replays, pooled in order."""
+    return Timing(*(np.concatenate([getattr(t, name) for t in timings])
+                    for name in ('plan_s', 'solver_s', 'iterations')),
+                  sum(t.fallbacks for t in timings),
+                  *(np.concatenate([getattr(t, name) for t in timings])
+                    for name in ('costs', 'commands')))
+
+
+def replay_all(backends: Sequence[str], horizon: int, episodes: Sequence[Episode],
+               repeats: int = 1) -> dict[str, Timing]:
+    """Every backend on the same episodes, taking turns episode by episode (so they share the
+    machine's load), ``repeats`` times; the calls of each backend pooled."""
+    runs: dict[str, list[Timing]] = {backend: [] for backend in backends}
+    for _ in range(repeats):
+        for episode in episodes:
+            for backend in backends:
+                runs[backend].append(replay(backend, horizon, [episode]))
+    return {backend: _joined(timings) for backend, timings in runs.items()}
+
+
 def run_grid(cfg: BenchConfig) -> dict[tuple[int, int], dict[str, Timing]]:
-    """Both backends on the same instances for every (H, M)."""
+    """Every backend on the same instances for every (H, M)."""
     results = {}
     for horizon in cfg.horizons:
         for obstacles in cfg.obstacle_counts:
             episodes = make_episodes(cfg, horizon, obstacles, cfg.episodes)
-            results[horizon, obstacles] = {backend: replay(backend, horizon, episodes)
-                                           for backend in ('osqp', 'cvxpy')}
+            results[horizon, obstacles] = replay_all(cfg.backends, horizon, episodes)
     return results
+
+
+def target_episodes(cfg: BenchConfig) -> list[Episode]:
+    """The target set: ``target_episodes`` episodes of the target cell (their own seeds)."""
+    return make_episodes(cfg, cfg.target_horizon, cfg.target_obstacles, cfg.target_episodes,
+                         seed_offset=1)
+
+
+def run_targets(cfg: BenchConfig, episodes: Sequence[Episode]) -> dict[str, Timing]:
+    """Every backend on the target set, ``target_repeats`` times."""
+    return replay_all(cfg.backends, cfg.target_horizon, episodes, cfg.target_repeats)
+
+
+def _spin(stop: Event) -> None:
+    """A busy loop until ``stop`` is set: the load of the load check."""
+    while not stop.is_set():
+        for _ in range(10000):
+            pass
+
+
+@dataclass(frozen=True)
+class LoadCheck:
+    """One backend's replay of the target set on a loaded machine against an idle one."""
+
+    identical: bool
+    max_command_diff_m_s: float
+    loaded: Timing
+
+
+def load_check(cfg: BenchConfig, episodes: Sequence[Episode],
+               idle: dict[str, Timing]) -> dict[str, LoadCheck]:
+    """Replay the target set once more per backend with ``load_processes`` busy processes
+    running, and compare the commands with the first idle replay's, bit for bit."""
+    stop = Event()
+    workers = [Process(target=_spin, args=(stop,), daemon=True)
+               for _ in range(cfg.load_processes)]
+    for worker in workers:
+        worker.start()
+    try:
+        loaded = replay_all(cfg.backends, cfg.target_horizon, episodes)
+    finally:
+        stop.set()
+        for worker in workers:
+            worker.join()
+    checks = {}
+    calls = sum(len(episode.instances) for episode in episodes)
+    for backend, timing in loaded.items():
+        reference = idle[backend].commands[:calls]
+        checks[backend] = LoadCheck(
+            identical=bool(np.array_equal(reference, timing.commands)),
+            max_command_diff_m_s=float(np.abs(reference - timing.commands).max()),
+            loaded=timing)
+    return checks
 
 
 WEIGHT_VARIANTS = (
@@ -283,53 +372,98 @@ def _ms(value: float) -> str:
     return f'{value * 1e3:.2f}'
 
 
+def _agreement(ours: Timing, oracle: Timing) -> tuple[float, float]:
+    """Median relative cost difference and largest first-command difference [m/s] against the
+    oracle, over the calls both solved."""
+    both = np.isfinite(ours.costs) & np.isfinite(oracle.costs)
+    if not both.any():
+        return 0.0, 0.0
+    relative = (np.abs(ours.costs[both] - oracle.costs[both])
+                / np.maximum(np.abs(oracle.costs[both]), 1e-12))
+    return float(np.median(relative)), float(np.abs(ours.commands[both]
+                                                    - oracle.commands[both]).max())
+
+
+def _backend_rows(timings: dict[str, Timing], default: str, label: str) -> list[str]:
+    """One table row per backend: times, iterations, fallbacks, ratio to the default backend
+    and agreement with CVXPY."""
+    rows = []
+    reference = np.median(timings[default].plan_s)
+    for backend, timing in timings.items():
+        relative, command = (_agreement(timing, timings['cvxpy']) if 'cvxpy' in timings
+                             else (math.nan, math.nan))
+        rows.append(
+            f'| {label}{backend} | {_ms(np.median(timing.plan_s))} | '
+            f'{_ms(np.percentile(timing.plan_s, 99))} | {_ms(np.median(timing.solver_s))} | '
+            f'{np.median(timing.iterations):.0f} | {np.percentile(timing.iterations, 99):.0f} | '
+            f'{timing.fallbacks} | {np.median(timing.plan_s) / reference:.2f} | '
+            f'{relative:.1e} | {command:.1e} |')
+    return rows
+
+
+_BACKEND_HEADER = ('plan p50 | plan p99 | solver p50 | iter p50 | iter p99 | fallbacks | '
+                   'p50 / default | cost rel. diff p50 | command diff max [m/s] |')
+
+
 def render_report(cfg: BenchConfig, grid: dict[tuple[int, int], dict[str, Timing]],
-                  weights: list[dict[str, float | str]], quick: bool) -> str:
+                  weights: list[dict[str, float | str]], quick: bool,
+                  targets: dict[str, Timing] | None = None,
+                  loads: dict[str, LoadCheck] | None = None) -> str:
     """The Markdown report."""
+    default = cfg.backends[0]
     lines = ['# MPC planner benchmark', '',
              f'{"Quick" if quick else "Full"} run, {platform.processor() or platform.machine()}, '
              f'{os.cpu_count()} cores, load average {_load_average()} at the end, '
              f'Python {sys.version.split()[0]}, BLAS single-threaded. '
              f'{cfg.episodes} episode(s) x {cfg.steps} consecutive plan() calls per cell, the '
-             'same instances for both backends; M_max = max(10, M). Times in ms. The first call '
-             'of each episode is timed too (for CVXPY it compiles the DPP problem, which sets its '
-             'p99).', '',
-             '| H | M | OSQP plan p50 | OSQP plan p99 | OSQP solver p50 | OSQP iter p50 | '
-             'OSQP iter p99 | OSQP fallbacks | CVXPY plan p50 | CVXPY plan p99 | CVXPY iter p50 '
-             '| CVXPY fallbacks | ratio p50 | cost rel. diff p50 | command diff max [m/s] |',
-             '|' + '---|' * 15]
+             'same instances for every backend; M_max = max(10, M). Times in ms; ratios are '
+             f'p50 plan() times over the default backend\'s ({default}); the cost and command '
+             'differences are against CVXPY (CLARABEL). The first call of each episode is timed '
+             'too (for CVXPY it compiles the DPP problem, which sets its p99).', '',
+             '| H | M | backend | ' + _BACKEND_HEADER, '|' + '---|' * 12]
     for (horizon, obstacles), timing in grid.items():
-        ours, theirs = timing['osqp'], timing['cvxpy']
-        both = np.isfinite(ours.costs) & np.isfinite(theirs.costs)
-        relative = (np.abs(ours.costs[both] - theirs.costs[both])
-                    / np.maximum(np.abs(theirs.costs[both]), 1e-12))
-        command = np.abs(ours.commands[both] - theirs.commands[both]).max() if both.any() else 0
-        ratio = np.median(theirs.plan_s) / np.median(ours.plan_s)
-        lines.append(
-            f'| {horizon} | {obstacles} | {_ms(np.median(ours.plan_s))} | '
-            f'{_ms(np.percentile(ours.plan_s, 99))} | {_ms(np.median(ours.solver_s))} | '
-            f'{np.median(ours.iterations):.0f} | {np.percentile(ours.iterations, 99):.0f} | '
-            f'{ours.fallbacks} | {_ms(np.median(theirs.plan_s))} | '
-            f'{_ms(np.percentile(theirs.plan_s, 99))} | {np.median(theirs.iterations):.0f} | '
-            f'{theirs.fallbacks} | {ratio:.1f} | '
-            f'{np.median(relative) if relative.size else 0:.1e} | {command:.3f} |')
-    target = grid.get((cfg.target_horizon, cfg.target_obstacles))
-    lines += ['', f'## Targets (H = {cfg.target_horizon}, M = {cfg.target_obstacles})', '',
-              '| target | measured | result |', '|---|---|---|']
-    if target is not None:
-        ours, theirs = target['osqp'], target['cvxpy']
-        p50, p99 = np.median(ours.plan_s), np.percentile(ours.plan_s, 99)
-        ratio = np.median(theirs.plan_s) / p50
-        for name, measured, passed in (
-                (f'OSQP plan() p50 <= {_ms(cfg.target_p50_s)} ms', f'{_ms(p50)} ms',
-                 p50 <= cfg.target_p50_s),
-                (f'OSQP plan() p99 <= {_ms(cfg.target_p99_s)} ms', f'{_ms(p99)} ms',
-                 p99 <= cfg.target_p99_s),
-                (f'CVXPY / OSQP p50 >= {cfg.target_speedup:.0f}', f'{ratio:.1f}',
-                 ratio >= cfg.target_speedup),
-                ('CVXPY plan() p50 < 100 ms (the paper)', f'{_ms(np.median(theirs.plan_s))} ms',
-                 np.median(theirs.plan_s) < 0.1)):
-            lines.append(f'| {name} | {measured} | {"PASS" if passed else "MISS"} |')
+        lines += _backend_rows(timing, default, f'{horizon} | {obstacles} | ')
+    if targets is not None:
+        calls = targets[default].plan_s.size
+        lines += ['', f'## Target set (H = {cfg.target_horizon}, M = {cfg.target_obstacles})', '',
+                  f'{cfg.target_episodes} episodes x {cfg.steps} calls, replayed '
+                  f'{cfg.target_repeats} times per backend, {calls} calls pooled.', '',
+                  '| backend | ' + _BACKEND_HEADER, '|' + '---|' * 10]
+        lines += _backend_rows(targets, default, '')
+        p50 = np.median(targets[default].plan_s)
+        p99 = np.percentile(targets[default].plan_s, 99)
+        checks = [(f'{default} plan() p50 <= {_ms(cfg.target_p50_s)} ms', f'{_ms(p50)} ms',
+                   p50 <= cfg.target_p50_s),
+                  (f'{default} plan() p99 <= {_ms(cfg.target_p99_s)} ms', f'{_ms(p99)} ms',
+                   p99 <= cfg.target_p99_s)]
+        if 'cvxpy' in targets:
+            ratio = np.median(targets['cvxpy'].plan_s) / p50
+            checks += [(f'CVXPY / {default} p50 >= {cfg.target_speedup:.0f}', f'{ratio:.1f}',
+                        ratio >= cfg.target_speedup),
+                       ('CVXPY plan() p50 < 100 ms (the paper)',
+                        f'{_ms(np.median(targets["cvxpy"].plan_s))} ms',
+                        np.median(targets['cvxpy'].plan_s) < 0.1)]
+        if loads:
+            checks.append((f'{default}: the same commands under load',
+                           'identical' if loads[default].identical else
+                           f'max diff {loads[default].max_command_diff_m_s:.1e} m/s',
+                           loads[default].identical))
+        lines += ['', f'## Targets (H = {cfg.target_horizon}, M = {cfg.target_obstacles})', '',
+                  '| target | measured | result |', '|---|---|---|']
+        lines += [f'| {name} | {measured} | {"PASS" if passed else "MISS"} |'
+                  for name, measured, passed in checks]
+    if loads:
+        lines += ['', f'## Under load ({cfg.load_processes} busy processes)', '',
+                  'The target set replayed once more per backend while busy processes load the '
+                  'machine, against the first idle replay.', '',
+                  '| backend | commands | plan p50 loaded | plan p99 loaded | fallbacks loaded |',
+                  '|---|---|---|---|---|']
+        for backend, check in loads.items():
+            verdict = ('bit-identical' if check.identical
+                       else f'differ (max {check.max_command_diff_m_s:.1e} m/s)')
+            lines.append(f'| {backend} | {verdict} | {_ms(np.median(check.loaded.plan_s))} | '
+                         f'{_ms(np.percentile(check.loaded.plan_s, 99))} | '
+                         f'{check.loaded.fallbacks} |')
     lines += ['', '## Cost weights (H = 15, 3 crossing obstacles, closed loop)', '',
               '| variant | arrival [s] | arrived | overshoot [m] | mean command change '
               '[m/s per step] | min clearance [m] | iterations p50 | fallbacks |',
@@ -352,14 +486,14 @@ def plot_scaling(cfg: BenchConfig, grid: dict[tuple[int, int], dict[str, Timing]
     figure = Figure(figsize=(7.5, 4.5))
     axes = figure.subplots()
     for horizon in cfg.horizons:
-        for backend, style in (('osqp', '-o'), ('cvxpy', '--s')):
+        for backend, style in zip(cfg.backends, ('-o', '-^', '--s', ':x')):
             times = [np.median(grid[horizon, m][backend].plan_s) * 1e3
                      for m in cfg.obstacle_counts]
             axes.plot(cfg.obstacle_counts, times, style, label=f'{backend} H={horizon}')
     axes.set_yscale('log')
     axes.set_xlabel('obstacles M')
     axes.set_ylabel('plan() p50 [ms]')
-    axes.set_title('MPC solve time, OSQP (solid) vs CVXPY (dashed)')
+    axes.set_title('MPC solve time per backend')
     axes.grid(True, which='both', alpha=0.3)
     axes.legend(fontsize=7, ncol=2)
     figure.tight_layout()
@@ -376,8 +510,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = QUICK if args.quick else FULL
     with threadpool_limits(limits=1):
         grid = run_grid(cfg)
+        episodes = target_episodes(cfg)
+        targets = run_targets(cfg, episodes)
+        loads = load_check(cfg, episodes, targets) if cfg.load_processes else None
         weights = weight_study(cfg)
-    report = render_report(cfg, grid, weights, args.quick)
+    report = render_report(cfg, grid, weights, args.quick, targets, loads)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / 'report.md').write_text(report, encoding='utf-8')
     plot_scaling(cfg, grid, args.out / 'scaling.png')

@@ -1,8 +1,9 @@
-"""Convex MPC planner of the paper (Sec. IV): dodecahedral obstacle half-spaces, OSQP or CVXPY.
+"""Convex MPC planner of the paper (Sec. IV): dodecahedral obstacle half-spaces; DAQP, OSQP or
+CVXPY.
 
-Pure numpy/scipy/osqp/cvxpy; no ROS. The entry point is :class:`MpcPlanner`::
+Pure numpy/scipy/daqp/osqp/cvxpy; no ROS. The entry point is :class:`MpcPlanner`::
 
-    planner = MpcPlanner(MpcConfig(horizon_steps=15, backend='osqp'))
+    planner = MpcPlanner(MpcConfig(horizon_steps=15, backend='daqp'))
     plan = planner.plan(state, goal, [ObstaclePrediction(positions, radius), ...])
     send(plan.command)   # always finite and within +-v_max; plan.fallback says if it is a
                          # fallback and plan.status why

@@ -15,7 +15,7 @@ from dataclasses import dataclass, fields
 from koopman_nav.parameters import config_options
 from koopman_nav.validation import finite, integer, non_negative, positive
 
-BACKENDS = ('osqp', 'cvxpy')
+BACKENDS = ('daqp', 'osqp', 'cvxpy')
 POLYTOPES = ('dodecahedron', 'tangent')
 CVXPY_SOLVERS = ('CLARABEL', 'OSQP', 'SCS')
 
@@ -36,8 +36,10 @@ class MpcConfig:
     ----------
     horizon_steps: H, the number of steps of the prediction horizon [steps] (15: 3 s at Ts).
     ts: sampling period Ts of the planner and of the obstacle predictions [s] (the paper: 0.2).
-    backend: 'osqp' (sparse QP set up once, the default) or 'cvxpy' (the same problem as a DPP
-        CVXPY problem, the oracle and the paper's baseline).
+    backend: 'daqp' (dual active set on the condensed dense QP, the default: the fastest,
+        see docs/mpc.md), 'osqp' (ADMM on the sparse QP set up once) or 'cvxpy' (the same
+        problem as a DPP CVXPY problem, the oracle and the paper's baseline). All three solve
+        the same exact-penalty problem.
     max_obstacles: M_max, the most obstacles one QP holds; nearer ones are kept when more are
         given [-]. Every allocated slot costs OSQP time per iteration even when switched off
         (H = 15, M = 5, the benchmark's instances replayed three times, fastest of the three
@@ -112,11 +114,15 @@ class MpcConfig:
     warm_start: start OSQP from the previous solution shifted by one step.
     cvxpy_solver: solver of the CVXPY backend: 'CLARABEL' (interior point, the default),
         'OSQP' or 'SCS'.
+    daqp_max_iter: DAQP iteration budget (active-set changes) [-]; a plan that needs more
+        falls back.
+    daqp_primal_tol: DAQP primal feasibility tolerance [m, m/s^2]: the largest violation of a
+        constraint row it accepts.
     """
 
     horizon_steps: int = 15
     ts: float = 0.2
-    backend: str = 'osqp'
+    backend: str = 'daqp'
     max_obstacles: int = 10
     velocity_gain_per_s: tuple[float, ...] = (1.8, 1.8, 1.8)
     max_velocity_m_s: tuple[float, ...] = (2.0, 2.0, 1.0)
@@ -143,15 +149,17 @@ class MpcConfig:
     polishing: bool = True
     warm_start: bool = True
     cvxpy_solver: str = 'CLARABEL'
+    daqp_max_iter: int = 1000
+    daqp_primal_tol: float = 1.0e-6
 
     def __post_init__(self) -> None:
         for name, low, high in (('horizon_steps', 1, _MAX_HORIZON_STEPS),
                                 ('max_obstacles', 0, _MAX_OBSTACLES),
-                                ('max_iter', 1, None)):
+                                ('max_iter', 1, None), ('daqp_max_iter', 1, None)):
             object.__setattr__(self, name, integer(getattr(self, name), name, low, high))
         for name in ('ts', 'uav_radius_m', 'slack_weight', 'max_reference_distance_m',
                      'eps_abs', 'eps_rel', 'time_limit_s', 'osqp_rho', 'slack_unit_m',
-                     'max_primal_residual_m', 'refine_eps'):
+                     'max_primal_residual_m', 'refine_eps', 'daqp_primal_tol'):
             object.__setattr__(self, name, positive(getattr(self, name), name))
         for name in ('safety_margin_m', 'terminal_weight', 'slack_quadratic_weight'):
             object.__setattr__(self, name, non_negative(getattr(self, name), name))

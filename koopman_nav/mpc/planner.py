@@ -1,7 +1,8 @@
 """The MPC planner: validated inputs in, a plan with a safe command out, every Ts.
 
-:class:`MpcPlanner` builds its backend once (OSQP or CVXPY, see :class:`MpcConfig`), then each
-call of :meth:`MpcPlanner.plan` selects the obstacle half-spaces, fills the QP data and solves.
+:class:`MpcPlanner` builds its backend once (DAQP, OSQP or CVXPY, see :class:`MpcConfig`), then
+each call of :meth:`MpcPlanner.plan` selects the obstacle half-spaces, fills the QP data and
+solves.
 When the solver does not return a solved, finite solution within its budget, the plan falls
 back to the previous plan shifted one step (if it is still feasible for the current
 constraints), else to braking to zero velocity within the acceleration bound; ``fallback`` is
@@ -19,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from koopman_nav.mpc.config import MpcConfig
 from koopman_nav.mpc.cvxpy_backend import CvxpyBackend
+from koopman_nav.mpc.daqp_backend import DaqpBackend
 from koopman_nav.mpc.model import (
     POSITION, STATE_DIM, VELOCITY, QpData, braking_inputs, discretize, floor_violations,
     qp_cost, rollout, velocity_envelope)
@@ -30,6 +32,7 @@ SOLVED = 'solved'
 # Slack [m, m/s, m/s^2] allowed when a shifted previous plan is checked against the current
 # bounds and half-spaces: rounding, far below any physical effect.
 FEASIBILITY_TOLERANCE = 1e-6
+_BACKEND_CLASSES = {'daqp': DaqpBackend, 'osqp': OsqpBackend, 'cvxpy': CvxpyBackend}
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,8 +119,7 @@ class MpcPlanner:
         self.config = config if config is not None else MpcConfig()
         self.a_matrix, self.b_matrix = discretize(
             np.asarray(self.config.velocity_gain_per_s), self.config.ts)
-        backend_class = OsqpBackend if self.config.backend == 'osqp' else CvxpyBackend
-        self.backend = backend_class(self.config)
+        self.backend = _BACKEND_CLASSES[self.config.backend](self.config)
         self._last_plan: Plan | None = None
         self._shifts = 0
 
