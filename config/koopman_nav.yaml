@@ -75,7 +75,7 @@ koopman_mpc:
       max_primal_residual_m: 8.0e-04  # [m] larger OSQP primal residual: continue at refine_eps
       refine_eps: 1.0e-04           # [-] OSQP tolerances of that continuation
       max_iter: 4000                # [-] OSQP iteration budget; beyond it the plan falls back
-      time_limit_s: 0.05            # [s] solver time budget; beyond it the plan falls back
+      time_limit_s: 1.0             # [s] OSQP wall-clock watchdog, far above its solves
       polishing: true               # OSQP solution polishing
       warm_start: true              # start from the previous solution shifted by one step
       cvxpy_solver: CLARABEL        # solver of the cvxpy backend: CLARABEL, OSQP or SCS

@@ -37,11 +37,11 @@ Columns (per scenario and predictor, over the seeds):
 ``--quick`` flies one seed of :data:`QUICK_SCENARIOS`. ``--jobs 2`` runs two processes; the
 default is one (each run is single-threaded, BLAS limited to one thread). Prints the wall time.
 
-Reproducibility: the planner's solver has a wall-clock budget (``mpc.time_limit_s``, 50 ms); a
-solve that needs more falls back, and the UAV then flies another path. On a loaded machine
-(two shared cores) this happens now and then, so the same seed can give another outcome from
-one invocation to the next (4 runs in 20 did). ``--no-time-budget`` lifts the budget to
-:data:`UNBOUNDED_TIME_LIMIT_S` (the iteration budget stays), so the figures depend on the
+Reproducibility: the default solver (DAQP) is limited by iterations only; the OSQP backend
+also has a wall-clock budget (``mpc.time_limit_s``, 1 s, far above its solves; with the former
+50 ms, a loaded machine made solves fall back now and then, and the same seed gave another
+outcome from one invocation to the next, 4 runs in 20). ``--no-time-budget`` lifts that budget
+to :data:`UNBOUNDED_TIME_LIMIT_S` (the iteration budget stays), so the figures depend on the
 seeds (nearly: the seeded RANSAC of the ground plane in perception still picks one of two
 planes now and then on the same points, a 1e-5 m change of the centres that the loop can
 amplify; 1 run in 60 differed when repeated). Use it to compare predictors; the default flies
@@ -76,7 +76,7 @@ QUICK_SEEDS = 1  # [-] seeds of --quick
 # --quick: two short single-obstacle missions (about 10 s of flight each).
 QUICK_SCENARIOS = ('single_circle.yaml', 'head_on.yaml')
 MAX_JOBS = 2  # [-] the machine has two shared cores
-# [s] the solver time budget of --no-time-budget: 200 times the nodes' 50 ms, far above any
+# [s] the solver time budget of --no-time-budget: 10 times the nodes' 1 s, far above any
 # solve seen here (tens of ms under load), so only the iteration budget (mpc.max_iter) can end
 # a solve.
 UNBOUNDED_TIME_LIMIT_S = 10.0

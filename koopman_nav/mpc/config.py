@@ -108,8 +108,12 @@ class MpcConfig:
         polishing missed the active set and eps_rel times the row values of a few metres
         leaves millimetres) OSQP continues from its iterate at ``refine_eps``.
     refine_eps: OSQP absolute and relative tolerance of that continuation [-].
-    max_iter: OSQP iteration budget [-]; a plan that needs more falls back.
-    time_limit_s: solver time budget [s] (OSQP time_limit); a plan that needs more falls back.
+    max_iter: OSQP iteration budget [-]; a plan that needs more falls back. It, not the wall
+        clock, ends OSQP's solves (4000 iterations take about 25 ms here).
+    time_limit_s: OSQP's wall-clock budget [s] (OSQP time_limit), a watchdog only: 1 s is
+        hundreds of times OSQP's p99 (docs/mpc.md), so a loaded machine gets the same plans as
+        an idle one. A budget near the solve times (the former 50 ms) makes outcomes depend on
+        the machine's load. DAQP has no wall-clock budget at all.
     polishing: OSQP solution polishing (an active-set refinement to high accuracy).
     warm_start: start OSQP from the previous solution shifted by one step.
     cvxpy_solver: solver of the CVXPY backend: 'CLARABEL' (interior point, the default),
@@ -145,7 +149,7 @@ class MpcConfig:
     max_primal_residual_m: float = 8.0e-4
     refine_eps: float = 1.0e-4
     max_iter: int = 4000
-    time_limit_s: float = 0.05
+    time_limit_s: float = 1.0
     polishing: bool = True
     warm_start: bool = True
     cvxpy_solver: str = 'CLARABEL'
