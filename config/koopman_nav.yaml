@@ -79,6 +79,7 @@ koopman_mpc:
       polishing: true               # OSQP solution polishing
       warm_start: true              # start from the previous solution shifted by one step
       cvxpy_solver: CLARABEL        # solver of the cvxpy backend: CLARABEL, OSQP or SCS
+      command_latency_s: 0.05       # [s] command to velocity loop (the simulator UAV's), <= ts
       daqp_max_iter: 1000           # [-] DAQP iteration budget; beyond it the plan falls back
       daqp_primal_tol: 1.0e-06      # [m, m/s^2] DAQP's largest accepted constraint violation
 simulator:

@@ -22,8 +22,13 @@ TEST_TIME_LIMIT_S = 10.0
 TOLERANCE = 1e-3
 
 
+# The tests fly the planner's own discrete model, so there is no latency to compensate unless a
+# test asks for it.
+EXACT_MODEL = dict(command_latency_s=0.0)
+
+
 def config(**options) -> MpcConfig:
-    return MpcConfig(time_limit_s=TEST_TIME_LIMIT_S, **options)
+    return MpcConfig(**{'time_limit_s': TEST_TIME_LIMIT_S, **EXACT_MODEL, **options})
 
 
 def crossing_instance(rng, obstacles=3, horizon=H, ts=0.2):
@@ -672,3 +677,118 @@ def test_bad_obstacles_are_value_errors_naming_them():
     with pytest.raises(ValueError, match=r'obstacles\[1\]: expected an ObstaclePrediction'):
         planner.plan(np.zeros(6), np.ones(3), [ObstaclePrediction(np.zeros((H + 1, 3)), 0.1),
                                                np.zeros((H + 1, 3))])
+
+
+# --- command latency ----------------------------------------------------------------------
+
+LATENCY_S = 0.05
+
+
+def test_a_latency_above_ts_is_a_value_error():
+    with pytest.raises(ValueError, match='command_latency_s: expected at most ts'):
+        MpcConfig(command_latency_s=0.3)
+
+
+def test_the_plan_starts_where_the_command_takes_effect():
+    """x_0 is the measured state propagated over the latency with the command in force: the
+    measured velocity on the first call, then the previous plan's command, or the one given."""
+    planner = MpcPlanner(config(command_latency_s=LATENCY_S))
+    lead_a, lead_b = discretize(np.asarray(planner.config.velocity_gain_per_s), LATENCY_S)
+    state, goal = np.array([0.0, 0.0, 1.5, 1.0, -0.5, 0.0]), np.array([8.0, 0.0, 1.5])
+    first = planner.plan(state, goal)
+    np.testing.assert_allclose(first.states[0], lead_a @ state + lead_b @ state[3:])
+    assert first.lead_s == LATENCY_S
+    second = planner.plan(state, goal)
+    np.testing.assert_allclose(second.states[0], lead_a @ state + lead_b @ first.command)
+    given = np.array([0.0, 0.0, 0.0])
+    third = planner.plan(state, goal, previous_command=given)
+    np.testing.assert_allclose(third.states[0], lead_a @ state + lead_b @ given)
+    planner.reset()
+    np.testing.assert_allclose(planner.plan(state, goal).states[0], first.states[0])
+    assert MpcPlanner(config()).plan(state, goal).states[0].tolist() == state.tolist()
+
+
+def test_obstacle_predictions_are_interpolated_to_the_plans_times():
+    """With the plan ahead of the measurement by the latency, a mover's half-spaces are those
+    of its centres latency later (linear between the samples, extrapolated past mu = H)."""
+    planner = MpcPlanner(config(command_latency_s=LATENCY_S))
+    ts = planner.config.ts
+    velocity = np.array([-1.0, 0.5, 0.0])
+    start = np.array([6.0, 0.0, 1.5])
+    times = np.arange(H + 1) * ts
+    mover = ObstaclePrediction(start + np.outer(times, velocity), 0.4)
+    plan = planner.plan(np.array([0.0, 0.0, 1.5, 1.0, 0.0, 0.0]), np.array([10.0, 0.0, 1.5]),
+                        [mover])
+    later = start + np.outer(times + LATENCY_S, velocity)
+    distance = 0.4 + planner.config.uav_radius_m + planner.config.safety_margin_m
+    normals = plan.half_space_normals[0]
+    np.testing.assert_allclose(plan.half_space_offsets_m[0],
+                               distance + np.einsum('ij,ij->i', normals, later))
+
+
+def _fly_plan_on_the_simulator(planner, speed_m_s, goal_offset_m):
+    """Plan from steady flight at ``speed_m_s`` along x on the simulator's UAV, send the plan's
+    inputs open loop one per Ts, and return the largest differences between planned and
+    flown x position [m] and x velocity [m/s] at the plan's times."""
+    from koopman_nav.sim.uav import UavModel, UavSimConfig
+
+    cfg = planner.config
+    uav = UavModel(UavSimConfig(command_latency_s=LATENCY_S), [0.0, 0.0, 1.5])
+    command = np.array([speed_m_s, 0.0, 0.0])
+    uav.command(command)
+    uav.advance(5.0)  # steady flight
+    plan = planner.plan(np.concatenate([uav.position, uav.velocity]),
+                        uav.position + goal_offset_m, previous_command=command)
+    substeps = 40
+    start, flown = uav.time_s, {}
+    for reference in plan.inputs:
+        uav.command(reference)
+        for _ in range(substeps):
+            uav.advance(cfg.ts / substeps)
+            flown[round((uav.time_s - start) / (cfg.ts / substeps))] = (uav.position[0],
+                                                                        uav.velocity[0])
+    errors = []
+    for step in range(cfg.horizon_steps):
+        key = round((plan.lead_s + step * cfg.ts) / (cfg.ts / substeps))
+        if key in flown:
+            errors.append((abs(flown[key][0] - plan.states[step, 0]),
+                           abs(flown[key][1] - plan.states[step, 3])))
+    return np.array(errors).max(axis=0)
+
+
+def test_the_planned_stop_matches_the_simulated_vehicle():
+    """A full stop from 2 m/s on the simulator's UAV (50 ms latency, 50 ms actuator lag, the
+    vehicle the planner is tuned for): planned from the latency-compensated state, the flown
+    stop follows the plan within a few centimetres; planned from the measured state, it lags
+    it by about three times that, as much as the margin's tolerance."""
+    compensated = _fly_plan_on_the_simulator(MpcPlanner(config(command_latency_s=LATENCY_S)),
+                                             2.0, np.array([0.5, 0.0, 0.0]))
+    uncompensated = _fly_plan_on_the_simulator(MpcPlanner(config()), 2.0,
+                                               np.array([0.5, 0.0, 0.0]))
+    assert compensated[0] < 0.06 and compensated[1] < 0.1
+    assert uncompensated[0] > 2.5 * compensated[0] and uncompensated[1] > 0.15
+
+
+# --- the half-spaces on the plan ----------------------------------------------------------
+
+def test_the_plan_carries_the_half_spaces_it_kept(rng):
+    planner = MpcPlanner(config(max_obstacles=2))
+    far = ObstaclePrediction(np.tile([30.0, 5.0, 1.5], (H + 1, 1)), 0.3)
+    state, goal, obstacles = crossing_instance(rng, obstacles=2)
+    plan = planner.plan(state, goal, [far] + obstacles)
+    assert plan.status == 'solved' and plan.obstacles_dropped == 1
+    assert plan.half_space_normals.shape == (2, H + 1, 3)
+    assert plan.half_space_offsets_m.shape == (2, H + 1)
+    assert plan.half_space_obstacles.tolist() == [1, 2]  # the far one dropped
+    np.testing.assert_allclose(np.linalg.norm(plan.half_space_normals, axis=-1), 1.0)
+    data = planner.qp_data(state, goal, obstacles)[0]
+    np.testing.assert_array_equal(plan.half_space_normals, data.normals[data.active])
+    np.testing.assert_array_equal(plan.half_space_offsets_m, data.offsets_m[data.active])
+    margins = (np.einsum('ijk,jk->ij', plan.half_space_normals, plan.states[:, :3])
+               - plan.half_space_offsets_m)
+    assert -margins.min(initial=0.0) == pytest.approx(plan.max_violation_m, abs=1e-9)
+    empty = planner.plan(state, goal)
+    assert empty.half_space_normals.shape == (0, H + 1, 3)
+    assert empty.half_space_obstacles.size == 0
+    fallback = MpcPlanner(config(daqp_max_iter=1)).plan(state, goal, obstacles)
+    assert fallback.fallback and fallback.half_space_offsets_m.shape == (2, H + 1)

@@ -102,6 +102,8 @@ _STRAIGHT_FRACTION = 0.5
 _START = np.array([0.0, 0.0, 1.5])
 _GOAL_LATERAL_M = 3.0
 _GOAL_VERTICAL_M = 0.5
+# The episodes fly the planner's own discrete model: no command latency to compensate.
+EXACT_MODEL = dict(command_latency_s=0.0)
 # The UAV is "arrived" within this distance of the goal [m].
 _ARRIVAL_M = 0.3
 
@@ -180,7 +182,8 @@ def _config(horizon: int, backend: str, obstacles: int) -> MpcConfig:
     """The default planner for a grid cell, with room for its M obstacles (M_max >= M), for
     the exact discrete model the episodes fly (no command latency to compensate)."""
     return MpcConfig(horizon_steps=horizon, backend=backend,
-                     max_obstacles=max(MpcConfig().max_obstacles, obstacles))
+                     max_obstacles=max(MpcConfig().max_obstacles, obstacles),
+                     **EXACT_MODEL)
 
 
 def make_episodes(cfg: BenchConfig, horizon: int, obstacles: int, count: int,
@@ -333,7 +336,7 @@ def weight_study(cfg: BenchConfig) -> list[dict[str, float | str]]:
     for name, options in WEIGHT_VARIANTS:
         arrival, overshoot, change, clearance, iterations, fallbacks = [], [], [], [], [], 0
         for goal, paths in setups:
-            planner = MpcPlanner(MpcConfig(**options))
+            planner = MpcPlanner(MpcConfig(**EXACT_MODEL, **options))
             episode = fly(planner, goal, paths, steps)
             states = np.array([state for state, _ in episode.instances])
             distance = np.linalg.norm(states[:, :3] - goal, axis=1)

@@ -118,6 +118,15 @@ class MpcConfig:
     warm_start: start OSQP from the previous solution shifted by one step.
     cvxpy_solver: solver of the CVXPY backend: 'CLARABEL' (interior point, the default),
         'OSQP' or 'SCS'.
+    command_latency_s: the delay from a command's publication to the vehicle's velocity loop
+        [s] (the simulator's ``uav.command_latency_s``), at most ts. The planner plans from the
+        measured state propagated over it with the previous command (the one in force until
+        the new one arrives), and the obstacles' predictions interpolated to the same times,
+        so the plan, its braking included, starts where the vehicle will be when the command
+        takes effect; 0 plans from the measured state. The vehicle's actuator lag (the
+        simulator's ``uav.actuator_time_constant_s``) is deliberately not added: it leaves the
+        mean delay of the velocity loop unchanged, and counting it as more latency made planned
+        and flown stops agree worse (docs/mpc.md).
     daqp_max_iter: DAQP iteration budget (active-set changes) [-]; a plan that needs more
         falls back.
     daqp_primal_tol: DAQP primal feasibility tolerance [m, m/s^2]: the largest violation of a
@@ -153,6 +162,7 @@ class MpcConfig:
     polishing: bool = True
     warm_start: bool = True
     cvxpy_solver: str = 'CLARABEL'
+    command_latency_s: float = 0.05
     daqp_max_iter: int = 1000
     daqp_primal_tol: float = 1.0e-6
 
@@ -165,7 +175,8 @@ class MpcConfig:
                      'eps_abs', 'eps_rel', 'time_limit_s', 'osqp_rho', 'slack_unit_m',
                      'max_primal_residual_m', 'refine_eps', 'daqp_primal_tol'):
             object.__setattr__(self, name, positive(getattr(self, name), name))
-        for name in ('safety_margin_m', 'terminal_weight', 'slack_quadratic_weight'):
+        for name in ('safety_margin_m', 'terminal_weight', 'slack_quadratic_weight',
+                     'command_latency_s'):
             object.__setattr__(self, name, non_negative(getattr(self, name), name))
         for name in ('velocity_gain_per_s', 'max_velocity_m_s', 'max_acceleration_m_s2',
                      'position_weight'):
@@ -180,6 +191,10 @@ class MpcConfig:
                                  f'got {getattr(self, name)!r}')
         object.__setattr__(self, 'min_altitude_m',
                            finite(self.min_altitude_m, 'min_altitude_m'))
+        if self.command_latency_s > self.ts:
+            raise ValueError(f'command_latency_s: expected at most ts = {self.ts} s (only the '
+                             f'previous command is in force over the latency), got '
+                             f'{self.command_latency_s} s')
         for name in ('polishing', 'warm_start', 'altitude_floor'):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f'{name}: expected true or false, got {getattr(self, name)!r}')

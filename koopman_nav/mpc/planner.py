@@ -12,7 +12,7 @@ then True and ``status`` says why. The command is always finite and within +-v_m
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 import time
 
 import numpy as np
@@ -89,6 +89,14 @@ class Plan:
     solver_status: the solver's raw status text.
     reference: (3,) the goal after clipping to ``max_reference_distance_m`` [m].
     obstacles_dropped: obstacles beyond M_max left out (the farthest ones).
+    lead_s: how far ahead of the measurement the plan starts [s] (``command_latency_s``):
+        states[mu] is the state planned for the measurement's time + lead_s + mu Ts, and
+        states[0] the measured state propagated over lead_s with the previous command.
+    half_space_normals: (K, H + 1, 3) eta_i,mu of the half-spaces kept, K the obstacles in the
+        QP (unit, in the map frame).
+    half_space_offsets_m: (K, H + 1) their right-hand sides: the plan keeps
+        eta_i,mu^T p_mu >= offset_i,mu (up to the slack) [m].
+    half_space_obstacles: (K,) the index of each kept obstacle in the ``obstacles`` given.
     """
 
     command: NDArray[np.float64]
@@ -104,6 +112,11 @@ class Plan:
     solver_status: str
     reference: NDArray[np.float64]
     obstacles_dropped: int = 0
+    lead_s: float = 0.0
+    half_space_normals: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0, 3)))
+    half_space_offsets_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
+    half_space_obstacles: NDArray[np.int64] = field(
+        default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
 class MpcPlanner:
@@ -117,8 +130,11 @@ class MpcPlanner:
 
     def __init__(self, config: MpcConfig | None = None) -> None:
         self.config = config if config is not None else MpcConfig()
-        self.a_matrix, self.b_matrix = discretize(
-            np.asarray(self.config.velocity_gain_per_s), self.config.ts)
+        gain = np.asarray(self.config.velocity_gain_per_s)
+        self.a_matrix, self.b_matrix = discretize(gain, self.config.ts)
+        # x(t + lead) = A_lead x(t) + B_lead u_previous: the delay compensation.
+        self._lead_a, self._lead_b = discretize(gain, self.config.command_latency_s)
+        self._last_command: NDArray[np.float64] | None = None
         self.backend = _BACKEND_CLASSES[self.config.backend](self.config)
         self._last_plan: Plan | None = None
         self._shifts = 0
@@ -127,16 +143,32 @@ class MpcPlanner:
         """Forget the previous plan and warm start (e.g. after a pause or a mode change)."""
         self._last_plan = None
         self._shifts = 0
+        self._last_command = None
         self.backend.forget()
 
     def qp_data(self, state: ArrayLike, goal: ArrayLike,
-                obstacles: Sequence[ObstaclePrediction]) -> tuple[QpData, int]:
+                obstacles: Sequence[ObstaclePrediction], lead_s: float = 0.0
+                ) -> tuple[QpData, int]:
         """Validate the arguments and build the QP data of one step (see :meth:`plan`).
+
+        Args
+        ----
+        state: (6,) x_0, the state the plan starts from.
+        goal, obstacles: as for :meth:`plan`.
+        lead_s: how far x_0 lies ahead of the obstacles' mu = 0 [s]; their centres are
+            interpolated (extrapolated past mu = H along the last step) to mu + lead_s / Ts.
 
         Returns
         -------
         The QP data and the number of obstacles dropped beyond M_max.
         """
+        data, dropped, _ = self._qp_data(state, goal, obstacles, lead_s)
+        return data, dropped
+
+    def _qp_data(self, state: ArrayLike, goal: ArrayLike,
+                 obstacles: Sequence[ObstaclePrediction], lead_s: float
+                 ) -> tuple[QpData, int, NDArray[np.int64]]:
+        """:meth:`qp_data` and the indices of the obstacles kept."""
         config = self.config
         state = _vector(state, STATE_DIM, 'state')
         goal = _vector(goal, 3, 'goal')
@@ -148,6 +180,7 @@ class MpcPlanner:
         if distance > config.max_reference_distance_m:
             reference = position + offset * (config.max_reference_distance_m / distance)
         dropped = max(0, len(obstacles) - config.max_obstacles)
+        keep = np.arange(len(obstacles))
         if dropped:
             clearance = [np.linalg.norm(o.positions[0] - position) - o.radius for o in obstacles]
             keep = np.sort(np.argsort(clearance, kind='stable')[:config.max_obstacles])
@@ -157,7 +190,8 @@ class MpcPlanner:
         offsets = np.zeros((slots, horizon + 1))
         active = np.zeros(slots, dtype=bool)
         if obstacles:
-            centres = np.stack([o.positions for o in obstacles])
+            centres = _interpolated(np.stack([o.positions for o in obstacles]),
+                                    lead_s / config.ts)
             distances = np.array([
                 config.uav_radius_m + o.radius
                 + (config.safety_margin_m if o.safety_margin_m is None else o.safety_margin_m)
@@ -172,10 +206,11 @@ class MpcPlanner:
                       active=active, velocity_bounds_m_s=velocity_bounds,
                       acceleration_bounds_m_s2=acceleration_bounds,
                       floor_m=config.min_altitude_m if config.altitude_floor else None)
-        return data, dropped
+        return data, dropped, keep
 
     def plan(self, state: ArrayLike, goal: ArrayLike,
-             obstacles: Sequence[ObstaclePrediction] = ()) -> Plan:
+             obstacles: Sequence[ObstaclePrediction] = (),
+             previous_command: ArrayLike | None = None) -> Plan:
         """Plan one step.
 
         Args
@@ -183,7 +218,12 @@ class MpcPlanner:
         state: (6,) measured UAV state [p (m), v (m/s)] in the ENU map frame.
         goal: (3,) goal position r [m].
         obstacles: the obstacles' predictions, each with positions (H + 1, 3) over the same
-            horizon and sampling period as the planner; more than M_max keeps the nearest.
+            horizon and sampling period as the planner, mu = 0 at the measurement's time;
+            more than M_max keeps the nearest.
+        previous_command: (3,) the velocity reference in force until this plan's command
+            takes effect [m/s], for the delay compensation (``command_latency_s``); None uses
+            the command of the previous plan, or, after :meth:`reset` or on the first call,
+            the measured velocity (a vehicle in steady flight).
 
         Returns
         -------
@@ -194,7 +234,10 @@ class MpcPlanner:
         ValueError: a wrong shape, a non-finite state, goal or obstacle position, a negative
             radius or margin; the message names the argument.
         """
-        data, dropped = self.qp_data(state, goal, obstacles)
+        start_state = self.lead_state(state, previous_command)
+        lead = self.config.command_latency_s
+        data, dropped, kept = self._qp_data(start_state, goal, obstacles, lead)
+        half_spaces = (data.normals[data.active], data.offsets_m[data.active], kept)
         start = time.perf_counter()
         solution = self.backend.solve(data, 'shift' if self.config.warm_start else 'cold')
         solve_time = time.perf_counter() - start
@@ -212,13 +255,34 @@ class MpcPlanner:
                              solution.slacks_m, solution.floor_slacks_m),
                 iterations=solution.iterations, solver_time_s=solution.solver_time_s,
                 solver_status=solution.status, reference=data.reference,
-                obstacles_dropped=dropped)
+                obstacles_dropped=dropped, lead_s=lead, half_space_normals=half_spaces[0],
+                half_space_offsets_m=half_spaces[1], half_space_obstacles=half_spaces[2])
             self._last_plan, self._shifts = plan, 0
+            self._last_command = plan.command
             return plan
         reason = (f'solver status {solution.status!r}' if not solution.solved
                   else 'non-finite solution')
-        return self._fallback(data, reason, solution.iterations, solution.solver_time_s,
+        plan = self._fallback(data, reason, solution.iterations, solution.solver_time_s,
                               solution.status, solve_time, dropped)
+        plan = replace(plan, lead_s=lead, half_space_normals=half_spaces[0],
+                       half_space_offsets_m=half_spaces[1], half_space_obstacles=half_spaces[2])
+        self._last_command = plan.command
+        return plan
+
+    def lead_state(self, state: ArrayLike, previous_command: ArrayLike | None = None
+                   ) -> NDArray[np.float64]:
+        """The measured state propagated over ``command_latency_s`` under the command in force
+        (see :meth:`plan`): the state a plan starts from (the state itself without latency)."""
+        state = _vector(state, STATE_DIM, 'state')
+        if self.config.command_latency_s == 0.0:
+            return state
+        if previous_command is not None:
+            command = _vector(previous_command, 3, 'previous_command')
+        elif self._last_command is not None:
+            command = self._last_command
+        else:
+            command = state[VELOCITY]
+        return self._lead_a @ state + self._lead_b @ command
 
     def _fallback(self, data: QpData, reason: str, iterations: int, solver_time_s: float,
                   solver_status: str, solve_time_s: float, dropped: int) -> Plan:
@@ -277,6 +341,16 @@ def _max_violation(data: QpData, states: NDArray[np.float64]) -> float:
     normals = data.normals[data.active]
     margins = np.einsum('ijk,jk->ij', normals, states[:, POSITION]) - data.offsets_m[data.active]
     return float(max(0.0, -margins.min(), floor))
+
+
+def _interpolated(centres: NDArray[np.float64], steps: float) -> NDArray[np.float64]:
+    """(M, H + 1, 3) centres at mu + ``steps`` (0 <= steps <= 1): linear between the samples,
+    along the last step past mu = H."""
+    if steps == 0.0:
+        return centres
+    following = np.concatenate([centres[:, 1:], 2.0 * centres[:, -1:] - centres[:, -2:-1]],
+                               axis=1)
+    return centres + steps * (following - centres)
 
 
 def _vector(value: ArrayLike, size: int, name: str) -> NDArray[np.float64]:
