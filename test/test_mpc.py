@@ -623,8 +623,29 @@ def test_receding_horizon_warm_start_does_not_cost_iterations():
     assert totals[True] < totals[False]
 
 
-def test_faster_than_v_max_is_still_solved_within_the_bounds():
-    planner = MpcPlanner(config())
+def test_daqp_warm_start_cuts_the_iterations_of_the_receding_horizon():
+    """DAQP takes its initial active set from the shifted previous solution: over the same
+    thirty closed-loop runs as above, well under two thirds of the cold iterations."""
+    totals = {True: 0, False: 0}
+    for seed in range(1, 31):
+        state, goal, obstacles = crossing_instance(np.random.default_rng(seed), obstacles=2)
+        for warm_start in (True, False):
+            planner = MpcPlanner(config(backend='daqp', warm_start=warm_start))
+            x = state.copy()
+            for step in range(10):
+                shifted = [replace(o, positions=np.vstack([o.positions[step:],
+                                                           np.repeat(o.positions[-1:], step, 0)]))
+                           for o in obstacles]
+                plan = planner.plan(x, goal, shifted)
+                assert plan.status == 'solved'
+                totals[warm_start] += plan.iterations
+                x = planner.a_matrix @ x + planner.b_matrix @ plan.command
+    assert totals[True] < 0.6 * totals[False]
+
+
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_faster_than_v_max_is_still_solved_within_the_bounds(backend):
+    planner = MpcPlanner(config(backend=backend))
     plan = planner.plan(np.array([0.0, 0.0, 1.5, 5.0, -3.0, 0.0]), np.array([10.0, 0.0, 1.5]))
     assert plan.status == 'solved'
     assert np.all(np.abs(plan.command) <= np.array(planner.config.max_velocity_m_s))
