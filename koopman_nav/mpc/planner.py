@@ -1,8 +1,9 @@
 """The MPC planner: validated inputs in, a plan with a safe command out, every Ts.
 
 :class:`MpcPlanner` builds its backend once (DAQP, OSQP or CVXPY, see :class:`MpcConfig`), then
-each call of :meth:`MpcPlanner.plan` selects the obstacle half-spaces, fills the QP data and
-solves.
+each call of :meth:`MpcPlanner.plan` propagates the measured state over the command latency
+(``command_latency_s``, with the command in force), selects the obstacle half-spaces at the
+plan's times, fills the QP data and solves.
 When the solver does not return a solved, finite solution within its budget, the plan falls
 back to the previous plan shifted one step (if it is still feasible for the current
 constraints), else to braking to zero velocity within the acceleration bound; ``fallback`` is
