@@ -1,7 +1,7 @@
 """MPC planner benchmark: solve time of the DAQP, OSQP and CVXPY backends, ratios and targets.
 
-Run ``python -m koopman_nav.bench.mpc [--quick] [--out DIR]``. It prints a Markdown report and
-writes ``report.md`` and ``scaling.png`` to DIR (default ``results/mpc``).
+Run ``python -m koopman_nav.bench.mpc [--quick] [--targets-only] [--out DIR]``. It prints a
+Markdown report and writes ``report.md`` and ``scaling.png`` to DIR (default ``results/mpc``).
 
 Protocol: for every horizon H and obstacle count M, seeded episodes put a UAV at rest 20 m from
 its goal with M obstacles crossing its route on straight or curved (constant turn rate) paths,
@@ -424,6 +424,8 @@ def render_report(cfg: BenchConfig, grid: dict[tuple[int, int], dict[str, Timing
              'differences are against CVXPY (CLARABEL). The first call of each episode is timed '
              'too (for CVXPY it compiles the DPP problem, which sets its p99).', '',
              '| H | M | backend | ' + _BACKEND_HEADER, '|' + '---|' * 12]
+    if not grid:
+        lines = lines[:-2]
     for (horizon, obstacles), timing in grid.items():
         lines += _backend_rows(timing, default, f'{horizon} | {obstacles} | ')
     if targets is not None:
@@ -467,19 +469,20 @@ def render_report(cfg: BenchConfig, grid: dict[tuple[int, int], dict[str, Timing
             lines.append(f'| {backend} | {verdict} | {_ms(np.median(check.loaded.plan_s))} | '
                          f'{_ms(np.percentile(check.loaded.plan_s, 99))} | '
                          f'{check.loaded.fallbacks} |')
-    lines += ['', '## Cost weights (H = 15, 3 crossing obstacles, closed loop)', '',
-              '| variant | arrival [s] | arrived | overshoot [m] | mean command change '
-              '[m/s per step] | min clearance [m] | iterations p50 | fallbacks |',
-              '|---|---|---|---|---|---|---|---|']
-    for row in weights:
-        lines.append(f'| {row["variant"]} | {row["arrival_s"]:.1f} | {row["arrived"]}/'
-                     f'{row["episodes"]} | {row["overshoot_m"]:.2f} | '
-                     f'{row["command_change_m_s"]:.3f} | {row["min_clearance_m"]:.2f} | '
-                     f'{row["iterations_p50"]:.0f} | {row["fallbacks"]} |')
-    lines += ['', 'Arrival: first time within 0.3 m of the goal (mean over the episodes that '
-              'arrived); overshoot: farthest travel past the goal along the route; min '
-              'clearance: smallest UAV-obstacle surface distance (R and R_i taken off, the '
-              'margin delta not).', '']
+    if weights:
+        lines += ['', '## Cost weights (H = 15, 3 crossing obstacles, closed loop)', '',
+                  '| variant | arrival [s] | arrived | overshoot [m] | mean command change '
+                  '[m/s per step] | min clearance [m] | iterations p50 | fallbacks |',
+                  '|---|---|---|---|---|---|---|---|']
+        for row in weights:
+            lines.append(f'| {row["variant"]} | {row["arrival_s"]:.1f} | {row["arrived"]}/'
+                         f'{row["episodes"]} | {row["overshoot_m"]:.2f} | '
+                         f'{row["command_change_m_s"]:.3f} | {row["min_clearance_m"]:.2f} | '
+                         f'{row["iterations_p50"]:.0f} | {row["fallbacks"]} |')
+        lines += ['', 'Arrival: first time within 0.3 m of the goal (mean over the episodes that '
+                  'arrived); overshoot: farthest travel past the goal along the route; min '
+                  'clearance: smallest UAV-obstacle surface distance (R and R_i taken off, the '
+                  'margin delta not).', '']
     return '\n'.join(lines)
 
 
@@ -509,18 +512,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--quick', action='store_true', help='fewer instances (under a minute)')
     parser.add_argument('--out', type=Path, default=Path('results/mpc'),
                         help='output directory (default results/mpc)')
+    parser.add_argument('--targets-only', action='store_true',
+                        help='only the target set and the load check (no grid, no weights)')
     args = parser.parse_args(argv)
     cfg = QUICK if args.quick else FULL
     with threadpool_limits(limits=1):
-        grid = run_grid(cfg)
+        grid = {} if args.targets_only else run_grid(cfg)
         episodes = target_episodes(cfg)
         targets = run_targets(cfg, episodes)
         loads = load_check(cfg, episodes, targets) if cfg.load_processes else None
-        weights = weight_study(cfg)
+        weights = [] if args.targets_only else weight_study(cfg)
     report = render_report(cfg, grid, weights, args.quick, targets, loads)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / 'report.md').write_text(report, encoding='utf-8')
-    plot_scaling(cfg, grid, args.out / 'scaling.png')
+    if grid:
+        plot_scaling(cfg, grid, args.out / 'scaling.png')
     print(report)
     return 0
 
