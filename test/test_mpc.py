@@ -747,15 +747,16 @@ def test_obstacle_predictions_are_interpolated_to_the_plans_times():
                                distance + np.einsum('ij,ij->i', normals, later))
 
 
-def _fly_plan_on_the_simulator(planner, speed_m_s, goal_offset_m):
-    """Plan from steady flight at ``speed_m_s`` along x on the simulator's UAV, send the plan's
-    inputs open loop one per Ts, and return the largest differences between planned and
-    flown x position [m] and x velocity [m/s] at the plan's times."""
+def _fly_plan_on_the_simulator(planner, velocity_m_s, goal_offset_m):
+    """Plan from steady flight at ``velocity_m_s`` (3,) on the simulator's UAV (3 m up, clear
+    of the floor), send the plan's inputs open loop one per Ts, and return the largest
+    differences between planned and flown positions [m] and velocities [m/s] at the plan's
+    times, per axis: (2, 3)."""
     from koopman_nav.sim.uav import UavModel, UavSimConfig
 
     cfg = planner.config
-    uav = UavModel(UavSimConfig(command_latency_s=LATENCY_S), [0.0, 0.0, 1.5])
-    command = np.array([speed_m_s, 0.0, 0.0])
+    uav = UavModel(UavSimConfig(command_latency_s=LATENCY_S), [0.0, 0.0, 3.0])
+    command = np.asarray(velocity_m_s, dtype=np.float64)
     uav.command(command)
     uav.advance(5.0)  # steady flight
     plan = planner.plan(np.concatenate([uav.position, uav.velocity]),
@@ -766,15 +767,14 @@ def _fly_plan_on_the_simulator(planner, speed_m_s, goal_offset_m):
         uav.command(reference)
         for _ in range(substeps):
             uav.advance(cfg.ts / substeps)
-            flown[round((uav.time_s - start) / (cfg.ts / substeps))] = (uav.position[0],
-                                                                        uav.velocity[0])
+            flown[round((uav.time_s - start) / (cfg.ts / substeps))] = np.concatenate(
+                [uav.position, uav.velocity])
     errors = []
     for step in range(cfg.horizon_steps):
         key = round((plan.lead_s + step * cfg.ts) / (cfg.ts / substeps))
         if key in flown:
-            errors.append((abs(flown[key][0] - plan.states[step, 0]),
-                           abs(flown[key][1] - plan.states[step, 3])))
-    return np.array(errors).max(axis=0)
+            errors.append(np.abs(flown[key] - plan.states[step]))
+    return np.max(errors, axis=0).reshape(2, 3)
 
 
 def test_the_planned_stop_matches_the_simulated_vehicle():
@@ -782,12 +782,28 @@ def test_the_planned_stop_matches_the_simulated_vehicle():
     vehicle the planner is tuned for): planned from the latency-compensated state, the flown
     stop follows the plan within a few centimetres; planned from the measured state, it lags
     it by about three times that, as much as the margin's tolerance."""
+    cruise, stop = [2.0, 0.0, 0.0], np.array([0.5, 0.0, 0.0])
     compensated = _fly_plan_on_the_simulator(MpcPlanner(config(command_latency_s=LATENCY_S)),
-                                             2.0, np.array([0.5, 0.0, 0.0]))
-    uncompensated = _fly_plan_on_the_simulator(MpcPlanner(config()), 2.0,
-                                               np.array([0.5, 0.0, 0.0]))
+                                             cruise, stop)[:, 0]
+    uncompensated = _fly_plan_on_the_simulator(MpcPlanner(config()), cruise, stop)[:, 0]
     assert compensated[0] < 0.06 and compensated[1] < 0.1
     assert uncompensated[0] > 2.5 * compensated[0] and uncompensated[1] > 0.15
+
+
+@pytest.mark.parametrize('vertical_m_s, offset_z_m', [(0.0, 3.0), (0.0, -2.0), (1.0, 0.2)])
+def test_planned_climbs_and_descents_match_the_simulated_vehicle(vertical_m_s, offset_z_m):
+    """With the simulator's vertical gain (PX4 MPC_Z_VEL_P_ACC = 4) a planned climb, descent or
+    vertical stop is flown within centimetres; with the default 1.8 on z the vehicle is
+    decimetres off its plan (the default stays: see MpcConfig.velocity_gain_per_s)."""
+    cruise, offset = [1.0, 0.0, vertical_m_s], np.array([2.0, 0.0, offset_z_m])
+    matched = _fly_plan_on_the_simulator(
+        MpcPlanner(config(command_latency_s=LATENCY_S, velocity_gain_per_s=(1.8, 1.8, 4.0))),
+        cruise, offset)[:, 2]
+    slow = _fly_plan_on_the_simulator(
+        MpcPlanner(config(command_latency_s=LATENCY_S, velocity_gain_per_s=(1.8, 1.8, 1.8))),
+        cruise, offset)[:, 2]
+    assert matched[0] < 0.05 and matched[1] < 0.05
+    assert slow[0] > 0.2
 
 
 # --- the half-spaces on the plan ----------------------------------------------------------

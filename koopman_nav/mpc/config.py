@@ -46,7 +46,9 @@ class MpcConfig:
         per call: plan() p50 1.3 ms with M_max = 5, 1.6 ms with 10, 2.0 ms with 20), and ten
         obstacles are more than a 3 s horizon meets.
     velocity_gain_per_s: K_vel, the gain of the vehicle's velocity loop per axis [1/s]
-        (PX4 MPC_XY_VEL_P_ACC = 1.8, the paper's value).
+        (PX4 MPC_XY_VEL_P_ACC = 1.8, the paper's value). The simulator's UAV, like PX4
+        (MPC_Z_VEL_P_ACC), has 4.0 vertically; planning with 4.0 on z matches its climbs and
+        stops far better but, with a_max unchanged, flew crowd_ten worse (docs/mpc.md).
     max_velocity_m_s: v_max per axis [m/s]; bounds the planned velocities and every velocity
         reference sent, the command included.
     max_acceleration_m_s2: a_max per axis [m/s^2]; bounds K_vel (u_mu - v_mu), the acceleration
