@@ -3,10 +3,12 @@
 The problem is that of :mod:`koopman_nav.mpc.model` with the states eliminated
 (:mod:`koopman_nav.mpc.condensed`, only the rows in use): 3 H inputs and up to 2 H slacks,
 the acceleration rows and one row per active obstacle and step. DAQP solves it exactly (to
-its primal tolerance, no ADMM tolerance on the cost) and is warm-started from the previous
-solution shifted one step, from which it takes its initial active set. It stops on its
-iteration limit ``daqp_max_iter`` only, never on a wall clock, so a loaded machine gets the
-same plan as an idle one.
+its primal tolerance, no ADMM tolerance on the cost). One DAQP workspace (``daqp.Model``) is
+kept while the QP's dimensions stay the same (the same obstacles and floor rows in use): each
+step only updates its data, which keeps the factorisation of P and starts from the previous
+step's active set. When the dimensions change, the workspace is set up anew, warm-started from
+the previous solution shifted one step. DAQP stops on its iteration limit ``daqp_max_iter``
+only, never on a wall clock, so a loaded machine gets the same plan as an idle one.
 """
 
 from __future__ import annotations
@@ -42,6 +44,8 @@ class DaqpBackend:
         self._condenser = Condenser(config)
         self._horizon = config.horizon_steps
         self._previous: tuple[NDArray[np.float64], CondensedQp] | None = None
+        self._model: daqp.Model | None = None
+        self._shape: tuple[int, int] | None = None
 
     def solve(self, data: QpData, warm_start: str = 'shift') -> QpSolution:
         """Build the condensed QP of one step and solve it.
@@ -49,8 +53,9 @@ class DaqpBackend:
         Args
         ----
         data: the step's QP data.
-        warm_start: 'shift' (the previous solution one step on), 'previous' (as it is) or
-            'cold'. A warm start that DAQP rejects is retried cold.
+        warm_start: 'shift' or 'previous' (the previous step's active set, or, when the
+            dimensions changed, the previous solution one step on or as it is) or 'cold'. A
+            warm start that fails is retried cold.
 
         Returns
         -------
@@ -66,10 +71,11 @@ class DaqpBackend:
                 guess = self._condenser.guess(z, previous_qp, qp)
             elif z.size == qp.c.size:
                 guess = z
-        z, flag, info = self._daqp(qp, guess)
+        warm = warm_start != 'cold' and self._previous is not None
+        z, flag, info = self._daqp(qp, guess, warm)
         iterations, solver_time = int(info['iterations']), float(info['solve_time'])
-        if flag not in _SOLVED_FLAGS and guess is not None:
-            z, flag, info = self._daqp(qp, None)
+        if flag not in _SOLVED_FLAGS and warm:
+            z, flag, info = self._daqp(qp, None, False)
             iterations += int(info['iterations'])
             solver_time += float(info['solve_time'])
         solved = flag in _SOLVED_FLAGS and z.shape == qp.c.shape and bool(
@@ -90,18 +96,31 @@ class DaqpBackend:
                           iterations=iterations, solver_time_s=solver_time,
                           multipliers=multipliers, floor_slacks_m=floor_slacks)
 
-    def _daqp(self, qp: CondensedQp, guess: NDArray[np.float64] | None
+    def _daqp(self, qp: CondensedQp, guess: NDArray[np.float64] | None, warm: bool
               ) -> tuple[NDArray[np.float64], int, dict]:
+        """Solve ``qp``: an update of the kept workspace when ``warm`` and the dimensions are
+        unchanged, else a new workspace (from ``guess`` if given)."""
         upper = np.minimum(np.concatenate([qp.upper, qp.g_upper]), _DAQP_INF)
         lower = np.maximum(np.concatenate([qp.lower, qp.g_lower]), -_DAQP_INF)
-        sense = np.zeros(upper.size, dtype=np.int32)
-        options = {} if guess is None else {'primal_start': guess}
-        z, _, flag, info = daqp.solve(
-            qp.p_matrix, qp.c, np.ascontiguousarray(qp.g_matrix), upper, lower, sense,
-            iter_limit=self.config.daqp_max_iter, primal_tol=self.config.daqp_primal_tol,
-            time_limit=0, **options)
+        matrix = np.ascontiguousarray(qp.g_matrix)
+        settings = {'iter_limit': self.config.daqp_max_iter,
+                    'primal_tol': self.config.daqp_primal_tol, 'time_limit': 0.0}
+        if warm and self._model is not None and matrix.shape == self._shape:
+            self._model.settings = settings
+            self._model.update(f=qp.c, A=matrix, bupper=upper, blower=lower)
+        else:
+            self._model, self._shape = daqp.Model(), matrix.shape
+            self._model.settings = settings
+            options = {} if guess is None else {'primal_start': guess}
+            flag, _ = self._model.setup(qp.p_matrix, qp.c, matrix, upper, lower,
+                                        np.zeros(upper.size, dtype=np.int32), **options)
+            if flag < 0:
+                return np.full(qp.c.size, np.nan), int(flag), {'iterations': 0,
+                                                              'solve_time': 0.0}
+        z, _, flag, info = self._model.solve()
         return np.asarray(z, dtype=np.float64), int(flag), info
 
     def forget(self) -> None:
-        """Drop the stored solution, so the next solve starts cold."""
+        """Drop the stored solution and workspace, so the next solve starts cold."""
         self._previous = None
+        self._model = None
