@@ -73,7 +73,6 @@ class Condenser:
         self.horizon = horizon
         self.n_inputs = INPUT_DIM * horizon
         a_matrix, b_matrix = discretize(np.asarray(config.velocity_gain_per_s), config.ts)
-        self.a_matrix, self.b_matrix = a_matrix, b_matrix
         # Phi (H + 1, 6, 6) and Gamma (H + 1, 6, 3 H): x_mu = Phi_mu x_0 + Gamma_mu U.
         phi = np.empty((horizon + 1, STATE_DIM, STATE_DIM))
         gamma = np.zeros((horizon + 1, STATE_DIM, self.n_inputs))
