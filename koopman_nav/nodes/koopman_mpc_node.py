@@ -144,6 +144,7 @@ class KoopmanMpcNode(Node):
             self.get_logger().warn(f"no fresh {' or '.join(stale)}: commanding zero velocity",
                                    throttle_duration_sec=WARN_PERIOD_S)
             self.cmd_pub.publish(conv.velocity_to_twist(np.zeros(3)))
+            self.control.planner.reset()  # the command in force is not the last plan's
             return
         position, velocity, _ = self._odom
         t = self._tracks_stamp_s if self._tracks_stamp_s is not None else 0.0
@@ -153,6 +154,7 @@ class KoopmanMpcNode(Node):
             self.get_logger().error(f'the control step raised {error!r}: commanding zero '
                                     f'velocity (a hold)', throttle_duration_sec=WARN_PERIOD_S)
             self.cmd_pub.publish(conv.velocity_to_twist(np.zeros(3)))
+            self.control.planner.reset()
             return
         command = output.command
         if not np.all(np.isfinite(command)):  # the planner guarantees it; the node re-checks
