@@ -52,7 +52,7 @@ koopman_mpc:
     mpc:
       horizon_steps: 15             # [steps] H, prediction horizon (3 s at Ts)
       ts: 0.2                       # [s] sampling period Ts of the planner and the predictions
-      backend: osqp                 # 'osqp' (sparse QP set up once) or 'cvxpy' (DPP oracle)
+      backend: daqp                 # 'daqp' (active set, condensed QP), 'osqp' (ADMM) or 'cvxpy'
       max_obstacles: 10             # [-] M_max, obstacles one QP holds; the nearest are kept
       velocity_gain_per_s: [1.8, 1.8, 1.8]  # [1/s] K_vel of the velocity loop (PX4 default)
       max_velocity_m_s: [2.0, 2.0, 1.0]     # [m/s] v_max, bounds velocities and commands
@@ -75,12 +75,19 @@ koopman_mpc:
       max_primal_residual_m: 8.0e-04  # [m] larger OSQP primal residual: continue at refine_eps
       refine_eps: 1.0e-04           # [-] OSQP tolerances of that continuation
       max_iter: 4000                # [-] OSQP iteration budget; beyond it the plan falls back
-      time_limit_s: 0.05            # [s] solver time budget; beyond it the plan falls back
+      time_limit_s: 1.0             # [s] OSQP wall-clock watchdog, far above its solves
       polishing: true               # OSQP solution polishing
       warm_start: true              # start from the previous solution shifted by one step
       cvxpy_solver: CLARABEL        # solver of the cvxpy backend: CLARABEL, OSQP or SCS
+      command_latency_s: 0.05       # [s] command to velocity loop (the simulator UAV's), <= ts
+      daqp_max_iter: 1000           # [-] DAQP iteration budget; beyond it the plan falls back
+      daqp_primal_tol: 1.0e-06      # [m, m/s^2] DAQP's largest accepted constraint violation
 simulator:
   ros__parameters:
+    # base_link -> lidar (koopman_nav.extrinsics.SensorMount); the same in every node
+    lidar_mount:
+      translation_m: [0.0, 0.0, 0.0]  # [m] sensor origin in base_link (x forward, y left, z up)
+      rpy_deg: [0.0, 0.0, 0.0]        # [deg] roll, pitch, yaw of the sensor on base_link
     # The simulated world (koopman_nav.nodes.simulator_node; core in koopman_nav.sim).
     # scenario YAML; '' = config/scenarios/paper_three_movers.yaml in share/koopman_nav
     # (in this checkout's config/ when the package is not installed)
@@ -100,6 +107,8 @@ simulator:
     external_start_state: tracking  # external: the world starts at this /px4_bridge/state
     vehicle_timeout_s: 1.0          # [s] external: no /uav/odom this long ends as vehicle_lost
     max_catch_up_s: 0.5             # [s] free-running: most simulated time one tick catches up
+    exit_on_mission_end: false      # exit once the final outcome is out (the launch then ends)
+    exit_delay_s: 1.0               # [s] the final outcome stays latched this long before
     publish_tf: true                # /tf map -> base_link -> lidar (when tf2_ros is installed)
     # PX4-like UAV model (koopman_nav.sim.UavSimConfig); PX4 parameter names in brackets.
     uav:
@@ -131,9 +140,15 @@ simulator:
       self_points: 0                # [-] airframe returns per scan (perception drops them)
 perception_module:
   ros__parameters:
+    # base_link -> lidar (koopman_nav.extrinsics.SensorMount); the same in every node
+    lidar_mount:
+      translation_m: [0.0, 0.0, 0.0]  # [m] sensor origin in base_link (x forward, y left, z up)
+      rpy_deg: [0.0, 0.0, 0.0]        # [deg] roll, pitch, yaw of the sensor on base_link
     # LiDAR perception (koopman_nav.nodes.perception_node; core koopman_nav.perception.detect).
     # How the defaults were chosen: python -m koopman_nav.bench.perception.
     max_pose_age_s: 0.1             # [s] largest |odometry stamp - scan stamp| of the pose used
+    lidar_frame: lidar              # clouds in another frame_id are rejected
+    max_points: 300000              # [-] larger clouds are thinned evenly to this many points
     perception:
       self_filter_shape: sphere     # 'sphere' or 'box' around the sensor: the airframe's returns
       self_filter_radius_m: 0.5     # [m] radius of the 'sphere' self filter (sensor frame)
@@ -157,9 +172,15 @@ perception_module:
       sphere_fit_max_condition: 10000.0  # [-] worse-conditioned fits (arcs) fall back
 obstacle_tracker:
   ros__parameters:
+    # base_link -> lidar (koopman_nav.extrinsics.SensorMount); the same in every node
+    lidar_mount:
+      translation_m: [0.0, 0.0, 0.0]  # [m] sensor origin in base_link (x forward, y left, z up)
+      rpy_deg: [0.0, 0.0, 0.0]        # [deg] roll, pitch, yaw of the sensor on base_link
     # Obstacle tracker (koopman_nav.nodes.tracker_node; core koopman_nav.tracking.Tracker).
     publish_rate_hz: 5.0            # [Hz] rate of /obstacles/tracks and /obstacles/markers
     max_pose_age_s: 0.1             # [s] largest |odometry stamp - detections stamp| of the pose
+    max_future_s: 0.5               # [s] detections stamped further ahead of the clock: rejected
+    detections_timeout_s: 1.0       # [s] no detections this long: tracks withheld (MPC holds)
     tracking:
       ts: 0.2                       # [s] Ts, sampling period of the track histories
       gate_m: 1.0                   # [m] association gate around the predicted position

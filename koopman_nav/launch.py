@@ -38,6 +38,7 @@ import json
 import math
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -49,6 +50,7 @@ import numpy as np
 
 from koopman_nav.pipeline import PREDICTORS
 from koopman_nav.sim import load_scenario, MissionStatus, Scenario
+from koopman_nav.nodes import topics
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_PARAMETERS = PACKAGE_ROOT / 'config' / 'koopman_nav.yaml'
@@ -70,6 +72,11 @@ LOCKSTEP_PERIOD_BOUND_S = 1.0  # [s] a lockstep period waits at most this (locks
 STOP_GRACE_S = 5.0  # [s] a node gets this long after SIGINT (then SIGTERM, as long again)
 # [s] px4_bridge's grace: above its exit_timeout_s (4 s), the wait for PX4 to confirm Hold
 BRIDGE_STOP_GRACE_S = 10.0
+# px4_bridge states that end the mission: (outcome, what the bridge did)
+BRIDGE_END_STATES = {'failed': ('vehicle_failed', 'failed'),
+                     'link_lost': ('vehicle_lost', 'lost the vehicle')}
+NAMESPACE_PATTERN = re.compile(r'/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*')
+REASON_WAIT_S = 1.0  # [s] wait this long for the bridge's reason after its final state
 PROGRESS_PERIOD_S = 1.0  # [s] wall time between two progress lines
 # [s] after the mission, wait this long for every node's next /diagnostics report (they come
 # every DIAGNOSTICS_PERIOD_S = 1 s, koopman_nav.nodes.common)
@@ -89,12 +96,13 @@ class NodeCommand:
 
 def node_commands(scenario_path: Path, scenario: Scenario, *, params: Path,
                   lockstep: bool = False, vehicle: str = 'sim', seed: int | None = None,
-                  predictor: str | None = None, python: str = sys.executable
-                  ) -> list[NodeCommand]:
+                  predictor: str | None = None, namespace: str = '',
+                  python: str = sys.executable) -> list[NodeCommand]:
     """The processes of the mission, each with the ``--ros-args`` that ros2 launch would pass.
 
     Every node reads ``params`` (the one parameter file); the launcher adds only what the
-    scenario fixes (the goal, the scenario file, the seed) and the mode (lockstep, vehicle).
+    scenario fixes (the goal, the scenario file, the seed), the mode (lockstep, vehicle) and
+    the namespace the whole graph lives in ('' = the root).
     """
     goal = '[' + ', '.join(repr(float(c)) for c in scenario.uav.goal) + ']'  # DOUBLE_ARRAY
     names = PX4_NODES if vehicle == 'px4' else SIM_NODES
@@ -114,8 +122,10 @@ def node_commands(scenario_path: Path, scenario: Scenario, *, params: Path,
             overrides.append(f'bridge.takeoff_altitude_m:={float(scenario.uav.start[2])!r}')
         if name == 'koopman_mpc' and predictor is not None:
             overrides.append(f'pipeline.predictor:={predictor}')
-        argv = [python, '-m', NODE_MODULES[name], '--ros-args', '-r', f'__node:={name}',
-                '--params-file', str(params)]
+        argv = [python, '-m', NODE_MODULES[name], '--ros-args', '-r', f'__node:={name}']
+        if namespace:
+            argv += ['-r', f'__ns:={namespace}']
+        argv += ['--params-file', str(params)]
         for override in overrides:
             argv += ['-p', override]
         commands.append(NodeCommand(name, argv))
@@ -287,7 +297,7 @@ def child_environment() -> dict[str, str]:
 class MissionMonitor:
     """An rclpy node in the launcher: the mission status, cycle times and the record."""
 
-    def __init__(self, record: TextIO | None) -> None:
+    def __init__(self, record: TextIO | None, namespace: str = '') -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Twist
@@ -303,7 +313,8 @@ class MissionMonitor:
         self._conv = ros_conversions  # imported here: the launcher's pure parts need no messages
         self._context = Context()
         rclpy.init(args=[], context=self._context)
-        self.node = rclpy.create_node('koopman_nav_launch', context=self._context)
+        self.node = rclpy.create_node('koopman_nav_launch', namespace=namespace or None,
+                                      context=self._context)
         self.executor = SingleThreadedExecutor(context=self._context)
         self.executor.add_node(self.node)
         self.status: MissionStatus | None = None
@@ -315,18 +326,18 @@ class MissionMonitor:
         self._command = None
         self._truth = None
         self._predictions: list[list[float]] = []
-        self.node.create_subscription(String, '/sim/mission', self._on_mission, LATCHED_QOS)
-        self.node.create_subscription(String, '/px4_bridge/state', self._on_bridge_state,
+        self.node.create_subscription(String, topics.SIM_MISSION, self._on_mission, LATCHED_QOS)
+        self.node.create_subscription(String, topics.BRIDGE_STATE, self._on_bridge_state,
                                       LATCHED_QOS)
-        self.node.create_subscription(String, '/px4_bridge/failure', self._on_bridge_failure,
+        self.node.create_subscription(String, topics.BRIDGE_FAILURE, self._on_bridge_failure,
                                       LATCHED_QOS)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
                                       STATE_QOS)
         if record is not None:
-            self.node.create_subscription(Twist, '/cmd_vel', self._on_command, COMMAND_QOS)
-            self.node.create_subscription(PointCloud2, '/sim/obstacles', self._on_truth,
+            self.node.create_subscription(Twist, topics.CMD_VEL, self._on_command, COMMAND_QOS)
+            self.node.create_subscription(PointCloud2, topics.SIM_OBSTACLES, self._on_truth,
                                           STATE_QOS)
-            self.node.create_subscription(MarkerArray, '/koopman_mpc/markers',
+            self.node.create_subscription(MarkerArray, topics.PLAN_MARKERS,
                                           self._on_markers, STATE_QOS)
 
     def _on_mission(self, msg) -> None:
@@ -386,7 +397,7 @@ class MissionMonitor:
 
 def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
                 record_path: Path | None = None, out: TextIO = sys.stdout,
-                progress_period_s: float = PROGRESS_PERIOD_S,
+                progress_period_s: float = PROGRESS_PERIOD_S, namespace: str = '',
                 record_metadata: dict[str, Any] | None = None) -> Outcome:
     """Start ``commands``, watch the mission until it ends, stop every node; the outcome.
 
@@ -401,7 +412,7 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
         record = None
     else:
         record = record_path.open('w', encoding='utf-8') if record_path else None
-    monitor = MissionMonitor(record)
+    monitor = MissionMonitor(record, namespace)
     if bag is not None:
         recording.subscribe_all(monitor.node, bag)
     processes: list[NodeProcess] = []
@@ -415,6 +426,14 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
             out.flush()
 
     outcome = None
+    end_seen: list[float] = []
+
+    def bridge_end_seen(now: float) -> float:
+        """When the bridge's final state was first seen (its reason comes on another topic)."""
+        if not end_seen:
+            end_seen.append(now)
+        return end_seen[0]
+
     try:
         env = child_environment()
         for command in commands:
@@ -430,11 +449,10 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
                 outcome = Outcome('interrupted', status, detail='Ctrl-C or SIGTERM')
             elif status is not None and status.finished:
                 outcome = Outcome(status.outcome, status)
-            elif monitor.bridge_state == 'failed':
-                outcome = Outcome('vehicle_failed', status, detail='px4_bridge failed: '
-                                  + (monitor.bridge_failure or 'see its log'))
-            elif monitor.bridge_state == 'link_lost':
-                outcome = Outcome('vehicle_lost', status, detail='px4_bridge lost the vehicle: '
+            elif monitor.bridge_state in BRIDGE_END_STATES and (
+                    monitor.bridge_failure or now - bridge_end_seen(now) > REASON_WAIT_S):
+                reason, what = BRIDGE_END_STATES[monitor.bridge_state]
+                outcome = Outcome(reason, status, detail=f'px4_bridge {what}: '
                                   + (monitor.bridge_failure or 'see its log'))
             elif (dead := [p for p in processes if p.returncode() is not None]):
                 outcome = Outcome('node_exited', status, detail=', '.join(
@@ -559,6 +577,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--timeout', type=float, default=None, metavar='S',
                         help='wall-clock limit [s] (default: the mission duration at its '
                              'slowest plus start-up)')
+    parser.add_argument('--namespace', default='', metavar='NS',
+                        help='ROS namespace of the whole graph, e.g. /uav1 (default: none)')
     parser.add_argument('--summary-json', metavar='FILE', help='also write the outcome as JSON')
     parser.add_argument('--figures', metavar='DIR',
                         help="write the mission figures (the paper's Figs. 6-8) from the record "
@@ -575,8 +595,16 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as error:
         print(f'error: {error}', file=sys.stderr)
         return EXIT_USAGE
+    namespace = args.namespace.strip()
+    if namespace and not NAMESPACE_PATTERN.fullmatch(namespace):
+        print(f'error: --namespace: {namespace!r} is not a ROS namespace (letters, digits, '
+              f'_ and / separated names, e.g. /uav1)', file=sys.stderr)
+        return EXIT_USAGE
+    if namespace and not namespace.startswith('/'):
+        namespace = '/' + namespace
     commands = node_commands(scenario_path, scenario, params=params, lockstep=args.lockstep,
-                             vehicle=args.vehicle, seed=args.seed, predictor=args.predictor)
+                             vehicle=args.vehicle, seed=args.seed, predictor=args.predictor,
+                             namespace=namespace)
     timeout_s = args.timeout or default_timeout_s(scenario, args.lockstep)
     record_path = Path(args.record) if args.record else None
     if args.figures and record_path is None:
@@ -584,10 +612,11 @@ def main(argv: list[str] | None = None) -> int:
     if record_path is not None:
         record_path.parent.mkdir(parents=True, exist_ok=True)
     outcome = run_mission(commands, timeout_s=timeout_s, record_path=record_path,
+                          namespace=namespace,
                           record_metadata={'goal': [float(c) for c in scenario.uav.goal],
                                            'scenario': str(scenario_path), 'seed': args.seed,
                                            'params': str(params), 'vehicle': args.vehicle,
-                                           'lockstep': args.lockstep})
+                                           'lockstep': args.lockstep, 'namespace': namespace})
     for line in format_summary(outcome):
         print(f'[launch] {line}', flush=True)
     if args.figures:

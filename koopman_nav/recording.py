@@ -22,7 +22,8 @@ reads a file back as (topic, type name, log time, message) with rclpy's deserial
 :func:`subscribe_all` records a live graph from an rclpy node with raw subscriptions (the CDR
 bytes as received, not re-serialised).
 
-Topic names are the constants below, relative as the nodes name them; a recorded topic matches
+Topic names are the constants below, taken from :mod:`koopman_nav.nodes.topics` (relative, so a
+namespace moves them; ``/clock``, ``/tf`` and ``/tf_static`` global); a recorded topic matches
 a name when it is that name with or without a leading '/', or that name under a namespace
 (``/uav1/cmd_vel`` matches ``cmd_vel``).
 """
@@ -43,23 +44,26 @@ from typing import Any
 
 import numpy as np
 
-# --- the graph's topics (relative names, as the nodes use them) ---------------------------------
-LIDAR_TOPIC = 'lidar/points'
-ODOM_TOPIC = 'uav/odom'
-CMD_TOPIC = 'cmd_vel'
-DETECTIONS_TOPIC = 'obstacles/detections'
-TRACKS_TOPIC = 'obstacles/tracks'
-TRUTH_TOPIC = 'sim/obstacles'
-MISSION_TOPIC = 'sim/mission'
-MARKERS_TOPIC = 'koopman_mpc/markers'
-DIAGNOSTICS_TOPIC = 'diagnostics'
-PLAN_TOPIC = 'koopman_mpc/plan'
-TRACK_MARKERS_TOPIC = 'obstacles/markers'
-GOAL_TOPIC = 'goal_pose'
-BRIDGE_STATE_TOPIC = 'px4_bridge/state'
-CLOCK_TOPIC = 'clock'
-TF_TOPIC = 'tf'
-TF_STATIC_TOPIC = 'tf_static'
+from koopman_nav.nodes import topics
+
+# --- the graph's topics (relative names, from the nodes' one home of them) -----------------------
+LIDAR_TOPIC = topics.LIDAR_POINTS
+ODOM_TOPIC = topics.UAV_ODOM
+CMD_TOPIC = topics.CMD_VEL
+DETECTIONS_TOPIC = topics.DETECTIONS
+TRACKS_TOPIC = topics.TRACKS
+TRUTH_TOPIC = topics.SIM_OBSTACLES
+MISSION_TOPIC = topics.SIM_MISSION
+MARKERS_TOPIC = topics.PLAN_MARKERS
+DIAGNOSTICS_TOPIC = topics.DIAGNOSTICS
+PLAN_TOPIC = topics.PLAN
+TRACK_MARKERS_TOPIC = topics.TRACK_MARKERS
+GOAL_TOPIC = topics.GOAL_POSE
+BRIDGE_STATE_TOPIC = topics.BRIDGE_STATE
+BRIDGE_FAILURE_TOPIC = topics.BRIDGE_FAILURE
+CLOCK_TOPIC = topics.CLOCK  # global by ROS convention, as /tf and /tf_static
+TF_TOPIC = '/tf'
+TF_STATIC_TOPIC = '/tf_static'
 
 # topic: ROS 2 type of every topic the launcher records
 GRAPH_TOPICS = {
@@ -76,14 +80,16 @@ GRAPH_TOPICS = {
     TRACK_MARKERS_TOPIC: 'visualization_msgs/msg/MarkerArray',
     GOAL_TOPIC: 'geometry_msgs/msg/PoseStamped',
     BRIDGE_STATE_TOPIC: 'std_msgs/msg/String',
+    BRIDGE_FAILURE_TOPIC: 'std_msgs/msg/String',
     CLOCK_TOPIC: 'rosgraph_msgs/msg/Clock',  # lockstep: the sim time, played back with the rest
     TF_TOPIC: 'tf2_msgs/msg/TFMessage',  # these two only where tf2_msgs is installed
     TF_STATIC_TOPIC: 'tf2_msgs/msg/TFMessage',
 }
 # Topics published latched (transient local): recorded with a transient-local subscription.
-LATCHED_TOPICS = frozenset({MISSION_TOPIC, BRIDGE_STATE_TOPIC, TF_STATIC_TOPIC})
+LATCHED_TOPICS = frozenset(name.lstrip('/') for name in (
+    MISSION_TOPIC, BRIDGE_STATE_TOPIC, BRIDGE_FAILURE_TOPIC, TF_STATIC_TOPIC))
 # Topics published best effort (sensor data): recorded with a best-effort subscription.
-BEST_EFFORT_TOPICS = frozenset({LIDAR_TOPIC})
+BEST_EFFORT_TOPICS = frozenset({LIDAR_TOPIC.lstrip('/')})
 RECORD_DEPTH = 100  # [-] queue depth of the recording subscriptions (bursts in lockstep)
 
 PROFILE = 'ros2'

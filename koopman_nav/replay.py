@@ -18,9 +18,10 @@ What runs, as the graph runs it (:class:`ReplayCore`):
   tracks pass through the float32 rows of ``obstacles/tracks``
   (:func:`koopman_nav.tracking.tracks_from_rows`), as koopman_mpc receives them;
 - koopman_mpc: :class:`koopman_nav.pipeline.ControlStep` once per recorded command, with the
-  inputs the node had: the odometry whose position starts the ``koopman_mpc/plan`` it
-  published with the command, and the tracks up to the scan whose newest sample starts its
-  predicted paths (``koopman_mpc/markers``); no plan after a command means the node commanded
+  inputs the node had: the odometry whose state, propagated over ``mpc.command_latency_s`` as
+  the planner does, starts the ``koopman_mpc/plan`` it published with the command, the tracks
+  up to the scan whose newest sample starts its predicted paths (``koopman_mpc/markers``); no
+  plan after a command means the node commanded
   zero on stale inputs. Without those topics (``--align receipt``) the inputs are aligned by
   log time: the newest odometry logged before the command, the scans up to the newest
   ``obstacles/tracks`` stamp logged before it (else the scans logged before it), zero when
@@ -59,6 +60,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from koopman_nav import recording
 from koopman_nav.evaluate import DEFAULT_PARAMETERS, load_configs, LoopConfigs
+from koopman_nav.extrinsics import SensorMount
 from koopman_nav.parameters import read_node_parameters
 from koopman_nav.perception import Detections, detect, Pose
 from koopman_nav.pipeline import ControlOutput, ControlStep, PREDICTORS
@@ -68,6 +70,8 @@ EXIT_OK, EXIT_DIFFERS, EXIT_USAGE = 0, 1, 2
 AXES = ('x', 'y', 'z')
 DEFAULT_MAX_POSE_AGE_S = 0.1  # [s] perception_module's and obstacle_tracker's default
 DEFAULT_STALE_INPUT_S = 0.5  # [s] koopman_mpc's default
+DEFAULT_LIDAR_FRAME = 'lidar'  # perception_module's defaults
+DEFAULT_MAX_POINTS = 300000
 # [s] a tracks stamp and a scan stamp this close are the same scan (stamps are float seconds)
 SAME_STAMP_S = 1e-6
 ALIGNMENTS = ('auto', 'node', 'receipt')
@@ -82,21 +86,31 @@ AGREEMENT_M_S = 1e-3  # [m/s] a replayed command this close to a recorded one ag
 
 @dataclass(frozen=True)
 class ReplayParameters:
-    """The nodes' parameters the replay needs besides the cores' configs."""
+    """The nodes' parameters the replay needs besides the cores' configs: perception's
+    ``max_pose_age_s``, ``lidar_frame``, ``max_points`` and ``lidar_mount`` (base_link ->
+    lidar), koopman_mpc's ``stale_input_s`` and ``goal``."""
 
     max_pose_age_s: float = DEFAULT_MAX_POSE_AGE_S
     stale_input_s: float = DEFAULT_STALE_INPUT_S
     goal: tuple[float, float, float] | None = None
+    mount: SensorMount = field(default_factory=SensorMount)
+    lidar_frame: str = DEFAULT_LIDAR_FRAME
+    max_points: int = DEFAULT_MAX_POINTS
 
     @classmethod
     def from_file(cls, path: str | Path) -> 'ReplayParameters':
-        """Read them from the nodes' parameter file."""
+        """Read them from the nodes' parameter file (absent ones keep the nodes' defaults)."""
         perception = read_node_parameters(path, 'perception_module')
         mpc = read_node_parameters(path, 'koopman_mpc')
         goal = mpc.get('goal')
+        mount = (SensorMount.from_parameters(perception)
+                 if {'lidar_mount.translation_m', 'lidar_mount.rpy_deg'} <= set(perception)
+                 else SensorMount())
         return cls(float(perception.get('max_pose_age_s', DEFAULT_MAX_POSE_AGE_S)),
                    float(mpc.get('stale_input_s', DEFAULT_STALE_INPUT_S)),
-                   None if goal is None else tuple(float(c) for c in goal))
+                   None if goal is None else tuple(float(c) for c in goal), mount,
+                   str(perception.get('lidar_frame', DEFAULT_LIDAR_FRAME)),
+                   int(perception.get('max_points', DEFAULT_MAX_POINTS)))
 
 
 def _through_float32(values: ArrayLike) -> NDArray[np.float64]:
@@ -112,10 +126,13 @@ class ReplayCore:
     """
 
     def __init__(self, configs: LoopConfigs, goal: ArrayLike,
-                 max_pose_age_s: float = DEFAULT_MAX_POSE_AGE_S) -> None:
+                 parameters: 'ReplayParameters | None' = None) -> None:
+        parameters = parameters or ReplayParameters()
         self.configs = configs
         self.goal = np.asarray(goal, dtype=np.float64).reshape(3)
-        self.max_pose_age_s = float(max_pose_age_s)
+        self.max_pose_age_s = float(parameters.max_pose_age_s)
+        self.mount = parameters.mount
+        self.max_points = int(parameters.max_points)
         self.tracker = Tracker(configs.tracking)
         self.control_step = ControlStep(configs.mpc, configs.prediction, configs.pipeline)
         self.v_max = np.asarray(configs.mpc.max_velocity_m_s, dtype=np.float64)
@@ -129,10 +146,12 @@ class ReplayCore:
         self.fallbacks = 0  # replayed plans that fell back (a solver limit, infeasibility)
 
     def add_odometry(self, stamp_s: float, position: ArrayLike, orientation: ArrayLike) -> None:
-        """A pose [m, map] and quaternion xyzw at ``stamp_s``."""
+        """The base's pose [m, map] and quaternion xyzw at ``stamp_s``; the sensor's pose (the
+        mount composed on it) is kept, as perception and the tracker keep it."""
+        sensor_position, sensor_orientation = self.mount.sensor_pose(position, orientation)
         self._stamps.append(float(stamp_s))
-        self._poses.append((np.asarray(position, dtype=np.float64),
-                            np.asarray(orientation, dtype=np.float64)))
+        self._poses.append((np.asarray(sensor_position, dtype=np.float64),
+                            np.asarray(sensor_orientation, dtype=np.float64)))
 
     def pose_at(self, stamp_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """The pose nearest ``stamp_s`` within max_pose_age_s, else None."""
@@ -145,14 +164,17 @@ class ReplayCore:
         return self._poses[index]
 
     def add_scan(self, stamp_s: float, points: ArrayLike) -> bool:
-        """Detect and track one cloud (N, 3) [m, sensor frame]; False when skipped (no pose,
-        or not after the previous scan)."""
+        """Detect and track one cloud (N, 3) [m, sensor frame, valid returns]; False when
+        skipped (no pose, or not after the previous scan)."""
         pose = self.pose_at(stamp_s)
         if pose is None:
             self.skipped_scans += 1
             return False
         position, orientation = pose
-        found = detect(np.asarray(points), Pose(position, orientation), self.configs.perception)
+        points = np.asarray(points)
+        if len(points) > self.max_points:  # perception's even thinning
+            points = points[::-(-len(points) // self.max_points)]
+        found = detect(points, Pose(position, orientation), self.configs.perception)
         values = _through_float32(np.column_stack([found.centres, found.radii]))
         skipped = self.tracker.stats.skipped_times
         self.tracker.update(stamp_s, Detections(values[:, :3], values[:, 3]), position,
@@ -248,23 +270,22 @@ def _odometry_table(path: Path, topic: str):
 
 @dataclass
 class _NodeInputs:
-    """What koopman_mpc used for one recorded command, read off what it published with it:
-    ``odometry`` the index of the odometry (-1 unknown), ``tracks_stamp_s`` the stamp of the
-    tracks message (None unknown); ``planned`` False when no plan followed the command (the
-    node commanded zero on stale inputs)."""
+    """What koopman_mpc published with one recorded command: ``plan_start`` the first pose of
+    its plan (the measured position propagated over ``mpc.command_latency_s``) and when it
+    was logged, ``tracks_stamp_s`` the stamp of the tracks message its predictions start
+    from (None unknown); ``planned`` False when no plan followed the command (the node
+    commanded zero on stale inputs)."""
 
     planned: bool = True
-    odometry: int = -1
+    plan_start: NDArray[np.float64] | None = None
+    plan_log_s: float = 0.0
     tracks_stamp_s: float | None = None
 
 
-def _node_inputs(path: Path, topics: dict[str, str | None], odom_log: NDArray[np.float64],
-                 odom_p: NDArray[np.float64]) -> list[_NodeInputs]:
-    """Per recorded command, the inputs koopman_mpc planned from. The plan published after
-    the command (before the next) starts at the measured position: the odometry with that
-    position, logged by then (the nearest, within PLAN_MATCH_M). Its markers' first
-    predicted point is a track's newest sample: the tracks message (logged by then) holding it
-    gives the stamp. Either may stay unknown (then the replay aligns by log time)."""
+def _node_inputs(path: Path, topics: dict[str, str | None]) -> list[_NodeInputs]:
+    """Per recorded command, what koopman_mpc published with it: the plan after the command
+    (before the next), and the tracks message, logged by then, holding the newest sample a
+    predicted path of its markers starts at."""
     from koopman_nav import ros_conversions as conv
 
     names = [topics[k] for k in ('cmd', 'plan', 'markers', 'tracks') if topics[k]]
@@ -299,14 +320,7 @@ def _node_inputs(path: Path, topics: dict[str, str | None], odom_log: NDArray[np
         if 'plan' not in event:  # the last command's plan may have come after the recording
             inputs.append(_NodeInputs(planned=number == len(events) - 1))
             continue
-        found = _NodeInputs()
-        plan_log_s, position = event['plan']
-        count = int(np.searchsorted(odom_log, plan_log_s, side='right'))
-        if count:
-            gaps = np.linalg.norm(odom_p[:count] - position, axis=1)
-            best = float(gaps.min())
-            if best <= PLAN_MATCH_M:  # the newest of equals (a vehicle at rest)
-                found.odometry = int(np.flatnonzero(gaps <= best + 1e-12)[-1])
+        found = _NodeInputs(plan_log_s=event['plan'][0], plan_start=event['plan'][1])
         if 'markers' in event:
             marker_log_s, point = event['markers']
             for log_s, stamp_s, newest in reversed(tracks):
@@ -316,6 +330,25 @@ def _node_inputs(path: Path, topics: dict[str, str | None], odom_log: NDArray[np
                     break
         inputs.append(found)
     return inputs
+
+
+def _odometry_for_plan(core: ReplayCore, used: _NodeInputs, window_s: float,
+                       odom_log: NDArray[np.float64], odom_p: NDArray[np.float64],
+                       odom_v: NDArray[np.float64]) -> int:
+    """The odometry (index) the node planned from: the one logged by the plan, within
+    ``window_s`` before it, whose state propagated as the planner propagates it (its
+    ``lead_state``, with the command in force) is the plan's first pose, within PLAN_MATCH_M;
+    the newest of equals; -1 when none is."""
+    count = int(np.searchsorted(odom_log, used.plan_log_s, side='right'))
+    first = int(np.searchsorted(odom_log, used.plan_log_s - window_s, side='left'))
+    planner = core.control_step.planner
+    best, best_gap = -1, math.inf
+    for index in range(count - 1, first - 1, -1):
+        start = planner.lead_state(np.concatenate([odom_p[index], odom_v[index]]))[:3]
+        gap = float(np.linalg.norm(start - used.plan_start))
+        if gap < best_gap - 1e-12:
+            best, best_gap = index, gap
+    return best if best_gap <= PLAN_MATCH_M else -1
 
 
 def replay(path: str | Path, configs: LoopConfigs | None = None,
@@ -346,7 +379,7 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
         raise ValueError(f'align: expected one of {ALIGNMENTS}, got {align!r}')
     names = {'lidar': lidar_topic, 'odom': odom_topic, 'cmd': cmd_topic,
              'tracks': tracks_topic, 'goal': goal_topic, 'plan': plan_topic,
-             'markers': markers_topic}
+             'markers': markers_topic, 'detections': recording.DETECTIONS_TOPIC}
     resolved = recording.resolve_topics(path, names.values())
     topics = {key: resolved[name] for key, name in names.items()}
     for key in ('lidar', 'odom'):
@@ -361,7 +394,7 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
         goal = parameters.goal
     if goal is None:
         raise recording.RecordingError(f'{path}: no goal in the file; give --goal X Y Z')
-    core = ReplayCore(configs, goal, parameters.max_pose_age_s)
+    core = ReplayCore(configs, goal, parameters)
     odom_log, odom_stamp, odom_p, odom_v, odom_q = _odometry_table(path, topics['odom'])
     if odom_stamp.size == 0:
         raise recording.RecordingError(f'{path}: {topics["odom"]} holds no valid odometry')
@@ -374,13 +407,19 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
         align = 'node' if topics['plan'] is not None and has_commands else 'receipt'
     if align == 'node' and topics['plan'] is None:
         raise recording.RecordingError(f'{path}: no {plan_topic!r} topic to align by')
-    node_inputs = _node_inputs(path, topics, odom_log, odom_p) if align == 'node' else None
+    node_inputs = _node_inputs(path, topics) if align == 'node' else None
+    # The scans perception_module processed: those it published detections for.
+    detected = None
+    if align == 'node' and topics['detections'] is not None:
+        detected = {conv.stamp_to_seconds(item.message.header.stamp)
+                    for item in recording.read_messages(path, [topics['detections']])}
     aligned = {'odometry_from_plan': 0, 'tracks_from_markers': 0}
     pending: list[tuple[float, float, Any]] = []  # (stamp_s, log_s, cloud) not yet processed
     tracks_ready_stamp = -math.inf  # newest recorded tracks stamp so far
     last_input_log_s: float | None = None  # log time of the newest processed scan
     recorded, replayed, active, times = [], [], [], []
-    counts = {'scans': 0, 'commands': 0, 'odometry': int(odom_stamp.size), 'tracks': 0}
+    counts = {'scans': 0, 'commands': 0, 'odometry': int(odom_stamp.size), 'tracks': 0,
+              'scans_not_detected_by_node': 0}
     start_s: float | None = None
 
     def process(until_stamp: float | None, until_log: float | None) -> None:
@@ -392,9 +431,14 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
             if not due:
                 keep.append((stamp_s, log_s, cloud))
                 continue
+            if detected is not None and stamp_s not in detected:
+                counts['scans_not_detected_by_node'] += 1  # perception skipped it
+                continue
             try:
-                points = conv.cloud_to_array(cloud)
-            except ValueError:
+                if cloud.header.frame_id != parameters.lidar_frame:
+                    raise ValueError(f'frame {cloud.header.frame_id!r}')
+                points = conv.cloud_to_points(cloud)
+            except ValueError:  # perception rejects it too
                 core.skipped_scans += 1
                 continue
             if core.add_scan(stamp_s, points):
@@ -441,13 +485,17 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
                      and log_s - last_input_log_s <= parameters.stale_input_s)
             if node_inputs is not None:
                 fresh = used.planned and last_input_log_s is not None
-                if used.odometry >= 0:
-                    index = used.odometry
+                planned = (-1 if used.plan_start is None or not fresh else _odometry_for_plan(
+                    core, used, parameters.stale_input_s + SAME_STAMP_S, odom_log, odom_p,
+                    odom_v))
+                if planned >= 0:
+                    index = planned
                     aligned['odometry_from_plan'] += 1
             if fresh:
                 command, _ = core.control(odom_p[index], odom_v[index])
-            else:
+            else:  # the node's zero command on stale inputs, which resets its planner
                 command = np.zeros(3)
+                core.control_step.planner.reset()
             recorded.append(conv.twist_to_velocity(msg) if all(
                 math.isfinite(v) for v in (msg.linear.x, msg.linear.y, msg.linear.z))
                 else np.full(3, np.nan))
@@ -475,7 +523,9 @@ def format_result(result: ReplayResult) -> list[str]:
     lines = [f'replay of {result.path}' + ('' if result.complete else
                                            ' (no summary: read up to its last complete chunk)'),
              f"  {topics['lidar']}: {counts['scans']} clouds ({counts['scans_processed']} "
-             f"processed, {counts['scans_skipped']} skipped), {counts['detections']} detections",
+             f"processed, {counts['scans_skipped']} skipped, "
+             f"{counts['scans_not_detected_by_node']} the graph's perception skipped), "
+             f"{counts['detections']} detections",
              f"  {topics['odom']}: {counts['odometry']} odometry messages",
              f"  goal: {np.array2string(result.goal, precision=2)}; replayed plans that fell "
              f"back: {counts['fallbacks']}"]
@@ -544,12 +594,16 @@ def record_scenario(scenario: Any, path: str | Path, configs: LoopConfigs | None
                 'source': 'koopman_nav.replay.record_scenario'}
     with recording.McapRecorder(path, metadata=metadata) as recorder:
         for k in range(steps):
-            t = world.time_s
+            # The instant as the messages carry it (whole nanoseconds), as the nodes see it.
+            t = conv.stamp_to_seconds(conv.seconds_to_stamp(world.time_s))
             log_ns = int(round(t * ns_per_s))
             state = world.uav_state()
-            recorder.write(recording.ODOM_TOPIC, conv.odometry_from_state(
-                state.position, state.velocity, state.orientation, t), log_ns)
-            core.add_odometry(t, state.position, state.orientation)
+            odometry = conv.odometry_from_state(state.position, state.velocity,
+                                                state.orientation, t)
+            recorder.write(recording.ODOM_TOPIC, odometry, log_ns)
+            # The state as the nodes read it off the message (the twist is in base_link).
+            position, velocity, orientation, _ = conv.odometry_to_arrays(odometry)
+            core.add_odometry(t, position, orientation)
             scan = world.lidar_scan()
             cloud = conv.points_to_cloud(scan.points, 'lidar', t)
             recorder.write(recording.LIDAR_TOPIC, cloud, log_ns)
@@ -561,10 +615,10 @@ def record_scenario(scenario: Any, path: str | Path, configs: LoopConfigs | None
                            log_ns)
             if world.mission().finished:
                 break
-            core.add_scan(t, conv.cloud_to_array(cloud))  # float32, as perception reads it
+            core.add_scan(t, conv.cloud_to_points(cloud))  # float32, as perception reads it
             recorder.write(recording.TRACKS_TOPIC, conv.array_to_cloud(
                 _track_rows(core), conv.TRACK_FIELDS, 'map', t), log_ns)
-            command, output = core.control(state.position, state.velocity)
+            command, output = core.control(position, velocity)
             recorder.write(recording.CMD_TOPIC, conv.velocity_to_twist(command),
                            log_ns + COMMAND_LAG_NS)
             recorder.write(recording.PLAN_TOPIC, conv.positions_to_path(

@@ -81,8 +81,13 @@ def test_commands_toward_the_goal_around_a_track_and_zero_without_fresh_inputs(c
             tracks.publish(conv.array_to_cloud(rows, conv.TRACK_FIELDS, 'map', 8.0))
             return len(plans) > count + 2
 
+        first = len(commands)
         spin_until(executor, planned, 'plans with odometry and a track')
-        moving = conv.twist_to_velocity(commands[-1])
+        # the commands planned (a loaded machine may also give a stale-input zero between)
+        planned_commands = [conv.twist_to_velocity(c) for c in commands[first:]]
+        assert all(np.all(np.isfinite(c)) and np.all(np.abs(c) <= v_max + 1e-9)
+                   for c in planned_commands)
+        moving = max(planned_commands, key=lambda c: c[0])
         # Odometry keeps coming, the tracks stop: zero commands once they are stale.
         stopped = len(commands)
 
@@ -104,3 +109,29 @@ def test_commands_toward_the_goal_around_a_track_and_zero_without_fresh_inputs(c
                           for p in plans[-1].poses])
     clearance = np.linalg.norm(positions - [4.0, 0.0, 2.0], axis=1) - 0.5
     assert plans[-1].header.frame_id == 'map' and clearance.min() > 0.0
+
+
+def test_goal_speed_and_margin_are_settable_at_run_time_and_validated(context):
+    """ros2 param set: the goal, mpc.max_velocity_m_s and mpc.safety_margin_m are applied
+    after validation; a bad value and a read-only parameter are refused with the reason."""
+    from rclpy.parameter import Parameter
+
+    node = KoopmanMpcNode(context=context)
+    try:
+        result = node.set_parameters([Parameter('goal', value=[5.0, 1.0, 2.5])])[0]
+        assert result.successful and node.goal.tolist() == [5.0, 1.0, 2.5]
+        result = node.set_parameters([Parameter('mpc.safety_margin_m', value=0.5),
+                                      Parameter('mpc.max_velocity_m_s',
+                                                value=[1.0, 1.0, 0.5])])
+        assert all(r.successful for r in result)
+        assert node.control.config.safety_margin_m == 0.5
+        assert node.control.config.max_velocity_m_s == (1.0, 1.0, 0.5)
+        refused = node.set_parameters([Parameter('mpc.safety_margin_m', value=-1.0)])[0]
+        assert not refused.successful and 'safety_margin_m' in refused.reason
+        assert node.control.config.safety_margin_m == 0.5  # unchanged
+        refused = node.set_parameters([Parameter('goal', value=[1.0, float('nan'), 2.0])])[0]
+        assert not refused.successful and 'goal' in refused.reason
+        refused = node.set_parameters([Parameter('mpc.horizon_steps', value=10)])[0]
+        assert not refused.successful and 'read-only' in refused.reason.lower()
+    finally:
+        node.destroy_node()

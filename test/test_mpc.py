@@ -13,14 +13,22 @@ from koopman_nav.mpc import (
 from koopman_nav.mpc.cvxpy_backend import CvxpyBackend
 from koopman_nav.mpc.osqp_backend import OsqpBackend
 
+# The backends checked against the CVXPY oracle.
+FAST_BACKENDS = ('osqp', 'daqp')
+
 H = 15
 # Generous time budget for the tests: they must not depend on the machine's load.
 TEST_TIME_LIMIT_S = 10.0
 TOLERANCE = 1e-3
 
 
+# The tests fly the planner's own discrete model, so there is no latency to compensate unless a
+# test asks for it.
+EXACT_MODEL = dict(command_latency_s=0.0)
+
+
 def config(**options) -> MpcConfig:
-    return MpcConfig(time_limit_s=TEST_TIME_LIMIT_S, **options)
+    return MpcConfig(**{'time_limit_s': TEST_TIME_LIMIT_S, **EXACT_MODEL, **options})
 
 
 def crossing_instance(rng, obstacles=3, horizon=H, ts=0.2):
@@ -50,7 +58,7 @@ def crossing_instance(rng, obstacles=3, horizon=H, ts=0.2):
 
 def test_default_config_is_valid_and_documented_defaults_hold():
     cfg = MpcConfig()
-    assert cfg.horizon_steps == 15 and cfg.ts == 0.2 and cfg.backend == 'osqp'
+    assert cfg.horizon_steps == 15 and cfg.ts == 0.2 and cfg.backend == 'daqp'
     assert cfg.max_obstacles == 10 and cfg.polytope == 'dodecahedron'
     assert cfg.horizon_s == pytest.approx(3.0)
     assert cfg.altitude_floor and cfg.min_altitude_m == 0.5 > cfg.uav_radius_m
@@ -172,14 +180,20 @@ def planners():
 
 
 @pytest.fixture(scope='module')
+def fast_planners():
+    """One planner per backend checked against the oracle, by name."""
+    return {backend: MpcPlanner(config(backend=backend)) for backend in FAST_BACKENDS}
+
+
+@pytest.fixture(scope='module')
 def instances():
     rng = np.random.default_rng(2024)
     return [crossing_instance(rng, obstacles=int(rng.integers(0, 6))) for _ in range(12)]
 
 
 def _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles):
-    """Both backends' plans of one instance (OSQP cold), after checking that they agree on the
-    status, the optimal cost and the first command."""
+    """Both backends' plans of one instance (the first one cold), after checking that they
+    agree on the status, the optimal cost and the first command."""
     osqp_planner.reset()
     ours, oracle = osqp_planner.plan(state, goal, obstacles), cvxpy_planner.plan(
         state, goal, obstacles)
@@ -189,13 +203,15 @@ def _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles):
     return ours, oracle
 
 
-def test_osqp_and_cvxpy_agree_on_cost_and_first_command(planners, instances):
-    osqp_planner, cvxpy_planner, _ = planners
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_backends_and_cvxpy_agree_on_cost_and_first_command(planners, fast_planners, instances,
+                                                           backend):
+    cvxpy_planner = planners[1]
     for state, goal, obstacles in instances:
-        _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles)
+        _agreeing_plans(fast_planners[backend], cvxpy_planner, state, goal, obstacles)
 
 
-def test_plans_satisfy_dynamics_bounds_and_half_spaces(planners, instances):
+def test_plans_satisfy_dynamics_bounds_and_half_spaces(planners, fast_planners, instances):
     osqp_planner, cvxpy_planner, hard = planners
     cfg = osqp_planner.config
     v_max, a_max = np.array(cfg.max_velocity_m_s), np.array(cfg.max_acceleration_m_s2)
@@ -203,7 +219,7 @@ def test_plans_satisfy_dynamics_bounds_and_half_spaces(planners, instances):
     feasible = 0
     for state, goal, obstacles in instances:
         hard_solution = hard.solve(osqp_planner.qp_data(state, goal, obstacles)[0])
-        for planner in (osqp_planner, cvxpy_planner):
+        for planner in (*fast_planners.values(), cvxpy_planner):
             plan = planner.plan(state, goal, obstacles)
             assert not plan.fallback
             assert plan.states.shape == (H + 1, 6) and plan.inputs.shape == (H, 3)
@@ -249,11 +265,13 @@ def inside_margin_instance():
                                                                  0.5)]
 
 
-def test_osqp_agrees_with_cvxpy_when_slacks_are_positive(planners):
-    """The OSQP QP leaves out the mu = 0 rows (their slack is a constant it computes) and
-    solves for the slacks in units of slack_unit_m; neither changes the soft problem's
-    solution, also where the penalty is active."""
-    osqp_planner, cvxpy_planner, _ = planners
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_backends_agree_with_cvxpy_when_slacks_are_positive(planners, fast_planners, backend):
+    """The OSQP and DAQP QPs leave out the mu = 0 rows (their slack is a constant they
+    compute), OSQP solves for the slacks in units of slack_unit_m, DAQP's condensed QP
+    eliminates the states; none of this changes the soft problem's solution, also where the penalty is
+    active."""
+    osqp_planner, cvxpy_planner = fast_planners[backend], planners[1]
     state, goal, obstacles = inside_margin_instance()
     data = osqp_planner.qp_data(state, goal, obstacles)[0]
     osqp_planner.reset()
@@ -272,7 +290,7 @@ def test_osqp_agrees_with_cvxpy_when_slacks_are_positive(planners):
 @pytest.mark.parametrize('slack_unit_m', [1.0, 0.3])
 def test_the_slack_unit_does_not_change_the_plan(planners, instances, slack_unit_m):
     reference_planner = planners[1]
-    planner = MpcPlanner(config(slack_unit_m=slack_unit_m))
+    planner = MpcPlanner(config(backend='osqp', slack_unit_m=slack_unit_m))
     for state, goal, obstacles in instances[:6] + [inside_margin_instance()]:
         planner.reset()
         plan, oracle = planner.plan(state, goal, obstacles), reference_planner.plan(
@@ -286,8 +304,9 @@ def test_a_large_primal_residual_is_refined_below_the_bound(instances):
     violations far above the bound; the continuation at refine_eps brings every one below."""
     loose = dict(eps_abs=1e-2, eps_rel=1e-2, polishing=False)
     bound = 1e-5
-    backends = {False: MpcPlanner(config(max_primal_residual_m=1.0, **loose)),
-                True: MpcPlanner(config(max_primal_residual_m=bound, refine_eps=1e-7, **loose))}
+    backends = {False: MpcPlanner(config(backend='osqp', max_primal_residual_m=1.0, **loose)),
+                True: MpcPlanner(config(backend='osqp', max_primal_residual_m=bound,
+                                        refine_eps=1e-7, **loose))}
     worst = {True: 0.0, False: 0.0}
     for state, goal, obstacles in instances + [inside_margin_instance()]:
         for refined, planner in backends.items():
@@ -316,10 +335,12 @@ def _row_violation(planner, data, solution):
         -margins.min(initial=0.0), -slacks.min(), -floor.min(), -floor_slacks.min()))
 
 
-def test_switched_off_slots_do_not_change_the_plan(planners):
-    """Three obstacles, then one: the two freed slots keep their old normals in A (only their
-    bounds are switched off), and the plan still agrees with the oracle's."""
-    osqp_planner, cvxpy_planner, _ = planners
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_switched_off_slots_do_not_change_the_plan(planners, fast_planners, backend):
+    """Three obstacles, then one: the two freed slots keep their old normals in OSQP's A (only
+    their bounds are switched off), DAQP's condensed QP drops their rows, and the plan still
+    agrees with the oracle's (the warm start carried across the changes)."""
+    osqp_planner, cvxpy_planner = fast_planners[backend], planners[1]
     rng = np.random.default_rng(11)
     state, goal, obstacles = crossing_instance(rng, obstacles=3)
     osqp_planner.reset()
@@ -353,7 +374,7 @@ def low_instances():
             for _ in range(12)]
 
 
-@pytest.mark.parametrize('backend', ['osqp', 'cvxpy'])
+@pytest.mark.parametrize('backend', FAST_BACKENDS + ('cvxpy',))
 def test_floor_holds_a_dive_towards_a_goal_below_it(backend):
     """Descending at 1 m/s towards a goal on the ground: the plan levels off at the floor (and
     without the floor it goes down to the goal)."""
@@ -375,10 +396,11 @@ def test_floor_holds_a_dive_towards_a_goal_below_it(backend):
     assert FLOOR_M - TOLERANCE <= lowest < FLOOR_M + 0.05
 
 
-def test_a_start_on_the_ground_climbs_to_the_floor(planners):
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_a_start_on_the_ground_climbs_to_the_floor(planners, fast_planners, backend):
     """At rest on the ground (z = 0, below the floor: the hard problem is infeasible), with a
     goal on the ground: the plan climbs as fast as the bounds allow and stays at the floor."""
-    osqp_planner, cvxpy_planner, _ = planners
+    osqp_planner, cvxpy_planner = fast_planners[backend], planners[1]
     state, goal = np.zeros(6), np.array([4.0, 0.0, 0.0])
     v_max_z = osqp_planner.config.max_velocity_m_s[2]
     for planner in (osqp_planner, cvxpy_planner):
@@ -400,7 +422,7 @@ def test_a_start_on_the_ground_climbs_to_the_floor(planners):
     assert cost == pytest.approx(qp_cost(osqp_planner.config, data, oracle.states,
                                          oracle.inputs, oracle.slacks_m), rel=TOLERANCE)
     # Flown on the exact model, the UAV is above the floor within a second and stays there.
-    planner = MpcPlanner(config())
+    planner = MpcPlanner(config(backend=backend))
     heights = []
     for _ in range(15):
         plan = planner.plan(state, goal)
@@ -409,8 +431,10 @@ def test_a_start_on_the_ground_climbs_to_the_floor(planners):
     assert min(heights[5:]) >= FLOOR_M - TOLERANCE
 
 
-def test_osqp_and_cvxpy_agree_with_the_floor_active(planners, low_instances):
-    osqp_planner, cvxpy_planner, _ = planners
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_backends_and_cvxpy_agree_with_the_floor_active(planners, fast_planners, low_instances,
+                                                       backend):
+    osqp_planner, cvxpy_planner = fast_planners[backend], planners[1]
     pressed = 0
     for state, goal, obstacles in low_instances:
         ours, oracle = _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles)
@@ -442,7 +466,7 @@ def test_the_floor_does_not_change_plans_far_above_it(planners, instances):
     """At 2 m (the floor within the horizon's reach, its rows on, not binding) the plans are
     those of a planner without a floor; at 6 m the rows are switched off."""
     osqp_planner = planners[0]
-    unfloored = MpcPlanner(config(altitude_floor=False))
+    unfloored = MpcPlanner(config(backend='osqp', altitude_floor=False))
     up = np.array([0.0, 0.0, 4.0])
     compared = 0
     for state, goal, obstacles in instances:
@@ -469,7 +493,7 @@ def test_a_shifted_plan_below_the_floor_is_not_reused():
     floor is replaced by braking."""
     planner = MpcPlanner(config(altitude_floor=False))
     first = planner.plan(*DIVE)
-    floored = MpcPlanner(config())
+    floored = MpcPlanner(config(backend='osqp'))
     floored._last_plan = first
     floored.backend._solver.update_settings(max_iter=1)
     state = planner.a_matrix @ DIVE[0] + planner.b_matrix @ first.command
@@ -529,8 +553,13 @@ def test_uav_inside_the_safety_distance_moves_away():
     assert np.linalg.norm(plan.states[-1, :3] - obstacle) > 1.1 - TOLERANCE
 
 
-def test_solver_failure_falls_back_to_a_finite_bounded_command(rng):
-    cfg = config(max_iter=1)
+# An iteration budget of one, per backend: the solve fails.
+ONE_ITERATION = {'osqp': dict(max_iter=1), 'daqp': dict(daqp_max_iter=1)}
+
+
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_solver_failure_falls_back_to_a_finite_bounded_command(rng, backend):
+    cfg = config(backend=backend, **ONE_ITERATION[backend])
     v_max = np.array(cfg.max_velocity_m_s)
     state, goal, obstacles = crossing_instance(rng)
     state[3:] = [3.5, -0.5, 1.4]  # faster than v_max: braking must still give a valid command
@@ -541,18 +570,23 @@ def test_solver_failure_falls_back_to_a_finite_bounded_command(rng):
     assert np.all(np.abs(plan.states[-1, 3:]) < np.abs(state[3:]))  # it brakes
 
 
-def test_failure_after_a_good_plan_shifts_the_previous_plan():
-    planner = MpcPlanner(config())
+@pytest.mark.parametrize('backend, message', [('osqp', 'maximum iterations'),
+                                              ('daqp', 'iteration limit')])
+def test_failure_after_a_good_plan_shifts_the_previous_plan(backend, message):
+    planner = MpcPlanner(config(backend=backend))
     state, goal = np.array([0.0, 0.0, 1.5, 1.0, 0.0, 0.0]), np.array([8.0, 0.0, 1.5])
     first = planner.plan(state, goal, [])
     assert first.status == 'solved'
-    # Force the next solve to fail: an iteration budget of one.
-    planner.backend._solver.update_settings(max_iter=1)
+    # Force the next solve to fail: an iteration budget of one (the backend's copy of the
+    # configuration, as the planner's own is frozen).
+    planner.backend.config = replace(planner.config, **ONE_ITERATION[backend])
+    if backend == 'osqp':
+        planner.backend._solver.update_settings(max_iter=1)
     state = planner.a_matrix @ state + planner.b_matrix @ first.command
     second = planner.plan(state, goal, [])
     assert second.fallback and second.status.endswith('previous plan shifted')
     np.testing.assert_allclose(second.command, first.inputs[1])
-    assert 'max iter' in second.status or 'maximum iterations' in second.status
+    assert message in second.status
 
 
 def test_warm_start_cuts_the_iterations_of_a_repeated_solve(rng):
@@ -577,7 +611,7 @@ def test_receding_horizon_warm_start_does_not_cost_iterations():
     for seed in range(1, 31):
         state, goal, obstacles = crossing_instance(np.random.default_rng(seed), obstacles=2)
         for warm_start in (True, False):
-            planner = MpcPlanner(config(warm_start=warm_start))
+            planner = MpcPlanner(config(backend='osqp', warm_start=warm_start))
             x = state.copy()
             for step in range(10):
                 shifted = [replace(o, positions=np.vstack([o.positions[step:],
@@ -589,8 +623,29 @@ def test_receding_horizon_warm_start_does_not_cost_iterations():
     assert totals[True] < totals[False]
 
 
-def test_faster_than_v_max_is_still_solved_within_the_bounds():
-    planner = MpcPlanner(config())
+def test_daqp_warm_start_cuts_the_iterations_of_the_receding_horizon():
+    """DAQP takes its initial active set from the shifted previous solution: over the same
+    thirty closed-loop runs as above, well under two thirds of the cold iterations."""
+    totals = {True: 0, False: 0}
+    for seed in range(1, 31):
+        state, goal, obstacles = crossing_instance(np.random.default_rng(seed), obstacles=2)
+        for warm_start in (True, False):
+            planner = MpcPlanner(config(backend='daqp', warm_start=warm_start))
+            x = state.copy()
+            for step in range(10):
+                shifted = [replace(o, positions=np.vstack([o.positions[step:],
+                                                           np.repeat(o.positions[-1:], step, 0)]))
+                           for o in obstacles]
+                plan = planner.plan(x, goal, shifted)
+                assert plan.status == 'solved'
+                totals[warm_start] += plan.iterations
+                x = planner.a_matrix @ x + planner.b_matrix @ plan.command
+    assert totals[True] < 0.6 * totals[False]
+
+
+@pytest.mark.parametrize('backend', FAST_BACKENDS)
+def test_faster_than_v_max_is_still_solved_within_the_bounds(backend):
+    planner = MpcPlanner(config(backend=backend))
     plan = planner.plan(np.array([0.0, 0.0, 1.5, 5.0, -3.0, 0.0]), np.array([10.0, 0.0, 1.5]))
     assert plan.status == 'solved'
     assert np.all(np.abs(plan.command) <= np.array(planner.config.max_velocity_m_s))
@@ -643,3 +698,134 @@ def test_bad_obstacles_are_value_errors_naming_them():
     with pytest.raises(ValueError, match=r'obstacles\[1\]: expected an ObstaclePrediction'):
         planner.plan(np.zeros(6), np.ones(3), [ObstaclePrediction(np.zeros((H + 1, 3)), 0.1),
                                                np.zeros((H + 1, 3))])
+
+
+# --- command latency ----------------------------------------------------------------------
+
+LATENCY_S = 0.05
+
+
+def test_a_latency_above_ts_is_a_value_error():
+    with pytest.raises(ValueError, match='command_latency_s: expected at most ts'):
+        MpcConfig(command_latency_s=0.3)
+
+
+def test_the_plan_starts_where_the_command_takes_effect():
+    """x_0 is the measured state propagated over the latency with the command in force: the
+    measured velocity on the first call, then the previous plan's command, or the one given."""
+    planner = MpcPlanner(config(command_latency_s=LATENCY_S))
+    lead_a, lead_b = discretize(np.asarray(planner.config.velocity_gain_per_s), LATENCY_S)
+    state, goal = np.array([0.0, 0.0, 1.5, 1.0, -0.5, 0.0]), np.array([8.0, 0.0, 1.5])
+    first = planner.plan(state, goal)
+    np.testing.assert_allclose(first.states[0], lead_a @ state + lead_b @ state[3:])
+    assert first.lead_s == LATENCY_S
+    second = planner.plan(state, goal)
+    np.testing.assert_allclose(second.states[0], lead_a @ state + lead_b @ first.command)
+    given = np.array([0.0, 0.0, 0.0])
+    third = planner.plan(state, goal, previous_command=given)
+    np.testing.assert_allclose(third.states[0], lead_a @ state + lead_b @ given)
+    planner.reset()
+    np.testing.assert_allclose(planner.plan(state, goal).states[0], first.states[0])
+    assert MpcPlanner(config()).plan(state, goal).states[0].tolist() == state.tolist()
+
+
+def test_obstacle_predictions_are_interpolated_to_the_plans_times():
+    """With the plan ahead of the measurement by the latency, a mover's half-spaces are those
+    of its centres latency later (linear between the samples, extrapolated past mu = H)."""
+    planner = MpcPlanner(config(command_latency_s=LATENCY_S))
+    ts = planner.config.ts
+    velocity = np.array([-1.0, 0.5, 0.0])
+    start = np.array([6.0, 0.0, 1.5])
+    times = np.arange(H + 1) * ts
+    mover = ObstaclePrediction(start + np.outer(times, velocity), 0.4)
+    plan = planner.plan(np.array([0.0, 0.0, 1.5, 1.0, 0.0, 0.0]), np.array([10.0, 0.0, 1.5]),
+                        [mover])
+    later = start + np.outer(times + LATENCY_S, velocity)
+    distance = 0.4 + planner.config.uav_radius_m + planner.config.safety_margin_m
+    normals = plan.half_space_normals[0]
+    np.testing.assert_allclose(plan.half_space_offsets_m[0],
+                               distance + np.einsum('ij,ij->i', normals, later))
+
+
+def _fly_plan_on_the_simulator(planner, velocity_m_s, goal_offset_m):
+    """Plan from steady flight at ``velocity_m_s`` (3,) on the simulator's UAV (3 m up, clear
+    of the floor), send the plan's inputs open loop one per Ts, and return the largest
+    differences between planned and flown positions [m] and velocities [m/s] at the plan's
+    times, per axis: (2, 3)."""
+    from koopman_nav.sim.uav import UavModel, UavSimConfig
+
+    cfg = planner.config
+    uav = UavModel(UavSimConfig(command_latency_s=LATENCY_S), [0.0, 0.0, 3.0])
+    command = np.asarray(velocity_m_s, dtype=np.float64)
+    uav.command(command)
+    uav.advance(5.0)  # steady flight
+    plan = planner.plan(np.concatenate([uav.position, uav.velocity]),
+                        uav.position + goal_offset_m, previous_command=command)
+    substeps = 40
+    start, flown = uav.time_s, {}
+    for reference in plan.inputs:
+        uav.command(reference)
+        for _ in range(substeps):
+            uav.advance(cfg.ts / substeps)
+            flown[round((uav.time_s - start) / (cfg.ts / substeps))] = np.concatenate(
+                [uav.position, uav.velocity])
+    errors = []
+    for step in range(cfg.horizon_steps):
+        key = round((plan.lead_s + step * cfg.ts) / (cfg.ts / substeps))
+        if key in flown:
+            errors.append(np.abs(flown[key] - plan.states[step]))
+    return np.max(errors, axis=0).reshape(2, 3)
+
+
+def test_the_planned_stop_matches_the_simulated_vehicle():
+    """A full stop from 2 m/s on the simulator's UAV (50 ms latency, 50 ms actuator lag, the
+    vehicle the planner is tuned for): planned from the latency-compensated state, the flown
+    stop follows the plan within a few centimetres; planned from the measured state, it lags
+    it by about three times that, as much as the margin's tolerance."""
+    cruise, stop = [2.0, 0.0, 0.0], np.array([0.5, 0.0, 0.0])
+    compensated = _fly_plan_on_the_simulator(MpcPlanner(config(command_latency_s=LATENCY_S)),
+                                             cruise, stop)[:, 0]
+    uncompensated = _fly_plan_on_the_simulator(MpcPlanner(config()), cruise, stop)[:, 0]
+    assert compensated[0] < 0.06 and compensated[1] < 0.1
+    assert uncompensated[0] > 2.5 * compensated[0] and uncompensated[1] > 0.15
+
+
+@pytest.mark.parametrize('vertical_m_s, offset_z_m', [(0.0, 3.0), (0.0, -2.0), (1.0, 0.2)])
+def test_planned_climbs_and_descents_match_the_simulated_vehicle(vertical_m_s, offset_z_m):
+    """With the simulator's vertical gain (PX4 MPC_Z_VEL_P_ACC = 4) a planned climb, descent or
+    vertical stop is flown within centimetres; with the default 1.8 on z the vehicle is
+    decimetres off its plan (the default stays: see MpcConfig.velocity_gain_per_s)."""
+    cruise, offset = [1.0, 0.0, vertical_m_s], np.array([2.0, 0.0, offset_z_m])
+    matched = _fly_plan_on_the_simulator(
+        MpcPlanner(config(command_latency_s=LATENCY_S, velocity_gain_per_s=(1.8, 1.8, 4.0))),
+        cruise, offset)[:, 2]
+    slow = _fly_plan_on_the_simulator(
+        MpcPlanner(config(command_latency_s=LATENCY_S, velocity_gain_per_s=(1.8, 1.8, 1.8))),
+        cruise, offset)[:, 2]
+    assert matched[0] < 0.05 and matched[1] < 0.05
+    assert slow[0] > 0.2
+
+
+# --- the half-spaces on the plan ----------------------------------------------------------
+
+def test_the_plan_carries_the_half_spaces_it_kept(rng):
+    planner = MpcPlanner(config(max_obstacles=2))
+    far = ObstaclePrediction(np.tile([30.0, 5.0, 1.5], (H + 1, 1)), 0.3)
+    state, goal, obstacles = crossing_instance(rng, obstacles=2)
+    plan = planner.plan(state, goal, [far] + obstacles)
+    assert plan.status == 'solved' and plan.obstacles_dropped == 1
+    assert plan.half_space_normals.shape == (2, H + 1, 3)
+    assert plan.half_space_offsets_m.shape == (2, H + 1)
+    assert plan.half_space_obstacles.tolist() == [1, 2]  # the far one dropped
+    np.testing.assert_allclose(np.linalg.norm(plan.half_space_normals, axis=-1), 1.0)
+    data = planner.qp_data(state, goal, obstacles)[0]
+    np.testing.assert_array_equal(plan.half_space_normals, data.normals[data.active])
+    np.testing.assert_array_equal(plan.half_space_offsets_m, data.offsets_m[data.active])
+    margins = (np.einsum('ijk,jk->ij', plan.half_space_normals, plan.states[:, :3])
+               - plan.half_space_offsets_m)
+    assert -margins.min(initial=0.0) == pytest.approx(plan.max_violation_m, abs=1e-9)
+    empty = planner.plan(state, goal)
+    assert empty.half_space_normals.shape == (0, H + 1, 3)
+    assert empty.half_space_obstacles.size == 0
+    fallback = MpcPlanner(config(daqp_max_iter=1)).plan(state, goal, obstacles)
+    assert fallback.fallback and fallback.half_space_offsets_m.shape == (2, H + 1)

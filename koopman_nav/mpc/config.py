@@ -15,7 +15,7 @@ from dataclasses import dataclass, fields
 from koopman_nav.parameters import config_options
 from koopman_nav.validation import finite, integer, non_negative, positive
 
-BACKENDS = ('osqp', 'cvxpy')
+BACKENDS = ('daqp', 'osqp', 'cvxpy')
 POLYTOPES = ('dodecahedron', 'tangent')
 CVXPY_SOLVERS = ('CLARABEL', 'OSQP', 'SCS')
 
@@ -36,15 +36,19 @@ class MpcConfig:
     ----------
     horizon_steps: H, the number of steps of the prediction horizon [steps] (15: 3 s at Ts).
     ts: sampling period Ts of the planner and of the obstacle predictions [s] (the paper: 0.2).
-    backend: 'osqp' (sparse QP set up once, the default) or 'cvxpy' (the same problem as a DPP
-        CVXPY problem, the oracle and the paper's baseline).
+    backend: 'daqp' (dual active set on the condensed dense QP, the default: the fastest,
+        see docs/mpc.md), 'osqp' (ADMM on the sparse QP set up once) or 'cvxpy' (the same
+        problem as a DPP CVXPY problem, the oracle and the paper's baseline). All three solve
+        the same exact-penalty problem.
     max_obstacles: M_max, the most obstacles one QP holds; nearer ones are kept when more are
         given [-]. Every allocated slot costs OSQP time per iteration even when switched off
         (H = 15, M = 5, the benchmark's instances replayed three times, fastest of the three
         per call: plan() p50 1.3 ms with M_max = 5, 1.6 ms with 10, 2.0 ms with 20), and ten
         obstacles are more than a 3 s horizon meets.
     velocity_gain_per_s: K_vel, the gain of the vehicle's velocity loop per axis [1/s]
-        (PX4 MPC_XY_VEL_P_ACC = 1.8, the paper's value).
+        (PX4 MPC_XY_VEL_P_ACC = 1.8, the paper's value). The simulator's UAV, like PX4
+        (MPC_Z_VEL_P_ACC), has 4.0 vertically; planning with 4.0 on z matches its climbs and
+        stops far better but, with a_max unchanged, flew crowd_ten worse (docs/mpc.md).
     max_velocity_m_s: v_max per axis [m/s]; bounds the planned velocities and every velocity
         reference sent, the command included.
     max_acceleration_m_s2: a_max per axis [m/s^2]; bounds K_vel (u_mu - v_mu), the acceleration
@@ -106,17 +110,34 @@ class MpcConfig:
         polishing missed the active set and eps_rel times the row values of a few metres
         leaves millimetres) OSQP continues from its iterate at ``refine_eps``.
     refine_eps: OSQP absolute and relative tolerance of that continuation [-].
-    max_iter: OSQP iteration budget [-]; a plan that needs more falls back.
-    time_limit_s: solver time budget [s] (OSQP time_limit); a plan that needs more falls back.
+    max_iter: OSQP iteration budget [-]; a plan that needs more falls back. It, not the wall
+        clock, ends OSQP's solves (4000 iterations take about 25 ms here).
+    time_limit_s: OSQP's wall-clock budget [s] (OSQP time_limit), a watchdog only: 1 s is
+        hundreds of times OSQP's p99 (docs/mpc.md), so a loaded machine gets the same plans as
+        an idle one. A budget near the solve times (the former 50 ms) makes outcomes depend on
+        the machine's load. DAQP has no wall-clock budget at all.
     polishing: OSQP solution polishing (an active-set refinement to high accuracy).
     warm_start: start OSQP from the previous solution shifted by one step.
     cvxpy_solver: solver of the CVXPY backend: 'CLARABEL' (interior point, the default),
         'OSQP' or 'SCS'.
+    command_latency_s: the delay from a command's publication to the vehicle's velocity loop
+        [s] (the simulator's ``uav.command_latency_s``), at most ts. The planner plans from the
+        measured state propagated over it with the previous command (the one in force until
+        the new one arrives), and the obstacles' predictions interpolated to the same times,
+        so the plan, its braking included, starts where the vehicle will be when the command
+        takes effect; 0 plans from the measured state. The vehicle's actuator lag (the
+        simulator's ``uav.actuator_time_constant_s``) is deliberately not added: it leaves the
+        mean delay of the velocity loop unchanged, and counting it as more latency made planned
+        and flown stops agree worse (docs/mpc.md).
+    daqp_max_iter: DAQP iteration budget (active-set changes) [-]; a plan that needs more
+        falls back.
+    daqp_primal_tol: DAQP primal feasibility tolerance [m, m/s^2]: the largest violation of a
+        constraint row it accepts.
     """
 
     horizon_steps: int = 15
     ts: float = 0.2
-    backend: str = 'osqp'
+    backend: str = 'daqp'
     max_obstacles: int = 10
     velocity_gain_per_s: tuple[float, ...] = (1.8, 1.8, 1.8)
     max_velocity_m_s: tuple[float, ...] = (2.0, 2.0, 1.0)
@@ -139,21 +160,25 @@ class MpcConfig:
     max_primal_residual_m: float = 8.0e-4
     refine_eps: float = 1.0e-4
     max_iter: int = 4000
-    time_limit_s: float = 0.05
+    time_limit_s: float = 1.0
     polishing: bool = True
     warm_start: bool = True
     cvxpy_solver: str = 'CLARABEL'
+    command_latency_s: float = 0.05
+    daqp_max_iter: int = 1000
+    daqp_primal_tol: float = 1.0e-6
 
     def __post_init__(self) -> None:
         for name, low, high in (('horizon_steps', 1, _MAX_HORIZON_STEPS),
                                 ('max_obstacles', 0, _MAX_OBSTACLES),
-                                ('max_iter', 1, None)):
+                                ('max_iter', 1, None), ('daqp_max_iter', 1, None)):
             object.__setattr__(self, name, integer(getattr(self, name), name, low, high))
         for name in ('ts', 'uav_radius_m', 'slack_weight', 'max_reference_distance_m',
                      'eps_abs', 'eps_rel', 'time_limit_s', 'osqp_rho', 'slack_unit_m',
-                     'max_primal_residual_m', 'refine_eps'):
+                     'max_primal_residual_m', 'refine_eps', 'daqp_primal_tol'):
             object.__setattr__(self, name, positive(getattr(self, name), name))
-        for name in ('safety_margin_m', 'terminal_weight', 'slack_quadratic_weight'):
+        for name in ('safety_margin_m', 'terminal_weight', 'slack_quadratic_weight',
+                     'command_latency_s'):
             object.__setattr__(self, name, non_negative(getattr(self, name), name))
         for name in ('velocity_gain_per_s', 'max_velocity_m_s', 'max_acceleration_m_s2',
                      'position_weight'):
@@ -168,6 +193,10 @@ class MpcConfig:
                                  f'got {getattr(self, name)!r}')
         object.__setattr__(self, 'min_altitude_m',
                            finite(self.min_altitude_m, 'min_altitude_m'))
+        if self.command_latency_s > self.ts:
+            raise ValueError(f'command_latency_s: expected at most ts = {self.ts} s (only the '
+                             f'previous command is in force over the latency), got '
+                             f'{self.command_latency_s} s')
         for name in ('polishing', 'warm_start', 'altitude_floor'):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f'{name}: expected true or false, got {getattr(self, name)!r}')

@@ -19,9 +19,11 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
 from koopman_nav import ros_conversions as conv
+from koopman_nav.extrinsics import SensorMount
 from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import SENSOR_QOS, STATE_QOS
 from koopman_nav.perception import detect, PerceptionConfig, Pose
+from koopman_nav.nodes import topics
 
 POSE_BUFFER = 200  # [-] odometry messages kept to look up the pose at a scan's stamp
 # Odometry comes at 50 Hz and in bursts (lockstep): a queue as deep as the pose buffer keeps
@@ -30,6 +32,9 @@ WAITING_SCANS = 5  # [-] scans kept while their odometry is on its way (1 s at 5
 POSE_QOS = QoSProfile(depth=POSE_BUFFER, reliability=ReliabilityPolicy.RELIABLE)
 NODE_PARAMETERS = {  # name: (default, description)
     'max_pose_age_s': (0.1, '[s] largest |odometry stamp - scan stamp| of the pose used'),
+    'lidar_frame': ('lidar', "clouds in another frame_id are rejected (they are not the "
+                    "mounted LiDAR's)"),
+    'max_points': (300000, '[-] larger clouds are thinned evenly to this many points'),
 }
 
 
@@ -38,15 +43,21 @@ class PerceptionNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('perception_module', **kwargs)
-        p = declare(self, NODE_PARAMETERS, [('perception', PerceptionConfig())])
+        p = declare(self, NODE_PARAMETERS, [('perception', PerceptionConfig()),
+                                             ('lidar_mount', SensorMount())])
+        self.lidar_mount = SensorMount.from_parameters(p)
         self.config = PerceptionConfig.from_parameters(p, 'perception')
         self._max_pose_age_s = float(p['max_pose_age_s'])
+        self._lidar_frame = str(p['lidar_frame'])
+        self._max_points = int(p['max_points'])
+        if self._max_points <= 0:
+            raise ValueError(f'max_points: expected a positive number, got {self._max_points}')
         self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, Pose)
         self._waiting: deque = deque()  # scans newer than every pose, oldest first
-        self.detections_pub = self.create_publisher(PointCloud2, '/obstacles/detections',
+        self.detections_pub = self.create_publisher(PointCloud2, topics.DETECTIONS,
                                                     STATE_QOS)
-        self.create_subscription(Odometry, '/uav/odom', self._on_odom, POSE_QOS)
-        self.create_subscription(PointCloud2, '/lidar/points', self._on_cloud, SENSOR_QOS)
+        self.create_subscription(Odometry, topics.UAV_ODOM, self._on_odom, POSE_QOS)
+        self.create_subscription(PointCloud2, topics.LIDAR_POINTS, self._on_cloud, SENSOR_QOS)
         self.cycle_times = CycleTimes(self)
 
     def _warn(self, text: str) -> None:
@@ -54,8 +65,9 @@ class PerceptionNode(Node):
 
     def _on_odom(self, msg: Odometry) -> None:
         position, _, orientation, stamp_s = conv.odometry_to_arrays(msg)
-        try:
-            self._poses.append((stamp_s, Pose(position, orientation)))
+        try:  # the sensor's pose: the base's composed with the mount (base_link -> lidar)
+            self._poses.append((stamp_s, Pose(*self.lidar_mount.sensor_pose(position,
+                                                                            orientation))))
         except ValueError as error:
             self._warn(f'dropped /uav/odom: {error}')
             return
@@ -68,6 +80,10 @@ class PerceptionNode(Node):
             self._detect(msg)
 
     def _detect(self, msg: PointCloud2, may_wait: bool = True) -> None:
+        if msg.header.frame_id != self._lidar_frame:
+            self._warn(f'rejected a cloud in frame {msg.header.frame_id!r}: the LiDAR frame is '
+                       f'{self._lidar_frame!r}')
+            return
         stamp_s = conv.stamp_to_seconds(msg.header.stamp)
         pose = self._pose_at(stamp_s)
         if pose is None and may_wait and (not self._poses or self._poses[-1][0] < stamp_s):
@@ -84,7 +100,13 @@ class PerceptionNode(Node):
                        f'its stamp {stamp_s:.3f} s')
             return
         try:
-            found = detect(conv.cloud_to_array(msg), pose, self.config)
+            points = conv.cloud_to_points(msg)
+            if len(points) > self._max_points:  # bounded work per scan, whatever arrives
+                stride = -(-len(points) // self._max_points)
+                self._warn(f'a cloud of {len(points)} points: thinned to every {stride}th '
+                           f'(max_points {self._max_points})')
+                points = points[::stride]
+            found = detect(points, pose, self.config)
         except ValueError as error:
             self._warn(f'skipped a malformed cloud: {error}')
             return

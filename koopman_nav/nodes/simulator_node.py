@@ -45,9 +45,11 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
 from koopman_nav import ros_conversions as conv
+from koopman_nav.extrinsics import SensorMount
 from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS
 from koopman_nav.sim import LidarSpec, load_scenario, UavSimConfig, World
+from koopman_nav.nodes import topics
 
 DEFAULT_SCENARIO = 'paper_three_movers.yaml'
 NODE_PARAMETERS = {  # name: (default, description)
@@ -69,6 +71,9 @@ NODE_PARAMETERS = {  # name: (default, description)
     'vehicle_timeout_s': (1.0, '[s] external vehicle: no /uav/odom this long ends the '
                           "mission as 'vehicle_lost'"),
     'max_catch_up_s': (0.5, '[s] free-running: most simulated time one tick catches up'),
+    'exit_on_mission_end': (False, 'exit once the final outcome is out (a launch that waits '
+                            'on this node then shuts down)'),
+    'exit_delay_s': (1.0, '[s] wall time the final outcome stays latched before that exit'),
 }
 VEHICLE_LOST_STATES = ('link_lost',)  # /px4_bridge/state values that end the mission
 # The world starts only when every stage of the pipeline is up (the perception, the tracker and
@@ -76,19 +81,19 @@ VEHICLE_LOST_STATES = ('link_lost',)  # /px4_bridge/state values that end the mi
 # and /lidar/points a matched subscriber, or the first seconds of the mission fly blind. The
 # nodes' own publishers match their subscribers up to ~2 s after the graph shows both (Fast
 # DDS endpoint discovery), which the simulator cannot see: settle_s.
-LOCKSTEP_GRAPH_TOPICS = ('/obstacles/detections', '/obstacles/tracks', '/cmd_vel')
+LOCKSTEP_GRAPH_TOPICS = (topics.DETECTIONS, topics.TRACKS, topics.CMD_VEL)
 VEHICLES = ('sim', 'external')
-IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
-def transform_broadcaster(node: Node):
-    """A tf2_ros TransformBroadcaster, or None where tf2_ros is missing (rclpy from PyPI has
-    no tf2; every real Jazzy install has it, and RViz needs the transforms)."""
+def transform_broadcaster(node: Node, static: bool = False):
+    """A tf2_ros TransformBroadcaster (or StaticTransformBroadcaster), or None where tf2_ros is
+    missing (rclpy from PyPI has no tf2; every real Jazzy install has it, and RViz needs the
+    transforms)."""
     try:
-        from tf2_ros import TransformBroadcaster
+        from tf2_ros import StaticTransformBroadcaster, TransformBroadcaster
     except ImportError:
         return None
-    return TransformBroadcaster(node)
+    return (StaticTransformBroadcaster if static else TransformBroadcaster)(node)
 
 
 def default_scenario_path() -> Path:
@@ -106,7 +111,8 @@ class SimulatorNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('simulator', **kwargs)
-        p = declare(self, NODE_PARAMETERS, [('uav', UavSimConfig()), ('lidar', LidarSpec())])
+        p = declare(self, NODE_PARAMETERS, [('uav', UavSimConfig()), ('lidar', LidarSpec()),
+                                             ('lidar_mount', SensorMount())])
         uav = UavSimConfig(**{f.name: type(f.default)(p[f'uav.{f.name}'])
                               for f in fields(UavSimConfig)})
         lidar = LidarSpec(**{f.name: (tuple(p[f'lidar.{f.name}'])
@@ -116,7 +122,8 @@ class SimulatorNode(Node):
         path = p['scenario'] or str(default_scenario_path())
         self.scenario = load_scenario(path, lidar_defaults=lidar)
         seed = None if p['seed'] < 0 else p['seed']
-        self.world = World(self.scenario, seed=seed, uav_config=uav)
+        self.lidar_mount = SensorMount.from_parameters(p)
+        self.world = World(self.scenario, seed=seed, uav_config=uav, lidar_mount=self.lidar_mount)
         if p['vehicle'] not in VEHICLES:
             raise ValueError(f"vehicle: expected one of {VEHICLES}, got {p['vehicle']!r}")
         self._external = p['vehicle'] == 'external'
@@ -144,24 +151,29 @@ class SimulatorNode(Node):
         self._up_since_s = None
         self._next_odom_s = 0.0
         self._next_scan_s = 0.0
-        self.lidar_pub = self.create_publisher(PointCloud2, '/lidar/points', SENSOR_QOS)
+        self.lidar_pub = self.create_publisher(PointCloud2, topics.LIDAR_POINTS, SENSOR_QOS)
         self.odom_pub = (None if self._external
-                         else self.create_publisher(Odometry, '/uav/odom', STATE_QOS))
-        self.truth_pub = self.create_publisher(PointCloud2, '/sim/obstacles', STATE_QOS)
-        self.mission_pub = self.create_publisher(String, '/sim/mission', LATCHED_QOS)
-        self.clock_pub = (self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
+                         else self.create_publisher(Odometry, topics.UAV_ODOM, STATE_QOS))
+        self.truth_pub = self.create_publisher(PointCloud2, topics.SIM_OBSTACLES, STATE_QOS)
+        self.mission_pub = self.create_publisher(String, topics.SIM_MISSION, LATCHED_QOS)
+        self.clock_pub = (self.create_publisher(ClockMsg, topics.CLOCK, CLOCK_QOS)
                           if self._use_sim_time else None)
         self._vehicle_ready = not (self._external and p['external_start_state'])
         if self._external:
-            self.create_subscription(Odometry, '/uav/odom', self._on_vehicle_odom, STATE_QOS)
-            self.create_subscription(String, '/px4_bridge/state', self._on_vehicle_state,
+            self.create_subscription(Odometry, topics.UAV_ODOM, self._on_vehicle_odom, STATE_QOS)
+            self.create_subscription(String, topics.BRIDGE_STATE, self._on_vehicle_state,
                                      LATCHED_QOS)
         else:
-            self.create_subscription(Twist, '/cmd_vel', self._on_cmd_vel, COMMAND_QOS)
+            self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, COMMAND_QOS)
         self.cycle_times = CycleTimes(self)
         self.tf_broadcaster = transform_broadcaster(self) if p['publish_tf'] else None
         if p['publish_tf'] and self.tf_broadcaster is None:
             self.get_logger().info('tf2_ros is not installed: no /tf (RViz needs it)')
+        static = transform_broadcaster(self, static=True) if p['publish_tf'] else None
+        if static is not None:  # base_link -> lidar: the mount, once, latched
+            static.sendTransform(conv.transform_from_pose(
+                self.lidar_mount.translation_m, self.lidar_mount.quaternion_xyzw(), 0.0,
+                'base_link', 'lidar'))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         period_s = p['physics_step_s'] / (1.0 if p['lockstep'] else p['real_time_factor'])
         self.create_timer(period_s, self._on_tick, clock=self._steady)
@@ -311,13 +323,10 @@ class SimulatorNode(Node):
             if self.odom_pub is not None:
                 self.odom_pub.publish(conv.odometry_from_state(
                     state.position, state.velocity, state.orientation, stamp_s))
-            if self.tf_broadcaster is not None:
-                # The sensor sits at the UAV centre with its attitude: lidar = base_link.
+            if self.tf_broadcaster is not None:  # base_link -> lidar is on /tf_static
                 self.tf_broadcaster.sendTransform([
                     conv.transform_from_pose(state.position, state.orientation, stamp_s, 'map',
-                                             'base_link'),
-                    conv.transform_from_pose(np.zeros(3), IDENTITY_XYZW, stamp_s, 'base_link',
-                                             'lidar')])
+                                             'base_link')])
         if time_s + 1e-9 >= self._next_scan_s:
             self._next_scan_s += 1.0 / self.scenario.lidar.rate_hz
             self.lidar_pub.publish(conv.points_to_cloud(self.world.lidar_scan().points, 'lidar',
@@ -331,6 +340,10 @@ class SimulatorNode(Node):
             self.clock_pub.publish(ClockMsg(clock=conv.seconds_to_stamp(time_s)))
 
 
+    def _exit(self) -> None:
+        self.get_logger().info('exit_on_mission_end: the simulator exits')
+        self.context.try_shutdown()
+
     def _publish_mission(self) -> None:
         """The mission status; its first final outcome (or the vehicle's loss) is latched."""
         if self._final_status is None:
@@ -341,6 +354,8 @@ class SimulatorNode(Node):
                 self._final_status = status
                 self.get_logger().info(f'mission over: {status.outcome} at t = '
                                        f'{status.time_s:.1f} s')
+                if self._p['exit_on_mission_end']:
+                    self.create_timer(self._p['exit_delay_s'], self._exit, clock=self._steady)
         else:
             status = self._final_status
         self.mission_pub.publish(conv.mission_to_msg(status))
