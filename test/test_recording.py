@@ -346,7 +346,8 @@ def test_raw_subscriptions_record_a_live_graph(context, tmp_path):
 @pytest.mark.ros
 @pytest.mark.slow
 def test_launcher_records_mcap_and_the_replay_agrees(tmp_path):
-    """``--record x.mcap`` of a lockstep mission in processes: every graph topic recorded, the
+    """``--record x.mcap`` of a lockstep mission in processes under the namespace /uav1: every
+    graph topic recorded under it, the
     figures drawn from it, and the replay of its LiDAR and odometry close to the commands the
     graph sent (the graph's timing is not recorded: its solver budget and message order)."""
     env = dict(os.environ)
@@ -357,7 +358,7 @@ def test_launcher_records_mcap_and_the_replay_agrees(tmp_path):
     start = time.monotonic()
     result = subprocess.run(
         [sys.executable, '-m', 'koopman_nav.launch', '--scenario', str(SCENARIO),
-         '--lockstep', '--record', str(bag), '--figures', str(figures),
+         '--lockstep', '--namespace', '/uav1', '--record', str(bag), '--figures', str(figures),
          '--timeout', str(4 * DEADLINE_S)],
         cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=6 * DEADLINE_S)
     output = result.stdout + result.stderr
@@ -368,7 +369,7 @@ def test_launcher_records_mcap_and_the_replay_agrees(tmp_path):
                   recording.DETECTIONS_TOPIC, recording.TRACKS_TOPIC, recording.TRUTH_TOPIC,
                   recording.MISSION_TOPIC, recording.MARKERS_TOPIC,
                   recording.DIAGNOSTICS_TOPIC):
-        assert info['topics'].get('/' + topic, {}).get('count', 0) > 0, (topic, info)
+        assert info['topics'].get('/uav1/' + topic, {}).get('count', 0) > 0, (topic, info)
     assert sorted(p.name for p in figures.glob('*.png')) == [
         'avoidance_top.png', 'distance.png', 'trajectory_3d.png']
     result = replay(bag, load_configs())
