@@ -346,10 +346,9 @@ def test_raw_subscriptions_record_a_live_graph(context, tmp_path):
 @pytest.mark.ros
 @pytest.mark.slow
 def test_launcher_records_mcap_and_the_replay_agrees(tmp_path):
-    """``--record x.mcap`` of a lockstep mission in processes under the namespace /uav1: every
-    graph topic recorded under it, the
-    figures drawn from it, and the replay of its LiDAR and odometry close to the commands the
-    graph sent (the graph's timing is not recorded: its solver budget and message order)."""
+    """``--record x.mcap`` of a lockstep mission in processes under the namespace /uav1:
+    every graph topic recorded under it, the figures drawn from it, and the replay of its LiDAR
+    and odometry (by the plain names) close to the commands the graph sent."""
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['ROS_DOMAIN_ID'] = str(os.getpid() % 90 + 10)
