@@ -38,9 +38,10 @@
   <!-- open3d: rosdep has only the pip key python3-open3d-pip (it pip-installs "open3d"; the
        development lock uses the equivalent CPU-only wheel "open3d-cpu"). -->
   <exec_depend>python3-open3d-pip</exec_depend>
-  <!-- osqp, daqp, cvxpy and pymavlink have no usable rosdep key (python3-cvxpy-pip is
+  <!-- osqp, daqp, cvxpy, pymavlink and mcap (MCAP recording and replay; mcap-ros2-support
+       only for the tests' independent reader) have no usable rosdep key (python3-cvxpy-pip is
        only an end-of-life migration alias), so they are installed by pip:
-         pip install osqp daqp cvxpy pymavlink
+         pip install osqp daqp cvxpy pymavlink mcap
        requirements.txt pins the tested versions. -->
 
   <test_depend>python3-pytest</test_depend>
