@@ -30,7 +30,7 @@ a name when it is that name with or without a leading '/', or that name under a 
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 import importlib
 import json
@@ -579,8 +579,3 @@ def format_summary(info: Mapping[str, Any]) -> list[str]:
         lines.append(f"  {topic:<28} {item['type']:<40} {item['count']:>7}")
     return lines
 
-
-__all__: Sequence[str] = (
-    'McapRecorder', 'RecordedMessage', 'RecordingError', 'GRAPH_TOPICS', 'message_definition',
-    'read_messages', 'read_metadata', 'mission_rows', 'resolve_topics', 'subscribe_all',
-    'summarise', 'topic_matches')
