@@ -1,19 +1,28 @@
 """Headless evaluator: the whole pipeline of the paper in lockstep, without ROS.
 
 ``python -m koopman_nav.evaluate SCENARIO.yaml [--seed N] [--predictor koopman|gp|
-constant_velocity|static] [--params FILE] [--json FILE] [--plots DIR]`` flies a scenario
-through the same cores the ROS graph runs, one control period Ts at a time:
+constant_velocity|static|oracle] [--perception lidar|truth] [--params FILE] [--json FILE]
+[--plots DIR]`` flies a scenario through the same cores the ROS graph runs, one control period
+Ts at a time:
 
-    scan = world.lidar_scan()                  # the simulator node
-    detections = detect(scan.points, pose)     # the perception_module node
-    tracks = tracker.update(t, detections, pose)   # the obstacle_tracker node
+    for scan in world.poll_scans():            # the simulator node (lidar.rate_hz, faults)
+        detections = detect(scan.points, pose)     # the perception_module node
+        tracks = tracker.update(scan.stamp, detections, pose)   # the obstacle_tracker node
+    state = world.odometry()                   # the odometry (latency and noise faults)
     output = control.step(t, p, v, goal, tracks)   # the koopman_mpc node (koopman_nav.pipeline)
     world.step(output.command, Ts)
+
+References that attribute failures (docs/monte_carlo.md): ``--predictor oracle`` plans against
+the obstacles' true future centres and radii (:func:`oracle_predictions`); ``--perception
+truth`` feeds the tracker detections made from the ground truth, with no LiDAR (with the oracle,
+every obstacle within the LiDAR's range is planned against, no tracker at all).
 
 until the goal is reached (within the scenario's ``goal_tolerance_m``), a collision (with an
 obstacle or the ground), or the scenario's ``duration_s``. It prints one JSON object
 (:data:`METRIC_KEYS`) and exits 0 whatever the outcome; a scenario or parameter file that does not
-validate exits 2 with the message on stderr. The parameters are those of the nodes, read from the
+validate, a scenario ``ts`` that is not the parameters', a negative ``--seed`` or an output
+path that cannot be written (checked before the mission) exits 2 with a message naming the
+key or option on stderr. The parameters are those of the nodes, read from the
 same ROS 2 parameter file (``config/koopman_nav.yaml`` by default), so the graph and the evaluator
 fly the same loop.
 
@@ -51,6 +60,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 import json
 import math
+import os
 from pathlib import Path
 import sys
 import time
@@ -58,15 +68,17 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+import yaml
 
 from koopman_nav.mpc import MpcConfig
 from koopman_nav.parameters import read_node_parameters
 from koopman_nav.perception import detect, PerceptionConfig, Pose
-from koopman_nav.pipeline import ControlStep, PipelineConfig, PREDICTORS, TrackPrediction
+from koopman_nav.pipeline import (ControlOutput, ControlStep, PipelineConfig, PREDICTORS,
+                                  TrackPrediction)
 from koopman_nav.prediction import KoopmanConfig
 from koopman_nav.sim import LidarSpec, load_scenario, Scenario, UavSimConfig, World
 from koopman_nav.sim.world import GROUND_Z_M
-from koopman_nav.tracking import Tracker, TrackerConfig
+from koopman_nav.tracking import Track, Tracker, TrackerConfig
 
 DEFAULT_PARAMETERS = Path(__file__).resolve().parents[1] / 'config' / 'koopman_nav.yaml'
 METRIC_KEYS = ('reached_goal', 'time_to_goal_s', 'collisions', 'ground_collisions',
@@ -86,6 +98,10 @@ FIGURE_DPI = 120
 EXIT_INVALID = 2  # exit status of a scenario or parameter file that does not validate
 # Float slack [s] of the "time left" test of the loop (the times are sums of Ts).
 TIME_EPS_S = 1e-9
+TS_REL_TOL = 1e-9  # [-] relative tolerance of the scenario's ts against the parameters'
+ORACLE = 'oracle'  # the predictor that knows the true future (oracle_predictions)
+EVALUATOR_PREDICTORS = (*PREDICTORS, ORACLE)
+PERCEPTIONS = ('lidar', 'truth')  # the LiDAR pipeline, or detections from the ground truth
 
 
 @dataclass(frozen=True)
@@ -190,9 +206,69 @@ class Evaluation:
     seed: int
 
 
+def check_compatible(scenario: Scenario, configs: LoopConfigs) -> None:
+    """ValueError naming the key when the scenario cannot be flown with these parameters: a
+    ``ts`` that is not the planner's (``mpc.ts``) or the tracker's (``tracking.ts``)."""
+    for name, value in (('mpc.ts', configs.mpc.ts), ('tracking.ts', configs.tracking.ts)):
+        if not math.isclose(scenario.ts, value, rel_tol=TS_REL_TOL):
+            raise ValueError(f'ts: the scenario\'s control period {scenario.ts:g} s is not the '
+                             f'{name} of the parameters ({value:g} s)')
+
+
+@dataclass(frozen=True)
+class TruthDetections:
+    """Detections made from the ground truth (``--perception truth``): ``centres`` (M, 3) [m,
+    map] and ``radii`` (M,) [m], what :meth:`koopman_nav.tracking.Tracker.update` reads."""
+
+    centres: NDArray[np.float64]
+    radii: NDArray[np.float64]
+
+
+def truth_detections(world: World, range_m: float) -> TruthDetections:
+    """Every obstacle whose surface lies within ``range_m`` of the UAV centre, at its true
+    centre and enclosing radius: perfect perception (no field of view, no occlusion)."""
+    truth = world.obstacles_truth()
+    radii = world.enclosing_radii()
+    near = (np.linalg.norm(truth.centers - world.uav.position, axis=1) - radii) <= range_m
+    return TruthDetections(truth.centers[near], radii[near])
+
+
+def oracle_predictions(world: World, t: float, ts: float, horizon_steps: int,
+                       tracks: Sequence[Track] | None, range_m: float
+                       ) -> list[TrackPrediction]:
+    """The oracle: true future centres at t + mu Ts, mu = 0..H, and true (enclosing) radii.
+
+    ``tracks`` None: every obstacle within ``range_m`` of the UAV (the oracle of perception,
+    tracking and prediction; ids -1, -2, ... by scenario index). Otherwise one prediction per
+    confirmed track: the true future of the obstacle nearest its position (within
+    :data:`MATCH_GATE_M`), or the track held still when none is (clutter): the oracle of
+    prediction only, on the tracks perception gives.
+    """
+    future = world.obstacles_future(t + ts * np.arange(horizon_steps + 1))  # (M, H + 1, 3)
+    radii = world.enclosing_radii()
+    if tracks is None:
+        near = (np.linalg.norm(future[:, 0] - world.uav.position, axis=1) - radii) <= range_m
+        return [TrackPrediction(-(index + 1), future[index], float(radii[index]))
+                for index in np.flatnonzero(near)]
+    predictions = []
+    for track in tracks:
+        if not track.confirmed:
+            continue
+        gaps = np.linalg.norm(future[:, 0] - track.position, axis=1) if len(radii) else (
+            np.zeros(0))
+        if gaps.size and gaps.min() <= MATCH_GATE_M:
+            index = int(np.argmin(gaps))
+            predictions.append(TrackPrediction(track.track_id, future[index],
+                                               float(radii[index])))
+        else:
+            held = np.repeat(np.asarray(track.position)[None, :], horizon_steps + 1, axis=0)
+            predictions.append(TrackPrediction(track.track_id, held, float(track.radius)))
+    return predictions
+
+
 def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
              predictor: str | None = None, configs: LoopConfigs | None = None,
-             stop_on_collision: bool = True) -> Evaluation:
+             stop_on_collision: bool = True, perception: str = 'lidar') -> Evaluation:
     """Fly ``scenario`` through simulator, perception, tracker, prediction and MPC in lockstep.
 
     Args
@@ -201,42 +277,74 @@ def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
     seed: the seed of the world's random streams; None uses the scenario's (as the
         simulator node's seed -1 does).
     predictor: overrides ``configs.pipeline.predictor`` ('koopman', 'gp', 'constant_velocity'
-        or 'static').
+        or 'static'), or 'oracle' (:func:`oracle_predictions`: the true future and radii).
     configs: the cores' parameters (default: read from ``config/koopman_nav.yaml``).
     stop_on_collision: end the run at the first control period with a collision.
+    perception: 'lidar' (the simulated LiDAR, perception and the tracker) or 'truth' (the
+        tracker fed :func:`truth_detections` every period; with the oracle, no tracker at all).
 
     Returns
     -------
     The metrics and the log; see :class:`Evaluation`.
+
+    Raises
+    ------
+    ValueError: an invalid scenario, predictor or perception, or a scenario whose ``ts`` is not
+        the parameters' (:func:`check_compatible`).
     """
     configs = configs or load_configs()
-    if predictor is not None:
+    if predictor is not None and predictor not in EVALUATOR_PREDICTORS:
+        raise ValueError(f'predictor: expected one of {EVALUATOR_PREDICTORS}, got {predictor!r}')
+    if perception not in PERCEPTIONS:
+        raise ValueError(f'perception: expected one of {PERCEPTIONS}, got {perception!r}')
+    oracle = predictor == ORACLE
+    if predictor is not None and not oracle:
         configs = LoopConfigs(**{**{f.name: getattr(configs, f.name) for f in fields(configs)},
                                  'pipeline': PipelineConfig(predictor=predictor,
                                                             feed=configs.pipeline.feed)})
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario, lidar_defaults=configs.lidar)
+    check_compatible(scenario, configs)
     world = World(scenario, seed=seed, uav_config=configs.uav)
     tracker = Tracker(configs.tracking)
     control = ControlStep(configs.mpc, configs.prediction, configs.pipeline)
+    horizon = control.config.horizon_steps
     goal = np.asarray(scenario.uav.goal, dtype=np.float64)
     ts = scenario.ts
+    range_m = scenario.lidar.range_m
     log = RunLog(truth_radii=world.obstacles_truth().radii)
     log.positions.append(world.uav_state().position)
     log.truth_centres.append(world.obstacles_truth().centers)
     log.clearances.append(world.clearance())
     time_to_goal = 0.0 if world.goal_reached() else None
+    tracks: list[Track] = []
     wall_start = time.perf_counter()
     while (time_to_goal is None and world.time_s < scenario.duration_s - TIME_EPS_S
            and not (stop_on_collision and world.collision_steps)):
         t = world.time_s
-        scan = world.lidar_scan()
-        state = world.uav_state()
+        scans = world.poll_scans() if perception == 'lidar' else []
+        state = world.odometry()
         cycle_start = time.perf_counter()
-        detections = detect(scan.points, Pose(scan.position, scan.orientation),
-                            configs.perception)
-        tracks = tracker.update(t, detections, scan.position, scan.orientation)
-        output = control.step(t, state.position, state.velocity, goal, tracks)
+        if perception == 'truth':
+            if not oracle:
+                truth_pose = world.uav_state()
+                tracks = tracker.update(t, truth_detections(world, range_m),
+                                        truth_pose.position, truth_pose.orientation)
+        else:
+            for scan in scans:
+                detections = detect(scan.points, Pose(scan.position, scan.orientation),
+                                    configs.perception)
+                tracks = tracker.update(scan.stamp_s, detections, scan.position,
+                                        scan.orientation)
+        if oracle:
+            predictions = oracle_predictions(world, t, ts, horizon,
+                                             None if perception == 'truth' else tracks,
+                                             range_m)
+            plan = control.planner.plan(np.concatenate([state.position, state.velocity]),
+                                        goal, [p.obstacle() for p in predictions])
+            output = ControlOutput(plan, predictions)
+        else:
+            output = control.step(t, state.position, state.velocity, goal, tracks)
         cycle = time.perf_counter() - cycle_start
         world.step(output.command, ts)
         log.times_s.append(t)
@@ -253,7 +361,7 @@ def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
         if world.goal_reached():
             time_to_goal = world.time_s
     wall_s = time.perf_counter() - wall_start
-    metrics = _metrics(log, world, time_to_goal, wall_s, control.config.horizon_steps)
+    metrics = _metrics(log, world, time_to_goal, wall_s, horizon)
     return Evaluation(metrics, log, scenario, configs, world.seed)
 
 
@@ -430,27 +538,78 @@ def _save(figure: Any, path: Path) -> Path:
 
 # --- command line -----------------------------------------------------------------------------
 
+def non_negative_seed(text: str) -> int:
+    """argparse type of ``--seed``: an integer >= 0 (numpy seeds cannot be negative)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a non-negative integer, got {text!r}')
+    if value < 0:
+        raise argparse.ArgumentTypeError(f'expected a non-negative integer, got {value}')
+    return value
+
+
+def check_output_file(path: str | Path, option: str) -> None:
+    """ValueError naming ``option`` unless ``path`` can be written (its folder exists and is
+    writable, and the file, if it exists, is a writable file): checked before a run, so a typo
+    does not cost the run."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path('.')
+    if path.is_dir():
+        raise ValueError(f'{option} {path}: is a directory')
+    if not parent.is_dir():
+        raise ValueError(f'{option} {path}: the folder {parent} does not exist')
+    if not os.access(parent, os.W_OK | os.X_OK) or (path.exists()
+                                                    and not os.access(path, os.W_OK)):
+        raise ValueError(f'{option} {path}: not writable')
+
+
+def check_output_dir(path: str | Path, option: str) -> None:
+    """ValueError naming ``option`` unless the folder ``path`` exists and is writable or can be
+    created (the nearest existing ancestor is a writable folder); creates nothing."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f'{option} {path}: exists and is not a directory')
+    existing = path
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise ValueError(f'{option} {path}: {existing} is not a writable directory')
+
+
 def main(argv: list[str] | None = None) -> int:
-    """The command line; returns the exit status (0 ran, 2 invalid scenario or parameters)."""
+    """The command line; returns the exit status (0 ran, 2 invalid arguments, scenario or
+    parameters, with a message naming the key or option on stderr)."""
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.evaluate',
                                      description=__doc__.splitlines()[0])
     parser.add_argument('scenario', help='scenario YAML file (config/scenarios/*.yaml)')
-    parser.add_argument('--seed', type=int, default=None,
-                        help="seed of the world's random streams (default: the scenario's)")
-    parser.add_argument('--predictor', choices=PREDICTORS, default=None,
-                        help='obstacle predictor (default: the parameter file, koopman)')
+    parser.add_argument('--seed', type=non_negative_seed, default=None,
+                        help="seed of the world's random streams, >= 0 (default: the "
+                        "scenario's)")
+    parser.add_argument('--predictor', choices=EVALUATOR_PREDICTORS, default=None,
+                        help='obstacle predictor (default: the parameter file, koopman); '
+                        "'oracle': the true future of the obstacles")
+    parser.add_argument('--perception', choices=PERCEPTIONS, default='lidar',
+                        help="'lidar' (default) or 'truth': tracks from the ground truth")
     parser.add_argument('--params', default=str(DEFAULT_PARAMETERS),
                         help='ROS 2 parameter file of the nodes (default: %(default)s)')
     parser.add_argument('--json', metavar='FILE', help='also write the JSON object to FILE')
     parser.add_argument('--plots', metavar='DIR', help="write the paper's Figs. 6-8 as PNGs")
     args = parser.parse_args(argv)
     try:
-        configs = load_configs(args.params, args.predictor)
+        configs = read_configs(args.params, None if args.predictor == ORACLE
+                               else args.predictor)
         scenario = load_scenario(args.scenario, lidar_defaults=configs.lidar)
+        check_compatible(scenario, configs)
+        if args.json:
+            check_output_file(args.json, '--json')
+        if args.plots:
+            check_output_dir(args.plots, '--plots')
     except (OSError, ValueError) as error:
         print(f'error: {error}', file=sys.stderr)
         return EXIT_INVALID
-    evaluation = evaluate(scenario, seed=args.seed, configs=configs)
+    evaluation = evaluate(scenario, seed=args.seed, predictor=args.predictor, configs=configs,
+                          perception=args.perception)
     text = json.dumps(evaluation.metrics)
     print(text)
     if args.json:
@@ -459,6 +618,17 @@ def main(argv: list[str] | None = None) -> int:
         for path in write_plots(evaluation, args.plots):
             print(f'wrote {path}', file=sys.stderr)
     return 0
+
+
+def read_configs(path: str | Path, predictor: str | None = None) -> LoopConfigs:
+    """:func:`load_configs`, with every way a parameter file can be bad (unreadable, not YAML,
+    a wrong value) as ValueError or OSError naming the file and the key."""
+    try:
+        return load_configs(path, predictor)
+    except yaml.YAMLError as error:
+        raise ValueError(f'--params {path}: not valid YAML ({error})') from None
+    except TypeError as error:
+        raise ValueError(f'--params {path}: {error}') from None
 
 
 if __name__ == '__main__':

@@ -1,5 +1,6 @@
 """The world core: LiDAR geometry, motion laws, the UAV velocity loop, clearance, determinism."""
 
+from dataclasses import replace
 import math
 from pathlib import Path
 
@@ -82,8 +83,12 @@ def test_a_ray_toward_a_known_obstacle_hits_it_at_the_right_range():
 
 def test_out_of_range_returns_are_dropped_and_noise_has_the_configured_std():
     lidar = {'channels': 3, 'horizontal_samples': 3600, 'noise_std_m': 0.05, 'range_m': 4.0}
-    world = World(_scenario([_static([0.0, 0.0, 0.0], 'cylinder', 3.0, 3.0)], lidar,
-                            start=(0.0, 0.0, 1.0)), seed=3)
+    # The sensor inside the cylinder: the loader rejects such a start, so it is put there
+    # after loading.
+    outside = _scenario([_static([0.0, 0.0, 0.0], 'cylinder', 3.0, 3.0)], lidar,
+                        start=(5.0, 0.0, 1.0))
+    inside = replace(outside, uav=replace(outside.uav, start=(0.0, 0.0, 1.0)))
+    world = World(inside, seed=3)
     scan = world.lidar_scan()
     ranges = np.linalg.norm(scan.points, axis=1)
     horizontal = np.abs(scan.points[:, 2]) < 1e-6 * ranges
@@ -100,8 +105,12 @@ def test_self_points_are_optional_and_close_to_the_sensor():
     assert np.all(np.linalg.norm(scan.points, axis=1) < 0.5)
 
 
+FAR_START = (-100.0, 0.0, 2.0)  # [m] a UAV start clear of every probe obstacle
+
+
 def _law(motion, seed=0):
-    spec = _scenario([{'shape': 'sphere', 'radius': 0.3, 'motion': motion}]).obstacles[0]
+    spec = _scenario([{'shape': 'sphere', 'radius': 0.3, 'motion': motion}],
+                     start=FAR_START).obstacles[0]
     return make_motion(spec.motion, np.random.default_rng(seed))
 
 

@@ -5,6 +5,13 @@ motion laws, optional LiDAR overrides and optional wind. Units are SI; positions
 ``map`` frame, z up, and the ground is the plane z = 0. Every validation error names the key
 path, e.g. ``obstacles[2].motion.radius: expected a positive number, got -1``.
 
+The loader also rejects what is not physical (each message names the key): a start or goal
+inside an obstacle (at t = 0) or below the ground, a start or goal farther than
+:data:`MAX_COORDINATE_M` from the origin, an obstacle faster than :data:`MAX_OBSTACLE_SPEED_M_S`,
+a LiDAR of more than :data:`MAX_LIDAR_RAYS` rays per revolution or faster than
+:data:`MAX_LIDAR_RATE_HZ`. The optional ``faults:`` section (:class:`koopman_nav.sim.faults.
+FaultSpec`) degrades the sensors and the command link.
+
 A cylinder is vertical; the z of its motion is the height of its base, so a cylinder whose
 motion has z = 0 stands on the ground. A sphere's motion gives its centre.
 """
@@ -18,10 +25,22 @@ import numbers
 from pathlib import Path
 from typing import Any, ClassVar, Union
 
+import numpy as np
 import yaml
+
+from koopman_nav.sim.faults import FaultSpec, NO_FAULTS
 
 Vec3 = tuple[float, float, float]
 SHAPES = ('sphere', 'cylinder')
+# Bounds of what a scenario may ask for: beyond them the input is a typo or garbage, and the
+# simulator would fly (or allocate) nonsense. A multicopter's world is a few km across; the
+# fastest obstacle the predictors model moves at 15 m/s (prediction.max_speed_m_s), twice that
+# is allowed; the paper's LiDAR fires 28,800 rays per revolution at 5 Hz.
+MAX_COORDINATE_M = 1.0e4  # [m] largest |coordinate| of the start and the goal
+MAX_OBSTACLE_SPEED_M_S = 30.0  # [m/s] fastest obstacle
+MAX_LIDAR_RAYS = 1_000_000  # [-] channels x horizontal samples (+ self points) per revolution
+MAX_LIDAR_RATE_HZ = 100.0  # [Hz] revolutions per second
+MAX_LIDAR_RANGE_M = 1000.0  # [m]
 
 
 # --- validation helpers -------------------------------------------------------------------
@@ -295,7 +314,7 @@ def _parse_lidar(data: Any, path: str, defaults: LidarSpec) -> LidarSpec:
     if not -90.0 <= fov[0] <= fov[1] <= 90.0:
         raise _fail(f'{path}.vertical_fov_deg',
                     f'expected -90 <= min <= max <= 90, got {list(fov)}')
-    return LidarSpec(
+    spec = LidarSpec(
         range_m=_positive(merged['range_m'], f'{path}.range_m'),
         channels=_positive_int(merged['channels'], f'{path}.channels'),
         vertical_fov_deg=fov,  # type: ignore[arg-type]
@@ -304,6 +323,27 @@ def _parse_lidar(data: Any, path: str, defaults: LidarSpec) -> LidarSpec:
         rate_hz=_positive(merged['rate_hz'], f'{path}.rate_hz'),
         noise_std_m=_non_negative(merged['noise_std_m'], f'{path}.noise_std_m'),
         self_points=_non_negative_int(merged['self_points'], f'{path}.self_points'))
+    check_lidar_bounds(spec, path)
+    return spec
+
+
+def check_lidar_bounds(spec: LidarSpec, path: str = 'lidar') -> None:
+    """ValueError naming the key when the LiDAR is unbounded (too many rays, too fast, too
+    far): a 1e11-ray LiDAR would try to allocate hundreds of GiB."""
+    rays = spec.channels * spec.horizontal_samples
+    if rays > MAX_LIDAR_RAYS:
+        key = 'channels' if spec.channels > spec.horizontal_samples else 'horizontal_samples'
+        raise _fail(f'{path}.{key}', f'channels x horizontal_samples = {rays} rays per '
+                    f'revolution, more than {MAX_LIDAR_RAYS}')
+    if spec.self_points > MAX_LIDAR_RAYS:
+        raise _fail(f'{path}.self_points', f'expected at most {MAX_LIDAR_RAYS}, got '
+                    f'{spec.self_points}')
+    if spec.rate_hz > MAX_LIDAR_RATE_HZ:
+        raise _fail(f'{path}.rate_hz', f'expected at most {MAX_LIDAR_RATE_HZ:g} Hz, got '
+                    f'{spec.rate_hz:g}')
+    if spec.range_m > MAX_LIDAR_RANGE_M:
+        raise _fail(f'{path}.range_m', f'expected at most {MAX_LIDAR_RANGE_M:g} m, got '
+                    f'{spec.range_m:g}')
 
 
 @dataclass(frozen=True)
@@ -322,6 +362,7 @@ class Scenario:
     lidar: LidarSpec = field(default_factory=LidarSpec)
     wind: WindSpec = field(default_factory=WindSpec)
     seed: int | None = None
+    faults: FaultSpec = NO_FAULTS
 
     @classmethod
     def from_dict(cls, data: Any, lidar_defaults: LidarSpec | None = None) -> Scenario:
@@ -339,7 +380,7 @@ class Scenario:
         """
         data = _mapping(data, 'scenario')
         _check_keys(data, '', ('name', 'duration_s', 'ts', 'uav', 'obstacles'),
-                    ('seed', 'lidar', 'wind', 'description'))
+                    ('seed', 'lidar', 'wind', 'description', 'faults'))
         if not isinstance(data['name'], str) or not data['name']:
             raise _fail('name', f'expected a non-empty string, got {data["name"]!r}')
         seed = data.get('seed')
@@ -367,9 +408,69 @@ class Scenario:
             _check_keys(wind_data, 'wind', (), ('mean', 'gust_std'))
             wind = WindSpec(_vec3(wind_data.get('mean', (0.0, 0.0, 0.0)), 'wind.mean'),
                             _non_negative(wind_data.get('gust_std', 0.0), 'wind.gust_std'))
+        if lidar is lidar_defaults:
+            check_lidar_bounds(lidar, 'lidar')
+        faults = (FaultSpec.from_dict(data['faults'], 'faults')
+                  if data.get('faults') is not None else NO_FAULTS)
+        _check_mission(uav, obstacles)
         return cls(name=data['name'], duration_s=_positive(data['duration_s'], 'duration_s'),
                    ts=_positive(data['ts'], 'ts'), uav=uav, obstacles=obstacles, lidar=lidar,
-                   wind=wind, seed=seed)
+                   wind=wind, seed=seed, faults=faults)
+
+
+def _check_mission(uav: UavSpec, obstacles: Sequence[ObstacleSpec]) -> None:
+    """ValueError naming the key when the start or goal is out of the world (below the
+    ground, too far) or inside an obstacle."""
+    # Imported here: these modules import this one (the scenario dataclasses).
+    from koopman_nav.sim.lidar import Shapes
+    from koopman_nav.sim.motion import make_motion
+    from koopman_nav.sim.world import surface_distances
+
+    for key, point in (('start', uav.start), ('goal', uav.goal)):
+        if max(abs(c) for c in point) > MAX_COORDINATE_M:
+            raise _fail(f'uav.{key}', f'{list(point)} is farther than {MAX_COORDINATE_M:g} m '
+                        f'from the origin on an axis')
+        if point[2] - uav.radius < 0.0:
+            raise _fail(f'uav.{key}', f'{list(point)} puts the UAV sphere (radius '
+                        f'{uav.radius:g} m) below the ground z = 0')
+    if not obstacles:
+        return
+    positions = np.array([make_motion(o.motion, np.random.default_rng(0)).state(0.0)[0]
+                          for o in obstacles])
+    sphere = np.array([o.shape == 'sphere' for o in obstacles])
+    radii = np.array([o.radius for o in obstacles])
+    heights = np.array([o.height or 0.0 for o in obstacles])
+    shapes = Shapes(positions[sphere], radii[sphere], positions[~sphere], radii[~sphere],
+                    heights[~sphere])
+    order = np.concatenate([np.flatnonzero(sphere), np.flatnonzero(~sphere)])
+    # The start is checked against every obstacle at t = 0 (the UAV would begin in a
+    # collision); the goal only against the static ones (a mover may start at the goal and
+    # leave it, as in head_on.yaml; a static obstacle on the goal makes it unreachable).
+    static = np.array([isinstance(o.motion, StaticMotion) for o in obstacles])[order]
+    for key, point in (('start', uav.start), ('goal', uav.goal)):
+        distances = surface_distances(np.asarray(point, dtype=float), shapes)
+        inside = np.flatnonzero((distances < uav.radius) & (static | (key == 'start')))
+        if inside.size:
+            index = int(order[inside[0]])
+            raise _fail(f'uav.{key}', f'{list(point)} is inside obstacles[{index}] at t = 0 '
+                        f'(surface distance {distances[inside[0]]:.3f} m < UAV radius '
+                        f'{uav.radius:g} m)')
+
+
+def _speed_bound(motion: Motion, path: str) -> None:
+    """ValueError naming the key when the motion's top speed is not physical."""
+    if isinstance(motion, LinearMotion):
+        speed, key = math.hypot(*motion.velocity), 'velocity'
+    elif isinstance(motion, (CircleMotion, WaypointsMotion, RandomMotion)):
+        speed, key = abs(motion.speed), 'speed'
+    elif isinstance(motion, Figure8Motion):
+        a_m, b_m = motion.size
+        speed, key = 2.0 * math.pi / motion.period * math.hypot(a_m, 2.0 * b_m), 'period'
+    else:
+        return
+    if speed > MAX_OBSTACLE_SPEED_M_S:
+        raise _fail(f'{path}.{key}', f'top speed {speed:g} m/s exceeds '
+                    f'{MAX_OBSTACLE_SPEED_M_S:g} m/s')
 
 
 def _parse_obstacle(data: Any, path: str) -> ObstacleSpec:
@@ -384,7 +485,9 @@ def _parse_obstacle(data: Any, path: str) -> ObstacleSpec:
         if 'height' not in data:
             raise _fail(f'{path}.height', 'missing required key (cylinders need a height)')
         height = _positive(data['height'], f'{path}.height')
-    return ObstacleSpec(shape, radius, _parse_motion(data['motion'], f'{path}.motion'), height)
+    motion = _parse_motion(data['motion'], f'{path}.motion')
+    _speed_bound(motion, f'{path}.motion')
+    return ObstacleSpec(shape, radius, motion, height)
 
 
 def load_scenario(path: str | Path, lidar_defaults: LidarSpec | None = None) -> Scenario:

@@ -4,11 +4,20 @@
 imports rclpy; the ``simulator`` node and the headless closed loops both drive it through
 ``step``. Everything random (the random walks, the gusts, the range noise, the self points)
 comes from independent streams spawned from one seed, so a scenario and a seed fix the run.
+
+The sensors as a vehicle sees them (the scenario's ``faults:``, :mod:`koopman_nav.sim.faults`)
+come through two methods, which the evaluator and the simulator node both call:
+:meth:`World.poll_scans` (the LiDAR revolutions due at ``lidar.rate_hz``, minus the dropped ones,
+delivered after the scan latency, with point dropout) and :meth:`World.odometry` (the state
+``odometry_latency_s`` ago, plus noise). :meth:`World.lidar_scan` and :meth:`World.uav_state`
+stay the perfect, instantaneous ones. :meth:`World.obstacles_future` is the oracle: the true
+obstacle centres at future instants.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections import deque
+from dataclasses import dataclass, field, replace
 import math
 
 import numpy as np
@@ -16,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from koopman_nav.sim.lidar import Lidar, Shapes
 from koopman_nav.sim.motion import make_motion
+from koopman_nav.sim.faults import FaultSpec
 from koopman_nav.sim.scenario import Scenario
 from koopman_nav.sim.uav import UavModel, UavSimConfig
 
@@ -61,6 +71,11 @@ class ObstaclesTruth:
 MISSION_OUTCOMES = ('flying', 'goal_reached', 'collision', 'time_limit')
 TIME_EPS_S = 1e-9  # [s] float slack of the time-limit test (times are sums of steps)
 GROUND_Z_M = 0.0  # [m] height of the ground plane in map (koopman_nav.sim.uav stops the UAV there)
+# Streams of the faults, spawned after the world's own (so a world without faults draws exactly
+# the numbers it drew before faults existed): scan drops, point dropout, odometry noise.
+FAULT_STREAMS = 3
+# [s] odometry samples kept for the odometry latency, beyond the latency itself.
+ODOMETRY_HISTORY_SLACK_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -124,8 +139,16 @@ class World:
             seed = scenario.seed if scenario.seed is not None else 0
         self.scenario = scenario
         self.seed = int(seed)
+        self.faults: FaultSpec = scenario.faults
         count = len(scenario.obstacles)
-        streams = np.random.SeedSequence(self.seed).spawn(2 + count)
+        sequence = np.random.SeedSequence(self.seed)
+        streams = sequence.spawn(2 + count)
+        self._drop_rng, self._dropout_rng, self._odometry_rng = (
+            np.random.default_rng(stream) for stream in sequence.spawn(FAULT_STREAMS))
+        uav_config = uav_config or UavSimConfig()
+        if self.faults.command_latency_s:
+            uav_config = replace(uav_config, command_latency_s=uav_config.command_latency_s
+                                 + self.faults.command_latency_s)
         self._laws = [make_motion(spec.motion, np.random.default_rng(stream))
                       for spec, stream in zip(scenario.obstacles, streams[2:])]
         self._is_sphere = np.array([o.shape == 'sphere' for o in scenario.obstacles], bool)
@@ -134,7 +157,7 @@ class World:
                                       np.flatnonzero(~self._is_sphere)]).astype(int)
         self._radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
         self._heights = np.array([o.height or 0.0 for o in scenario.obstacles], dtype=float)
-        self.uav = UavModel(uav_config or UavSimConfig(), scenario.uav.start,
+        self.uav = UavModel(uav_config, scenario.uav.start,
                             scenario.wind.mean, scenario.wind.gust_std,
                             np.random.default_rng(streams[0]))
         self.lidar = Lidar(scenario.lidar, np.random.default_rng(streams[1]))
@@ -145,7 +168,14 @@ class World:
         self.min_clearance_m = math.inf
         self.min_obstacle_clearance_m = math.inf
         self.min_ground_clearance_m = math.inf
+        self._next_scan_s = 0.0
+        self._pending_scans: deque[tuple[float, LidarScan]] = deque()
+        self.scans_captured = 0
+        self.scans_dropped = 0
+        self._odometry_history: deque[tuple[float, NDArray[np.float64], NDArray[np.float64]]] = (
+            deque())
         self._update_obstacles()
+        self._record_odometry()
 
     # Bookkeeping, updated after every step (the state at the start is not counted):
     # collision_steps: steps with the UAV sphere inside an obstacle or the ground;
@@ -205,6 +235,7 @@ class World:
         self._steps += 1
         self._time_s += dt
         self._update_obstacles()
+        self._record_odometry()
         clearance = self.clearance()
         obstacles = float(clearance.min()) if clearance.size else math.inf
         ground = self.ground_clearance()
@@ -221,6 +252,89 @@ class World:
         orientation = self.uav.orientation_xyzw()
         points = self.lidar.scan(self.uav.position, orientation, self._shapes)
         return LidarScan(points, self.uav.position.copy(), orientation, self._time_s)
+
+    # --- the sensors as the vehicle sees them (faults applied) ---------------------------
+
+    def poll_scans(self) -> list[LidarScan]:
+        """The LiDAR revolutions delivered by now, oldest first (call it every step).
+
+        A revolution is captured at the first world instant at or after each multiple of
+        1 / ``lidar.rate_hz``; it is lost with ``faults.lidar_drop_probability``; a kept one is
+        delivered ``faults.scan_latency_s`` later (stamped with its capture time), each point
+        lost with ``faults.point_dropout_fraction``. Without faults this is one scan per
+        revolution, at once.
+        """
+        rate = self.scenario.lidar.rate_hz
+        if self._time_s + TIME_EPS_S >= self._next_scan_s:
+            # One capture per call even when the world stepped over several revolutions: the
+            # sensor is at one place at one instant.
+            while self._next_scan_s <= self._time_s + TIME_EPS_S:
+                self._next_scan_s += 1.0 / rate
+            self.scans_captured += 1
+            faults = self.faults
+            if faults.lidar_drop_probability and (
+                    self._drop_rng.random() < faults.lidar_drop_probability):
+                self.scans_dropped += 1
+            else:
+                scan = self.lidar_scan()
+                if faults.point_dropout_fraction:
+                    keep = (self._dropout_rng.random(scan.points.shape[0])
+                            >= faults.point_dropout_fraction)
+                    scan = replace(scan, points=scan.points[keep])
+                self._pending_scans.append((self._time_s + faults.scan_latency_s, scan))
+        delivered = []
+        while self._pending_scans and self._pending_scans[0][0] <= self._time_s + TIME_EPS_S:
+            delivered.append(self._pending_scans.popleft()[1])
+        return delivered
+
+    def _record_odometry(self) -> None:
+        history = self._odometry_history
+        history.append((self._time_s, self.uav.position.copy(), self.uav.velocity.copy()))
+        horizon = self.faults.odometry_latency_s + ODOMETRY_HISTORY_SLACK_S
+        while len(history) > 2 and history[1][0] < self._time_s - horizon:
+            history.popleft()
+
+    def odometry(self) -> UavState:
+        """The UAV state as the odometry reports it now: the true state
+        ``faults.odometry_latency_s`` ago (linear between the world's instants), plus Gaussian
+        noise of ``faults.odometry_noise_std_m`` / ``odometry_velocity_noise_std_m_s``; stamped
+        with the instant it describes. Without faults, :meth:`uav_state`."""
+        faults = self.faults
+        state = self.uav_state()
+        if not (faults.odometry_latency_s or faults.odometry_noise_std_m
+                or faults.odometry_velocity_noise_std_m_s):
+            return state
+        position, velocity, stamp = state.position, state.velocity, state.stamp_s
+        if faults.odometry_latency_s:
+            stamp = max(0.0, self._time_s - faults.odometry_latency_s)
+            times = np.array([entry[0] for entry in self._odometry_history])
+            positions = np.array([entry[1] for entry in self._odometry_history])
+            velocities = np.array([entry[2] for entry in self._odometry_history])
+            position = np.array([np.interp(stamp, times, positions[:, a]) for a in range(3)])
+            velocity = np.array([np.interp(stamp, times, velocities[:, a]) for a in range(3)])
+        noise = self._odometry_rng.standard_normal(6)
+        position = position + faults.odometry_noise_std_m * noise[:3]
+        velocity = velocity + faults.odometry_velocity_noise_std_m_s * noise[3:]
+        return UavState(position, velocity, stamp, state.orientation)
+
+    # --- the oracle --------------------------------------------------------------------------
+
+    def obstacles_future(self, times_s: ArrayLike) -> NDArray[np.float64]:
+        """(M, T, 3) true obstacle centres [m] at the absolute times ``times_s`` (T,) [s], in
+        the scenario's order (a cylinder's is the middle of its axis). The random walks are
+        generated forward on demand, so looking ahead does not change them."""
+        times = np.atleast_1d(np.asarray(times_s, dtype=np.float64))
+        centres = np.zeros((len(self._laws), times.size, 3))
+        for index, law in enumerate(self._laws):
+            for column, time_s in enumerate(times):
+                centres[index, column] = law.state(float(time_s))[0]
+        centres[:, :, 2] += self._heights[:, None] / 2.0
+        return centres
+
+    def enclosing_radii(self) -> NDArray[np.float64]:
+        """(M,) radius [m] of the sphere around each obstacle's centre that encloses it: the
+        radius of a sphere, hypot(radius, height / 2) of a cylinder."""
+        return np.hypot(self._radii, self._heights / 2.0)
 
     def uav_state(self) -> UavState:
         """The UAV's position, velocity and attitude now."""
