@@ -111,12 +111,14 @@ def test_baseline_predictors_fly_the_paper_mission(predictor):
 
 
 def _underground_goal() -> Scenario:
-    """No obstacle, a goal 1 m below the ground: the planner is pulled into it."""
-    return Scenario.from_dict({
+    """No obstacle, a goal 1 m below the ground: the planner is pulled into it (the loader
+    rejects such a goal, so it is put there after loading, as a goal topic could)."""
+    scenario = Scenario.from_dict({
         'name': 'underground_goal', 'duration_s': 6.0, 'ts': TS,
-        'uav': {'start': [0.0, 0.0, 1.5], 'goal': [6.0, 0.0, -1.0], 'radius': 0.3,
+        'uav': {'start': [0.0, 0.0, 1.5], 'goal': [6.0, 0.0, 1.0], 'radius': 0.3,
                 'goal_tolerance_m': 0.3},
         'obstacles': []})
+    return replace(scenario, uav=replace(scenario.uav, goal=(6.0, 0.0, -1.0)))
 
 
 def test_ground_contact_is_a_collision_and_the_floor_prevents_it():

@@ -1,0 +1,781 @@
+"""Monte Carlo benchmark: many random hard missions, every failure attributed.
+
+``python -m koopman_nav.bench.monte_carlo --count N --seed S [--jobs J] [--predictors ...]
+[--faults PRESET] [--out DIR] [--dask-scheduler ADDRESS] [--solver-budget] [--no-references]``
+
+1. :func:`generate_mission` draws mission i of seed S (numpy generator seeded with [S, i]):
+   start and goal 20-30 m apart on a random heading, 3-10 spherical movers of radius 0.3-0.8 m
+   and speed 0.3-2 m/s under mixed motion laws (linear with bounds, circle, figure8, random,
+   waypoints), each timed to cross the straight start-goal line about when the UAV gets there;
+   a mover that does not cross it, or that comes near the start or the goal, is redrawn (the
+   check flies the world's own motion laws). Ranges: ``config/monte_carlo.yaml``. Every
+   mission is validated by the scenario loader.
+2. Every mission is flown by :func:`koopman_nav.evaluate.evaluate` with each predictor
+   (LiDAR perception), plus the two references that attribute the failures: ``oracle`` (the
+   true future of the tracked obstacles) and ``oracle_truth`` (the true future of every
+   obstacle in range, no perception, no tracker).
+3. Each run executes in its own forked process (:func:`run_isolated`): a run that crashes or
+   hangs (past ``runner.mission_timeout_s``) is recorded as such and the benchmark goes on.
+   Locally ``--jobs`` runs go at once; with ``--dask-scheduler`` the same function runs on a
+   Dask distributed cluster. A run's outcome depends only on its mission, its variant and the
+   parameters (the solver's wall-clock budget is lifted, BLAS single-threaded), so the results
+   are the same either way and on an idle or a loaded machine.
+4. Output in ``--out``: ``runs.jsonl`` (one line per run, as they finish), ``missions.jsonl``
+   (one line per mission: the scenario, every run, the attribution), ``summary.md`` (the
+   table, also printed) and the plots ``success_vs_movers.png``, ``success_vs_speed.png``,
+   ``clearance_hist.png``.
+
+Attribution of a failed run (docs/monte_carlo.md has the definitions and why):
+``infeasible`` the oracle with truth perception fails too; ``perception/tracking`` it succeeds
+but the oracle on the tracks fails, or the obstacle hit had no track in the last second;
+``prediction`` both oracles succeed and the prediction of the obstacle hit was off by more
+than the safety margin; ``planner`` the rest (a time-out, a ground contact, a hit despite a
+good prediction).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import as_completed, Future, ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field, fields, replace
+import json
+import math
+import multiprocessing
+from pathlib import Path
+import statistics
+import sys
+import time
+import traceback
+from typing import Any
+
+import numpy as np
+import yaml
+
+from koopman_nav.evaluate import (check_compatible, check_output_dir, EVALUATOR_PREDICTORS,
+                                  evaluate, Evaluation, load_configs, LoopConfigs,
+                                  MATCH_GATE_M, non_negative_seed, ORACLE, read_configs)
+from koopman_nav.sim import Scenario, World
+from koopman_nav.sim.faults import FAULT_PRESETS, FaultSpec
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_CONFIG = REPO_ROOT / 'config' / 'monte_carlo.yaml'
+DEFAULT_PARAMETERS = REPO_ROOT / 'config' / 'koopman_nav.yaml'
+DEFAULT_PREDICTORS = ('koopman', 'constant_velocity', 'static')
+ORACLE_TRUTH = 'oracle_truth'  # variant: the oracle with truth perception
+# The variants a run can be: a predictor with LiDAR perception, or the oracle on truth.
+VARIANTS = (*EVALUATOR_PREDICTORS, ORACLE_TRUTH)
+REFERENCES = (ORACLE, ORACLE_TRUTH)
+CATEGORIES = ('infeasible', 'perception/tracking', 'prediction', 'planner')
+# Run statuses: it ran ('ok'), raised ('crashed'), or passed the wall-clock limit ('hung').
+STATUSES = ('ok', 'crashed', 'hung')
+EXIT_INVALID = 2
+PERCENT = 100.0
+CLEARANCE_PERCENTILES = (5.0, 50.0)  # [%]
+PREDICTION_WINDOW_S = 1.0  # [s] predictions before a collision that attribute it
+HIST_BINS = 30  # [-] bins of the clearance histogram
+SPEED_BINS_M_S = (0.3, 0.9, 1.4, 2.0)  # [m/s] bins of the fastest mover's speed
+FIGURE_DPI = 120
+PROGRESS_FRACTION = 0.05  # [-] non-tty progress: a line every this fraction of the runs
+JOIN_GRACE_S = 5.0  # [s] wait for a killed worker process to go
+MAX_LOCAL_JOBS = 64  # [-] sanity bound of --jobs
+
+
+# --- the mission generator --------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """Ranges of the random missions (``generator:`` of config/monte_carlo.yaml; the meaning
+    and unit of every field are there). Pairs are (low, high)."""
+
+    distance_m: tuple[float, float] = (20.0, 30.0)
+    start_xy_m: tuple[float, float] = (-5.0, 5.0)
+    altitude_m: tuple[float, float] = (1.5, 3.0)
+    movers: tuple[int, int] = (3, 10)
+    mover_radius_m: tuple[float, float] = (0.3, 0.8)
+    mover_speed_m_s: tuple[float, float] = (0.3, 2.0)
+    laws: tuple[str, ...] = ('linear', 'circle', 'figure8', 'random', 'waypoints')
+    crossing_fraction: tuple[float, float] = (0.2, 0.8)
+    crossing_height_m: tuple[float, float] = (-0.5, 0.5)
+    crossing_time_jitter_s: tuple[float, float] = (-2.0, 2.0)
+    uav_nominal_speed_m_s: float = 1.6
+    circle_radius_m: tuple[float, float] = (1.5, 4.0)
+    figure8_half_extent_m: tuple[float, float] = (1.0, 3.0)
+    linear_overshoot_s: tuple[float, float] = (3.0, 8.0)
+    waypoint_leg_m: tuple[float, float] = (3.0, 8.0)
+    random_box_half_m: tuple[float, float] = (3.0, 5.0)
+    random_turn_rate_std: tuple[float, float] = (0.2, 0.8)
+    keep_clear_m: float = 2.0
+    path_margin_m: float = 0.3
+    duration_per_metre_s: float = 2.0
+    duration_extra_s: float = 10.0
+    ts: float = 0.2
+    uav_radius_m: float = 0.3
+    goal_tolerance_m: float = 0.3
+    check_step_s: float = 0.2
+    max_redraws: int = 50
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, tuple) and f.name != 'laws':
+                if len(value) != 2 or not value[0] <= value[1]:
+                    raise ValueError(f'generator.{f.name}: expected [low, high] with low <= '
+                                     f'high, got {list(value)}')
+        unknown = set(self.laws) - {'linear', 'circle', 'figure8', 'random', 'waypoints'}
+        if unknown or not self.laws:
+            raise ValueError(f'generator.laws: unknown or no motion laws {sorted(unknown)}')
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """``runner:`` of config/monte_carlo.yaml: the hang limit [s] of one run and the solver
+    budget [s] of the benchmark's runs."""
+
+    mission_timeout_s: float = 900.0
+    solver_time_limit_s: float = 10.0
+
+
+def read_bench_config(path: str | Path = DEFAULT_CONFIG) -> tuple[GeneratorConfig,
+                                                                 RunnerConfig]:
+    """The generator and runner settings of a config/monte_carlo.yaml file (ValueError naming
+    the key when one is wrong)."""
+    with open(path, encoding='utf-8') as stream:
+        try:
+            document = yaml.safe_load(stream) or {}
+        except yaml.YAMLError as error:
+            raise ValueError(f'{path}: not valid YAML ({error})') from None
+    out = []
+    for section, cls in (('generator', GeneratorConfig), ('runner', RunnerConfig)):
+        data = document.get(section) or {}
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f'{path}: {section}.{unknown[0]}: unknown key')
+        out.append(cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}))
+    return out[0], out[1]
+
+
+def _uniform(rng: np.random.Generator, bounds: Sequence[float]) -> float:
+    return float(rng.uniform(bounds[0], bounds[1]))
+
+
+def _draw_mover(rng: np.random.Generator, config: GeneratorConfig, start: np.ndarray,
+                goal: np.ndarray) -> dict[str, Any]:
+    """One spherical mover timed to cross the start-goal line (a scenario obstacle mapping)."""
+    line = goal - start
+    distance = float(np.linalg.norm(line))
+    fraction = _uniform(rng, config.crossing_fraction)
+    crossing = start + fraction * line
+    crossing[2] += _uniform(rng, config.crossing_height_m)
+    t_cross = max(config.ts, fraction * distance / config.uav_nominal_speed_m_s
+                  + _uniform(rng, config.crossing_time_jitter_s))
+    radius = _uniform(rng, config.mover_radius_m)
+    speed = _uniform(rng, config.mover_speed_m_s)
+    law = config.laws[int(rng.integers(len(config.laws)))]
+    heading = float(rng.uniform(-math.pi, math.pi))
+    direction = np.array([math.cos(heading), math.sin(heading), 0.0])
+    c = [float(v) for v in crossing]
+    if law == 'linear':
+        begin = crossing - speed * t_cross * direction
+        end = crossing + speed * _uniform(rng, config.linear_overshoot_s) * direction
+        low, high = np.minimum(begin, end), np.maximum(begin, end)
+        motion = {'type': 'linear', 'start': [float(v) for v in begin],
+                  'velocity': [float(v) for v in speed * direction],
+                  'bounds': [[float(v) for v in low], [float(v) for v in high]]}
+    elif law == 'circle':
+        rho = _uniform(rng, config.circle_radius_m)
+        centre = crossing - rho * direction  # the circle passes through the crossing
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        phase = heading - sign * speed / rho * t_cross
+        motion = {'type': 'circle', 'center': [float(v) for v in centre], 'radius': rho,
+                  'speed': sign * speed, 'phase': phase}
+    elif law == 'figure8':
+        a_m = _uniform(rng, config.figure8_half_extent_m)
+        b_m = _uniform(rng, config.figure8_half_extent_m)
+        period = 2.0 * math.pi * math.hypot(a_m, 2.0 * b_m) / speed  # speed at the centre
+        motion = {'type': 'figure8', 'center': c, 'size': [a_m, b_m], 'period': period,
+                  'phase': -2.0 * math.pi * t_cross / period}
+    elif law == 'waypoints':
+        first = crossing - speed * t_cross * direction
+        turn = float(rng.uniform(-math.pi / 2, math.pi / 2))
+        second_dir = np.array([math.cos(heading + turn), math.sin(heading + turn), 0.0])
+        after = crossing + _uniform(rng, config.waypoint_leg_m) * direction
+        last = after + _uniform(rng, config.waypoint_leg_m) * second_dir
+        motion = {'type': 'waypoints', 'points': [[float(v) for v in p] for p in
+                                                  (first, after, last)],
+                  'speed': speed, 'loop': True}
+    else:  # random: a walker in a box straddling the line at the crossing
+        half = _uniform(rng, config.random_box_half_m)
+        offset = (rng.uniform(-1.0, 1.0, 2) * half / 2.0).tolist() + [0.0]
+        begin = crossing + np.array(offset)
+        low = crossing - np.array([half, half, 0.0])
+        high = crossing + np.array([half, half, 0.0])
+        motion = {'type': 'random', 'start': [float(v) for v in begin], 'speed': speed,
+                  'bounds': [[float(v) for v in low], [float(v) for v in high]],
+                  'turn_rate_std': _uniform(rng, config.random_turn_rate_std)}
+    return {'shape': 'sphere', 'radius': radius, 'motion': motion}
+
+
+def _mover_ok(world: World, index: int, config: GeneratorConfig, start: np.ndarray,
+              goal: np.ndarray, times: np.ndarray) -> bool:
+    """Whether mover ``index`` crosses the start-goal line and keeps clear of both ends."""
+    centres = world.obstacles_future(times)[index]  # (T, 3)
+    radius = float(world.enclosing_radii()[index])
+    line = goal - start
+    along = np.clip((centres - start) @ line / float(line @ line), 0.0, 1.0)
+    to_line = np.linalg.norm(centres - (start + along[:, None] * line), axis=1)
+    crosses = bool(np.any(to_line <= radius + config.uav_radius_m + config.path_margin_m))
+    clear = min(float(np.min(np.linalg.norm(centres - start, axis=1))),
+                float(np.min(np.linalg.norm(centres - goal, axis=1)))) - radius
+    return crosses and clear >= config.keep_clear_m + config.uav_radius_m
+
+
+def generate_mission(seed: int, index: int, config: GeneratorConfig | None = None,
+                     faults: FaultSpec | None = None) -> dict[str, Any]:
+    """Mission ``index`` of ``seed``: a scenario document (what a scenario YAML holds),
+    validated by the loader; the same (seed, index, config) always gives the same mission."""
+    config = config or GeneratorConfig()
+    rng = np.random.default_rng([seed, index])
+    distance = _uniform(rng, config.distance_m)
+    heading = float(rng.uniform(-math.pi, math.pi))
+    start = np.array([_uniform(rng, config.start_xy_m), _uniform(rng, config.start_xy_m),
+                      _uniform(rng, config.altitude_m)])
+    goal = start + distance * np.array([math.cos(heading), math.sin(heading), 0.0])
+    goal[2] = _uniform(rng, config.altitude_m)
+    count = int(rng.integers(config.movers[0], config.movers[1] + 1))
+    duration = config.duration_per_metre_s * distance + config.duration_extra_s
+    document: dict[str, Any] = {
+        'name': f'mc_{seed}_{index}', 'duration_s': round(duration, 3), 'ts': config.ts,
+        'seed': int(seed) * 100003 + int(index),  # the world's seed (random walkers, noise)
+        'uav': {'start': [float(v) for v in start], 'goal': [float(v) for v in goal],
+                'radius': config.uav_radius_m, 'goal_tolerance_m': config.goal_tolerance_m},
+        'obstacles': [_draw_mover(rng, config, start, goal) for _ in range(count)]}
+    if faults is not None and faults.any:
+        document['faults'] = faults.to_dict()
+    times = np.arange(0.0, duration + config.check_step_s, config.check_step_s)
+    for mover in range(count):
+        for _ in range(config.max_redraws):
+            world = World(Scenario.from_dict(_without_faults(document)), seed=document['seed'])
+            if _mover_ok(world, mover, config, start, goal, times):
+                break
+            document['obstacles'][mover] = _draw_mover(rng, config, start, goal)
+        else:
+            raise RuntimeError(f'mission {index} of seed {seed}: mover {mover} still fails the '
+                               f'crossing / keep-clear checks after {config.max_redraws} draws')
+    Scenario.from_dict(document)  # the loader's validation of the final mission
+    return document
+
+
+def _without_faults(document: Mapping[str, Any]) -> dict[str, Any]:
+    return {key: value for key, value in document.items() if key != 'faults'}
+
+
+def mission_features(document: Mapping[str, Any]) -> dict[str, Any]:
+    """What the plots bin a mission by: mover count, fastest and mean mover speed [m/s]."""
+    speeds = []
+    for obstacle in document['obstacles']:
+        motion = obstacle['motion']
+        if motion['type'] == 'linear':
+            speeds.append(float(np.linalg.norm(motion['velocity'])))
+        elif motion['type'] == 'figure8':
+            a_m, b_m = motion['size']
+            speeds.append(2.0 * math.pi * math.hypot(a_m, 2.0 * b_m) / motion['period'])
+        else:
+            speeds.append(abs(float(motion['speed'])))
+    return {'movers': len(speeds), 'max_speed_m_s': max(speeds) if speeds else 0.0,
+            'mean_speed_m_s': statistics.fmean(speeds) if speeds else 0.0,
+            'laws': [o['motion']['type'] for o in document['obstacles']]}
+
+
+# --- one run ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Task:
+    """One run: mission ``index`` (its scenario ``document``), a ``variant`` (a predictor, or
+    :data:`ORACLE_TRUTH`), the parameter file and the solver budget [s] (None: the file's)."""
+
+    index: int
+    document: dict[str, Any]
+    variant: str
+    params: str = str(DEFAULT_PARAMETERS)
+    solver_time_limit_s: float | None = None
+    timeout_s: float = RunnerConfig().mission_timeout_s
+
+
+# The outcome fields of a run: what must not depend on the machine (wall times are left out).
+OUTCOME_KEYS = ('status', 'reached_goal', 'time_to_goal_s', 'collisions', 'ground_collisions',
+                'min_clearance_m', 'path_length_m', 'prediction_rmse_m', 'fallbacks', 'steps',
+                'failure')
+
+_CONFIG_CACHE: dict[tuple[str, float | None], LoopConfigs] = {}
+
+
+def _configs(params: str, solver_time_limit_s: float | None) -> LoopConfigs:
+    key = (params, solver_time_limit_s)
+    if key not in _CONFIG_CACHE:
+        configs = load_configs(params)
+        if solver_time_limit_s is not None:
+            configs = replace(configs, mpc=replace(configs.mpc,
+                                                   time_limit_s=solver_time_limit_s))
+        _CONFIG_CACHE[key] = configs
+    return _CONFIG_CACHE[key]
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Fly one run in this process (BLAS single-threaded) and return its record."""
+    from threadpoolctl import threadpool_limits
+
+    configs = _configs(task.params, task.solver_time_limit_s)
+    scenario = Scenario.from_dict(task.document, lidar_defaults=configs.lidar)
+    truth = task.variant == ORACLE_TRUTH
+    with threadpool_limits(limits=1):
+        evaluation = evaluate(scenario, predictor=ORACLE if truth else task.variant,
+                              configs=configs, perception='truth' if truth else 'lidar')
+    metrics = evaluation.metrics
+    record = {'index': task.index, 'variant': task.variant, 'status': 'ok',
+              **{key: metrics[key] for key in OUTCOME_KEYS if key in metrics},
+              'wall_s': metrics['wall_s'], 'mpc_solve_ms': metrics['mpc_solve_ms']}
+    record['success'] = bool(metrics['reached_goal']) and metrics['collisions'] == 0
+    record['failure'] = None if record['success'] else failure_detail(evaluation)
+    return record
+
+
+def failure_detail(evaluation: Evaluation) -> dict[str, Any]:
+    """What a failed run tells the attribution: the kind ('collision', 'ground' or
+    'timeout'), the obstacle hit, and the prediction error of that obstacle for the collision
+    instant (see docs/monte_carlo.md)."""
+    log, metrics = evaluation.log, evaluation.metrics
+    if metrics['collisions'] == 0:
+        return {'kind': 'timeout'}
+    clearances = np.asarray(log.clearances)
+    ground = metrics['ground_collisions'] > 0
+    hit = [k for k in range(clearances.shape[0]) if clearances.shape[1]
+           and clearances[k].min() < 0.0]
+    if ground and not hit:
+        return {'kind': 'ground'}
+    k_hit = hit[0]
+    obstacle = int(np.argmin(clearances[k_hit]))
+    truth = np.asarray(log.truth_centres)
+    ts = evaluation.scenario.ts
+    window = max(1, int(round(PREDICTION_WINDOW_S / ts)))
+    errors = []
+    for k in range(max(0, k_hit - window), k_hit):
+        for prediction in log.predictions[k]:
+            gaps = np.linalg.norm(truth[k] - prediction.positions[0], axis=1)
+            step = k_hit - k
+            if int(np.argmin(gaps)) != obstacle or gaps[obstacle] > MATCH_GATE_M or (
+                    step >= prediction.positions.shape[0]):
+                continue
+            centre_error = float(np.linalg.norm(prediction.positions[step]
+                                                - truth[k_hit, obstacle]))
+            radius_error = max(0.0, float(log.truth_radii[obstacle]) - prediction.radius)
+            errors.append(centre_error + radius_error)
+            break
+    return {'kind': 'collision', 'obstacle': obstacle, 'time_s': round(k_hit * ts, 6),
+            'tracked': bool(errors),
+            'prediction_error_m': statistics.median(errors) if errors else None,
+            'margin_m': evaluation.configs.mpc.safety_margin_m}
+
+
+def _child(task: Task, connection: Any) -> None:
+    try:
+        connection.send(run_task(task))
+    except BaseException as error:  # the parent records it: a crash must not stop the run
+        connection.send({'index': task.index, 'variant': task.variant, 'status': 'crashed',
+                         'error': f'{type(error).__name__}: {error}',
+                         'traceback': traceback.format_exc(limit=8)})
+    finally:
+        connection.close()
+
+
+def run_isolated(task: Task) -> dict[str, Any]:
+    """:func:`run_task` in a forked process: a crash (an exception, or the process dying) is
+    recorded as 'crashed', a run past ``task.timeout_s`` is killed and recorded as 'hung'."""
+    context = multiprocessing.get_context('fork')
+    receiver, sender = context.Pipe(duplex=False)
+    process = context.Process(target=_child, args=(task, sender), daemon=True)
+    process.start()
+    sender.close()
+    record = None
+    if receiver.poll(task.timeout_s):
+        try:
+            record = receiver.recv()
+        except EOFError:
+            record = None
+        status = 'crashed'
+    else:
+        status = 'hung'
+    receiver.close()
+    if process.is_alive() and record is None:
+        process.kill()
+    process.join(JOIN_GRACE_S)
+    if record is None:
+        record = {'index': task.index, 'variant': task.variant, 'status': status,
+                  'error': (f'no result within {task.timeout_s:g} s' if status == 'hung' else
+                            f'worker process died (exit code {process.exitcode})')}
+    return _failed_fields(record)
+
+
+def _failed_fields(record: dict[str, Any]) -> dict[str, Any]:
+    """A crashed or hung record with the outcome fields of a failure, so tables count it."""
+    if record.get('status') == 'ok':
+        return record
+    return {**{key: None for key in OUTCOME_KEYS}, 'success': False, 'reached_goal': False,
+            **record, 'failure': {'kind': record['status']}}
+
+
+# --- running many ----------------------------------------------------------------------------
+
+def make_tasks(documents: Sequence[Mapping[str, Any]], variants: Sequence[str],
+               params: str, solver_time_limit_s: float | None, timeout_s: float
+               ) -> list[Task]:
+    """Every mission x variant, mission-major."""
+    return [Task(index, dict(document), variant, params, solver_time_limit_s, timeout_s)
+            for index, document in enumerate(documents) for variant in variants]
+
+
+def run_local(tasks: Sequence[Task], jobs: int,
+              on_result: Callable[[dict[str, Any]], None]) -> None:
+    """Run ``tasks`` with at most ``jobs`` forked processes at once."""
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = [pool.submit(run_isolated, task) for task in tasks]
+        for future in as_completed(futures):
+            on_result(future.result())
+
+
+def run_dask(tasks: Sequence[Task], address: Any,
+             on_result: Callable[[dict[str, Any]], None]) -> None:
+    """Run ``tasks`` on the Dask distributed scheduler at ``address`` (or a Client / cluster
+    object): each task is :func:`run_isolated`, as locally, so the results are the same."""
+    from dask.distributed import as_completed as dask_completed, Client
+
+    client = address if isinstance(address, Client) else Client(address)
+    try:
+        futures = client.map(run_isolated, list(tasks), pure=False)
+        owner = {future.key: task for future, task in zip(futures, tasks)}
+        for future in dask_completed(futures):
+            try:
+                record = future.result()
+            except Exception as error:  # the worker died under the task
+                task = owner[future.key]
+                record = _failed_fields({'index': task.index, 'variant': task.variant,
+                                         'status': 'crashed',
+                                         'error': f'{type(error).__name__}: {error}'})
+            on_result(record)
+    finally:
+        if client is not address:
+            client.close()
+
+
+class Progress:
+    """A progress line on stderr: done/total, failures, elapsed and remaining wall time."""
+
+    def __init__(self, total: int, stream: Any = sys.stderr) -> None:
+        self.total, self.done, self.failed = total, 0, 0
+        self.stream = stream
+        self.started = time.perf_counter()
+        self._tty = bool(getattr(stream, 'isatty', lambda: False)())
+        self._every = max(1, int(total * PROGRESS_FRACTION))
+
+    def update(self, record: Mapping[str, Any]) -> None:
+        """Count one finished run and show the line (every run on a terminal)."""
+        self.done += 1
+        self.failed += not record.get('success')
+        elapsed = time.perf_counter() - self.started
+        remaining = elapsed / self.done * (self.total - self.done)
+        line = (f'[{self.done}/{self.total}] {self.failed} failed, {elapsed:.0f} s elapsed, '
+                f'~{remaining:.0f} s left')
+        if self._tty:
+            end = '\n' if self.done == self.total else ''
+            print(f'\r{line}', end=end, file=self.stream, flush=True)
+        elif self.done % self._every == 0 or self.done == self.total:
+            print(line, file=self.stream, flush=True)
+
+
+# --- attribution and the table -----------------------------------------------------------------
+
+def attribute(runs: Mapping[str, Mapping[str, Any]], variant: str) -> str | None:
+    """The category (:data:`CATEGORIES`) of ``variant``'s failure on one mission, None when it
+    succeeded or when the references needed are missing (see docs/monte_carlo.md)."""
+    run = runs[variant]
+    if run.get('success'):
+        return None
+    truth, tracked = runs.get(ORACLE_TRUTH), runs.get(ORACLE)
+    if truth is None or (variant != ORACLE_TRUTH and tracked is None):
+        return None
+    if not truth.get('success'):
+        return 'infeasible'
+    if variant == ORACLE_TRUTH:
+        return 'planner'  # cannot happen: truth succeeded
+    if not tracked.get('success'):
+        return 'perception/tracking'
+    failure = run.get('failure') or {}
+    if failure.get('kind') == 'collision':
+        if not failure.get('tracked'):
+            return 'perception/tracking'
+        error = failure.get('prediction_error_m')
+        if error is not None and error > failure.get('margin_m', 0.0):
+            return 'prediction'
+    return 'planner'
+
+
+@dataclass
+class Row:
+    """One line of the summary table: a variant over every mission."""
+
+    variant: str
+    runs: int = 0
+    successes: int = 0
+    collision_runs: int = 0
+    ground_runs: int = 0
+    timeouts: int = 0
+    crashed: int = 0
+    hung: int = 0
+    clearances: list[float] = field(default_factory=list)
+    fallbacks: int = 0
+    categories: dict[str, int] = field(default_factory=lambda: {c: 0 for c in CATEGORIES})
+
+
+def summarize(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]) -> list[Row]:
+    """The table rows, in the order of ``variants``."""
+    rows = {variant: Row(variant) for variant in variants}
+    for mission in missions:
+        for variant in variants:
+            run = mission['runs'].get(variant)
+            if run is None:
+                continue
+            row = rows[variant]
+            row.runs += 1
+            row.successes += bool(run.get('success'))
+            row.crashed += run.get('status') == 'crashed'
+            row.hung += run.get('status') == 'hung'
+            if run.get('status') == 'ok':
+                row.collision_runs += (run['collisions'] or 0) > (run['ground_collisions'] or 0)
+                row.ground_runs += (run['ground_collisions'] or 0) > 0
+                row.timeouts += not run['reached_goal'] and not run['collisions']
+                row.fallbacks += run['fallbacks'] or 0
+                if run['min_clearance_m'] is not None:
+                    row.clearances.append(run['min_clearance_m'])
+            category = mission['attribution'].get(variant)
+            if category is not None:
+                row.categories[category] += 1
+    return list(rows.values())
+
+
+def _fmt(value: float | None, digits: int = 2) -> str:
+    return '-' if value is None or not math.isfinite(value) else f'{value:.{digits}f}'
+
+
+def render_table(rows: Sequence[Row]) -> str:
+    """The Markdown summary table."""
+    header = ('| variant | reached without collision | obstacle collisions | ground | '
+              'time-outs | crashed / hung | clearance p5 / p50 / min [m] | MPC fallbacks | '
+              + ' | '.join(CATEGORIES) + ' |')
+    lines = [header, '|' + '---|' * (header.count('|') - 1)]
+    for row in rows:
+        if row.clearances:
+            p5, p50 = np.percentile(row.clearances, CLEARANCE_PERCENTILES)
+            low = min(row.clearances)
+        else:
+            p5 = p50 = low = None
+        lines.append(
+            f'| {row.variant} | {row.successes}/{row.runs} | {row.collision_runs} | '
+            f'{row.ground_runs} | {row.timeouts} | {row.crashed} / {row.hung} | '
+            f'{_fmt(p5)} / {_fmt(p50)} / {_fmt(low)} | {row.fallbacks} | '
+            + ' | '.join(str(row.categories[c]) for c in CATEGORIES) + ' |')
+    return '\n'.join(lines)
+
+
+def write_plots(missions: Sequence[Mapping[str, Any]], variants: Sequence[str],
+                directory: Path) -> list[Path]:
+    """Success rate against mover count and against the fastest mover's speed, and the
+    histogram of the runs' minimum clearance, per variant (PNGs in ``directory``)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    written = []
+    counts = sorted({m['features']['movers'] for m in missions})
+    edges = np.asarray(SPEED_BINS_M_S)
+    for name, key, xs, label in (
+            ('success_vs_movers.png', 'movers', counts, 'movers per mission'),
+            ('success_vs_speed.png', 'max_speed_m_s', list(range(len(edges) - 1)),
+             'fastest mover [m/s]')):
+        figure, axes = plt.subplots(figsize=(7, 4))
+        for variant in variants:
+            rates = []
+            for x in xs:
+                if key == 'movers':
+                    chosen = [m for m in missions if m['features']['movers'] == x]
+                else:
+                    chosen = [m for m in missions if edges[x] <= m['features'][key]
+                              < edges[x + 1] or (x == len(edges) - 2 and m['features'][key]
+                                                 >= edges[-1])]
+                outcomes = [bool(m['runs'][variant].get('success')) for m in chosen
+                            if variant in m['runs']]
+                rates.append(PERCENT * statistics.fmean(outcomes) if outcomes else np.nan)
+            axes.plot(xs, rates, marker='o', label=variant)
+        if key != 'movers':
+            axes.set_xticks(xs, [f'{edges[i]:.1f}-{edges[i + 1]:.1f}' for i in xs])
+        axes.set_xlabel(label)
+        axes.set_ylabel('reached without collision [%]')
+        axes.set_ylim(0, PERCENT + 5)
+        axes.grid(True, alpha=0.3)
+        axes.legend(fontsize='small')
+        figure.tight_layout()
+        figure.savefig(directory / name, dpi=FIGURE_DPI)
+        plt.close(figure)
+        written.append(directory / name)
+    figure, axes = plt.subplots(figsize=(7, 4))
+    values = [[m['runs'][v]['min_clearance_m'] for m in missions if v in m['runs']
+               and m['runs'][v].get('min_clearance_m') is not None] for v in variants]
+    finite = [x for vs in values for x in vs]
+    if finite:
+        bins = np.linspace(min(finite), max(finite), HIST_BINS)
+        for variant, vs in zip(variants, values):
+            axes.hist(vs, bins=bins, histtype='step', label=variant)
+    axes.axvline(0.0, color='k', linewidth=1)
+    axes.set_xlabel('minimum clearance of a run [m] (< 0: collision)')
+    axes.set_ylabel('runs')
+    axes.legend(fontsize='small')
+    figure.tight_layout()
+    figure.savefig(directory / 'clearance_hist.png', dpi=FIGURE_DPI)
+    plt.close(figure)
+    written.append(directory / 'clearance_hist.png')
+    return written
+
+
+# --- the benchmark ---------------------------------------------------------------------------
+
+def run_benchmark(count: int, seed: int, variants: Sequence[str], jobs: int = 1,
+                  faults: FaultSpec | None = None, out: Path | None = None,
+                  dask_scheduler: Any = None, params: str = str(DEFAULT_PARAMETERS),
+                  solver_budget: bool = False, config_path: str | Path = DEFAULT_CONFIG,
+                  progress: bool = True) -> list[dict[str, Any]]:
+    """Generate ``count`` missions of ``seed``, fly every variant on each, and return one
+    mapping per mission (``index``, ``scenario``, ``features``, ``runs`` {variant: record},
+    ``attribution`` {variant: category}); writes the outputs into ``out`` when given."""
+    generator, runner = read_bench_config(config_path)
+    documents = [generate_mission(seed, index, generator, faults) for index in range(count)]
+    limit = None if solver_budget else runner.solver_time_limit_s
+    tasks = make_tasks(documents, variants, params, limit, runner.mission_timeout_s)
+    records: dict[tuple[int, str], dict[str, Any]] = {}
+    meter = Progress(len(tasks)) if progress else None
+    stream = None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        stream = open(out / 'runs.jsonl', 'w', encoding='utf-8')
+
+    def on_result(record: dict[str, Any]) -> None:
+        records[(record['index'], record['variant'])] = record
+        if stream is not None:
+            stream.write(json.dumps(record) + '\n')
+            stream.flush()
+        if meter is not None:
+            meter.update(record)
+
+    started = time.perf_counter()
+    try:
+        if dask_scheduler is not None:
+            run_dask(tasks, dask_scheduler, on_result)
+        else:
+            run_local(tasks, jobs, on_result)
+    finally:
+        if stream is not None:
+            stream.close()
+    wall_s = time.perf_counter() - started
+    missions = []
+    for index, document in enumerate(documents):
+        runs = {variant: records[(index, variant)] for variant in variants}
+        missions.append({'index': index, 'seed': seed, 'scenario': document,
+                         'features': mission_features(document), 'runs': runs,
+                         'attribution': {v: attribute(runs, v) for v in variants}})
+    if out is not None:
+        with open(out / 'missions.jsonl', 'w', encoding='utf-8') as handle:
+            for mission in missions:
+                handle.write(json.dumps(mission) + '\n')
+        report = render_report(missions, variants, seed, wall_s, jobs, dask_scheduler,
+                               faults, limit)
+        (out / 'summary.md').write_text(report + '\n', encoding='utf-8')
+        write_plots(missions, variants, out)
+    return missions
+
+
+def render_report(missions: Sequence[Mapping[str, Any]], variants: Sequence[str], seed: int,
+                  wall_s: float, jobs: int, dask_scheduler: Any, faults: FaultSpec | None,
+                  solver_time_limit_s: float | None) -> str:
+    """The summary: how it was run and the table."""
+    where = f'Dask scheduler {dask_scheduler}' if dask_scheduler is not None else (
+        f'{jobs} local process(es)')
+    budget = ('the parameter file\'s solver budget' if solver_time_limit_s is None else
+              f'solver budget lifted to {solver_time_limit_s:g} s')
+    fault_text = 'no faults' if faults is None or not faults.any else (
+        'faults ' + ', '.join(f'{k} {v:g}' for k, v in faults.to_dict().items()))
+    return '\n'.join([
+        '# Monte Carlo benchmark', '',
+        f'{len(missions)} random missions of seed {seed}; {where}; {budget}; {fault_text}; '
+        f'wall time {wall_s:.0f} s.', '', render_table(summarize(missions, variants)), ''])
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The command line; exit 0 after a run, 2 on invalid arguments (the message names the
+    option)."""
+    parser = argparse.ArgumentParser(prog='python -m koopman_nav.bench.monte_carlo',
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument('--count', type=int, required=True, help='missions (>= 1)')
+    parser.add_argument('--seed', type=non_negative_seed, default=0,
+                        help='generator seed (>= 0, default 0)')
+    parser.add_argument('--jobs', type=int, default=1, help='local worker processes (>= 1)')
+    parser.add_argument('--predictors', nargs='+', default=list(DEFAULT_PREDICTORS),
+                        choices=VARIANTS, help='variants flown on every mission (default: '
+                        '%(default)s; the references oracle and oracle_truth are added)')
+    parser.add_argument('--no-references', action='store_true',
+                        help='do not add the oracle references (no attribution)')
+    parser.add_argument('--faults', default='none', help=f'fault preset: '
+                        f'{", ".join(FAULT_PRESETS)} (default none)')
+    parser.add_argument('--out', type=Path, default=None, help='output folder')
+    parser.add_argument('--params', default=str(DEFAULT_PARAMETERS),
+                        help='ROS 2 parameter file (default: %(default)s)')
+    parser.add_argument('--config', default=str(DEFAULT_CONFIG),
+                        help='generator and runner settings (default: %(default)s)')
+    parser.add_argument('--solver-budget', action='store_true',
+                        help="keep the parameter file's solver wall-clock budget (outcomes "
+                        'may then depend on load)')
+    parser.add_argument('--dask-scheduler', default=None, metavar='ADDRESS',
+                        help='run on this Dask distributed scheduler (e.g. tcp://host:8786)')
+    args = parser.parse_args(argv)
+    if args.count < 1:
+        parser.error(f'argument --count: expected at least 1, got {args.count}')
+    if not 1 <= args.jobs <= MAX_LOCAL_JOBS:
+        parser.error(f'argument --jobs: expected 1..{MAX_LOCAL_JOBS}, got {args.jobs}')
+    if args.faults not in FAULT_PRESETS:
+        parser.error(f'argument --faults: expected one of {", ".join(FAULT_PRESETS)}, got '
+                     f'{args.faults!r}')
+    variants = list(dict.fromkeys(args.predictors))
+    if not args.no_references:
+        variants += [v for v in REFERENCES if v not in variants]
+    try:
+        configs = read_configs(args.params)
+        read_bench_config(args.config)
+        generator, _ = read_bench_config(args.config)
+        probe = Scenario.from_dict(generate_mission(args.seed, 0, generator),
+                                   lidar_defaults=configs.lidar)
+        check_compatible(probe, configs)
+        if args.out is not None:
+            check_output_dir(args.out, '--out')
+    except (OSError, ValueError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return EXIT_INVALID
+    missions = run_benchmark(args.count, args.seed, variants, args.jobs,
+                             FAULT_PRESETS[args.faults], args.out, args.dask_scheduler,
+                             args.params, args.solver_budget, args.config)
+    print(render_table(summarize(missions, variants)))
+    if args.out is not None:
+        print(f'wrote {args.out}/summary.md, missions.jsonl, runs.jsonl and the plots',
+              file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
