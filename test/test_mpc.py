@@ -466,7 +466,8 @@ def test_the_floor_does_not_change_plans_far_above_it(planners, instances):
 
 def test_a_shifted_plan_below_the_floor_is_not_reused():
     """The fallback checks the floor too: a previous plan that, shifted, would sink below the
-    floor is replaced by braking."""
+    floor is replaced (by the escape of koopman_nav.mpc.fallback: braking would sink below the
+    floor too, so it climbs)."""
     planner = MpcPlanner(config(altitude_floor=False))
     first = planner.plan(*DIVE)
     floored = MpcPlanner(config())
@@ -474,7 +475,7 @@ def test_a_shifted_plan_below_the_floor_is_not_reused():
     floored.backend._solver.update_settings(max_iter=1)
     state = planner.a_matrix @ DIVE[0] + planner.b_matrix @ first.command
     plan = floored.plan(state, DIVE[1])
-    assert plan.fallback and plan.status.endswith('braking')
+    assert plan.fallback and not plan.status.endswith('previous plan shifted')
     assert plan.max_violation_m == pytest.approx(
         max(0.0, FLOOR_M - plan.states[:, 2].min()), abs=1e-9)
 

@@ -4,7 +4,8 @@
 call of :meth:`MpcPlanner.plan` selects the obstacle half-spaces, fills the QP data and solves.
 When the solver does not return a solved, finite solution within its budget, the plan falls
 back to the previous plan shifted one step (if it is still feasible for the current
-constraints), else to braking to zero velocity within the acceleration bound; ``fallback`` is
+constraints), else to the evasive escape of :mod:`koopman_nav.mpc.fallback` (braking to zero
+velocity within the acceleration bound when nothing keeps more clearance); ``fallback`` is
 then True and ``status`` says why. The command is always finite and within +-v_max.
 """
 
@@ -19,8 +20,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from koopman_nav.mpc.config import MpcConfig
 from koopman_nav.mpc.cvxpy_backend import CvxpyBackend
+from koopman_nav.mpc.fallback import escape_plan, prediction_arrays
 from koopman_nav.mpc.model import (
-    POSITION, STATE_DIM, VELOCITY, QpData, braking_inputs, discretize, floor_violations,
+    POSITION, STATE_DIM, VELOCITY, QpData, discretize, floor_violations,
     qp_cost, rollout, velocity_envelope)
 from koopman_nav.mpc.osqp_backend import OsqpBackend
 from koopman_nav.mpc.polytope import select_normals
@@ -216,11 +218,14 @@ class MpcPlanner:
         reason = (f'solver status {solution.status!r}' if not solution.solved
                   else 'non-finite solution')
         return self._fallback(data, reason, solution.iterations, solution.solver_time_s,
-                              solution.status, solve_time, dropped)
+                              solution.status, solve_time, dropped, obstacles)
 
     def _fallback(self, data: QpData, reason: str, iterations: int, solver_time_s: float,
-                  solver_status: str, solve_time_s: float, dropped: int) -> Plan:
-        """The previous plan shifted one step if it is still feasible, else braking."""
+                  solver_status: str, solve_time_s: float, dropped: int,
+                  obstacles: Sequence[ObstaclePrediction] = ()) -> Plan:
+        """The previous plan shifted one step if it is still feasible, else the escape that
+        keeps the most clearance from ``obstacles`` (koopman_nav.mpc.fallback; braking is one
+        of its candidates)."""
         horizon = self.config.horizon_steps
         previous = self._last_plan
         if previous is not None and self._shifts < horizon - 1:
@@ -234,9 +239,12 @@ class MpcPlanner:
                                            dropped)
                 self._last_plan = plan
                 return plan
-        inputs, states = braking_inputs(self.a_matrix, self.b_matrix, data.state, self.config)
+        centres, distances = prediction_arrays(obstacles, self.config)
+        inputs, states, action, _ = escape_plan(self.a_matrix, self.b_matrix, data.state,
+                                                data.reference, centres, distances,
+                                                self.config, data.floor_m)
         self._last_plan, self._shifts = None, 0
-        return self._fallback_plan(data, states, inputs, reason, 'braking', iterations,
+        return self._fallback_plan(data, states, inputs, reason, action, iterations,
                                    solver_time_s, solver_status, solve_time_s, dropped)
 
     def _fallback_plan(self, data: QpData, states: NDArray[np.float64],

@@ -1,0 +1,141 @@
+"""The evasive fallback: when the QP gives no plan, fly the escape that keeps the most clearance.
+
+Braking to zero velocity is the safe fallback against still obstacles, but in front of a mover
+it waits for the hit. :func:`escape_plan` instead scores a fixed set of candidate plans against
+the obstacles' predictions over the horizon and returns the best:
+
+- braking (:func:`koopman_nav.mpc.model.braking_inputs`), kept as one candidate among others;
+- constant velocity references along the 26 directions of the cube's faces, edges and corners
+  (per axis scaled to v_max) at the speed fractions :data:`SPEED_FRACTIONS`, and the straight
+  line to the reference; each reached within the acceleration bound (the reference ramps by at
+  most a_max / K per step beyond the current velocity, as :func:`braking_inputs` brakes).
+
+A candidate's score is its worst margin over mu = 1..H: the smallest of the Euclidean
+clearances |p_mu - c_i,mu| - (R + R_i + delta_i) to every obstacle prediction, and of the
+height above the altitude floor when there is one; a score >= 0 is safe. Braking is kept when
+it is safe (the conservative choice against still obstacles, as before); otherwise the safe
+escape that ends nearest the reference wins (ties: the earlier candidate), and when none is
+safe the highest score. The set and its order are fixed, so the choice is deterministic.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+import itertools
+
+import numpy as np
+from numpy.typing import NDArray
+
+from koopman_nav.mpc.config import MpcConfig
+from koopman_nav.mpc.model import braking_inputs, INPUT_DIM, POSITION, STATE_DIM, VELOCITY
+
+SPEED_FRACTIONS = (1.0, 0.5)  # [-] of v_max, the escape speeds tried
+BRAKING = 'braking'
+EVASION = 'evasion'
+
+
+def _directions() -> NDArray[np.float64]:
+    """The 26 unit directions to the faces, edges and corners of a cube, in a fixed order."""
+    cells = [np.array(c, dtype=float) for c in itertools.product((-1, 0, 1), repeat=3)
+             if any(c)]
+    return np.array([c / np.linalg.norm(c) for c in cells])
+
+
+DIRECTIONS = _directions()
+
+
+def ramped_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
+                  state: NDArray[np.float64], target: NDArray[np.float64],
+                  config: MpcConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """References that reach the velocity ``target`` (3,) within the acceleration bound:
+    u_mu = v_mu + clip(target - v_mu, -a_max / K, a_max / K), clipped to +-v_max.
+
+    Returns
+    -------
+    inputs (H, 3) [m/s] and the states (H + 1, 6) they lead to.
+    """
+    v_max = np.asarray(config.max_velocity_m_s)
+    reach = np.asarray(config.max_acceleration_m_s2) / np.asarray(config.velocity_gain_per_s)
+    inputs = np.empty((config.horizon_steps, INPUT_DIM))
+    states = np.empty((config.horizon_steps + 1, STATE_DIM))
+    states[0] = state
+    for step in range(config.horizon_steps):
+        velocity = states[step, VELOCITY]
+        inputs[step] = np.clip(velocity + np.clip(target - velocity, -reach, reach),
+                               -v_max, v_max)
+        states[step + 1] = a_matrix @ states[step] + b_matrix @ inputs[step]
+    return inputs, states
+
+
+def worst_margin(states: NDArray[np.float64], centres: NDArray[np.float64],
+                 distances: NDArray[np.float64], floor_m: float | None) -> float:
+    """The smallest margin [m] over mu = 1..H of ``states``: |p_mu - c_i,mu| - d_i for the
+    obstacles ``centres`` (M, H + 1, 3) with required distances ``distances`` (M,), and
+    z_mu - ``floor_m`` (None: no floor); +inf with neither."""
+    positions = states[1:, POSITION]
+    worst = np.inf
+    if centres.shape[0]:
+        gaps = np.linalg.norm(centres[:, 1:, :] - positions[None, :, :], axis=2)
+        worst = float((gaps - distances[:, None]).min())
+    if floor_m is not None:
+        worst = min(worst, float((positions[:, 2] - floor_m).min()))
+    return worst
+
+
+def escape_plan(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
+                state: NDArray[np.float64], reference: NDArray[np.float64],
+                centres: NDArray[np.float64], distances: NDArray[np.float64],
+                config: MpcConfig, floor_m: float | None = None
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float]:
+    """The best candidate plan (see the module docstring).
+
+    Args
+    ----
+    a_matrix, b_matrix: the planner's discrete model.
+    state: (6,) measured state [p, v]; reference: (3,) the (clipped) goal [m].
+    centres: (M, H + 1, 3) the obstacles' predicted centres [m]; distances: (M,) R + R_i +
+        delta_i [m]; floor_m: the altitude floor z_min [m] or None.
+    config: the planner's configuration.
+
+    Returns
+    -------
+    inputs (H, 3), states (H + 1, 6), the action ('braking' or 'evasion') and its score [m].
+    """
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, config.horizon_steps + 1, 3)
+    distances = np.asarray(distances, dtype=np.float64).reshape(-1)
+    v_max = np.asarray(config.max_velocity_m_s)
+    candidates = [(BRAKING, *braking_inputs(a_matrix, b_matrix, state, config))]
+    to_goal = reference - state[POSITION]
+    norm = float(np.linalg.norm(to_goal))
+    targets = [to_goal / norm] if norm > 0.0 else []
+    targets += list(DIRECTIONS)
+    for fraction in SPEED_FRACTIONS:
+        for direction in targets:
+            scale = fraction * float(np.min(v_max / np.maximum(np.abs(direction), 1e-12)))
+            candidates.append((EVASION, *ramped_inputs(a_matrix, b_matrix, state,
+                                                       scale * direction, config)))
+    best = None
+    for action, inputs, states in candidates:
+        score = worst_margin(states, centres, distances, floor_m)
+        if action == BRAKING and score >= 0.0:
+            return inputs, states, action, score
+        safe = score >= 0.0
+        progress = -float(np.linalg.norm(states[-1, POSITION] - reference))
+        key = (safe, progress if safe else score)
+        if best is None or key > best[0]:
+            best = (key, action, inputs, states, score)
+    _, action, inputs, states, score = best
+    return inputs, states, action, score
+
+
+def prediction_arrays(obstacles: Sequence[object], config: MpcConfig
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(M, H + 1, 3) centres and (M,) required distances R + R_i + delta_i of the planner's
+    :class:`~koopman_nav.mpc.planner.ObstaclePrediction` list."""
+    if not obstacles:
+        return np.zeros((0, config.horizon_steps + 1, 3)), np.zeros(0)
+    centres = np.stack([o.positions for o in obstacles])
+    distances = np.array([config.uav_radius_m + o.radius + (
+        config.safety_margin_m if o.safety_margin_m is None else o.safety_margin_m)
+        for o in obstacles])
+    return centres, distances
