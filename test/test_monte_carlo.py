@@ -3,9 +3,7 @@ command line, and Dask giving the same results as local processes."""
 
 from __future__ import annotations
 
-import math
 import os
-from pathlib import Path
 import threading
 
 import numpy as np

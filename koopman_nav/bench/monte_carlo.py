@@ -36,9 +36,9 @@ good prediction).
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import as_completed, Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field, fields, replace
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import as_completed, ThreadPoolExecutor
+from dataclasses import dataclass, field, fields, replace
 import json
 import math
 import multiprocessing
@@ -757,7 +757,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         variants += [v for v in REFERENCES if v not in variants]
     try:
         configs = read_configs(args.params)
-        read_bench_config(args.config)
         generator, _ = read_bench_config(args.config)
         probe = Scenario.from_dict(generate_mission(args.seed, 0, generator),
                                    lidar_defaults=configs.lidar)
