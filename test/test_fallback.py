@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from koopman_nav.mpc import MpcConfig, MpcPlanner, ObstaclePrediction
-from koopman_nav.mpc.fallback import BRAKING, escape_plan, EVASION, prediction_arrays
+from koopman_nav.mpc.fallback import (better_escape, BRAKING, ESCAPE_GAIN_M, escape_plan, EVASION,
+                                     prediction_arrays)
 from koopman_nav.mpc.model import QpSolution
 
 RADIUS_M = 0.5  # [m] the mover
@@ -102,3 +103,21 @@ def test_the_fallback_command_is_finite_and_bounded(velocity):
     assert plan.fallback
     assert np.all(np.isfinite(plan.command))
     assert np.all(np.abs(plan.command) <= np.asarray(config.max_velocity_m_s))
+
+
+def test_an_infeasible_qp_plan_is_replaced_only_by_a_clearly_better_escape():
+    config = MpcConfig()
+    planner = MpcPlanner(config)
+    state = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
+    times = np.arange(config.horizon_steps + 1) * config.ts
+    centres, distances = prediction_arrays([ObstaclePrediction(_mover(times), RADIUS_M)],
+                                           config)
+    staying = np.tile(state, (config.horizon_steps + 1, 1))  # a plan that waits for the hit
+    escape = better_escape(planner.a_matrix, planner.b_matrix, state, state[:3], centres,
+                           distances, config, config.min_altitude_m, staying)
+    assert escape is not None
+    inputs, states, score, qp_score = escape
+    assert qp_score < 0.0 and score >= qp_score + ESCAPE_GAIN_M
+    far = centres + np.array([0.0, 20.0, 0.0])  # the same plan, nothing near: kept
+    assert better_escape(planner.a_matrix, planner.b_matrix, state, state[:3], far,
+                         distances, config, config.min_altitude_m, staying) is None

@@ -16,6 +16,14 @@ height above the altitude floor when there is one; a score >= 0 is safe. Braking
 it is safe (the conservative choice against still obstacles, as before); otherwise the safe
 escape that ends nearest the reference wins (ties: the earlier candidate), and when none is
 safe the highest score. The set and its order are fixed, so the choice is deterministic.
+
+The QP's obstacle constraints are soft: when they cannot all be met, the QP returns a plan that
+enters the safety distance (``Plan.max_violation_m`` > 0). :func:`better_escape` then scores
+that plan like the candidates, and the planner flies the best escape instead when the QP's plan
+is predicted to enter an obstacle's safety distance and the escape keeps at least
+:data:`ESCAPE_GAIN_M` more margin (a plan that only infringes the linearised half-spaces or
+only presses against the altitude floor, or an escape that is barely better, keeps the QP's
+plan).
 """
 
 from __future__ import annotations
@@ -30,6 +38,10 @@ from koopman_nav.mpc.config import MpcConfig
 from koopman_nav.mpc.model import braking_inputs, INPUT_DIM, POSITION, STATE_DIM, VELOCITY
 
 SPEED_FRACTIONS = (1.0, 0.5)  # [-] of v_max, the escape speeds tried
+# [m] margin an escape must gain over an infeasible QP plan to replace it: small against the
+# 0.3 m safety margin; keeps the planner from switching between two plans nearly as good.
+ESCAPE_GAIN_M = 0.05
+ENTRY_TOLERANCE_M = 1e-3  # [m] a QP plan entering a safety distance by less is rounding
 BRAKING = 'braking'
 EVASION = 'evasion'
 
@@ -126,6 +138,27 @@ def escape_plan(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
             best = (key, action, inputs, states, score)
     _, action, inputs, states, score = best
     return inputs, states, action, score
+
+
+def better_escape(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
+                  state: NDArray[np.float64], reference: NDArray[np.float64],
+                  centres: NDArray[np.float64], distances: NDArray[np.float64],
+                  config: MpcConfig, floor_m: float | None, qp_states: NDArray[np.float64]
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float] | None:
+    """The escape to fly instead of an infeasible QP plan (states ``qp_states`` (H + 1, 6)),
+    or None to keep the QP's: (inputs, states, escape score, QP score) when the QP plan's
+    obstacle margin is below -:data:`ENTRY_TOLERANCE_M` and the best escape's worst margin is
+    at least :data:`ESCAPE_GAIN_M` higher than the plan's."""
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, config.horizon_steps + 1, 3)
+    distances = np.asarray(distances, dtype=np.float64).reshape(-1)
+    if worst_margin(qp_states, centres, distances, None) >= -ENTRY_TOLERANCE_M:
+        return None  # the plan keeps out of every safety distance (the floor alone: kept)
+    qp_score = worst_margin(qp_states, centres, distances, floor_m)
+    inputs, states, _, score = escape_plan(a_matrix, b_matrix, state, reference, centres,
+                                           distances, config, floor_m)
+    if score < qp_score + ESCAPE_GAIN_M:
+        return None
+    return inputs, states, score, qp_score
 
 
 def prediction_arrays(obstacles: Sequence[object], config: MpcConfig

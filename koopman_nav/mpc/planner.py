@@ -5,7 +5,9 @@ call of :meth:`MpcPlanner.plan` selects the obstacle half-spaces, fills the QP d
 When the solver does not return a solved, finite solution within its budget, the plan falls
 back to the previous plan shifted one step (if it is still feasible for the current
 constraints), else to the evasive escape of :mod:`koopman_nav.mpc.fallback` (braking to zero
-velocity within the acceleration bound when nothing keeps more clearance); ``fallback`` is
+velocity within the acceleration bound when nothing keeps more clearance); a solved plan that
+enters the safety distance (the soft constraints gave way) is replaced by that escape when the
+escape keeps clearly more margin (:func:`koopman_nav.mpc.fallback.better_escape`); ``fallback`` is
 then True and ``status`` says why. The command is always finite and within +-v_max.
 """
 
@@ -20,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from koopman_nav.mpc.config import MpcConfig
 from koopman_nav.mpc.cvxpy_backend import CvxpyBackend
-from koopman_nav.mpc.fallback import escape_plan, prediction_arrays
+from koopman_nav.mpc.fallback import better_escape, escape_plan, prediction_arrays
 from koopman_nav.mpc.model import (
     POSITION, STATE_DIM, VELOCITY, QpData, discretize, floor_violations,
     qp_cost, rollout, velocity_envelope)
@@ -213,6 +215,17 @@ class MpcPlanner:
                 iterations=solution.iterations, solver_time_s=solution.solver_time_s,
                 solver_status=solution.status, reference=data.reference,
                 obstacles_dropped=dropped)
+            if plan.max_violation_m > FEASIBILITY_TOLERANCE:  # the soft constraints gave way
+                centres, distances = prediction_arrays(obstacles, self.config)
+                escape = better_escape(self.a_matrix, self.b_matrix, data.state,
+                                       data.reference, centres, distances, self.config,
+                                       data.floor_m, plan.states)
+                if escape is not None:
+                    self._last_plan, self._shifts = None, 0
+                    return self._fallback_plan(
+                        data, escape[1], escape[0], f'infeasible QP (worst margin '
+                        f'{escape[3]:.3f} m)', 'evasion', solution.iterations,
+                        solution.solver_time_s, solution.status, solve_time, dropped)
             self._last_plan, self._shifts = plan, 0
             return plan
         reason = (f'solver status {solution.status!r}' if not solution.solved
