@@ -766,9 +766,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (OSError, ValueError) as error:
         print(f'error: {error}', file=sys.stderr)
         return EXIT_INVALID
-    missions = run_benchmark(args.count, args.seed, variants, args.jobs,
-                             FAULT_PRESETS[args.faults], args.out, args.dask_scheduler,
-                             args.params, args.solver_budget, args.config)
+    try:
+        missions = run_benchmark(args.count, args.seed, variants, args.jobs,
+                                 FAULT_PRESETS[args.faults], args.out, args.dask_scheduler,
+                                 args.params, args.solver_budget, args.config)
+    except (OSError, TimeoutError) as error:
+        if args.dask_scheduler is None:
+            raise
+        print(f'error: --dask-scheduler {args.dask_scheduler}: {error}', file=sys.stderr)
+        return EXIT_INVALID
     print(render_table(summarize(missions, variants)))
     if args.out is not None:
         print(f'wrote {args.out}/summary.md, missions.jsonl, runs.jsonl and the plots',
