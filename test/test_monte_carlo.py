@@ -158,3 +158,11 @@ def test_dask_gives_the_results_of_local_processes(small_config, tmp_path):
     assert len((out / 'missions.jsonl').read_text().splitlines()) == 2
     assert len((out / 'runs.jsonl').read_text().splitlines()) == 2 * len(variants)
     assert '| oracle_truth |' in (out / 'summary.md').read_text()
+
+
+def test_a_fault_preset_goes_into_every_mission_and_leaves_the_movers_alone():
+    degraded = mc.FAULT_PRESETS['degraded']
+    clean = mc.generate_mission(4, 2)
+    faulty = mc.generate_mission(4, 2, faults=degraded)
+    assert Scenario.from_dict(faulty).faults == degraded
+    assert {k: v for k, v in faulty.items() if k != 'faults'} == clean
