@@ -135,6 +135,8 @@ def test_the_references_fly_head_on(predictor, perception):
                                 'speed': 1.0e6}}]}, 'obstacles[0].motion.speed'),
     ({'faults': {'lidar_drop_probability': 1.5}}, 'faults.lidar_drop_probability'),
     ({'faults': {'frame_drops': 0.1}}, 'faults.frame_drops'),
+    ({'wind': {'mean': [1.0e6, 0.0, 0.0]}}, 'wind.mean'),
+    ({'duration_s': 1.0e12}, 'duration_s'),
 ])
 def test_bad_scenarios_name_the_key(change, key):
     with pytest.raises(ValueError, match=f'^{re.escape(key)}'):

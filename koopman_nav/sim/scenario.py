@@ -9,7 +9,8 @@ The loader also rejects what is not physical (each message names the key): a sta
 inside an obstacle (at t = 0) or below the ground, a start or goal farther than
 :data:`MAX_COORDINATE_M` from the origin, an obstacle faster than :data:`MAX_OBSTACLE_SPEED_M_S`,
 a LiDAR of more than :data:`MAX_LIDAR_RAYS` rays per revolution or faster than
-:data:`MAX_LIDAR_RATE_HZ`. The optional ``faults:`` section (:class:`koopman_nav.sim.faults.
+:data:`MAX_LIDAR_RATE_HZ`, a wind above :data:`MAX_WIND_M_S`, a duration above
+:data:`MAX_DURATION_S`. The optional ``faults:`` section (:class:`koopman_nav.sim.faults.
 FaultSpec`) degrades the sensors and the command link.
 
 A cylinder is vertical; the z of its motion is the height of its base, so a cylinder whose
@@ -41,6 +42,8 @@ MAX_OBSTACLE_SPEED_M_S = 30.0  # [m/s] fastest obstacle
 MAX_LIDAR_RAYS = 1_000_000  # [-] channels x horizontal samples (+ self points) per revolution
 MAX_LIDAR_RATE_HZ = 100.0  # [Hz] revolutions per second
 MAX_LIDAR_RANGE_M = 1000.0  # [m]
+MAX_WIND_M_S = 30.0  # [m/s] mean wind speed and gust std (a storm; no multicopter flies it)
+MAX_DURATION_S = 86400.0  # [s] mission time limit (a day)
 
 
 # --- validation helpers -------------------------------------------------------------------
@@ -408,12 +411,18 @@ class Scenario:
             _check_keys(wind_data, 'wind', (), ('mean', 'gust_std'))
             wind = WindSpec(_vec3(wind_data.get('mean', (0.0, 0.0, 0.0)), 'wind.mean'),
                             _non_negative(wind_data.get('gust_std', 0.0), 'wind.gust_std'))
+            for key, value in (('mean', math.hypot(*wind.mean)), ('gust_std', wind.gust_std)):
+                if value > MAX_WIND_M_S:
+                    raise _fail(f'wind.{key}', f'{value:g} m/s exceeds {MAX_WIND_M_S:g} m/s')
         if lidar is lidar_defaults:
             check_lidar_bounds(lidar, 'lidar')
         faults = (FaultSpec.from_dict(data['faults'], 'faults')
                   if data.get('faults') is not None else NO_FAULTS)
         _check_mission(uav, obstacles)
-        return cls(name=data['name'], duration_s=_positive(data['duration_s'], 'duration_s'),
+        duration = _positive(data['duration_s'], 'duration_s')
+        if duration > MAX_DURATION_S:
+            raise _fail('duration_s', f'expected at most {MAX_DURATION_S:g} s, got {duration:g}')
+        return cls(name=data['name'], duration_s=duration,
                    ts=_positive(data['ts'], 'ts'), uav=uav, obstacles=obstacles, lidar=lidar,
                    wind=wind, seed=seed, faults=faults)
 
