@@ -410,6 +410,9 @@ def run_isolated(task: Task) -> dict[str, Any]:
     if process.is_alive() and record is None:
         process.kill()
     process.join(JOIN_GRACE_S)
+    if process.is_alive():  # sent its record but does not exit: do not leave it behind
+        process.kill()
+        process.join()
     if record is None:
         record = {'index': task.index, 'variant': task.variant, 'status': status,
                   'error': (f'no result within {task.timeout_s:g} s' if status == 'hung' else
