@@ -272,3 +272,35 @@ def test_the_final_outcome_is_latched(context):
     outcomes = [m.outcome for m in received['missions']]
     first = outcomes.index('goal_reached')
     assert set(outcomes[first:]) == {'goal_reached'}
+
+
+def test_the_simulator_node_honours_the_scenario_faults_and_lidar_rate(context, tmp_path):
+    """lidar.rate_hz 2, 50 % frame drops and 0.1 s scan latency: fewer clouds, each stamped
+    with its capture instant, published 0.1 s of world time after it."""
+    import yaml
+
+    text = yaml.safe_load(SCENARIO.read_text(encoding='utf-8'))
+    text['lidar'] = {**text.get('lidar', {}), 'rate_hz': 2.0}
+    text['faults'] = {'lidar_drop_probability': 0.5, 'scan_latency_s': 0.1}
+    path = tmp_path / 'faulty.yaml'
+    path.write_text(yaml.safe_dump(text), encoding='utf-8')
+    simulator = SimulatorNode(context=context, parameter_overrides=[
+        Parameter('scenario', value=str(path)), Parameter('lidar.horizontal_samples',
+                                                          value=360),
+        Parameter('use_sim_time', value=True)])
+    sent = []
+
+    class Clouds:
+        def publish(self, msg):
+            sent.append((conv.stamp_to_seconds(msg.header.stamp), simulator.world.time_s))
+
+    simulator.lidar_pub = Clouds()
+    try:
+        for _ in range(1000):  # 10 s of world time
+            simulator._advance(0.01)
+    finally:
+        simulator.destroy_node()
+    assert 3 <= len(sent) <= 17  # 20 revolutions at 2 Hz, about half of them dropped
+    for stamp_s, published_at_s in sent:
+        assert published_at_s - stamp_s == pytest.approx(0.1, abs=0.011)
+        assert round(stamp_s * 2.0, 6) == pytest.approx(round(stamp_s * 2.0), abs=0.03)

@@ -317,20 +317,26 @@ class SimulatorNode(Node):
         time_s = self.world.time_s
         stamp_s = self._epoch_s + time_s
         odom_due = (time_s + 1e-9 >= self._next_odom_s) if period_end is None else period_end
+        # The scenario's faults apply (koopman_nav.sim.faults): scans come at lidar.rate_hz,
+        # may be dropped or late (stamped with their capture) and lose points; the odometry
+        # may be late and noisy. An external vehicle's odometry is its own.
+        for scan in self.world.poll_scans():
+            self.lidar_pub.publish(conv.points_to_cloud(scan.points, 'lidar',
+                                                        self._epoch_s + scan.stamp_s))
         if odom_due:
             self._next_odom_s += 1.0 / self._p['odom_rate_hz']
-            state = self.world.uav_state()
-            if self.odom_pub is not None:
+            state = self.world.odometry() if self.odom_pub is not None else None
+            if state is not None:
+                odom_stamp_s = self._epoch_s + state.stamp_s
                 self.odom_pub.publish(conv.odometry_from_state(
-                    state.position, state.velocity, state.orientation, stamp_s))
+                    state.position, state.velocity, state.orientation, odom_stamp_s))
             if self.tf_broadcaster is not None:  # base_link -> lidar is on /tf_static
+                state = self.world.uav_state()
                 self.tf_broadcaster.sendTransform([
                     conv.transform_from_pose(state.position, state.orientation, stamp_s, 'map',
                                              'base_link')])
-        if time_s + 1e-9 >= self._next_scan_s:
+        if time_s + 1e-9 >= self._next_scan_s:  # the ground truth and the mission report
             self._next_scan_s += 1.0 / self.scenario.lidar.rate_hz
-            self.lidar_pub.publish(conv.points_to_cloud(self.world.lidar_scan().points, 'lidar',
-                                                        stamp_s))
             truth = self.world.obstacles_truth()
             values = np.column_stack([truth.centers, truth.radii, truth.velocities])
             self.truth_pub.publish(conv.array_to_cloud(values, conv.OBSTACLE_FIELDS, 'map',
