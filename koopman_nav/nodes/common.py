@@ -6,6 +6,7 @@ from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import fields
+import signal
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -70,6 +71,9 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> None:
         if rclpy.ok():
             raise
     finally:
+        # A second Ctrl-C (a terminal and ros2 launch both send one) must not cut the cleanup
+        # short with a traceback; the cleanup is bounded.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
