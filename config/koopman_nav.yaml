@@ -16,7 +16,7 @@ koopman_mpc:
     prediction:
       preset: default               # 'default' (measured best) or 'paper'
       ts: 0.2                       # [s] sampling period of the obstacle tracks (Ts)
-      koopman_period_s: 1.0         # [s] T_kappa, spacing of the history vectors
+      koopman_period_s: 1.0         # [s] T_kappa, spacing of the history vectors (rounded to samples)
       history_vectors: 25           # [-] O, history vectors in the buffer (paper: 5..25) [preset]
       delay_lags: [0, 5, 10, 15, 20, 25, 30]  # [samples] delay embedding lags [preset]
       lifting: p                    # 'p', 'pv' or 'pva' lifting function [preset]

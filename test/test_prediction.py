@@ -286,7 +286,7 @@ def test_bad_history_raises(history, match):
     (dict(preset='magic'), 'preset'), (dict(lifting='q'), 'lifting'),
     (dict(history_vectors=1), 'history_vectors'), (dict(rank=-1), 'rank'),
     (dict(snapshots='some'), 'snapshots'), (dict(rollout='x'), 'rollout'),
-    (dict(koopman_period_s=0.3), 'koopman_period_s'), (dict(windowz=3), 'unknown Koopman'),
+    (dict(koopman_period_s=0.0), 'koopman_period_s'), (dict(windowz=3), 'unknown Koopman'),
     (dict(method='constant_velocity', rank=3), 'unknown constant_velocity'),
 ])
 def test_bad_arguments_raise(kwargs, match):
@@ -579,3 +579,43 @@ def test_warmup_predictor_refits_on_every_new_sample(rng, refits):
     assert fresh.method == 'koopman'
     matches = np.allclose(predictor.predict(15), fresh.positions, atol=1e-9)
     assert matches == refits  # without the warm-up refit, the 14-sample fit is rolled out
+
+
+# --- any sample time ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize('ts', [0.05, 0.1, 0.3, 0.4, 0.7, 1.0])
+def test_koopman_period_rounds_to_whole_samples(ts):
+    config = KoopmanConfig(ts=ts)
+    assert config.kappa_samples == max(1, round(1.0 / ts))
+    assert KoopmanConfig(ts=ts, preset='paper').window_samples > 0
+
+
+@pytest.mark.parametrize('preset', ['default', 'paper'])
+@pytest.mark.parametrize('ts', [0.05, 0.1, 0.3, 0.4, 0.7, 1.0])
+def test_any_sample_time_predicts_a_slow_circle(ts, preset):
+    samples = KoopmanConfig(ts=ts, preset=preset).window_samples + 10
+    t = np.arange(samples + 5) * ts
+    truth = circle(t, radius=5.0, speed=0.3)
+    predicted = forecast(truth[:samples], 5, ts=ts, preset=preset, savgol_window=0)
+    assert predicted.shape == (5, 3)
+    assert np.abs(predicted - truth[samples:]).max() < 1e-3
+
+
+@pytest.mark.parametrize('ts', [0.05, 0.4, 1.0])
+def test_streaming_predictor_runs_at_any_sample_time(ts):
+    predictor = KoopmanPredictor(KoopmanConfig(ts=ts))
+    t = np.arange(80) * ts
+    for time_s, position in zip(t, line(t)):
+        predictor.update(time_s, position)
+    predictor.refit()
+    future = line(t[-1] + ts * np.arange(1, 4))
+    assert np.abs(predictor.predict(3) - future).max() < 1e-6
+
+
+def test_gp_honours_window_s_at_any_sample_time():
+    ts = 0.4
+    t = np.arange(60) * ts
+    history = line(t) + np.sin(t)[:, None] * [0.3, 0.0, 0.0]
+    windowed = forecast(history, 4, ts=ts, method='gp', window_s=4.0)
+    assert np.allclose(windowed, forecast(history[-11:], 4, ts=ts, method='gp'))
+    assert not np.allclose(windowed, forecast(history, 4, ts=ts, method='gp', window_s=20.0))

@@ -66,6 +66,7 @@ def forecast(history: ArrayLike, steps: int, *, ts: float = 0.2, method: str = '
         return constant_velocity_forecast(history, steps, ts, **options)
     if method == 'gp':
         from koopman_nav.prediction.gaussian_process import gp_forecast  # sklearn is slow to load
-        options.setdefault('window_s', KoopmanConfig(ts=ts).window_s)
+        if 'window_s' not in options:
+            options['window_s'] = KoopmanConfig(ts=ts).window_s
         return gp_forecast(history, steps, ts, **options)
     raise ValueError(f'method: expected one of {METHODS}, got {method!r}')

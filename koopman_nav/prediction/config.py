@@ -57,7 +57,8 @@ class KoopmanConfig:
     ----------
     preset: 'default' (measured best, see the README) or 'paper' (the paper's literal pipeline).
     ts: sampling period of the position history [s] (the paper: Ts = 0.2 s).
-    koopman_period_s: spacing T_kappa of the paper's snapshot vectors [s] (the paper: 1 s).
+    koopman_period_s: spacing T_kappa of the paper's snapshot vectors [s] (the paper: 1 s),
+        rounded to a whole number of samples (:attr:`kappa_samples`).
     history_vectors: O, the number of T_kappa-spaced state vectors in the buffer (the paper:
         5..25). The buffer holds (O - 1) T_kappa / Ts + max(delay_lags) + 1 samples, whatever
         the snapshot mode.
@@ -192,10 +193,6 @@ class KoopmanConfig:
         for name in ('ts', 'koopman_period_s', 'max_speed_m_s', 'max_gap_s', 'rcond',
                      'selection_period_s', 'max_eigen_phase_rad'):
             object.__setattr__(self, name, check_positive(getattr(self, name), name))
-        ratio = self.koopman_period_s / self.ts
-        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
-            raise ValueError(f'koopman_period_s: expected a whole multiple of ts = {self.ts} s, '
-                             f'got {self.koopman_period_s} s')
         _check_range('history_vectors', self.history_vectors, 2, 100)
         _check_range('stride_samples', self.stride_samples, 0, 1000)
         _check_range('rank', self.rank, 0, 1000)
@@ -257,8 +254,11 @@ class KoopmanConfig:
 
     @property
     def kappa_samples(self) -> int:
-        """T_kappa / Ts, the snapshot spacing of the paper in samples."""
-        return int(round(self.koopman_period_s / self.ts))
+        """T_kappa / Ts rounded to a whole number of samples (at least 1): the snapshot spacing.
+
+        Any Ts works: with Ts = 0.4 s and T_kappa = 1 s the snapshots are 2 samples (0.8 s) apart.
+        """
+        return max(1, int(round(self.koopman_period_s / self.ts)))
 
     @property
     def window_samples(self) -> int:
