@@ -30,10 +30,10 @@ koopman_mpc:
       rollout: lifted               # 'lifted' (paper) or 'shift' [preset]
       savgol_window: 11             # [samples] Savitzky-Golay window; 0 = off [preset]
       savgol_polyorder: 3           # [-] Savitzky-Golay polynomial order [preset]
-      select_lag_spacings: [5, 10]  # [samples] lag spacings validated online [preset]
-      select_savgol_windows: [11, 21, 41]  # [samples] smoothing windows validated [preset]
-      select_ranks: [5]             # [-] truncation ranks validated; 0 = none [preset]
-      select_constant_velocity: true  # validate constant velocity too, use it if better [preset]
+      select_lag_spacings: []       # [samples] lag spacings validated online [preset]
+      select_savgol_windows: []     # [samples] smoothing windows validated [preset]
+      select_ranks: []              # [-] truncation ranks validated; 0 = none [preset]
+      select_constant_velocity: false  # validate constant velocity too, use it if better [preset]
       warmup_lags: [0, 3, 6]        # [samples] lags while the history is short [preset]
       warmup_ranks: [3, 5]          # [-] warm-up truncation ranks, first tried first [preset]
       warmup_min_samples: 12        # [samples] fewest for the warm-up fit; 0 = lags' own [preset]
@@ -47,6 +47,24 @@ koopman_mpc:
       max_speed_m_s: 15.0           # [m/s] top speed of an obstacle; faster rollouts fall back
       fallback_window: 6            # [samples] line fit of the constant-velocity fallback
       max_gap_s: 1.0                # [s] a longer gap in a track restarts its history
+      # Online mixture of the Koopman prediction with baseline experts, weighted per horizon
+      # step by their forgotten squared errors (docs/prediction.md). Empty lists: Koopman alone.
+      mixture_cv_windows: [6, 10]   # [samples] constant-velocity experts (line-fit windows) [preset]
+      mixture_position_windows: [1, 3]  # [samples] constant-position experts (mean of w) [preset]
+      mixture_damping_s: [1.0, 2.0, 4.0]  # [s] damped-velocity experts' time constants [preset]
+      mixture_steps: 15             # [samples] horizon scored and weighted
+      mixture_forgetting: 0.97      # [-] per-sample forgetting of the experts' squared errors
+      mixture_sharpness: 5.0        # [-] eta of exp(-eta (mse / best mse - 1))
+      mixture_floor_m: 0.001        # [m] error floor added in quadrature (rounding ties)
+      mixture_replay_samples: 50    # [samples] single-shot forecast(): samples replayed
+      # Calibrated radius per predicted step: conformal quantile of the newest residuals.
+      coverage: 0.9                 # [-] target probability of the truth within the radius
+      conformal_window: 50          # [-] newest residuals kept per step
+      conformal_min_residuals: 10   # [-] fewest residuals for a step's own quantile
+      radius_prior_speed_m_s: 2.0   # [m/s] radius growth before any residual (new track)
+      noise_savgol_window: 7        # [samples] SG fit whose residual estimates the noise; 0 = off
+      conformal_adaptation: 0.01    # [-] gamma of the adaptive quantile level; 0 = fixed level
+      radius_noise_factor: 4.5      # [-] times the noise variance taken out of squared quantiles
     # Convex MPC planner (koopman_nav.mpc.MpcConfig); per-axis values are (x, y, z) in ENU.
     # How the weights and solver settings were chosen: python -m koopman_nav.bench.mpc.
     mpc:

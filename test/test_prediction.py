@@ -15,6 +15,11 @@ from scipy.linalg import fractional_matrix_power
 from scipy.signal import savgol_filter
 
 TS = 0.2
+# The Koopman expert alone, without the online mixture's baseline experts.
+ALONE = dict(mixture_cv_windows=(), mixture_position_windows=(), mixture_damping_s=())
+# The online selection the default preset had before the mixture replaced it.
+SELECTING = dict(select_lag_spacings=(5, 10), select_savgol_windows=(11, 21, 41),
+                 select_ranks=(5,), select_constant_velocity=True)
 
 
 def circle(t: np.ndarray, radius: float = 3.0, speed: float = 1.0) -> np.ndarray:
@@ -167,7 +172,7 @@ def test_static_obstacle_is_predicted_static():
 
 def test_too_fast_rollout_falls_back_and_says_why():
     history, _ = exact_case(lambda t: circle(t, radius=2.0, speed=5.0), 200, 1)
-    result = koopman_forecast(history, 15, KoopmanConfig(max_speed_m_s=1.0))
+    result = koopman_forecast(history, 15, KoopmanConfig(max_speed_m_s=1.0, **ALONE))
     assert result.method == 'constant_velocity'
     assert 'exceeds max_speed_m_s' in result.fallback_reason
     # the fallback's line fit is capped at the top speed too
@@ -390,7 +395,7 @@ def test_predictor_falls_through_to_next_candidate(monkeypatch):
 
 def test_predictor_repeats_selection_only_every_selection_period():
     history, _ = exact_case(circle, 260, 1)
-    predictor = KoopmanPredictor(KoopmanConfig(selection_period_s=5.0))
+    predictor = KoopmanPredictor(KoopmanConfig(selection_period_s=5.0, **SELECTING))
     for k, position in enumerate(history[:200]):
         predictor.update(k * TS, position)
     predictor.refit()
@@ -432,11 +437,12 @@ def test_paper_preset_has_no_selection_and_no_growth_guard():
 def test_constant_velocity_is_chosen_when_it_validates_better(rng):
     from koopman_nav.bench.trajectories import SmoothRandomPath, sample
     _, truth, measured = sample(SmoothRandomPath(seed=1), 150.0, TS, 0.05, rng)
-    config = KoopmanConfig()
+    config = KoopmanConfig(**SELECTING)
     chosen = []
     for k in range(160, 700, 10):
-        selection = select_config(measured[:k + 1], config)
-        result = koopman_forecast(measured[:k + 1], 15, config)
+        history = measured[k + 1 - config.window_samples:k + 1]  # what a predictor buffers
+        selection = select_config(history, config)
+        result = koopman_forecast(history, 15, config)
         if selection.prefers_constant_velocity:
             assert result.method == 'constant_velocity'
             assert result.fallback_reason.startswith('validation: constant velocity')
@@ -444,7 +450,8 @@ def test_constant_velocity_is_chosen_when_it_validates_better(rng):
         else:
             assert result.fallback_reason is None or 'validation' not in result.fallback_reason
     assert chosen  # random turns: at some instants no linear model of the buffer does better
-    off = select_config(measured[:chosen[0] + 1], KoopmanConfig(select_constant_velocity=False))
+    off = select_config(measured[:chosen[0] + 1],
+                        KoopmanConfig(**{**SELECTING, 'select_constant_velocity': False}))
     assert off.constant_velocity_score is None and not off.prefers_constant_velocity
 
 
@@ -502,7 +509,7 @@ def test_warmup_fits_from_its_minimum_history_and_beats_constant_velocity(rng):
     t = np.arange(400) * TS
     truth = circle(t, radius=2.5, speed=1.8)
     measured = truth + rng.normal(0.0, 0.03, truth.shape)
-    config = KoopmanConfig()
+    config = KoopmanConfig(**ALONE)
     errors, methods = {'koopman': [], 'cv': []}, []
     for k in range(20, 380, 7):
         samples = config.warmup_min_samples + k % 9  # 12 .. 20 samples
@@ -568,7 +575,7 @@ def test_validation_scores_no_origin_with_a_short_past():
 def test_warmup_predictor_refits_on_every_new_sample(rng, refits):
     t = np.arange(40) * TS
     measured = circle(t, radius=2.5, speed=1.8) + rng.normal(0.0, 0.03, (40, 3))
-    config = KoopmanConfig(warmup_refit_every_sample=refits)
+    config = KoopmanConfig(warmup_refit_every_sample=refits, **ALONE)
     predictor = KoopmanPredictor(config)
     for time_s, position in zip(t[:14], measured[:14]):
         predictor.update(time_s, position)
@@ -619,3 +626,122 @@ def test_gp_honours_window_s_at_any_sample_time():
     windowed = forecast(history, 4, ts=ts, method='gp', window_s=4.0)
     assert np.allclose(windowed, forecast(history[-11:], 4, ts=ts, method='gp'))
     assert not np.allclose(windowed, forecast(history, 4, ts=ts, method='gp', window_s=20.0))
+
+
+# --- online mixture of experts and calibrated radius ----------------------------------------
+
+def _mixture(experts: int = 2, steps: int = 3, **options):
+    from koopman_nav.prediction.mixture import OnlineMixture
+    settings_ = dict(forgetting=0.97, sharpness=5.0, floor_m=1e-3, coverage=0.9, window=50,
+                     min_residuals=10, prior_speed_m_s=2.0)
+    settings_.update(options)
+    return OnlineMixture(experts, steps, TS, **settings_)
+
+
+def test_mixture_weights_move_to_the_expert_that_predicted_well():
+    mixture = _mixture()
+    assert np.allclose(mixture.weights(), [[1.0, 0.0]] * 3)  # no evidence: the Koopman expert
+    for k in range(40):
+        truth = np.array([k * TS, 0.0, 0.0])
+        mixture.observe(k * TS, truth)
+        future = truth + TS * np.arange(1, 4)[:, None] * [1.0, 0.0, 0.0]
+        experts = np.stack([future + [0.0, 0.5, 0.0], future])  # the second is exact
+        mixture.record(k * TS, experts, mixture.combine(experts))
+    assert np.all(mixture.weights()[:, 1] > 0.99)
+    assert np.allclose(mixture.weights().sum(axis=1), 1.0)
+
+
+def test_radius_is_the_conformal_quantile_of_the_residuals_and_scales_unseen_steps():
+    mixture = _mixture(experts=1, steps=1, window=20)
+    assert np.allclose(mixture.radius(3), 2.0 * TS * np.arange(1, 4))  # the prior
+    rng = np.random.default_rng(0)
+    offsets = rng.uniform(0.0, 1.0, 30)
+    for k, offset in enumerate(offsets):
+        mixture.record(k * TS, np.zeros((1, 1, 3)), np.zeros((1, 3)))
+        mixture.observe((k + 1) * TS, np.array([offset, 0.0, 0.0]))
+    kept = np.sort(offsets[-20:])
+    expected = kept[int(np.ceil(21 * 0.9)) - 1]
+    assert mixture.radius(5) == pytest.approx(expected * np.arange(1, 6))
+    # the measurement noise is taken out of the squared quantile
+    assert mixture.radius(1, noise_variance_m2=0.01)[0] == pytest.approx(
+        np.sqrt(expected ** 2 - 0.03))
+
+
+def test_adaptive_level_rises_after_misses():
+    mixture = _mixture(experts=1, steps=1, window=20, adaptation=0.05)
+    levels = []
+    for k in range(40):  # residuals 0.1 m, then 1 m: the first 1-m ones miss the radius
+        mixture.record(k * TS, np.zeros((1, 1, 3)), np.zeros((1, 3)))
+        mixture.observe((k + 1) * TS, np.array([0.1 if k < 20 else 1.0, 0.0, 0.0]))
+        levels.append(mixture.levels[0])
+    assert levels[19] < 0.9  # hits lower the level
+    assert max(levels[20:]) > levels[19] + 0.05  # misses raise it
+
+
+def test_forecasts_carry_a_radius_and_weights():
+    history, _ = exact_case(circle, 120, 1)
+    result = koopman_forecast(history, 20, KoopmanConfig())
+    assert result.radius.shape == (20,) and np.all(result.radius >= 0.0)
+    assert result.weights.shape == (20, len(result.experts))
+    assert result.experts[0] == 'koopman'
+    assert np.allclose(result.weights.sum(axis=1), 1.0)
+    predictor = KoopmanPredictor(KoopmanConfig())
+    for k, position in enumerate(history):
+        predictor.update(k * TS, position)
+    predictor.refit()
+    streamed = predictor.forecast(15)
+    assert np.allclose(streamed.positions, predictor.predict(15))
+    assert np.allclose(predictor.radius(15), streamed.radius)
+
+
+def test_mixture_alone_is_the_koopman_prediction():
+    history, future = exact_case(circle, 200, 15)
+    result = koopman_forecast(history, 15, KoopmanConfig(savgol_window=0, **ALONE))
+    assert result.experts == ('koopman',) and np.allclose(result.weights, 1.0)
+    assert np.abs(result.positions - future).max() < 1e-6
+
+
+@pytest.mark.parametrize('trajectory', ['circle', 'line'])
+def test_radius_covers_about_the_configured_share(trajectory):
+    rng = np.random.default_rng(4)
+    t = np.arange(600) * TS
+    truth = circle(t, radius=3.0, speed=1.5) if trajectory == 'circle' else line(t)
+    measured = truth + rng.normal(0.0, 0.05, truth.shape)
+    predictor = KoopmanPredictor(KoopmanConfig(coverage=0.8))
+    inside = []
+    for k in range(585):
+        predictor.update(k * TS, measured[k])
+        if k % 5 == 0:
+            predictor.refit()
+        result = predictor.forecast(15)
+        if k >= 100:
+            inside.append(np.linalg.norm(result.positions - truth[k + 1:k + 16], axis=1)
+                          <= result.radius)
+    assert 0.7 <= np.mean(inside) <= 0.95
+
+
+def test_mixture_is_never_much_worse_than_constant_velocity_on_a_noisy_line():
+    rng = np.random.default_rng(5)
+    t = np.arange(400) * TS
+    truth = line(t)
+    measured = truth + rng.normal(0.0, 0.05, truth.shape)
+    errors = {'mixture': [], 'cv': []}
+    for k in range(60, 380, 5):
+        history = measured[max(0, k - 149):k + 1]
+        errors['mixture'].append(np.linalg.norm(
+            forecast(history, 15, ts=TS) - truth[k + 1:k + 16], axis=1).mean())
+        errors['cv'].append(np.linalg.norm(
+            forecast(history, 15, ts=TS, method='constant_velocity') - truth[k + 1:k + 16],
+            axis=1).mean())
+    assert np.mean(errors['mixture']) <= 1.05 * np.mean(errors['cv'])
+
+
+@pytest.mark.parametrize('options, match', [
+    (dict(coverage=1.0), 'coverage'), (dict(mixture_forgetting=0.0), 'mixture_forgetting'),
+    (dict(mixture_cv_windows=(1,)), 'mixture_cv_windows'),
+    (dict(mixture_damping_s=(-1.0,)), 'mixture_damping_s'),
+    (dict(conformal_min_residuals=80), 'conformal_min_residuals'),
+])
+def test_bad_mixture_options_raise(options, match):
+    with pytest.raises(ValueError, match=match):
+        KoopmanConfig(**options)

@@ -23,6 +23,7 @@ import numbers
 
 from koopman_nav.parameters import group
 from koopman_nav.prediction._validation import check_positive
+from koopman_nav.prediction.mixture import expert_names
 from koopman_nav.prediction.observables import LIFTING_NAMES, make_lift
 
 PRESETS = ('default', 'paper')
@@ -38,14 +39,15 @@ _PRESET_VALUES: dict[str, dict[str, object]] = {
                   savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=math.pi,
                   max_growth_per_s=math.inf, select_lag_spacings=(), select_savgol_windows=(),
                   select_ranks=(), select_constant_velocity=False, warmup_lags=(),
-                  warmup_ranks=(), warmup_min_samples=0),
+                  warmup_ranks=(), warmup_min_samples=0, mixture_cv_windows=(),
+                  mixture_position_windows=(), mixture_damping_s=()),
     'default': dict(history_vectors=25, delay_lags=(0, 5, 10, 15, 20, 25, 30), lifting='p',
                     constant_observable=True, snapshots='all', rank=5, rollout='lifted',
                     savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=0.75 * math.pi,
-                    max_growth_per_s=1.1, select_lag_spacings=(5, 10),
-                    select_savgol_windows=(11, 21, 41), select_ranks=(5,),
-                    select_constant_velocity=True, warmup_lags=(0, 3, 6), warmup_ranks=(3, 5),
-                    warmup_min_samples=12),
+                    max_growth_per_s=1.1, select_lag_spacings=(), select_savgol_windows=(),
+                    select_ranks=(), select_constant_velocity=False, warmup_lags=(0, 3, 6),
+                    warmup_ranks=(3, 5), warmup_min_samples=12, mixture_cv_windows=(6, 10),
+                    mixture_position_windows=(1, 3), mixture_damping_s=(1.0, 2.0, 4.0)),
 }
 
 
@@ -135,6 +137,38 @@ class KoopmanConfig:
     max_speed_m_s: top speed of an obstacle [m/s]; a rollout faster than this is unusable.
     fallback_window: samples of the least-squares line fit of the constant-velocity fallback.
     max_gap_s: a gap in the history longer than this [s] starts a new history.
+    mixture_cv_windows: windows [samples] of the constant-velocity experts aggregated online with
+        the Koopman prediction (:mod:`koopman_nav.prediction.mixture`); with the two lists below
+        empty, the Koopman prediction is used alone (it still gets a radius).
+    mixture_position_windows: windows [samples] of the constant-position experts (mean of the
+        newest w samples).
+    mixture_damping_s: time constants [s] of the damped-velocity experts (the
+        ``fallback_window`` line fit, its velocity decaying with the lead time).
+    mixture_steps: horizon [samples] over which forecasts are scored and weighted; longer
+        predictions reuse the last step's weights.
+    mixture_forgetting: per-sample forgetting factor of the experts' squared errors.
+    mixture_sharpness: eta of the weights exp(-eta (mse / best mse - 1)).
+    mixture_floor_m: error [m] added in quadrature to every mean error, so that experts at the
+        rounding level tie instead of being ranked by it.
+    mixture_replay_samples: a single-shot :func:`koopman_forecast` replays the predictor over
+        this many of the newest samples (refit every T_kappa, a prediction every sample), so its
+        weights and radius come from its own forecasts as in the streaming predictor.
+    coverage: target probability that the true position lies within the radius of a step.
+    conformal_window: newest residuals per step kept for the radius.
+    conformal_min_residuals: fewest residuals for a step's own quantile; a step with fewer
+        scales the longest step that has them.
+    radius_prior_speed_m_s: radius growth [m/s] before any residual exists (a new track).
+    noise_savgol_window: window [samples] of the Savitzky-Golay fit (order
+        ``savgol_polyorder``) whose residual estimates the measurement noise, which is taken
+        out of the radius (the residuals are against noisy samples); 0: not taken out.
+    conformal_adaptation: gamma of adaptive conformal inference: each scored step moves its
+        quantile level by gamma (miss - (1 - coverage)), so that the share of misses follows
+        the target when the motion changes character; 0: the fixed level ``coverage``.
+    radius_noise_factor: multiple of the estimated noise variance taken out of each squared
+        quantile. Where the noise dominates the error, 3 (the mean 3-D noise power) leaves the
+        radius too wide (circles at sigma = 0.05 m: 99 % inside for 90 %) and chi2_3(0.9) = 6.25
+        too narrow (72 %); 4.5 measured within 3 points on circles, eights and lines
+        (docs/prediction.md).
     """
 
     preset: str = 'default'
@@ -170,6 +204,33 @@ class KoopmanConfig:
     max_speed_m_s: float = 15.0
     fallback_window: int = 6
     max_gap_s: float = 1.0
+    mixture_cv_windows: tuple[int, ...] | None = None
+    mixture_position_windows: tuple[int, ...] | None = None
+    mixture_damping_s: tuple[float, ...] | None = None
+    mixture_steps: int = 15
+    mixture_forgetting: float = 0.97
+    mixture_sharpness: float = 5.0
+    mixture_floor_m: float = 1e-3
+    mixture_replay_samples: int = 50
+    coverage: float = 0.9
+    conformal_window: int = 50
+    conformal_min_residuals: int = 10
+    radius_prior_speed_m_s: float = 2.0
+    noise_savgol_window: int = 7
+    conformal_adaptation: float = 0.01
+    radius_noise_factor: float = 4.5
+
+    def __hash__(self) -> int:
+        """Hash of the fields, computed once (configs key several caches on the hot path)."""
+        cached = self.__dict__.get('_hash')
+        if cached is None:
+            cached = hash(tuple(getattr(self, f.name) for f in fields(self)))
+            object.__setattr__(self, '_hash', cached)
+        return cached
+
+    def __getstate__(self) -> dict[str, object]:
+        """Pickle the fields only: string hashes differ between processes."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -178,20 +239,25 @@ class KoopmanConfig:
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
         for name in ('delay_lags', 'select_lag_spacings', 'select_savgol_windows',
-                     'select_ranks', 'warmup_lags', 'warmup_ranks'):
+                     'select_ranks', 'warmup_lags', 'warmup_ranks', 'mixture_cv_windows',
+                     'mixture_position_windows'):
             object.__setattr__(self, name, _int_tuple(getattr(self, name), name))
         for name in ('history_vectors', 'stride_samples', 'rank', 'savgol_window',
                      'savgol_polyorder', 'validation_steps', 'validation_origins',
                      'fallback_window', 'warmup_min_samples', 'min_fit_samples',
-                     'validation_min_samples'):
+                     'validation_min_samples', 'mixture_steps', 'mixture_replay_samples',
+                     'conformal_window', 'conformal_min_residuals', 'noise_savgol_window'):
             object.__setattr__(self, name, _int(getattr(self, name), name))
+        object.__setattr__(self, 'mixture_damping_s', _positive_tuple(self.mixture_damping_s,
+                                                                      'mixture_damping_s'))
         object.__setattr__(self, 'constant_observable', bool(self.constant_observable))
         object.__setattr__(self, 'select_constant_velocity',
                            bool(self.select_constant_velocity))
         object.__setattr__(self, 'warmup_refit_every_sample',
                            bool(self.warmup_refit_every_sample))
         for name in ('ts', 'koopman_period_s', 'max_speed_m_s', 'max_gap_s', 'rcond',
-                     'selection_period_s', 'max_eigen_phase_rad'):
+                     'selection_period_s', 'max_eigen_phase_rad', 'mixture_sharpness',
+                     'mixture_floor_m', 'radius_prior_speed_m_s', 'radius_noise_factor'):
             object.__setattr__(self, name, check_positive(getattr(self, name), name))
         _check_range('history_vectors', self.history_vectors, 2, 100)
         _check_range('stride_samples', self.stride_samples, 0, 1000)
@@ -202,6 +268,26 @@ class KoopmanConfig:
         _check_range('validation_origins', self.validation_origins, 1, 20)
         _check_range('validation_min_samples', self.validation_min_samples, 0, _MAX_FIT_SAMPLES)
         _check_range('fallback_window', self.fallback_window, 2, 1000)
+        _check_range('mixture_steps', self.mixture_steps, 1, 1000)
+        _check_range('mixture_replay_samples', self.mixture_replay_samples, 0, _MAX_FIT_SAMPLES)
+        _check_range('conformal_window', self.conformal_window, 1, _MAX_FIT_SAMPLES)
+        _check_range('noise_savgol_window', self.noise_savgol_window, 0, 1001)
+        _check_range('conformal_min_residuals', self.conformal_min_residuals, 1,
+                     self.conformal_window)
+        for name in ('mixture_cv_windows', 'mixture_position_windows'):
+            if any(not 1 <= window <= 1000 for window in getattr(self, name)):
+                raise ValueError(f'{name}: expected integers in 1..1000, got '
+                                 f'{getattr(self, name)}')
+        if any(window < 2 for window in self.mixture_cv_windows):
+            raise ValueError(f'mixture_cv_windows: expected integers >= 2, got '
+                             f'{self.mixture_cv_windows}')
+        if not 0.0 <= self.conformal_adaptation < 1.0:
+            raise ValueError(f'conformal_adaptation: expected a number in [0, 1), got '
+                             f'{self.conformal_adaptation}')
+        for name in ('mixture_forgetting', 'coverage'):
+            if not 0.0 < getattr(self, name) < 1.0:
+                raise ValueError(f'{name}: expected a number in (0, 1), got '
+                                 f'{getattr(self, name)}')
         if not 0.0 <= self.selection_margin < 1.0:
             raise ValueError(f'selection_margin: expected a number in [0, 1), got '
                              f'{self.selection_margin}')
@@ -281,6 +367,12 @@ class KoopmanConfig:
         return max(self.delay_lags) + self.kappa_samples + lift_dim
 
     @property
+    def expert_names(self) -> tuple[str, ...]:
+        """The experts of the online mixture, the Koopman prediction first."""
+        return expert_names(self.mixture_cv_windows, self.mixture_position_windows,
+                            self.mixture_damping_s)
+
+    @property
     def selects(self) -> bool:
         """True if the predictor chooses among candidate configurations online."""
         return self.select_constant_velocity or len(_candidates(self)) > 1
@@ -356,6 +448,14 @@ def _int_tuple(value: object, name: str) -> tuple[int, ...]:
     except TypeError:
         raise ValueError(f'{name}: expected a sequence of integers, got {value!r}') from None
     return tuple(_int(item, name) for item in items)
+
+
+def _positive_tuple(value: object, name: str) -> tuple[float, ...]:
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise ValueError(f'{name}: expected a sequence of numbers, got {value!r}') from None
+    return tuple(check_positive(item, name) for item in items)
 
 
 def _check_fit_samples(name: str, value: int, lags: tuple[int, ...]) -> None:

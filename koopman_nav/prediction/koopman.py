@@ -33,9 +33,13 @@ from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.edmd import (
     FitError, KoopmanModel, check_speed, fit_koopman, rollout, rollout_state)
+from koopman_nav.prediction.mixture import OnlineMixture, baseline_forecasts, noise_variance
 from koopman_nav.prediction.smoothing import smooth
 
 _PREFERS_CV = 'validation: constant velocity predicts the newer samples better'
+
+# Forecasts from fewer samples are all constant position: they tie and teach the mixture nothing.
+_FEWEST_SCORED_SAMPLES = 2
 
 # Validation errors below this [m] are rounding, not information: such candidates tie.
 _SCORE_RESOLUTION_M = 1e-6
@@ -51,12 +55,24 @@ class Forecast:
     method: 'koopman', 'constant_velocity' or 'constant_position'.
     fallback_reason: why the Koopman prediction was not used, or None.
     config: the configuration that made a Koopman prediction (the selected one), or None.
+    radius: (steps,) radius [m] per step within which the true position lies with probability
+        ``config.coverage`` (conformal quantiles of the predictor's own recent residuals), or
+        None where no residual was kept (the constant-velocity path of ``forecast``).
+    weights: (steps, E) weights of the experts of the online mixture per step, or None.
+    experts: names of the experts, the columns of ``weights``.
+
+    ``method`` and ``fallback_reason`` describe the Koopman expert; ``positions`` is the
+    mixture's combination of it with the baseline experts (the Koopman prediction alone when
+    the configuration lists no baseline expert).
     """
 
     positions: NDArray[np.float64]
     method: str
     fallback_reason: str | None = None
     config: KoopmanConfig | None = None
+    radius: NDArray[np.float64] | None = None
+    weights: NDArray[np.float64] | None = None
+    experts: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -222,6 +238,36 @@ def koopman_forecast(history: ArrayLike, steps: int, config: KoopmanConfig | Non
 
 def _koopman_forecast(history: NDArray[np.float64], steps: int, config: KoopmanConfig
                       ) -> Forecast:
+    if config.mixture_replay_samples > 0:
+        return _replayed_forecast(history, steps, config)
+    return _single_fit_forecast(history, steps, config)
+
+
+def _replayed_forecast(history: NDArray[np.float64], steps: int, config: KoopmanConfig
+                       ) -> Forecast:
+    """Run a :class:`KoopmanPredictor` over the history as the node would (refit every
+    T_kappa, ending on a refit; a prediction every sample over the newest
+    ``mixture_replay_samples``), so that the mixture's weights and the radius come from the
+    predictor's own past forecasts; then predict from the newest sample."""
+    count = history.shape[0]
+    start = max(0, count - config.mixture_replay_samples)
+    predictor = KoopmanPredictor(config)
+    predictor._preload(history[:start])
+    kappa = config.kappa_samples
+    for index in range(start, count):
+        predictor._append(index * config.ts, history[index])
+        if index == count - 1:  # a single-shot call selects on the whole history
+            predictor._selected_at_s = -math.inf
+        if (count - 1 - index) % kappa == 0 or index == start:
+            predictor.refit()
+        if index < count - 1:
+            predictor.predict(config.mixture_steps)
+    return predictor.forecast(steps)
+
+
+def _single_fit_forecast(history: NDArray[np.float64], steps: int, config: KoopmanConfig
+                         ) -> Forecast:
+    """One selection and fit on the whole history, no mixture and no radius."""
     config = config.for_history(history.shape[0])
     selection = select_config(history, config) if config.selects else None
     if selection is not None and selection.prefers_constant_velocity:
@@ -232,6 +278,21 @@ def _koopman_forecast(history: NDArray[np.float64], steps: int, config: KoopmanC
         return _fallback(history, steps, config, fit.reason)
     return Forecast(positions=fit.predictions, method='koopman', config=fit.config)
 
+
+
+def _limit_steps(path: NDArray[np.float64], longest_m: float) -> NDArray[np.float64]:
+    """``path`` with every step from one position to the next shortened to at most
+    ``longest_m``: per-step weights can mix experts that disagree into a jump."""
+    lengths = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    if lengths.size == 0 or lengths.max() <= longest_m:
+        return path
+    path = path.copy()
+    for index in range(1, path.shape[0]):
+        step = path[index] - path[index - 1]
+        length = float(np.linalg.norm(step))
+        if length > longest_m:
+            path[index] = path[index - 1] + step * (longest_m / length)
+    return path
 
 
 class _SampleBuffer:
@@ -304,9 +365,22 @@ class KoopmanPredictor:
     _selected_for: KoopmanConfig | None = field(default=None, init=False, repr=False)
     _fitted_at_s: float = field(default=-math.inf, init=False, repr=False)
     _samples: _SampleBuffer = field(init=False, repr=False)
+    _mixture: OnlineMixture = field(init=False, repr=False)
+    _experts: tuple[str, ...] = field(default=(), init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._samples = _SampleBuffer(self.config.window_samples)
+        config = self.config
+        self._samples = _SampleBuffer(max(config.window_samples, config.fallback_window,
+                                          *config.mixture_cv_windows,
+                                          *config.mixture_position_windows))
+        self._mixture = OnlineMixture(
+            len(config.expert_names), config.mixture_steps, config.ts,
+            forgetting=config.mixture_forgetting, sharpness=config.mixture_sharpness,
+            floor_m=config.mixture_floor_m, coverage=config.coverage,
+            window=config.conformal_window, min_residuals=config.conformal_min_residuals,
+            prior_speed_m_s=config.radius_prior_speed_m_s,
+            adaptation=config.conformal_adaptation, noise_factor=config.radius_noise_factor)
+        self._experts = config.expert_names
 
     @property
     def operator(self) -> NDArray[np.float64] | None:
@@ -333,6 +407,7 @@ class KoopmanPredictor:
         self._selected_for = None
         self._fitted_at_s = -math.inf
         self.fallback_reason = 'not fitted yet'
+        self._mixture.reset()
 
     def update(self, t: float, position: ArrayLike) -> None:
         """Append the position (3,) [m] observed at time t [s]; t must increase.
@@ -349,7 +424,18 @@ class KoopmanPredictor:
         if self._samples and t - self._samples.last_time > self.config.max_gap_s:
             self.reset()
             self.fallback_reason = 'history restarted after a gap'
+        self._append(t, position)
+
+    def _append(self, t: float, position: NDArray[np.float64]) -> None:
+        """Append a validated sample and score the kept forecasts that it completes."""
         self._samples.append(t, position)
+        self._mixture.observe(t, position)
+
+    def _preload(self, positions: NDArray[np.float64]) -> None:
+        """Fill the buffer with samples every Ts from t = 0 (no forecast to score yet)."""
+        for index in range(max(0, positions.shape[0] - self._samples._capacity),
+                           positions.shape[0]):
+            self._samples.append(index * self.config.ts, positions[index])
 
     def history(self) -> NDArray[np.float64]:
         """The buffered positions resampled every Ts, ending at the newest sample; (L, 3).
@@ -380,6 +466,8 @@ class KoopmanPredictor:
             self.selection = select_config(history, config)
             self._selected_at_s = self._samples.last_time
             self._selected_for = config
+        elif not config.selects:  # e.g. out of a selecting warm-up into a fixed configuration
+            self.selection = None
         if self.selection is not None and self.selection.prefers_constant_velocity:
             self.model, self._fit_config, self.fallback_reason = None, None, _PREFERS_CV
             return False
@@ -391,11 +479,54 @@ class KoopmanPredictor:
     def predict(self, steps: int) -> NDArray[np.float64]:
         """Predicted positions (steps, 3) [m] at the next ``steps`` samples after the newest one.
 
-        Falls back to constant velocity (or constant position) without a usable fit, and when
-        the rollout is not physical; ``fallback_reason`` says which. Raises ValueError with no
-        sample at all.
+        The online mixture's combination of the Koopman expert and the baselines (see
+        :meth:`forecast`, which also gives the radius). The Koopman expert falls back to constant
+        velocity (or constant position) without a usable fit, and when the rollout is not
+        physical; ``fallback_reason`` says which. Raises ValueError with no sample at all.
+        """
+        return self.forecast(steps).positions
+
+    def radius(self, steps: int) -> NDArray[np.float64]:
+        """(steps,) radius [m] per step of the current prediction at ``config.coverage``."""
+        config = self.config
+        noise = 0.0
+        if config.noise_savgol_window:
+            noise = noise_variance(self._samples.rows[-config.conformal_window:, 1:],
+                                   config.noise_savgol_window, config.savgol_polyorder)
+        return self._mixture.radius(check_steps(steps), noise)
+
+    def forecast(self, steps: int) -> Forecast:
+        """The prediction of :meth:`predict` with its radius and expert weights per step.
+
+        Each call is kept (one per newest sample, the last call wins) and scored as the samples
+        it predicted arrive; that is what the weights and the radius learn from.
         """
         steps = check_steps(steps)
+        config = self.config
+        span = max(steps, config.mixture_steps)
+        koopman = self._koopman_predict(span)
+        history = self._history()
+        experts = koopman.positions[None]
+        if len(self._experts) > 1:
+            experts = np.concatenate([experts, baseline_forecasts(
+                history, span, config.ts, cv_windows=config.mixture_cv_windows,
+                position_windows=config.mixture_position_windows,
+                damping_s=config.mixture_damping_s, damping_window=config.fallback_window,
+                max_speed_m_s=config.max_speed_m_s)])
+        combined = _limit_steps(self._mixture.combine(experts), config.max_speed_m_s * config.ts)
+        radius = self.radius(span)
+        if len(self._samples) >= _FEWEST_SCORED_SAMPLES:
+            self._mixture.record(self._samples.last_time, experts, combined)
+        weights = self._mixture.weights()
+        if steps > weights.shape[0]:
+            weights = np.vstack([weights, np.repeat(weights[-1:], steps - weights.shape[0], 0)])
+        return Forecast(positions=combined[:steps], method=koopman.method,
+                        fallback_reason=koopman.fallback_reason, config=koopman.config,
+                        radius=radius[:steps], weights=weights[:steps],
+                        experts=self._experts)
+
+    def _koopman_predict(self, steps: int) -> Forecast:
+        """The Koopman expert's prediction (or its fallback) from the newest samples."""
         if not self._samples:
             raise ValueError('predict: no sample yet; call update(t, position) first')
         if (self.config.warmup_refit_every_sample and self.config.warmup_lags
@@ -406,11 +537,11 @@ class KoopmanPredictor:
         config = self.active_config
         if self.model is None:
             reason = self.fallback_reason or 'no usable fit'
-            return _fallback(history, steps, config, reason).positions
+            return _fallback(history, steps, config, reason)
         try:
             predictions = _roll(self.model, _smoothed(history, config), steps, config)
         except FitError as error:
             self.fallback_reason = f'unusable rollout: {error}'
-            return _fallback(history, steps, config, self.fallback_reason).positions
+            return _fallback(history, steps, config, self.fallback_reason)
         self.fallback_reason = None
-        return predictions
+        return Forecast(positions=predictions, method='koopman', config=config)
