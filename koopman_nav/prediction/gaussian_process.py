@@ -21,7 +21,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import ConstantKernel, RBF, WhiteKernel
 
-__all__ = ['GP_DEFAULTS', 'gp_forecast']
+__all__ = ['GP_DEFAULTS', 'WarmStartGP', 'gp_forecast']
 
 GP_DEFAULTS: dict[str, object] = {
     'window_s': None,
@@ -136,3 +136,50 @@ def _kernel(
         * RBF(length_scale=length_scale_s, length_scale_bounds=length_scale_bounds_s)
         + WhiteKernel(noise_level=noise_level, noise_level_bounds=noise_level_bounds)
     )
+
+
+class WarmStartGP:
+    """The GP baseline as a user would build it for speed: one multi-output fit of the three
+    axes (shared kernel, each axis normalised), hyper-parameters optimised from the previous
+    fit's values instead of a fixed start. One instance per obstacle.
+
+    Same kernel, bounds and window semantics as :func:`gp_forecast`.
+    """
+
+    def __init__(self, *, window_s: float | None = None,
+                 length_scale_bounds_s: tuple[float, float] = (0.05, 100.0),
+                 noise_level_bounds: tuple[float, float] = (1e-6, 1.0),
+                 normalize_y: bool = True) -> None:
+        self.window_s = window_s
+        self._bounds = (length_scale_bounds_s, noise_level_bounds)
+        self.normalize_y = normalize_y
+        self.kernel = _kernel(length_scale_bounds_s, noise_level_bounds)
+
+    def forecast(self, history: NDArray[np.float64], steps: int, ts: float
+                 ) -> NDArray[np.float64]:
+        """(steps, 3) predictive mean at +ts ... +steps ts; the fitted kernel starts the next."""
+        positions = np.asarray(history, dtype=np.float64)
+        t_rel_s = ts * (np.arange(positions.shape[0]) - (positions.shape[0] - 1))
+        if self.window_s is not None:
+            keep = max(2, int(np.count_nonzero(t_rel_s >= -self.window_s - 1e-9 * ts)))
+            positions, t_rel_s = positions[-keep:], t_rel_s[-keep:]
+        scale = 1.0 + np.max(np.abs(positions), axis=0)
+        moving = np.ptp(positions, axis=0) > _CONSTANT_AXIS_RTOL * scale
+        forecast = np.repeat(positions[-1:], steps, axis=0)
+        if not moving.any():  # constant axes are held: they would only pull the shared kernel
+            return forecast
+        values = positions[:, moving]
+        mean = values.mean(axis=0)
+        # one scale for every axis (normalize_y would scale each axis to unit variance, and a
+        # small sideways drift would then look like the noise of the forward motion)
+        spread = float(np.sqrt(np.mean((values - mean) ** 2))) if self.normalize_y else 1.0
+        regressor = GaussianProcessRegressor(kernel=self.kernel, normalize_y=False,
+                                             random_state=_RANDOM_STATE)
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', ConvergenceWarning)
+            regressor.fit(t_rel_s[:, np.newaxis], (values - mean) / spread)
+        self.kernel = regressor.kernel_
+        t_new = ts * np.arange(1, steps + 1, dtype=np.float64)[:, np.newaxis]
+        predicted = np.asarray(regressor.predict(t_new)).reshape(steps, -1)
+        forecast[:, moving] = mean + spread * predicted
+        return forecast
