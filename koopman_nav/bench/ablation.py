@@ -21,6 +21,12 @@ from koopman_nav.bench.prediction import (
     limit_threads, summarize, trajectory_families, NO_SELECTION)
 
 THREE_LAGS = {'delay_lags': (0, 3, 6)}
+ALONE = {**NO_SELECTION, 'mixture_cv_windows': (), 'mixture_position_windows': (),
+         'mixture_damping_s': ()}
+"""The Koopman fit alone: no online selection and no mixture with baseline experts."""
+SELECTING = {'select_lag_spacings': (5, 10), 'select_savgol_windows': (11, 21, 41),
+             'select_ranks': (5,)}
+"""The online choice of lag spacing and smoothing window of the previous default."""
 
 
 @dataclass(frozen=True)
@@ -36,24 +42,23 @@ SETTINGS = (
     Setting('paper', "preset='paper' (O = 10, pairs 1 s apart, K_tilde^(1/5), psi_pva)",
             {'preset': 'paper'}),
     Setting('A', 'every consecutive pair, K at Ts; 3 lags; rank 5; constant observable; 30 s',
-            {**THREE_LAGS, **NO_SELECTION}),
-    Setting('B', 'A with 7 lags 1 s apart (0, 5, ..., 30 samples)',
-            {**NO_SELECTION}),
-    Setting('B, rank 7', 'B with rank 7 instead of 5',
-            {**NO_SELECTION, 'rank': 7}),
-    Setting('B, full rank', 'B without truncation (rank 0)',
-            {**NO_SELECTION, 'rank': 0}),
+            {**THREE_LAGS, **ALONE}),
+    Setting('B', 'A with 7 lags 1 s apart (0, 5, ..., 30 samples)', {**ALONE}),
+    Setting('B, rank 7', 'B with rank 7 instead of 5', {**ALONE, 'rank': 7}),
+    Setting('B, full rank', 'B without truncation (rank 0)', {**ALONE, 'rank': 0}),
     Setting('B, no constant', 'B without the constant observable',
-            {**NO_SELECTION, 'constant_observable': False}),
+            {**ALONE, 'constant_observable': False}),
     Setting('B, no smoothing', 'B without the Savitzky-Golay filter',
-            {**NO_SELECTION, 'savgol_window': 0}),
-    Setting('B, shift rollout', "B with rollout='shift'",
-            {**NO_SELECTION, 'rollout': 'shift'}),
+            {**ALONE, 'savgol_window': 0}),
+    Setting('B, shift rollout', "B with rollout='shift'", {**ALONE, 'rollout': 'shift'}),
     Setting('C', 'B with the online choice of lag spacing (5, 10) and smoothing (11, 21, 41)',
-            {'select_constant_velocity': False}),
-    Setting('default', 'C with constant velocity among the validated candidates', {}),
-    Setting('default + rank 0', 'default, also validating the untruncated fit',
-            {'select_ranks': (5, 0)}),
+            {**ALONE, **SELECTING}),
+    Setting('previous default', 'C with constant velocity among the validated candidates',
+            {**ALONE, **SELECTING, 'select_constant_velocity': True}),
+    Setting('default', 'B in the online mixture with constant velocity (6, 10), constant '
+            'position (1, 3) and damped velocity (1, 2, 4 s) experts', {}),
+    Setting('default + selection', 'the default with the Koopman expert selecting as C',
+            {**SELECTING}),
 )
 
 FAMILIES = ('circle', 'gerono', 'random', 'bernoulli')

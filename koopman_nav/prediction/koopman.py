@@ -367,6 +367,7 @@ class KoopmanPredictor:
     _samples: _SampleBuffer = field(init=False, repr=False)
     _mixture: OnlineMixture = field(init=False, repr=False)
     _experts: tuple[str, ...] = field(default=(), init=False, repr=False)
+    _noise_variance: float | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         config = self.config
@@ -408,6 +409,7 @@ class KoopmanPredictor:
         self._fitted_at_s = -math.inf
         self.fallback_reason = 'not fitted yet'
         self._mixture.reset()
+        self._noise_variance = None
 
     def update(self, t: float, position: ArrayLike) -> None:
         """Append the position (3,) [m] observed at time t [s]; t must increase.
@@ -456,6 +458,7 @@ class KoopmanPredictor:
 
     def refit(self) -> bool:
         """Refit K on the buffer; True if the fit is usable (else the old fit is dropped)."""
+        self._noise_variance = None
         history = self._history()
         config = self.config.for_history(history.shape[0])
         if history.shape[0] > 0:
@@ -488,12 +491,12 @@ class KoopmanPredictor:
 
     def radius(self, steps: int) -> NDArray[np.float64]:
         """(steps,) radius [m] per step of the current prediction at ``config.coverage``."""
-        config = self.config
-        noise = 0.0
-        if config.noise_savgol_window:
-            noise = noise_variance(self._samples.rows[-config.conformal_window:, 1:],
-                                   config.noise_savgol_window, config.savgol_polyorder)
-        return self._mixture.radius(check_steps(steps), noise)
+        if self._noise_variance is None:  # estimated once per refit: it changes slowly
+            config = self.config
+            self._noise_variance = 0.0 if not config.noise_savgol_window else noise_variance(
+                self._samples.rows[-config.conformal_window:, 1:], config.noise_savgol_window,
+                config.savgol_polyorder)
+        return self._mixture.radius(check_steps(steps), self._noise_variance)
 
     def forecast(self, steps: int) -> Forecast:
         """The prediction of :meth:`predict` with its radius and expert weights per step.
