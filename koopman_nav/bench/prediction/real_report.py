@@ -137,6 +137,20 @@ def _timing(merged: TrackResult, cfg: RealConfig) -> list[str]:
     return [line for item in lines for line in ([item] if isinstance(item, str) else item)]
 
 
+def _group_timing(groups: dict[str, TrackResult]) -> list[str]:
+    rows = []
+    for folder, result in groups.items():
+        period_ms = result.streaming_ns / max(1, result.streaming_periods) / 1e6
+        medians = {label: statistics.median(result.call_ns[label]) / 1e6
+                   if result.call_ns.get(label) else float('nan')
+                   for label in (KOOPMAN, GP_PAPER, GP_FAIR)}
+        rows.append([GROUPS[folder], _f(period_ms), _f(medians[KOOPMAN]),
+                     _f(medians[GP_PAPER]), _f(medians[GP_FAIR]),
+                     f'{medians[GP_FAIR] / period_ms:.0f}x'])
+    return _table(['data', f'{STREAMING} per period [ms]', f'{KOOPMAN} [ms]',
+                   f'{GP_PAPER} [ms]', f'{GP_FAIR} [ms]', 'fair GP / per period'], rows)
+
+
 def render_real(results: Sequence[SequenceResult], cfg: RealConfig, wall_s: float,
                 ablation: Sequence[tuple[AblationRow, list[SequenceResult]]] = ()) -> str:
     """The report: per group and per sequence, targets, timing, coverage, ablation."""
@@ -169,6 +183,9 @@ def render_real(results: Sequence[SequenceResult], cfg: RealConfig, wall_s: floa
                              for r in results])
     lines += ['', '## Timing (the scored calls, this run, thread CPU time)', '']
     lines += _timing(_merge(results), cfg)
+    lines += ['', 'Per group (young tracks refit at every sample during their warm-up, so the '
+              'short pedestrian tracks cost more per period):', '']
+    lines += _group_timing(groups)
     if ablation:
         lines += ['', '## Ablation (streaming KoopmanPredictor, mean 3-s RMSE [m])', '']
         header = ['setting', 'change'] + [GROUPS[f] for f in groups] + [

@@ -239,9 +239,10 @@ def render_table_ii(timing: TimingReport, cfg: BenchConfig) -> list[str]:
     gp_ms = timing.median_ms(GP)
     rows = []
     for label, measured in timing.timings.items():
-        spread = (f'{_fmt(min(measured.round_medians_ms))} - '
-                  f'{_fmt(max(measured.round_medians_ms))}' if measured.round_medians_ms
-                  else 'n/a')
+        scale = timing.median_ms(label) / measured.median_ms if measured.median_ms else 1.0
+        spread = (f'{_fmt(min(measured.round_medians_ms) * scale)} - '
+                  f'{_fmt(max(measured.round_medians_ms) * scale)}'
+                  if measured.round_medians_ms else 'n/a')
         rows.append([label, f'`{timing.codes[label]}`', _fmt(timing.median_ms(label)), spread,
                      str(measured.calls), _ratio(gp_ms / timing.median_ms(label)),
                      measured.failure.replace('|', '/') or '-'])
