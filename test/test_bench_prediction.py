@@ -186,3 +186,40 @@ def test_ablation_has_a_row_per_setting_and_the_paper_is_worst():
     assert [row.split(' | ')[0][2:] for row in rows] == [s.label for s in ablation.SETTINGS]
     circle = {row.split(' | ')[0][2:]: float(row.split(' | ')[2]) for row in rows}
     assert circle['default'] < circle['A'] < circle['paper']
+
+
+# (e) the real-data benchmark, on a tiny directory of the same layout ------------------------
+
+
+def _write_real_layout(root: Path) -> None:
+    t = np.arange(120) * 0.2
+    (root / 'euroc').mkdir(parents=True)
+    (root / 'uzh_fpv').mkdir()
+    (root / 'eth_ucy').mkdir()
+    drone = np.column_stack([t, 3 * np.cos(t / 3), 3 * np.sin(t / 3), 1 + 0 * t])
+    for folder in ('euroc', 'uzh_fpv'):
+        np.savetxt(root / folder / 'run.csv', drone, delimiter=',', header='t,x,y,z',
+                   comments='', fmt='%.4f')
+    rows = [[track, time_s, 0.5 * time_s + track, 0.1 * track, 0.0]
+            for track in (1, 2) for time_s in t[:40]]
+    np.savetxt(root / 'eth_ucy' / 'scene_ts0.2.csv', rows, delimiter=',',
+               header='track,t,x,y,z', comments='', fmt='%.4f')
+
+
+def test_real_benchmark_scores_every_group_and_writes_its_report(tmp_path: Path):
+    from koopman_nav.bench.prediction import real, real_report
+    _write_real_layout(tmp_path / 'data')
+    sequences = real.load_sequences(tmp_path / 'data', 0.2)
+    assert {s.group for s in sequences} == set(real.GROUPS)
+    assert len([s for s in sequences if s.group == real.PEOPLE][0].tracks) == 2
+    cfg = real.RealConfig(gp_origin_stride=10)
+    results = real.evaluate_sequences(sequences, cfg)
+    people = [r for r in results if r.group == real.PEOPLE][0].result
+    # a person walking in a straight line: constant velocity is exact, the mixture follows it
+    assert np.mean(people.rmse[real.CV]) < 0.15  # the history noise (0.02 m) only
+    assert np.mean(people.rmse[real.STREAMING]) < 2.0 * np.mean(people.rmse[real.CV])
+    assert people.streaming_periods > 0 and people.call_ns[real.GP_FAIR]
+    report = real_report.render_real(results, cfg, 0.0)
+    for heading in ('Per group', 'Targets', 'Per sequence', 'Timing'):
+        assert heading in report
+    assert 'UZH-FPV: KoopmanPredictor >= 40% below CV' in report
