@@ -37,8 +37,10 @@ def forecast(history: ArrayLike, steps: int, *, ts: float = 0.2, method: str = '
     history: (N, 3) raw, noisy positions [m] sampled every ``ts`` seconds, oldest first.
     steps: number of future samples, >= 1.
     ts: sampling period [s], > 0.
-    method: 'koopman' (options: :class:`KoopmanConfig` fields, e.g. ``preset='paper'``,
-        ``lifting='pva'``, ``history_vectors=10``), 'gp' (options: see
+    method: 'koopman' (the default preset's online mixture of the Koopman fit with baseline
+        experts; options: :class:`KoopmanConfig` fields, e.g. ``preset='paper'``,
+        ``lifting='pva'``, ``history_vectors=10``; :func:`koopman_forecast` also returns the
+        per-step radius), 'gp' (options: see
         :func:`koopman_nav.prediction.gaussian_process.gp_forecast`; the window defaults to the
         default Koopman window) or 'constant_velocity' (options: ``window`` [samples],
         ``max_speed_m_s``).
