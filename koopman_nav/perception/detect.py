@@ -5,7 +5,8 @@ sensor frame); rotate and translate into ``map`` with the UAV pose at the scan t
 ground plane by RANSAC (open3d ``segment_plane``) on the points below the sensor, accept it only
 if it is nearly level, below the sensor and well supported (so a scene without ground, or with a
 slanted floor, still works) and drop the points on or under it; voxel-downsample when many points
-remain; cluster with DBSCAN (open3d ``cluster_dbscan``); drop small clusters. Each cluster gives
+remain; cluster with DBSCAN (the labels of open3d ``cluster_dbscan``, computed by
+:mod:`koopman_nav.perception.dbscan`); drop small clusters. Each cluster gives
 a centre, the centroid of eq. EQ_cluster_c or a least-squares sphere fit, and the radius of
 eq. EQ_cluster_r, the largest distance from that centre to the cluster's points.
 """
@@ -21,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 import open3d as o3d
 
 from koopman_nav.perception.config import PerceptionConfig
+from koopman_nav.perception.dbscan import dbscan_labels
 from koopman_nav.perception.sphere_fit import fit_circle_xy, fit_sphere, SphereFit
 
 STAGES = ('transform', 'ransac', 'clustering', 'fit')
@@ -221,12 +223,11 @@ def _clusters(points: NDArray[np.float64], config: PerceptionConfig
     """The clusters (each (K, 3)) with at least ``min_cluster_points``, and how many were not."""
     if points.shape[0] == 0:
         return [], 0
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     if points.shape[0] > config.voxel_max_points:
-        cloud = cloud.voxel_down_sample(config.voxel_size_m)
-        points = np.asarray(cloud.points)
-    labels = np.asarray(cloud.cluster_dbscan(config.cluster_eps_m,
-                                             config.cluster_min_neighbours))
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+        points = np.asarray(cloud.voxel_down_sample(config.voxel_size_m).points)
+    # open3d's cluster_dbscan labels, about ten times faster (koopman_nav.perception.dbscan)
+    labels = dbscan_labels(points, config.cluster_eps_m, config.cluster_min_neighbours)
     keep = labels != NOISE_LABEL
     labels, points = labels[keep], points[keep]
     if labels.size == 0:

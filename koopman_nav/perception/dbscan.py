@@ -1,0 +1,115 @@
+"""DBSCAN with the labels of open3d's ``PointCloud.cluster_dbscan``, ten times faster.
+
+open3d's DBSCAN spends about 10 ms on the few hundred obstacle returns of a scan (it keeps a
+neighbour list per point and grows clusters one point at a time); here the neighbour pairs come
+from one ``scipy.spatial.cKDTree.query_pairs`` and the clusters from one
+``scipy.sparse.csgraph.connected_components`` (about 1 ms on the same points,
+``docs/profile.md``).
+
+The labels are open3d's, point for point (``test/test_perception.py`` compares them):
+
+- a point is a core point when at least ``min_points`` points, itself included, lie within
+  ``eps`` of it;
+- the core points connected through neighbours that are core points form one cluster;
+  clusters are numbered 0, 1, ... in the order of their lowest-index core point (open3d
+  starts a cluster at every unvisited core point, in index order, and grows it wholly);
+- a point that is not a core point but neighbours one joins the cluster of lowest number
+  among its core neighbours (the first to reach it); every other point is noise (-1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+NOISE_LABEL = -1  # the label of a point in no cluster
+NEAREST_EDGES = 12  # [-] nearest neighbours per core point that seed the components
+
+
+def dbscan_labels(points: ArrayLike, eps: float, min_points: int) -> NDArray[np.int64]:
+    """(N,) cluster labels of ``points`` (N, 3), NOISE_LABEL for noise (see the module)."""
+    points = np.asarray(points, dtype=np.float64)
+    count = points.shape[0]
+    labels = np.full(count, NOISE_LABEL, dtype=np.int64)
+    if count == 0:
+        return labels
+    tree = cKDTree(points)
+    need = max(1, int(min_points))
+    if need > count:
+        return labels
+    # Core points: their need-th nearest point (itself first) lies within eps.
+    distances, _ = tree.query(points, k=[need], distance_upper_bound=eps)
+    core = np.isfinite(distances[:, 0])
+    core_index = np.flatnonzero(core)
+    if core_index.size == 0:
+        return labels
+    core_points = points[core_index]
+    components = _core_components(core_points, eps)
+    # Number the clusters by their lowest-index core point (core_index is ascending).
+    found, first_seen = np.unique(components, return_index=True)
+    number = np.empty(components.max() + 1, dtype=np.int64)
+    number[found[np.argsort(first_seen)]] = np.arange(found.size)
+    labels[core_index] = number[components]
+    # Border points (fewer than min_points neighbours, so few lists to walk): the lowest
+    # cluster number among their core neighbours.
+    others = np.flatnonzero(~core)
+    if others.size:
+        core_tree = cKDTree(core_points)
+        for index, near in zip(others, core_tree.query_ball_point(points[others], eps)):
+            if near:
+                labels[index] = labels[core_index[near]].min()
+    return labels
+
+
+def _core_components(points: NDArray[np.float64], eps: float) -> NDArray[np.int64]:
+    """(C,) component of each core point in the graph of pairs closer than ``eps``.
+
+    Listing every pair is what makes DBSCAN slow on dense returns (hundreds of neighbours per
+    point); the components need far fewer edges. The NEAREST_EDGES nearest neighbours within
+    eps give components that can only be finer than the true ones; then every component is
+    checked against the points outside it near its bounding box (the nearest of them to it
+    within eps joins the two), which restores every missing connection.
+    """
+    count = points.shape[0]
+    tree = cKDTree(points)
+    k = min(NEAREST_EDGES, count)
+    distances, neighbours = tree.query(points, k=list(range(1, k + 1)),
+                                       distance_upper_bound=eps)
+    close = np.isfinite(distances)
+    rows = np.repeat(np.arange(count), k).reshape(count, k)[close]
+    graph = coo_matrix((np.ones(rows.size, dtype=np.int8), (rows, neighbours[close])),
+                       shape=(count, count))
+    found, components = connected_components(graph, directed=False)
+    if found == 1:
+        return components
+    parent = np.arange(found)
+
+    def root(node: int) -> int:
+        while parent[node] != node:
+            parent[node] = parent[parent[node]]
+            node = parent[node]
+        return node
+
+    order = np.argsort(components, kind='stable')
+    starts = np.searchsorted(components[order], np.arange(found))
+    sorted_points = points[order]
+    low = np.minimum.reduceat(sorted_points, starts, axis=0) - eps
+    high = np.maximum.reduceat(sorted_points, starts, axis=0) + eps
+    # Only components whose boxes, grown by eps, overlap can hold a missing pair.
+    overlap = np.all((low[:, None] <= high[None]) & (low[None] <= high[:, None]), axis=2)
+    for first, second in zip(*np.nonzero(np.triu(overlap, 1))):
+        inside = sorted_points[starts[first]:starts[first] + np.count_nonzero(
+            components == first)]
+        others = points[components == second]
+        others = others[np.all((others >= low[first]) & (others <= high[first]), axis=1)]
+        if others.size == 0 or root(first) == root(second):
+            continue
+        gap, _ = cKDTree(inside).query(others, distance_upper_bound=eps)
+        if np.isfinite(gap).any():
+            a, b = root(first), root(second)
+            parent[max(a, b)] = min(a, b)
+    roots = np.array([root(c) for c in range(found)])
+    return roots[components]

@@ -1,0 +1,43 @@
+"""DBSCAN: the labels of open3d's cluster_dbscan, point for point."""
+
+import numpy as np
+import open3d as o3d
+import pytest
+
+from koopman_nav.perception.dbscan import dbscan_labels, NOISE_LABEL
+
+
+def _open3d_labels(points, eps, min_points):
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    return np.asarray(cloud.cluster_dbscan(eps, min_points))
+
+
+@pytest.mark.parametrize('seed', range(40))
+def test_labels_are_open3d_s_on_random_clouds(seed):
+    rng = np.random.default_rng(seed)
+    count = int(rng.integers(1, 300))
+    points = rng.uniform(-3.0, 3.0, (count, 3)) * rng.uniform(0.2, 1.5)
+    eps, min_points = float(rng.uniform(0.1, 1.0)), int(rng.integers(1, 8))
+    np.testing.assert_array_equal(dbscan_labels(points, eps, min_points),
+                                  _open3d_labels(points, eps, min_points))
+
+
+def test_labels_are_open3d_s_on_dense_touching_surfaces():
+    """Dense returns (far more neighbours than the nearest edges seeding the components),
+    spheres that touch through a thin bridge and isolated noise."""
+    rng = np.random.default_rng(3)
+    directions = rng.normal(size=(600, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    spheres = np.vstack([directions[:300] * 0.5, directions[300:] * 0.5 + [2.0, 0.0, 0.0]])
+    bridge = np.column_stack([np.linspace(0.5, 1.5, 4), np.zeros(4), np.zeros(4)])
+    noise = rng.uniform(5.0, 30.0, (20, 3))
+    points = rng.permutation(np.vstack([spheres, bridge, noise]))
+    for eps, min_points in ((0.7, 3), (0.34, 3), (0.2, 5)):
+        labels = dbscan_labels(points, eps, min_points)
+        np.testing.assert_array_equal(labels, _open3d_labels(points, eps, min_points))
+    assert set(dbscan_labels(points, 0.7, 3)) == {NOISE_LABEL, 0}
+
+
+def test_empty_and_too_few_points():
+    assert dbscan_labels(np.zeros((0, 3)), 0.7, 3).shape == (0,)
+    np.testing.assert_array_equal(dbscan_labels(np.zeros((2, 3)), 0.7, 3), [-1, -1])
