@@ -6,6 +6,7 @@ koopman_mpc:
   ros__parameters:
     goal: [20.0, 0.0, 2.0]          # [m] initial goal in map; /goal_pose moves it
     stale_input_s: 0.5              # [s] odometry or tracks older than this give a zero command
+    plan_on_tracks: true            # plan as soon as new tracks arrive (the Ts timer: a watchdog)
     # The per-period pipeline (koopman_nav.pipeline.PipelineConfig).
     pipeline:
       predictor: koopman            # 'koopman', 'gp', 'constant_velocity' or 'static'
@@ -172,7 +173,8 @@ obstacle_tracker:
       translation_m: [0.0, 0.0, 0.0]  # [m] sensor origin in base_link (x forward, y left, z up)
       rpy_deg: [0.0, 0.0, 0.0]        # [deg] roll, pitch, yaw of the sensor on base_link
     # Obstacle tracker (koopman_nav.nodes.tracker_node; core koopman_nav.tracking.Tracker).
-    publish_rate_hz: 5.0            # [Hz] rate of /obstacles/tracks and /obstacles/markers
+    publish_rate_hz: 5.0            # [Hz] timer: republishes when no tracks for 1.5 periods
+    publish_on_detections: true     # publish the tracks as soon as detections are fed
     max_pose_age_s: 0.1             # [s] largest |odometry stamp - detections stamp| of the pose
     tracking:
       ts: 0.2                       # [s] Ts, sampling period of the track histories

@@ -9,9 +9,10 @@ arguments ``ros2 run koopman_nav <node>`` takes), forwards each node's output wi
 clearance) and stops every node cleanly (SIGINT, then SIGTERM, then SIGKILL) on Ctrl-C or when
 the mission ends: the goal reached, a collision, or the time limit (the simulator reports these
 on ``/sim/mission``), a node that died, or the wall-clock ``--timeout``. It ends with a summary
-(outcome, time to goal, minimum clearance, collisions, every node's cycle times from
-``/diagnostics``) and exits 0 when the goal was reached without a collision, 1 on any other
-outcome, 2 on bad arguments, 130 on Ctrl-C.
+(outcome, time to goal, minimum clearance, collisions, every node's cycle times, the
+end-to-end latency (a scan's stamp to the command planned from it) with each node's share,
+the stages of each cycle, all from ``/diagnostics``) and exits 0 when the goal was reached
+without a collision, 1 on any other outcome, 2 on bad arguments, 130 on Ctrl-C.
 
 ``ros2 launch`` is not on PyPI; on a real Jazzy install ``ros2 launch koopman_nav
 simulation.launch.py`` starts the same nodes with the same parameter file.
@@ -81,6 +82,10 @@ REPORT_WAIT_S = 2.0
 SPIN_PERIOD_S = 0.05  # [s] the monitor's spin timeout (how fast it notices an ended mission)
 FIRST_DOMAIN, DOMAIN_SPAN = 10, 90  # a free ROS domain: 10..99 (Fast DDS ports need <= 101)
 PREDICTIONS_NAMESPACE = 'predictions'  # koopman_mpc's marker namespace of predicted paths
+# The timing series of /diagnostics (koopman_nav.nodes.common.CycleTimes.record): the node
+# that measures the end-to-end latency and the names of the series.
+LATENCY_NODE, LATENCY_SERIES, SHARE_SERIES, STAGE_PREFIX = ('koopman_mpc', 'latency', 'share',
+                                                            'stage.')
 
 
 @dataclass(frozen=True)
@@ -146,13 +151,17 @@ class Outcome:
     OFFBOARD), 'node_exited', 'timeout' (wall clock), 'no_status' (the simulator never
     reported) or 'interrupted';
     ``status``: the last mission status; ``cycle_ms``: node -> {count, p50_ms, p99_ms, max_ms};
-    ``detail``: a sentence on what happened.
+    ``detail``: a sentence on what happened; ``timings_ms``: node -> series -> {count, p50_ms,
+    p95_ms, p99_ms, max_ms}, the nodes' other timings from ``/diagnostics``: koopman_mpc's
+    ``latency`` (the end-to-end latency, a scan's stamp to the command planned from it), every
+    node's ``share`` of it, and the stages of its cycle (``stage.<stage>``).
     """
 
     reason: str
     status: MissionStatus | None = None
     cycle_ms: dict[str, dict[str, float]] = field(default_factory=dict)
     detail: str = ''
+    timings_ms: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -181,12 +190,21 @@ class Outcome:
             'min_clearance_m': None if status is None else finite(status.min_clearance_m),
             'collisions': None if status is None else status.collisions,
             'cycle_ms': self.cycle_ms,
+            'latency_ms': self.timings_ms.get(LATENCY_NODE, {}).get(LATENCY_SERIES),
+            'latency_share_ms': {node: series[SHARE_SERIES]
+                                 for node, series in sorted(self.timings_ms.items())
+                                 if SHARE_SERIES in series},
+            'stage_ms': {node: {name[len(STAGE_PREFIX):]: figures
+                                for name, figures in series.items()
+                                if name.startswith(STAGE_PREFIX)}
+                         for node, series in sorted(self.timings_ms.items())},
             'detail': self.detail,
         }
 
 
 def format_summary(outcome: Outcome) -> list[str]:
-    """The closing lines: outcome, time to goal, minimum clearance, collisions, cycle times."""
+    """The closing lines: outcome, time to goal, minimum clearance, collisions, the end-to-end
+    latency and each node's share, cycle times, the stages of every node's cycle."""
     data = outcome.summary()
     lines = [f"outcome: {data['outcome']}" + (f" ({data['detail']})" if data['detail'] else '')]
     if data['time_to_goal_s'] is not None:
@@ -196,6 +214,17 @@ def format_summary(outcome: Outcome) -> list[str]:
         lines.append(f"mission time: {data['mission_time_s']:.1f} s; minimum clearance: "
                      + ('no obstacle' if clearance is None else f'{clearance:.3f} m')
                      + f"; collisions: {data['collisions']}")
+    latency = data['latency_ms']
+    if latency is None or not latency['count']:
+        lines.append('end-to-end latency (scan stamp -> /cmd_vel): not measured')
+    else:
+        lines.append(f'end-to-end latency (scan stamp -> /cmd_vel): p50 {latency["p50_ms"]:.2f} '
+                     f'ms, p95 {latency["p95_ms"]:.2f} ms, max {latency["max_ms"]:.2f} ms over '
+                     f'{latency["count"]:.0f} scans')
+    for name, figures in data['latency_share_ms'].items():
+        if figures['count']:
+            lines.append(f'latency share {name}: p50 {figures["p50_ms"]:.2f} ms, p95 '
+                         f'{figures["p95_ms"]:.2f} ms, max {figures["max_ms"]:.2f} ms')
     for name, figures in sorted(data['cycle_ms'].items()):
         if not figures['count']:
             lines.append(f'cycle {name}: no cycle yet')
@@ -203,6 +232,11 @@ def format_summary(outcome: Outcome) -> list[str]:
         lines.append(f'cycle {name}: p50 {figures["p50_ms"]:.2f} ms, p99 '
                      f'{figures["p99_ms"]:.2f} ms, max {figures["max_ms"]:.2f} ms over '
                      f'{figures["count"]:.0f} cycles')
+    for name, stages in data['stage_ms'].items():
+        if stages:
+            lines.append(f'stages {name} (p50 / p99 ms): ' + ', '.join(
+                f'{stage} {figures["p50_ms"]:.2f} / {figures["p99_ms"]:.2f}'
+                for stage, figures in stages.items() if figures['count']))
     return lines
 
 
@@ -318,6 +352,7 @@ class MissionMonitor:
         self.bridge_state: str | None = None
         self.bridge_failure = ''
         self.cycle_ms: dict[str, dict[str, float]] = {}
+        self.timings_ms: dict[str, dict[str, dict[str, float]]] = {}
         self._record = record
         self._record_closed = False
         self._command = None
@@ -364,6 +399,7 @@ class MissionMonitor:
 
     def _on_diagnostics(self, msg) -> None:
         self.cycle_ms.update(self._conv.cycle_times_from_diagnostics(msg))
+        self.timings_ms.update(self._conv.series_from_diagnostics(msg))
 
     def _on_command(self, msg) -> None:
         self._command = [msg.linear.x, msg.linear.y, msg.linear.z]
@@ -450,11 +486,13 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
                     else 'waiting for the simulator...')
         if outcome.reason != 'interrupted':  # every node's report of the whole mission
             monitor.cycle_ms.clear()
+            monitor.timings_ms.clear()
             deadline = time.monotonic() + REPORT_WAIT_S
             while (time.monotonic() < deadline
                    and not {c.name for c in commands} <= set(monitor.cycle_ms)):
                 monitor.spin_once(SPIN_PERIOD_S)
         outcome.cycle_ms = dict(monitor.cycle_ms)
+        outcome.timings_ms = dict(monitor.timings_ms)
     finally:
         # All at once, the bridge first: it hands PX4 over (Hold or Land) while it exits.
         ordered = sorted(processes, key=lambda p: p.name != 'px4_bridge')

@@ -40,6 +40,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 import math
+import time
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -226,10 +227,13 @@ class ControlOutput:
     ----------
     plan: the MPC plan; ``plan.command`` (3,) [m/s, map] is the velocity reference to send.
     predictions: the predictions the plan avoids, one per confirmed track.
+    stage_times_s: {'prediction': feeding, refitting and rolling out the predictors,
+        'qp': the planner's plan() (its QP and what surrounds it)} [s, wall].
     """
 
     plan: Plan
     predictions: list[TrackPrediction] = field(default_factory=list)
+    stage_times_s: dict[str, float] = field(default_factory=dict)
 
     @property
     def command(self) -> NDArray[np.float64]:
@@ -279,9 +283,12 @@ class ControlStep:
         -------
         The plan and the predictions it avoids; see :class:`ControlOutput`.
         """
+        start = time.perf_counter()
         self.predictors.update(t, tracks)
         predictions = self.predictors.predict(t, tracks)
+        predicted = time.perf_counter()
         state = np.concatenate([np.asarray(position, dtype=np.float64).reshape(3),
                                 np.asarray(velocity, dtype=np.float64).reshape(3)])
         plan = self.planner.plan(state, goal, [p.obstacle() for p in predictions])
-        return ControlOutput(plan, predictions)
+        return ControlOutput(plan, predictions, {'prediction': predicted - start,
+                                                 'qp': time.perf_counter() - predicted})

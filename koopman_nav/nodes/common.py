@@ -14,9 +14,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rcl_interfaces.msg import ParameterDescriptor
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from koopman_nav import ros_conversions as conv
-from koopman_nav.nodes.qos import STATE_QOS
+from koopman_nav.nodes.qos import CLOCK_QOS, STATE_QOS
 from koopman_nav.nodes import topics
 
 WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
@@ -82,12 +83,19 @@ class CycleTimes:
     conversion out); the report holds count, p50, p99 and max [ms] of the newest
     :data:`CYCLE_WINDOW` cycles. The timer runs on the steady clock, so reports also flow in
     simulated time.
+
+    ``record(name, seconds)`` adds one value to a named series (a stage of the cycle,
+    ``'stage.<stage>'``; the node's share of the end-to-end latency, ``'share'``; the latency
+    itself, ``'latency'``), reported as one more status ``'<node>: <name>'`` with count, p50,
+    p95, p99 and max (:func:`koopman_nav.ros_conversions.series_from_diagnostics`).
     """
 
     def __init__(self, node: Node) -> None:
         self._node = node
         self._durations_s: deque[float] = deque(maxlen=CYCLE_WINDOW)
         self._count = 0
+        self._series: dict[str, deque[float]] = {}
+        self._series_counts: dict[str, int] = {}
         self._publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, STATE_QOS)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         node.create_timer(DIAGNOSTICS_PERIOD_S, self._report, clock=self._steady)
@@ -102,12 +110,102 @@ class CycleTimes:
             self._durations_s.append(time.perf_counter() - start)
             self._count += 1
 
+    def add_cycle(self, seconds: float) -> None:
+        """Count one cycle timed by the caller (a callback that is a cycle only sometimes)."""
+        self._durations_s.append(float(seconds))
+        self._count += 1
+
+    def record(self, name: str, seconds: float) -> None:
+        """Add ``seconds`` to the series ``name``."""
+        values = self._series.get(name)
+        if values is None:
+            values = self._series[name] = deque(maxlen=CYCLE_WINDOW)
+            self._series_counts[name] = 0
+        values.append(float(seconds))
+        self._series_counts[name] += 1
+
     @property
     def durations_s(self) -> list[float]:
         """The newest cycle times [s], oldest first."""
         return list(self._durations_s)
 
+    def series_s(self, name: str) -> list[float]:
+        """The newest values [s] of the series ``name``, oldest first ([] if none yet)."""
+        return list(self._series.get(name, ()))
+
     def _report(self) -> None:
         self._publisher.publish(conv.cycle_diagnostics(
             self._node.get_name(), self._durations_s,
-            self._node.get_clock().now().nanoseconds * 1e-9, count=self._count))
+            self._node.get_clock().now().nanoseconds * 1e-9, count=self._count,
+            series={name: (values, self._series_counts[name])
+                    for name, values in self._series.items()}))
+
+
+def wall_ns() -> int:
+    """The system clock [ns]: the clock of the DDS source timestamps of every process here."""
+    return time.time_ns()
+
+
+def source_ns(info: Mapping[str, int] | None) -> int | None:
+    """The DDS source timestamp [ns, system clock] of a message, from the message info rclpy
+    hands a two-argument subscription callback (None when unknown)."""
+    if not info:
+        return None
+    stamp = info.get('source_timestamp')
+    return int(stamp) if stamp else None
+
+
+class StampWallClock:
+    """When, on the system clock, a node's ROS time was a given stamp: the origin of the
+    end-to-end latency "now - scan stamp" in wall time.
+
+    Without use_sim_time ROS time is the system clock, and a stamp is its own wall time. Under
+    use_sim_time (the lockstep simulator), the wall time of stamp S is the source timestamp of
+    the /clock message that set the time to S: the simulator publishes it right after the scan
+    stamped S (koopman_nav.nodes.simulator_node). :meth:`wall_ns_of` may not know it yet when
+    asked (the /clock callback can run after the one that needs it): :meth:`when_known`
+    defers the question.
+    """
+
+    KEPT = 256  # [-] /clock instants remembered (51 s at 5 Hz)
+
+    def __init__(self, node: Node) -> None:
+        self.sim_time = bool(node.get_parameter('use_sim_time').value)
+        self._walls: dict[int, int] = {}
+        self._order: deque[int] = deque()
+        self._pending: list[tuple[int, Callable[[int], None]]] = []
+        if self.sim_time:
+            node.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, CLOCK_QOS)
+
+    def _on_clock(self, msg, info) -> None:  # two arguments: rclpy passes the message info
+        stamp_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        wall = source_ns(info) or wall_ns()
+        if stamp_ns in self._walls:
+            return
+        self._walls[stamp_ns] = wall
+        self._order.append(stamp_ns)
+        while len(self._order) > self.KEPT:
+            self._walls.pop(self._order.popleft(), None)
+        if self._pending:
+            waiting, self._pending = self._pending, []
+            for stamp, callback in waiting:
+                self.when_known(stamp, callback)
+
+    def wall_ns_of(self, stamp_ns: int) -> int | None:
+        """The wall time [ns] of the ROS time ``stamp_ns``, or None if not known (yet)."""
+        if not self.sim_time:
+            return int(stamp_ns)
+        return self._walls.get(int(stamp_ns))
+
+    def when_known(self, stamp_ns: int, callback: Callable[[int], None]) -> None:
+        """Call ``callback(wall_ns)`` once the wall time of ``stamp_ns`` is known (at once if it
+        is; forgotten after KEPT newer instants)."""
+        wall = self.wall_ns_of(stamp_ns)
+        if wall is not None:
+            callback(wall)
+        elif self._order and stamp_ns < self._order[0]:
+            return  # older than anything remembered: never known
+        else:
+            self._pending = [item for item in self._pending
+                             if not self._order or item[0] >= self._order[0]]
+            self._pending.append((int(stamp_ns), callback))

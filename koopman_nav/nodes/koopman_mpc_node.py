@@ -10,11 +10,26 @@ and the constraint plane the QP keeps for it at the first planned step).
 Odometry or tracks older than ``stale_input_s`` (by their arrival; the tracker publishes every Ts,
 also when it tracks nothing) give a zero command and a throttled warning: the planner never flies
 blind. The command is always finite and within the planner's velocity bound.
+
+When it plans (``plan_on_tracks``, the default): as soon as tracks with a new stamp arrive, at
+least 0.75 Ts after the stamp last planned from (a LiDAR faster than the control rate gives one
+plan per Ts, not per scan), so the command follows the scan by the pipeline's processing time
+and not by a timer's phase; the Ts timer plans only when no plan went out for 1.5 Ts (no fresh
+tracks: the stale-input zero, or the last tracks again). With ``plan_on_tracks: false`` the timer
+alone plans, every Ts, as before. The plan path and the markers are built only while someone
+subscribes to them.
+
+Latency: the first command planned from a scan's tracks records the end-to-end latency
+(``latency`` on ``/diagnostics``: from the scan's stamp, as wall time, to the command's
+publication; see :class:`koopman_nav.nodes.common.StampWallClock`) and the node's share of it
+(``share``: from the tracks' publication); the stages of a cycle are ``stage.convert`` (the
+tracks message to tracks), ``stage.prediction``, ``stage.qp`` and ``stage.publish``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
 
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry, Path
@@ -27,7 +42,8 @@ from visualization_msgs.msg import MarkerArray
 from koopman_nav import ros_conversions as conv
 from koopman_nav.mpc import MpcConfig, MpcPlanner
 from koopman_nav.mpc.polytope import select_normals
-from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.common import (CycleTimes, declare, run, source_ns, StampWallClock,
+                                      wall_ns, WARN_PERIOD_S)
 from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
 from koopman_nav.pipeline import ControlStep, PipelineConfig
 from koopman_nav.prediction import KoopmanConfig
@@ -37,7 +53,11 @@ from koopman_nav.nodes import topics
 NODE_PARAMETERS = {  # name: (default, description)
     'goal': ([20.0, 0.0, 2.0], '[m] initial goal in map; /goal_pose moves it'),
     'stale_input_s': (0.5, '[s] odometry or tracks older than this give a zero command'),
+    'plan_on_tracks': (True, 'plan as soon as new tracks arrive (the Ts timer then only plans '
+                       'when no plan went out for 1.5 Ts)'),
 }
+NEW_STAMP_FRACTION = 0.75  # [Ts] tracks this much newer than the last planned-from are planned
+WATCHDOG_PERIODS = 1.5  # [Ts] the timer plans when no plan went out this long
 GROUPS = (('prediction', KoopmanConfig), ('mpc', MpcConfig), ('pipeline', PipelineConfig))
 # Settable with `ros2 param set` while flying, validated first; every other one is read-only.
 RUNTIME_PARAMETERS = ('goal', 'mpc.max_velocity_m_s', 'mpc.safety_margin_m')
@@ -61,6 +81,13 @@ class KoopmanMpcNode(Node):
         self._tracks = []
         self._tracks_stamp_s = None
         self._tracks_received_s = None  # node-clock time the newest tracks arrived
+        self._tracks_source = None  # DDS source timestamp [ns] of the first tracks at the stamp
+        self._ts = float(mpc.ts)
+        self._plan_on_tracks = bool(parameters['plan_on_tracks'])
+        self._planned_stamp_s = None  # the tracks stamp of the newest plan
+        self._reported_stamp_s = None  # the newest stamp whose latency was recorded
+        self._planned_at_s = None  # node-clock time of the newest plan
+        self.stamp_clock = StampWallClock(self)
         self.cmd_pub = self.create_publisher(Twist, topics.CMD_VEL, COMMAND_QOS)
         self.plan_pub = self.create_publisher(Path, topics.PLAN, STATE_QOS)
         self.markers_pub = self.create_publisher(MarkerArray, topics.PLAN_MARKERS, STATE_QOS)
@@ -112,16 +139,26 @@ class KoopmanMpcNode(Node):
             self.get_logger().warn('dropped non-finite odometry',
                                    throttle_duration_sec=WARN_PERIOD_S)
 
-    def _on_tracks(self, msg: PointCloud2) -> None:
+    def _on_tracks(self, msg: PointCloud2, info) -> None:  # two arguments: the info too
+        start = time.perf_counter()
         try:
             stamp_s = conv.stamp_to_seconds(msg.header.stamp)
             rows = conv.cloud_to_array(msg, conv.TRACK_FIELDS).astype(np.float64)
             self._tracks = tracks_from_rows(rows, stamp_s)
-            self._tracks_stamp_s = stamp_s
-            self._tracks_received_s = self._now_s()
         except ValueError as error:
             self.get_logger().warn(f'skipped malformed tracks: {error}',
                                    throttle_duration_sec=WARN_PERIOD_S)
+            return
+        if stamp_s != self._tracks_stamp_s:
+            self._tracks_source = source_ns(info)
+        self._tracks_stamp_s = stamp_s
+        self._tracks_received_s = self._now_s()
+        converted = time.perf_counter()
+        self.cycle_times.record('stage.convert', converted - start)
+        if self._plan_on_tracks and (self._planned_stamp_s is None or stamp_s
+                                     - self._planned_stamp_s >= NEW_STAMP_FRACTION * self._ts):
+            self._control()
+            self.cycle_times.add_cycle(time.perf_counter() - start)
 
     def _on_goal(self, msg: PoseStamped) -> None:
         goal = np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
@@ -132,6 +169,9 @@ class KoopmanMpcNode(Node):
                                    throttle_duration_sec=WARN_PERIOD_S)
 
     def _on_timer(self) -> None:
+        if (self._plan_on_tracks and self._planned_at_s is not None
+                and self._now_s() - self._planned_at_s < WATCHDOG_PERIODS * self._ts):
+            return  # the tracks drive the plans
         with self.cycle_times.measure():
             self._control()
 
@@ -144,17 +184,36 @@ class KoopmanMpcNode(Node):
             self.get_logger().warn(f"no fresh {' or '.join(stale)}: commanding zero velocity",
                                    throttle_duration_sec=WARN_PERIOD_S)
             self.cmd_pub.publish(conv.velocity_to_twist(np.zeros(3)))
+            self._planned_at_s = now_s
             return
         position, velocity, _ = self._odom
         t = self._tracks_stamp_s if self._tracks_stamp_s is not None else 0.0
         output = self.control.step(t, position, velocity, self.goal, self._tracks)
+        start = time.perf_counter()
         command = output.command
         if not np.all(np.isfinite(command)):  # the planner guarantees it; the node re-checks
             command = np.zeros(3)
         self.cmd_pub.publish(conv.velocity_to_twist(np.clip(command, -self._v_max, self._v_max)))
+        published = wall_ns()
+        self._planned_at_s = now_s
+        self._planned_stamp_s = self._tracks_stamp_s
+        record = self.cycle_times.record
+        for stage, seconds in output.stage_times_s.items():
+            record(f'stage.{stage}', seconds)
+        if self._tracks_stamp_s is not None and self._reported_stamp_s != self._tracks_stamp_s:
+            self._reported_stamp_s = self._tracks_stamp_s  # the first command from this scan
+            if self._tracks_source is not None:
+                record('share', (published - self._tracks_source) * 1e-9)
+            self.stamp_clock.when_known(
+                int(round(self._tracks_stamp_s * 1e9)),
+                lambda scan_wall: record('latency', (published - scan_wall) * 1e-9))
         stamp_s = self._now_s()
-        self.plan_pub.publish(conv.positions_to_path(output.plan.states[:, :3], 'map', stamp_s))
-        self.markers_pub.publish(self._markers(position, output.predictions, stamp_s))
+        if self.plan_pub.get_subscription_count() > 0:  # RViz (or a recorder) listens
+            self.plan_pub.publish(conv.positions_to_path(output.plan.states[:, :3], 'map',
+                                                         stamp_s))
+        if self.markers_pub.get_subscription_count() > 0:
+            self.markers_pub.publish(self._markers(position, output.predictions, stamp_s))
+        record('stage.publish', time.perf_counter() - start)
 
     def _markers(self, position: np.ndarray, predictions, stamp_s: float):
         """Predicted paths and, per obstacle, the half-space the QP keeps at the first step."""

@@ -6,11 +6,19 @@ fields x y z radius, the scan's stamp) for every scan. The pose used is the odom
 in time to the scan, within ``max_pose_age_s``; a scan that arrives before the odometry of its
 instant waits for it (up to ``WAITING_SCANS``), a malformed cloud or a missing pose is logged
 (throttled) and the scan skipped. The pipeline is :func:`koopman_nav.perception.detect`.
+
+Besides the cycle time, ``/diagnostics`` carries the stages of each cycle (``stage.convert``:
+the cloud to numpy, a view of the message's buffer and one copy of the valid returns;
+``stage.transform``, ``stage.ransac``, ``stage.clustering``, ``stage.fit``: detect()'s;
+``stage.publish``: the detections message) and the node's share of the end-to-end latency
+(``share``: from the scan's publication, its DDS source timestamp, to the publication of its
+detections, waiting for the odometry included).
 """
 
 from __future__ import annotations
 
 from collections import deque
+import time
 
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -20,9 +28,10 @@ from sensor_msgs.msg import PointCloud2
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.extrinsics import SensorMount
-from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.common import (CycleTimes, declare, run, source_ns, wall_ns,
+                                      WARN_PERIOD_S)
 from koopman_nav.nodes.qos import SENSOR_QOS, STATE_QOS
-from koopman_nav.perception import detect, PerceptionConfig, Pose
+from koopman_nav.perception import detect, PerceptionConfig, Pose, STAGES
 from koopman_nav.nodes import topics
 
 POSE_BUFFER = 200  # [-] odometry messages kept to look up the pose at a scan's stamp
@@ -46,7 +55,8 @@ class PerceptionNode(Node):
         self.config = PerceptionConfig.from_parameters(p, 'perception')
         self._max_pose_age_s = float(p['max_pose_age_s'])
         self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, Pose)
-        self._waiting: deque = deque()  # scans newer than every pose, oldest first
+        self._waiting: deque = deque()  # (scan, source ns) newer than every pose, oldest first
+        self._stage_names = {stage: f'stage.{stage}' for stage in STAGES}
         self.detections_pub = self.create_publisher(PointCloud2, topics.DETECTIONS,
                                                     STATE_QOS)
         self.create_subscription(Odometry, topics.UAV_ODOM, self._on_odom, POSE_QOS)
@@ -64,15 +74,16 @@ class PerceptionNode(Node):
         except ValueError as error:
             self._warn(f'dropped /uav/odom: {error}')
             return
-        while self._waiting and stamp_s >= conv.stamp_to_seconds(self._waiting[0].header.stamp):
+        while self._waiting and stamp_s >= conv.stamp_to_seconds(
+                self._waiting[0][0].header.stamp):
             with self.cycle_times.measure():
-                self._detect(self._waiting.popleft(), may_wait=False)
+                self._detect(*self._waiting.popleft(), may_wait=False)
 
-    def _on_cloud(self, msg: PointCloud2) -> None:
+    def _on_cloud(self, msg: PointCloud2, info) -> None:  # two arguments: the message info too
         with self.cycle_times.measure():
-            self._detect(msg)
+            self._detect(msg, source_ns(info))
 
-    def _detect(self, msg: PointCloud2, may_wait: bool = True) -> None:
+    def _detect(self, msg: PointCloud2, source: int | None, may_wait: bool = True) -> None:
         stamp_s = conv.stamp_to_seconds(msg.header.stamp)
         pose = self._pose_at(stamp_s)
         if pose is None and may_wait and (not self._poses or self._poses[-1][0] < stamp_s):
@@ -82,20 +93,30 @@ class PerceptionNode(Node):
                 self._warn(f'skipped a scan: {WAITING_SCANS} newer ones arrived before its '
                            'odometry')
                 self._waiting.popleft()
-            self._waiting.append(msg)
+            self._waiting.append((msg, source))
             return
         if pose is None:
             self._warn(f'skipped a scan: no /uav/odom within {self._max_pose_age_s} s of '
                        f'its stamp {stamp_s:.3f} s')
             return
+        record = self.cycle_times.record
+        start = time.perf_counter()
         try:
-            found = detect(conv.cloud_to_points(msg), pose, self.config)
+            points = conv.cloud_to_points(msg)
+            record('stage.convert', time.perf_counter() - start)
+            found = detect(points, pose, self.config)
         except ValueError as error:
             self._warn(f'skipped a malformed cloud: {error}')
             return
+        for stage, seconds in found.stats.stage_times_s.items():
+            record(self._stage_names[stage], seconds)
+        start = time.perf_counter()
         values = np.column_stack([found.centres, found.radii])
         self.detections_pub.publish(conv.array_to_cloud(values, conv.DETECTION_FIELDS, 'map',
                                                         stamp_s))
+        record('stage.publish', time.perf_counter() - start)
+        if source is not None:
+            record('share', (wall_ns() - source) * 1e-9)
 
     def _pose_at(self, stamp_s: float) -> Pose | None:
         """The buffered pose nearest to ``stamp_s``, or None if none is close enough."""

@@ -10,11 +10,21 @@ detection cloud is fed with the odometry pose nearest to its stamp (within ``max
 so a track out of the LiDAR's field of view coasts longer (``tracking.unseen_delete_after_s``);
 without such a pose it is fed without one (every miss counts). A malformed cloud is logged
 (throttled) and skipped. The core is :class:`koopman_nav.tracking.Tracker`.
+
+The tracks go out as soon as a detection cloud is fed (``publish_on_detections``, the default:
+the planner gets them without waiting for a timer), stamped with the cloud's stamp; the
+``publish_rate_hz`` timer republishes the newest tracks only when none went out for 1.5 of its
+periods (no scans: the planner still sees the tracker alive, as before). With
+``publish_on_detections: false`` the timer alone publishes, every period. The markers are built
+only while someone subscribes to them. ``/diagnostics`` carries the stages (``stage.convert``,
+``stage.track``, ``stage.publish``) and the node's share of the end-to-end latency (``share``:
+from the detections' publication to that of the tracks updated with them).
 """
 
 from __future__ import annotations
 
 from collections import deque
+import time
 
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -25,7 +35,8 @@ from visualization_msgs.msg import MarkerArray
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.extrinsics import SensorMount
-from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.common import (CycleTimes, declare, run, source_ns, wall_ns,
+                                      WARN_PERIOD_S)
 from koopman_nav.nodes.qos import STATE_QOS
 from koopman_nav.perception import Detections
 from koopman_nav.tracking import Tracker, TrackerConfig
@@ -36,7 +47,10 @@ POSE_QOS = QoSProfile(depth=POSE_BUFFER, reliability=ReliabilityPolicy.RELIABLE)
 NODE_PARAMETERS = {  # name: (default, description)
     'publish_rate_hz': (5.0, '[Hz] rate of /obstacles/tracks and /obstacles/markers'),
     'max_pose_age_s': (0.1, '[s] largest |odometry stamp - detections stamp| of the pose used'),
+    'publish_on_detections': (True, 'publish the tracks as soon as detections are fed (the '
+                              'timer then only republishes when none went out)'),
 }
+WATCHDOG_PERIODS = 1.5  # [periods] the timer republishes when no tracks went out this long
 
 
 class TrackerNode(Node):
@@ -50,6 +64,10 @@ class TrackerNode(Node):
         self.tracker = Tracker(TrackerConfig.from_parameters(p, 'tracking'))
         self._period_s = 1.0 / float(p['publish_rate_hz'])
         self._stamp_s = None
+        self._on_detections_publish = bool(p['publish_on_detections'])
+        self._published_s = None  # node-clock time of the newest tracks publication
+        self._source = None  # DDS source timestamp [ns] of the detections at _stamp_s
+        self._shared_stamp_s = None  # the newest stamp whose share was recorded
         self._max_pose_age_s = float(p['max_pose_age_s'])
         self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, position, orientation)
         self.tracks_pub = self.create_publisher(PointCloud2, topics.TRACKS, STATE_QOS)
@@ -78,17 +96,22 @@ class TrackerNode(Node):
             return None, None
         return position, orientation
 
-    def _on_detections(self, msg: PointCloud2) -> None:
+    def _on_detections(self, msg: PointCloud2, info) -> None:  # two arguments: the info too
         with self.cycle_times.measure():
-            self._update(msg)
+            if self._update(msg, source_ns(info)) and self._on_detections_publish:
+                self._publish()
 
-    def _update(self, msg: PointCloud2) -> None:
+    def _update(self, msg: PointCloud2, source: int | None = None) -> bool:
+        """Feed one detection cloud; whether it was fed."""
+        start = time.perf_counter()
         try:
             values = conv.cloud_to_array(msg, conv.DETECTION_FIELDS).astype(np.float64)
         except ValueError as error:
             self.get_logger().warn(f'skipped malformed detections: {error}',
                                    throttle_duration_sec=WARN_PERIOD_S)
-            return
+            return False
+        self.cycle_times.record('stage.convert', time.perf_counter() - start)
+        start = time.perf_counter()
         stamp_s = conv.stamp_to_seconds(msg.header.stamp)
         skipped = self.tracker.stats.skipped_times
         position, orientation = self._pose_at(stamp_s)
@@ -97,12 +120,26 @@ class TrackerNode(Node):
         if self.tracker.stats.skipped_times > skipped:
             self.get_logger().warn(f'skipped detections stamped {stamp_s:.3f} s: not after the '
                                    'previous ones', throttle_duration_sec=WARN_PERIOD_S)
-        else:
-            self._stamp_s = stamp_s
+            return False
+        self._stamp_s = stamp_s
+        self._source = source
+        self.cycle_times.record('stage.track', time.perf_counter() - start)
+        return True
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_timer(self) -> None:
         if self._stamp_s is None:
             return
+        if (self._on_detections_publish and self._published_s is not None
+                and self._now_s() - self._published_s < WATCHDOG_PERIODS * self._period_s):
+            return
+        self._publish()
+
+    def _publish(self) -> None:
+        """The confirmed tracks as of the newest detections (and their markers if wanted)."""
+        start = time.perf_counter()
         tracks = [track for track in self.tracker.tracks if track.confirmed]
         rows = [np.column_stack([np.full(len(t.times_s), t.track_id), self._stamp_s - t.times_s,
                                  t.positions, np.full(len(t.times_s), t.radius)])
@@ -110,9 +147,15 @@ class TrackerNode(Node):
         values = np.vstack(rows) if rows else np.zeros((0, len(conv.TRACK_FIELDS)))
         self.tracks_pub.publish(conv.array_to_cloud(values, conv.TRACK_FIELDS, 'map',
                                                     self._stamp_s))
-        self.markers_pub.publish(conv.tracks_to_markers(
-            [t.track_id for t in tracks], [t.position for t in tracks],
-            [t.radius for t in tracks], 'map', self._stamp_s, 2.0 * self._period_s))
+        self._published_s = self._now_s()
+        if self.markers_pub.get_subscription_count() > 0:  # RViz (or a recorder) listens
+            self.markers_pub.publish(conv.tracks_to_markers(
+                [t.track_id for t in tracks], [t.position for t in tracks],
+                [t.radius for t in tracks], 'map', self._stamp_s, 2.0 * self._period_s))
+        self.cycle_times.record('stage.publish', time.perf_counter() - start)
+        if self._source is not None and self._shared_stamp_s != self._stamp_s:
+            self._shared_stamp_s = self._stamp_s
+            self.cycle_times.record('share', (wall_ns() - self._source) * 1e-9)
 
 
 def main(args: list[str] | None = None) -> None:
