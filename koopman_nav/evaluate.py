@@ -39,9 +39,16 @@ Metrics (every distance in metres, every time in seconds unless the key says ms)
   its positions at t + mu Ts, mu = 1..H, are compared with that obstacle's true centre as it
   unfolds (the instants past the end of the run are not scored); the RMSE of all these
   distances, None when nothing was scored;
+- ``latency_ms``: p50, p95 and max of the end-to-end latency, from a scan (as the simulator
+  hands it over) to the command planned from it: the graph's figure without the messages
+  between nodes; ``latency_share_ms``: the same of each node's share of it, named as the
+  graph's nodes (``perception_module``: detect(); ``obstacle_tracker``: the tracker's update;
+  ``koopman_mpc``: the control step, itself split into ``koopman_mpc.prediction`` and
+  ``koopman_mpc.qp``);
 - ``fallbacks``: MPC plans that fell back; ``steps``: control periods simulated; ``wall_s``:
   wall time of the closed loop (construction of the world, the planner and the predictors,
-  and the first imports, excluded).
+  and the first imports, excluded); ``real_time_factor``: simulated seconds per wall second
+  of that loop (steps * Ts / wall_s).
 """
 
 from __future__ import annotations
@@ -71,7 +78,11 @@ from koopman_nav.tracking import Tracker, TrackerConfig
 DEFAULT_PARAMETERS = Path(__file__).resolve().parents[1] / 'config' / 'koopman_nav.yaml'
 METRIC_KEYS = ('reached_goal', 'time_to_goal_s', 'collisions', 'ground_collisions',
                'min_clearance_m', 'min_ground_clearance_m', 'path_length_m', 'mpc_solve_ms',
-               'cycle_ms', 'prediction_rmse_m', 'fallbacks', 'steps', 'wall_s')
+               'cycle_ms', 'latency_ms', 'latency_share_ms', 'prediction_rmse_m', 'fallbacks',
+               'steps', 'wall_s', 'real_time_factor')
+LATENCY_PERCENTILES = (50.0, 95.0)  # [%] reported percentiles of the latency (and the max)
+SHARES = ('perception_module', 'obstacle_tracker', 'koopman_mpc', 'koopman_mpc.prediction',
+          'koopman_mpc.qp')  # the latency's shares, named after the graph's nodes
 # A predicted track farther than this [m] from every true obstacle centre is clutter (a false
 # detection), not a prediction of an obstacle: it is not scored. Well above the tracker's gate
 # (1 m) and the centre errors of perception (~0.01 m), well below the obstacles' spacing.
@@ -161,7 +172,8 @@ class RunLog:
     truth_centres: (K + 1, M, 3) true obstacle centres [m]; truth_radii: (M,) [m];
     clearances: (K + 1, M) clearances [m] (surface distance minus the UAV radius);
     predictions: per period, the predictions planned against; plans_fallback: (K,) bools;
-    solve_s, cycle_s: (K,) [s]; statuses: the plans' statuses.
+    solve_s, cycle_s: (K,) [s]; statuses: the plans' statuses; shares_s: {share: (K,) [s]},
+    the parts of cycle_s (:data:`SHARES`).
     """
 
     times_s: list[float] = field(default_factory=list)
@@ -176,6 +188,7 @@ class RunLog:
     solve_s: list[float] = field(default_factory=list)
     cycle_s: list[float] = field(default_factory=list)
     statuses: list[str] = field(default_factory=list)
+    shares_s: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in SHARES})
 
 
 @dataclass
@@ -235,9 +248,18 @@ def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
         cycle_start = time.perf_counter()
         detections = detect(scan.points, Pose(scan.position, scan.orientation),
                             configs.perception)
+        detected = time.perf_counter()
         tracks = tracker.update(t, detections, scan.position, scan.orientation)
+        tracked = time.perf_counter()
         output = control.step(t, state.position, state.velocity, goal, tracks)
-        cycle = time.perf_counter() - cycle_start
+        end = time.perf_counter()
+        cycle = end - cycle_start
+        for share, seconds in (('perception_module', detected - cycle_start),
+                               ('obstacle_tracker', tracked - detected),
+                               ('koopman_mpc', end - tracked),
+                               ('koopman_mpc.prediction', output.stage_times_s['prediction']),
+                               ('koopman_mpc.qp', output.stage_times_s['qp'])):
+            log.shares_s[share].append(seconds)
         world.step(output.command, ts)
         log.times_s.append(t)
         log.velocities.append(state.velocity)
@@ -263,6 +285,16 @@ def _percentiles_ms(values_s: Sequence[float]) -> dict[str, float | None]:
         return {f'p{p:.0f}': None for p in PERCENTILES}
     values = np.percentile(np.asarray(values_s) * MS_PER_S, PERCENTILES)
     return {f'p{p:.0f}': float(v) for p, v in zip(PERCENTILES, values)}
+
+
+def _latency_ms(values_s: Sequence[float]) -> dict[str, float | None]:
+    """{'p50', 'p95', 'max'} [ms] of ``values_s`` [s] (None without values)."""
+    keys = [f'p{p:.0f}' for p in LATENCY_PERCENTILES] + ['max']
+    if not values_s:
+        return dict.fromkeys(keys)
+    values = np.asarray(values_s) * MS_PER_S
+    figures = [*np.percentile(values, LATENCY_PERCENTILES), values.max()]
+    return {key: float(value) for key, value in zip(keys, figures)}
 
 
 def prediction_errors(log: RunLog, horizon_steps: int) -> NDArray[np.float64]:
@@ -313,10 +345,15 @@ def _metrics(log: RunLog, world: World, time_to_goal: float | None, wall_s: floa
         'path_length_m': float(np.linalg.norm(np.diff(positions, axis=0), axis=1).sum()),
         'mpc_solve_ms': _percentiles_ms(log.solve_s),
         'cycle_ms': _percentiles_ms(log.cycle_s),
+        'latency_ms': _latency_ms(log.cycle_s),
+        'latency_share_ms': {share: _latency_ms(values) for share, values in
+                             log.shares_s.items()},
         'prediction_rmse_m': float(np.sqrt(np.mean(errors ** 2))) if errors.size else None,
         'fallbacks': int(sum(log.plans_fallback)),
         'steps': len(log.times_s),
         'wall_s': float(wall_s),
+        'real_time_factor': (float(len(log.times_s) * world.scenario.ts / wall_s)
+                             if wall_s > 0 else None),
     }
     assert tuple(metrics) == METRIC_KEYS
     return metrics

@@ -29,6 +29,7 @@ tracks message to tracks), ``stage.prediction``, ``stage.qp`` and ``stage.publis
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 from geometry_msgs.msg import PoseStamped, Twist
@@ -169,11 +170,16 @@ class KoopmanMpcNode(Node):
                                    throttle_duration_sec=WARN_PERIOD_S)
 
     def _on_timer(self) -> None:
+        now_s = self._now_s()
         if (self._plan_on_tracks and self._planned_at_s is not None
-                and self._now_s() - self._planned_at_s < WATCHDOG_PERIODS * self._ts):
+                and now_s - self._planned_at_s < WATCHDOG_PERIODS * self._ts):
             return  # the tracks drive the plans
         with self.cycle_times.measure():
             self._control()
+        if self._plan_on_tracks:
+            # This plan stands for the tracks up to now: tracks of a scan taken by now (in
+            # lockstep, the period's own, on their way) plan no second command in this period.
+            self._planned_stamp_s = max(now_s, self._planned_stamp_s or -math.inf)
 
     def _control(self) -> None:
         now_s = self._now_s()

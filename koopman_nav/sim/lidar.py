@@ -88,14 +88,18 @@ def ray_ranges(origin: NDArray[np.float64], directions: NDArray[np.float64],
         ranges[down] = -height / dz[down]
     if shapes.sphere_radii.size:
         offsets = shapes.sphere_centers - origin  # (S, 3)
-        along = directions @ offsets.T  # (N, S)
-        inside = np.einsum('ij,ij->i', offsets, offsets) - shapes.sphere_radii ** 2  # (S,)
-        disc = along ** 2 - inside
-        hit = disc >= 0.0
-        root = np.sqrt(np.where(hit, disc, 0.0))
-        distance = np.where(inside > 0.0, along - root, along + root)
-        distance = np.where(hit & (distance > 0.0), distance, np.inf)
-        np.minimum(ranges, distance.min(axis=1), out=ranges)
+        along_all = offsets @ directions.T  # (S, N)
+        inside_all = np.einsum('ij,ij->i', offsets, offsets) - shapes.sphere_radii ** 2  # (S,)
+        # Only the rays that hit a sphere are solved (a few percent of a scan), sphere by sphere.
+        for along, inside in zip(along_all, inside_all):
+            rays = np.flatnonzero(along * along - inside >= 0.0)
+            if rays.size == 0:
+                continue
+            hit_along = along[rays]
+            root = np.sqrt(hit_along ** 2 - inside)
+            distance = hit_along - root if inside > 0.0 else hit_along + root
+            distance = np.where(distance > 0.0, distance, np.inf)
+            ranges[rays] = np.minimum(ranges[rays], distance)
     if shapes.cylinder_radii.size:
         np.minimum(ranges, _cylinder_ranges(origin, directions, shapes), out=ranges)
     return ranges
@@ -103,31 +107,45 @@ def ray_ranges(origin: NDArray[np.float64], directions: NDArray[np.float64],
 
 def _cylinder_ranges(origin: NDArray[np.float64], directions: NDArray[np.float64],
                      shapes: Shapes) -> NDArray[np.float64]:
-    """(N,) distance to the first vertical cylinder (side wall or caps); inf for none."""
+    """(N,) distance to the first vertical cylinder (side wall or caps); inf for none.
+
+    A ray meets a cylinder (wall or cap) only if its horizontal projection crosses the circle,
+    or, vertical, starts above or below it: only those (ray, cylinder) pairs are solved.
+    """
     bottoms = shapes.cylinder_bases[:, 2]
     tops = bottoms + shapes.cylinder_heights
     radii = shapes.cylinder_radii
     rel = origin[:2] - shapes.cylinder_bases[:, :2]  # (C, 2)
     dxy = directions[:, :2]
-    a = np.einsum('ij,ij->i', dxy, dxy)[:, None]  # (N, 1)
-    b = dxy @ rel.T  # (N, C)
-    c = np.einsum('ij,ij->i', rel, rel) - radii ** 2  # (C,)
-    disc = b ** 2 - a * c
-    valid = (disc >= 0.0) & (a > 0.0)
-    safe_a = np.where(a > 0.0, a, 1.0)
-    root = np.sqrt(np.where(valid, disc, 0.0))
-    side = np.where(c > 0.0, (-b - root) / safe_a, (-b + root) / safe_a)
-    z_side = origin[2] + side * directions[:, 2:3]
-    side = np.where(valid & (side > 0.0) & (z_side >= bottoms) & (z_side <= tops), side, np.inf)
-    best = side.min(axis=1)
-    dz = directions[:, 2:3]
-    safe_dz = np.where(dz != 0.0, dz, 1.0)
-    for plane in (tops, bottoms):
-        distance = (plane - origin[2]) / safe_dz  # (N, C)
-        x = rel[:, 0] + distance * directions[:, 0:1]
-        y = rel[:, 1] + distance * directions[:, 1:2]
-        on_cap = (dz != 0.0) & (distance > 0.0) & (x * x + y * y <= radii ** 2)
-        np.minimum(best, np.where(on_cap, distance, np.inf).min(axis=1), out=best)
+    a_all = np.einsum('ij,ij->i', dxy, dxy)  # (N,)
+    b_all = dxy @ rel.T  # (N, C)
+    c_all = np.einsum('ij,ij->i', rel, rel) - radii ** 2  # (C,)
+    disc_all = b_all ** 2 - a_all[:, None] * c_all
+    candidate = ((disc_all >= 0.0) & (a_all[:, None] > 0.0)) | (
+        (a_all[:, None] == 0.0) & (c_all <= 0.0))
+    best = np.full(directions.shape[0], np.inf)
+    for cylinder in range(radii.size):
+        rays = np.flatnonzero(candidate[:, cylinder])
+        if rays.size == 0:
+            continue
+        a, b, c = a_all[rays], b_all[rays, cylinder], c_all[cylinder]
+        disc = disc_all[rays, cylinder]
+        dz = directions[rays, 2]
+        valid = (disc >= 0.0) & (a > 0.0)
+        safe_a = np.where(a > 0.0, a, 1.0)
+        root = np.sqrt(np.where(valid, disc, 0.0))
+        side = (-b - root) / safe_a if c > 0.0 else (-b + root) / safe_a
+        z_side = origin[2] + side * dz
+        side = np.where(valid & (side > 0.0) & (z_side >= bottoms[cylinder])
+                        & (z_side <= tops[cylinder]), side, np.inf)
+        safe_dz = np.where(dz != 0.0, dz, 1.0)
+        for plane in (tops[cylinder], bottoms[cylinder]):
+            distance = (plane - origin[2]) / safe_dz
+            x = rel[cylinder, 0] + distance * directions[rays, 0]
+            y = rel[cylinder, 1] + distance * directions[rays, 1]
+            on_cap = (dz != 0.0) & (distance > 0.0) & (x * x + y * y <= radii[cylinder] ** 2)
+            side = np.minimum(side, np.where(on_cap, distance, np.inf))
+        best[rays] = np.minimum(best[rays], side)
     return best
 
 
