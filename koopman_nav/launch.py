@@ -86,6 +86,7 @@ PREDICTIONS_NAMESPACE = 'predictions'  # koopman_mpc's marker namespace of predi
 # that measures the end-to-end latency and the names of the series.
 LATENCY_NODE, LATENCY_SERIES, SHARE_SERIES, STAGE_PREFIX = ('koopman_mpc', 'latency', 'share',
                                                             'stage.')
+CPU_SERIES = 'cpu'  # the cycles' CPU time (koopman_nav.nodes.common.CPU_SERIES)
 
 
 @dataclass(frozen=True)
@@ -154,7 +155,8 @@ class Outcome:
     ``detail``: a sentence on what happened; ``timings_ms``: node -> series -> {count, p50_ms,
     p95_ms, p99_ms, max_ms}, the nodes' other timings from ``/diagnostics``: koopman_mpc's
     ``latency`` (the end-to-end latency, a scan's stamp to the command planned from it), every
-    node's ``share`` of it, and the stages of its cycle (``stage.<stage>``).
+    node's ``share`` of it, the stages of its cycle (``stage.<stage>``) and the cycles' CPU
+    time (``cpu``).
     """
 
     reason: str
@@ -191,6 +193,9 @@ class Outcome:
             'collisions': None if status is None else status.collisions,
             'cycle_ms': self.cycle_ms,
             'latency_ms': self.timings_ms.get(LATENCY_NODE, {}).get(LATENCY_SERIES),
+            'cycle_cpu_ms': {node: series[CPU_SERIES]
+                             for node, series in sorted(self.timings_ms.items())
+                             if CPU_SERIES in series},
             'latency_share_ms': {node: series[SHARE_SERIES]
                                  for node, series in sorted(self.timings_ms.items())
                                  if SHARE_SERIES in series},
@@ -232,6 +237,10 @@ def format_summary(outcome: Outcome) -> list[str]:
         lines.append(f'cycle {name}: p50 {figures["p50_ms"]:.2f} ms, p99 '
                      f'{figures["p99_ms"]:.2f} ms, max {figures["max_ms"]:.2f} ms over '
                      f'{figures["count"]:.0f} cycles')
+    for name, figures in data['cycle_cpu_ms'].items():
+        if figures['count']:
+            lines.append(f'cycle cpu {name}: p50 {figures["p50_ms"]:.2f} ms, p99 '
+                         f'{figures["p99_ms"]:.2f} ms, max {figures["max_ms"]:.2f} ms')
     for name, stages in data['stage_ms'].items():
         if stages:
             lines.append(f'stages {name} (p50 / p99 ms): ' + ', '.join(

@@ -13,6 +13,39 @@ from typing import Any
 import yaml
 
 
+def merge_parameter_files(base: str | Path, *overlays: str | Path) -> dict[str, Any]:
+    """The document of ``base`` with every overlay laid over it, in order, as ROS 2 does with
+    several ``--params-file`` (a later file's value wins; nested groups merge key by key)."""
+    def load(path: str | Path) -> dict[str, Any]:
+        with open(path, encoding='utf-8') as stream:
+            document = yaml.safe_load(stream) or {}
+        if not isinstance(document, Mapping):
+            raise ValueError(f'{path}: not a ROS 2 parameter file (a mapping of nodes)')
+        return dict(document)
+
+    def merge(into: dict[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+        for key, value in update.items():
+            if isinstance(value, Mapping) and isinstance(into.get(key), Mapping):
+                into[key] = merge(dict(into[key]), value)
+            else:
+                into[key] = value
+        return into
+
+    document = load(base)
+    for overlay in overlays:
+        document = merge(document, load(overlay))
+    return document
+
+
+def write_merged_parameters(target: str | Path, base: str | Path, *overlays: str | Path
+                            ) -> Path:
+    """Write :func:`merge_parameter_files` of ``base`` and ``overlays`` to ``target``."""
+    target = Path(target)
+    target.write_text(yaml.safe_dump(merge_parameter_files(base, *overlays), sort_keys=False),
+                      encoding='utf-8')
+    return target
+
+
 def read_node_parameters(path: str | Path, node: str) -> dict[str, Any]:
     """The parameters of ``node`` in a ROS 2 parameter file, nested groups as dotted names.
 
@@ -61,3 +94,26 @@ def config_options(parameters: Mapping[str, Any], prefix: str, known: Iterable[s
                          f'{sorted(known)}')
     return {name: tuple(value) if isinstance(value, list) else value
             for name, value in options.items()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m koopman_nav.parameters BASE OVERLAY...``: the merged file on stdout."""
+    import argparse
+    import sys
+
+    parser = argparse.ArgumentParser(prog='python -m koopman_nav.parameters',
+                                     description='merge ROS 2 parameter files, later wins')
+    parser.add_argument('base')
+    parser.add_argument('overlays', nargs='*')
+    args = parser.parse_args(argv)
+    try:
+        document = merge_parameter_files(args.base, *args.overlays)
+    except (OSError, ValueError, yaml.YAMLError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 2
+    sys.stdout.write(yaml.safe_dump(document, sort_keys=False))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

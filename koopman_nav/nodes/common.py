@@ -23,6 +23,7 @@ from koopman_nav.nodes import topics
 WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
 DIAGNOSTICS_PERIOD_S = 1.0  # [s] wall time between two /diagnostics cycle reports
 CYCLE_WINDOW = 500  # [-] newest cycle times a report summarises
+CPU_SERIES = 'cpu'  # the series of the cycles' CPU time (the calling thread's)
 
 
 def declare(node: Node, extra: Mapping[str, tuple[object, str]],
@@ -86,7 +87,7 @@ class CycleTimes:
 
     ``record(name, seconds)`` adds one value to a named series (a stage of the cycle,
     ``'stage.<stage>'``; the node's share of the end-to-end latency, ``'share'``; the latency
-    itself, ``'latency'``), reported as one more status ``'<node>: <name>'`` with count, p50,
+    itself, ``'latency'``; the cycles' CPU time, ``'cpu'``), reported as one more status ``'<node>: <name>'`` with count, p50,
     p95, p99 and max (:func:`koopman_nav.ros_conversions.series_from_diagnostics`).
     """
 
@@ -103,17 +104,20 @@ class CycleTimes:
     @contextmanager
     def measure(self) -> Iterator[None]:
         """Time the enclosed block as one cycle (also when it raises)."""
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.thread_time()
         try:
             yield
         finally:
-            self._durations_s.append(time.perf_counter() - start)
-            self._count += 1
+            self.add_cycle(time.perf_counter() - start, time.thread_time() - cpu)
 
-    def add_cycle(self, seconds: float) -> None:
-        """Count one cycle timed by the caller (a callback that is a cycle only sometimes)."""
+    def add_cycle(self, seconds: float, cpu_seconds: float | None = None) -> None:
+        """Count one cycle timed by the caller (a callback that is a cycle only sometimes);
+        ``cpu_seconds``, the thread's CPU time in it, goes to the series ``'cpu'`` (on a busy
+        machine the wall time holds the waits for a core, the CPU time does not)."""
         self._durations_s.append(float(seconds))
         self._count += 1
+        if cpu_seconds is not None:
+            self.record(CPU_SERIES, cpu_seconds)
 
     def record(self, name: str, seconds: float) -> None:
         """Add ``seconds`` to the series ``name``."""

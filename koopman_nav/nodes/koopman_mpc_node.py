@@ -141,7 +141,7 @@ class KoopmanMpcNode(Node):
                                    throttle_duration_sec=WARN_PERIOD_S)
 
     def _on_tracks(self, msg: PointCloud2, info) -> None:  # two arguments: the info too
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.thread_time()
         try:
             stamp_s = conv.stamp_to_seconds(msg.header.stamp)
             rows = conv.cloud_to_array(msg, conv.TRACK_FIELDS).astype(np.float64)
@@ -159,7 +159,7 @@ class KoopmanMpcNode(Node):
         if self._plan_on_tracks and (self._planned_stamp_s is None or stamp_s
                                      - self._planned_stamp_s >= NEW_STAMP_FRACTION * self._ts):
             self._control()
-            self.cycle_times.add_cycle(time.perf_counter() - start)
+            self.cycle_times.add_cycle(time.perf_counter() - start, time.thread_time() - cpu)
 
     def _on_goal(self, msg: PoseStamped) -> None:
         goal = np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
