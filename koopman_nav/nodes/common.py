@@ -87,8 +87,9 @@ class CycleTimes:
 
     ``record(name, seconds)`` adds one value to a named series (a stage of the cycle,
     ``'stage.<stage>'``; the node's share of the end-to-end latency, ``'share'``; the latency
-    itself, ``'latency'``; the cycles' CPU time, ``'cpu'``), reported as one more status ``'<node>: <name>'`` with count, p50,
-    p95, p99 and max (:func:`koopman_nav.ros_conversions.series_from_diagnostics`).
+    itself, ``'latency'``; the cycles' CPU time, ``'cpu'``), reported as one more status
+    ``'<node>: <name>'`` with count, p50, p95, p99 and max
+    (:func:`koopman_nav.ros_conversions.series_from_diagnostics`).
     """
 
     def __init__(self, node: Node) -> None:
