@@ -88,7 +88,8 @@ def ray_ranges(origin: NDArray[np.float64], directions: NDArray[np.float64],
         ranges[down] = -height / dz[down]
     if shapes.sphere_radii.size:
         offsets = shapes.sphere_centers - origin  # (S, 3)
-        along_all = offsets @ directions.T  # (S, N)
+        # (S, N); the product in the (N, S) order keeps the ranges bit for bit as before
+        along_all = np.ascontiguousarray((directions @ offsets.T).T)
         inside_all = np.einsum('ij,ij->i', offsets, offsets) - shapes.sphere_radii ** 2  # (S,)
         # Only the rays that hit a sphere are solved (a few percent of a scan), sphere by sphere.
         for along, inside in zip(along_all, inside_all):
