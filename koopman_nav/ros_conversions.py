@@ -140,8 +140,10 @@ def cloud_field_views(msg: PointCloud2, field_names: Sequence[str] = XYZ
                        strides=(msg.row_step, msg.point_step)) for offset, dtype in types]
 
 
-def cloud_to_array(msg: PointCloud2, field_names: Sequence[str] = XYZ) -> NDArray[np.float32]:
-    """The named fields of a PointCloud2 as a float32 (height * width, F) array.
+def cloud_to_array(msg: PointCloud2, field_names: Sequence[str] = XYZ,
+                   dtype: type = np.float32) -> NDArray[np.floating]:
+    """The named fields of a PointCloud2 as a float32 (height * width, F) array (``dtype``:
+    another type to read them into, e.g. float64, in the same single copy).
 
     Rows are the points in the message's order (row by row for an organised cloud, invalid
     returns included: see :func:`cloud_to_points`). Fields of any datatype (INT8..FLOAT64) and
@@ -152,7 +154,7 @@ def cloud_to_array(msg: PointCloud2, field_names: Sequence[str] = XYZ) -> NDArra
     ValueError as :func:`cloud_field_views`.
     """
     views = cloud_field_views(msg, field_names)
-    result = np.empty((msg.width * msg.height, len(field_names)), dtype=np.float32)
+    result = np.empty((msg.width * msg.height, len(field_names)), dtype=dtype)
     for column, view in enumerate(views):
         result[:, column] = view.reshape(-1)
     return result

@@ -144,7 +144,7 @@ class KoopmanMpcNode(Node):
         start, cpu = time.perf_counter(), time.thread_time()
         try:
             stamp_s = conv.stamp_to_seconds(msg.header.stamp)
-            rows = conv.cloud_to_array(msg, conv.TRACK_FIELDS).astype(np.float64)
+            rows = conv.cloud_to_array(msg, conv.TRACK_FIELDS, np.float64)
             self._tracks = tracks_from_rows(rows, stamp_s)
         except ValueError as error:
             self.get_logger().warn(f'skipped malformed tracks: {error}',

@@ -105,7 +105,7 @@ class TrackerNode(Node):
         """Feed one detection cloud; whether it was fed."""
         start = time.perf_counter()
         try:
-            values = conv.cloud_to_array(msg, conv.DETECTION_FIELDS).astype(np.float64)
+            values = conv.cloud_to_array(msg, conv.DETECTION_FIELDS, np.float64)
         except ValueError as error:
             self.get_logger().warn(f'skipped malformed detections: {error}',
                                    throttle_duration_sec=WARN_PERIOD_S)
