@@ -265,3 +265,28 @@ def test_the_wall_time_of_a_stamp_under_sim_time_comes_from_clock(context):
         executor.shutdown()
         for each in (node, plain, probe):
             each.destroy_node()
+
+
+def test_the_cycle_benchmark_prints_each_figure_with_the_issue_s_and_the_target():
+    from koopman_nav.bench import cycle
+
+    figures = {'count': 50.0, 'p50_ms': 4.0, 'p95_ms': 6.0, 'p99_ms': 8.0, 'max_ms': 9.0}
+    summary = {'outcome': 'goal_reached', 'time_to_goal_s': 11.4, 'collisions': 0,
+               'min_clearance_m': 0.7, 'cycle_ms': {'perception_module': figures,
+                                                    'koopman_mpc': {**figures, 'p99_ms': 12.0}},
+               'cycle_cpu_ms': {'perception_module': figures}, 'latency_ms': figures,
+               'latency_share_ms': {'koopman_mpc': figures},
+               'stage_ms': {'koopman_mpc': {'qp': figures}}}
+    lines = cycle.graph_lines(summary)
+    perception = next(line for line in lines if line.startswith('perception_module'))
+    assert '12.7/65.4/77.6' in perception and 'x3.17/x8.18/x8.62' in perception
+    assert perception.endswith('5 / 10 ms: met')
+    assert next(line for line in lines if line.startswith('koopman_mpc')).endswith('missed')
+    assert any('end-to-end' in line and 'p95 6.00' in line and line.endswith('met')
+               for line in lines)
+    metrics = {'real_time_factor': 25.0, 'steps': 54, 'wall_s': 0.43, 'reached_goal': True,
+               'collisions': 0, 'latency_ms': {'p50': 5.0, 'p95': 7.0, 'max': 9.0}}
+    line = cycle.evaluator_line('paper_three_movers', metrics, [20.0, 25.0, 30.0])
+    assert '25.0x real time (median of 3 runs' in line and 'target 20x: met' in line
+    assert cycle.ratio(9.9, None) == '-' and cycle.ratio(10.0, 5.0) == 'x2.00'
+    assert cycle.main(['--no-graph', '--no-evaluator']) == 0

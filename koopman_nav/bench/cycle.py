@@ -2,14 +2,15 @@
 speed, each against the figures of the issue that asked for them (issue 16).
 
 ``python -m koopman_nav.bench.cycle [--scenario FILE] [--params FILE] [--rate-10hz]
-[--evaluator-scenarios NAME...] [--no-graph] [--no-evaluator] [--json FILE]`` runs
+[--evaluator-scenarios NAME...] [--repeats N] [--no-graph] [--no-evaluator] [--json FILE]`` runs
 
 1. the graph: ``python -m koopman_nav.launch --lockstep --summary-json ...`` on the paper
    mission (one process per node), and reads the launcher's summary: every node's cycle p50,
    p99 and max, the end-to-end latency (a scan's stamp to the publication of the command
    planned from it) p50, p95 and max with each node's share, and the stages of every cycle;
 2. the headless evaluator (:func:`koopman_nav.evaluate.evaluate`) on the paper mission and on
-   crowd_ten: its real-time factor (simulated seconds per wall second of the loop).
+   crowd_ten, ``--repeats`` times each: its real-time factor (simulated seconds per wall
+   second of the loop), the median run's.
 
 It prints each figure next to the issue's (measured at commit 26e141e on an idle machine,
 :data:`ISSUE_CYCLE_MS`, :data:`ISSUE_EVALUATOR_X`) with the ratio issue / now (above 1: faster
@@ -34,6 +35,8 @@ import tempfile
 import time
 from typing import Any
 
+import numpy as np
+
 from koopman_nav.launch import DEFAULT_PARAMETERS, DEFAULT_SCENARIO, PACKAGE_ROOT
 from koopman_nav.parameters import write_merged_parameters
 
@@ -49,6 +52,7 @@ TARGET_LATENCY_P95_MS = 20.0
 TARGET_EVALUATOR_X = {'paper_three_movers': 20.0, 'crowd_ten': 10.0}
 EVALUATOR_SCENARIOS = ('paper_three_movers', 'crowd_ten')
 GRAPH_TIMEOUT_S = 600.0  # [s] wall limit of the graph run
+EVALUATOR_REPEATS = 3  # [-] evaluator runs per scenario (the median is reported)
 
 
 def load_average() -> str:
@@ -139,13 +143,17 @@ def run_evaluator(scenario: Path, params: Path) -> dict[str, Any]:
                     configs=configs).metrics
 
 
-def evaluator_line(name: str, metrics: dict[str, Any]) -> str:
-    """One scenario's real-time factor with the issue's and the target."""
-    factor = metrics['real_time_factor']
+def evaluator_line(name: str, metrics: dict[str, Any], factors: list[float] | None = None
+                   ) -> str:
+    """One scenario's real-time factor (the median of ``factors``, the repeats, when given)
+    with the issue's and the target."""
+    factor = float(np.median(factors)) if factors else metrics['real_time_factor']
     key = name[:-len('_10hz')] if name.endswith('_10hz') else name
     target = TARGET_EVALUATOR_X.get(key)
     latency = metrics['latency_ms']
-    return (f"evaluator {name}: {factor:.1f}x real time ({metrics['steps']} steps in "
+    runs = (f"median of {len(factors)} runs: " + ', '.join(f'{f:.1f}' for f in factors) + '; '
+            if factors and len(factors) > 1 else '')
+    return (f"evaluator {name}: {factor:.1f}x real time ({runs}{metrics['steps']} steps in "
             f"{metrics['wall_s']:.2f} s; goal {metrics['reached_goal']}, collisions "
             f"{metrics['collisions']}) | issue {ISSUE_EVALUATOR_X:g}x: ratio "
             f'x{factor / ISSUE_EVALUATOR_X:.2f} | '
@@ -168,6 +176,9 @@ def main(argv: list[str] | None = None) -> int:
                              "scenarios' _10hz twins")
     parser.add_argument('--evaluator-scenarios', nargs='*', default=list(EVALUATOR_SCENARIOS),
                         metavar='NAME', help='scenarios of config/scenarios/ for the evaluator')
+    parser.add_argument('--repeats', type=int, default=EVALUATOR_REPEATS, metavar='N',
+                        help='evaluator runs per scenario, the median reported (default: '
+                             '%(default)s)')
     parser.add_argument('--no-graph', action='store_true', help='skip the graph run')
     parser.add_argument('--no-evaluator', action='store_true', help='skip the evaluator runs')
     parser.add_argument('--json', metavar='FILE', help='also write every figure as JSON')
@@ -206,9 +217,13 @@ def main(argv: list[str] | None = None) -> int:
         if not args.no_evaluator:
             report['evaluator'] = {}
             for name in names:
-                metrics = run_evaluator(SCENARIOS / f'{name}.yaml', params)
-                report['evaluator'][name] = metrics
-                print(f'[cycle] {evaluator_line(name, metrics)}; {load_average()}', flush=True)
+                runs = [run_evaluator(SCENARIOS / f'{name}.yaml', params)
+                        for _ in range(max(1, args.repeats))]
+                factors = [m['real_time_factor'] for m in runs]
+                metrics = runs[int(np.argsort(factors)[len(factors) // 2])]  # the median run
+                report['evaluator'][name] = {**metrics, 'real_time_factors': factors}
+                print(f'[cycle] {evaluator_line(name, metrics, factors)}; {load_average()}',
+                      flush=True)
     report['load_after'] = os.getloadavg()
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1) + '\n', encoding='utf-8')
