@@ -13,17 +13,21 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import ParameterDescriptor
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from koopman_nav import ros_conversions as conv
-from koopman_nav.nodes.qos import CLOCK_QOS, STATE_QOS
+from koopman_nav.nodes.qos import STATE_QOS
 from koopman_nav.nodes import topics
 
 WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
 DIAGNOSTICS_PERIOD_S = 1.0  # [s] wall time between two /diagnostics cycle reports
 CYCLE_WINDOW = 500  # [-] newest cycle times a report summarises
 CPU_SERIES = 'cpu'  # the series of the cycles' CPU time (the calling thread's)
+# /clock as StampWallClock reads it: every instant (rclpy's own time source keeps only the
+# newest), so that a burst of periods loses none of their wall times.
+CLOCK_KEPT_QOS = QoSProfile(depth=16, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def declare(node: Node, extra: Mapping[str, tuple[object, str]],
@@ -167,7 +171,9 @@ class StampWallClock:
     Without use_sim_time ROS time is the system clock, and a stamp is its own wall time. Under
     use_sim_time (the lockstep simulator), the wall time of stamp S is the source timestamp of
     the /clock message that set the time to S: the simulator publishes it right after the scan
-    stamped S (koopman_nav.nodes.simulator_node). :meth:`wall_ns_of` may not know it yet when
+    stamped S (koopman_nav.nodes.simulator_node); a stamp between two /clock instants (the
+    middle scan of a period when the LiDAR is faster than the control rate) has none, and its
+    latency is not measured. :meth:`wall_ns_of` may not know it yet when
     asked (the /clock callback can run after the one that needs it): :meth:`when_known`
     defers the question.
     """
@@ -180,7 +186,7 @@ class StampWallClock:
         self._order: deque[int] = deque()
         self._pending: list[tuple[int, Callable[[int], None]]] = []
         if self.sim_time:
-            node.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, CLOCK_QOS)
+            node.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, CLOCK_KEPT_QOS)
 
     def _on_clock(self, msg, info) -> None:  # two arguments: rclpy passes the message info
         stamp_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
