@@ -34,38 +34,48 @@ def dbscan_labels(points: ArrayLike, eps: float, min_points: int) -> NDArray[np.
     points = np.asarray(points, dtype=np.float64)
     count = points.shape[0]
     labels = np.full(count, NOISE_LABEL, dtype=np.int64)
-    if count == 0:
-        return labels
-    tree = cKDTree(points)
     need = max(1, int(min_points))
-    if need > count:
+    if count == 0 or need > count:
         return labels
-    # Core points: their need-th nearest point (itself first) lies within eps.
-    distances, _ = tree.query(points, k=[need], distance_upper_bound=eps)
-    core = np.isfinite(distances[:, 0])
+    # One query: the k nearest points within eps (itself first). A point is a core point when
+    # its need-th nearest is within eps; a point that is not has all its neighbours within eps
+    # in the list (fewer than need <= k), so the border points need no other query.
+    k = min(max(need, NEAREST_EDGES), count)
+    distances, neighbours = cKDTree(points).query(points, k=list(range(1, k + 1)),
+                                                  distance_upper_bound=eps)
+    close = np.isfinite(distances)  # (N, k); a missing neighbour has index N
+    core = close[:, need - 1]
     core_index = np.flatnonzero(core)
     if core_index.size == 0:
         return labels
-    core_points = points[core_index]
-    components = _core_components(core_points, eps)
+    core_of = np.append(core, False)  # core_of[N] (no neighbour) is False
+    position = np.full(count + 1, -1, dtype=np.int64)
+    position[core_index] = np.arange(core_index.size)
+    rows = np.broadcast_to(np.arange(count)[:, None], close.shape)
+    edges = close & core[:, None] & core_of[neighbours]
+    components = _core_components(points[core_index], eps, position[rows[edges]],
+                                  position[neighbours[edges]])
     # Number the clusters by their lowest-index core point (core_index is ascending).
     found, first_seen = np.unique(components, return_index=True)
     number = np.empty(components.max() + 1, dtype=np.int64)
     number[found[np.argsort(first_seen)]] = np.arange(found.size)
     labels[core_index] = number[components]
-    # Border points (fewer than min_points neighbours, so few lists to walk): the lowest
-    # cluster number among their core neighbours.
+    # Border points: the lowest cluster number among their core neighbours.
     others = np.flatnonzero(~core)
     if others.size:
-        core_tree = cKDTree(core_points)
-        for index, near in zip(others, core_tree.query_ball_point(points[others], eps)):
-            if near:
-                labels[index] = labels[core_index[near]].min()
+        unreached = np.iinfo(np.int64).max
+        near = neighbours[others]
+        candidates = np.where(close[others] & core_of[near],
+                              np.append(labels, unreached)[near], unreached).min(axis=1)
+        reached = candidates != unreached
+        labels[others[reached]] = candidates[reached]
     return labels
 
 
-def _core_components(points: NDArray[np.float64], eps: float) -> NDArray[np.int64]:
-    """(C,) component of each core point in the graph of pairs closer than ``eps``.
+def _core_components(points: NDArray[np.float64], eps: float, first: NDArray[np.int64],
+                     second: NDArray[np.int64]) -> NDArray[np.int64]:
+    """(C,) component of each core point in the graph of pairs closer than ``eps``, from the
+    pairs (``first``, ``second``) among each point's nearest neighbours.
 
     Listing every pair is what makes DBSCAN slow on dense returns (hundreds of neighbours per
     point); the components need far fewer edges. The NEAREST_EDGES nearest neighbours within
@@ -74,13 +84,7 @@ def _core_components(points: NDArray[np.float64], eps: float) -> NDArray[np.int6
     within eps joins the two), which restores every missing connection.
     """
     count = points.shape[0]
-    tree = cKDTree(points)
-    k = min(NEAREST_EDGES, count)
-    distances, neighbours = tree.query(points, k=list(range(1, k + 1)),
-                                       distance_upper_bound=eps)
-    close = np.isfinite(distances)
-    rows = np.repeat(np.arange(count), k).reshape(count, k)[close]
-    graph = coo_matrix((np.ones(rows.size, dtype=np.int8), (rows, neighbours[close])),
+    graph = coo_matrix((np.ones(first.size, dtype=np.int8), (first, second)),
                        shape=(count, count))
     found, components = connected_components(graph, directed=False)
     if found == 1:
