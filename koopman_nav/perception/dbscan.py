@@ -1,12 +1,14 @@
-"""DBSCAN with the labels of open3d's ``PointCloud.cluster_dbscan``, ten times faster.
+"""DBSCAN with the labels of open3d's ``PointCloud.cluster_dbscan``, single-threaded.
 
-open3d's DBSCAN spends about 10 ms on the few hundred obstacle returns of a scan (it keeps a
-neighbour list per point and grows clusters one point at a time); here the neighbour pairs come
-from one ``scipy.spatial.cKDTree.query_pairs`` and the clusters from one
-``scipy.sparse.csgraph.connected_components`` (about 1 ms on the same points,
-``docs/profile.md``).
+open3d's DBSCAN runs on an OpenMP team: on a machine with fewer free cores than threads its
+calls on the few hundred obstacle returns of a scan took from 1 to 58 ms (p99), 14-22 ms at the
+median under a load of 16 (``docs/profile.md``). Here one ``scipy.spatial.cKDTree`` query of the
+NEAREST_EDGES nearest points within eps gives the core points, the edges that seed the
+clusters (``scipy.sparse.csgraph.connected_components``) and the border points' neighbours;
+components are then joined where two of them come within eps (which the nearest edges may have
+missed), checked only for components whose boxes, grown by eps, overlap.
 
-The labels are open3d's, point for point (``test/test_perception.py`` compares them):
+The labels are open3d's, point for point (``test/test_dbscan.py`` compares them):
 
 - a point is a core point when at least ``min_points`` points, itself included, lie within
   ``eps`` of it;
