@@ -17,12 +17,22 @@ more than ``max_future_s`` ahead of the node's clock is rejected (it would make 
 scan look late), and an older one is skipped with a warning. When no detections came for
 ``detections_timeout_s`` (perception dead or silent) no tracks are published, so koopman_mpc
 sees them go stale and holds.
+
+The tracks go out as soon as a detection cloud is fed (``publish_on_detections``, the default:
+the planner gets them without waiting for a timer), stamped with the cloud's stamp; the
+``publish_rate_hz`` timer republishes the newest tracks only when none went out for 1.5 of its
+periods (no scans: the planner still sees the tracker alive, as before). With
+``publish_on_detections: false`` the timer alone publishes, every period. The markers are built
+only while someone subscribes to them. ``/diagnostics`` carries the stages (``stage.convert``,
+``stage.track``, ``stage.publish``) and the node's share of the end-to-end latency (``share``:
+from the detections' publication to that of the tracks updated with them).
 """
 
 from __future__ import annotations
 
 from collections import deque
 import copy
+import time
 
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -33,7 +43,8 @@ from visualization_msgs.msg import MarkerArray
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.extrinsics import SensorMount
-from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.common import (CycleTimes, declare, run, source_ns, wall_ns,
+                                      WARN_PERIOD_S)
 from koopman_nav.nodes.qos import STATE_QOS
 from koopman_nav.perception import Detections
 from koopman_nav.tracking import Tracker, TrackerConfig
@@ -46,7 +57,10 @@ NODE_PARAMETERS = {  # name: (default, description)
     'max_pose_age_s': (0.1, '[s] largest |odometry stamp - detections stamp| of the pose used'),
     'max_future_s': (0.5, '[s] detections stamped further ahead of the clock are rejected'),
     'detections_timeout_s': (1.0, '[s] no detections this long: tracks are withheld (stale)'),
+    'publish_on_detections': (True, 'publish the tracks as soon as detections are fed (the '
+                              'timer then only republishes when none went out)'),
 }
+WATCHDOG_PERIODS = 1.5  # [periods] the timer republishes when no tracks went out this long
 
 
 class TrackerNode(Node):
@@ -60,6 +74,10 @@ class TrackerNode(Node):
         self.tracker = Tracker(TrackerConfig.from_parameters(p, 'tracking'))
         self._period_s = 1.0 / float(p['publish_rate_hz'])
         self._stamp_s = None
+        self._on_detections_publish = bool(p['publish_on_detections'])
+        self._published_s = None  # node-clock time of the newest tracks publication
+        self._source = None  # DDS source timestamp [ns] of the detections at _stamp_s
+        self._shared_stamp_s = None  # the newest stamp whose share was recorded
         self._max_pose_age_s = float(p['max_pose_age_s'])
         self._max_future_s = float(p['max_future_s'])
         self._detections_timeout_s = float(p['detections_timeout_s'])
@@ -92,27 +110,29 @@ class TrackerNode(Node):
             return None, None
         return position, orientation
 
-    def _on_detections(self, msg: PointCloud2) -> None:
+    def _on_detections(self, msg: PointCloud2, info) -> None:  # two arguments: the info too
         with self.cycle_times.measure():
-            self._update(msg)
+            if self._update(msg, source_ns(info)) and self._on_detections_publish:
+                self._publish()
 
-    def _now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
-
-    def _update(self, msg: PointCloud2) -> None:
+    def _update(self, msg: PointCloud2, source: int | None = None) -> bool:
+        """Feed one detection cloud; whether it was fed."""
+        start = time.perf_counter()
         try:
-            values = conv.cloud_to_array(msg, conv.DETECTION_FIELDS).astype(np.float64)
+            values = conv.cloud_to_array(msg, conv.DETECTION_FIELDS, np.float64)
         except ValueError as error:
             self.get_logger().warn(f'skipped malformed detections: {error}',
                                    throttle_duration_sec=WARN_PERIOD_S)
-            return
+            return False
+        self.cycle_times.record('stage.convert', time.perf_counter() - start)
+        start = time.perf_counter()
         stamp_s = conv.stamp_to_seconds(msg.header.stamp)
         now_s = self._now_s()
         if stamp_s > now_s + self._max_future_s:
             self.get_logger().warn(f'rejected detections stamped {stamp_s - now_s:.2f} s in the '
                                    f'future (> max_future_s {self._max_future_s} s)',
                                    throttle_duration_sec=WARN_PERIOD_S)
-            return
+            return False
         if self._last_detections is not None and stamp_s == self._last_detections[0]:
             # Two clouds of one instant: redo that update with both (never drop either).
             _, previous, before = self._last_detections
@@ -128,10 +148,16 @@ class TrackerNode(Node):
         if self.tracker.stats.skipped_times > skipped:
             self.get_logger().warn(f'skipped detections stamped {stamp_s:.3f} s: not after the '
                                    'previous ones', throttle_duration_sec=WARN_PERIOD_S)
-        else:
-            self._stamp_s = stamp_s
-            self._last_detections = (stamp_s, values, before)
-            self._detections_received_s = now_s
+            return False
+        self._stamp_s = stamp_s
+        self._source = source
+        self._last_detections = (stamp_s, values, before)
+        self._detections_received_s = now_s
+        self.cycle_times.record('stage.track', time.perf_counter() - start)
+        return True
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_timer(self) -> None:
         if self._stamp_s is None:
@@ -141,6 +167,14 @@ class TrackerNode(Node):
             self.get_logger().warn(f'no detections for {silent_s:.1f} s (perception silent?): '
                                    f'tracks withheld', throttle_duration_sec=WARN_PERIOD_S)
             return
+        if (self._on_detections_publish and self._published_s is not None
+                and self._now_s() - self._published_s < WATCHDOG_PERIODS * self._period_s):
+            return
+        self._publish()
+
+    def _publish(self) -> None:
+        """The confirmed tracks as of the newest detections (and their markers if wanted)."""
+        start = time.perf_counter()
         tracks = [track for track in self.tracker.tracks if track.confirmed]
         rows = [np.column_stack([np.full(len(t.times_s), t.track_id), self._stamp_s - t.times_s,
                                  t.positions, np.full(len(t.times_s), t.radius)])
@@ -148,9 +182,15 @@ class TrackerNode(Node):
         values = np.vstack(rows) if rows else np.zeros((0, len(conv.TRACK_FIELDS)))
         self.tracks_pub.publish(conv.array_to_cloud(values, conv.TRACK_FIELDS, 'map',
                                                     self._stamp_s))
-        self.markers_pub.publish(conv.tracks_to_markers(
-            [t.track_id for t in tracks], [t.position for t in tracks],
-            [t.radius for t in tracks], 'map', self._stamp_s, 2.0 * self._period_s))
+        self._published_s = self._now_s()
+        if self.markers_pub.get_subscription_count() > 0:  # RViz (or a recorder) listens
+            self.markers_pub.publish(conv.tracks_to_markers(
+                [t.track_id for t in tracks], [t.position for t in tracks],
+                [t.radius for t in tracks], 'map', self._stamp_s, 2.0 * self._period_s))
+        self.cycle_times.record('stage.publish', time.perf_counter() - start)
+        if self._source is not None and self._shared_stamp_s != self._stamp_s:
+            self._shared_stamp_s = self._stamp_s
+            self.cycle_times.record('share', (wall_ns() - self._source) * 1e-9)
 
 
 def main(args: list[str] | None = None) -> None:

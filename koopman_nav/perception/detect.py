@@ -5,7 +5,8 @@ sensor frame); rotate and translate into ``map`` with the UAV pose at the scan t
 ground plane by RANSAC (open3d ``segment_plane``) on the points below the sensor, accept it only
 if it is nearly level, below the sensor and well supported (so a scene without ground, or with a
 slanted floor, still works) and drop the points on or under it; voxel-downsample when many points
-remain; cluster with DBSCAN (open3d ``cluster_dbscan``); drop small clusters. Each cluster gives
+remain; cluster with DBSCAN (the labels of open3d ``cluster_dbscan``, computed by
+:mod:`koopman_nav.perception.dbscan`); drop small clusters. Each cluster gives
 a centre, the centroid of eq. EQ_cluster_c or a least-squares sphere fit, and the radius of
 eq. EQ_cluster_r, the largest distance from that centre to the cluster's points.
 """
@@ -21,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 import open3d as o3d
 
 from koopman_nav.perception.config import PerceptionConfig
+from koopman_nav.perception.dbscan import dbscan_labels
 from koopman_nav.perception.sphere_fit import fit_circle_xy, fit_sphere, SphereFit
 
 STAGES = ('transform', 'ransac', 'clustering', 'fit')
@@ -136,10 +138,16 @@ def detect(points_sensor: ArrayLike, pose: Pose, config: PerceptionConfig | None
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f'points_sensor: expected shape (N, 3), got {points.shape}')
     input_count = points.shape[0]
-    finite = np.all(np.isfinite(points), axis=1)
-    points = points[finite]
+    finite_xyz = np.isfinite(points)
+    # Column by column: numpy's reductions along a length-3 axis are 30 times slower.
+    finite = finite_xyz[:, 0] & finite_xyz[:, 1] & finite_xyz[:, 2]
+    if not finite.all():  # the nodes hand over finite returns only: no copy then
+        points = points.compress(finite, axis=0)
     own = _self_mask(points, config)
-    points = points[~own] @ pose.rotation().T + pose.position
+    if own.any():
+        points = points.compress(~own, axis=0)
+    points = points @ pose.rotation().T  # the one transform into map
+    points += pose.position
     times['transform'] = time.perf_counter() - start
 
     start = time.perf_counter()
@@ -182,7 +190,8 @@ def _self_mask(points: NDArray[np.float64], config: PerceptionConfig) -> NDArray
     """(N,) True for the airframe's own returns (sensor frame)."""
     if config.self_filter_shape == 'sphere':
         return np.einsum('ij,ij->i', points, points) <= config.self_filter_radius_m ** 2
-    return np.all(np.abs(points) <= np.asarray(config.self_filter_half_extents_m), axis=1)
+    inside = np.abs(points) <= np.asarray(config.self_filter_half_extents_m)
+    return inside[:, 0] & inside[:, 1] & inside[:, 2]
 
 
 def _ground_plane(points: NDArray[np.float64], sensor: NDArray[np.float64],
@@ -221,12 +230,11 @@ def _clusters(points: NDArray[np.float64], config: PerceptionConfig
     """The clusters (each (K, 3)) with at least ``min_cluster_points``, and how many were not."""
     if points.shape[0] == 0:
         return [], 0
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     if points.shape[0] > config.voxel_max_points:
-        cloud = cloud.voxel_down_sample(config.voxel_size_m)
-        points = np.asarray(cloud.points)
-    labels = np.asarray(cloud.cluster_dbscan(config.cluster_eps_m,
-                                             config.cluster_min_neighbours))
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+        points = np.asarray(cloud.voxel_down_sample(config.voxel_size_m).points)
+    # open3d's cluster_dbscan labels, about ten times faster (koopman_nav.perception.dbscan)
+    labels = dbscan_labels(points, config.cluster_eps_m, config.cluster_min_neighbours)
     keep = labels != NOISE_LABEL
     labels, points = labels[keep], points[keep]
     if labels.size == 0:
