@@ -144,22 +144,6 @@ def _lifted_states(relative: NDArray[np.float64], lift: LinearLift, lags: tuple[
     return lift.transform(relative[index].reshape(index.shape[0], -1))
 
 
-def delay_states(positions: NDArray[np.float64], lags: tuple[int, ...]) -> NDArray[np.float64]:
-    """Row-wise delay states theta(j) = [p(j - l_0), p(j - l_1), ...] for j = max(lags) .. L-1.
-
-    Args
-    ----
-    positions: (L, 3) positions, oldest first.
-    lags: sample lags, starting at 0.
-
-    Returns
-    -------
-    (L - max(lags), 3 len(lags)) array.
-    """
-    index = _delay_index(positions.shape[0], tuple(lags))
-    return positions[index].reshape(index.shape[0], -1)
-
-
 def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: int,
                          rcond: float) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                                 NDArray[np.float64], NDArray[np.float64]]:
