@@ -47,6 +47,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from koopman_nav.mpc import MpcConfig, MpcPlanner, ObstaclePrediction, Plan
 from koopman_nav.parameters import config_options
+from koopman_nav.validation import non_negative
 from koopman_nav.prediction import forecast, KoopmanConfig, KoopmanPredictor
 from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.tracking import Track
@@ -67,12 +68,17 @@ class PipelineConfig:
     predictor: 'koopman', 'gp', 'constant_velocity' or 'static' (see the module docstring).
     feed: 'smoothed' (the tracker's Savitzky-Golay history) or 'raw' (its unsmoothed history),
         the samples fed to the predictors.
+    uncertainty_margin: the Koopman predictor's calibrated radius per step, times this, is
+        kept from each obstacle on top of R + R_i + delta (0: off) [-].
     """
 
     predictor: str = 'koopman'
     feed: str = 'smoothed'
+    uncertainty_margin: float = 0.0
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, 'uncertainty_margin', non_negative(
+            self.uncertainty_margin, 'uncertainty_margin'))
         if self.predictor not in PREDICTORS:
             raise ValueError(f'predictor: expected one of {PREDICTORS}, got {self.predictor!r}')
         if self.feed not in FEEDS:
@@ -98,16 +104,19 @@ class TrackPrediction:
     radius: the track's radius [m].
     fallback_reason: why the Koopman predictor fell back (None when it did not, and for the
         other predictors).
+    uncertainty_m: (H + 1,) extra distance per step the planner keeps [m] (the calibrated
+        radius times ``uncertainty_margin``), or None.
     """
 
     track_id: int
     positions: NDArray[np.float64]
     radius: float
     fallback_reason: str | None = None
+    uncertainty_m: NDArray[np.float64] | None = None
 
     def obstacle(self) -> ObstaclePrediction:
         """The planner's view of this prediction (the default safety margin)."""
-        return ObstaclePrediction(self.positions, self.radius)
+        return ObstaclePrediction(self.positions, self.radius, uncertainty_m=self.uncertainty_m)
 
 
 @dataclass
@@ -214,8 +223,14 @@ class ObstaclePredictors:
             if not np.all(np.isfinite(rollout)):
                 self.nonfinite_predictions += 1
                 rollout = np.repeat(history[-1:], self.horizon_steps + 1, axis=0)
+            uncertainty = None
+            if method == 'koopman' and self.pipeline.uncertainty_margin > 0.0:
+                radius = state.predictor.radius(steps)
+                widths = np.concatenate([[0.0], radius])[lag:lag + self.horizon_steps + 1]
+                widths = self.pipeline.uncertainty_margin * widths
+                uncertainty = widths if np.all(np.isfinite(widths)) else None
             predictions.append(TrackPrediction(track.track_id, rollout, float(track.radius),
-                                               reason))
+                                               reason, uncertainty))
         return predictions
 
 

@@ -49,11 +49,15 @@ class ObstaclePrediction:
     positions: (H + 1, 3) p_i,mu for mu = 0..H in the ENU map frame [m].
     radius: R_i, the radius of a sphere enclosing the obstacle [m], >= 0.
     safety_margin_m: delta_i [m], >= 0; None uses ``MpcConfig.safety_margin_m``.
+    uncertainty_m: (H + 1,) extra distance per step [m], >= 0 (the prediction's calibrated
+        error at that step), or None for none: the distance kept at step mu is then
+        R + R_i + delta_i + uncertainty_m[mu].
     """
 
     positions: NDArray[np.float64]
     radius: float
     safety_margin_m: float | None = None
+    uncertainty_m: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         try:
@@ -67,6 +71,14 @@ class ObstaclePrediction:
             raise ValueError('positions: expected finite values, got NaN or inf')
         positions.setflags(write=False)
         object.__setattr__(self, 'positions', positions)
+        if self.uncertainty_m is not None:
+            extra = np.array(self.uncertainty_m, dtype=np.float64)
+            if extra.shape != (positions.shape[0],) or not np.all(np.isfinite(extra)) or (
+                    np.any(extra < 0.0)):
+                raise ValueError(f'uncertainty_m: expected {positions.shape[0]} finite numbers '
+                                 f'>= 0, got shape {extra.shape}')
+            extra.setflags(write=False)
+            object.__setattr__(self, 'uncertainty_m', extra)
         object.__setattr__(self, 'radius', non_negative(self.radius, 'radius'))
         if self.safety_margin_m is not None:
             object.__setattr__(self, 'safety_margin_m',
@@ -202,9 +214,11 @@ class MpcPlanner:
                 + (config.safety_margin_m if o.safety_margin_m is None else o.safety_margin_m)
                 for o in obstacles])
             count = len(obstacles)
+            per_step = np.stack([np.zeros(horizon + 1) if o.uncertainty_m is None
+                                 else o.uncertainty_m for o in obstacles])
             normals[:count] = select_normals(position, centres, config.polytope)
-            offsets[:count] = distances[:, None] + np.einsum('ijk,ijk->ij', normals[:count],
-                                                             centres)
+            offsets[:count] = (distances[:, None] + per_step
+                               + np.einsum('ijk,ijk->ij', normals[:count], centres))
             active[:count] = True
         velocity_bounds, acceleration_bounds = velocity_envelope(state[VELOCITY], config)
         data = QpData(state=state, reference=reference, normals=normals, offsets_m=offsets,
