@@ -11,7 +11,7 @@ koopman_mpc:
     pipeline:
       predictor: koopman            # 'koopman', 'gp', 'constant_velocity' or 'static'
       feed: smoothed                # 'smoothed' (the tracks' SG history) or 'raw'
-      uncertainty_margin: 0.0       # [-] x the predictor's calibrated radius per step, kept on top
+      uncertainty_margin: 0.5       # [-] x the predictor's calibrated radius per step, kept on top
     # Koopman obstacle predictor, one per tracked obstacle (koopman_nav.prediction.KoopmanConfig).
     # The preset fills these; every value given here overrides it, so to fly the paper's literal
     # pipeline set preset: paper and remove the keys marked [preset].

@@ -64,7 +64,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 import json
 import math
 import os
@@ -151,7 +151,7 @@ def load_configs(path: str | Path = DEFAULT_PARAMETERS, predictor: str | None = 
     simulator = read_node_parameters(path, 'simulator')
     pipeline = PipelineConfig.from_parameters(mpc_node)
     if predictor is not None:
-        pipeline = PipelineConfig(predictor=predictor, feed=pipeline.feed)
+        pipeline = replace(pipeline, predictor=predictor)
     return LoopConfigs(
         perception=PerceptionConfig.from_parameters(
             read_node_parameters(path, 'perception_module')),
@@ -313,8 +313,7 @@ def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
     oracle = predictor == ORACLE
     if predictor is not None and not oracle:
         configs = LoopConfigs(**{**{f.name: getattr(configs, f.name) for f in fields(configs)},
-                                 'pipeline': PipelineConfig(predictor=predictor,
-                                                            feed=configs.pipeline.feed)})
+                                 'pipeline': replace(configs.pipeline, predictor=predictor)})
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario, lidar_defaults=configs.lidar)
     check_compatible(scenario, configs)

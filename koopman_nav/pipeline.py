@@ -74,7 +74,7 @@ class PipelineConfig:
 
     predictor: str = 'koopman'
     feed: str = 'smoothed'
-    uncertainty_margin: float = 0.0
+    uncertainty_margin: float = 0.5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'uncertainty_margin', non_negative(

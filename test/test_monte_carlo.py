@@ -166,3 +166,13 @@ def test_a_fault_preset_goes_into_every_mission_and_leaves_the_movers_alone():
     faulty = mc.generate_mission(4, 2, faults=degraded)
     assert Scenario.from_dict(faulty).faults == degraded
     assert {k: v for k, v in faulty.items() if k != 'faults'} == clean
+
+
+def test_a_later_unchecked_mover_on_the_start_does_not_break_the_generator():
+    """Seed 3: a mover drawn on the UAV's start used to make the loader refuse
+    the whole document while an earlier mover was being checked."""
+    from koopman_nav.bench.monte_carlo import generate_mission
+    from koopman_nav.sim.scenario import Scenario
+
+    for index in range(100):
+        Scenario.from_dict(generate_mission(3, index))

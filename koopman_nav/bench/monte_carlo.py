@@ -256,8 +256,15 @@ def generate_mission(seed: int, index: int, config: GeneratorConfig | None = Non
     times = np.arange(0.0, duration + config.check_step_s, config.check_step_s)
     for mover in range(count):
         for _ in range(config.max_redraws):
-            world = World(Scenario.from_dict(_without_faults(document)), seed=document['seed'])
-            if _mover_ok(world, mover, config, start, goal, times):
+            # Only the movers checked so far and this one: a later, unchecked draw may still
+            # start on the UAV, which the loader (rightly) refuses.
+            partial = {**_without_faults(document),
+                       'obstacles': document['obstacles'][:mover + 1]}
+            try:
+                world = World(Scenario.from_dict(partial), seed=document['seed'])
+            except ValueError:  # this draw starts inside the UAV, or another loader refusal
+                world = None
+            if world is not None and _mover_ok(world, mover, config, start, goal, times):
                 break
             document['obstacles'][mover] = _draw_mover(rng, config, start, goal)
         else:
