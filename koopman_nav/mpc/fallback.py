@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from koopman_nav.mpc.config import MpcConfig
-from koopman_nav.mpc.model import braking_inputs, INPUT_DIM, POSITION, STATE_DIM, VELOCITY
+from koopman_nav.mpc.model import braking_inputs, POSITION, ramped_inputs
 
 SPEED_FRACTIONS = (1.0, 0.5)  # [-] of v_max, the escape speeds tried
 # [m] margin an escape must gain over an infeasible QP plan to replace it: small against the
@@ -55,28 +55,6 @@ def _directions() -> NDArray[np.float64]:
 
 DIRECTIONS = _directions()
 
-
-def ramped_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
-                  state: NDArray[np.float64], target: NDArray[np.float64],
-                  config: MpcConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """References that reach the velocity ``target`` (3,) within the acceleration bound:
-    u_mu = v_mu + clip(target - v_mu, -a_max / K, a_max / K), clipped to +-v_max.
-
-    Returns
-    -------
-    inputs (H, 3) [m/s] and the states (H + 1, 6) they lead to.
-    """
-    v_max = np.asarray(config.max_velocity_m_s)
-    reach = np.asarray(config.max_acceleration_m_s2) / np.asarray(config.velocity_gain_per_s)
-    inputs = np.empty((config.horizon_steps, INPUT_DIM))
-    states = np.empty((config.horizon_steps + 1, STATE_DIM))
-    states[0] = state
-    for step in range(config.horizon_steps):
-        velocity = states[step, VELOCITY]
-        inputs[step] = np.clip(velocity + np.clip(target - velocity, -reach, reach),
-                               -v_max, v_max)
-        states[step + 1] = a_matrix @ states[step] + b_matrix @ inputs[step]
-    return inputs, states
 
 
 def worst_margin(states: NDArray[np.float64], centres: NDArray[np.float64],

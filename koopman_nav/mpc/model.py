@@ -75,7 +75,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 import scipy.linalg
 
 from koopman_nav.mpc.config import MpcConfig
@@ -167,18 +167,18 @@ def velocity_envelope(velocity_m_s: NDArray[np.float64], config: MpcConfig
     return velocity_bounds, acceleration_bounds
 
 
-def braking_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
-                   state: NDArray[np.float64], config: MpcConfig
-                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Braking to zero velocity within a_max: u_mu = v_mu - clip(v_mu, -a_max/K, a_max/K).
-
-    Each reference is clipped to +-v_max as well, so it is a valid command even when the
-    vehicle flies faster than v_max + a_max / K (then it brakes harder than a_max).
+def ramped_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
+                  state: NDArray[np.float64], target: ArrayLike, config: MpcConfig
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """References that reach the velocity ``target`` (3,) within the acceleration bound:
+    u_mu = v_mu + clip(target - v_mu, -a_max / K, a_max / K), clipped to +-v_max (so each is a
+    valid command even when the vehicle flies faster than v_max + a_max / K).
 
     Returns
     -------
     inputs: (H, 3) velocity references [m/s]; states: (H + 1, 6) the states they lead to.
     """
+    target = np.asarray(target, dtype=float)
     v_max = np.asarray(config.max_velocity_m_s)
     reach = np.asarray(config.max_acceleration_m_s2) / np.asarray(config.velocity_gain_per_s)
     inputs = np.empty((config.horizon_steps, INPUT_DIM))
@@ -186,9 +186,17 @@ def braking_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
     states[0] = state
     for step in range(config.horizon_steps):
         velocity = states[step, VELOCITY]
-        inputs[step] = np.clip(velocity - np.clip(velocity, -reach, reach), -v_max, v_max)
+        inputs[step] = np.clip(velocity + np.clip(target - velocity, -reach, reach),
+                               -v_max, v_max)
         states[step + 1] = a_matrix @ states[step] + b_matrix @ inputs[step]
     return inputs, states
+
+
+def braking_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
+                   state: NDArray[np.float64], config: MpcConfig
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Braking to zero velocity within a_max: :func:`ramped_inputs` toward zero."""
+    return ramped_inputs(a_matrix, b_matrix, state, np.zeros(INPUT_DIM), config)
 
 
 def stage_weights(config: MpcConfig) -> NDArray[np.float64]:
