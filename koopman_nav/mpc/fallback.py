@@ -56,7 +56,6 @@ def _directions() -> NDArray[np.float64]:
 DIRECTIONS = _directions()
 
 
-
 def worst_margin(states: NDArray[np.float64], centres: NDArray[np.float64],
                  distances: NDArray[np.float64], floor_m: float | None) -> float:
     """The smallest margin [m] over mu = 1..H of ``states``: |p_mu - c_i,mu| - d_i for the
