@@ -452,14 +452,14 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
     lock = threading.Lock()
     bag = None
     if record_path is not None and record_path.suffix == '.mcap':
-        from koopman_nav import recording
-        bag = recording.McapRecorder(record_path, metadata=record_metadata)
+        from koopman_nav.nodes import mcap_io
+        bag = mcap_io.McapRecorder(record_path, metadata=record_metadata)
         record = None
     else:
         record = record_path.open('w', encoding='utf-8') if record_path else None
     monitor = MissionMonitor(record, namespace)
     if bag is not None:
-        recording.subscribe_all(monitor.node, bag)
+        mcap_io.subscribe_all(monitor.node, bag)
     processes: list[NodeProcess] = []
     interrupted = threading.Event()
     previous_handlers = {sig: signal.signal(sig, lambda *_: interrupted.set())
@@ -543,7 +543,7 @@ def read_record(path: str | Path) -> list[dict[str, Any]]:
     """The lines of a ``--record`` file as dicts (a truncated last line is skipped); of an
     ``.mcap``, the same rows from its recorded topics."""
     if Path(path).suffix == '.mcap':
-        from koopman_nav.recording import mission_rows
+        from koopman_nav.nodes.mcap_io import mission_rows
         return mission_rows(path)
     rows = []
     for line in Path(path).read_text(encoding='utf-8').splitlines():

@@ -15,12 +15,10 @@ A file written here follows rosbag2's MCAP storage profile:
 - the log time of a message is the receipt time [ns, system clock], as ``ros2 bag record``
   stamps it; publish time is the same.
 
-:class:`McapRecorder` writes (topic, message or CDR bytes, log time); :func:`read_messages`
-reads a file back as (topic, type name, log time, message) with rclpy's deserialiser;
-:func:`mission_rows` turns a recorded mission into the rows
-:func:`koopman_nav.launch.record_figures` draws (the rows of the JSON-lines ``--record``);
-:func:`subscribe_all` records a live graph from an rclpy node with raw subscriptions (the CDR
-bytes as received, not re-serialised).
+:class:`McapRecorder` writes (topic, CDR bytes, log time); :func:`cdr_messages` reads a file
+back as (topic, type name, log time, CDR bytes). No rclpy here: serialising and deserialising
+messages, the live recording from a graph (raw subscriptions) and the mission rows of a
+recorded mission are in :mod:`koopman_nav.nodes.mcap_io`.
 
 Topic names are the constants below, taken from :mod:`koopman_nav.nodes.topics` (relative, so a
 namespace moves them; ``/clock``, ``/tf`` and ``/tf_static`` global); a recorded topic matches
@@ -30,11 +28,9 @@ a name when it is that name with or without a leading '/', or that name under a 
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Iterator, Mapping
 import importlib
 import json
-import math
 import os
 from pathlib import Path
 import re
@@ -42,7 +38,6 @@ import sys
 import time
 from typing import Any
 
-import numpy as np
 
 from koopman_nav.nodes import topics
 
@@ -218,16 +213,19 @@ def absolute_topic(topic: str) -> str:
 class McapRecorder:
     """An MCAP file in rosbag2's profile, written one message at a time.
 
-    ``write(topic, message, log_time_ns)`` takes an rclpy message (serialised here) or its CDR
-    bytes (then ``type_name`` is required); the schema and channel of a topic are written before
-    its first message. ``close()`` (or the context manager) writes the summary; a file that was
+    ``write(topic, message, log_time_ns)`` takes CDR bytes (then ``type_name`` is required) or,
+    given a ``serialize`` function (as :class:`koopman_nav.nodes.mcap_io.McapRecorder` passes
+    rclpy's), a message object; the schema and channel of a topic are written before its first
+    message. ``close()`` (or the context manager) writes the summary; a file that was
     not closed has no summary, and MCAP readers still recover its chunks.
     """
 
     def __init__(self, path: str | Path, metadata: Mapping[str, Any] | None = None,
-                 qos_profiles: Mapping[str, str] | None = None) -> None:
+                 qos_profiles: Mapping[str, str] | None = None,
+                 serialize: Callable[[Any], bytes] | None = None) -> None:
         from mcap.writer import CompressionType, Writer
 
+        self._serialize = serialize
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self.path.open('wb')
@@ -273,10 +271,12 @@ class McapRecorder:
             if type_name is None:
                 raise ValueError(f'{topic}: serialised bytes need their type_name')
             data = bytes(message)
+        elif self._serialize is None:
+            raise TypeError(f'{topic}: this recorder takes CDR bytes; to write message objects '
+                            f'use koopman_nav.nodes.mcap_io.McapRecorder (rclpy serialises)')
         else:
-            from rclpy.serialization import serialize_message
             type_name = type_name or type_name_of(message)
-            data = serialize_message(message)
+            data = self._serialize(message)
         topic = absolute_topic(topic)
         package, name = _split_type(type_name)
         channel_id = self._channel(topic, f'{package}/msg/{name}')
@@ -305,21 +305,6 @@ class McapRecorder:
 
 
 # --- reading -------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class RecordedMessage:
-    """One message of a file: ``topic`` (as stored), ``type_name``, ``log_time_ns`` and the
-    deserialised rclpy ``message``."""
-
-    topic: str
-    type_name: str
-    log_time_ns: int
-    message: Any
-
-    @property
-    def log_time_s(self) -> float:
-        return self.log_time_ns * 1e-9
-
 
 def topic_matches(recorded: str, wanted: str) -> bool:
     """``recorded`` (a stored, absolute name) is ``wanted`` with or without a leading '/', or
@@ -439,15 +424,13 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
     return {}
 
 
-def read_messages(path: str | Path, topics: Iterable[str] | None = None
-                  ) -> Iterator[RecordedMessage]:
-    """The messages of ``topics`` (names as :func:`topic_matches` takes them; None: all), in
-    log-time order (file order in a file without summary, see :func:`is_complete`),
-    deserialised with rclpy."""
-    from rclpy.serialization import deserialize_message
-
+def cdr_messages(path: str | Path, topics: Iterable[str] | None = None
+                 ) -> Iterator[tuple[str, str, int, bytes]]:
+    """(topic, type name, log time [ns], CDR bytes) of the messages of ``topics`` (names as
+    :func:`topic_matches` takes them; None: all), in log-time order (file order in a file
+    without summary, see :func:`is_complete`); deserialise them with
+    :func:`koopman_nav.nodes.mcap_io.read_messages`."""
     wanted = None if topics is None else list(topics)
-    classes: dict[str, type] = {}
     for schema, channel, message in _iter_records(path):
         if wanted is not None and not any(topic_matches(channel.topic, name)
                                           for name in wanted):
@@ -455,104 +438,7 @@ def read_messages(path: str | Path, topics: Iterable[str] | None = None
         if channel.message_encoding != MESSAGE_ENCODING or schema is None:
             raise RecordingError(f'{path}: {channel.topic} is encoded '
                                  f'{channel.message_encoding!r}, expected cdr')
-        cls = classes.get(schema.name)
-        if cls is None:
-            cls = classes[schema.name] = message_class(schema.name)
-        try:
-            decoded = deserialize_message(message.data, cls)
-        except Exception as error:  # noqa: BLE001 (bytes that are not this type's CDR)
-            raise RecordingError(f'{path}: a {schema.name} on {channel.topic} does not '
-                                 f'deserialise ({error})') from error
-        yield RecordedMessage(channel.topic, schema.name, message.log_time, decoded)
-
-
-def mission_rows(path: str | Path) -> list[dict[str, Any]]:
-    """The rows of the JSON-lines ``--record`` (one per ``sim/mission`` report, up to the final
-    outcome) from an MCAP: status, the last command, true obstacles and predicted paths, for
-    :func:`koopman_nav.launch.record_figures`."""
-    from koopman_nav import ros_conversions as conv
-
-    names = {MISSION_TOPIC: 'mission', CMD_TOPIC: 'command', TRUTH_TOPIC: 'truth',
-             MARKERS_TOPIC: 'markers', BRIDGE_STATE_TOPIC: 'bridge'}
-    kinds = {topic: names[name] for name, topic in resolve_topics(path, names).items()
-             if topic is not None}
-    rows: list[dict[str, Any]] = []
-    command = truth = None
-    predictions: list[list[list[float]]] = []
-    bridge_state = None
-    for item in read_messages(path, ['/' + topic.lstrip('/') for topic in kinds]):
-        kind = kinds[item.topic]
-        msg = item.message
-        if kind == 'command':
-            command = [msg.linear.x, msg.linear.y, msg.linear.z]
-        elif kind == 'truth':
-            try:
-                values = conv.cloud_to_array(msg, conv.OBSTACLE_FIELDS).astype(np.float64)
-            except ValueError:
-                continue
-            truth = values[:, :4].tolist()
-        elif kind == 'markers':
-            predictions = [[[p.x, p.y, p.z] for p in marker.points] for marker in msg.markers
-                           if marker.ns == PREDICTIONS_NAMESPACE]
-        elif kind == 'bridge':
-            bridge_state = msg.data
-        elif kind == 'mission':
-            try:
-                status = conv.mission_from_msg(msg)
-            except ValueError:
-                continue
-            rows.append({
-                'time_s': status.time_s, 'outcome': status.outcome,
-                'stamp_s': item.log_time_s, 'bridge_state': bridge_state,
-                'position': status.position.tolist(),
-                'distance_to_goal_m': status.distance_to_goal_m,
-                'clearance_m': status.clearance_m if math.isfinite(status.clearance_m) else None,
-                'collisions': status.collisions, 'command': command, 'obstacles': truth,
-                'predictions': predictions})
-            if status.finished:
-                break
-    return rows
-
-
-# --- live recording (rclpy) ----------------------------------------------------------------------
-
-def _qos_for(topic: str):
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-    bare = topic.lstrip('/')
-    if bare in LATCHED_TOPICS:
-        # deep: every report is kept (the latched publisher keeps its last one for late joiners)
-        return QoSProfile(depth=RECORD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    reliability = (ReliabilityPolicy.BEST_EFFORT if bare in BEST_EFFORT_TOPICS
-                   else ReliabilityPolicy.RELIABLE)
-    return QoSProfile(depth=RECORD_DEPTH, reliability=reliability)
-
-
-def subscribe_all(node: Any, recorder: McapRecorder,
-                  topics: Mapping[str, str] = GRAPH_TOPICS) -> list[Any]:
-    """Record ``topics`` ({name: type}) of a live graph into ``recorder`` from ``node``: one raw
-    subscription per topic (the CDR bytes as received, written unchanged), stamped on receipt
-    with the system clock. Names resolve against the node's namespace; the stored topic is the
-    resolved one. A type whose package is not installed (tf2_msgs with rclpy from PyPI) is
-    left out. Returns the subscriptions."""
-    subscriptions = []
-    for topic, type_name in topics.items():
-        try:
-            cls = message_class(type_name)
-            message_definition(type_name)
-        except RecordingError:
-            continue
-        holder: dict[str, str] = {}
-
-        def on_message(data: bytes, holder=holder, type_name=type_name) -> None:
-            recorder.write(holder['topic'], data, time.time_ns(), type_name=type_name)
-
-        subscription = node.create_subscription(cls, topic, on_message, _qos_for(topic),
-                                                raw=True)
-        holder['topic'] = subscription.topic_name
-        subscriptions.append(subscription)
-    return subscriptions
+        yield channel.topic, schema.name, message.log_time, message.data
 
 
 def summarise(path: str | Path) -> dict[str, Any]:
@@ -578,4 +464,3 @@ def format_summary(info: Mapping[str, Any]) -> list[str]:
     for topic, item in sorted(info['topics'].items()):
         lines.append(f"  {topic:<28} {item['type']:<40} {item['count']:>7}")
     return lines
-

@@ -113,6 +113,13 @@ class ReplayParameters:
                    int(perception.get('max_points', DEFAULT_MAX_POINTS)))
 
 
+def _mcap_io():
+    """The rclpy side of the recording (imported when a file is read or written: the rest of
+    this module imports without ROS)."""
+    from koopman_nav.nodes import mcap_io
+    return mcap_io
+
+
 def _through_float32(values: ArrayLike) -> NDArray[np.float64]:
     """What a float32 PointCloud2 field does to float64 values."""
     return np.asarray(values, dtype=np.float64).astype(np.float32).astype(np.float64)
@@ -255,7 +262,7 @@ def _odometry_table(path: Path, topic: str):
     from koopman_nav import ros_conversions as conv
 
     log_s, stamps, positions, velocities, orientations = [], [], [], [], []
-    for item in recording.read_messages(path, [topic]):
+    for item in _mcap_io().read_messages(path, [topic]):
         position, velocity, orientation, stamp_s = conv.odometry_to_arrays(item.message)
         if not (np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))):
             continue
@@ -291,7 +298,7 @@ def _node_inputs(path: Path, topics: dict[str, str | None]) -> list[_NodeInputs]
     names = [topics[k] for k in ('cmd', 'plan', 'markers', 'tracks') if topics[k]]
     events: list[dict[str, Any]] = []
     tracks: list[tuple[float, float, NDArray[np.float64]]] = []  # (log, stamp, newest rows)
-    for item in recording.read_messages(path, names):
+    for item in _mcap_io().read_messages(path, names):
         msg = item.message
         if item.topic == topics['cmd']:
             events.append({})
@@ -412,7 +419,7 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
     detected = None
     if align == 'node' and topics['detections'] is not None:
         detected = {conv.stamp_to_seconds(item.message.header.stamp)
-                    for item in recording.read_messages(path, [topics['detections']])}
+                    for item in _mcap_io().read_messages(path, [topics['detections']])}
     aligned = {'odometry_from_plan': 0, 'tracks_from_markers': 0}
     pending: list[tuple[float, float, Any]] = []  # (stamp_s, log_s, cloud) not yet processed
     tracks_ready_stamp = -math.inf  # newest recorded tracks stamp so far
@@ -445,7 +452,7 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
                 last_input_log_s = log_s
         pending[:] = keep
 
-    for item in recording.read_messages(path, wanted):
+    for item in _mcap_io().read_messages(path, wanted):
         if start_s is None:
             start_s = item.log_time_s
         msg = item.message
@@ -592,7 +599,7 @@ def record_scenario(scenario: Any, path: str | Path, configs: LoopConfigs | None
         steps = min(steps, max_steps)
     metadata = {'goal': goal.tolist(), 'scenario': scenario.name, 'seed': world.seed,
                 'source': 'koopman_nav.replay.record_scenario'}
-    with recording.McapRecorder(path, metadata=metadata) as recorder:
+    with _mcap_io().McapRecorder(path, metadata=metadata) as recorder:
         for k in range(steps):
             # The instant as the messages carry it (whole nanoseconds), as the nodes see it.
             t = conv.stamp_to_seconds(conv.seconds_to_stamp(world.time_s))

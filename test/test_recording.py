@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from koopman_nav import recording
+from koopman_nav.nodes import mcap_io
 from koopman_nav.evaluate import load_configs
 from koopman_nav.launch import read_record, record_figures
 from koopman_nav.replay import format_result, main as replay_main, record_scenario, replay
@@ -116,7 +117,7 @@ def test_written_file_reads_back_with_an_independent_reader(tmp_path):
     rng = np.random.default_rng(7)
     clouds = [rng.normal(size=(50 + k, 3)).astype(np.float32) for k in range(4)]
     path = tmp_path / 'small.mcap'
-    with recording.McapRecorder(path, metadata={'goal': [1.0, 2.0, 3.0]}) as recorder:
+    with mcap_io.McapRecorder(path, metadata={'goal': [1.0, 2.0, 3.0]}) as recorder:
         for k, points in enumerate(clouds):
             t = 0.2 * k
             recorder.write(recording.LIDAR_TOPIC, conv.points_to_cloud(points, 'lidar', t),
@@ -150,7 +151,7 @@ def test_written_file_reads_back_with_an_independent_reader(tmp_path):
     twist = next(d for _, topic, _, d in messages if topic == '/cmd_vel')
     assert (twist.linear.x, twist.linear.y, twist.linear.z) == (1.0, -0.5, 0.25)
     # koopman_nav's own reader (rclpy's deserialiser) agrees, and the metadata is there.
-    ours = list(recording.read_messages(path, [recording.LIDAR_TOPIC]))
+    ours = list(mcap_io.read_messages(path, [recording.LIDAR_TOPIC]))
     assert [m.type_name for m in ours] == ['sensor_msgs/msg/PointCloud2'] * 4
     np.testing.assert_array_equal(conv.cloud_to_array(ours[2].message), clouds[2])
     assert recording.read_metadata(path) == {'goal': [1.0, 2.0, 3.0]}
@@ -162,7 +163,7 @@ def test_a_file_that_is_not_mcap_is_refused_with_the_reason(tmp_path):
     bad = tmp_path / 'notes.mcap'
     bad.write_text('not a recording\n')
     with pytest.raises(recording.RecordingError, match='not an MCAP file'):
-        list(recording.read_messages(bad))
+        list(mcap_io.read_messages(bad))
     with pytest.raises(recording.RecordingError, match='cannot open'):
         recording.file_topics(tmp_path / 'missing.mcap')
 
@@ -216,8 +217,8 @@ def test_replay_without_commands_runs_one_step_per_scan(tmp_path, exact_configs)
     source = tmp_path / 'full.mcap'
     record_scenario(SCENARIO, source, exact_configs, max_steps=10)
     stripped = tmp_path / 'sensors.mcap'
-    with recording.McapRecorder(stripped, metadata=recording.read_metadata(source)) as out:
-        for item in recording.read_messages(source, [recording.LIDAR_TOPIC,
+    with mcap_io.McapRecorder(stripped, metadata=recording.read_metadata(source)) as out:
+        for item in mcap_io.read_messages(source, [recording.LIDAR_TOPIC,
                                                      recording.ODOM_TOPIC]):
             out.write(item.topic, item.message, item.log_time_ns)
     result = replay(stripped, exact_configs)
@@ -272,7 +273,7 @@ def test_replay_exits_2_on_a_bad_file(tmp_path, capsys):
     assert 'cannot open' in capsys.readouterr().err
     from koopman_nav import ros_conversions as conv
     odom_only = tmp_path / 'odom_only.mcap'
-    with recording.McapRecorder(odom_only) as out:
+    with mcap_io.McapRecorder(odom_only) as out:
         out.write(recording.ODOM_TOPIC, conv.odometry_from_state(
             [0, 0, 2], [0, 0, 0], [0, 0, 0, 1], 0.0), 0)
     assert replay_main([str(odom_only)]) == 2
@@ -307,10 +308,10 @@ def test_raw_subscriptions_record_a_live_graph(context, tmp_path):
         recording.CMD_TOPIC: talker.create_publisher(Twist, 'cmd_vel', STATE_QOS),
         recording.MISSION_TOPIC: talker.create_publisher(String, 'sim/mission', LATCHED_QOS)}
     path = tmp_path / 'live.mcap'
-    recorder = recording.McapRecorder(path)
+    recorder = mcap_io.McapRecorder(path)
     topics = {name: recording.GRAPH_TOPICS[name] for name in publishers}
     try:
-        recording.subscribe_all(listener, recorder, topics)
+        mcap_io.subscribe_all(listener, recorder, topics)
         spin_until(executor, lambda: all(p.get_subscription_count() == 1
                                           for p in publishers.values()), 'matching')
         points = np.arange(30, dtype=np.float32).reshape(10, 3)
