@@ -41,7 +41,6 @@ import os
 from pathlib import Path
 import re
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -50,10 +49,10 @@ from typing import Any, TextIO
 import numpy as np
 
 from koopman_nav.pipeline import PREDICTORS
+from koopman_nav.processes import (child_environment, NodeCommand, NodeProcess, PACKAGE_ROOT,
+                                   STOP_GRACE_S)
 from koopman_nav.sim import load_scenario, MissionStatus, Scenario
-from koopman_nav.nodes import topics
 
-PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_PARAMETERS = PACKAGE_ROOT / 'config' / 'koopman_nav.yaml'
 DEFAULT_SCENARIO = PACKAGE_ROOT / 'config' / 'scenarios' / 'paper_three_movers.yaml'
 NODE_MODULES = {  # node name: module whose main() runs it (the console entry's target)
@@ -70,7 +69,6 @@ VEHICLES = ('sim', 'px4')
 EXIT_SUCCESS, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 STARTUP_ALLOWANCE_S = 60.0  # [s] wall time for the processes to start and discover each other
 LOCKSTEP_PERIOD_BOUND_S = 1.0  # [s] a lockstep period waits at most this (lockstep_timeout_s)
-STOP_GRACE_S = 5.0  # [s] a node gets this long after SIGINT (then SIGTERM, as long again)
 # [s] px4_bridge's grace: above its exit_timeout_s (4 s), the wait for PX4 to confirm Hold
 BRIDGE_STOP_GRACE_S = 10.0
 # px4_bridge states that end the mission: (outcome, what the bridge did)
@@ -84,20 +82,11 @@ PROGRESS_PERIOD_S = 1.0  # [s] wall time between two progress lines
 REPORT_WAIT_S = 2.0
 SPIN_PERIOD_S = 0.05  # [s] the monitor's spin timeout (how fast it notices an ended mission)
 FIRST_DOMAIN, DOMAIN_SPAN = 10, 90  # a free ROS domain: 10..99 (Fast DDS ports need <= 101)
-PREDICTIONS_NAMESPACE = 'predictions'  # koopman_mpc's marker namespace of predicted paths
 # The timing series of /diagnostics (koopman_nav.nodes.common.CycleTimes.record): the node
 # that measures the end-to-end latency and the names of the series.
 LATENCY_NODE, LATENCY_SERIES, SHARE_SERIES, STAGE_PREFIX = ('koopman_mpc', 'latency', 'share',
                                                             'stage.')
 CPU_SERIES = 'cpu'  # the cycles' CPU time (koopman_nav.nodes.common.CPU_SERIES)
-
-
-@dataclass(frozen=True)
-class NodeCommand:
-    """One node process: its ``name`` and the ``argv`` that starts it."""
-
-    name: str
-    argv: list[str]
 
 
 def node_commands(scenario_path: Path, scenario: Scenario, *, params: Path,
@@ -252,194 +241,6 @@ def format_summary(outcome: Outcome) -> list[str]:
     return lines
 
 
-# --- processes ----------------------------------------------------------------------------------
-
-class NodeProcess:
-    """A node's process whose output lines are forwarded with a ``[name]`` prefix."""
-
-    def __init__(self, command: NodeCommand, env: dict[str, str], out: TextIO,
-                 lock: threading.Lock) -> None:
-        self.name = command.name
-        self._interrupted = False
-        # Its own session: Ctrl-C reaches the launcher only, which stops the nodes in order.
-        self.process = subprocess.Popen(command.argv, env=env, stdout=subprocess.PIPE,
-                                        stderr=subprocess.STDOUT, text=True, bufsize=1,
-                                        start_new_session=True,
-                                        preexec_fn=_interrupt_when_parent_dies)
-        self._thread = threading.Thread(target=self._forward, args=(out, lock), daemon=True)
-        self._thread.start()
-
-    def _forward(self, out: TextIO, lock: threading.Lock) -> None:
-        for line in self.process.stdout:
-            with lock:
-                out.write(f'[{self.name}] {line.rstrip()}\n')
-                out.flush()
-
-    def returncode(self) -> int | None:
-        """None while running, else the exit status."""
-        return self.process.poll()
-
-    def interrupt(self) -> None:
-        """SIGINT: the node's clean shutdown begins (``stop`` then sends no second one)."""
-        self._interrupted = self._signal(signal.SIGINT)
-
-    def _signal(self, sig: int) -> bool:
-        if self.process.poll() is not None:
-            return False
-        try:
-            os.killpg(self.process.pid, sig)
-        except ProcessLookupError:
-            return False
-        return True
-
-    def stop(self, grace_s: float = STOP_GRACE_S) -> int:
-        """SIGINT (a node's clean shutdown), then SIGTERM, then SIGKILL, each given
-        ``grace_s``; the exit status."""
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if sig == signal.SIGINT and self._interrupted:
-                pass  # already sent by interrupt(): give it its grace
-            elif not self._signal(sig):
-                break
-            try:
-                self.process.wait(timeout=grace_s)
-                break
-            except subprocess.TimeoutExpired:
-                continue
-        self.process.wait()
-        self._thread.join(timeout=STOP_GRACE_S)
-        return self.process.returncode
-
-
-_PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
-
-
-def _interrupt_when_parent_dies() -> None:
-    """In the child before exec: SIGINT when the launcher dies, even by SIGKILL, so no node is
-    orphaned (and px4_bridge still hands the vehicle over). Linux only; elsewhere a no-op."""
-    try:
-        import ctypes
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGINT, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
-
-
-def child_environment() -> dict[str, str]:
-    """The nodes' environment: this one, DDS on loopback, and this checkout importable."""
-    env = dict(os.environ)
-    # Mandatory here, and harmless elsewhere: discovery stays on this host.
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env['PYTHONUNBUFFERED'] = '1'
-    paths = [str(PACKAGE_ROOT)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p]
-    env['PYTHONPATH'] = os.pathsep.join(dict.fromkeys(paths))
-    return env
-
-
-# --- the monitor (the only part that needs rclpy) -------------------------------------------
-
-class MissionMonitor:
-    """An rclpy node in the launcher: the mission status, cycle times and the record."""
-
-    def __init__(self, record: TextIO | None, namespace: str = '') -> None:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import Twist
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import PointCloud2
-        from std_msgs.msg import String
-        from visualization_msgs.msg import MarkerArray
-
-        from koopman_nav import ros_conversions
-        from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
-
-        self._conv = ros_conversions  # imported here: the launcher's pure parts need no messages
-        self._context = Context()
-        rclpy.init(args=[], context=self._context)
-        self.node = rclpy.create_node('koopman_nav_launch', namespace=namespace or None,
-                                      context=self._context)
-        self.executor = SingleThreadedExecutor(context=self._context)
-        self.executor.add_node(self.node)
-        self.status: MissionStatus | None = None
-        self.bridge_state: str | None = None
-        self.bridge_failure = ''
-        self.cycle_ms: dict[str, dict[str, float]] = {}
-        self.timings_ms: dict[str, dict[str, dict[str, float]]] = {}
-        self._record = record
-        self._record_closed = False
-        self._command = None
-        self._truth = None
-        self._predictions: list[list[float]] = []
-        self.node.create_subscription(String, topics.SIM_MISSION, self._on_mission, LATCHED_QOS)
-        self.node.create_subscription(String, topics.BRIDGE_STATE, self._on_bridge_state,
-                                      LATCHED_QOS)
-        self.node.create_subscription(String, topics.BRIDGE_FAILURE, self._on_bridge_failure,
-                                      LATCHED_QOS)
-        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
-                                      STATE_QOS)
-        if record is not None:
-            self.node.create_subscription(Twist, topics.CMD_VEL, self._on_command, COMMAND_QOS)
-            self.node.create_subscription(PointCloud2, topics.SIM_OBSTACLES, self._on_truth,
-                                          STATE_QOS)
-            self.node.create_subscription(MarkerArray, topics.PLAN_MARKERS,
-                                          self._on_markers, STATE_QOS)
-
-    def _on_mission(self, msg) -> None:
-        try:
-            self.status = self._conv.mission_from_msg(msg)
-        except ValueError as error:
-            self.node.get_logger().warn(str(error))
-            return
-        if self._record is not None and not self._record_closed:
-            status = self.status
-            self._record_closed = status.finished  # the record ends with the outcome
-            self._record.write(json.dumps({
-                'time_s': status.time_s, 'outcome': status.outcome,
-                'stamp_s': self.node.get_clock().now().nanoseconds * 1e-9,
-                'bridge_state': self.bridge_state,
-                'position': status.position.tolist(),
-                'distance_to_goal_m': status.distance_to_goal_m,
-                'clearance_m': status.clearance_m if math.isfinite(status.clearance_m) else None,
-                'collisions': status.collisions, 'command': self._command,
-                'obstacles': self._truth, 'predictions': self._predictions}) + '\n')
-
-    def _on_bridge_state(self, msg) -> None:
-        self.bridge_state = msg.data
-
-    def _on_bridge_failure(self, msg) -> None:
-        self.bridge_failure = msg.data
-
-    def _on_diagnostics(self, msg) -> None:
-        self.cycle_ms.update(self._conv.cycle_times_from_diagnostics(msg))
-        self.timings_ms.update(self._conv.series_from_diagnostics(msg))
-
-    def _on_command(self, msg) -> None:
-        self._command = [msg.linear.x, msg.linear.y, msg.linear.z]
-
-    def _on_truth(self, msg) -> None:
-        try:
-            values = self._conv.cloud_to_array(msg, self._conv.OBSTACLE_FIELDS).astype(
-                np.float64)
-        except ValueError:
-            return
-        self._truth = values[:, :4].tolist()  # x y z radius
-
-    def _on_markers(self, msg) -> None:
-        self._predictions = [[[p.x, p.y, p.z] for p in marker.points]
-                             for marker in msg.markers if marker.ns == PREDICTIONS_NAMESPACE]
-
-    def spin_once(self, timeout_s: float) -> None:
-        """Handle the messages that arrived, waiting at most ``timeout_s``."""
-        self.executor.spin_once(timeout_sec=timeout_s)
-
-    def close(self) -> None:
-        """Destroy the node and shut this context down."""
-        import rclpy
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self._context)
-
-
 def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
                 record_path: Path | None = None, out: TextIO = sys.stdout,
                 progress_period_s: float = PROGRESS_PERIOD_S, namespace: str = '',
@@ -457,6 +258,8 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
         record = None
     else:
         record = record_path.open('w', encoding='utf-8') if record_path else None
+    from koopman_nav.nodes.mission_monitor import MissionMonitor  # rclpy: only here
+
     monitor = MissionMonitor(record, namespace)
     if bag is not None:
         mcap_io.subscribe_all(monitor.node, bag)

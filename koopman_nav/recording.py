@@ -92,7 +92,7 @@ MESSAGE_ENCODING = 'cdr'
 SCHEMA_ENCODING = 'ros2msg'
 DEFINITION_SEPARATOR = '=' * 80
 METADATA_NAME = 'koopman_nav'  # MCAP metadata record: the mission (goal, scenario, parameters)
-PREDICTIONS_NAMESPACE = 'predictions'  # koopman_mpc's marker namespace of predicted paths
+PREDICTIONS_NAMESPACE = 'predictions'  # = ros_conversions.PREDICTIONS_NAMESPACE (no messages here)
 PRIMITIVE_TYPES = frozenset({
     'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
     'uint32', 'int64', 'uint64', 'string', 'wstring'})

@@ -32,6 +32,7 @@ from koopman_nav.sim.world import MISSION_OUTCOMES, MissionStatus
 
 FLOAT32_BYTES = 4  # [bytes] size of a float32 field
 NANOSECONDS_PER_SECOND = 1_000_000_000
+PREDICTIONS_NAMESPACE = 'predictions'  # koopman_mpc's marker namespace of predicted paths
 XYZ = ('x', 'y', 'z')
 OBSTACLE_FIELDS = ('x', 'y', 'z', 'radius', 'vx', 'vy', 'vz')
 
@@ -450,7 +451,7 @@ def plan_to_markers(predicted_paths: Sequence[ArrayLike], plane_points: ArrayLik
     markers = [Marker(header=header, action=Marker.DELETEALL)]
     for index, path in enumerate(predicted_paths):
         marker = Marker(header=header, type=Marker.LINE_STRIP, action=Marker.ADD, id=index,
-                        ns='predictions')
+                        ns=PREDICTIONS_NAMESPACE)
         marker.scale.x = PREDICTION_LINE_WIDTH_M
         marker.color.g, marker.color.a = 1.0, 1.0
         marker.pose.orientation.w = 1.0
