@@ -36,8 +36,6 @@ Mission (each transition logged once; ``state`` holds the :class:`BridgeState`):
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
-import enum
 import logging
 import math
 
@@ -47,7 +45,14 @@ from numpy.typing import ArrayLike, NDArray
 from koopman_nav.mavlink import frames
 from koopman_nav.mavlink import protocol as proto
 from koopman_nav.mavlink.config import BridgeConfig
+from koopman_nav.mavlink.bridge_types import (_EXIT_MODES, _OFFBOARD_FLIGHT, _SILENT, BridgeState,
+                                              FINAL_STATES, open_connection, Setpoint, UavState)
+from koopman_nav.mavlink.commands import _Command, CommandService
 from koopman_nav.mavlink.protocol import mavlink, Px4AutoSubMode, Px4MainMode
+from koopman_nav.mavlink.telemetry import TelemetryHandling
+
+__all__ = ['BridgeState', 'FINAL_STATES', 'MavlinkBridge', 'open_connection', 'Setpoint',
+           'UavState']
 
 # We announce ourselves as a ground station: PX4 sends STATUSTEXT (e.g. "Failsafe activated")
 # only to links whose peer sent a GCS heartbeat (observed on PX4 v1.14 SITL).
@@ -55,91 +60,9 @@ OWN_MAV_TYPE = mavlink.MAV_TYPE_GCS
 # Hover ends (tracking again) only beyond this many goal tolerances from the goal: a vehicle
 # that overshoots a little while braking at the goal keeps hovering instead of chattering.
 HOVER_EXIT_TOLERANCES = 2.0
-MAX_MESSAGES_PER_UPDATE = 2000  # bound on the reads of one update (a flood cannot stall it)
-_WARNING_SEVERITY = mavlink.MAV_SEVERITY_WARNING  # STATUSTEXT at or below: logged as warnings
-_ARM_BACKOFF_FACTOR = 2.0  # the pause between TEMPORARILY_REJECTED arm requests doubles
 
 
-class BridgeState(str, enum.Enum):
-    """States of the mission; the value is what /px4_bridge/state publishes."""
-
-    WAITING_FOR_HEARTBEAT = 'waiting_for_heartbeat'
-    STREAMING = 'streaming'
-    OFFBOARD = 'offboard'
-    ARMING = 'arming'
-    TAKEOFF = 'takeoff'
-    TRACKING = 'tracking'
-    HOVER = 'hover'
-    LANDING = 'landing'
-    LANDED = 'landed'
-    LINK_LOST = 'link_lost'
-    FAILED = 'failed'
-    EXITING = 'exiting'
-    EXITED = 'exited'
-
-
-FINAL_STATES = frozenset({BridgeState.LANDED, BridgeState.LINK_LOST, BridgeState.FAILED,
-                          BridgeState.EXITED})
-# States in which the vehicle must stay armed in OFFBOARD under our setpoints.
-_OFFBOARD_FLIGHT = frozenset({BridgeState.TAKEOFF, BridgeState.TRACKING, BridgeState.HOVER})
-_SILENT = frozenset({BridgeState.WAITING_FOR_HEARTBEAT, BridgeState.LANDED,
-                     BridgeState.EXITED})  # no setpoints
-_EXIT_MODES = {'hold': proto.HOLD_MODE, 'land': (Px4MainMode.AUTO, Px4AutoSubMode.LAND)}
-
-
-@dataclass(frozen=True)
-class UavState:
-    """The vehicle's state in ROS conventions: ENU ``map`` and FLU ``base_link``.
-
-    position_enu [m] (PX4's local position plus ``local_origin_m``), velocity_enu [m/s] (in
-    the map frame), orientation_xyzw (FLU in ENU; the identity until an ATTITUDE arrives),
-    received_s: the caller's clock at receipt [s].
-    """
-
-    position_enu: NDArray[np.float64]
-    velocity_enu: NDArray[np.float64]
-    orientation_xyzw: NDArray[np.float64]
-    received_s: float
-
-
-@dataclass(frozen=True)
-class Setpoint:
-    """What the bridge streams: a velocity [m/s] or a position [m] in ENU ``map``, and the
-    heading ``yaw_enu`` [rad] (REP-103), or None to leave yaw to PX4."""
-
-    kind: str  # 'velocity' or 'position'
-    vector_enu: NDArray[np.float64]
-    yaw_enu: float | None
-
-
-@dataclass
-class _Command:
-    """A COMMAND_LONG in flight: its ACKs, resends and confirmation."""
-
-    command: int
-    params: tuple[float, ...]
-    what: str
-    attempts: int = 0
-    sent_s: float | None = None
-    first_sent_s: float | None = None
-    result: int | None = None      # the newest ACK result not yet looked at
-    accepted_s: float | None = None
-    rejected: bool = False
-    last_problem: str = 'no COMMAND_ACK'
-    pause_s: float = 0.0           # wait before the next attempt (after a refusal)
-
-
-def open_connection(config: BridgeConfig):
-    """The pymavlink connection of ``config`` (MAVLink 2, our system and component ids)."""
-    from pymavlink import mavutil  # imported here: protocol set MAVLINK20 first
-
-    return mavutil.mavlink_connection(config.connection, baud=config.baud_rate,
-                                      source_system=config.system_id,
-                                      source_component=config.component_id,
-                                      dialect=proto.DIALECT, autoreconnect=True)
-
-
-class MavlinkBridge:
+class MavlinkBridge(TelemetryHandling, CommandService):
     """The PX4 offboard bridge; see the module docstring for the mission.
 
     Public API: ``update(now_s)``, ``set_velocity_command(velocity_enu, now_s)``,
@@ -305,94 +228,6 @@ class MavlinkBridge:
         self._log.info(f'MAVLink connection {self.config.connection!r} open; waiting for '
                        f'the vehicle heartbeat')
 
-    def _read(self, now_s: float) -> None:
-        for _ in range(MAX_MESSAGES_PER_UPDATE):
-            try:
-                msg = self._conn.recv_msg()
-            except OSError as error:
-                self._log.error(f'MAVLink read failed: {error}; reopening the connection')
-                self.close()
-                return
-            if msg is None:
-                return
-            self._handle(msg, now_s)
-
-    def _handle(self, msg, now_s: float) -> None:
-        kind = msg.get_type()
-        if kind == 'BAD_DATA':
-            return
-        source = msg.get_srcSystem()
-        if kind == 'HEARTBEAT':
-            if not proto.is_autopilot_heartbeat(msg):
-                return
-            if self._target_system == 0:
-                self._target_system = source
-                self._log.info(f'vehicle: system {source}, component '
-                               f'{msg.get_srcComponent()}')
-            if source != self._target_system:
-                return
-            if self._target_component == 0:
-                self._target_component = msg.get_srcComponent()
-            self._heartbeat_s = now_s
-            self.vehicle_mode = int(msg.custom_mode)
-            self.vehicle_armed = proto.is_armed(msg.base_mode)
-            return
-        if self._target_system == 0 or source != self._target_system:
-            return
-        if kind == 'COMMAND_ACK':
-            if self._pending is not None and msg.command == self._pending.command and (
-                    getattr(msg, 'target_system', 0) in (0, self.config.system_id)):
-                self._pending.result = int(msg.result)
-        elif kind == 'LOCAL_POSITION_NED':
-            try:
-                local = proto.parse_local_position(msg)
-            except ValueError:
-                return
-            self.uav_state = UavState(frames.ned_to_enu(local.position_ned) + self._origin,
-                                      frames.ned_to_enu(local.velocity_ned),
-                                      self._attitude_xyzw, now_s)
-            self._uav_state_taken = False
-        elif kind == 'ATTITUDE':
-            angles = (msg.roll, msg.pitch, msg.yaw)
-            if all(math.isfinite(a) for a in angles):
-                self._attitude_xyzw = frames.euler_ned_frd_to_quaternion_enu_flu(*angles)
-                self._yaw_enu = frames.yaw_ned_to_enu(msg.yaw)
-        elif kind == 'EXTENDED_SYS_STATE':
-            self._landed_state = int(msg.landed_state)
-        elif kind == 'HOME_POSITION':
-            try:
-                home = frames.ned_to_enu(proto.parse_home_position(msg).position_ned)
-            except ValueError:
-                return
-            home = home + self._origin
-            if self.home_enu is None or np.linalg.norm(home - self.home_enu) > (
-                    self.config.takeoff_tolerance_m):
-                self._log.info(f'vehicle home at {np.round(home, 2).tolist()} m (map)')
-            self.home_enu = home
-        elif kind == 'SYS_STATUS':
-            self._unhealthy = proto.unhealthy_sensors(msg)
-        elif kind == 'PARAM_VALUE':
-            name = proto.param_name(msg)
-            if name in self.config.vehicle_parameters and name not in self.vehicle_parameters:
-                value = proto.param_value(msg)
-                self.vehicle_parameters[name] = value
-                self._log.info(f'vehicle parameter {name} = {value}')
-                self._check_parameter(name, value)
-        elif kind == 'STATUSTEXT':
-            text = msg.text.decode(errors='replace') if isinstance(msg.text, bytes) else msg.text
-            self._status_text = (text, now_s)
-            # Two call sites: rclpy's logger refuses one site with two severities.
-            if msg.severity <= _WARNING_SEVERITY:
-                self._log.warning(f'vehicle: {text}')
-            else:
-                self._log.info(f'vehicle: {text}')
-
-    def _check_parameter(self, name: str, value: float | int) -> None:
-        if name == 'COM_OF_LOSS_T' and value <= self.config.command_timeout_s:
-            self._log.warning(f'COM_OF_LOSS_T = {value} s is not above command_timeout_s = '
-                              f'{self.config.command_timeout_s} s: PX4 may fail safe before '
-                              f'the watchdog holds')
-
     # --- the state machine --------------------------------------------------------------
 
     def _enter(self, state: BridgeState, now_s: float, reason: str) -> None:
@@ -434,8 +269,8 @@ class MavlinkBridge:
 
     def _advance(self, now_s: float) -> None:
         cfg, state = self.config, self.state
-        if (self._heartbeat_s is not None and state not in (BridgeState.LINK_LOST,
-                                                             BridgeState.EXITED)
+        ended = (BridgeState.LINK_LOST, BridgeState.EXITED)
+        if (self._heartbeat_s is not None and state not in ended
                 and now_s - self._heartbeat_s > cfg.heartbeat_timeout_s):
             self._pending = None
             reason = (f'no vehicle heartbeat for {now_s - self._heartbeat_s:.1f} s '
@@ -530,12 +365,6 @@ class MavlinkBridge:
                             f'failsafe')
             self._enter(BridgeState.EXITED, now_s, 'exit timed out')
 
-    def _request_parameters(self) -> None:
-        self._parameters_requested = True
-        for name in self.config.vehicle_parameters:
-            self._send(lambda mav, name=name: mav.param_request_read_encode(
-                self._target_system, self._target_component, name.encode(), -1))
-
     def _initial_heading(self) -> float | None:
         cfg = self.config
         if cfg.yaw_mode == 'fixed':
@@ -547,91 +376,6 @@ class MavlinkBridge:
         return (self._goal is not None and self.uav_state is not None
                 and float(np.linalg.norm(self.uav_state.position_enu - self._goal))
                 <= tolerances * self.config.goal_tolerance_m)
-
-    def _run_command(self, now_s: float, confirmed: bool) -> bool:
-        """Serve the pending command; True once ``confirmed`` (by telemetry) holds.
-
-        Sends it, reads its ACKs, resends it after a rejection or ``ack_timeout_s`` without an
-        ACK, or when an accepted command is not confirmed within ``mode_confirm_timeout_s``;
-        after ``1 + command_retries`` attempts the bridge fails with the reason. An arm request
-        refused as TEMPORARILY_REJECTED is retried with a doubling pause until
-        ``arm_timeout_s`` instead, each refusal logged with what PX4 said.
-        """
-        command, cfg = self._pending, self.config
-        if command is None:
-            return confirmed
-        if confirmed:
-            self._pending = None
-            return True
-        arming = command.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
-        if command.result is not None:
-            result, command.result = command.result, None
-            if result == mavlink.MAV_RESULT_ACCEPTED:
-                if command.accepted_s is None:
-                    command.accepted_s = now_s
-            elif result != mavlink.MAV_RESULT_IN_PROGRESS:
-                command.rejected = True
-                command.accepted_s = None
-                command.last_problem = proto.result_name(result)
-                if arming and result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
-                    command.attempts -= 1  # not a try: PX4 is not ready yet
-                    command.pause_s = min(cfg.arm_retry_max_s, max(
-                        cfg.ack_timeout_s, command.pause_s * _ARM_BACKOFF_FACTOR))
-                    waited = now_s - (command.first_sent_s or now_s)
-                    self._log.warning(
-                        f'{command.what}: {command.last_problem} after {waited:.1f} s '
-                        f'({self._refusal_reason(command)}); retrying in '
-                        f'{command.pause_s:.1f} s, until {cfg.arm_timeout_s:.0f} s')
-                    if waited >= cfg.arm_timeout_s:
-                        self._fail(now_s, f'{command.what}: still {command.last_problem} '
-                                          f'after {waited:.1f} s '
-                                          f'({self._refusal_reason(command)})')
-                        return False
-                else:
-                    command.pause_s = cfg.ack_timeout_s
-                    self._log.warning(f'{command.what}: refused ({command.last_problem}; '
-                                      f'{self._refusal_reason(command)}), attempt '
-                                      f'{command.attempts} of {1 + cfg.command_retries}')
-        if command.accepted_s is not None:
-            if now_s - command.accepted_s < cfg.mode_confirm_timeout_s:
-                return False
-            command.accepted_s = None
-            command.last_problem = 'accepted, but the heartbeat did not confirm it'
-            self._log.warning(f'{command.what}: {command.last_problem} within '
-                              f'{cfg.mode_confirm_timeout_s} s')
-            due = True
-        else:
-            wait_s = command.pause_s if command.rejected else cfg.ack_timeout_s
-            due = command.sent_s is None or now_s - command.sent_s >= wait_s
-            if due and command.sent_s is not None and not command.rejected:
-                command.last_problem = 'no COMMAND_ACK'
-                self._log.warning(f'{command.what}: no COMMAND_ACK within '
-                                  f'{cfg.ack_timeout_s} s')
-        if not due or self._conn is None:
-            return False
-        if command.attempts >= 1 + cfg.command_retries:
-            self._fail(now_s, f'{command.what} failed after {command.attempts} attempts '
-                              f'({command.last_problem})')
-            return False
-        self._send(lambda mav: proto.command_long(
-            mav, self._target_system, self._target_component, command.command, command.params,
-            confirmation=min(command.attempts, _UINT8_MAX)))
-        command.attempts += 1
-        command.sent_s = now_s
-        if command.first_sent_s is None:
-            command.first_sent_s = now_s
-        command.rejected = False
-        return False
-
-    def _refusal_reason(self, command: _Command) -> str:
-        """What PX4 said since the command was first sent, and its unhealthy sensors."""
-        parts = []
-        if self._status_text is not None and self._status_text[1] >= (
-                command.first_sent_s or 0.0):
-            parts.append(f'STATUSTEXT: {self._status_text[0].strip()!r}')
-        if self._unhealthy:
-            parts.append(f"unhealthy: {', '.join(self._unhealthy)}")
-        return '; '.join(parts) if parts else 'PX4 gave no reason'
 
     # --- output -------------------------------------------------------------------------
 
@@ -718,9 +462,6 @@ class MavlinkBridge:
         except OSError as error:
             self._log.error(f'MAVLink write failed: {error}; reopening the connection')
             self.close()
-
-
-_UINT8_MAX = 255  # COMMAND_LONG.confirmation is a uint8
 
 
 def _next_due(previous_s: float, period_s: float, now_s: float) -> float:
