@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from koopman_nav.bench import monte_carlo as mc
+from koopman_nav.bench import missions, monte_carlo as mc
 from koopman_nav.sim import Scenario, World
 
 SMALL_GENERATOR = {  # short missions with few movers: fast runs for the tests
@@ -50,7 +50,7 @@ def test_every_mover_crosses_the_line_and_keeps_clear_of_start_and_goal():
     times = np.arange(0.0, scenario.duration_s, config.check_step_s)
     start, goal = np.array(scenario.uav.start), np.array(scenario.uav.goal)
     for index in range(len(scenario.obstacles)):
-        assert mc._mover_ok(world, index, config, start, goal, times)
+        assert missions._mover_ok(world, index, config, start, goal, times)
     centres = world.obstacles_future(times)
     ends = np.minimum(np.linalg.norm(centres - start, axis=2),
                       np.linalg.norm(centres - goal, axis=2))
