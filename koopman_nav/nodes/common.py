@@ -71,9 +71,10 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError:
-        # A message taken while a signal shuts the context down fails in rclpy's C layer;
-        # at shutdown that is no error (any other time it is, and is raised).
+    except Exception:  # noqa: BLE001 - judged by whether a shutdown is under way
+        # A message taken or published while a signal shuts the context down fails in
+        # rclpy's C layer (RuntimeError, InvalidHandle, ...); at shutdown that is no error (any
+        # other time it is, and is raised).
         if rclpy.ok():
             raise
     finally:
