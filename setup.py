@@ -9,7 +9,8 @@ _HERE = Path(__file__).resolve().parent
 
 
 def _share_data_files():
-    """Install every file under config/ and launch/, keeping their sub-directories.
+    """
+    Install every file under config/ and launch/, keeping their sub-directories.
 
     config/foo.yaml lands in share/koopman_nav/config, config/scenarios/bar.yaml in
     share/koopman_nav/config/scenarios, launch/simulation.launch.py in share/koopman_nav/launch.

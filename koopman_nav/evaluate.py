@@ -1,4 +1,5 @@
-"""Headless evaluator: the whole pipeline of the paper in lockstep, without ROS.
+"""
+Headless evaluator: the whole pipeline of the paper in lockstep, without ROS.
 
 ``python -m koopman_nav.evaluate SCENARIO.yaml [--seed N] [--predictor koopman|gp|
 constant_velocity|static|oracle] [--perception lidar|truth] [--params FILE] [--json FILE]
@@ -73,10 +74,6 @@ import sys
 import time
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
-import yaml
-
 from koopman_nav.mpc import MpcConfig
 from koopman_nav.parameters import read_node_parameters
 from koopman_nav.perception import detect, PerceptionConfig, Pose
@@ -86,6 +83,9 @@ from koopman_nav.prediction import KoopmanConfig
 from koopman_nav.sim import LidarSpec, load_scenario, Scenario, UavSimConfig, World
 from koopman_nav.sim.world import GROUND_Z_M
 from koopman_nav.tracking import Track, Tracker, TrackerConfig
+import numpy as np
+from numpy.typing import NDArray
+import yaml
 
 DEFAULT_PARAMETERS = Path(__file__).resolve().parents[1] / 'config' / 'koopman_nav.yaml'
 METRIC_KEYS = ('reached_goal', 'time_to_goal_s', 'collisions', 'ground_collisions',
@@ -117,7 +117,8 @@ PERCEPTIONS = ('lidar', 'truth')  # the LiDAR pipeline, or detections from the g
 
 @dataclass(frozen=True)
 class LoopConfigs:
-    """The parameters of every core in the loop, as the nodes read them.
+    """
+    The parameters of every core in the loop, as the nodes read them.
 
     Attributes
     ----------
@@ -136,7 +137,8 @@ class LoopConfigs:
 
 def load_configs(path: str | Path = DEFAULT_PARAMETERS, predictor: str | None = None
                  ) -> LoopConfigs:
-    """Read every core's parameters from a ROS 2 parameter file (the nodes' own sections).
+    """
+    Read every core's parameters from a ROS 2 parameter file (the nodes' own sections).
 
     Args
     ----
@@ -179,7 +181,8 @@ def _group(parameters: Mapping[str, Any], prefix: str, cls: type) -> dict[str, A
 
 @dataclass
 class RunLog:
-    """Everything recorded per control period k = 0..steps-1 (the state before the step).
+    """
+    Everything recorded per control period k = 0..steps-1 (the state before the step).
 
     Attributes
     ----------
@@ -209,8 +212,10 @@ class RunLog:
 
 @dataclass
 class Evaluation:
-    """The outcome of :func:`evaluate`: ``metrics`` (the JSON object, keys
-    :data:`METRIC_KEYS`), the ``log`` of the run, and the ``scenario`` and ``configs`` used."""
+    """
+    The outcome of :func:`evaluate`: ``metrics`` (the JSON object, keys
+    :data:`METRIC_KEYS`), the ``log`` of the run, and the ``scenario`` and ``configs`` used.
+    """
 
     metrics: dict[str, Any]
     log: RunLog
@@ -220,8 +225,10 @@ class Evaluation:
 
 
 def check_compatible(scenario: Scenario, configs: LoopConfigs) -> None:
-    """ValueError naming the key when the scenario cannot be flown with these parameters: a
-    ``ts`` that is not the planner's (``mpc.ts``) or the tracker's (``tracking.ts``)."""
+    """
+    ValueError naming the key when the scenario cannot be flown with these parameters: a
+    ``ts`` that is not the planner's (``mpc.ts``) or the tracker's (``tracking.ts``).
+    """
     for name, value in (('mpc.ts', configs.mpc.ts), ('tracking.ts', configs.tracking.ts)):
         if not math.isclose(scenario.ts, value, rel_tol=TS_REL_TOL):
             raise ValueError(f'ts: the scenario\'s control period {scenario.ts:g} s is not the '
@@ -230,16 +237,20 @@ def check_compatible(scenario: Scenario, configs: LoopConfigs) -> None:
 
 @dataclass(frozen=True)
 class TruthDetections:
-    """Detections made from the ground truth (``--perception truth``): ``centres`` (M, 3) [m,
-    map] and ``radii`` (M,) [m], what :meth:`koopman_nav.tracking.Tracker.update` reads."""
+    """
+    Detections made from the ground truth (``--perception truth``): ``centres`` (M, 3) [m,
+    map] and ``radii`` (M,) [m], what :meth:`koopman_nav.tracking.Tracker.update` reads.
+    """
 
     centres: NDArray[np.float64]
     radii: NDArray[np.float64]
 
 
 def truth_detections(world: World, range_m: float) -> TruthDetections:
-    """Every obstacle whose surface lies within ``range_m`` of the UAV centre, at its true
-    centre and enclosing radius: perfect perception (no field of view, no occlusion)."""
+    """
+    Every obstacle whose surface lies within ``range_m`` of the UAV centre, at its true
+    centre and enclosing radius: perfect perception (no field of view, no occlusion).
+    """
     truth = world.obstacles_truth()
     radii = world.enclosing_radii()
     near = (np.linalg.norm(truth.centers - world.uav.position, axis=1) - radii) <= range_m
@@ -249,7 +260,8 @@ def truth_detections(world: World, range_m: float) -> TruthDetections:
 def oracle_predictions(world: World, t: float, ts: float, horizon_steps: int,
                        tracks: Sequence[Track] | None, range_m: float
                        ) -> list[TrackPrediction]:
-    """The oracle: true future centres at t + mu Ts, mu = 0..H, and true (enclosing) radii.
+    """
+    The oracle: true future centres at t + mu Ts, mu = 0..H, and true (enclosing) radii.
 
     ``tracks`` None: every obstacle within ``range_m`` of the UAV (the oracle of perception,
     tracking and prediction; ids -1, -2, ... by scenario index). Otherwise one prediction per
@@ -282,7 +294,8 @@ def oracle_predictions(world: World, t: float, ts: float, horizon_steps: int,
 def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
              predictor: str | None = None, configs: LoopConfigs | None = None,
              stop_on_collision: bool = True, perception: str = 'lidar') -> Evaluation:
-    """Fly ``scenario`` through simulator, perception, tracker, prediction and MPC in lockstep.
+    """
+    Fly ``scenario`` through simulator, perception, tracker, prediction and MPC in lockstep.
 
     Args
     ----
@@ -412,7 +425,8 @@ def _latency_ms(values_s: Sequence[float]) -> dict[str, float | None]:
 
 
 def prediction_errors(log: RunLog, horizon_steps: int) -> NDArray[np.float64]:
-    """Distances [m] between every scored predicted position and the truth it predicts.
+    """
+    Distances [m] between every scored predicted position and the truth it predicts.
 
     Each period k, each prediction is matched to the true obstacle whose centre at k is nearest
     its positions[0] (within :data:`MATCH_GATE_M`); positions[mu], mu = 1..H, is compared with
@@ -476,7 +490,8 @@ def _metrics(log: RunLog, world: World, time_to_goal: float | None, wall_s: floa
 # --- figures (the paper's Figs. 6-8) ----------------------------------------------------------
 
 def write_plots(evaluation: Evaluation, directory: str | Path) -> list[Path]:
-    """Write the mission figures as PNGs into ``directory`` (created if needed).
+    """
+    Write the mission figures as PNGs into ``directory`` (created if needed).
 
     Returns
     -------
@@ -593,9 +608,11 @@ def non_negative_seed(text: str) -> int:
 
 
 def check_output_file(path: str | Path, option: str) -> None:
-    """ValueError naming ``option`` unless ``path`` can be written (its folder exists and is
+    """
+    ValueError naming ``option`` unless ``path`` can be written (its folder exists and is
     writable, and the file, if it exists, is a writable file): checked before a run, so a typo
-    does not cost the run."""
+    does not cost the run.
+    """
     path = Path(path)
     parent = path.parent if str(path.parent) else Path('.')
     if path.is_dir():
@@ -608,8 +625,10 @@ def check_output_file(path: str | Path, option: str) -> None:
 
 
 def check_output_dir(path: str | Path, option: str) -> None:
-    """ValueError naming ``option`` unless the folder ``path`` exists and is writable or can be
-    created (the nearest existing ancestor is a writable folder); creates nothing."""
+    """
+    ValueError naming ``option`` unless the folder ``path`` exists and is writable or can be
+    created (the nearest existing ancestor is a writable folder); creates nothing.
+    """
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise ValueError(f'{option} {path}: exists and is not a directory')
@@ -621,8 +640,10 @@ def check_output_dir(path: str | Path, option: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The command line; returns the exit status (0 ran, 2 invalid arguments, scenario or
-    parameters, with a message naming the key or option on stderr)."""
+    """
+    The command line; returns the exit status (0 ran, 2 invalid arguments, scenario or
+    parameters, with a message naming the key or option on stderr).
+    """
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.evaluate',
                                      description=__doc__.splitlines()[0])
     parser.add_argument('scenario', help='scenario YAML file (config/scenarios/*.yaml)')
@@ -664,8 +685,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def read_configs(path: str | Path, predictor: str | None = None) -> LoopConfigs:
-    """:func:`load_configs`, with every way a parameter file can be bad (unreadable, not YAML,
-    a wrong value) as ValueError or OSError naming the file and the key."""
+    """
+    :func:`load_configs`, with every way a parameter file can be bad (unreadable, not YAML,
+    a wrong value) as ValueError or OSError naming the file and the key.
+    """
     try:
         return load_configs(path, predictor)
     except yaml.YAMLError as error:

@@ -1,4 +1,5 @@
-"""The LiDAR's mount on the airframe: the ``base_link -> lidar`` transform (REP-103 FLU).
+"""
+The LiDAR's mount on the airframe: the ``base_link -> lidar`` transform (REP-103 FLU).
 
 One frozen dataclass shared by the simulator (where it casts the rays from) and perception
 (which puts the returns into ``map`` with it), so the two agree by construction. Pure numpy.
@@ -9,18 +10,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from koopman_nav.mavlink.frames import matrix_to_quaternion_xyzw, quaternion_xyzw_to_matrix
 from koopman_nav.validation import finite
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 _AXES = 3
 
 
 @dataclass(frozen=True)
 class SensorMount:
-    """Where the sensor sits on ``base_link``.
+    """
+    Where the sensor sits on ``base_link``.
 
     translation_m: (x, y, z) of the sensor origin in ``base_link`` [m] (x forward, y left, z up).
     rpy_deg: its roll, pitch, yaw relative to ``base_link`` [deg] (extrinsic x-y-z, i.e.

@@ -1,4 +1,5 @@
-"""Multi-process launcher: the node graph as ``ros2 launch`` would start it, without ``launch``.
+"""
+Multi-process launcher: the node graph as ``ros2 launch`` would start it, without ``launch``.
 
 ``python -m koopman_nav.launch [--scenario FILE] [--lockstep] [--record FILE] [--vehicle sim|px4]
 [--seed N] [--predictor NAME] [--params FILE] [--timeout S] [--summary-json FILE]
@@ -46,12 +47,11 @@ import threading
 import time
 from typing import Any, TextIO
 
-import numpy as np
-
 from koopman_nav.pipeline import PREDICTORS
 from koopman_nav.processes import (child_environment, NodeCommand, NodeProcess, PACKAGE_ROOT,
                                    STOP_GRACE_S)
 from koopman_nav.sim import load_scenario, MissionStatus, Scenario
+import numpy as np
 
 DEFAULT_PARAMETERS = PACKAGE_ROOT / 'config' / 'koopman_nav.yaml'
 DEFAULT_SCENARIO = PACKAGE_ROOT / 'config' / 'scenarios' / 'paper_three_movers.yaml'
@@ -93,7 +93,8 @@ def node_commands(scenario_path: Path, scenario: Scenario, *, params: Path,
                   lockstep: bool = False, vehicle: str = 'sim', seed: int | None = None,
                   predictor: str | None = None, namespace: str = '',
                   python: str = sys.executable) -> list[NodeCommand]:
-    """The processes of the mission, each with the ``--ros-args`` that ros2 launch would pass.
+    """
+    The processes of the mission, each with the ``--ros-args`` that ros2 launch would pass.
 
     Every node reads ``params`` (the one parameter file); the launcher adds only what the
     scenario fixes (the goal, the scenario file, the seed), the mode (lockstep, vehicle) and
@@ -137,7 +138,8 @@ def format_progress(status: MissionStatus) -> str:
 
 @dataclass
 class Outcome:
-    """How the launch ended.
+    """
+    How the launch ended.
 
     ``reason``: 'goal_reached', 'collision', 'time_limit' (the mission's), 'vehicle_lost'
     (its telemetry stopped), 'vehicle_failed' (px4_bridge gave up: a refused command, PX4 left
@@ -200,8 +202,10 @@ class Outcome:
 
 
 def format_summary(outcome: Outcome) -> list[str]:
-    """The closing lines: outcome, time to goal, minimum clearance, collisions, the end-to-end
-    latency and each node's share, cycle times, the stages of every node's cycle."""
+    """
+    The closing lines: outcome, time to goal, minimum clearance, collisions, the end-to-end
+    latency and each node's share, cycle times, the stages of every node's cycle.
+    """
     data = outcome.summary()
     lines = [f"outcome: {data['outcome']}" + (f" ({data['detail']})" if data['detail'] else '')]
     if data['time_to_goal_s'] is not None:
@@ -245,11 +249,13 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
                 record_path: Path | None = None, out: TextIO = sys.stdout,
                 progress_period_s: float = PROGRESS_PERIOD_S, namespace: str = '',
                 record_metadata: dict[str, Any] | None = None) -> Outcome:
-    """Start ``commands``, watch the mission until it ends, stop every node; the outcome.
+    """
+    Start ``commands``, watch the mission until it ends, stop every node; the outcome.
 
     A ``record_path`` ending in ``.mcap`` records the graph's topics as a ROS 2 MCAP (with
     ``record_metadata``, e.g. the goal, in its ``koopman_nav`` metadata) until the nodes stop;
-    any other path gets the JSON lines."""
+    any other path gets the JSON lines.
+    """
     lock = threading.Lock()
     bag = None
     if record_path is not None and record_path.suffix == '.mcap':
@@ -343,8 +349,10 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
 # --- the record ---------------------------------------------------------------------------------
 
 def read_record(path: str | Path) -> list[dict[str, Any]]:
-    """The lines of a ``--record`` file as dicts (a truncated last line is skipped); of an
-    ``.mcap``, the same rows from its recorded topics."""
+    """
+    The lines of a ``--record`` file as dicts (a truncated last line is skipped); of an
+    ``.mcap``, the same rows from its recorded topics.
+    """
     if Path(path).suffix == '.mcap':
         from koopman_nav.nodes.mcap_io import mission_rows
         return mission_rows(path)
@@ -359,8 +367,10 @@ def read_record(path: str | Path) -> list[dict[str, Any]]:
 
 def record_figures(record: Sequence[dict[str, Any]], scenario: Scenario,
                    directory: str | Path) -> list[Path]:
-    """The mission figures (3D trajectory, distance to the nearest obstacle, top view with
-    predicted paths) from a ``--record``, through the evaluator's plotting."""
+    """
+    The mission figures (3D trajectory, distance to the nearest obstacle, top view with
+    predicted paths) from a ``--record``, through the evaluator's plotting.
+    """
     from koopman_nav.evaluate import Evaluation, LoopConfigs, RunLog, write_plots
     from koopman_nav.pipeline import TrackPrediction
 
@@ -398,8 +408,10 @@ def default_timeout_s(scenario: Scenario, lockstep: bool, real_time_factor: floa
 
 
 def isolate_dds(environ=os.environ) -> None:
-    """DDS on loopback and a domain of its own unless the caller chose them: this process (the
-    monitor) and every node then meet only each other."""
+    """
+    DDS on loopback and a domain of its own unless the caller chose them: this process (the
+    monitor) and every node then meet only each other.
+    """
     environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % DOMAIN_SPAN + FIRST_DOMAIN))
 

@@ -1,4 +1,5 @@
-"""ROS 2 parameter files read without ROS: flattening and typed config construction.
+"""
+ROS 2 parameter files read without ROS: flattening and typed config construction.
 
 The nodes get their parameters from rclpy; the headless tools (benchmarks, the evaluator) read
 the same ``config/*.yaml`` files through this module, so both run with the same values.
@@ -14,8 +15,10 @@ import yaml
 
 
 def merge_parameter_files(base: str | Path, *overlays: str | Path) -> dict[str, Any]:
-    """The document of ``base`` with every overlay laid over it, in order, as ROS 2 does with
-    several ``--params-file`` (a later file's value wins; nested groups merge key by key)."""
+    """
+    The document of ``base`` with every overlay laid over it, in order, as ROS 2 does with
+    several ``--params-file`` (a later file's value wins; nested groups merge key by key).
+    """
     def load(path: str | Path) -> dict[str, Any]:
         with open(path, encoding='utf-8') as stream:
             document = yaml.safe_load(stream) or {}
@@ -47,7 +50,8 @@ def write_merged_parameters(target: str | Path, base: str | Path, *overlays: str
 
 
 def read_node_parameters(path: str | Path, node: str) -> dict[str, Any]:
-    """The parameters of ``node`` in a ROS 2 parameter file, nested groups as dotted names.
+    """
+    The parameters of ``node`` in a ROS 2 parameter file, nested groups as dotted names.
 
     Raises ValueError when the file has no ``node: ros__parameters:`` section.
     """
@@ -81,7 +85,8 @@ def group(parameters: Mapping[str, Any], prefix: str) -> dict[str, Any]:
 
 def config_options(parameters: Mapping[str, Any], prefix: str, known: Iterable[str],
                    what: str) -> dict[str, Any]:
-    """The options of one config dataclass from flat ROS-style parameters.
+    """
+    The options of one config dataclass from flat ROS-style parameters.
 
     Takes the names under ``prefix.``, raises ValueError naming any that ``known`` lacks, and
     turns lists (as YAML and ROS give arrays) into tuples, as the frozen configs hold them.

@@ -1,4 +1,5 @@
-"""The per-period logic of the ``koopman_mpc`` node, shared with the headless evaluator; no rclpy.
+"""
+The per-period logic of the ``koopman_mpc`` node, shared with the headless evaluator; no rclpy.
 
 Every control period Ts the node (and :mod:`koopman_nav.evaluate`, which must agree with it)
 does the same three things, and this module is the one place that does them:
@@ -42,15 +43,14 @@ from dataclasses import dataclass, field, fields
 import math
 import time
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from koopman_nav.mpc import MpcConfig, MpcPlanner, ObstaclePrediction, Plan
 from koopman_nav.parameters import config_options
-from koopman_nav.validation import non_negative
 from koopman_nav.prediction import forecast, KoopmanConfig, KoopmanPredictor
 from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.tracking import Track
+from koopman_nav.validation import non_negative
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 PREDICTORS = ('koopman', 'gp', 'constant_velocity', 'static')
 FEEDS = ('smoothed', 'raw')
@@ -61,7 +61,8 @@ SAME_SAMPLE_FRACTION = 0.25
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """Options of the control step that are not the predictor's or the planner's own.
+    """
+    Options of the control step that are not the predictor's or the planner's own.
 
     Attributes
     ----------
@@ -87,15 +88,18 @@ class PipelineConfig:
     @classmethod
     def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'pipeline'
                         ) -> 'PipelineConfig':
-        """Build a config from flat ROS-style parameters, e.g. {'pipeline.predictor': 'gp'};
-        names absent keep their defaults, unknown names under ``prefix`` raise ValueError."""
+        """
+        Build a config from flat ROS-style parameters, e.g. {'pipeline.predictor': 'gp'};
+        names absent keep their defaults, unknown names under ``prefix`` raise ValueError.
+        """
         return cls(**config_options(parameters, prefix, (f.name for f in fields(cls)),
                                     'pipeline option'))
 
 
 @dataclass(frozen=True)
 class TrackPrediction:
-    """One confirmed track predicted over the horizon.
+    """
+    One confirmed track predicted over the horizon.
 
     Attributes
     ----------
@@ -129,7 +133,8 @@ class _TrackState:
 
 
 class ObstaclePredictors:
-    """One predictor per track id, refitted every T_kappa, predicting over the MPC horizon.
+    """
+    One predictor per track id, refitted every T_kappa, predicting over the MPC horizon.
 
     Args
     ----
@@ -162,7 +167,8 @@ class ObstaclePredictors:
         return self._states[track_id].predictor
 
     def update(self, t: float, tracks: Sequence[Track]) -> None:
-        """Feed the tracks' new samples, refit the due predictors, drop vanished ids.
+        """
+        Feed the tracks' new samples, refit the due predictors, drop vanished ids.
 
         Args
         ----
@@ -191,7 +197,8 @@ class ObstaclePredictors:
                 self.refits += 1
 
     def predict(self, t: float, tracks: Sequence[Track]) -> list[TrackPrediction]:
-        """Predictions of the confirmed tracks at t + mu Ts, mu = 0..H (call :meth:`update`
+        """
+        Predictions of the confirmed tracks at t + mu Ts, mu = 0..H (call :meth:`update`
         with the same tracks first).
 
         Returns
@@ -236,7 +243,8 @@ class ObstaclePredictors:
 
 @dataclass(frozen=True)
 class ControlOutput:
-    """The result of one :meth:`ControlStep.step`.
+    """
+    The result of one :meth:`ControlStep.step`.
 
     Attributes
     ----------
@@ -257,7 +265,8 @@ class ControlOutput:
 
 
 class ControlStep:
-    """Tracks, UAV state and goal in, the velocity reference out: the node's timer callback.
+    """
+    Tracks, UAV state and goal in, the velocity reference out: the node's timer callback.
 
     Args
     ----
@@ -284,7 +293,8 @@ class ControlStep:
 
     def step(self, t: float, position: ArrayLike, velocity: ArrayLike, goal: ArrayLike,
              tracks: Sequence[Track]) -> ControlOutput:
-        """One control period.
+        """
+        One control period.
 
         Args
         ----

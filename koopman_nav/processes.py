@@ -1,5 +1,7 @@
-"""The launcher's processes: one node a process, its output forwarded with a prefix, stopped
-in order (SIGINT, SIGTERM, SIGKILL), never orphaned. No ROS here."""
+"""
+The launcher's processes: one node a process, its output forwarded with a prefix, stopped
+in order (SIGINT, SIGTERM, SIGKILL), never orphaned. No ROS here.
+"""
 
 from __future__ import annotations
 
@@ -62,8 +64,10 @@ class NodeProcess:
         return True
 
     def stop(self, grace_s: float = STOP_GRACE_S) -> int:
-        """SIGINT (a node's clean shutdown), then SIGTERM, then SIGKILL, each given
-        ``grace_s``; the exit status."""
+        """
+        SIGINT (a node's clean shutdown), then SIGTERM, then SIGKILL, each given
+        ``grace_s``; the exit status.
+        """
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
             if sig == signal.SIGINT and self._interrupted:
                 pass  # already sent by interrupt(): give it its grace
@@ -83,8 +87,10 @@ _PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
 
 
 def _interrupt_when_parent_dies() -> None:
-    """In the child before exec: SIGINT when the launcher dies, even by SIGKILL, so no node is
-    orphaned (and px4_bridge still hands the vehicle over). Linux only; elsewhere a no-op."""
+    """
+    In the child before exec: SIGINT when the launcher dies, even by SIGKILL, so no node is
+    orphaned (and px4_bridge still hands the vehicle over). Linux only; elsewhere a no-op.
+    """
     try:
         import ctypes
         libc = ctypes.CDLL(None, use_errno=True)

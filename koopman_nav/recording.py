@@ -1,4 +1,5 @@
-"""ROS 2 MCAP recording and reading: the files ``ros2 bag``, Foxglove and PlotJuggler open.
+"""
+ROS 2 MCAP recording and reading: the files ``ros2 bag``, Foxglove and PlotJuggler open.
 
 A file written here follows rosbag2's MCAP storage profile:
 
@@ -37,7 +38,6 @@ import re
 import sys
 import time
 from typing import Any
-
 
 from koopman_nav.nodes import topics
 
@@ -106,9 +106,11 @@ class RecordingError(ValueError):
 # --- message definitions -------------------------------------------------------------------------
 
 def _share_prefixes(package: str) -> list[Path]:
-    """Where ``share/<package>`` may lie: AMENT_PREFIX_PATH, the prefix the package's Python
+    """
+    Where ``share/<package>`` may lie: AMENT_PREFIX_PATH, the prefix the package's Python
     module is installed under (``<prefix>/lib/pythonX.Y/site-packages/<package>``), this
-    interpreter's prefix."""
+    interpreter's prefix.
+    """
     prefixes = [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     try:
         from ament_index_python.packages import get_package_prefix
@@ -166,9 +168,11 @@ def _dependencies(package: str, text: str) -> list[str]:
 
 
 def message_definition(type_name: str) -> str:
-    """The full ``ros2msg`` definition of ``type_name`` as rosbag2 writes it: the type's
+    """
+    The full ``ros2msg`` definition of ``type_name`` as rosbag2 writes it: the type's
     ``.msg`` text, then each type it depends on (depth first, each once) after the separator
-    and a ``MSG: package/Type`` line."""
+    and a ``MSG: package/Type`` line.
+    """
     package, _ = _split_type(type_name)
     text = _msg_file(type_name).read_text(encoding='utf-8')
     parts = [text.rstrip('\n')]
@@ -211,7 +215,8 @@ def absolute_topic(topic: str) -> str:
 
 
 class McapRecorder:
-    """An MCAP file in rosbag2's profile, written one message at a time.
+    """
+    An MCAP file in rosbag2's profile, written one message at a time.
 
     ``write(topic, message, log_time_ns)`` takes CDR bytes (then ``type_name`` is required) or,
     given a ``serialize`` function (as :class:`koopman_nav.nodes.mcap_io.McapRecorder` passes
@@ -263,8 +268,10 @@ class McapRecorder:
 
     def write(self, topic: str, message: Any, log_time_ns: int | None = None,
               type_name: str | None = None) -> None:
-        """Write one message (an rclpy message, or CDR bytes with ``type_name``) on ``topic``
-        (made absolute) at ``log_time_ns`` [ns] (default: now, system clock)."""
+        """
+        Write one message (an rclpy message, or CDR bytes with ``type_name``) on ``topic``
+        (made absolute) at ``log_time_ns`` [ns] (default: now, system clock).
+        """
         if self._closed:
             return
         if isinstance(message, (bytes, bytearray, memoryview)):
@@ -307,8 +314,10 @@ class McapRecorder:
 # --- reading -------------------------------------------------------------------------------------
 
 def topic_matches(recorded: str, wanted: str) -> bool:
-    """``recorded`` (a stored, absolute name) is ``wanted`` with or without a leading '/', or
-    ``wanted`` (relative) under a namespace."""
+    """
+    ``recorded`` (a stored, absolute name) is ``wanted`` with or without a leading '/', or
+    ``wanted`` (relative) under a namespace.
+    """
     recorded, bare = recorded.lstrip('/'), wanted.lstrip('/')
     if wanted.startswith('/'):
         return recorded == bare
@@ -333,8 +342,10 @@ def _open_reader(path: str | Path):
 
 
 def _summary(reader: Any) -> Any:
-    """The file's summary, or None when it has none or it is unreadable (a recording that was
-    not closed: killed, or the disk filled)."""
+    """
+    The file's summary, or None when it has none or it is unreadable (a recording that was
+    not closed: killed, or the disk filled).
+    """
     try:
         return reader.get_summary()
     except Exception:  # noqa: BLE001 (garbage where the footer should be)
@@ -342,16 +353,20 @@ def _summary(reader: Any) -> Any:
 
 
 def is_complete(path: str | Path) -> bool:
-    """Whether the file has its summary (it was closed); a file without one is read record by
-    record up to its last complete chunk."""
+    """
+    Whether the file has its summary (it was closed); a file without one is read record by
+    record up to its last complete chunk.
+    """
     handle, reader, _ = _open_reader(path)
     with handle:
         return _summary(reader) is not None
 
 
 def _iter_records(path: str | Path) -> Iterator[tuple[Any, Any, Any]]:
-    """(schema, channel, message) of every message: in log-time order through the summary's
-    index, or, without a summary, in file order up to the first incomplete record."""
+    """
+    (schema, channel, message) of every message: in log-time order through the summary's
+    index, or, without a summary, in file order up to the first incomplete record.
+    """
     from mcap.reader import NonSeekingReader
 
     handle, reader, header = _open_reader(path)
@@ -426,10 +441,12 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
 
 def cdr_messages(path: str | Path, topics: Iterable[str] | None = None
                  ) -> Iterator[tuple[str, str, int, bytes]]:
-    """(topic, type name, log time [ns], CDR bytes) of the messages of ``topics`` (names as
+    """
+    (topic, type name, log time [ns], CDR bytes) of the messages of ``topics`` (names as
     :func:`topic_matches` takes them; None: all), in log-time order (file order in a file
     without summary, see :func:`is_complete`); deserialise them with
-    :func:`koopman_nav.nodes.mcap_io.read_messages`."""
+    :func:`koopman_nav.nodes.mcap_io.read_messages`.
+    """
     wanted = None if topics is None else list(topics)
     for schema, channel, message in _iter_records(path):
         if wanted is not None and not any(topic_matches(channel.topic, name)

@@ -1,4 +1,5 @@
-"""Offline replay of a recorded flight: perception, tracking, prediction and planning again.
+"""
+Offline replay of a recorded flight: perception, tracking, prediction and planning again.
 
 ``python -m koopman_nav.replay FILE.mcap [--params FILE] [--predictor NAME] [--goal X Y Z]
 [--lidar-topic T] [--odom-topic T] [--cmd-topic T] [--tracks-topic T] [--json FILE]
@@ -55,13 +56,12 @@ from pathlib import Path
 import sys
 from typing import Any
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from koopman_nav import recording
-from koopman_nav.replay_core import (_mcap_io, record_scenario, ReplayCore, ReplayParameters)
 from koopman_nav.evaluate import DEFAULT_PARAMETERS, load_configs, LoopConfigs
 from koopman_nav.pipeline import PREDICTORS
+from koopman_nav.replay_core import _mcap_io, record_scenario, ReplayCore, ReplayParameters
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = ['format_result', 'main', 'record_scenario', 'replay', 'ReplayCore',
            'ReplayParameters', 'ReplayResult', 'write_csv']
@@ -80,10 +80,12 @@ AGREEMENT_M_S = 1e-3  # [m/s] a replayed command this close to a recorded one ag
 
 @dataclass
 class ReplayResult:
-    """What :func:`replay` found. ``recorded`` and ``replayed`` are (N, 3) [m/s], one row per
+    """
+    What :func:`replay` found. ``recorded`` and ``replayed`` are (N, 3) [m/s], one row per
     recorded command (or per scan without them); ``active`` (N,) whether the replay ran a
     control step there (False: stale inputs, zero command); ``times_s`` (N,) log times [s]
-    from the file's first message."""
+    from the file's first message.
+    """
 
     path: Path
     topics: dict[str, str | None]
@@ -96,8 +98,10 @@ class ReplayResult:
     complete: bool = True  # False: the file has no summary (the recording was cut off)
 
     def comparison(self) -> dict[str, Any]:
-        """RMSE and largest |difference| per axis [m/s] over the commands where a step ran,
-        the largest difference norm, and the counts."""
+        """
+        RMSE and largest |difference| per axis [m/s] over the commands where a step ran,
+        the largest difference norm, and the counts.
+        """
         result: dict[str, Any] = {'commands': int(self.replayed.shape[0]),
                                   'compared': int(self.active.sum()),
                                   'stale': int((~self.active).sum())}
@@ -143,11 +147,13 @@ def _odometry_table(path: Path, topic: str):
 
 @dataclass
 class _NodeInputs:
-    """What koopman_mpc published with one recorded command: ``plan_start`` the first pose of
+    """
+    What koopman_mpc published with one recorded command: ``plan_start`` the first pose of
     its plan (the measured position propagated over ``mpc.command_latency_s``) and when it
     was logged, ``tracks_stamp_s`` the stamp of the tracks message its predictions start
     from (None unknown); ``planned`` False when no plan followed the command (the node
-    commanded zero on stale inputs)."""
+    commanded zero on stale inputs).
+    """
 
     planned: bool = True
     plan_start: NDArray[np.float64] | None = None
@@ -156,9 +162,11 @@ class _NodeInputs:
 
 
 def _node_inputs(path: Path, topics: dict[str, str | None]) -> list[_NodeInputs]:
-    """Per recorded command, what koopman_mpc published with it: the plan after the command
+    """
+    Per recorded command, what koopman_mpc published with it: the plan after the command
     (before the next), and the tracks message, logged by then, holding the newest sample a
-    predicted path of its markers starts at."""
+    predicted path of its markers starts at.
+    """
     from koopman_nav import ros_conversions as conv
 
     names = [topics[k] for k in ('cmd', 'plan', 'markers', 'tracks') if topics[k]]
@@ -208,10 +216,12 @@ def _node_inputs(path: Path, topics: dict[str, str | None]) -> list[_NodeInputs]
 def _odometry_for_plan(core: ReplayCore, used: _NodeInputs, window_s: float,
                        odom_log: NDArray[np.float64], odom_p: NDArray[np.float64],
                        odom_v: NDArray[np.float64]) -> int:
-    """The odometry (index) the node planned from: the one logged by the plan, within
+    """
+    The odometry (index) the node planned from: the one logged by the plan, within
     ``window_s`` before it, whose state propagated as the planner propagates it (its
     ``lead_state``, with the command in force) is the plan's first pose, within PLAN_MATCH_M;
-    the newest of equals; -1 when none is."""
+    the newest of equals; -1 when none is.
+    """
     count = int(np.searchsorted(odom_log, used.plan_log_s, side='right'))
     first = int(np.searchsorted(odom_log, used.plan_log_s - window_s, side='left'))
     planner = core.control_step.planner
@@ -230,7 +240,8 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
            cmd_topic: str = recording.CMD_TOPIC, tracks_topic: str = recording.TRACKS_TOPIC,
            goal_topic: str = recording.GOAL_TOPIC, plan_topic: str = recording.PLAN_TOPIC,
            markers_topic: str = recording.MARKERS_TOPIC, align: str = 'auto') -> ReplayResult:
-    """Replay the recording at ``path``; see the module docstring.
+    """
+    Replay the recording at ``path``; see the module docstring.
 
     ``align``: which inputs each control step gets. 'receipt': by log time, the newest
     odometry logged before the command and the scans of the tracks logged before it. 'node'

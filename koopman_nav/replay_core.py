@@ -1,7 +1,9 @@
-"""The replay's core: perception, tracker and control step fed as the graph feeds them
+"""
+The replay's core: perception, tracker and control step fed as the graph feeds them
 (:class:`ReplayCore`), its parameters, and :func:`record_scenario`, which writes a recording
 from the headless loop (the tests replay it). :mod:`koopman_nav.replay` compares a recording's
-commands with the replayed ones."""
+commands with the replayed ones.
+"""
 
 from __future__ import annotations
 
@@ -10,16 +12,15 @@ import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from koopman_nav import recording
 from koopman_nav.evaluate import load_configs, LoopConfigs
 from koopman_nav.extrinsics import SensorMount
 from koopman_nav.parameters import read_node_parameters
-from koopman_nav.perception import Detections, detect, Pose
+from koopman_nav.perception import detect, Detections, Pose
 from koopman_nav.pipeline import ControlOutput, ControlStep
 from koopman_nav.tracking import Tracker, tracks_from_rows
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 DEFAULT_MAX_POSE_AGE_S = 0.1  # [s] perception_module's and obstacle_tracker's default
 DEFAULT_STALE_INPUT_S = 0.5  # [s] koopman_mpc's default
@@ -30,9 +31,11 @@ COMMAND_LAG_NS = 1_000_000  # [ns] record_scenario logs a command this long afte
 
 @dataclass(frozen=True)
 class ReplayParameters:
-    """The nodes' parameters the replay needs besides the cores' configs: perception's
+    """
+    The nodes' parameters the replay needs besides the cores' configs: perception's
     ``max_pose_age_s``, ``lidar_frame``, ``max_points`` and ``lidar_mount`` (base_link ->
-    lidar), koopman_mpc's ``stale_input_s`` and ``goal``."""
+    lidar), koopman_mpc's ``stale_input_s`` and ``goal``.
+    """
 
     max_pose_age_s: float = DEFAULT_MAX_POSE_AGE_S
     stale_input_s: float = DEFAULT_STALE_INPUT_S
@@ -58,8 +61,10 @@ class ReplayParameters:
 
 
 def _mcap_io():
-    """The rclpy side of the recording (imported when a file is read or written: the rest of
-    this module imports without ROS)."""
+    """
+    The rclpy side of the recording (imported when a file is read or written: the rest of
+    this module imports without ROS).
+    """
     from koopman_nav.nodes import mcap_io
     return mcap_io
 
@@ -70,7 +75,8 @@ def _through_float32(values: ArrayLike) -> NDArray[np.float64]:
 
 
 class ReplayCore:
-    """Perception, tracker and control step, fed as the graph feeds them; no rclpy.
+    """
+    Perception, tracker and control step, fed as the graph feeds them; no rclpy.
 
     ``add_odometry`` every pose first (or as they come), ``add_scan`` each cloud, ``control``
     for each command.
@@ -97,8 +103,10 @@ class ReplayCore:
         self.fallbacks = 0  # replayed plans that fell back (a solver limit, infeasibility)
 
     def add_odometry(self, stamp_s: float, position: ArrayLike, orientation: ArrayLike) -> None:
-        """The base's pose [m, map] and quaternion xyzw at ``stamp_s``; the sensor's pose (the
-        mount composed on it) is kept, as perception and the tracker keep it."""
+        """
+        The base's pose [m, map] and quaternion xyzw at ``stamp_s``; the sensor's pose (the
+        mount composed on it) is kept, as perception and the tracker keep it.
+        """
         sensor_position, sensor_orientation = self.mount.sensor_pose(position, orientation)
         self._stamps.append(float(stamp_s))
         self._poses.append((np.asarray(sensor_position, dtype=np.float64),
@@ -115,8 +123,10 @@ class ReplayCore:
         return self._poses[index]
 
     def add_scan(self, stamp_s: float, points: ArrayLike) -> bool:
-        """Detect and track one cloud (N, 3) [m, sensor frame, valid returns]; False when
-        skipped (no pose, or not after the previous scan)."""
+        """
+        Detect and track one cloud (N, 3) [m, sensor frame, valid returns]; False when
+        skipped (no pose, or not after the previous scan).
+        """
         pose = self.pose_at(stamp_s)
         if pose is None:
             self.skipped_scans += 1
@@ -161,7 +171,8 @@ class ReplayCore:
 def record_scenario(scenario: Any, path: str | Path, configs: LoopConfigs | None = None,
                     seed: int | None = None, max_steps: int | None = None,
                     odom_per_period: int = 1) -> dict[str, int]:
-    """Fly ``scenario`` (a Scenario or its YAML path) in lockstep through the simulator and the
+    """
+    Fly ``scenario`` (a Scenario or its YAML path) in lockstep through the simulator and the
     :class:`ReplayCore` (one command per period Ts) and record it as the graph would: LiDAR
     clouds, odometry, commands, detections, tracks, the true obstacles, the mission and the
     predicted paths; the goal, scenario and seed in the ``koopman_nav`` metadata.

@@ -1,4 +1,5 @@
-"""The one module that converts ROS 2 messages to numpy arrays and back.
+"""
+The one module that converts ROS 2 messages to numpy arrays and back.
 
 It imports message classes but not rclpy, so it is unit-tested without ``rclpy.init``.
 PointCloud2 clouds are written as unorganised clouds of named float32 fields, little-endian.
@@ -19,16 +20,15 @@ import math
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped, TransformStamped, Twist
+from koopman_nav.mavlink.frames import quaternion_xyzw_to_matrix
+from koopman_nav.sim.uav import quaternion_from_z_axis
+from koopman_nav.sim.world import MISSION_OUTCOMES, MissionStatus
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header, String
 from visualization_msgs.msg import Marker, MarkerArray
-
-from koopman_nav.sim.uav import quaternion_from_z_axis
-from koopman_nav.mavlink.frames import quaternion_xyzw_to_matrix
-from koopman_nav.sim.world import MISSION_OUTCOMES, MissionStatus
 
 FLOAT32_BYTES = 4  # [bytes] size of a float32 field
 NANOSECONDS_PER_SECOND = 1_000_000_000
@@ -53,7 +53,8 @@ def stamp_to_seconds(stamp: Time) -> float:
 
 def array_to_cloud(values: ArrayLike, field_names: Sequence[str], frame_id: str,
                    stamp_s: float) -> PointCloud2:
-    """An unorganised PointCloud2 (height 1) of float32 fields.
+    """
+    An unorganised PointCloud2 (height 1) of float32 fields.
 
     Args
     ----
@@ -95,7 +96,8 @@ POINT_FIELD_NAMES = {PointField.INT8: 'int8', PointField.UINT8: 'uint8',
 
 def cloud_field_views(msg: PointCloud2, field_names: Sequence[str] = XYZ
                       ) -> list[NDArray[np.generic]]:
-    """Zero-copy (height, width) views of the named fields of a PointCloud2, in its own types.
+    """
+    Zero-copy (height, width) views of the named fields of a PointCloud2, in its own types.
 
     Each view reads the message's data buffer in place with the field's offset, the cloud's
     point_step and row_step as strides (so row padding and bytes between fields are skipped
@@ -143,7 +145,8 @@ def cloud_field_views(msg: PointCloud2, field_names: Sequence[str] = XYZ
 
 def cloud_to_array(msg: PointCloud2, field_names: Sequence[str] = XYZ,
                    dtype: type = np.float32) -> NDArray[np.floating]:
-    """The named fields of a PointCloud2 as a float32 (height * width, F) array (``dtype``:
+    """
+    The named fields of a PointCloud2 as a float32 (height * width, F) array (``dtype``:
     another type to read them into, e.g. float64, in the same single copy).
 
     Rows are the points in the message's order (row by row for an organised cloud, invalid
@@ -162,7 +165,8 @@ def cloud_to_array(msg: PointCloud2, field_names: Sequence[str] = XYZ,
 
 
 def valid_points_mask(points: ArrayLike) -> NDArray[np.bool_]:
-    """(N,) True for the real returns of (N, 3) points: finite and not exactly (0, 0, 0).
+    """
+    (N,) True for the real returns of (N, 3) points: finite and not exactly (0, 0, 0).
 
     LiDAR drivers keep a cloud organised by writing a placeholder where a beam saw nothing:
     NaN (velodyne_pointcloud's organised cloud, ouster-ros since 2024) or (0, 0, 0) (the
@@ -176,7 +180,8 @@ def valid_points_mask(points: ArrayLike) -> NDArray[np.bool_]:
 
 
 def cloud_to_points(msg: PointCloud2) -> NDArray[np.float32]:
-    """The real returns of a LiDAR cloud: float32 (M, 3) x y z [m] in the cloud's frame.
+    """
+    The real returns of a LiDAR cloud: float32 (M, 3) x y z [m] in the cloud's frame.
 
     Reads any layout :func:`cloud_to_array` reads (organised or not, extra fields, padding,
     FLOAT64 or big-endian coordinates) and drops the no-return placeholders (NaN or inf
@@ -195,7 +200,8 @@ def cloud_to_points(msg: PointCloud2) -> NDArray[np.float32]:
 def odometry_from_state(position: ArrayLike, velocity: ArrayLike, orientation_xyzw: ArrayLike,
                         stamp_s: float, frame_id: str = 'map',
                         child_frame_id: str = 'base_link') -> Odometry:
-    """nav_msgs/Odometry: pose and twist of the UAV, as nav_msgs defines them.
+    """
+    nav_msgs/Odometry: pose and twist of the UAV, as nav_msgs defines them.
 
     Args
     ----
@@ -219,8 +225,10 @@ def odometry_from_state(position: ArrayLike, velocity: ArrayLike, orientation_xy
 
 
 def _child_rotation(orientation_xyzw: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The rotation of the child frame in the parent; all-NaN for a degenerate quaternion, so
-    a velocity rotated by it is non-finite and consumers drop it."""
+    """
+    The rotation of the child frame in the parent; all-NaN for a degenerate quaternion, so
+    a velocity rotated by it is non-finite and consumers drop it.
+    """
     try:
         return quaternion_xyzw_to_matrix(orientation_xyzw)
     except ValueError:
@@ -242,9 +250,11 @@ def transform_from_pose(position: ArrayLike, orientation_xyzw: ArrayLike, stamp_
 
 def odometry_to_arrays(msg: Odometry) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                                 NDArray[np.float64], float]:
-    """(position (3,), velocity (3,), orientation xyzw (4,), stamp [s]) of an Odometry, all in
+    """
+    (position (3,), velocity (3,), orientation xyzw (4,), stamp [s]) of an Odometry, all in
     its parent frame (``map``): the twist, which nav_msgs puts in the child frame, is rotated
-    back by the orientation (non-finite if that quaternion is degenerate)."""
+    back by the orientation (non-finite if that quaternion is degenerate).
+    """
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
     v = msg.twist.twist.linear
     orientation = np.array([q.x, q.y, q.z, q.w])
@@ -269,7 +279,8 @@ def velocity_to_twist(velocity: ArrayLike) -> Twist:
 
 
 def mission_to_msg(status: MissionStatus) -> String:
-    """The simulator's mission status as a std_msgs/String holding one JSON object.
+    """
+    The simulator's mission status as a std_msgs/String holding one JSON object.
 
     Keys: time_s, outcome, distance_to_goal_m, clearance_m, min_clearance_m (null when there is
     no obstacle), collisions, position [x, y z]. JSON keeps ``ros2 topic echo`` readable and
@@ -321,7 +332,8 @@ def cycle_diagnostics(node_name: str, durations_s: Sequence[float], stamp_s: flo
                       percentiles: Sequence[float] = (50.0, 99.0),
                       series: Mapping[str, tuple[Sequence[float], int]] | None = None
                       ) -> DiagnosticArray:
-    """A /diagnostics message with one node's cycle times (count, p50, p99, max [ms]).
+    """
+    A /diagnostics message with one node's cycle times (count, p50, p99, max [ms]).
 
     The standard ROS diagnostics topic: any tool (rqt_runtime_monitor, the launcher) reads it.
     ``count`` is the number of cycles since the start (default: len(durations_s)); the
@@ -356,9 +368,11 @@ def _series_status(node_name: str, name: str, values_s: Sequence[float], total: 
 
 def series_from_diagnostics(msg: DiagnosticArray, nodes: Sequence[str] | None = None
                             ) -> dict[str, dict[str, dict[str, float]]]:
-    """{node: {series: {count, p50_ms, p95_ms, p99_ms, max_ms}}} of the timing statuses of a
+    """
+    {node: {series: {count, p50_ms, p95_ms, p99_ms, max_ms}}} of the timing statuses of a
     /diagnostics message (:func:`cycle_diagnostics`' ``series``); the cycle statuses, other
-    statuses and unreadable values are skipped."""
+    statuses and unreadable values are skipped.
+    """
     result: dict[str, dict[str, dict[str, float]]] = {}
     for status in msg.status:
         if status.message != 'timing' or ': ' not in status.name:
@@ -396,8 +410,10 @@ def _cycle_diagnostics(node_name: str, durations_s: Sequence[float], stamp_s: fl
 
 
 def cycle_times_from_diagnostics(msg: DiagnosticArray) -> dict[str, dict[str, float]]:
-    """{node: {count, p50_ms, p99_ms, max_ms}} of the cycle statuses in a /diagnostics message
-    (other statuses and unreadable values are skipped)."""
+    """
+    {node: {count, p50_ms, p99_ms, max_ms}} of the cycle statuses in a /diagnostics message
+    (other statuses and unreadable values are skipped).
+    """
     result = {}
     for status in msg.status:
         if not status.name.endswith(CYCLE_SUFFIX):
@@ -438,7 +454,8 @@ def positions_to_path(positions: ArrayLike, frame_id: str, stamp_s: float) -> Pa
 
 def plan_to_markers(predicted_paths: Sequence[ArrayLike], plane_points: ArrayLike,
                     plane_normals: ArrayLike, frame_id: str, stamp_s: float) -> MarkerArray:
-    """The MPC's view for RViz: a DELETEALL, each obstacle's predicted path (LINE_STRIP, ns
+    """
+    The MPC's view for RViz: a DELETEALL, each obstacle's predicted path (LINE_STRIP, ns
     'predictions') and its chosen constraint plane (a thin square, ns 'constraints').
 
     Args
@@ -477,7 +494,8 @@ def plan_to_markers(predicted_paths: Sequence[ArrayLike], plane_points: ArrayLik
 
 def tracks_to_markers(ids: ArrayLike, positions: ArrayLike, radii: ArrayLike, frame_id: str,
                       stamp_s: float, lifetime_s: float) -> MarkerArray:
-    """visualization_msgs/MarkerArray: a DELETEALL, then per track a sphere and an id label.
+    """
+    visualization_msgs/MarkerArray: a DELETEALL, then per track a sphere and an id label.
 
     Args
     ----

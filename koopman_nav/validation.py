@@ -1,4 +1,5 @@
-"""Checks of configuration values shared by the cores' config dataclasses (no rclpy).
+"""
+Checks of configuration values shared by the cores' config dataclasses (no rclpy).
 
 Each returns the value in its canonical type or raises a ValueError that names the field and
 says what was expected, so a bad parameter file fails at start-up with the reason.

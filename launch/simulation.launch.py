@@ -1,4 +1,5 @@
-"""ROS 2 launch file for a Jazzy install: the simulated mission's node graph.
+"""
+ROS 2 launch file for a Jazzy install: the simulated mission's node graph.
 
 ``ros2 launch koopman_nav simulation.launch.py [scenario:=FILE] [lockstep:=true|false]
 [vehicle:=sim|px4] [rviz:=true|false] [namespace:=NS] [exit_on_mission_end:=true|false]
@@ -19,8 +20,8 @@ import re
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 from launch import LaunchDescription
-from launch.actions import (DeclareLaunchArgument, EmitEvent, OpaqueFunction,
-                            RegisterEventHandler, SetEnvironmentVariable)
+from launch.actions import (DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler,
+                            SetEnvironmentVariable)
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration

@@ -1,4 +1,5 @@
-"""Shared pytest fixtures and session set-up for the koopman_nav test suite.
+"""
+Shared pytest fixtures and session set-up for the koopman_nav test suite.
 
 Importing this module keeps DDS on loopback for every test process: any test that starts rclpy
 inherits ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own, unless the

@@ -1,6 +1,8 @@
-"""PointCloud2 layouts of real LiDAR drivers, copied from their sources (cited per layout), and
+"""
+PointCloud2 layouts of real LiDAR drivers, copied from their sources (cited per layout), and
 a writer that packs values into them with numpy structured arrays, independently of
-koopman_nav.ros_conversions' reader. Used by test_ros_conversions and test_perception."""
+koopman_nav.ros_conversions' reader. Used by test_ros_conversions and test_perception.
+"""
 
 import array
 
@@ -14,9 +16,11 @@ NUMPY_TYPES = {PointField.INT8: 'i1', PointField.UINT8: 'u1', PointField.INT16: 
 
 def driver_cloud(layout, point_step, columns, height, width, row_padding=0, bigendian=False,
                  is_dense=False):
-    """A PointCloud2 with ``layout`` [(name, datatype, offset)], the values ``columns``
+    """
+    A PointCloud2 with ``layout`` [(name, datatype, offset)], the values ``columns``
     {name: (height * width,) array} (points row by row), and ``row_padding`` bytes after each
-    row."""
+    row.
+    """
     order = '>' if bigendian else '<'
     dtype = np.dtype({'names': [name for name, _, _ in layout],
                       'formats': [order + NUMPY_TYPES[kind] for _, kind, _ in layout],

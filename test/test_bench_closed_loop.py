@@ -1,14 +1,15 @@
-"""The closed-loop predictor ablation: its quick path gives a sane table for every predictor,
-and the scenarios written for it load and validate."""
+"""
+The closed-loop predictor ablation: its quick path gives a sane table for every predictor,
+and the scenarios written for it load and validate.
+"""
 
 from __future__ import annotations
 
 import json
 
-import pytest
-
 from koopman_nav.bench import closed_loop as bench
 from koopman_nav.sim import load_scenario
+import pytest
 
 SHORT_SCENARIO = bench.SCENARIO_DIR / 'single_circle.yaml'
 NEW_SCENARIOS = ('triple_orbit.yaml', 'long_crossings.yaml', 'far_figure8.yaml')

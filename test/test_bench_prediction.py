@@ -10,12 +10,11 @@ import subprocess
 import sys
 import warnings
 
-import numpy as np
-import pytest
-
 from koopman_nav.bench import prediction as bench
 from koopman_nav.bench.trajectories import Circle, Gerono, Line, sample, SmoothRandomPath
 from koopman_nav.prediction.gaussian_process import GP_DEFAULTS, gp_forecast
+import numpy as np
+import pytest
 
 TS_S = 0.2
 
@@ -176,6 +175,7 @@ def test_quick_benchmark_writes_its_report(tmp_path: Path, repo_root: Path):
 
 def test_ablation_has_a_row_per_setting_and_the_paper_is_worst():
     from dataclasses import replace as dc_replace
+
     from koopman_nav.bench import ablation
     from koopman_nav.bench.prediction import QUICK
     cfg = dc_replace(QUICK, runs_per_family=1, duration_s=45.0, workers=1,

@@ -1,10 +1,9 @@
 """DBSCAN: the labels of open3d's cluster_dbscan, point for point."""
 
+from koopman_nav.perception.dbscan import dbscan_labels, NOISE_LABEL
 import numpy as np
 import open3d as o3d
 import pytest
-
-from koopman_nav.perception.dbscan import dbscan_labels, NOISE_LABEL
 
 
 def _open3d_labels(points, eps, min_points):
@@ -23,8 +22,10 @@ def test_labels_are_open3d_s_on_random_clouds(seed):
 
 
 def test_labels_are_open3d_s_on_dense_touching_surfaces():
-    """Dense returns (far more neighbours than the nearest edges seeding the components),
-    spheres that touch through a thin bridge and isolated noise."""
+    """
+    Dense returns (far more neighbours than the nearest edges seeding the components),
+    spheres that touch through a thin bridge and isolated noise.
+    """
     rng = np.random.default_rng(3)
     directions = rng.normal(size=(600, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)

@@ -1,4 +1,5 @@
-"""The headless closed loop: koopman_nav.pipeline (the koopman_mpc node's per-period logic) and
+"""
+The headless closed loop: koopman_nav.pipeline (the koopman_mpc node's per-period logic) and
 the evaluator that flies a scenario through simulator, perception, tracker, prediction and MPC.
 """
 
@@ -11,19 +12,16 @@ from pathlib import Path
 import subprocess
 import sys
 
-import numpy as np
-import pytest
-import yaml
-
-from koopman_nav.evaluate import (evaluate, load_configs, METRIC_KEYS, prediction_errors,
-                                  RunLog)
+from koopman_nav.evaluate import evaluate, load_configs, METRIC_KEYS, prediction_errors, RunLog
 from koopman_nav.mpc import MpcConfig
 from koopman_nav.parameters import read_node_parameters
-from koopman_nav.pipeline import (ControlStep, ObstaclePredictors, PipelineConfig,
-                                  TrackPrediction)
+from koopman_nav.pipeline import ControlStep, ObstaclePredictors, PipelineConfig, TrackPrediction
 from koopman_nav.prediction import KoopmanConfig
 from koopman_nav.sim import Scenario
 from koopman_nav.tracking import Track, TrackStatus
+import numpy as np
+import pytest
+import yaml
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = REPO_ROOT / 'config' / 'scenarios'
@@ -111,8 +109,10 @@ def test_baseline_predictors_fly_the_paper_mission(predictor):
 
 
 def _underground_goal() -> Scenario:
-    """No obstacle, a goal 1 m below the ground: the planner is pulled into it (the loader
-    rejects such a goal, so it is put there after loading, as a goal topic could)."""
+    """
+    No obstacle, a goal 1 m below the ground: the planner is pulled into it (the loader
+    rejects such a goal, so it is put there after loading, as a goal topic could).
+    """
     scenario = Scenario.from_dict({
         'name': 'underground_goal', 'duration_s': 6.0, 'ts': TS,
         'uav': {'start': [0.0, 0.0, 1.5], 'goal': [6.0, 0.0, 1.0], 'radius': 0.3,

@@ -3,12 +3,11 @@
 import math
 from pathlib import Path
 
-import numpy as np
-import pytest
-
 from koopman_nav.extrinsics import SensorMount
 from koopman_nav.perception import detect, Pose
 from koopman_nav.sim import load_scenario, World
+import numpy as np
+import pytest
 
 SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
 MOUNT = SensorMount(translation_m=(0.1, 0.0, -0.05), rpy_deg=(0.0, 10.0, 0.0))
@@ -30,7 +29,8 @@ def test_the_mount_composes_with_the_base_pose():
 
 @pytest.mark.parametrize('name', ['head_on.yaml', 'single_circle.yaml'])
 def test_detections_with_a_mounted_lidar_stay_on_the_truth(name):
-    """0.1 m forward, 10 degrees pitch: perception with the mount puts the obstacle within
+    """
+    0.1 m forward, 10 degrees pitch: perception with the mount puts the obstacle within
     0.05 m of its true centre; ignoring the mount does not. (Movers at the UAV's height, wholly
     inside the +-15 degree beams: a sphere the beams clip is off by its clipping, mount or not.)
     """

@@ -1,15 +1,16 @@
-"""The evasive fallback (koopman_nav.mpc.fallback): a mover heading at a UAV whose QP fails must
-not just stop; braking stays the choice when it is safe."""
+"""
+The evasive fallback (koopman_nav.mpc.fallback): a mover heading at a UAV whose QP fails must
+not just stop; braking stays the choice when it is safe.
+"""
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from koopman_nav.mpc import MpcConfig, MpcPlanner, ObstaclePrediction
 from koopman_nav.mpc.fallback import (better_escape, BRAKING, ESCAPE_GAIN_M, escape_plan, EVASION,
-                                     prediction_arrays)
+                                      prediction_arrays)
 from koopman_nav.mpc.model import QpSolution
+import numpy as np
+import pytest
 
 RADIUS_M = 0.5  # [m] the mover
 SPEED_M_S = 1.5  # [m/s] its speed, straight at the UAV
@@ -36,8 +37,10 @@ def _mover(times: np.ndarray) -> np.ndarray:
 
 
 def _fly(planner: MpcPlanner, brake_only: bool) -> tuple[float, list[str]]:
-    """Hover at the goal (0, 0, 2), in the mover's way; the exact model.
-    Returns the smallest clearance [m] and the plans' statuses."""
+    """
+    Hover at the goal (0, 0, 2), in the mover's way; the exact model.
+    Returns the smallest clearance [m] and the plans' statuses.
+    """
     config = planner.config
     state = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
     goal = np.array([0.0, 0.0, 2.0])

@@ -1,5 +1,7 @@
-"""Sensor faults and the LiDAR rate in the World and the evaluator, the oracle references, and
-the scenarios and arguments the loader and the evaluator refuse (exit 2 naming the key)."""
+"""
+Sensor faults and the LiDAR rate in the World and the evaluator, the oracle references, and
+the scenarios and arguments the loader and the evaluator refuse (exit 2 naming the key).
+"""
 
 from __future__ import annotations
 
@@ -7,14 +9,12 @@ from dataclasses import replace
 from pathlib import Path
 import re
 
+from koopman_nav.evaluate import evaluate, load_configs, main, oracle_predictions, truth_detections
+from koopman_nav.sim import Scenario, World
+from koopman_nav.sim.faults import FAULT_PRESETS, FaultSpec
 import numpy as np
 import pytest
 import yaml
-
-from koopman_nav.evaluate import (evaluate, load_configs, main, oracle_predictions,
-                                  truth_detections)
-from koopman_nav.sim import Scenario, World
-from koopman_nav.sim.faults import FAULT_PRESETS, FaultSpec
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 HEAD_ON = REPO_ROOT / 'config' / 'scenarios' / 'head_on.yaml'

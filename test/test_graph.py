@@ -1,4 +1,5 @@
-"""The flying system: the node graph in one process, the launcher's processes, the evaluator.
+"""
+The flying system: the node graph in one process, the launcher's processes, the evaluator.
 
 - In-process: simulator + perception_module + obstacle_tracker + koopman_mpc in lockstep fly
   the paper's mission on one executor (sim time).
@@ -19,7 +20,6 @@ import time
 
 import numpy as np
 import pytest
-
 from ros_helpers import DEADLINE_S
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -35,11 +35,7 @@ TIME_TO_GOAL_AGREEMENT_S = 2.0
 
 def _fly_in_process(context, scenario, seed=None):
     """Fly ``scenario`` with the four nodes on one executor; (mission, commands, cmd times)."""
-    import rclpy
     from geometry_msgs.msg import Twist
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-
     from koopman_nav import ros_conversions as conv
     from koopman_nav.nodes.koopman_mpc_node import KoopmanMpcNode
     from koopman_nav.nodes.perception_node import PerceptionNode
@@ -48,6 +44,9 @@ def _fly_in_process(context, scenario, seed=None):
     from koopman_nav.nodes.tracker_node import TrackerNode
     from koopman_nav.parameters import read_node_parameters
     from koopman_nav.sim import load_scenario
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
 
     sim_time = Parameter('use_sim_time', value=True)
     goal = [float(c) for c in load_scenario(scenario).uav.goal]
@@ -171,11 +170,13 @@ def _free_udp_port():
 @pytest.mark.ros
 @pytest.mark.slow
 def test_launcher_flies_the_fake_px4_through_px4_bridge(tmp_path):
-    """--vehicle px4: the bridge takes the PX4-like test vehicle (refusing to arm for its first
+    """
+    --vehicle px4: the bridge takes the PX4-like test vehicle (refusing to arm for its first
     12 s after boot, like PX4 SITL, and longer than the nodes take to start on a loaded machine)
     through take-off to tracking about 14 s after launch; the
     simulator's world starts then, on the same clock as the vehicle's odometry, and the
-    mission reaches the goal; at the end the bridge leaves the vehicle in Hold."""
+    mission reaches the goal; at the end the bridge leaves the vehicle in Hold.
+    """
     port = _free_udp_port()
     params = tmp_path / 'px4.yaml'
     text = (REPO_ROOT / 'config' / 'koopman_nav.yaml').read_text(encoding='utf-8')
@@ -210,8 +211,10 @@ def test_launcher_flies_the_fake_px4_through_px4_bridge(tmp_path):
 @pytest.mark.ros
 @pytest.mark.slow
 def test_launcher_exits_at_once_when_px4_bridge_fails(tmp_path):
-    """A vehicle that refuses to arm: px4_bridge reaches 'failed' and the launcher exits 1 with
-    the reason, long before its timeout."""
+    """
+    A vehicle that refuses to arm: px4_bridge reaches 'failed' and the launcher exits 1 with
+    the reason, long before its timeout.
+    """
     port = _free_udp_port()
     params = tmp_path / 'px4.yaml'
     text = (REPO_ROOT / 'config' / 'koopman_nav.yaml').read_text(encoding='utf-8')

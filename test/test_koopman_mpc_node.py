@@ -3,19 +3,19 @@
 from pathlib import Path
 
 from geometry_msgs.msg import Twist
-from nav_msgs.msg import Odometry, Path as PathMsg
-import numpy as np
-import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from sensor_msgs.msg import PointCloud2
-
 from koopman_nav import ros_conversions as conv
 from koopman_nav.nodes.koopman_mpc_node import GROUPS, KoopmanMpcNode, NODE_PARAMETERS
 from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
 from koopman_nav.parameters import read_node_parameters
 from koopman_nav.tracking import tracks_from_rows
+from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path as PathMsg
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
 from ros_helpers import spin_until
+from sensor_msgs.msg import PointCloud2
 
 pytestmark = pytest.mark.ros
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'koopman_nav.yaml'
@@ -112,8 +112,10 @@ def test_commands_toward_the_goal_around_a_track_and_zero_without_fresh_inputs(c
 
 
 def test_goal_speed_and_margin_are_settable_at_run_time_and_validated(context):
-    """ros2 param set: the goal, mpc.max_velocity_m_s and mpc.safety_margin_m are applied
-    after validation; a bad value and a read-only parameter are refused with the reason."""
+    """
+    ros2 param set: the goal, mpc.max_velocity_m_s and mpc.safety_margin_m are applied
+    after validation; a bad value and a read-only parameter are refused with the reason.
+    """
     from rclpy.parameter import Parameter
 
     node = KoopmanMpcNode(context=context)

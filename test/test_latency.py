@@ -1,18 +1,19 @@
-"""End-to-end latency and node overheads (issue 16), as behaviour: the timings reach
+"""
+End-to-end latency and node overheads (issue 16), as behaviour: the timings reach
 /diagnostics and the launcher's summary, the MPC measures the latency of the scans it plans
 from, the wall time of a stamp under sim time, markers only for subscribers, the 10 Hz
-overlay. No timing is asserted."""
+overlay. No timing is asserted.
+"""
 
 from pathlib import Path
 import time
-
-import numpy as np
-import pytest
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.launch import format_summary, Outcome
 from koopman_nav.parameters import flatten, merge_parameter_files, read_node_parameters
 from koopman_nav.sim import load_scenario, MissionStatus
+import numpy as np
+import pytest
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 CONFIG = REPO_ROOT / 'config'
@@ -96,16 +97,15 @@ def _track_rows(positions, radius, ts=0.2):
 @pytest.mark.ros
 def test_the_mpc_plans_on_new_tracks_records_the_latency_and_markers_only_for_subscribers(
         context, monkeypatch):
-    import rclpy
     from geometry_msgs.msg import Twist
-    from nav_msgs.msg import Odometry
-    from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import PointCloud2
-    from visualization_msgs.msg import MarkerArray
-
     from koopman_nav.nodes.koopman_mpc_node import KoopmanMpcNode
     from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
+    from nav_msgs.msg import Odometry
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from ros_helpers import spin_until
+    from sensor_msgs.msg import PointCloud2
+    from visualization_msgs.msg import MarkerArray
 
     built = []
     original = KoopmanMpcNode._markers
@@ -168,15 +168,14 @@ def test_the_mpc_plans_on_new_tracks_records_the_latency_and_markers_only_for_su
 @pytest.mark.ros
 def test_the_tracker_publishes_on_detections_and_markers_only_for_subscribers(
         context, monkeypatch):
+    from koopman_nav.nodes import tracker_node
+    from koopman_nav.nodes.qos import STATE_QOS
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
+    from ros_helpers import spin_until
     from sensor_msgs.msg import PointCloud2
     from visualization_msgs.msg import MarkerArray
-
-    from koopman_nav.nodes import tracker_node
-    from koopman_nav.nodes.qos import STATE_QOS
-    from ros_helpers import spin_until
 
     built = []
     original = conv.tracks_to_markers
@@ -232,14 +231,13 @@ def test_the_tracker_publishes_on_detections_and_markers_only_for_subscribers(
 
 @pytest.mark.ros
 def test_the_wall_time_of_a_stamp_under_sim_time_comes_from_clock(context):
+    from koopman_nav.nodes.common import StampWallClock
+    from koopman_nav.nodes.qos import CLOCK_QOS
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from rosgraph_msgs.msg import Clock as ClockMsg
-
-    from koopman_nav.nodes.common import StampWallClock
-    from koopman_nav.nodes.qos import CLOCK_QOS
     from ros_helpers import spin_until
+    from rosgraph_msgs.msg import Clock as ClockMsg
 
     node = rclpy.create_node('sim_timed', context=context, parameter_overrides=[
         Parameter('use_sim_time', value=True)])

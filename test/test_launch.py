@@ -5,12 +5,11 @@ import math
 from pathlib import Path
 import sys
 
+from koopman_nav.launch import (default_timeout_s, format_progress, format_summary, node_commands,
+                                Outcome, read_record, record_figures)
+from koopman_nav.sim import load_scenario, MissionStatus
 import numpy as np
 import pytest
-
-from koopman_nav.launch import (default_timeout_s, format_progress, format_summary,
-                                node_commands, Outcome, read_record, record_figures)
-from koopman_nav.sim import load_scenario, MissionStatus
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = REPO_ROOT / 'config' / 'scenarios' / 'head_on.yaml'

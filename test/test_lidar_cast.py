@@ -1,10 +1,9 @@
 """The LiDAR's ray caster solves only the rays that hit: the same ranges as solving them all."""
 
-import numpy as np
-import pytest
-
 from koopman_nav.sim.lidar import beam_directions, ray_ranges, Shapes
 from koopman_nav.sim.scenario import LidarSpec
+import numpy as np
+import pytest
 
 
 def _dense_ranges(origin, directions, shapes):

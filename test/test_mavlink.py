@@ -1,4 +1,5 @@
-"""koopman_nav.mavlink: frames, protocol, config, and the bridge flying the PX4-like test vehicle.
+"""
+koopman_nav.mavlink: frames, protocol, config, and the bridge flying the PX4-like test vehicle.
 
 The bridge and the fake vehicle talk real MAVLink 2 over UDP on 127.0.0.1 (free ports, so runs
 can be parallel), but both are stepped on one simulated clock: every test is deterministic up
@@ -8,14 +9,12 @@ to loopback delivery, bounded in simulated time, and never sleeps.
 import math
 import socket
 
-import numpy as np
-import pytest
-
-from koopman_nav.mavlink import BridgeConfig, BridgeState, MavlinkBridge
-from koopman_nav.mavlink import frames
+from koopman_nav.mavlink import BridgeConfig, BridgeState, frames, MavlinkBridge
 from koopman_nav.mavlink import protocol as proto
 from koopman_nav.mavlink.fake_vehicle import FakeVehicle, FakeVehicleConfig, IDEAL
 from koopman_nav.mavlink.protocol import mavlink, Px4AutoSubMode, Px4MainMode
+import numpy as np
+import pytest
 
 DT_S = 0.01  # [s] simulated step of the bridge and the vehicle
 MISSION_TO_TRACKING = ['waiting_for_heartbeat', 'streaming', 'offboard', 'arming', 'takeoff',
@@ -53,8 +52,10 @@ def ideal(**options):
 
 
 class Flight:
-    """A bridge and a fake vehicle on 127.0.0.1, stepped together on a simulated clock; the
-    vehicle is :func:`ideal` unless a config is given."""
+    """
+    A bridge and a fake vehicle on 127.0.0.1, stepped together on a simulated clock; the
+    vehicle is :func:`ideal` unless a config is given.
+    """
 
     def __init__(self, vehicle_config=None, **bridge_options):
         port = free_udp_port()

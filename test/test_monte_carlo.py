@@ -1,17 +1,19 @@
-"""The Monte Carlo benchmark: the mission generator, the isolated runs, the attribution, the
-command line, and Dask giving the same results as local processes."""
+"""
+The Monte Carlo benchmark: the mission generator, the isolated runs, the attribution, the
+command line, and Dask giving the same results as local processes.
+"""
 
 from __future__ import annotations
 
 import os
 import threading
 
+from koopman_nav.bench import missions
+from koopman_nav.bench import monte_carlo as mc
+from koopman_nav.sim import Scenario, World
 import numpy as np
 import pytest
 import yaml
-
-from koopman_nav.bench import missions, monte_carlo as mc
-from koopman_nav.sim import Scenario, World
 
 SMALL_GENERATOR = {  # short missions with few movers: fast runs for the tests
     'distance_m': [7.0, 8.0], 'movers': [1, 2], 'crossing_fraction': [0.4, 0.6],
@@ -169,8 +171,10 @@ def test_a_fault_preset_goes_into_every_mission_and_leaves_the_movers_alone():
 
 
 def test_a_later_unchecked_mover_on_the_start_does_not_break_the_generator():
-    """Seed 3: a mover drawn on the UAV's start used to make the loader refuse
-    the whole document while an earlier mover was being checked."""
+    """
+    Seed 3: a mover drawn on the UAV's start used to make the loader refuse
+    the whole document while an earlier mover was being checked.
+    """
     from koopman_nav.bench.monte_carlo import generate_mission
     from koopman_nav.sim.scenario import Scenario
 

@@ -34,8 +34,10 @@ def test_tiny_benchmark_reports_every_backend_and_targets(tmp_path):
 
 
 def test_the_default_backend_gives_the_same_commands_under_load():
-    """Iteration-limited, no wall clock: a replay with the machine loaded gives bit-identical
-    commands (the replay also repeats the idle one exactly)."""
+    """
+    Iteration-limited, no wall clock: a replay with the machine loaded gives bit-identical
+    commands (the replay also repeats the idle one exactly).
+    """
     episodes = bench.target_episodes(TINY)
     idle = bench.run_targets(TINY, episodes)
     default = TINY.backends[0]

@@ -3,7 +3,6 @@
 from pathlib import Path
 
 import pytest
-
 from ros_helpers import spin_until
 
 pytestmark = pytest.mark.ros
@@ -14,15 +13,14 @@ GLOBAL_TOPICS = {'/rosout', '/parameter_events', '/clock', '/tf', '/tf_static'}
 
 
 def test_every_topic_service_and_node_lies_under_the_namespace(context):
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-
     from koopman_nav.nodes.koopman_mpc_node import KoopmanMpcNode
     from koopman_nav.nodes.perception_node import PerceptionNode
     from koopman_nav.nodes.px4_bridge_node import Px4BridgeNode
     from koopman_nav.nodes.simulator_node import SimulatorNode
     from koopman_nav.nodes.tracker_node import TrackerNode
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
 
     def make(node_type, *overrides):
         return node_type(context=context, namespace=NAMESPACE,

@@ -1,12 +1,13 @@
-"""Bad input at the nodes (issue 12, item 8): the real scan is never dropped, stale inputs stop
+"""
+Bad input at the nodes (issue 12, item 8): the real scan is never dropped, stale inputs stop
 being trusted, a planner exception becomes a hold, a foreign or huge cloud is refused or
-bounded. The nodes' callbacks are called directly, so every case is deterministic."""
+bounded. The nodes' callbacks are called directly, so every case is deterministic.
+"""
 
+from koopman_nav import ros_conversions as conv
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-
-from koopman_nav import ros_conversions as conv
 
 pytestmark = pytest.mark.ros
 

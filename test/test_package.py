@@ -1,4 +1,5 @@
-"""Packaging checks: package.xml, setup.cfg/setup.py, import hygiene, scripts and colcon build.
+"""
+Packaging checks: package.xml, setup.cfg/setup.py, import hygiene, scripts and colcon build.
 
 These guard the ament_python packaging that colcon, rosdep and ``ros2 run`` rely on, and the
 rule that everything outside :mod:`koopman_nav.nodes` stays importable without ROS 2.
@@ -10,8 +11,8 @@ import importlib
 import importlib.metadata
 import json
 import os
-import re
 from pathlib import Path
+import re
 import runpy
 import shutil
 import subprocess
@@ -204,7 +205,8 @@ _IMPORT_PROBE = textwrap.dedent('''
 
 
 def test_core_modules_import_without_rclpy():
-    """Import every module except the ROS adapters in a fresh interpreter; rclpy must stay out.
+    """
+    Import every module except the ROS adapters in a fresh interpreter; rclpy must stay out.
 
     The package is walked with pkgutil, so new modules are covered without editing this test.
     """
@@ -371,8 +373,10 @@ NODE_JOIN_DEADLINE_S = 60.0  # [s] bound on the wait for the installed nodes to 
 
 
 def _installed_nodes_join_the_graph(prefix, site_packages, env):
-    """Do what `ros2 run koopman_nav <node>` does for every node: start the installed
-    lib/koopman_nav/<node> with the workspace sourced, and see each node appear in the graph."""
+    """
+    Do what `ros2 run koopman_nav <node>` does for every node: start the installed
+    lib/koopman_nav/<node> with the workspace sourced, and see each node appear in the graph.
+    """
     import time
 
     import rclpy

@@ -5,11 +5,10 @@ from __future__ import annotations
 from dataclasses import fields
 from pathlib import Path
 
-import pytest
-
 from koopman_nav.mpc import MpcConfig
 from koopman_nav.parameters import flatten, group, read_node_parameters
 from koopman_nav.prediction import KoopmanConfig
+import pytest
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'koopman_nav.yaml'
 

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from koopman_nav.perception import (detect, FIT_CENTROID, fit_circle_xy, fit_sphere,
+                                    PerceptionConfig, Pose)
+from koopman_nav.sim import load_scenario, World
 import numpy as np
 import pytest
-
-from koopman_nav.perception import (detect, FIT_CENTROID, PerceptionConfig, Pose, fit_sphere,
-                                    fit_circle_xy)
-from koopman_nav.sim import load_scenario, World
 
 SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
 CENTRE_BOUND_M = 0.5  # [m] every in-view obstacle is detected within this of its true centre
@@ -149,8 +148,10 @@ def test_malformed_points_and_config_raise():
 
 
 def _ouster_like(points, rng, height=16, placeholder=np.nan):
-    """The scan's points in an organised ouster-ros cloud (os_point.h layout, see
-    lidar_layouts.py), in order, between no-return cells holding ``placeholder``."""
+    """
+    The scan's points in an organised ouster-ros cloud (os_point.h layout, see
+    lidar_layouts.py), in order, between no-return cells holding ``placeholder``.
+    """
     from lidar_layouts import driver_cloud, OUSTER_LAYOUT, OUSTER_POINT_STEP
 
     width = -(-len(points) * 5 // 4 // height)  # about one cell in five has no return
@@ -190,9 +191,11 @@ def _float64_big_endian(points):
 
 @pytest.mark.parametrize('layout', ['ouster_nan', 'ouster_zero', 'livox', 'float64_be'])
 def test_driver_layouts_give_the_detections_of_the_plain_cloud(rng, layout):
-    """A simulator scan packed as a driver publishes it (no-return cells between the returns)
+    """
+    A simulator scan packed as a driver publishes it (no-return cells between the returns)
     and read with cloud_to_points, as perception_node does, gives the same detections as the
-    plain cloud, each in-view obstacle found near its true centre."""
+    plain cloud, each in-view obstacle found near its true centre.
+    """
     from koopman_nav import ros_conversions as conv
 
     checked = 0

@@ -1,25 +1,26 @@
-"""perception_module and obstacle_tracker in-process: a simulator cloud in, detections and
+"""
+perception_module and obstacle_tracker in-process: a simulator cloud in, detections and
 tracks out; a malformed cloud and a scan without a pose are skipped; with odometry the tracker
-keeps a track out of the LiDAR's view coasting past delete_after_s."""
+keeps a track out of the LiDAR's view coasting past delete_after_s.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
-
-import numpy as np
-import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from nav_msgs.msg import Odometry
-from sensor_msgs.msg import PointCloud2
-from visualization_msgs.msg import MarkerArray
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.nodes.perception_node import PerceptionNode
 from koopman_nav.nodes.qos import SENSOR_QOS, STATE_QOS
 from koopman_nav.nodes.tracker_node import TrackerNode
 from koopman_nav.sim import load_scenario, World
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
 from ros_helpers import spin_until
+from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import MarkerArray
 
 pytestmark = pytest.mark.ros
 SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
@@ -84,9 +85,11 @@ def test_cloud_in_detections_then_tracks_out(context):
 
 
 def test_perception_node_reads_a_driver_layout_cloud(context):
-    """An organised ouster-ros layout (lidar_layouts.py) whose x y z are big-endian FLOAT64,
+    """
+    An organised ouster-ros layout (lidar_layouts.py) whose x y z are big-endian FLOAT64,
     with NaN and (0, 0, 0) no-return cells: the node detects what it detects in the plain
-    cloud of the same scan."""
+    cloud of the same scan.
+    """
     from lidar_layouts import driver_cloud, OUSTER_LAYOUT, OUSTER_POINT_STEP
     from sensor_msgs.msg import PointField
 
@@ -134,8 +137,10 @@ def test_perception_node_reads_a_driver_layout_cloud(context):
 
 
 def _feed_tracker(context, with_odometry):
-    """An obstacle 3 m above the UAV (out of the +-15 deg beams) detected in 4 scans, then in
-    none for 2 s (> delete_after_s): the tracker node's Tracker afterwards."""
+    """
+    An obstacle 3 m above the UAV (out of the +-15 deg beams) detected in 4 scans, then in
+    none for 2 s (> delete_after_s): the tracker node's Tracker afterwards.
+    """
     tracker = TrackerNode(context=context)
     probe = rclpy.create_node('probe', context=context)
     executor = SingleThreadedExecutor(context=context)

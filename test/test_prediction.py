@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-
-from koopman_nav.prediction import (
-    KoopmanConfig, KoopmanPredictor, forecast, koopman_forecast, make_lift, select_config)
+from koopman_nav.prediction import (forecast, koopman_forecast, KoopmanConfig, KoopmanPredictor,
+                                    make_lift, select_config)
 from koopman_nav.prediction.edmd import fractional_power
 from koopman_nav.prediction.smoothing import savgol_matrix
+import numpy as np
+import pytest
 from scipy.linalg import fractional_matrix_power
 from scipy.signal import savgol_filter
 
@@ -435,7 +435,7 @@ def test_paper_preset_has_no_selection_and_no_growth_guard():
 
 
 def test_constant_velocity_is_chosen_when_it_validates_better(rng):
-    from koopman_nav.bench.trajectories import SmoothRandomPath, sample
+    from koopman_nav.bench.trajectories import sample, SmoothRandomPath
     _, truth, measured = sample(SmoothRandomPath(seed=1), 150.0, TS, 0.05, rng)
     config = KoopmanConfig(**SELECTING)
     chosen = []

@@ -7,23 +7,22 @@ import threading
 import time
 
 from geometry_msgs.msg import PoseStamped, Twist
+from koopman_nav import ros_conversions as conv
+from koopman_nav.mavlink import BridgeConfig
+from koopman_nav.mavlink.fake_vehicle import FakeVehicle, FakeVehicleConfig, IDEAL
+from koopman_nav.mavlink.frames import ned_to_enu
+from koopman_nav.mavlink.protocol import Px4AutoSubMode, Px4MainMode
+from koopman_nav.nodes.px4_bridge_node import GROUPS, NODE_PARAMETERS, Px4BridgeNode
+from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
+from koopman_nav.parameters import read_node_parameters
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from std_msgs.msg import String
-
-from koopman_nav import ros_conversions as conv
-from koopman_nav.mavlink import BridgeConfig
-from koopman_nav.mavlink.fake_vehicle import FakeVehicle, FakeVehicleConfig, IDEAL
-from koopman_nav.mavlink.protocol import Px4AutoSubMode, Px4MainMode
-from koopman_nav.mavlink.frames import ned_to_enu
-from koopman_nav.nodes.px4_bridge_node import GROUPS, NODE_PARAMETERS, Px4BridgeNode
-from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
-from koopman_nav.parameters import read_node_parameters
 from ros_helpers import spin_until
+from std_msgs.msg import String
 
 pytestmark = pytest.mark.ros
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'koopman_nav.yaml'
@@ -46,8 +45,10 @@ def test_node_parameters_equal_the_parameter_file():
 
 
 def _probe(context, node):
-    """A probe node beside ``node`` on one executor, recording /px4_bridge/state and /uav/odom:
-    (probe, executor, states, odometry messages)."""
+    """
+    A probe node beside ``node`` on one executor, recording /px4_bridge/state and /uav/odom:
+    (probe, executor, states, odometry messages).
+    """
     probe = rclpy.create_node('probe', context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -162,10 +163,9 @@ def test_node_flies_the_vehicle_publishes_enu_odometry_and_follows_cmd_vel(conte
 
 def test_statustexts_of_mixed_severity_do_not_break_an_rclpy_logger():
     """rclpy refuses one logging call site used with two severities: the bridge has two."""
-    import rclpy.logging
-
     from koopman_nav.mavlink import MavlinkBridge
     from koopman_nav.mavlink.protocol import mavlink
+    import rclpy.logging
 
     bridge = MavlinkBridge(BridgeConfig(), logger=rclpy.logging.get_logger('statustext_test'),
                            connect=lambda config: None)

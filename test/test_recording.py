@@ -1,4 +1,5 @@
-"""ROS 2 MCAP recording (koopman_nav.recording) and offline replay (koopman_nav.replay).
+"""
+ROS 2 MCAP recording (koopman_nav.recording) and offline replay (koopman_nav.replay).
 
 Every file written here is read back with an independent reader: the ``mcap`` package's reader
 with ``mcap_ros2``'s decoder, which builds its CDR decoder from the schema text alone (no
@@ -12,17 +13,17 @@ import subprocess
 import sys
 import time
 
-import numpy as np
-import pytest
-
+from conftest import REPO_ROOT
 from koopman_nav import recording
-from koopman_nav.nodes import mcap_io
 from koopman_nav.evaluate import load_configs
 from koopman_nav.launch import read_record, record_figures
-from koopman_nav.replay import format_result, main as replay_main, record_scenario, replay
+from koopman_nav.nodes import mcap_io
+from koopman_nav.replay import format_result
+from koopman_nav.replay import main as replay_main
+from koopman_nav.replay import record_scenario, replay
 from koopman_nav.sim import load_scenario
-
-from conftest import REPO_ROOT
+import numpy as np
+import pytest
 from ros_helpers import DEADLINE_S, spin_until
 
 SCENARIO = REPO_ROOT / 'config' / 'scenarios' / 'head_on.yaml'
@@ -229,8 +230,10 @@ def test_replay_without_commands_runs_one_step_per_scan(tmp_path, exact_configs)
 
 
 def test_a_recording_cut_off_without_its_summary_still_replays(flight, exact_configs, tmp_path):
-    """A recording that was never closed (killed, disk full) has no summary: it is read record
-    by record up to its last complete chunk, as a crashed flight's must be."""
+    """
+    A recording that was never closed (killed, disk full) has no summary: it is read record
+    by record up to its last complete chunk, as a crashed flight's must be.
+    """
     path, _ = flight
     cut = tmp_path / 'cut.mcap'
     data = path.read_bytes()
@@ -285,15 +288,16 @@ def test_replay_exits_2_on_a_bad_file(tmp_path, capsys):
 
 @pytest.mark.ros
 def test_raw_subscriptions_record_a_live_graph(context, tmp_path):
-    """Publishers in one node, the recorder's raw subscriptions in another: every message is
-    written as received, and decodes independently."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
+    """
+    Publishers in one node, the recorder's raw subscriptions in another: every message is
+    written as received, and decodes independently.
+    """
+    from geometry_msgs.msg import Twist
     from koopman_nav import ros_conversions as conv
     from koopman_nav.nodes.qos import LATCHED_QOS, SENSOR_QOS, STATE_QOS
-    from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import PointCloud2
     from std_msgs.msg import String
 
@@ -347,9 +351,11 @@ def test_raw_subscriptions_record_a_live_graph(context, tmp_path):
 @pytest.mark.ros
 @pytest.mark.slow
 def test_launcher_records_mcap_and_the_replay_agrees(tmp_path):
-    """``--record x.mcap`` of a lockstep mission in processes under the namespace /uav1:
+    """
+    ``--record x.mcap`` of a lockstep mission in processes under the namespace /uav1:
     every graph topic recorded under it, the figures drawn from it, and the replay of its LiDAR
-    and odometry (by the plain names) close to the commands the graph sent."""
+    and odometry (by the plain names) close to the commands the graph sent.
+    """
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['ROS_DOMAIN_ID'] = str(os.getpid() % 90 + 10)

@@ -1,5 +1,7 @@
-"""Message <-> numpy conversions, without rclpy.init: round trips, malformed clouds, and the
-PointCloud2 layouts of the Ouster, Velodyne and Livox ROS 2 drivers."""
+"""
+Message <-> numpy conversions, without rclpy.init: round trips, malformed clouds, and the
+PointCloud2 layouts of the Ouster, Velodyne and Livox ROS 2 drivers.
+"""
 
 import array
 import math
@@ -8,13 +10,12 @@ import subprocess
 import sys
 
 from geometry_msgs.msg import Twist
-import numpy as np
-import pytest
-from sensor_msgs.msg import PointCloud2, PointField
-
 from koopman_nav import ros_conversions as conv
 from lidar_layouts import (driver_cloud, LIVOX_LAYOUT, LIVOX_POINT_STEP, OUSTER_LAYOUT,
                            OUSTER_POINT_STEP, VELODYNE_LAYOUT, VELODYNE_POINT_STEP)
+import numpy as np
+import pytest
+from sensor_msgs.msg import PointCloud2, PointField
 
 
 def test_the_module_does_not_import_rclpy():
@@ -90,8 +91,10 @@ def test_odometry_twist_and_stamps_round_trip():
 
 
 def test_odometry_twist_is_in_the_child_frame_as_nav_msgs_says():
-    """REP-105 / nav_msgs: the twist is in child_frame_id (base_link); facing north (yaw 90
-    degrees), a velocity east in map is -y in the body frame (FLU: y is left)."""
+    """
+    REP-105 / nav_msgs: the twist is in child_frame_id (base_link); facing north (yaw 90
+    degrees), a velocity east in map is -y in the body frame (FLU: y is left).
+    """
     yaw = math.pi / 2
     north = [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]
     msg = conv.odometry_from_state([0, 0, 2], [1.0, 0.0, 0.5], north, 1.0)
@@ -105,9 +108,8 @@ def test_odometry_twist_is_in_the_child_frame_as_nav_msgs_says():
 
 
 def test_mission_status_round_trips_and_malformed_status_is_rejected():
-    from std_msgs.msg import String
-
     from koopman_nav.sim import MissionStatus
+    from std_msgs.msg import String
 
     status = MissionStatus(time_s=3.2, outcome='collision', distance_to_goal_m=4.5,
                            clearance_m=-0.1, min_clearance_m=-0.2, collisions=2,
@@ -260,8 +262,10 @@ def test_a_livox_mid360_cloud_with_zero_returns_is_read(rng):
 
 
 def test_a_big_endian_float64_cloud_with_row_padding_is_read():
-    """x y z FLOAT64 big-endian and an INT16 field, 3 rows of 2 points, 5 bytes after each
-    row; packed with struct so the reader is checked against an independent writer."""
+    """
+    x y z FLOAT64 big-endian and an INT16 field, 3 rows of 2 points, 5 bytes after each
+    row; packed with struct so the reader is checked against an independent writer.
+    """
     points = [(1.5, -2.25, 3.0), (math.nan, math.nan, math.nan), (0.0, 0.0, 0.0),
               (1e-3, 123456.789, -7.0), (-0.5, 0.25, 1e6), (4.0, 5.0, 6.0)]
     labels = [-3, 0, 7, 300, -32768, 32767]

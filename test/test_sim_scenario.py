@@ -3,10 +3,9 @@
 import copy
 from pathlib import Path
 
+from koopman_nav.sim import LidarSpec, load_scenario, Scenario
 import pytest
 import yaml
-
-from koopman_nav.sim import LidarSpec, load_scenario, Scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
 BASE = {

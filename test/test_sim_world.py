@@ -4,13 +4,12 @@ from dataclasses import replace
 import math
 from pathlib import Path
 
-import numpy as np
-import pytest
-
 from koopman_nav.sim import load_scenario, Scenario, UavModel, UavSimConfig, World
 from koopman_nav.sim.lidar import rotation_matrix
 from koopman_nav.sim.motion import make_motion, RANDOM_GRID_S
 from koopman_nav.sim.world import surface_distances
+import numpy as np
+import pytest
 
 SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
 NOISE_BOUND = 6.0  # [sigma] a hit further than this from every surface is a geometry error
@@ -247,8 +246,10 @@ def test_clearance_and_collisions():
 
 
 def test_ground_contact_is_a_collision():
-    """The UAV sphere below the ground (centre z < radius) is a collision step, counted with
-    the obstacle collisions; clearance() stays the obstacles'."""
+    """
+    The UAV sphere below the ground (centre z < radius) is a collision step, counted with
+    the obstacle collisions; clearance() stays the obstacles'.
+    """
     low = World(_scenario([_static([8.0, 0.0, 2.0])], start=(0.0, 0.0, 0.4)))
     assert low.ground_clearance() == pytest.approx(0.4 - 0.3)
     for _ in range(10):

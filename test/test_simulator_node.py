@@ -3,18 +3,17 @@
 from pathlib import Path
 
 from geometry_msgs.msg import Twist
+from koopman_nav import ros_conversions as conv
+from koopman_nav.nodes.qos import COMMAND_QOS, SENSOR_QOS, STATE_QOS
+from koopman_nav.nodes.simulator_node import SimulatorNode
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import PointCloud2
-
-from koopman_nav import ros_conversions as conv
-from koopman_nav.nodes.qos import COMMAND_QOS, SENSOR_QOS, STATE_QOS
-from koopman_nav.nodes.simulator_node import SimulatorNode
 from ros_helpers import DEADLINE_S, spin_until
+from sensor_msgs.msg import PointCloud2
 
 pytestmark = pytest.mark.ros
 SCENARIO = Path(__file__).resolve().parent.parent / 'config' / 'scenarios' / 'head_on.yaml'
@@ -81,8 +80,8 @@ def test_node_defaults_equal_the_parameter_file():
 
 
 def test_lockstep_advances_one_period_per_command_and_publishes_clock(context):
-    from rosgraph_msgs.msg import Clock as ClockMsg
     from koopman_nav.nodes.qos import CLOCK_QOS
+    from rosgraph_msgs.msg import Clock as ClockMsg
 
     simulator = SimulatorNode(context=context, parameter_overrides=[
         Parameter('scenario', value=str(SCENARIO)), Parameter('lockstep', value=True),
@@ -117,8 +116,10 @@ def test_lockstep_advances_one_period_per_command_and_publishes_clock(context):
 
 
 def test_transforms_go_out_with_the_odometry_where_tf2_ros_exists(context, monkeypatch):
-    """tf2_ros is not on PyPI: stand-in broadcasters record what real ones would send: map ->
-    base_link with every odometry on /tf, the LiDAR mount once on /tf_static."""
+    """
+    tf2_ros is not on PyPI: stand-in broadcasters record what real ones would send: map ->
+    base_link with every odometry on /tf, the LiDAR mount once on /tf_static.
+    """
     import math
     import sys
     import types
@@ -160,10 +161,9 @@ def test_transforms_go_out_with_the_odometry_where_tf2_ros_exists(context, monke
 
 
 def _external_simulator(context, **overrides):
+    from koopman_nav.nodes.qos import LATCHED_QOS
     from rclpy.clock import Clock, ClockType
     from std_msgs.msg import String
-
-    from koopman_nav.nodes.qos import LATCHED_QOS
 
     simulator = SimulatorNode(context=context, parameter_overrides=[
         Parameter('scenario', value=str(SCENARIO)), Parameter('vehicle', value='external'),
@@ -194,8 +194,10 @@ def _external_simulator(context, **overrides):
 
 
 def test_an_external_vehicle_that_starts_late_gets_scans_stamped_on_its_own_clock(context):
-    """The world starts at 'tracking' seconds after launch: the scans are stamped then, as the
-    vehicle's odometry, so perception finds the pose of every scan."""
+    """
+    The world starts at 'tracking' seconds after launch: the scans are stamped then, as the
+    vehicle's odometry, so perception finds the pose of every scan.
+    """
     from std_msgs.msg import String
 
     simulator, probe, executor, received, publish_odom, state_pub, steady = (
@@ -275,8 +277,10 @@ def test_the_final_outcome_is_latched(context):
 
 
 def test_the_simulator_node_honours_the_scenario_faults_and_lidar_rate(context, tmp_path):
-    """lidar.rate_hz 2, 50 % frame drops and 0.1 s scan latency: fewer clouds, each stamped
-    with its capture instant, published 0.1 s of world time after it."""
+    """
+    lidar.rate_hz 2, 50 % frame drops and 0.1 s scan latency: fewer clouds, each stamped
+    with its capture instant, published 0.1 s of world time after it.
+    """
     import yaml
 
     text = yaml.safe_load(SCENARIO.read_text(encoding='utf-8'))

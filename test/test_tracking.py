@@ -5,14 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 from types import SimpleNamespace
 
-import numpy as np
-import pytest
-from scipy.signal import savgol_filter
-
 from koopman_nav.perception import detect, Pose
 from koopman_nav.prediction import KoopmanConfig
 from koopman_nav.sim import load_scenario, World
 from koopman_nav.tracking import Tracker, TrackerConfig, TrackStatus
+import numpy as np
+import pytest
+from scipy.signal import savgol_filter
 
 SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
 TS = 0.2  # [s]
@@ -174,10 +173,12 @@ def test_two_simulated_obstacles_crossing_close_keep_their_ids():
 
 
 def _pass_overhead(sensor_position, hidden_scans, config=None):
-    """A sphere (radius 0.5 m) drifting along x at 2 m height: seen for 10 scans at x = -6..-4
+    """
+    A sphere (radius 0.5 m) drifting along x at 2 m height: seen for 10 scans at x = -6..-4
     m, then not detected for ``hidden_scans`` scans (every other one empty, the others with
     one new detection far away), then seen again further on. Returns the tracker and the
-    first track id of each scan (None when there is no track near the sphere)."""
+    first track id of each scan (None when there is no track near the sphere).
+    """
     tracker = Tracker(config)
     history = []
     for k in range(10 + hidden_scans + 3):
@@ -319,8 +320,10 @@ def test_a_sphere_behind_a_nearer_detection_is_occluded_and_one_beside_it_is_not
 
 @pytest.mark.parametrize('occlusion_hides', [True, False])
 def test_a_track_shadowed_by_a_nearer_obstacle_coasts_only_with_occlusion(occlusion_hides):
-    """A still sphere 10 m ahead is seen, then a nearer one (5 m) moves in front of it and only
-    the nearer one is detected: behind it, the far track is hidden, not missed."""
+    """
+    A still sphere 10 m ahead is seen, then a nearer one (5 m) moves in front of it and only
+    the nearer one is detected: behind it, the far track is hidden, not missed.
+    """
     config = TrackerConfig(occlusion_hides=occlusion_hides)
     tracker = Tracker(config)
     sensor = np.array([0.0, 0.0, 2.0])

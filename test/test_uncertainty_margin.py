@@ -1,14 +1,15 @@
-"""Margins that know their uncertainty (issue 12, item 7): the planner keeps each step's
+"""
+Margins that know their uncertainty (issue 12, item 7): the planner keeps each step's
 calibrated prediction error on top of R + R_i + delta, and the pipeline passes the Koopman
-predictor's radius per step when ``pipeline.uncertainty_margin`` > 0."""
-
-import numpy as np
-import pytest
+predictor's radius per step when ``pipeline.uncertainty_margin`` > 0.
+"""
 
 from koopman_nav.mpc import MpcConfig, MpcPlanner, ObstaclePrediction
+from koopman_nav.perception import Detections
 from koopman_nav.pipeline import ControlStep, PipelineConfig
 from koopman_nav.tracking import Tracker, TrackerConfig
-from koopman_nav.perception import Detections
+import numpy as np
+import pytest
 
 H = 15
 

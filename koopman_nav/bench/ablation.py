@@ -1,4 +1,5 @@
-"""Ablation of the Koopman predictor: from the paper's pipeline to the default, one change a row.
+"""
+Ablation of the Koopman predictor: from the paper's pipeline to the default, one change a row.
 
 Run ``python -m koopman_nav.bench.ablation [--quick] [--out FILE]``. Every row is a set of
 ``KoopmanConfig`` options evaluated with the protocol of :mod:`koopman_nav.bench.prediction`
@@ -16,9 +17,9 @@ from pathlib import Path
 import sys
 import time
 
-from koopman_nav.bench.prediction import (
-    FULL, QUICK, BenchConfig, MethodSpec, Run, evaluate_runs, group, history_samples,
-    limit_threads, summarize, trajectory_families, NO_SELECTION)
+from koopman_nav.bench.prediction import (BenchConfig, evaluate_runs, FULL, group, history_samples,
+                                          limit_threads, MethodSpec, NO_SELECTION, QUICK, Run,
+                                          summarize, trajectory_families)
 
 THREE_LAGS = {'delay_lags': (0, 3, 6)}
 ALONE = {**NO_SELECTION, 'mixture_cv_windows': (), 'mixture_position_windows': (),

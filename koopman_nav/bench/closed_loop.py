@@ -1,4 +1,5 @@
-"""Closed-loop predictor ablation: does the Koopman predictor make the missions safer?
+"""
+Closed-loop predictor ablation: does the Koopman predictor make the missions safer?
 
 ``python -m koopman_nav.bench.closed_loop [--quick] [--seeds N] [--scenarios FILE ...]
 [--predictors NAME ...] [--jobs J] [--json FILE]`` flies every scenario with every predictor
@@ -64,10 +65,9 @@ import sys
 import time
 from typing import Any
 
-from threadpoolctl import threadpool_limits
-
-from koopman_nav.evaluate import evaluate, LoopConfigs, load_configs
+from koopman_nav.evaluate import evaluate, load_configs, LoopConfigs
 from koopman_nav.sim import load_scenario
+from threadpoolctl import threadpool_limits
 
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / 'config' / 'scenarios'
 PREDICTORS = ('koopman', 'constant_velocity', 'static')
@@ -100,7 +100,8 @@ class RunSpec:
 
 @dataclass(frozen=True)
 class RunResult:
-    """The evaluator's metrics of one run, plus the scenario's name and the Koopman share.
+    """
+    The evaluator's metrics of one run, plus the scenario's name and the Koopman share.
 
     ``koopman_share`` is the fraction of the predictions made by the Koopman model (None for
     the other predictors, and when nothing was predicted); ``min_altitude_m`` the lowest z of
@@ -153,8 +154,10 @@ class Summary:
 
 
 def koopman_share(predictions_per_period: Iterable[Iterable[Any]]) -> float | None:
-    """The fraction of the predictions whose ``fallback_reason`` is None (made by the Koopman
-    model), over every period of a run; None when nothing was predicted."""
+    """
+    The fraction of the predictions whose ``fallback_reason`` is None (made by the Koopman
+    model), over every period of a run; None when nothing was predicted.
+    """
     total = used = 0
     for predictions in predictions_per_period:
         for prediction in predictions:
@@ -176,8 +179,10 @@ def run_one(spec: RunSpec, configs: LoopConfigs | None = None) -> RunResult:
 
 
 def bench_configs(time_budget: bool = True) -> LoopConfigs:
-    """The nodes' parameters (``config/koopman_nav.yaml``); without ``time_budget`` the
-    solver's wall-clock budget is lifted to :data:`UNBOUNDED_TIME_LIMIT_S`."""
+    """
+    The nodes' parameters (``config/koopman_nav.yaml``); without ``time_budget`` the
+    solver's wall-clock budget is lifted to :data:`UNBOUNDED_TIME_LIMIT_S`.
+    """
     configs = load_configs()
     if time_budget:
         return configs
@@ -187,8 +192,10 @@ def bench_configs(time_budget: bool = True) -> LoopConfigs:
 def run_all(specs: Sequence[RunSpec], jobs: int = 1,
             log: Callable[[str], None] = lambda message: None,
             configs: LoopConfigs | None = None) -> list[RunResult]:
-    """Every run, in ``jobs`` processes (1: in this one), with ``configs`` (default: the
-    nodes' parameters); the results in the order of ``specs``."""
+    """
+    Every run, in ``jobs`` processes (1: in this one), with ``configs`` (default: the
+    nodes' parameters); the results in the order of ``specs``.
+    """
     configs = configs or load_configs()
     results: list[RunResult] = []
 
@@ -279,8 +286,10 @@ def render_table(summaries: Sequence[Summary]) -> str:
 
 def render_report(results: Sequence[RunResult], seeds: int, wall_s: float, jobs: int,
                   time_limit_s: float | None = None) -> str:
-    """The Markdown report: the per-scenario table, the totals and how it was run
-    (``time_limit_s``: the solver budget used, None when not said)."""
+    """
+    The Markdown report: the per-scenario table, the totals and how it was run
+    (``time_limit_s``: the solver budget used, None when not said).
+    """
     machine = platform.processor() or platform.machine()
     budget = '' if time_limit_s is None else f', solver time budget {time_limit_s:g} s'
     return '\n'.join([

@@ -1,4 +1,5 @@
-"""Cycle benchmark: the running graph's cycle times and end-to-end latency, and the evaluator's
+"""
+Cycle benchmark: the running graph's cycle times and end-to-end latency, and the evaluator's
 speed, each against the figures of the issue that asked for them (issue 16).
 
 ``python -m koopman_nav.bench.cycle [--scenario FILE] [--params FILE] [--rate-10hz]
@@ -35,10 +36,9 @@ import tempfile
 import time
 from typing import Any
 
-import numpy as np
-
 from koopman_nav.launch import DEFAULT_PARAMETERS, DEFAULT_SCENARIO, PACKAGE_ROOT
 from koopman_nav.parameters import write_merged_parameters
+import numpy as np
 
 SCENARIOS = PACKAGE_ROOT / 'config' / 'scenarios'
 RATE_10HZ_OVERLAY = PACKAGE_ROOT / 'config' / 'rate_10hz.yaml'
@@ -145,8 +145,10 @@ def run_evaluator(scenario: Path, params: Path) -> dict[str, Any]:
 
 def evaluator_line(name: str, metrics: dict[str, Any], factors: list[float] | None = None
                    ) -> str:
-    """One scenario's real-time factor (the median of ``factors``, the repeats, when given)
-    with the issue's and the target."""
+    """
+    One scenario's real-time factor (the median of ``factors``, the repeats, when given)
+    with the issue's and the target.
+    """
     factor = float(np.median(factors)) if factors else metrics['real_time_factor']
     key = name[:-len('_10hz')] if name.endswith('_10hz') else name
     target = TARGET_EVALUATOR_X.get(key)

@@ -1,7 +1,9 @@
-"""The Monte Carlo benchmark's random missions (:mod:`koopman_nav.bench.monte_carlo`): start and
+"""
+The Monte Carlo benchmark's random missions (:mod:`koopman_nav.bench.monte_carlo`): start and
 goal on a random heading, movers of mixed motion laws that all cross the straight path and keep
 clear of both ends, each mission validated by the scenario loader; and the benchmark's
-settings file (config/monte_carlo.yaml)."""
+settings file (config/monte_carlo.yaml).
+"""
 
 from __future__ import annotations
 
@@ -12,11 +14,10 @@ from pathlib import Path
 import statistics
 from typing import Any
 
-import numpy as np
-import yaml
-
 from koopman_nav.sim import Scenario, World
 from koopman_nav.sim.faults import FaultSpec
+import numpy as np
+import yaml
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CONFIG = REPO_ROOT / 'config' / 'monte_carlo.yaml'
@@ -24,8 +25,10 @@ DEFAULT_CONFIG = REPO_ROOT / 'config' / 'monte_carlo.yaml'
 
 @dataclass(frozen=True)
 class GeneratorConfig:
-    """Ranges of the random missions (``generator:`` of config/monte_carlo.yaml; the meaning
-    and unit of every field are there). Pairs are (low, high)."""
+    """
+    Ranges of the random missions (``generator:`` of config/monte_carlo.yaml; the meaning
+    and unit of every field are there). Pairs are (low, high).
+    """
 
     distance_m: tuple[float, float] = (20.0, 30.0)
     start_xy_m: tuple[float, float] = (-5.0, 5.0)
@@ -68,8 +71,10 @@ class GeneratorConfig:
 
 @dataclass(frozen=True)
 class RunnerConfig:
-    """``runner:`` of config/monte_carlo.yaml: the hang limit [s] of one run and the solver
-    budget [s] of the benchmark's runs."""
+    """
+    ``runner:`` of config/monte_carlo.yaml: the hang limit [s] of one run and the solver
+    budget [s] of the benchmark's runs.
+    """
 
     mission_timeout_s: float = 900.0
     solver_time_limit_s: float = 10.0
@@ -77,8 +82,10 @@ class RunnerConfig:
 
 def read_bench_config(path: str | Path = DEFAULT_CONFIG) -> tuple[GeneratorConfig,
                                                                  RunnerConfig]:
-    """The generator and runner settings of a config/monte_carlo.yaml file (ValueError naming
-    the key when one is wrong)."""
+    """
+    The generator and runner settings of a config/monte_carlo.yaml file (ValueError naming
+    the key when one is wrong).
+    """
     with open(path, encoding='utf-8') as stream:
         try:
             document = yaml.safe_load(stream) or {}
@@ -172,8 +179,10 @@ def _mover_ok(world: World, index: int, config: GeneratorConfig, start: np.ndarr
 
 def generate_mission(seed: int, index: int, config: GeneratorConfig | None = None,
                      faults: FaultSpec | None = None) -> dict[str, Any]:
-    """Mission ``index`` of ``seed``: a scenario document (what a scenario YAML holds),
-    validated by the loader; the same (seed, index, config) always gives the same mission."""
+    """
+    Mission ``index`` of ``seed``: a scenario document (what a scenario YAML holds),
+    validated by the loader; the same (seed, index, config) always gives the same mission.
+    """
     config = config or GeneratorConfig()
     rng = np.random.default_rng([seed, index])
     distance = _uniform(rng, config.distance_m)

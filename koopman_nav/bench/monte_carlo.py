@@ -1,4 +1,5 @@
-"""Monte Carlo benchmark: many random hard missions, every failure attributed.
+"""
+Monte Carlo benchmark: many random hard missions, every failure attributed.
 
 ``python -m koopman_nav.bench.monte_carlo --count N --seed S [--jobs J] [--predictors ...]
 [--faults PRESET] [--out DIR] [--dask-scheduler ADDRESS] [--solver-budget] [--no-references]``
@@ -49,16 +50,15 @@ import time
 import traceback
 from typing import Any
 
-import numpy as np
-
-from koopman_nav.evaluate import (check_compatible, check_output_dir, EVALUATOR_PREDICTORS,
-                                  evaluate, Evaluation, load_configs, LoopConfigs,
-                                  MATCH_GATE_M, non_negative_seed, ORACLE, read_configs)
 from koopman_nav.bench.missions import (DEFAULT_CONFIG, generate_mission, GeneratorConfig,
                                         mission_features, read_bench_config, REPO_ROOT,
                                         RunnerConfig)
+from koopman_nav.evaluate import (check_compatible, check_output_dir, evaluate, Evaluation,
+                                  EVALUATOR_PREDICTORS, load_configs, LoopConfigs, MATCH_GATE_M,
+                                  non_negative_seed, ORACLE, read_configs)
 from koopman_nav.sim import Scenario
 from koopman_nav.sim.faults import FAULT_PRESETS, FaultSpec
+import numpy as np
 
 __all__ = ['attribute', 'generate_mission', 'GeneratorConfig', 'main', 'mission_features',
            'read_bench_config', 'run_benchmark', 'run_isolated', 'RunnerConfig', 'Task']
@@ -87,8 +87,10 @@ MAX_LOCAL_JOBS = 64  # [-] sanity bound of --jobs
 
 @dataclass(frozen=True)
 class Task:
-    """One run: mission ``index`` (its scenario ``document``), a ``variant`` (a predictor, or
-    :data:`ORACLE_TRUTH`), the parameter file and the solver budget [s] (None: the file's)."""
+    """
+    One run: mission ``index`` (its scenario ``document``), a ``variant`` (a predictor, or
+    :data:`ORACLE_TRUTH`), the parameter file and the solver budget [s] (None: the file's).
+    """
 
     index: int
     document: dict[str, Any]
@@ -137,9 +139,11 @@ def run_task(task: Task) -> dict[str, Any]:
 
 
 def failure_detail(evaluation: Evaluation) -> dict[str, Any]:
-    """What a failed run tells the attribution: the kind ('collision', 'ground' or
+    """
+    What a failed run tells the attribution: the kind ('collision', 'ground' or
     'timeout'), the obstacle hit, and the prediction error of that obstacle for the collision
-    instant (see docs/monte_carlo.md)."""
+    instant (see docs/monte_carlo.md).
+    """
     log, metrics = evaluation.log, evaluation.metrics
     if metrics['collisions'] == 0:
         return {'kind': 'timeout'}
@@ -185,8 +189,10 @@ def _child(task: Task, connection: Any) -> None:
 
 
 def run_isolated(task: Task) -> dict[str, Any]:
-    """:func:`run_task` in a forked process: a crash (an exception, or the process dying) is
-    recorded as 'crashed', a run past ``task.timeout_s`` is killed and recorded as 'hung'."""
+    """
+    :func:`run_task` in a forked process: a crash (an exception, or the process dying) is
+    recorded as 'crashed', a run past ``task.timeout_s`` is killed and recorded as 'hung'.
+    """
     context = multiprocessing.get_context('fork')
     receiver, sender = context.Pipe(duplex=False)
     process = context.Process(target=_child, args=(task, sender), daemon=True)
@@ -244,9 +250,12 @@ def run_local(tasks: Sequence[Task], jobs: int,
 
 def run_dask(tasks: Sequence[Task], address: Any,
              on_result: Callable[[dict[str, Any]], None]) -> None:
-    """Run ``tasks`` on the Dask distributed scheduler at ``address`` (or a Client / cluster
-    object): each task is :func:`run_isolated`, as locally, so the results are the same."""
-    from dask.distributed import as_completed as dask_completed, Client
+    """
+    Run ``tasks`` on the Dask distributed scheduler at ``address`` (or a Client / cluster
+    object): each task is :func:`run_isolated`, as locally, so the results are the same.
+    """
+    from dask.distributed import as_completed as dask_completed
+    from dask.distributed import Client
 
     client = address if isinstance(address, Client) else Client(address)
     try:
@@ -294,8 +303,10 @@ class Progress:
 # --- attribution and the table -----------------------------------------------------------------
 
 def attribute(runs: Mapping[str, Mapping[str, Any]], variant: str) -> str | None:
-    """The category (:data:`CATEGORIES`) of ``variant``'s failure on one mission, None when it
-    succeeded or when the references needed are missing (see docs/monte_carlo.md)."""
+    """
+    The category (:data:`CATEGORIES`) of ``variant``'s failure on one mission, None when it
+    succeeded or when the references needed are missing (see docs/monte_carlo.md).
+    """
     run = runs[variant]
     if run.get('success'):
         return None
@@ -387,8 +398,10 @@ def render_table(rows: Sequence[Row]) -> str:
 
 def write_plots(missions: Sequence[Mapping[str, Any]], variants: Sequence[str],
                 directory: Path) -> list[Path]:
-    """Success rate against mover count and against the fastest mover's speed, and the
-    histogram of the runs' minimum clearance, per variant (PNGs in ``directory``)."""
+    """
+    Success rate against mover count and against the fastest mover's speed, and the
+    histogram of the runs' minimum clearance, per variant (PNGs in ``directory``).
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -451,9 +464,11 @@ def run_benchmark(count: int, seed: int, variants: Sequence[str], jobs: int = 1,
                   dask_scheduler: Any = None, params: str = str(DEFAULT_PARAMETERS),
                   solver_budget: bool = False, config_path: str | Path = DEFAULT_CONFIG,
                   progress: bool = True) -> list[dict[str, Any]]:
-    """Generate ``count`` missions of ``seed``, fly every variant on each, and return one
+    """
+    Generate ``count`` missions of ``seed``, fly every variant on each, and return one
     mapping per mission (``index``, ``scenario``, ``features``, ``runs`` {variant: record},
-    ``attribution`` {variant: category}); writes the outputs into ``out`` when given."""
+    ``attribution`` {variant: category}); writes the outputs into ``out`` when given.
+    """
     generator, runner = read_bench_config(config_path)
     documents = [generate_mission(seed, index, generator, faults) for index in range(count)]
     limit = None if solver_budget else runner.solver_time_limit_s
@@ -517,8 +532,10 @@ def render_report(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """The command line; exit 0 after a run, 2 on invalid arguments (the message names the
-    option)."""
+    """
+    The command line; exit 0 after a run, 2 on invalid arguments (the message names the
+    option).
+    """
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.bench.monte_carlo',
                                      description=__doc__.splitlines()[0])
     parser.add_argument('--count', type=int, required=True, help='missions (>= 1)')

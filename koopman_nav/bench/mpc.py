@@ -1,4 +1,5 @@
-"""MPC planner benchmark: solve time of the DAQP, OSQP and CVXPY backends, ratios and targets.
+"""
+MPC planner benchmark: solve time of the DAQP, OSQP and CVXPY backends, ratios and targets.
 
 Run ``python -m koopman_nav.bench.mpc [--quick] [--targets-only] [--out DIR]``. It prints a
 Markdown report and writes ``report.md`` and ``scaling.png`` to DIR (default ``results/mpc``).
@@ -33,17 +34,17 @@ import platform
 import sys
 import time
 
+from koopman_nav.mpc import BACKENDS, MpcConfig, MpcPlanner, ObstaclePrediction, Plan
 from matplotlib.figure import Figure
 import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
-from koopman_nav.mpc import BACKENDS, MpcConfig, MpcPlanner, ObstaclePrediction, Plan
-
 
 @dataclass(frozen=True)
 class BenchConfig:
-    """Every constant of the benchmark protocol (see :data:`FULL` and :data:`QUICK`).
+    """
+    Every constant of the benchmark protocol (see :data:`FULL` and :data:`QUICK`).
 
     Attributes
     ----------
@@ -179,8 +180,10 @@ def fly(planner: MpcPlanner, goal: NDArray[np.float64], paths: Sequence[Obstacle
 
 
 def _config(horizon: int, backend: str, obstacles: int) -> MpcConfig:
-    """The default planner for a grid cell, with room for its M obstacles (M_max >= M), for
-    the exact discrete model the episodes fly (no command latency to compensate)."""
+    """
+    The default planner for a grid cell, with room for its M obstacles (M_max >= M), for
+    the exact discrete model the episodes fly (no command latency to compensate).
+    """
     return MpcConfig(horizon_steps=horizon, backend=backend,
                      max_obstacles=max(MpcConfig().max_obstacles, obstacles),
                      **EXACT_MODEL)
@@ -243,8 +246,10 @@ def _joined(timings: Sequence[Timing]) -> Timing:
 
 def replay_all(backends: Sequence[str], horizon: int, episodes: Sequence[Episode],
                repeats: int = 1) -> dict[str, Timing]:
-    """Every backend on the same episodes, taking turns episode by episode (so they share the
-    machine's load), ``repeats`` times; the calls of each backend pooled."""
+    """
+    Every backend on the same episodes, taking turns episode by episode (so they share the
+    machine's load), ``repeats`` times; the calls of each backend pooled.
+    """
     runs: dict[str, list[Timing]] = {backend: [] for backend in backends}
     for _ in range(repeats):
         for episode in episodes:
@@ -292,8 +297,10 @@ class LoadCheck:
 
 def load_check(cfg: BenchConfig, episodes: Sequence[Episode],
                idle: dict[str, Timing]) -> dict[str, LoadCheck]:
-    """Replay the target set once more per backend with ``load_processes`` busy processes
-    running, and compare the commands with the first idle replay's, bit for bit."""
+    """
+    Replay the target set once more per backend with ``load_processes`` busy processes
+    running, and compare the commands with the first idle replay's, bit for bit.
+    """
     stop = Event()
     workers = [Process(target=_spin, args=(stop,), daemon=True)
                for _ in range(cfg.load_processes)]
@@ -376,8 +383,10 @@ def _ms(value: float) -> str:
 
 
 def _agreement(ours: Timing, oracle: Timing) -> tuple[float, float]:
-    """Median relative cost difference and largest first-command difference [m/s] against the
-    oracle, over the calls both solved."""
+    """
+    Median relative cost difference and largest first-command difference [m/s] against the
+    oracle, over the calls both solved.
+    """
     both = np.isfinite(ours.costs) & np.isfinite(oracle.costs)
     if not both.any():
         return 0.0, 0.0
@@ -388,8 +397,10 @@ def _agreement(ours: Timing, oracle: Timing) -> tuple[float, float]:
 
 
 def _backend_rows(timings: dict[str, Timing], default: str, label: str) -> list[str]:
-    """One table row per backend: times, iterations, fallbacks, ratio to the default backend
-    and agreement with CVXPY."""
+    """
+    One table row per backend: times, iterations, fallbacks, ratio to the default backend
+    and agreement with CVXPY.
+    """
     rows = []
     reference = np.median(timings[default].plan_s)
     for backend, timing in timings.items():

@@ -1,4 +1,5 @@
-"""Perception benchmark: per-stage times of detect() and the errors of both centre estimators.
+"""
+Perception benchmark: per-stage times of detect() and the errors of both centre estimators.
 
 ``python -m koopman_nav.bench.perception [--scenario PATH] [--scans N] [--repeats R]`` flies the
 UAV toward the goal through the scenario, takes a scan every ``--every-s`` seconds and runs
@@ -17,11 +18,10 @@ import argparse
 from pathlib import Path
 import time
 
-import numpy as np
-from numpy.typing import NDArray
-
 from koopman_nav.perception import CENTRE_ESTIMATORS, detect, PerceptionConfig, Pose, STAGES
 from koopman_nav.sim import load_scenario, World
+import numpy as np
+from numpy.typing import NDArray
 
 SCENARIO = Path(__file__).resolve().parents[2] / 'config' / 'scenarios' / 'paper_three_movers.yaml'
 MIN_VIEW_POINTS = 5  # [-] returns an obstacle needs to count as in view
@@ -36,16 +36,20 @@ PERCENTILE = 95.0  # [%] reported error tail
 
 def in_view(points_map: NDArray[np.float64], centres: NDArray[np.float64],
             reach_m: NDArray[np.float64]) -> NDArray[np.int64]:
-    """Indices of the obstacles with at least MIN_VIEW_POINTS of ``points_map`` (N, 3) within
-    ``reach_m`` (M,) [m] of their centres (M, 3)."""
+    """
+    Indices of the obstacles with at least MIN_VIEW_POINTS of ``points_map`` (N, 3) within
+    ``reach_m`` (M,) [m] of their centres (M, 3).
+    """
     distance = np.linalg.norm(points_map[:, None, :] - centres[None], axis=2)
     return np.flatnonzero((distance <= reach_m[None]).sum(axis=0) >= MIN_VIEW_POINTS)
 
 
 def run(scenario_path: Path, scans: int, repeats: int, every_s: float, seed: int
         ) -> dict[str, dict[str, object]]:
-    """Time and score both estimators; {estimator: {'times': {stage: [s]}, 'centre': [m],
-    'radius': [m], 'missed': int, 'total': [s], 'dense': [s]}}."""
+    """
+    Time and score both estimators; {estimator: {'times': {stage: [s]}, 'centre': [m],
+    'radius': [m], 'missed': int, 'total': [s], 'dense': [s]}}.
+    """
     scenario = load_scenario(scenario_path)
     world = World(scenario, seed=seed)
     rng = np.random.default_rng(seed)

@@ -1,4 +1,5 @@
-"""Simulator benchmark: LiDAR scan time (analytic numpy vs open3d) and headless real-time factor.
+"""
+Simulator benchmark: LiDAR scan time (analytic numpy vs open3d) and headless real-time factor.
 
 ``python -m koopman_nav.bench.sim [--scenario PATH] [--scans N] [--seconds S]`` prints the median
 and 90th percentile of a full scan of the scenario (28,800 rays with the default LiDAR; the
@@ -13,10 +14,9 @@ import argparse
 from pathlib import Path
 import time
 
-import numpy as np
-
 from koopman_nav.sim import load_scenario, World
 from koopman_nav.sim.lidar import rotation_matrix
+import numpy as np
 
 SCENARIO = Path(__file__).resolve().parents[2] / 'config' / 'scenarios' / 'paper_three_movers.yaml'
 MESH_RESOLUTION = 20  # [-] open3d sphere/cylinder mesh resolution (faceting error ~ r / 100)

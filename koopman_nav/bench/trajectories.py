@@ -1,4 +1,5 @@
-"""Noise-free obstacle trajectories for the prediction benchmark, and their noisy sampling.
+"""
+Noise-free obstacle trajectories for the prediction benchmark, and their noisy sampling.
 
 Every trajectory is a frozen dataclass with a ``name`` (built from its parameters unless given)
 and a method ``position(t)`` that maps times [s], shape (M,), to positions [m], shape (M, 3),
@@ -76,7 +77,8 @@ def _name(self: object, text: str) -> None:
 
 @dataclass(frozen=True)
 class Circle:
-    """Uniform motion on a horizontal circle.
+    """
+    Uniform motion on a horizontal circle.
 
     Attributes
     ----------
@@ -104,7 +106,8 @@ class Circle:
         _name(self, f'circle R={self.radius_m:g} v={self.speed_m_s:g}')
 
     def position(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Positions at times ``t``.
+        """
+        Positions at times ``t``.
 
         Parameters
         ----------
@@ -127,7 +130,8 @@ class Circle:
 
 @dataclass(frozen=True)
 class _Figure8(ABC):
-    """Planar closed curve (x(s), y(s)), 2 pi periodic, traversed with s linear in time.
+    """
+    Planar closed curve (x(s), y(s)), 2 pi periodic, traversed with s linear in time.
 
     The parameter rate is chosen so that one period of length L takes L / v seconds, i.e. the
     mean arc-length speed is ``mean_speed_m_s``; the instantaneous speed varies along the curve.
@@ -164,7 +168,8 @@ class _Figure8(ABC):
         return 2.0 * np.pi * self.mean_speed_m_s / self.period_length_m
 
     def position(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Positions at times ``t``.
+        """
+        Positions at times ``t``.
 
         Parameters
         ----------
@@ -187,7 +192,8 @@ class _Figure8(ABC):
 
 @dataclass(frozen=True)
 class Gerono(_Figure8):
-    """Lemniscate of Gerono x = a sin s, y = a sin s cos s (a figure-eight 2a wide, a high).
+    """
+    Lemniscate of Gerono x = a sin s, y = a sin s cos s (a figure-eight 2a wide, a high).
 
     Attributes
     ----------
@@ -212,7 +218,8 @@ class Gerono(_Figure8):
 
 @dataclass(frozen=True)
 class Bernoulli(_Figure8):
-    """Lemniscate of Bernoulli x = a cos s / (1 + sin^2 s), y = a sin s cos s / (1 + sin^2 s).
+    """
+    Lemniscate of Bernoulli x = a cos s / (1 + sin^2 s), y = a sin s cos s / (1 + sin^2 s).
 
     Attributes
     ----------
@@ -238,7 +245,8 @@ class Bernoulli(_Figure8):
 
 @dataclass(frozen=True)
 class Line:
-    """Constant-velocity straight line.
+    """
+    Constant-velocity straight line.
 
     Attributes
     ----------
@@ -262,7 +270,8 @@ class Line:
         _name(self, f'line v={self.speed_m_s:g}')
 
     def position(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Positions at times ``t``.
+        """
+        Positions at times ``t``.
 
         Parameters
         ----------
@@ -280,7 +289,8 @@ class Line:
 
 @dataclass(frozen=True)
 class AcceleratingLine:
-    """Straight line with constant acceleration along the direction of motion.
+    """
+    Straight line with constant acceleration along the direction of motion.
 
     Attributes
     ----------
@@ -307,7 +317,8 @@ class AcceleratingLine:
         _name(self, f'accel-line v0={self.initial_speed_m_s:g} a={self.acceleration_m_s2:g}')
 
     def position(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Positions at times ``t``.
+        """
+        Positions at times ``t``.
 
         Parameters
         ----------
@@ -326,7 +337,8 @@ class AcceleratingLine:
 
 @dataclass(frozen=True)
 class Helix:
-    """Uniform circular motion in x-y with a constant climb rate in z.
+    """
+    Uniform circular motion in x-y with a constant climb rate in z.
 
     Attributes
     ----------
@@ -359,7 +371,8 @@ class Helix:
                     f'climb={self.climb_rate_m_s:g}')
 
     def position(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Positions at times ``t``.
+        """
+        Positions at times ``t``.
 
         Parameters
         ----------
@@ -383,7 +396,8 @@ class Helix:
 
 @dataclass(frozen=True)
 class SmoothRandomPath:
-    """Smooth random horizontal path: OU turn rate and OU speed, with a sinusoidal altitude.
+    """
+    Smooth random horizontal path: OU turn rate and OU speed, with a sinusoidal altitude.
 
     The turn rate is an Ornstein-Uhlenbeck process (time constant ``turn_rate_tau_s``,
     stationary standard deviation ``turn_rate_std_rad_s``); the speed is
@@ -458,7 +472,8 @@ class SmoothRandomPath:
         return CubicSpline(grid_s, xy, axis=0)
 
     def position(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Positions at times ``t``.
+        """
+        Positions at times ``t``.
 
         Parameters
         ----------
@@ -509,7 +524,8 @@ def sample(
     noise_std_m: float,
     rng: np.random.Generator,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Sample a trajectory every ``ts`` seconds and add iid Gaussian noise per axis.
+    """
+    Sample a trajectory every ``ts`` seconds and add iid Gaussian noise per axis.
 
     Parameters
     ----------

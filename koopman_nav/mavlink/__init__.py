@@ -1,4 +1,5 @@
-"""MAVLink link to PX4 (issue 7): frames, protocol, the offboard bridge and a test vehicle.
+"""
+MAVLink link to PX4 (issue 7): frames, protocol, the offboard bridge and a test vehicle.
 
 No rclpy here: :class:`MavlinkBridge` is driven by explicit time steps, and the px4_bridge node
 (:mod:`koopman_nav.nodes.px4_bridge_node`) only adapts it to ROS topics.

@@ -1,4 +1,5 @@
-"""MavlinkBridge: flies a PX4 vehicle in OFFBOARD, driven by ``update``.
+"""
+MavlinkBridge: flies a PX4 vehicle in OFFBOARD, driven by ``update``.
 
 The bridge owns one pymavlink connection and does nothing on its own: every call of
 ``update(now_s)`` reads what has arrived (never blocking), advances the mission state machine,
@@ -39,17 +40,16 @@ from collections.abc import Callable
 import logging
 import math
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from koopman_nav.mavlink import frames
 from koopman_nav.mavlink import protocol as proto
-from koopman_nav.mavlink.config import BridgeConfig
 from koopman_nav.mavlink.bridge_types import (_EXIT_MODES, _OFFBOARD_FLIGHT, _SILENT, BridgeState,
                                               FINAL_STATES, open_connection, Setpoint, UavState)
 from koopman_nav.mavlink.commands import _Command, CommandService
+from koopman_nav.mavlink.config import BridgeConfig
 from koopman_nav.mavlink.protocol import mavlink, Px4AutoSubMode, Px4MainMode
 from koopman_nav.mavlink.telemetry import TelemetryHandling
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = ['BridgeState', 'FINAL_STATES', 'MavlinkBridge', 'open_connection', 'Setpoint',
            'UavState']
@@ -63,7 +63,8 @@ HOVER_EXIT_TOLERANCES = 2.0
 
 
 class MavlinkBridge(TelemetryHandling, CommandService):
-    """The PX4 offboard bridge; see the module docstring for the mission.
+    """
+    The PX4 offboard bridge; see the module docstring for the mission.
 
     Public API: ``update(now_s)``, ``set_velocity_command(velocity_enu, now_s)``,
     ``set_goal(goal_enu)``, ``take_uav_state()``, ``request_exit(now_s)``, ``close()``;
@@ -124,7 +125,8 @@ class MavlinkBridge(TelemetryHandling, CommandService):
     # --- inputs -------------------------------------------------------------------------
 
     def set_velocity_command(self, velocity_enu: ArrayLike, now_s: float) -> None:
-        """The newest velocity reference (3,) in ENU [m/s]; ValueError if not finite.
+        """
+        The newest velocity reference (3,) in ENU [m/s]; ValueError if not finite.
 
         While tracking, it is sent at the next ``update`` rather than the next tick of the
         stream, which then goes on from there (the latency is one update, not one period).
@@ -155,9 +157,11 @@ class MavlinkBridge(TelemetryHandling, CommandService):
         return self.uav_state
 
     def request_exit(self, now_s: float) -> None:
-        """Hand the vehicle over before stopping: in flight, switch PX4 to ``on_exit`` (Hold
+        """
+        Hand the vehicle over before stopping: in flight, switch PX4 to ``on_exit`` (Hold
         or Land) and keep holding until its HEARTBEAT confirms it; keep calling ``update``
-        until ``exit_done``. On the ground, or with no link, the bridge exits at once."""
+        until ``exit_done``. On the ground, or with no link, the bridge exits at once.
+        """
         now_s = float(now_s)
         if self.state in (BridgeState.EXITING, BridgeState.EXITED):
             return

@@ -5,12 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 import enum
 
-import numpy as np
-from numpy.typing import NDArray
-
 from koopman_nav.mavlink import protocol as proto
 from koopman_nav.mavlink.config import BridgeConfig
 from koopman_nav.mavlink.protocol import Px4AutoSubMode, Px4MainMode
+import numpy as np
+from numpy.typing import NDArray
 
 
 class BridgeState(str, enum.Enum):
@@ -42,7 +41,8 @@ _EXIT_MODES = {'hold': proto.HOLD_MODE, 'land': (Px4MainMode.AUTO, Px4AutoSubMod
 
 @dataclass(frozen=True)
 class UavState:
-    """The vehicle's state in ROS conventions: ENU ``map`` and FLU ``base_link``.
+    """
+    The vehicle's state in ROS conventions: ENU ``map`` and FLU ``base_link``.
 
     position_enu [m] (PX4's local position plus ``local_origin_m``), velocity_enu [m/s] (in
     the map frame), orientation_xyzw (FLU in ENU; the identity until an ATTITUDE arrives),
@@ -57,8 +57,10 @@ class UavState:
 
 @dataclass(frozen=True)
 class Setpoint:
-    """What the bridge streams: a velocity [m/s] or a position [m] in ENU ``map``, and the
-    heading ``yaw_enu`` [rad] (REP-103), or None to leave yaw to PX4."""
+    """
+    What the bridge streams: a velocity [m/s] or a position [m] in ENU ``map``, and the
+    heading ``yaw_enu`` [rad] (REP-103), or None to leave yaw to PX4.
+    """
 
     kind: str  # 'velocity' or 'position'
     vector_enu: NDArray[np.float64]

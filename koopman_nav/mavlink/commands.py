@@ -1,4 +1,5 @@
-"""Serving the bridge's COMMAND_LONGs: ACKs, resends, the heartbeat's confirmation, and the
+"""
+Serving the bridge's COMMAND_LONGs: ACKs, resends, the heartbeat's confirmation, and the
 arming retries with a doubling pause while PX4 answers TEMPORARILY_REJECTED.
 
 :class:`CommandService` is a part of :class:`koopman_nav.mavlink.bridge.MavlinkBridge` (it
@@ -37,7 +38,8 @@ class CommandService:
     """The pending command's service; mixed into the bridge."""
 
     def _run_command(self, now_s: float, confirmed: bool) -> bool:
-        """Serve the pending command; True once ``confirmed`` (by telemetry) holds.
+        """
+        Serve the pending command; True once ``confirmed`` (by telemetry) holds.
 
         Sends it, reads its ACKs, resends it after a rejection or ``ack_timeout_s`` without an
         ACK, or when an accepted command is not confirmed within ``mode_confirm_timeout_s``;

@@ -1,4 +1,5 @@
-"""Parameters of the MAVLink bridge to PX4: one frozen, validated dataclass.
+"""
+Parameters of the MAVLink bridge to PX4: one frozen, validated dataclass.
 
 The defaults fly PX4 SITL: its offboard MAVLink link sends from UDP 14580 to 127.0.0.1:14540
 (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink), so the bridge listens on 14540 and answers
@@ -28,7 +29,8 @@ _PARAM_ID_LENGTH = 16  # PARAM_REQUEST_READ.param_id is char[16]
 
 @dataclass(frozen=True)
 class BridgeConfig:
-    """Parameters of :class:`koopman_nav.mavlink.bridge.MavlinkBridge`; all have defaults.
+    """
+    Parameters of :class:`koopman_nav.mavlink.bridge.MavlinkBridge`; all have defaults.
 
     Attributes
     ----------

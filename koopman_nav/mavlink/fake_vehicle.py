@@ -1,4 +1,5 @@
-"""A PX4-like test vehicle over real MAVLink 2 on UDP: the bridge's counterpart without PX4.
+"""
+A PX4-like test vehicle over real MAVLink 2 on UDP: the bridge's counterpart without PX4.
 
 It copies what real PX4 v1.14.3 SITL (SIH quadrotor) was seen to do over its offboard link
 (docs/px4.md, "The fake vehicle against real PX4"), with a kinematic multicopter:
@@ -35,12 +36,10 @@ import math
 import socket
 import time
 
-import numpy as np
-
 from koopman_nav.mavlink import protocol as proto
-from koopman_nav.mavlink.fake_vehicle_config import (_SENSORS, FakeVehicleConfig, IDEAL,
-                                                     PARAMETERS)
+from koopman_nav.mavlink.fake_vehicle_config import _SENSORS, FakeVehicleConfig, IDEAL, PARAMETERS
 from koopman_nav.mavlink.protocol import mavlink, Px4AutoSubMode, Px4MainMode
+import numpy as np
 
 __all__ = ['FakeVehicle', 'FakeVehicleConfig', 'IDEAL', 'main', 'PARAMETERS']
 
@@ -70,7 +69,8 @@ class _Sender:
 
 
 class FakeVehicle:
-    """The PX4-like vehicle; see the module docstring. Close it with ``close()``.
+    """
+    The PX4-like vehicle; see the module docstring. Close it with ``close()``.
 
     Inspectable state: ``position_ned`` (the estimate it reports), ``true_position_ned``,
     ``velocity_ned``, ``setpoint_ned``, ``setpoint_kind`` ('velocity' or 'position'),

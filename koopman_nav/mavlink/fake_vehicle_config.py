@@ -21,7 +21,8 @@ _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSO
 
 @dataclass(frozen=True)
 class FakeVehicleConfig:
-    """Parameters of :class:`FakeVehicle` (PX4 names in brackets); the defaults are what PX4
+    """
+    Parameters of :class:`FakeVehicle` (PX4 names in brackets); the defaults are what PX4
     v1.14.3 SITL was measured to do.
 
     local_port: UDP port it binds on 127.0.0.1 (0: any free port; SITL: 14580).

@@ -1,4 +1,5 @@
-"""ROS ENU/FLU <-> PX4 NED/FRD: the only place koopman_nav converts between the two conventions.
+"""
+ROS ENU/FLU <-> PX4 NED/FRD: the only place koopman_nav converts between the two conventions.
 
 ROS (REP-103) uses an East-North-Up world frame and a Forward-Left-Up body frame; PX4 and
 MAVLink use North-East-Down and Forward-Right-Down. For positions and velocities
@@ -56,7 +57,8 @@ def yaw_enu_to_ned(yaw_enu: float) -> float:
 
 def euler_ned_frd_to_quaternion_enu_flu(roll: float, pitch: float,
                                         yaw: float) -> NDArray[np.float64]:
-    """The ROS orientation (x, y, z, w) of FLU in ENU from MAVLink ATTITUDE angles [rad].
+    """
+    The ROS orientation (x, y, z, w) of FLU in ENU from MAVLink ATTITUDE angles [rad].
 
     ``roll``, ``pitch``, ``yaw`` are the Z-Y-X Euler angles of the FRD body in NED, as in
     MAVLink ATTITUDE.
@@ -72,8 +74,10 @@ def quaternion_enu_flu_to_euler_ned_frd(q_xyzw: ArrayLike) -> tuple[float, float
 
 
 def mavlink_quaternion_to_enu_flu(q_wxyz: ArrayLike) -> NDArray[np.float64]:
-    """The ROS orientation (x, y, z, w) from a MAVLink quaternion (w, x, y, z) of FRD in NED
-    (ATTITUDE_QUATERNION.q, ODOMETRY.q)."""
+    """
+    The ROS orientation (x, y, z, w) from a MAVLink quaternion (w, x, y, z) of FRD in NED
+    (ATTITUDE_QUATERNION.q, ODOMETRY.q).
+    """
     w, x, y, z = np.asarray(q_wxyz, dtype=float)
     return matrix_to_quaternion_xyzw(_WORLD @ quaternion_xyzw_to_matrix([x, y, z, w]) @ _BODY)
 

@@ -1,4 +1,5 @@
-"""MAVLink 2 constants, PX4 mode encoding and message builders and parsers, as pure functions.
+"""
+MAVLink 2 constants, PX4 mode encoding and message builders and parsers, as pure functions.
 
 Every number comes from pymavlink's generated MAVLink enums or from PX4's
 ``src/modules/commander/px4_custom_mode.h``; nothing here does I/O. Builders take a pymavlink
@@ -117,16 +118,20 @@ def mode_name(custom_mode: int) -> str:
 
 
 def is_velocity_setpoint(type_mask: int, coordinate_frame: int) -> bool:
-    """Whether PX4 takes a SET_POSITION_TARGET_LOCAL_NED as a pure local-NED velocity setpoint:
-    the local NED frame, no velocity bit set, every position and acceleration bit set."""
+    """
+    Whether PX4 takes a SET_POSITION_TARGET_LOCAL_NED as a pure local-NED velocity setpoint:
+    the local NED frame, no velocity bit set, every position and acceleration bit set.
+    """
     groups = int(type_mask) & _SETPOINT_GROUPS
     return (int(coordinate_frame) == SETPOINT_FRAME
             and groups == POSITION_IGNORE | ACCELERATION_IGNORE)
 
 
 def is_position_setpoint(type_mask: int, coordinate_frame: int) -> bool:
-    """Whether PX4 takes a SET_POSITION_TARGET_LOCAL_NED as a pure local-NED position setpoint:
-    the local NED frame, no position bit set, every velocity and acceleration bit set."""
+    """
+    Whether PX4 takes a SET_POSITION_TARGET_LOCAL_NED as a pure local-NED position setpoint:
+    the local NED frame, no position bit set, every velocity and acceleration bit set.
+    """
     groups = int(type_mask) & _SETPOINT_GROUPS
     return (int(coordinate_frame) == SETPOINT_FRAME
             and groups == VELOCITY_IGNORE | ACCELERATION_IGNORE)
@@ -153,8 +158,10 @@ def velocity_setpoint(mav: mavlink.MAVLink, elapsed_s: float, target_system: int
                       target_component: int, velocity_ned: ArrayLike,
                       yaw_ned: float | None = None
                       ) -> mavlink.MAVLink_set_position_target_local_ned_message:
-    """SET_POSITION_TARGET_LOCAL_NED: a velocity (3,) [m/s] in MAV_FRAME_LOCAL_NED, with the
-    heading ``yaw_ned`` [rad] when given (else yaw is left to PX4)."""
+    """
+    SET_POSITION_TARGET_LOCAL_NED: a velocity (3,) [m/s] in MAV_FRAME_LOCAL_NED, with the
+    heading ``yaw_ned`` [rad] when given (else yaw is left to PX4).
+    """
     vx, vy, vz = _finite3(velocity_ned, 'velocity_ned')
     mask, yaw = ((VELOCITY_ONLY_TYPE_MASK, 0.0) if yaw_ned is None
                  else (VELOCITY_YAW_TYPE_MASK, _finite_yaw(yaw_ned)))
@@ -166,8 +173,10 @@ def velocity_setpoint(mav: mavlink.MAVLink, elapsed_s: float, target_system: int
 def position_setpoint(mav: mavlink.MAVLink, elapsed_s: float, target_system: int,
                       target_component: int, position_ned: ArrayLike, yaw_ned: float
                       ) -> mavlink.MAVLink_set_position_target_local_ned_message:
-    """SET_POSITION_TARGET_LOCAL_NED: a position (3,) [m] in MAV_FRAME_LOCAL_NED and the
-    heading ``yaw_ned`` [rad]; PX4's position loop holds it (a zero velocity does not)."""
+    """
+    SET_POSITION_TARGET_LOCAL_NED: a position (3,) [m] in MAV_FRAME_LOCAL_NED and the
+    heading ``yaw_ned`` [rad]; PX4's position loop holds it (a zero velocity does not).
+    """
     x, y, z = _finite3(position_ned, 'position_ned')
     return mav.set_position_target_local_ned_encode(
         time_boot_ms(elapsed_s), target_system, target_component, SETPOINT_FRAME,
@@ -228,8 +237,10 @@ def result_name(result: int) -> str:
 
 
 def param_value(msg) -> float | int:
-    """The value of a PARAM_VALUE: integer types are bit-packed into its float field (the
-    MAVLink parameter protocol's bytewise encoding, which PX4 uses), so they are unpacked."""
+    """
+    The value of a PARAM_VALUE: integer types are bit-packed into its float field (the
+    MAVLink parameter protocol's bytewise encoding, which PX4 uses), so they are unpacked.
+    """
     kind = int(msg.param_type)
     if kind in _PARAM_INTEGER_FORMATS:
         raw = struct.pack('<f', float(msg.param_value))

@@ -1,4 +1,5 @@
-"""Reading the vehicle: HEARTBEAT, COMMAND_ACK, position, attitude, landed state, home,
+"""
+Reading the vehicle: HEARTBEAT, COMMAND_ACK, position, attitude, landed state, home,
 SYS_STATUS, PARAM_VALUE and STATUSTEXT into the bridge's state.
 
 :class:`TelemetryHandling` is a part of :class:`koopman_nav.mavlink.bridge.MavlinkBridge` (it
@@ -9,12 +10,11 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from koopman_nav.mavlink import frames
 from koopman_nav.mavlink import protocol as proto
 from koopman_nav.mavlink.bridge_types import UavState
 from koopman_nav.mavlink.protocol import mavlink
+import numpy as np
 
 MAX_MESSAGES_PER_UPDATE = 2000  # bound on the reads of one update (a flood cannot stall it)
 _WARNING_SEVERITY = mavlink.MAV_SEVERITY_WARNING  # STATUSTEXT at or below: logged as warnings

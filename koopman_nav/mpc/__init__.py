@@ -1,4 +1,5 @@
-"""Convex MPC planner of the paper (Sec. IV): dodecahedral obstacle half-spaces; DAQP, OSQP or
+"""
+Convex MPC planner of the paper (Sec. IV): dodecahedral obstacle half-spaces; DAQP, OSQP or
 CVXPY.
 
 Pure numpy/scipy/daqp/osqp/cvxpy; no ROS. The entry point is :class:`MpcPlanner`::
@@ -11,8 +12,8 @@ Pure numpy/scipy/daqp/osqp/cvxpy; no ROS. The entry point is :class:`MpcPlanner`
 
 from __future__ import annotations
 
-from koopman_nav.mpc.config import BACKENDS, POLYTOPES, MpcConfig
-from koopman_nav.mpc.model import QpData, QpSolution, discretize, qp_cost, velocity_envelope
+from koopman_nav.mpc.config import BACKENDS, MpcConfig, POLYTOPES
+from koopman_nav.mpc.model import discretize, qp_cost, QpData, QpSolution, velocity_envelope
 from koopman_nav.mpc.planner import MpcPlanner, ObstaclePrediction, Plan
 from koopman_nav.mpc.polytope import DODECAHEDRON_NORMALS, select_normals
 

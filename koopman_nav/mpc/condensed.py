@@ -1,4 +1,5 @@
-"""The MPC QP in condensed (dense) form: the inputs and slacks are the only variables.
+"""
+The MPC QP in condensed (dense) form: the inputs and slacks are the only variables.
 
 The states are eliminated through the exact dynamics, x_mu = Phi_mu x_0 + Gamma_mu U with
 U = [u_0 .. u_{H-1}], so the QP of :mod:`koopman_nav.mpc.model` becomes, with the decision
@@ -24,16 +25,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from koopman_nav.mpc.config import MpcConfig
+from koopman_nav.mpc.model import discretize, INPUT_DIM, QpData, stage_weights, STATE_DIM
 import numpy as np
 from numpy.typing import NDArray
-
-from koopman_nav.mpc.config import MpcConfig
-from koopman_nav.mpc.model import INPUT_DIM, STATE_DIM, QpData, discretize, stage_weights
 
 
 @dataclass(frozen=True, eq=False)
 class CondensedQp:
-    """One step's condensed QP (see the module docstring).
+    """
+    One step's condensed QP (see the module docstring).
 
     Attributes
     ----------
@@ -60,7 +61,8 @@ class CondensedQp:
 
 
 class Condenser:
-    """Builds the condensed QP of each step for H, M_max and the configuration's weights.
+    """
+    Builds the condensed QP of each step for H, M_max and the configuration's weights.
 
     Args
     ----
@@ -118,8 +120,10 @@ class Condenser:
         return self._p_cache[key]
 
     def floor_active(self, data: QpData) -> bool:
-        """Whether the floor rows can bind: a floor within the horizon's reach of z_0 (the OSQP
-        backend's rule)."""
+        """
+        Whether the floor rows can bind: a floor within the horizon's reach of z_0 (the OSQP
+        backend's rule).
+        """
         if not self.config.altitude_floor or data.floor_m is None:
             return False
         reach = self.config.ts * float(data.velocity_bounds_m_s[:-1, 2].sum())
@@ -190,8 +194,10 @@ class Condenser:
     def unpack(self, qp: CondensedQp, z: NDArray[np.float64], data: QpData
                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
                           NDArray[np.float64] | None]:
-        """States (H + 1, 6), inputs (H, 3), slacks s (H + 1,) and floor slacks (H + 1,) or
-        None, in the map frame, from a solution z (the states by the exact dynamics)."""
+        """
+        States (H + 1, 6), inputs (H, 3), slacks s (H + 1,) and floor slacks (H + 1,) or
+        None, in the map frame, from a solution z (the states by the exact dynamics).
+        """
         horizon, n_u = self.horizon, self.n_inputs
         origin = data.state[:3]
         relative = np.concatenate([np.zeros(3), data.state[3:]])
@@ -216,8 +222,10 @@ class Condenser:
 
     def guess(self, previous: NDArray[np.float64] | None, previous_qp: CondensedQp | None,
               qp: CondensedQp) -> NDArray[np.float64] | None:
-        """The previous solution moved one step on (the last input and slacks repeated), laid
-        out for ``qp``; None without a previous solution."""
+        """
+        The previous solution moved one step on (the last input and slacks repeated), laid
+        out for ``qp``; None without a previous solution.
+        """
         if previous is None or previous_qp is None:
             return None
         horizon, n_u = self.horizon, self.n_inputs

@@ -1,4 +1,5 @@
-"""Parameters of the convex MPC planner: one frozen, validated dataclass.
+"""
+Parameters of the convex MPC planner: one frozen, validated dataclass.
 
 The defaults are those of a PX4 multicopter flying among moving obstacles at walking-to-jogging
 speed: the velocity loop of PX4 (MPC_XY_VEL_P_ACC = 1.8 1/s), PX4-like acceleration limits
@@ -28,7 +29,8 @@ _AXES = 3
 
 @dataclass(frozen=True)
 class MpcConfig:
-    """Parameters of :class:`koopman_nav.mpc.MpcPlanner`; every field has a default.
+    """
+    Parameters of :class:`koopman_nav.mpc.MpcPlanner`; every field has a default.
 
     Per-axis fields are (x, y, z) tuples in the ENU map frame.
 
@@ -204,7 +206,8 @@ class MpcConfig:
     @classmethod
     def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'mpc'
                         ) -> 'MpcConfig':
-        """Build a config from flat ROS-style parameters, e.g. {'mpc.horizon_steps': 15, ...}.
+        """
+        Build a config from flat ROS-style parameters, e.g. {'mpc.horizon_steps': 15, ...}.
 
         Lists (as YAML and ROS give them) become tuples; unknown names are a ValueError.
         """

@@ -1,4 +1,5 @@
-"""The MPC QP written in CVXPY with Parameters (DPP): built once, re-solved every step.
+"""
+The MPC QP written in CVXPY with Parameters (DPP): built once, re-solved every step.
 
 The same problem as :mod:`koopman_nav.mpc.osqp_backend` (see :mod:`koopman_nav.mpc.model`),
 kept as the independent oracle of the tests and as the paper's baseline tool in the benchmark.
@@ -15,11 +16,10 @@ still solve the same problem.
 from __future__ import annotations
 
 import cvxpy as cp
-import numpy as np
-
 from koopman_nav.mpc.config import MpcConfig
-from koopman_nav.mpc.model import (
-    INPUT_DIM, STATE_DIM, QpData, QpSolution, discretize, stage_weights)
+from koopman_nav.mpc.model import (discretize, INPUT_DIM, QpData, QpSolution, stage_weights,
+                                   STATE_DIM)
+import numpy as np
 
 _OPTIMAL = (cp.OPTIMAL,)
 # [m] how far below z_0 the floor Parameter is put on a step without a floor: farther than
@@ -28,7 +28,8 @@ _UNREACHABLE_FLOOR_M = 1.0e4
 
 
 class CvxpyBackend:
-    """The MPC QP as one DPP CVXPY problem.
+    """
+    The MPC QP as one DPP CVXPY problem.
 
     Args
     ----
@@ -108,7 +109,8 @@ class CvxpyBackend:
                                'every step')
 
     def solve(self, data: QpData, warm_start: str = 'shift') -> QpSolution:
-        """Fill the Parameters with one step's data and solve.
+        """
+        Fill the Parameters with one step's data and solve.
 
         Args
         ----
@@ -162,8 +164,10 @@ class CvxpyBackend:
                           floor_multipliers=floor_multipliers)
 
     def _floor_solution(self, data: QpData) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """The floor's slacks and multipliers (H + 1,) of a solved problem (None without a
-        floor; the hard floor's slacks are zero, its multiplier at mu = 0 is zero)."""
+        """
+        The floor's slacks and multipliers (H + 1,) of a solved problem (None without a
+        floor; the hard floor's slacks are zero, its multiplier at mu = 0 is zero).
+        """
         if self._floor_constraint is None or data.floor_m is None:
             return None, None
         duals = np.asarray(self._floor_constraint.dual_value, dtype=np.float64).ravel()

@@ -1,4 +1,5 @@
-"""The MPC QP on DAQP, a dual active-set solver for dense QPs, in condensed form.
+"""
+The MPC QP on DAQP, a dual active-set solver for dense QPs, in condensed form.
 
 The problem is that of :mod:`koopman_nav.mpc.model` with the states eliminated
 (:mod:`koopman_nav.mpc.condensed`, only the rows in use): 3 H inputs and up to 2 H slacks,
@@ -14,12 +15,11 @@ only, never on a wall clock, so a loaded machine gets the same plan as an idle o
 from __future__ import annotations
 
 import daqp
-import numpy as np
-from numpy.typing import NDArray
-
 from koopman_nav.mpc.condensed import CondensedQp, Condenser
 from koopman_nav.mpc.config import MpcConfig
 from koopman_nav.mpc.model import QpData, QpSolution
+import numpy as np
+from numpy.typing import NDArray
 
 WARM_STARTS = ('shift', 'previous', 'cold')
 # DAQP's exit flags (daqp/include/constants.h).
@@ -32,7 +32,8 @@ _DAQP_INF = 1.0e30
 
 
 class DaqpBackend:
-    """The MPC QP solved by DAQP each step.
+    """
+    The MPC QP solved by DAQP each step.
 
     Args
     ----
@@ -48,7 +49,8 @@ class DaqpBackend:
         self._shape: tuple[int, int] | None = None
 
     def solve(self, data: QpData, warm_start: str = 'shift') -> QpSolution:
-        """Build the condensed QP of one step and solve it.
+        """
+        Build the condensed QP of one step and solve it.
 
         Args
         ----
@@ -98,8 +100,10 @@ class DaqpBackend:
 
     def _daqp(self, qp: CondensedQp, guess: NDArray[np.float64] | None, warm: bool
               ) -> tuple[NDArray[np.float64], int, dict]:
-        """Solve ``qp``: an update of the kept workspace when ``warm`` and the dimensions are
-        unchanged, else a new workspace (from ``guess`` if given)."""
+        """
+        Solve ``qp``: an update of the kept workspace when ``warm`` and the dimensions are
+        unchanged, else a new workspace (from ``guess`` if given).
+        """
         upper = np.minimum(np.concatenate([qp.upper, qp.g_upper]), _DAQP_INF)
         lower = np.maximum(np.concatenate([qp.lower, qp.g_lower]), -_DAQP_INF)
         matrix = np.ascontiguousarray(qp.g_matrix)

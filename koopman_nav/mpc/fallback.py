@@ -1,4 +1,5 @@
-"""The evasive fallback: when the QP gives no plan, fly the escape that keeps the most clearance.
+"""
+The evasive fallback: when the QP gives no plan, fly the escape that keeps the most clearance.
 
 Braking to zero velocity is the safe fallback against still obstacles, but in front of a mover
 it waits for the hit. :func:`escape_plan` instead scores a fixed set of candidate plans against
@@ -31,11 +32,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 import itertools
 
-import numpy as np
-from numpy.typing import NDArray
-
 from koopman_nav.mpc.config import MpcConfig
 from koopman_nav.mpc.model import braking_inputs, POSITION, ramped_inputs
+import numpy as np
+from numpy.typing import NDArray
 
 SPEED_FRACTIONS = (1.0, 0.5)  # [-] of v_max, the escape speeds tried
 # [m] margin an escape must gain over an infeasible QP plan to replace it: small against the
@@ -58,9 +58,11 @@ DIRECTIONS = _directions()
 
 def worst_margin(states: NDArray[np.float64], centres: NDArray[np.float64],
                  distances: NDArray[np.float64], floor_m: float | None) -> float:
-    """The smallest margin [m] over mu = 1..H of ``states``: |p_mu - c_i,mu| - d_i for the
+    """
+    The smallest margin [m] over mu = 1..H of ``states``: |p_mu - c_i,mu| - d_i for the
     obstacles ``centres`` (M, H + 1, 3) with required distances ``distances`` (M,), and
-    z_mu - ``floor_m`` (None: no floor); +inf with neither."""
+    z_mu - ``floor_m`` (None: no floor); +inf with neither.
+    """
     positions = states[1:, POSITION]
     worst = np.inf
     if centres.shape[0]:
@@ -76,7 +78,8 @@ def escape_plan(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
                 centres: NDArray[np.float64], distances: NDArray[np.float64],
                 config: MpcConfig, floor_m: float | None = None
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float]:
-    """The best candidate plan (see the module docstring).
+    """
+    The best candidate plan (see the module docstring).
 
     Args
     ----
@@ -122,10 +125,12 @@ def better_escape(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
                   centres: NDArray[np.float64], distances: NDArray[np.float64],
                   config: MpcConfig, floor_m: float | None, qp_states: NDArray[np.float64]
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float] | None:
-    """The escape to fly instead of an infeasible QP plan (states ``qp_states`` (H + 1, 6)),
+    """
+    The escape to fly instead of an infeasible QP plan (states ``qp_states`` (H + 1, 6)),
     or None to keep the QP's: (inputs, states, escape score, QP score) when the QP plan's
     obstacle margin is below -:data:`ENTRY_TOLERANCE_M` and the best escape's worst margin is
-    at least :data:`ESCAPE_GAIN_M` higher than the plan's."""
+    at least :data:`ESCAPE_GAIN_M` higher than the plan's.
+    """
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, config.horizon_steps + 1, 3)
     distances = np.asarray(distances, dtype=np.float64).reshape(-1)
     if worst_margin(qp_states, centres, distances, None) >= -ENTRY_TOLERANCE_M:
@@ -140,8 +145,10 @@ def better_escape(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
 
 def prediction_arrays(obstacles: Sequence[object], config: MpcConfig
                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(M, H + 1, 3) centres and (M,) required distances R + R_i + delta_i of the planner's
-    :class:`~koopman_nav.mpc.planner.ObstaclePrediction` list."""
+    """
+    (M, H + 1, 3) centres and (M,) required distances R + R_i + delta_i of the planner's
+    :class:`~koopman_nav.mpc.planner.ObstaclePrediction` list.
+    """
     if not obstacles:
         return np.zeros((0, config.horizon_steps + 1, 3)), np.zeros(0)
     centres = np.stack([o.positions for o in obstacles])

@@ -1,4 +1,5 @@
-"""The MPC's model: the UAV's discrete dynamics, the bounds, the cost and the QP data.
+"""
+The MPC's model: the UAV's discrete dynamics, the bounds, the cost and the QP data.
 
 The UAV with its velocity loop is the double integrator of the paper (Sec. II), state
 x = [p, v] in the ENU map frame [m, m/s], input u the velocity reference [m/s]::
@@ -74,11 +75,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from koopman_nav.mpc.config import MpcConfig
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 import scipy.linalg
-
-from koopman_nav.mpc.config import MpcConfig
 
 STATE_DIM = 6
 INPUT_DIM = 3
@@ -88,7 +88,8 @@ VELOCITY = slice(3, 6)
 
 def discretize(velocity_gain_per_s: NDArray[np.float64], ts: float
                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Zero-order-hold discretisation of the double integrator with velocity loop.
+    """
+    Zero-order-hold discretisation of the double integrator with velocity loop.
 
     Args
     ----
@@ -126,7 +127,8 @@ def rollout(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
 
 def velocity_envelope(velocity_m_s: NDArray[np.float64], config: MpcConfig
                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Velocity bounds b_mu and acceleration bounds a_mu that keep the hard constraints feasible.
+    """
+    Velocity bounds b_mu and acceleration bounds a_mu that keep the hard constraints feasible.
 
     With |v_0| <= v_max (the normal case) these are v_max and a_max. When the measured velocity
     of an axis exceeds v_max (a gust, an overshoot), no plan meets |v_1| <= v_max, so the bound
@@ -170,7 +172,8 @@ def velocity_envelope(velocity_m_s: NDArray[np.float64], config: MpcConfig
 def ramped_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
                   state: NDArray[np.float64], target: ArrayLike, config: MpcConfig
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """References that reach the velocity ``target`` (3,) within the acceleration bound:
+    """
+    References that reach the velocity ``target`` (3,) within the acceleration bound:
     u_mu = v_mu + clip(target - v_mu, -a_max / K, a_max / K), clipped to +-v_max (so each is a
     valid command even when the vehicle flies faster than v_max + a_max / K).
 
@@ -208,7 +211,8 @@ def stage_weights(config: MpcConfig) -> NDArray[np.float64]:
 
 @dataclass(frozen=True, eq=False)
 class QpData:
-    """One step's numbers of the QP, the same for both backends.
+    """
+    One step's numbers of the QP, the same for both backends.
 
     Attributes
     ----------
@@ -234,7 +238,8 @@ class QpData:
 
 @dataclass(frozen=True, eq=False)
 class QpSolution:
-    """What a backend returns.
+    """
+    What a backend returns.
 
     Attributes
     ----------
@@ -263,8 +268,10 @@ class QpSolution:
 
 
 def floor_violations(data: QpData, states: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(H + 1,) max(0, z_min - z_mu) [m], the smallest floor slacks ``states`` allow (zeros
-    without a floor)."""
+    """
+    (H + 1,) max(0, z_min - z_mu) [m], the smallest floor slacks ``states`` allow (zeros
+    without a floor).
+    """
     if data.floor_m is None:
         return np.zeros(states.shape[0])
     return np.maximum(0.0, data.floor_m - states[:, 2])
@@ -273,7 +280,8 @@ def floor_violations(data: QpData, states: NDArray[np.float64]) -> NDArray[np.fl
 def qp_cost(config: MpcConfig, data: QpData, states: NDArray[np.float64],
             inputs: NDArray[np.float64], slacks_m: NDArray[np.float64],
             floor_slacks_m: NDArray[np.float64] | None = None) -> float:
-    """The QP's objective at a point (both backends' solutions are compared with it).
+    """
+    The QP's objective at a point (both backends' solutions are compared with it).
 
     Args
     ----

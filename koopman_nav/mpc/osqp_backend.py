@@ -1,4 +1,5 @@
-"""The MPC QP on OSQP: sparse, set up once, only q, l, u and the values of A updated per step.
+"""
+The MPC QP on OSQP: sparse, set up once, only q, l, u and the values of A updated per step.
 
 Decision vector z = [x_0 .. x_H (6 each), u_0 .. u_{H-1} (3 each), s~_1 .. s~_H (the slacks
 shared by the obstacles of a step), f~_1 .. f~_H (the altitude floor's slacks)], constraint
@@ -48,15 +49,14 @@ the first solution is kept), which bounds the constraint violations of the retur
 
 from __future__ import annotations
 
-import osqp
+from koopman_nav.mpc.config import MpcConfig
+from koopman_nav.mpc.model import (discretize, INPUT_DIM, QpData, QpSolution, stage_weights,
+                                   STATE_DIM)
+from koopman_nav.mpc.polytope import DODECAHEDRON_NORMALS
 import numpy as np
 from numpy.typing import NDArray
+import osqp
 import scipy.sparse as sparse
-
-from koopman_nav.mpc.config import MpcConfig
-from koopman_nav.mpc.model import (
-    INPUT_DIM, STATE_DIM, QpData, QpSolution, discretize, stage_weights)
-from koopman_nav.mpc.polytope import DODECAHEDRON_NORMALS
 
 WARM_STARTS = ('shift', 'previous', 'cold')
 _SOLVED = osqp.SolverStatus.OSQP_SOLVED
@@ -67,7 +67,8 @@ _PLACEHOLDER_NORMAL = _PLACEHOLDER_NORMAL / np.linalg.norm(_PLACEHOLDER_NORMAL)
 
 
 class OsqpBackend:
-    """The MPC QP as one OSQP problem, built for H and M_max in the constructor.
+    """
+    The MPC QP as one OSQP problem, built for H and M_max in the constructor.
 
     Args
     ----
@@ -308,8 +309,10 @@ class OsqpBackend:
         self._solver.update(q=q, l=lower, u=upper, Ax=self._ax)
 
     def _floor_active(self, data: QpData) -> bool:
-        """Whether the floor rows can bind: a floor (data.floor_m None: none this step) within
-        the horizon's reach of z_0."""
+        """
+        Whether the floor rows can bind: a floor (data.floor_m None: none this step) within
+        the horizon's reach of z_0.
+        """
         if not self._n_floor or data.floor_m is None:
             return False
         reach = self.config.ts * float(data.velocity_bounds_m_s[:-1, 2].sum())
@@ -327,7 +330,8 @@ class OsqpBackend:
         return z_new, y[self._y_shift]
 
     def solve(self, data: QpData, warm_start: str = 'shift') -> QpSolution:
-        """Update the QP with one step's data and solve it.
+        """
+        Update the QP with one step's data and solve it.
 
         Args
         ----
@@ -403,7 +407,8 @@ class OsqpBackend:
             iterations=iterations, solver_time_s=solver_time, floor_slacks_m=floor_slacks)
 
     def _refine(self, spent_s: float) -> object | None:
-        """Continue the solve at ``refine_eps`` from where it stopped; None if that fails.
+        """
+        Continue the solve at ``refine_eps`` from where it stopped; None if that fails.
 
         Called when the first solve ended with a primal residual above
         ``max_primal_residual_m`` (its polishing did not find the active set): its ADMM

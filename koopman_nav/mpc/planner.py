@@ -1,4 +1,5 @@
-"""The MPC planner: validated inputs in, a plan with a safe command out, every Ts.
+"""
+The MPC planner: validated inputs in, a plan with a safe command out, every Ts.
 
 :class:`MpcPlanner` builds its backend once (DAQP, OSQP or CVXPY, see :class:`MpcConfig`), then
 each call of :meth:`MpcPlanner.plan` propagates the measured state over the command latency
@@ -19,19 +20,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 import time
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from koopman_nav.mpc.config import MpcConfig
 from koopman_nav.mpc.cvxpy_backend import CvxpyBackend
 from koopman_nav.mpc.daqp_backend import DaqpBackend
 from koopman_nav.mpc.fallback import better_escape, escape_plan, prediction_arrays
-from koopman_nav.mpc.model import (
-    POSITION, STATE_DIM, VELOCITY, QpData, discretize, floor_violations,
-    qp_cost, rollout, velocity_envelope)
+from koopman_nav.mpc.model import (discretize, floor_violations, POSITION, qp_cost, QpData,
+                                   rollout, STATE_DIM, VELOCITY, velocity_envelope)
 from koopman_nav.mpc.osqp_backend import OsqpBackend
 from koopman_nav.mpc.polytope import select_normals
 from koopman_nav.validation import non_negative
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 SOLVED = 'solved'
 # Slack [m, m/s, m/s^2] allowed when a shifted previous plan is checked against the current
@@ -42,7 +41,8 @@ _BACKEND_CLASSES = {'daqp': DaqpBackend, 'osqp': OsqpBackend, 'cvxpy': CvxpyBack
 
 @dataclass(frozen=True, eq=False)
 class ObstaclePrediction:
-    """One obstacle's predicted centres over the horizon and its radius.
+    """
+    One obstacle's predicted centres over the horizon and its radius.
 
     Attributes
     ----------
@@ -87,7 +87,8 @@ class ObstaclePrediction:
 
 @dataclass(frozen=True, eq=False)
 class Plan:
-    """The result of one :meth:`MpcPlanner.plan` call.
+    """
+    The result of one :meth:`MpcPlanner.plan` call.
 
     Attributes
     ----------
@@ -137,7 +138,8 @@ class Plan:
 
 
 class MpcPlanner:
-    """Convex MPC of the paper (Sec. IV): soft obstacle half-spaces, a soft altitude floor, and
+    """
+    Convex MPC of the paper (Sec. IV): soft obstacle half-spaces, a soft altitude floor, and
     a safe fallback.
 
     Args
@@ -166,7 +168,8 @@ class MpcPlanner:
     def qp_data(self, state: ArrayLike, goal: ArrayLike,
                 obstacles: Sequence[ObstaclePrediction], lead_s: float = 0.0
                 ) -> tuple[QpData, int]:
-        """Validate the arguments and build the QP data of one step (see :meth:`plan`).
+        """
+        Validate the arguments and build the QP data of one step (see :meth:`plan`).
 
         Args
         ----
@@ -230,7 +233,8 @@ class MpcPlanner:
     def plan(self, state: ArrayLike, goal: ArrayLike,
              obstacles: Sequence[ObstaclePrediction] = (),
              previous_command: ArrayLike | None = None) -> Plan:
-        """Plan one step.
+        """
+        Plan one step.
 
         Args
         ----
@@ -306,8 +310,10 @@ class MpcPlanner:
 
     def lead_state(self, state: ArrayLike, previous_command: ArrayLike | None = None
                    ) -> NDArray[np.float64]:
-        """The measured state propagated over ``command_latency_s`` under the command in force
-        (see :meth:`plan`): the state a plan starts from (the state itself without latency)."""
+        """
+        The measured state propagated over ``command_latency_s`` under the command in force
+        (see :meth:`plan`): the state a plan starts from (the state itself without latency).
+        """
         state = _vector(state, STATE_DIM, 'state')
         if self.config.command_latency_s == 0.0:
             return state
@@ -322,9 +328,11 @@ class MpcPlanner:
     def _fallback(self, data: QpData, reason: str, iterations: int, solver_time_s: float,
                   solver_status: str, solve_time_s: float, dropped: int,
                   obstacles: Sequence[ObstaclePrediction] = ()) -> Plan:
-        """The previous plan shifted one step if it is still feasible, else the escape that
+        """
+        The previous plan shifted one step if it is still feasible, else the escape that
         keeps the most clearance from ``obstacles`` (koopman_nav.mpc.fallback; braking is one
-        of its candidates)."""
+        of its candidates).
+        """
         horizon = self.config.horizon_steps
         previous = self._last_plan
         if previous is not None and self._shifts < horizon - 1:
@@ -360,8 +368,10 @@ class MpcPlanner:
 
     def _feasible(self, data: QpData, states: NDArray[np.float64],
                   inputs: NDArray[np.float64]) -> bool:
-        """True if ``states``/``inputs`` meet this step's hard bounds, every half-space and the
-        floor."""
+        """
+        True if ``states``/``inputs`` meet this step's hard bounds, every half-space and the
+        floor.
+        """
         tolerance = FEASIBILITY_TOLERANCE
         gain = np.asarray(self.config.velocity_gain_per_s)
         velocity = states[:, VELOCITY]
@@ -374,8 +384,10 @@ class MpcPlanner:
 
 
 def _max_violation(data: QpData, states: NDArray[np.float64]) -> float:
-    """Largest d_i + eta^T p_i,mu - eta^T p_mu over the active obstacle rows and
-    z_min - z_mu over the steps, or 0 [m]."""
+    """
+    Largest d_i + eta^T p_i,mu - eta^T p_mu over the active obstacle rows and
+    z_min - z_mu over the steps, or 0 [m].
+    """
     floor = float(floor_violations(data, states).max())
     if not data.active.any():
         return floor
@@ -385,8 +397,10 @@ def _max_violation(data: QpData, states: NDArray[np.float64]) -> float:
 
 
 def _interpolated(centres: NDArray[np.float64], steps: float) -> NDArray[np.float64]:
-    """(M, H + 1, 3) centres at mu + ``steps`` (0 <= steps <= 1): linear between the samples,
-    along the last step past mu = H."""
+    """
+    (M, H + 1, 3) centres at mu + ``steps`` (0 <= steps <= 1): linear between the samples,
+    along the last step past mu = H.
+    """
     if steps == 0.0:
         return centres
     following = np.concatenate([centres[:, 1:], 2.0 * centres[:, -1:] - centres[:, -2:-1]],

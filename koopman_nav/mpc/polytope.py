@@ -1,4 +1,5 @@
-"""Obstacle half-spaces: the regular dodecahedron of the paper and its face selection.
+"""
+Obstacle half-spaces: the regular dodecahedron of the paper and its face selection.
 
 Each predicted obstacle position p_i,mu is enclosed in a regular dodecahedron whose faces lie at
 distance d_i = R + R_i + delta_i from p_i,mu (the dodecahedron contains the sphere of radius
@@ -43,7 +44,8 @@ DODECAHEDRON_NORMALS = _dodecahedron_normals()
 
 def select_normals(uav_position_m: NDArray[np.float64], obstacle_positions_m: NDArray[np.float64],
                    polytope: str = 'dodecahedron') -> NDArray[np.float64]:
-    """The normal eta_i,mu of the half-space kept for each obstacle and step.
+    """
+    The normal eta_i,mu of the half-space kept for each obstacle and step.
 
     Args
     ----

@@ -1,4 +1,5 @@
-"""ROS 2 node adapters for koopman_nav.
+"""
+ROS 2 node adapters for koopman_nav.
 
 The modules here wrap the ROS-free core (:mod:`koopman_nav.prediction` and friends) in rclpy
 nodes. Together with ``koopman_nav/ros_conversions.py``-style message-conversion modules, this

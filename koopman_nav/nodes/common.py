@@ -10,17 +10,16 @@ import signal
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from koopman_nav import ros_conversions as conv
+from koopman_nav.nodes import topics
+from koopman_nav.nodes.qos import STATE_QOS
+from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rcl_interfaces.msg import ParameterDescriptor
 from rosgraph_msgs.msg import Clock as ClockMsg
-
-from koopman_nav import ros_conversions as conv
-from koopman_nav.nodes.qos import STATE_QOS
-from koopman_nav.nodes import topics
 
 WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
 DIAGNOSTICS_PERIOD_S = 1.0  # [s] wall time between two /diagnostics cycle reports
@@ -34,7 +33,8 @@ CLOCK_KEPT_QOS = QoSProfile(depth=16, reliability=ReliabilityPolicy.RELIABLE)
 def declare(node: Node, extra: Mapping[str, tuple[object, str]],
             groups: Sequence[tuple[str, object]] = (),
             runtime: Sequence[str] = ()) -> dict[str, object]:
-    """Declare the node's parameters and return {name: value}.
+    """
+    Declare the node's parameters and return {name: value}.
 
     Every parameter is read-only except those named in ``runtime``, which ``ros2 param set``
     may change while the node runs (the node validates and applies them).
@@ -87,7 +87,8 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> None:
 
 
 class CycleTimes:
-    """Measures a node's work per cycle and reports it on /diagnostics once a second.
+    """
+    Measures a node's work per cycle and reports it on /diagnostics once a second.
 
     ``with cycle_times.measure(): ...`` around the work of one callback (conversion in, core,
     conversion out); the report holds count, p50, p99 and max [ms] of the newest
@@ -121,9 +122,11 @@ class CycleTimes:
             self.add_cycle(time.perf_counter() - start, time.thread_time() - cpu)
 
     def add_cycle(self, seconds: float, cpu_seconds: float | None = None) -> None:
-        """Count one cycle timed by the caller (a callback that is a cycle only sometimes);
+        """
+        Count one cycle timed by the caller (a callback that is a cycle only sometimes);
         ``cpu_seconds``, the thread's CPU time in it, goes to the series ``'cpu'`` (on a busy
-        machine the wall time holds the waits for a core, the CPU time does not)."""
+        machine the wall time holds the waits for a core, the CPU time does not).
+        """
         self._durations_s.append(float(seconds))
         self._count += 1
         if cpu_seconds is not None:
@@ -161,8 +164,10 @@ def wall_ns() -> int:
 
 
 def source_ns(info: Mapping[str, int] | None) -> int | None:
-    """The DDS source timestamp [ns, system clock] of a message, from the message info rclpy
-    hands a two-argument subscription callback (None when unknown)."""
+    """
+    The DDS source timestamp [ns, system clock] of a message, from the message info rclpy
+    hands a two-argument subscription callback (None when unknown).
+    """
     if not info:
         return None
     stamp = info.get('source_timestamp')
@@ -170,7 +175,8 @@ def source_ns(info: Mapping[str, int] | None) -> int | None:
 
 
 class StampWallClock:
-    """When, on the system clock, a node's ROS time was a given stamp: the origin of the
+    """
+    When, on the system clock, a node's ROS time was a given stamp: the origin of the
     end-to-end latency "now - scan stamp" in wall time.
 
     Without use_sim_time ROS time is the system clock, and a stamp is its own wall time. Under
@@ -214,8 +220,10 @@ class StampWallClock:
         return self._walls.get(int(stamp_ns))
 
     def when_known(self, stamp_ns: int, callback: Callable[[int], None]) -> None:
-        """Call ``callback(wall_ns)`` once the wall time of ``stamp_ns`` is known (at once if it
-        is; forgotten after KEPT newer instants)."""
+        """
+        Call ``callback(wall_ns)`` once the wall time of ``stamp_ns`` is known (at once if it
+        is; forgotten after KEPT newer instants).
+        """
         wall = self.wall_ns_of(stamp_ns)
         if wall is not None:
             callback(wall)

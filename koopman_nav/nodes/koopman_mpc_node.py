@@ -1,4 +1,5 @@
-"""The ``koopman_mpc`` node: tracks and odometry in, a velocity reference out, every Ts.
+"""
+The ``koopman_mpc`` node: tracks and odometry in, a velocity reference out, every Ts.
 
 Subscribes ``/obstacles/tracks`` (PointCloud2 id age_s x y z radius, the tracker's smoothed
 histories), ``/uav/odom`` (Odometry in ``map``) and ``/goal_pose`` (PoseStamped; the first goal
@@ -33,23 +34,22 @@ import math
 import time
 
 from geometry_msgs.msg import PoseStamped, Twist
+from koopman_nav import ros_conversions as conv
+from koopman_nav.mpc import MpcConfig, MpcPlanner
+from koopman_nav.mpc.polytope import select_normals
+from koopman_nav.nodes import topics
+from koopman_nav.nodes.common import (CycleTimes, declare, run, source_ns, StampWallClock, wall_ns,
+                                      WARN_PERIOD_S)
+from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
+from koopman_nav.pipeline import ControlStep, PipelineConfig
+from koopman_nav.prediction import KoopmanConfig
+from koopman_nav.tracking import tracks_from_rows
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
-
-from koopman_nav import ros_conversions as conv
-from koopman_nav.mpc import MpcConfig, MpcPlanner
-from koopman_nav.mpc.polytope import select_normals
-from koopman_nav.nodes.common import (CycleTimes, declare, run, source_ns, StampWallClock,
-                                      wall_ns, WARN_PERIOD_S)
-from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
-from koopman_nav.pipeline import ControlStep, PipelineConfig
-from koopman_nav.prediction import KoopmanConfig
-from koopman_nav.tracking import tracks_from_rows
-from koopman_nav.nodes import topics
 
 NODE_PARAMETERS = {  # name: (default, description)
     'goal': ([20.0, 0.0, 2.0], '[m] initial goal in map; /goal_pose moves it'),
@@ -100,8 +100,10 @@ class KoopmanMpcNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
-        """Validate and apply a runtime change of the goal, the speed bound or the margin; a
-        refusal says why (ros2 param set prints it)."""
+        """
+        Validate and apply a runtime change of the goal, the speed bound or the margin; a
+        refusal says why (ros2 param set prints it).
+        """
         goal = self.goal
         changes = {}
         for parameter in parameters:

@@ -1,4 +1,5 @@
-"""The rclpy side of MCAP recording (core: :mod:`koopman_nav.recording`).
+"""
+The rclpy side of MCAP recording (core: :mod:`koopman_nav.recording`).
 
 :class:`McapRecorder` also writes message objects (rclpy serialises them);
 :func:`read_messages` reads a file back as deserialised messages; :func:`subscribe_all` records
@@ -16,16 +17,14 @@ from pathlib import Path
 import time
 from typing import Any
 
+from koopman_nav import recording
+from koopman_nav.recording import (BEST_EFFORT_TOPICS, BRIDGE_STATE_TOPIC, cdr_messages, CMD_TOPIC,
+                                   GRAPH_TOPICS, LATCHED_TOPICS, MARKERS_TOPIC, message_class,
+                                   message_definition, MISSION_TOPIC, PREDICTIONS_NAMESPACE,
+                                   RECORD_DEPTH, RecordingError, resolve_topics, TRUTH_TOPIC)
 import numpy as np
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
-
-from koopman_nav import recording
-from koopman_nav.recording import (BEST_EFFORT_TOPICS, BRIDGE_STATE_TOPIC, cdr_messages,
-                                   CMD_TOPIC, GRAPH_TOPICS, LATCHED_TOPICS, MARKERS_TOPIC,
-                                   message_class, message_definition, MISSION_TOPIC,
-                                   PREDICTIONS_NAMESPACE, RECORD_DEPTH, RecordingError,
-                                   resolve_topics, TRUTH_TOPIC)
 
 
 class McapRecorder(recording.McapRecorder):
@@ -38,8 +37,10 @@ class McapRecorder(recording.McapRecorder):
 
 @dataclass(frozen=True)
 class RecordedMessage:
-    """One message of a file: ``topic`` (as stored), ``type_name``, ``log_time_ns`` and the
-    deserialised rclpy ``message``."""
+    """
+    One message of a file: ``topic`` (as stored), ``type_name``, ``log_time_ns`` and the
+    deserialised rclpy ``message``.
+    """
 
     topic: str
     type_name: str
@@ -53,8 +54,10 @@ class RecordedMessage:
 
 def read_messages(path: str | Path, topics: Iterable[str] | None = None
                   ) -> Iterator[RecordedMessage]:
-    """The messages of ``topics`` (as :func:`koopman_nav.recording.cdr_messages` takes them),
-    deserialised with rclpy."""
+    """
+    The messages of ``topics`` (as :func:`koopman_nav.recording.cdr_messages` takes them),
+    deserialised with rclpy.
+    """
     classes: dict[str, type] = {}
     for topic, type_name, log_time_ns, data in cdr_messages(path, topics):
         cls = classes.get(type_name)
@@ -81,11 +84,13 @@ def _qos_for(topic: str):
 
 def subscribe_all(node: Any, recorder: recording.McapRecorder,
                   topics: Mapping[str, str] = GRAPH_TOPICS) -> list[Any]:
-    """Record ``topics`` ({name: type}) of a live graph into ``recorder`` from ``node``: one raw
+    """
+    Record ``topics`` ({name: type}) of a live graph into ``recorder`` from ``node``: one raw
     subscription per topic (the CDR bytes as received, written unchanged), stamped on receipt
     with the system clock. Names resolve against the node's namespace; the stored topic is the
     resolved one. A type whose package is not installed (tf2_msgs with rclpy from PyPI) is
-    left out. Returns the subscriptions."""
+    left out. Returns the subscriptions.
+    """
     subscriptions = []
     for topic, type_name in topics.items():
         try:
@@ -106,9 +111,11 @@ def subscribe_all(node: Any, recorder: recording.McapRecorder,
 
 
 def mission_rows(path: str | Path) -> list[dict[str, Any]]:
-    """The rows of the JSON-lines ``--record`` (one per ``sim/mission`` report, up to the final
+    """
+    The rows of the JSON-lines ``--record`` (one per ``sim/mission`` report, up to the final
     outcome) from an MCAP: status, the last command, true obstacles and predicted paths, for
-    :func:`koopman_nav.launch.record_figures`."""
+    :func:`koopman_nav.launch.record_figures`.
+    """
     from koopman_nav import ros_conversions as conv
 
     names = {MISSION_TOPIC: 'mission', CMD_TOPIC: 'command', TRUTH_TOPIC: 'truth',

@@ -1,6 +1,8 @@
-"""The launcher's monitor: an rclpy node of its own context that follows the mission status,
+"""
+The launcher's monitor: an rclpy node of its own context that follows the mission status,
 the bridge's state, every node's diagnostics and, with ``--record FILE.jsonl``, writes the
-record (:mod:`koopman_nav.launch` runs it)."""
+record (:mod:`koopman_nav.launch` runs it).
+"""
 
 from __future__ import annotations
 
@@ -8,28 +10,26 @@ import json
 import math
 from typing import TextIO
 
-import numpy as np
-
 from koopman_nav.nodes import topics
 from koopman_nav.ros_conversions import PREDICTIONS_NAMESPACE
 from koopman_nav.sim import MissionStatus
+import numpy as np
 
 
 class MissionMonitor:
     """An rclpy node in the launcher: the mission status, cycle times and the record."""
 
     def __init__(self, record: TextIO | None, namespace: str = '') -> None:
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Twist
+        from koopman_nav import ros_conversions
+        from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
+        import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import PointCloud2
         from std_msgs.msg import String
         from visualization_msgs.msg import MarkerArray
-
-        from koopman_nav import ros_conversions
-        from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 
         self._conv = ros_conversions  # imported here: the launcher's pure parts need no messages
         self._context = Context()

@@ -1,4 +1,5 @@
-"""The ``perception_module`` node: LiDAR clouds to obstacle spheres in ``map`` (paper, Sec. V).
+"""
+The ``perception_module`` node: LiDAR clouds to obstacle spheres in ``map`` (paper, Sec. V).
 
 Subscribes ``/lidar/points`` (PointCloud2 x y z in the sensor frame, sensor-data QoS) and
 ``/uav/odom`` (Odometry in ``map``); publishes ``/obstacles/detections`` (PointCloud2 in ``map``,
@@ -20,19 +21,17 @@ from __future__ import annotations
 from collections import deque
 import time
 
+from koopman_nav import ros_conversions as conv
+from koopman_nav.extrinsics import SensorMount
+from koopman_nav.nodes import topics
+from koopman_nav.nodes.common import CycleTimes, declare, run, source_ns, wall_ns, WARN_PERIOD_S
+from koopman_nav.nodes.qos import SENSOR_QOS, STATE_QOS
+from koopman_nav.perception import detect, PerceptionConfig, Pose, STAGES
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
-
-from koopman_nav import ros_conversions as conv
-from koopman_nav.extrinsics import SensorMount
-from koopman_nav.nodes.common import (CycleTimes, declare, run, source_ns, wall_ns,
-                                      WARN_PERIOD_S)
-from koopman_nav.nodes.qos import SENSOR_QOS, STATE_QOS
-from koopman_nav.perception import detect, PerceptionConfig, Pose, STAGES
-from koopman_nav.nodes import topics
 
 POSE_BUFFER = 200  # [-] odometry messages kept to look up the pose at a scan's stamp
 # Odometry comes at 50 Hz and in bursts (lockstep): a queue as deep as the pose buffer keeps

@@ -1,4 +1,5 @@
-"""The ``px4_bridge`` node: /cmd_vel to PX4 velocity setpoints over MAVLink, telemetry back.
+"""
+The ``px4_bridge`` node: /cmd_vel to PX4 velocity setpoints over MAVLink, telemetry back.
 
 A thin adapter of :class:`koopman_nav.mavlink.MavlinkBridge` (the protocol, the mission state
 machine and the watchdog live there, without rclpy). Subscribes ``/cmd_vel`` (Twist, linear =
@@ -27,17 +28,16 @@ import sys
 import time
 
 from geometry_msgs.msg import PoseStamped, Twist
+from koopman_nav import ros_conversions as conv
+from koopman_nav.mavlink import BridgeConfig, BridgeState, MavlinkBridge
+from koopman_nav.nodes import topics
+from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
-
-from koopman_nav import ros_conversions as conv
-from koopman_nav.mavlink import BridgeConfig, BridgeState, MavlinkBridge
-from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
-from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
-from koopman_nav.nodes import topics
 
 NODE_PARAMETERS = {  # name: (default, description)
     'goal': ([20.0, 0.0, 2.0], '[m] initial goal in map (ENU); /goal_pose moves it'),
@@ -122,9 +122,11 @@ class Px4BridgeNode(Node):
             self.state_pub.publish(String(data=self.bridge.state.value))
 
     def hand_over(self) -> None:
-        """Leave PX4 in the ``on_exit`` mode before the node goes. ROS may be down already:
+        """
+        Leave PX4 in the ``on_exit`` mode before the node goes. ROS may be down already:
         this needs only the MAVLink link, logs to the console, and a second Ctrl-C does not cut
-        it short (it is bounded by ``exit_timeout_s``)."""
+        it short (it is bounded by ``exit_timeout_s``).
+        """
         bridge = self.bridge
         bridge.set_logger(console_logger(self.get_name()))
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)

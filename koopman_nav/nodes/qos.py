@@ -1,7 +1,6 @@
 """The QoS profiles of koopman_nav's topics, named once (style anchor A1, principle 8)."""
 
-from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
-                       ReliabilityPolicy)
+from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 
 SENSOR_QOS = qos_profile_sensor_data  # LiDAR clouds: best effort, keep last 5
 STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)  # odometry, truth

@@ -1,4 +1,5 @@
-"""The ``simulator`` node: the koopman_nav.sim World behind ROS 2 topics (stands in for Gazebo).
+"""
+The ``simulator`` node: the koopman_nav.sim World behind ROS 2 topics (stands in for Gazebo).
 
 Publishes ``/lidar/points`` (PointCloud2 x y z, frame ``lidar``, at the LiDAR rate),
 ``/uav/odom`` (Odometry, ``map`` -> ``base_link``), ``/sim/obstacles`` (ground truth, fields
@@ -36,6 +37,12 @@ import math
 from pathlib import Path
 
 from geometry_msgs.msg import Twist
+from koopman_nav import ros_conversions as conv
+from koopman_nav.extrinsics import SensorMount
+from koopman_nav.nodes import topics
+from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS
+from koopman_nav.sim import LidarSpec, load_scenario, UavSimConfig, World
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -43,13 +50,6 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
-
-from koopman_nav import ros_conversions as conv
-from koopman_nav.extrinsics import SensorMount
-from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
-from koopman_nav.nodes.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS
-from koopman_nav.sim import LidarSpec, load_scenario, UavSimConfig, World
-from koopman_nav.nodes import topics
 
 DEFAULT_SCENARIO = 'paper_three_movers.yaml'
 NODE_PARAMETERS = {  # name: (default, description)
@@ -86,9 +86,11 @@ VEHICLES = ('sim', 'external')
 
 
 def transform_broadcaster(node: Node, static: bool = False):
-    """A tf2_ros TransformBroadcaster (or StaticTransformBroadcaster), or None where tf2_ros is
+    """
+    A tf2_ros TransformBroadcaster (or StaticTransformBroadcaster), or None where tf2_ros is
     missing (rclpy from PyPI has no tf2; every real Jazzy install has it, and RViz needs the
-    transforms)."""
+    transforms).
+    """
     try:
         from tf2_ros import StaticTransformBroadcaster, TransformBroadcaster
     except ImportError:
@@ -292,7 +294,8 @@ class SimulatorNode(Node):
         return True
 
     def _advance(self, dt_s: float, period_end: bool | None = None) -> None:
-        """Step the world by ``dt_s`` and publish what is due.
+        """
+        Step the world by ``dt_s`` and publish what is due.
 
         ``period_end`` is None free-running (odometry at ``odom_rate_hz``, /clock every step);
         in lockstep it says whether this step ends the period: odometry and /clock are then

@@ -1,4 +1,5 @@
-"""The graph's topic names, in one place.
+"""
+The graph's topic names, in one place.
 
 They are relative, so a namespace (``ros2 run ... --ros-args -r __ns:=/uav1``, the launch file's
 ``namespace:=``, the launcher's ``--namespace``) moves the whole graph, and two vehicles can

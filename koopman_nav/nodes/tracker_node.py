@@ -1,4 +1,5 @@
-"""The ``obstacle_tracker`` node: detections to tracked obstacles with histories (paper, Sec. V).
+"""
+The ``obstacle_tracker`` node: detections to tracked obstacles with histories (paper, Sec. V).
 
 Subscribes ``/obstacles/detections`` (PointCloud2 in ``map``, fields x y z radius) and
 ``/uav/odom`` (Odometry in ``map``: the LiDAR's pose, the one perception used); publishes at
@@ -34,21 +35,19 @@ from collections import deque
 import copy
 import time
 
+from koopman_nav import ros_conversions as conv
+from koopman_nav.extrinsics import SensorMount
+from koopman_nav.nodes import topics
+from koopman_nav.nodes.common import CycleTimes, declare, run, source_ns, wall_ns, WARN_PERIOD_S
+from koopman_nav.nodes.qos import STATE_QOS
+from koopman_nav.perception import Detections
+from koopman_nav.tracking import Tracker, TrackerConfig
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
-
-from koopman_nav import ros_conversions as conv
-from koopman_nav.extrinsics import SensorMount
-from koopman_nav.nodes.common import (CycleTimes, declare, run, source_ns, wall_ns,
-                                      WARN_PERIOD_S)
-from koopman_nav.nodes.qos import STATE_QOS
-from koopman_nav.perception import Detections
-from koopman_nav.tracking import Tracker, TrackerConfig
-from koopman_nav.nodes import topics
 
 POSE_BUFFER = 200  # [-] odometry messages kept (4 s at 50 Hz) to look up a cloud's pose
 POSE_QOS = QoSProfile(depth=POSE_BUFFER, reliability=ReliabilityPolicy.RELIABLE)
@@ -101,8 +100,10 @@ class TrackerNode(Node):
                                    throttle_duration_sec=WARN_PERIOD_S)
 
     def _pose_at(self, stamp_s: float) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """The buffered (position, orientation) nearest to ``stamp_s``, or (None, None) if none
-        is within max_pose_age_s (the tracker then checks no visibility)."""
+        """
+        The buffered (position, orientation) nearest to ``stamp_s``, or (None, None) if none
+        is within max_pose_age_s (the tracker then checks no visibility).
+        """
         if not self._poses:
             return None, None
         stamp, position, orientation = min(self._poses, key=lambda item: abs(item[0] - stamp_s))

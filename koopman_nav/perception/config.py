@@ -1,4 +1,5 @@
-"""Parameters of the perception pipeline: one frozen, validated dataclass (no rclpy).
+"""
+Parameters of the perception pipeline: one frozen, validated dataclass (no rclpy).
 
 The defaults were chosen with ``python -m koopman_nav.bench.perception`` on the simulator's
 scans (16 channels, 0.01 m range noise); the figures are in that module's docstring.
@@ -18,7 +19,8 @@ SELF_FILTER_SHAPES = ('sphere', 'box')
 
 @dataclass(frozen=True)
 class PerceptionConfig:
-    """Parameters of :func:`koopman_nav.perception.detect`.
+    """
+    Parameters of :func:`koopman_nav.perception.detect`.
 
     Attributes
     ----------
@@ -113,7 +115,8 @@ class PerceptionConfig:
     @classmethod
     def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'perception'
                         ) -> 'PerceptionConfig':
-        """Build a config from flat ROS-style parameters, e.g. {'perception.voxel_size_m': 0.1}.
+        """
+        Build a config from flat ROS-style parameters, e.g. {'perception.voxel_size_m': 0.1}.
 
         Unknown names under ``prefix`` raise ValueError naming them.
         """

@@ -1,4 +1,5 @@
-"""DBSCAN with the labels of open3d's ``PointCloud.cluster_dbscan``, single-threaded.
+"""
+DBSCAN with the labels of open3d's ``PointCloud.cluster_dbscan``, single-threaded.
 
 open3d's DBSCAN runs on an OpenMP team: on a machine with fewer free cores than threads its
 calls on the few hundred obstacle returns of a scan took from 1 to 58 ms (p99), 14-22 ms at the
@@ -76,7 +77,8 @@ def dbscan_labels(points: ArrayLike, eps: float, min_points: int) -> NDArray[np.
 
 def _core_components(points: NDArray[np.float64], eps: float, first: NDArray[np.int64],
                      second: NDArray[np.int64]) -> NDArray[np.int64]:
-    """(C,) component of each core point in the graph of pairs closer than ``eps``, from the
+    """
+    (C,) component of each core point in the graph of pairs closer than ``eps``, from the
     pairs (``first``, ``second``) among each point's nearest neighbours.
 
     Listing every pair is what makes DBSCAN slow on dense returns (hundreds of neighbours per

@@ -1,4 +1,5 @@
-"""From one LiDAR scan to obstacle spheres in the map frame (paper, Section V, perception_module).
+"""
+From one LiDAR scan to obstacle spheres in the map frame (paper, Section V, perception_module).
 
 The pipeline: drop non-finite returns and the airframe's own (a sphere or box around the sensor,
 sensor frame); rotate and translate into ``map`` with the UAV pose at the scan time; fit the
@@ -17,13 +18,12 @@ from dataclasses import dataclass, field
 import math
 import time
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-import open3d as o3d
-
 from koopman_nav.perception.config import PerceptionConfig
 from koopman_nav.perception.dbscan import dbscan_labels
 from koopman_nav.perception.sphere_fit import fit_circle_xy, fit_sphere, SphereFit
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+import open3d as o3d
 
 STAGES = ('transform', 'ransac', 'clustering', 'fit')
 RANSAC_SAMPLE_POINTS = 3  # [-] points per RANSAC plane hypothesis
@@ -33,8 +33,10 @@ FIT_CENTROID, FIT_CIRCLE, FIT_SPHERE = 0, 1, 2  # how a detection's centre was e
 
 @dataclass(frozen=True)
 class Pose:
-    """The sensor pose in ``map`` at the scan time: ``position`` (3,) [m], ``orientation_xyzw``
-    (4,) unit quaternion (x, y, z, w) of the sensor frame (x forward, y left, z up)."""
+    """
+    The sensor pose in ``map`` at the scan time: ``position`` (3,) [m], ``orientation_xyzw``
+    (4,) unit quaternion (x, y, z, w) of the sensor frame (x forward, y left, z up).
+    """
 
     position: NDArray[np.float64]
     orientation_xyzw: NDArray[np.float64]
@@ -63,7 +65,8 @@ class Pose:
 
 @dataclass(frozen=True)
 class DetectionStats:
-    """What :func:`detect` dropped and how long each stage took.
+    """
+    What :func:`detect` dropped and how long each stage took.
 
     ``input_points``, ``nonfinite_points``, ``self_points``, ``ground_points`` (counts);
     ``ground_plane`` (4,) a, b, c, d of the accepted ground a x + b y + c z + d = 0 (unit
@@ -86,7 +89,8 @@ class DetectionStats:
 
 @dataclass(frozen=True)
 class Detections:
-    """The obstacles of one scan in ``map``.
+    """
+    The obstacles of one scan in ``map``.
 
     ``centres`` (M, 3) [m], ``radii`` (M,) [m], ``point_counts`` (M,) points per cluster,
     ``fit_kinds`` (M,) how each centre was estimated: FIT_SPHERE, FIT_CIRCLE (horizontal
@@ -111,7 +115,8 @@ def empty_detections(stats: DetectionStats | None = None) -> Detections:
 
 def detect(points_sensor: ArrayLike, pose: Pose, config: PerceptionConfig | None = None
            ) -> Detections:
-    """Detect the obstacles of one scan.
+    """
+    Detect the obstacles of one scan.
 
     Args
     ----
@@ -196,7 +201,8 @@ def _self_mask(points: NDArray[np.float64], config: PerceptionConfig) -> NDArray
 
 def _ground_plane(points: NDArray[np.float64], sensor: NDArray[np.float64],
                   config: PerceptionConfig) -> NDArray[np.float64] | None:
-    """The accepted ground plane (4,) with unit normal pointing up, or None.
+    """
+    The accepted ground plane (4,) with unit normal pointing up, or None.
 
     RANSAC runs on the points at least ``ground_min_clearance_m`` below the sensor (an even
     stride of at most ``ground_ransac_max_points`` of them); the plane must be within
@@ -248,7 +254,8 @@ def _clusters(points: NDArray[np.float64], config: PerceptionConfig
 
 def _centre(cluster: NDArray[np.float64], sensor: NDArray[np.float64],
             config: PerceptionConfig) -> tuple[NDArray[np.float64], int]:
-    """(centre (3,), FIT_* kind) of one cluster (K, 3).
+    """
+    (centre (3,), FIT_* kind) of one cluster (K, 3).
 
     The sphere fit is used when it is well conditioned, fits within ``sphere_fit_max_rms_m``,
     is not too large and lies behind the centroid as seen from the sensor (a LiDAR sees the

@@ -1,4 +1,5 @@
-"""Least-squares sphere fit of a partial view (a LiDAR sees only the near side of an obstacle).
+"""
+Least-squares sphere fit of a partial view (a LiDAR sees only the near side of an obstacle).
 
 The algebraic fit (Kasa) linearises |p - c|^2 = r^2 as 2 p.c + (r^2 - |c|^2) = |p|^2 and is one
 least-squares solve; on a cap seen from one side it is biased toward small spheres, so a few
@@ -23,8 +24,10 @@ MAX_CONDITION = 1e12  # [-] a Gauss-Newton system worse than this is singular (r
 
 @dataclass(frozen=True)
 class SphereFit:
-    """A fitted sphere or circle: ``centre`` (3,) or (2,) [m], ``radius`` [m], ``rms_m`` RMS
-    residual [m], ``condition`` the condition number of the final Gauss-Newton system."""
+    """
+    A fitted sphere or circle: ``centre`` (3,) or (2,) [m], ``radius`` [m], ``rms_m`` RMS
+    residual [m], ``condition`` the condition number of the final Gauss-Newton system.
+    """
 
     centre: NDArray[np.float64]
     radius: float
@@ -33,7 +36,8 @@ class SphereFit:
 
 
 def fit_sphere(points: NDArray[np.float64]) -> SphereFit | None:
-    """Least-squares sphere through ``points`` (K, 3) [m]; None if degenerate (K < 4, planar).
+    """
+    Least-squares sphere through ``points`` (K, 3) [m]; None if degenerate (K < 4, planar).
 
     Returns
     -------
@@ -43,7 +47,8 @@ def fit_sphere(points: NDArray[np.float64]) -> SphereFit | None:
 
 
 def fit_circle_xy(points: NDArray[np.float64]) -> SphereFit | None:
-    """Least-squares circle through the horizontal projection of ``points`` (K, 3) [m].
+    """
+    Least-squares circle through the horizontal projection of ``points`` (K, 3) [m].
 
     Returns
     -------

@@ -1,4 +1,5 @@
-"""Obstacle-position prediction: the Koopman predictor of the paper and its baselines.
+"""
+Obstacle-position prediction: the Koopman predictor of the paper and its baselines.
 
 Pure numpy/scipy (scikit-learn for the GP baseline); no ROS. The entry points are
 
@@ -8,16 +9,15 @@ Pure numpy/scipy (scikit-learn for the GP baseline); no ROS. The entry points ar
 
 from __future__ import annotations
 
-from numpy.typing import ArrayLike, NDArray
-import numpy as np
-
 from koopman_nav.prediction._validation import as_history, check_positive, check_steps
 from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
-from koopman_nav.prediction.edmd import FitError, KoopmanModel, fit_koopman
-from koopman_nav.prediction.koopman import (
-    Forecast, KoopmanPredictor, Selection, _koopman_forecast, koopman_forecast, select_config)
+from koopman_nav.prediction.edmd import fit_koopman, FitError, KoopmanModel
+from koopman_nav.prediction.koopman import (_koopman_forecast, Forecast, koopman_forecast,
+                                            KoopmanPredictor, select_config, Selection)
 from koopman_nav.prediction.observables import LIFTING_NAMES, make_lift
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 METHODS = ('koopman', 'gp', 'constant_velocity')
 
@@ -30,7 +30,8 @@ _CV_OPTIONS = ('window', 'max_speed_m_s')
 
 def forecast(history: ArrayLike, steps: int, *, ts: float = 0.2, method: str = 'koopman',
              **options: object) -> NDArray[np.float64]:
-    """Predict an obstacle's positions ``steps`` samples past the end of ``history``.
+    """
+    Predict an obstacle's positions ``steps`` samples past the end of ``history``.
 
     Args
     ----

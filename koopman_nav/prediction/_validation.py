@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
+from koopman_nav.validation import integer, positive
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from koopman_nav.validation import integer, positive
-
 
 def as_history(history: ArrayLike, name: str = 'history') -> NDArray[np.float64]:
-    """Return ``history`` as a float (N, 3) array, or raise ValueError saying what is wrong.
+    """
+    Return ``history`` as a float (N, 3) array, or raise ValueError saying what is wrong.
 
     Args
     ----

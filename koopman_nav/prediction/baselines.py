@@ -1,4 +1,5 @@
-"""The constant-velocity baseline, also the Koopman predictor's fallback.
+"""
+The constant-velocity baseline, also the Koopman predictor's fallback.
 
 (The Gaussian-process baseline of Olcay et al. 2024 lives in
 :mod:`koopman_nav.prediction.gaussian_process`, since it needs scikit-learn.)
@@ -15,7 +16,8 @@ from numpy.typing import NDArray
 def constant_velocity_forecast(history: NDArray[np.float64], steps: int, ts: float, *,
                                window: int = 6, max_speed_m_s: float = math.inf
                                ) -> NDArray[np.float64]:
-    """Extrapolate a least-squares line fit of the newest ``window`` samples of ``history``.
+    """
+    Extrapolate a least-squares line fit of the newest ``window`` samples of ``history``.
 
     Args
     ----

@@ -1,4 +1,5 @@
-"""Parameters of the Koopman predictor: one frozen, validated dataclass and its presets.
+"""
+Parameters of the Koopman predictor: one frozen, validated dataclass and its presets.
 
 Two presets fill whatever is not given explicitly:
 
@@ -53,7 +54,8 @@ _PRESET_VALUES: dict[str, dict[str, object]] = {
 
 @dataclass(frozen=True)
 class KoopmanConfig:
-    """Parameters of the Koopman predictor; ``preset`` fills the fields left as None.
+    """
+    Parameters of the Koopman predictor; ``preset`` fills the fields left as None.
 
     Attributes
     ----------
@@ -340,7 +342,8 @@ class KoopmanConfig:
 
     @property
     def kappa_samples(self) -> int:
-        """T_kappa / Ts rounded to a whole number of samples (at least 1): the snapshot spacing.
+        """
+        T_kappa / Ts rounded to a whole number of samples (at least 1): the snapshot spacing.
 
         Any Ts works: with Ts = 0.4 s and T_kappa = 1 s the snapshots are 2 samples (0.8 s) apart.
         """
@@ -378,15 +381,18 @@ class KoopmanConfig:
         return self.select_constant_velocity or len(_candidates(self)) > 1
 
     def for_history(self, samples: int) -> 'KoopmanConfig':
-        """The configuration to use with ``samples`` of history: this one, or while the history
+        """
+        The configuration to use with ``samples`` of history: this one, or while the history
         is shorter than it needs, the warm-up one (``warmup_lags``, ``warmup_ranks`` as its only
-        candidates, at least ``warmup_min_samples``)."""
+        candidates, at least ``warmup_min_samples``).
+        """
         if samples >= self.min_samples or not self.warmup_lags:
             return self
         return _warmup(self)
 
     def candidates(self) -> tuple['KoopmanConfig', ...]:
-        """The configurations the online selection validates (just this one without selection).
+        """
+        The configurations the online selection validates (just this one without selection).
 
         Candidate lags keep the number of lags: spacing s gives (0, s, 2 s, ...).
         """
@@ -396,7 +402,8 @@ class KoopmanConfig:
 
 @functools.lru_cache(maxsize=64)
 def _candidates(config: KoopmanConfig) -> tuple[KoopmanConfig, ...]:
-    """The grid of lag spacings x smoothing windows x ranks, the configured values first.
+    """
+    The grid of lag spacings x smoothing windows x ranks, the configured values first.
 
     Every candidate reads the same history as the configuration itself (its window_samples):
     longer lags leave room for fewer T_kappa-spaced vectors, so history_vectors shrinks to fit.

@@ -1,4 +1,5 @@
-"""EDMD fit and rollout of a Koopman operator on a delay-embedded position window.
+"""
+EDMD fit and rollout of a Koopman operator on a delay-embedded position window.
 
 Pure numerics behind :mod:`koopman_nav.prediction.koopman`. Data is row-wise (one sample per
 row), operators column-wise (z' = K z), as in pykoopman. Coordinates are relative to an origin
@@ -16,14 +17,12 @@ from dataclasses import dataclass
 import functools
 import math
 
+from koopman_nav.prediction.config import KoopmanConfig
+from koopman_nav.prediction.observables import LinearLift, make_lift
 import numpy as np
 from numpy.typing import NDArray
 import scipy.linalg
 from scipy.linalg import lapack
-
-from koopman_nav.prediction.config import KoopmanConfig
-from koopman_nav.prediction.observables import LinearLift, make_lift
-
 
 _syevr = lapack.dsyevr
 _geev = lapack.dgeev
@@ -35,7 +34,8 @@ class FitError(RuntimeError):
 
 @dataclass(frozen=True)
 class KoopmanModel:
-    """A fitted Koopman predictor, in coordinates relative to ``origin``.
+    """
+    A fitted Koopman predictor, in coordinates relative to ``origin``.
 
     The rollout state s is theta for the 'lifted' rollout and the last max(lags) + 1 positions
     for the 'shift' rollout; one step is the affine map s' = F s + g. A rank-truncated lifted fit
@@ -95,7 +95,8 @@ class KoopmanModel:
 
     @property
     def spectral_radius(self) -> float:
-        """Largest |eigenvalue| of the fitted one-step dynamics (above 1: they grow).
+        """
+        Largest |eigenvalue| of the fitted one-step dynamics (above 1: they grow).
 
         That of the reduced rollout map when there is one (r x r), else that of K (the long
         'shift' rollout state has the same dynamics at a far larger size).
@@ -147,7 +148,8 @@ def _lifted_states(relative: NDArray[np.float64], lift: LinearLift, lags: tuple[
 def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: int,
                          rcond: float) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                                 NDArray[np.float64], NDArray[np.float64]]:
-    """Least squares K^T = pinv_r(x) y, with the pseudo-inverse truncated to ``rank``.
+    """
+    Least squares K^T = pinv_r(x) y, with the pseudo-inverse truncated to ``rank``.
 
     Works on the Gram matrix x^T x (d x d) instead of x (n x d): its eigenvectors are x's right
     singular vectors and its eigenvalues their squares, and the symmetric eigensolver on it is
@@ -186,7 +188,8 @@ def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: i
 
 def fractional_power(matrix: NDArray[np.float64], exponent: float,
                      max_phase_rad: float = math.pi) -> NDArray[np.float64]:
-    """Real part of matrix^exponent, by eigendecomposition (Schur-Pade when that is ill-posed).
+    """
+    Real part of matrix^exponent, by eigendecomposition (Schur-Pade when that is ill-posed).
 
     The eigendecomposition costs about 0.05 ms on a 9 x 9 matrix, against 2.3 ms for
     ``scipy.linalg.fractional_matrix_power``; the two agree to 1e-10 when the eigenvectors are
@@ -214,7 +217,8 @@ def fractional_power(matrix: NDArray[np.float64], exponent: float,
 
 
 def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> KoopmanModel:
-    """Fit the Koopman operator on a smoothed window (L, 3), newest last; FitError if unusable.
+    """
+    Fit the Koopman operator on a smoothed window (L, 3), newest last; FitError if unusable.
 
     ``smoothed`` must hold at least ``config.min_samples`` rows; the newest
     ``config.window_samples`` are used.
@@ -258,7 +262,8 @@ def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Koopman
 
 def _rollout_map(operator: NDArray[np.float64], lift: LinearLift, lags: tuple[int, ...],
                  rollout: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The affine map s' = F s + g that one rollout step applies to the rollout state s.
+    """
+    The affine map s' = F s + g that one rollout step applies to the rollout state s.
 
     'lifted': s = theta and theta' = psi^-1(K psi(theta)), affine since psi is.
     'shift': s = [p(k); p(k-1); ...; p(k - max lag)]; the newest position is the first block of
@@ -282,7 +287,8 @@ def _rollout_map(operator: NDArray[np.float64], lift: LinearLift, lags: tuple[in
 
 def _reduced_rollout(u: NDArray[np.float64], w: NDArray[np.float64], lift: LinearLift
                      ) -> tuple[NDArray[np.float64], ...]:
-    """(M, E, e, C) of the reduced rollout on w_mu = W^T psi(theta_mu).
+    """
+    (M, E, e, C) of the reduced rollout on w_mu = W^T psi(theta_mu).
 
     From K = u w^T: theta' = P u w (P the first n_theta rows), so w' = W^T psi(theta') =
     W^T (L P u w + c) = R w + h, with w_0 = E theta_0 + e and positions p = C w. M is the
@@ -315,7 +321,8 @@ def rollout_state(smoothed: NDArray[np.float64], model: KoopmanModel, config: Ko
 
 def _affine_orbit(augmented: NDArray[np.float64], start: NDArray[np.float64], count: int
                   ) -> NDArray[np.float64]:
-    """States x_0 .. x_{count-1} (as columns) of x' = A x + b from x_0 = start, by doubling.
+    """
+    States x_0 .. x_{count-1} (as columns) of x' = A x + b from x_0 = start, by doubling.
 
     With the augmented M = [[A, b], [0, 1]], the states m .. 2m - 1 are M^m times the states
     0 .. m - 1: log2(count) matrix products instead of count dependent steps.
@@ -336,7 +343,8 @@ _DOUBLING_MAX_STATE = 40
 
 
 def rollout(model: KoopmanModel, state: NDArray[np.float64], steps: int) -> NDArray[np.float64]:
-    """Positions (steps, 3) [m] after 1 .. ``steps`` rollout steps from ``state``.
+    """
+    Positions (steps, 3) [m] after 1 .. ``steps`` rollout steps from ``state``.
 
     Raises FitError if they are not finite.
     """

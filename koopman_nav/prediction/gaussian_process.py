@@ -1,4 +1,5 @@
-"""Gaussian-process position forecast, the baseline the Koopman predictor is compared against.
+"""
+Gaussian-process position forecast, the baseline the Koopman predictor is compared against.
 
 This follows the Gaussian-process obstacle-motion predictor of Olcay et al. 2024 (reference
 ``olcay2024dynamic`` of Bueno et al., "Koopman-Based Dynamic Environment Prediction for Safe UAV
@@ -56,7 +57,8 @@ def gp_forecast(
     normalize_y: bool = True,
     n_restarts_optimizer: int = 0,
 ) -> NDArray[np.float64]:
-    """Forecast future positions with one Gaussian-process regression per axis.
+    """
+    Forecast future positions with one Gaussian-process regression per axis.
 
     Parameters
     ----------
@@ -139,7 +141,8 @@ def _kernel(
 
 
 class WarmStartGP:
-    """The GP baseline as a user would build it for speed: one multi-output fit of the three
+    """
+    The GP baseline as a user would build it for speed: one multi-output fit of the three
     axes (shared kernel, each axis normalised), hyper-parameters optimised from the previous
     fit's values instead of a fixed start. One instance per obstacle.
 

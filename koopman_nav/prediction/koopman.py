@@ -1,4 +1,5 @@
-"""Koopman-operator prediction of an obstacle's position: single-shot and incremental.
+"""
+Koopman-operator prediction of an obstacle's position: single-shot and incremental.
 
 The pipeline of Bueno, Azarbahram, Farina and Fagiano (Sections III and V of the paper):
 
@@ -25,17 +26,16 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 import math
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from koopman_nav.prediction._validation import as_history, as_position, check_steps
 from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
-from koopman_nav.prediction.edmd import (
-    FitError, KoopmanModel, check_speed, fit_koopman, rollout, rollout_state)
-from koopman_nav.prediction.mixture import OnlineMixture, baseline_forecasts, noise_variance
+from koopman_nav.prediction.edmd import (check_speed, fit_koopman, FitError, KoopmanModel, rollout,
+                                         rollout_state)
+from koopman_nav.prediction.mixture import baseline_forecasts, noise_variance, OnlineMixture
 from koopman_nav.prediction.smoothing import smooth
-from koopman_nav.prediction.streaming import _SampleBuffer, _limit_steps
+from koopman_nav.prediction.streaming import _limit_steps, _SampleBuffer
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 _PREFERS_CV = 'validation: constant velocity predicts the newer samples better'
 
@@ -48,7 +48,8 @@ _SCORE_RESOLUTION_M = 1e-6
 
 @dataclass(frozen=True)
 class Forecast:
-    """Predicted positions and how they were made.
+    """
+    Predicted positions and how they were made.
 
     Attributes
     ----------
@@ -78,7 +79,8 @@ class Forecast:
 
 @dataclass(frozen=True)
 class Selection:
-    """The outcome of the online choice of configuration.
+    """
+    The outcome of the online choice of configuration.
 
     Attributes
     ----------
@@ -96,7 +98,8 @@ class Selection:
 
     @property
     def prefers_constant_velocity(self) -> bool:
-        """True if constant velocity validated clearly better than every usable Koopman candidate.
+        """
+        True if constant velocity validated clearly better than every usable Koopman candidate.
 
         With no usable candidate the Koopman fits are tried anyway, so their reasons are told.
         """
@@ -165,7 +168,8 @@ def _fit_ranked(history: NDArray[np.float64], ranked: tuple[KoopmanConfig, ...],
 
 
 def select_config(history: NDArray[np.float64], config: KoopmanConfig) -> Selection:
-    """Choose among ``config.candidates()`` by validation on the buffer itself.
+    """
+    Choose among ``config.candidates()`` by validation on the buffer itself.
 
     For each of ``validation_origins`` origins (the newest ``validation_steps`` back from the
     end, then further back by the same amount) a candidate is fitted on the history before the
@@ -229,7 +233,8 @@ def _fallback(history: NDArray[np.float64], steps: int, config: KoopmanConfig, r
 
 def koopman_forecast(history: ArrayLike, steps: int, config: KoopmanConfig | None = None
                      ) -> Forecast:
-    """Fit on ``history`` (N, 3) sampled every ``config.ts`` and predict ``steps`` ahead.
+    """
+    Fit on ``history`` (N, 3) sampled every ``config.ts`` and predict ``steps`` ahead.
 
     Raises ValueError for bad input; falls back (and says why) when the fit is unusable.
     """
@@ -246,10 +251,12 @@ def _koopman_forecast(history: NDArray[np.float64], steps: int, config: KoopmanC
 
 def _replayed_forecast(history: NDArray[np.float64], steps: int, config: KoopmanConfig
                        ) -> Forecast:
-    """Run a :class:`KoopmanPredictor` over the history as the node would (refit every
+    """
+    Run a :class:`KoopmanPredictor` over the history as the node would (refit every
     T_kappa, ending on a refit; a prediction every sample over the newest
     ``mixture_replay_samples``), so that the mixture's weights and the radius come from the
-    predictor's own past forecasts; then predict from the newest sample."""
+    predictor's own past forecasts; then predict from the newest sample.
+    """
     count = history.shape[0]
     start = max(0, count - config.mixture_replay_samples)
     predictor = KoopmanPredictor(config)
@@ -283,7 +290,8 @@ def _single_fit_forecast(history: NDArray[np.float64], steps: int, config: Koopm
 
 @dataclass
 class KoopmanPredictor:
-    """Incremental Koopman predictor for one obstacle, as the MPC node uses it.
+    """
+    Incremental Koopman predictor for one obstacle, as the MPC node uses it.
 
     ``update(t, position)`` appends a sample every Ts, ``refit()`` recomputes K (the node calls it
     every T_kappa = 1 s; the online selection, if configured, is repeated every
@@ -356,7 +364,8 @@ class KoopmanPredictor:
         self._noise_variance = None
 
     def update(self, t: float, position: ArrayLike) -> None:
-        """Append the position (3,) [m] observed at time t [s]; t must increase.
+        """
+        Append the position (3,) [m] observed at time t [s]; t must increase.
 
         A gap longer than ``config.max_gap_s`` starts a new history (and drops the fit).
         """
@@ -384,7 +393,8 @@ class KoopmanPredictor:
             self._samples.append(index * self.config.ts, positions[index])
 
     def history(self) -> NDArray[np.float64]:
-        """The buffered positions resampled every Ts, ending at the newest sample; (L, 3).
+        """
+        The buffered positions resampled every Ts, ending at the newest sample; (L, 3).
 
         Missed samples (a scan without the obstacle) are filled by linear interpolation.
         """
@@ -424,7 +434,8 @@ class KoopmanPredictor:
         return fit.model is not None
 
     def predict(self, steps: int) -> NDArray[np.float64]:
-        """Predicted positions (steps, 3) [m] at the next ``steps`` samples after the newest one.
+        """
+        Predicted positions (steps, 3) [m] at the next ``steps`` samples after the newest one.
 
         The online mixture's combination of the Koopman expert and the baselines (see
         :meth:`forecast`, which also gives the radius). The Koopman expert falls back to constant
@@ -443,7 +454,8 @@ class KoopmanPredictor:
         return self._mixture.radius(check_steps(steps), self._noise_variance)
 
     def forecast(self, steps: int) -> Forecast:
-        """The prediction of :meth:`predict` with its radius and expert weights per step.
+        """
+        The prediction of :meth:`predict` with its radius and expert weights per step.
 
         Each call is kept (one per newest sample, the last call wins) and scored as the samples
         it predicted arrive; that is what the weights and the radius learn from.

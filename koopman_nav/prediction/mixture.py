@@ -1,4 +1,5 @@
-"""Online aggregation of simple experts around the Koopman prediction, and its calibrated radius.
+"""
+Online aggregation of simple experts around the Koopman prediction, and its calibrated radius.
 
 Why: on real motion no single predictor wins everywhere. The Koopman fit is far better than
 constant velocity on racing laps and periodic paths, but worse on hand-flown drones and walking
@@ -42,8 +43,10 @@ def expert_names(cv_windows: tuple[int, ...], position_windows: tuple[int, ...],
 
 @functools.lru_cache(maxsize=128)
 def _line_fit_rows(count: int, windows: tuple[int, ...], ts: float) -> NDArray[np.float64]:
-    """(2 W, count) rows giving, for each window w, the position now and the velocity of the
-    least-squares line through the newest min(w, count) of ``count`` samples (linear in them)."""
+    """
+    (2 W, count) rows giving, for each window w, the position now and the velocity of the
+    least-squares line through the newest min(w, count) of ``count`` samples (linear in them).
+    """
     rows = np.zeros((2 * len(windows), count))
     for index, window in enumerate(windows):
         used = min(window, count)
@@ -63,7 +66,8 @@ def baseline_forecasts(history: NDArray[np.float64], steps: int, ts: float, *,
                        cv_windows: tuple[int, ...], position_windows: tuple[int, ...],
                        damping_s: tuple[float, ...], damping_window: int,
                        max_speed_m_s: float) -> NDArray[np.float64]:
-    """(E, steps, 3) forecasts of the baseline experts, in :func:`expert_names` order.
+    """
+    (E, steps, 3) forecasts of the baseline experts, in :func:`expert_names` order.
 
     constant velocity: a line fit of the newest w samples, extrapolated; constant position: the
     mean of the newest w samples; damped velocity: the line fit of ``damping_window`` samples with
@@ -132,7 +136,8 @@ def _high_pass(window: int, polyorder: int) -> tuple[NDArray[np.float64], float]
 
 
 def noise_variance(history: NDArray[np.float64], window: int, polyorder: int) -> float:
-    """Robust per-axis variance [m^2] of the measurement noise in ``history`` (N, 3).
+    """
+    Robust per-axis variance [m^2] of the measurement noise in ``history`` (N, 3).
 
     The residual of a short Savitzky-Golay fit is mostly noise; its median square, divided by
     the filter's noise gain and by the median of chi-squared(1), estimates sigma^2 without being
@@ -155,7 +160,8 @@ def _lead_factors(steps: int, ts: float, damping_s: tuple[float, ...]) -> NDArra
 
 
 class OnlineMixture:
-    """Scores the experts' past forecasts as samples arrive; combines and bounds new ones.
+    """
+    Scores the experts' past forecasts as samples arrive; combines and bounds new ones.
 
     ``record(t, forecasts, combined)`` keeps what was predicted at origin t (the newest sample),
     ``observe(t, position)`` scores every kept forecast whose step lands on t, ``combine`` weights
@@ -197,8 +203,10 @@ class OnlineMixture:
 
     def record(self, t: float, forecasts: NDArray[np.float64], combined: NDArray[np.float64]
                ) -> None:
-        """Keep the (E, >= steps, 3) expert forecasts and the combination made at origin t, and
-        the radius valid now (for the adaptation of the quantile levels)."""
+        """
+        Keep the (E, >= steps, 3) expert forecasts and the combination made at origin t, and
+        the radius valid now (for the adaptation of the quantile levels).
+        """
         newest = self._origins[self._slot]
         if newest != t:  # a new origin: take the next slot
             self._slot = (self._slot + 1) % self.steps
@@ -237,7 +245,8 @@ class OnlineMixture:
         self._cached_weights = self._cached_radius = None
 
     def weights(self) -> NDArray[np.float64]:
-        """(steps, E) expert weights per horizon step, each row summing to 1.
+        """
+        (steps, E) expert weights per horizon step, each row summing to 1.
 
         A step not scored yet takes the weights of the nearest shorter scored step (the nearest
         longer one before the first); with no score at all the Koopman expert (the first) has
@@ -257,8 +266,10 @@ class OnlineMixture:
         return weights
 
     def combine(self, forecasts: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(S, 3) weighted combination of (E, S, 3) forecasts; steps beyond ``steps`` reuse the
-        last step's weights."""
+        """
+        (S, 3) weighted combination of (E, S, 3) forecasts; steps beyond ``steps`` reuse the
+        last step's weights.
+        """
         weights = self.weights()
         count = forecasts.shape[1]
         if count > self.steps:
@@ -266,7 +277,8 @@ class OnlineMixture:
         return np.einsum('se,esj->sj', weights[:count], forecasts)
 
     def radius(self, count: int, noise_variance_m2: float = 0.0) -> NDArray[np.float64]:
-        """(count,) radius [m] per step: the conformal ``coverage`` quantile of the residuals.
+        """
+        (count,) radius [m] per step: the conformal ``coverage`` quantile of the residuals.
 
         The residuals are taken against measured positions, so they include the measurement
         noise; with its per-axis variance sigma^2 given, ``noise_factor`` sigma^2 is taken out

@@ -1,4 +1,5 @@
-"""Lifting functions (observables) psi of the delay-embedded obstacle state, with exact inverses.
+"""
+Lifting functions (observables) psi of the delay-embedded obstacle state, with exact inverses.
 
 The state is the delay embedding theta(k) = [p(k - l_0); p(k - l_1); ...; p(k - l_{n-1})] of the
 obstacle position p [m] at sample lags l_0 = 0 < l_1 < ... (the paper: lags 0, 3, 6, i.e.
@@ -30,7 +31,8 @@ LIFTING_NAMES = ('p', 'pv', 'pva')
 
 @dataclass(frozen=True)
 class LinearLift:
-    """An affine lift psi(theta) = matrix @ theta + offset whose first rows are theta.
+    """
+    An affine lift psi(theta) = matrix @ theta + offset whose first rows are theta.
 
     Attributes
     ----------
@@ -82,7 +84,8 @@ class LinearLift:
 
 
 def make_lift(name: str, lags: tuple[int, ...], ts: float, constant: bool) -> LinearLift:
-    """Build the lift ``name`` ('p', 'pv', 'pva') for ``lags`` [samples] at period ``ts`` [s].
+    """
+    Build the lift ``name`` ('p', 'pv', 'pva') for ``lags`` [samples] at period ``ts`` [s].
 
     Raises ValueError for an unknown name, unsorted lags, or too few lags for the differences.
     """

@@ -1,4 +1,5 @@
-"""Savitzky-Golay smoothing of a position buffer, as a cached linear operator.
+"""
+Savitzky-Golay smoothing of a position buffer, as a cached linear operator.
 
 ``scipy.signal.savgol_filter`` costs about 0.3 ms per call on a 50 x 3 buffer, more than the whole
 Koopman fit. The filter is linear in the data, so we apply it once to the identity matrix and cache
@@ -16,7 +17,8 @@ from scipy.signal import savgol_filter
 
 
 def effective_window(length: int, window: int, polyorder: int) -> int:
-    """The odd window actually used on a buffer of ``length`` samples, or 0 for no smoothing.
+    """
+    The odd window actually used on a buffer of ``length`` samples, or 0 for no smoothing.
 
     A window longer than the buffer is shrunk to the longest odd length that fits; a window that
     cannot exceed ``polyorder`` (or is <= 1) means no smoothing.
@@ -31,7 +33,8 @@ def effective_window(length: int, window: int, polyorder: int) -> int:
 
 @functools.lru_cache(maxsize=64)
 def savgol_matrix(length: int, window: int, polyorder: int) -> NDArray[np.float64]:
-    """(length, length) matrix S with S @ x == savgol_filter(x, window, polyorder, mode='interp').
+    """
+    (length, length) matrix S with S @ x == savgol_filter(x, window, polyorder, mode='interp').
 
     ``window`` must already be valid for ``length`` (see :func:`effective_window`).
     """
@@ -41,7 +44,8 @@ def savgol_matrix(length: int, window: int, polyorder: int) -> NDArray[np.float6
 
 
 def smooth(positions: NDArray[np.float64], window: int, polyorder: int) -> NDArray[np.float64]:
-    """Savitzky-Golay smoothed copy of ``positions`` (L, 3), column by column.
+    """
+    Savitzky-Golay smoothed copy of ``positions`` (L, 3), column by column.
 
     Buffers too short for the filter are returned unchanged (a copy).
     """

@@ -7,8 +7,10 @@ from numpy.typing import NDArray
 
 
 def _limit_steps(path: NDArray[np.float64], longest_m: float) -> NDArray[np.float64]:
-    """``path`` with every step from one position to the next shortened to at most
-    ``longest_m``: per-step weights can mix experts that disagree into a jump."""
+    """
+    ``path`` with every step from one position to the next shortened to at most
+    ``longest_m``: per-step weights can mix experts that disagree into a jump.
+    """
     lengths = np.linalg.norm(np.diff(path, axis=0), axis=1)
     if lengths.size == 0 or lengths.max() <= longest_m:
         return path
@@ -22,7 +24,8 @@ def _limit_steps(path: NDArray[np.float64], longest_m: float) -> NDArray[np.floa
 
 
 class _SampleBuffer:
-    """The newest ``capacity`` (t, x, y, z) rows, always readable as one contiguous array.
+    """
+    The newest ``capacity`` (t, x, y, z) rows, always readable as one contiguous array.
 
     Rows go into a block twice the capacity; when the block is full the newest capacity - 1
     rows move to its front, so appends are O(1) amortized and reads never copy.

@@ -1,4 +1,5 @@
-"""The simulated world that stands in for Gazebo + PX4 SITL (paper, Section V); no rclpy.
+"""
+The simulated world that stands in for Gazebo + PX4 SITL (paper, Section V); no rclpy.
 
 ``load_scenario`` reads ``config/scenarios/*.yaml`` into a frozen :class:`Scenario`;
 :class:`World` moves the obstacles, casts the LiDAR and flies the PX4-like UAV.

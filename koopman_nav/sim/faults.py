@@ -1,4 +1,5 @@
-"""Sensor and link faults of a scenario (its ``faults:`` section) and the benchmark's presets.
+"""
+Sensor and link faults of a scenario (its ``faults:`` section) and the benchmark's presets.
 
 The faults make the simulated sensors and the command link imperfect in the ways a real UAV's
 are, so a benchmark can measure how the pipeline degrades:
@@ -33,8 +34,10 @@ MAX_ODOMETRY_VELOCITY_NOISE_M_S = 10.0  # [m/s] velocity noise std
 
 @dataclass(frozen=True)
 class FaultSpec:
-    """The faults of a scenario (all zero: perfect sensors and link); see the module docstring
-    for the meaning of each field."""
+    """
+    The faults of a scenario (all zero: perfect sensors and link); see the module docstring
+    for the meaning of each field.
+    """
 
     lidar_drop_probability: float = 0.0
     scan_latency_s: float = 0.0

@@ -1,4 +1,5 @@
-"""A spinning multi-channel LiDAR, ray-cast analytically against spheres, cylinders and ground.
+"""
+A spinning multi-channel LiDAR, ray-cast analytically against spheres, cylinders and ground.
 
 The beams are ``channels`` elevations spread evenly over the vertical field of view, each sampled
 at ``horizontal_samples`` azimuths per revolution; a scan is taken at one instant (no motion
@@ -17,10 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
+from koopman_nav.sim.scenario import LidarSpec
 import numpy as np
 from numpy.typing import NDArray
-
-from koopman_nav.sim.scenario import LidarSpec
 
 SELF_POINT_RADIUS_M = 0.25  # [m] horizontal distance of the airframe returns (arms, props)
 SELF_POINT_DROP_M = 0.08  # [m] the airframe returns lie up to this far below the sensor
@@ -29,7 +29,8 @@ GROUND_Z_M = 0.0  # [m] height of the ground plane
 
 @dataclass(frozen=True)
 class Shapes:
-    """The obstacles at one instant, split by shape (ENU map frame).
+    """
+    The obstacles at one instant, split by shape (ENU map frame).
 
     ``sphere_centers`` (S, 3) [m] and ``sphere_radii`` (S,) [m]; ``cylinder_bases`` (C, 3) [m]
     (the centre of the bottom disc), ``cylinder_radii`` (C,) [m], ``cylinder_heights`` (C,) [m].
@@ -53,7 +54,8 @@ def rotation_matrix(quaternion_xyzw: NDArray[np.float64]) -> NDArray[np.float64]
 
 
 def beam_directions(spec: LidarSpec) -> NDArray[np.float64]:
-    """Unit ray directions (channels * horizontal_samples, 3) in the sensor frame.
+    """
+    Unit ray directions (channels * horizontal_samples, 3) in the sensor frame.
 
     Ordered azimuth-major, as a spinning sensor fires: all channels at azimuth 0, then the next.
     """
@@ -68,7 +70,8 @@ def beam_directions(spec: LidarSpec) -> NDArray[np.float64]:
 
 def ray_ranges(origin: NDArray[np.float64], directions: NDArray[np.float64],
                shapes: Shapes) -> NDArray[np.float64]:
-    """Distance along each unit ray to the first surface: ground, sphere or cylinder.
+    """
+    Distance along each unit ray to the first surface: ground, sphere or cylinder.
 
     Args
     ----
@@ -108,7 +111,8 @@ def ray_ranges(origin: NDArray[np.float64], directions: NDArray[np.float64],
 
 def _cylinder_ranges(origin: NDArray[np.float64], directions: NDArray[np.float64],
                      shapes: Shapes) -> NDArray[np.float64]:
-    """(N,) distance to the first vertical cylinder (side wall or caps); inf for none.
+    """
+    (N,) distance to the first vertical cylinder (side wall or caps); inf for none.
 
     A ray meets a cylinder (wall or cap) only if its horizontal projection crosses the circle,
     or, vertical, starts above or below it: only those (ray, cylinder) pairs are solved.
@@ -151,7 +155,8 @@ def _cylinder_ranges(origin: NDArray[np.float64], directions: NDArray[np.float64
 
 
 class Lidar:
-    """The LiDAR of a scenario: fixed beam pattern, its own seeded noise generator.
+    """
+    The LiDAR of a scenario: fixed beam pattern, its own seeded noise generator.
 
     Args
     ----
@@ -166,7 +171,8 @@ class Lidar:
 
     def scan(self, position: NDArray[np.float64], orientation_xyzw: NDArray[np.float64],
              shapes: Shapes) -> NDArray[np.float64]:
-        """One revolution: the returns (K, 3) [m] in the sensor frame, self points last.
+        """
+        One revolution: the returns (K, 3) [m] in the sensor frame, self points last.
 
         Args
         ----

@@ -1,4 +1,5 @@
-"""Obstacle motion laws: position and velocity of each scenario motion as a function of time.
+"""
+Obstacle motion laws: position and velocity of each scenario motion as a function of time.
 
 Every law is evaluated at an absolute time ``t`` [s], so the obstacles do not depend on how the
 world is stepped. The analytic laws (static, linear with reflecting bounds, circle, figure8,
@@ -11,11 +12,10 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 import math
 
-import numpy as np
-from numpy.typing import NDArray
-
 from koopman_nav.sim.scenario import (CircleMotion, Figure8Motion, LinearMotion, Motion,
                                       RandomMotion, StaticMotion, WaypointsMotion)
+import numpy as np
+from numpy.typing import NDArray
 
 RANDOM_GRID_S = 0.05  # [s] integration step of the random walk
 RANDOM_TURN_CORRELATION_S = 2.0  # [s] correlation time of the random walk's turn rate
@@ -44,7 +44,8 @@ class StaticLaw(MotionLaw):
 
 def reflect(start: NDArray[np.float64], velocity: NDArray[np.float64], low: NDArray[np.float64],
             high: NDArray[np.float64], time_s: float) -> State:
-    """Constant-velocity motion reflected between ``low`` and ``high`` on each axis.
+    """
+    Constant-velocity motion reflected between ``low`` and ``high`` on each axis.
 
     Args
     ----
@@ -156,7 +157,8 @@ class WaypointsLaw(MotionLaw):
 
 
 class RandomLaw(MotionLaw):
-    """A smooth horizontal random walk at constant speed, reflecting at its bounds.
+    """
+    A smooth horizontal random walk at constant speed, reflecting at its bounds.
 
     The turn rate is an Ornstein-Uhlenbeck process (stationary std ``turn_rate_std``,
     correlation time RANDOM_TURN_CORRELATION_S) sampled on a RANDOM_GRID_S grid; the heading

@@ -1,4 +1,5 @@
-"""Scenario files: the frozen dataclasses that mirror ``config/scenarios/*.yaml``, and the loader.
+"""
+Scenario files: the frozen dataclasses that mirror ``config/scenarios/*.yaml``, and the loader.
 
 A scenario is the mission (UAV start, goal, safety radius), the moving obstacles with their
 motion laws, optional LiDAR overrides and optional wind. Units are SI; positions are in the ENU
@@ -26,10 +27,9 @@ import numbers
 from pathlib import Path
 from typing import Any, ClassVar, Union
 
+from koopman_nav.sim.faults import FaultSpec, NO_FAULTS
 import numpy as np
 import yaml
-
-from koopman_nav.sim.faults import FaultSpec, NO_FAULTS
 
 Vec3 = tuple[float, float, float]
 SHAPES = ('sphere', 'cylinder')
@@ -159,8 +159,10 @@ class LinearMotion:
 
 @dataclass(frozen=True)
 class CircleMotion:
-    """A circle in the XY plane: ``center`` [m], ``radius`` [m], ``speed`` [m/s] (sign =
-    direction, positive counter-clockwise seen from above) and ``phase`` [rad] at t = 0."""
+    """
+    A circle in the XY plane: ``center`` [m], ``radius`` [m], ``speed`` [m/s] (sign =
+    direction, positive counter-clockwise seen from above) and ``phase`` [rad] at t = 0.
+    """
 
     type: ClassVar[str] = 'circle'
     center: Vec3
@@ -171,8 +173,10 @@ class CircleMotion:
 
 @dataclass(frozen=True)
 class Figure8Motion:
-    """A figure eight in the XY plane, x = a sin(th), y = b sin(2 th), th = 2 pi t / period +
-    phase: ``center`` [m], ``size`` (a, b) half-extents [m], ``period`` [s], ``phase`` [rad]."""
+    """
+    A figure eight in the XY plane, x = a sin(th), y = b sin(2 th), th = 2 pi t / period +
+    phase: ``center`` [m], ``size`` (a, b) half-extents [m], ``period`` [s], ``phase`` [rad].
+    """
 
     type: ClassVar[str] = 'figure8'
     center: Vec3
@@ -183,8 +187,10 @@ class Figure8Motion:
 
 @dataclass(frozen=True)
 class WaypointsMotion:
-    """Straight segments through ``points`` [m] at ``speed`` [m/s]; ``loop`` closes the path,
-    otherwise the obstacle stops at the last point."""
+    """
+    Straight segments through ``points`` [m] at ``speed`` [m/s]; ``loop`` closes the path,
+    otherwise the obstacle stops at the last point.
+    """
 
     type: ClassVar[str] = 'waypoints'
     points: tuple[Vec3, ...]
@@ -194,9 +200,11 @@ class WaypointsMotion:
 
 @dataclass(frozen=True)
 class RandomMotion:
-    """A smooth random walk in the XY plane at constant ``speed`` [m/s] from ``start`` [m]:
+    """
+    A smooth random walk in the XY plane at constant ``speed`` [m/s] from ``start`` [m]:
     the turn rate is an Ornstein-Uhlenbeck process of stationary std ``turn_rate_std``
-    [rad/s]; the walk reflects at ``bounds``. Reproducible from the world's seed."""
+    [rad/s]; the walk reflects at ``bounds``. Reproducible from the world's seed.
+    """
 
     type: ClassVar[str] = 'random'
     start: Vec3
@@ -261,8 +269,10 @@ def _parse_motion(data: Any, path: str) -> Motion:
 
 @dataclass(frozen=True)
 class UavSpec:
-    """The mission: ``start`` and ``goal`` [m, ENU map], safety ``radius`` R [m] and the
-    ``goal_tolerance_m`` [m] within which the goal counts as reached."""
+    """
+    The mission: ``start`` and ``goal`` [m, ENU map], safety ``radius`` R [m] and the
+    ``goal_tolerance_m`` [m] within which the goal counts as reached.
+    """
 
     start: Vec3
     goal: Vec3
@@ -272,8 +282,10 @@ class UavSpec:
 
 @dataclass(frozen=True)
 class ObstacleSpec:
-    """One obstacle: ``shape`` ('sphere' or 'cylinder'), ``radius`` [m], ``height`` [m]
-    (cylinders only; None for spheres) and its ``motion`` law."""
+    """
+    One obstacle: ``shape`` ('sphere' or 'cylinder'), ``radius`` [m], ``height`` [m]
+    (cylinders only; None for spheres) and its ``motion`` law.
+    """
 
     shape: str
     radius: float
@@ -283,7 +295,8 @@ class ObstacleSpec:
 
 @dataclass(frozen=True)
 class LidarSpec:
-    """The spinning multi-channel LiDAR (defaults: the paper's 20 m range and 0.01 m noise).
+    """
+    The spinning multi-channel LiDAR (defaults: the paper's 20 m range and 0.01 m noise).
 
     ``channels`` beams spread evenly over ``vertical_fov_deg`` (min, max) [deg], each sampled
     ``horizontal_samples`` times per revolution at ``rate_hz`` revolutions per second;
@@ -331,8 +344,10 @@ def _parse_lidar(data: Any, path: str, defaults: LidarSpec) -> LidarSpec:
 
 
 def check_lidar_bounds(spec: LidarSpec, path: str = 'lidar') -> None:
-    """ValueError naming the key when the LiDAR is unbounded (too many rays, too fast, too
-    far): a 1e11-ray LiDAR would try to allocate hundreds of GiB."""
+    """
+    ValueError naming the key when the LiDAR is unbounded (too many rays, too fast, too
+    far): a 1e11-ray LiDAR would try to allocate hundreds of GiB.
+    """
     rays = spec.channels * spec.horizontal_samples
     if rays > MAX_LIDAR_RAYS:
         key = 'channels' if spec.channels > spec.horizontal_samples else 'horizontal_samples'
@@ -351,7 +366,8 @@ def check_lidar_bounds(spec: LidarSpec, path: str = 'lidar') -> None:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A whole scenario, as in ``config/scenarios/*.yaml``.
+    """
+    A whole scenario, as in ``config/scenarios/*.yaml``.
 
     ``duration_s`` [s] is the mission time limit, ``ts`` [s] the control period of the nodes,
     ``seed`` the optional default seed (None when the file gives none).
@@ -369,7 +385,8 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, data: Any, lidar_defaults: LidarSpec | None = None) -> Scenario:
-        """Validate a parsed scenario document and build the Scenario.
+        """
+        Validate a parsed scenario document and build the Scenario.
 
         Args
         ----
@@ -428,8 +445,10 @@ class Scenario:
 
 
 def _check_mission(uav: UavSpec, obstacles: Sequence[ObstacleSpec]) -> None:
-    """ValueError naming the key when the start or goal is out of the world (below the
-    ground, too far) or inside an obstacle."""
+    """
+    ValueError naming the key when the start or goal is out of the world (below the
+    ground, too far) or inside an obstacle.
+    """
     # Imported here: these modules import this one (the scenario dataclasses).
     from koopman_nav.sim.lidar import Shapes
     from koopman_nav.sim.motion import make_motion
@@ -500,7 +519,8 @@ def _parse_obstacle(data: Any, path: str) -> ObstacleSpec:
 
 
 def load_scenario(path: str | Path, lidar_defaults: LidarSpec | None = None) -> Scenario:
-    """Read and validate a scenario YAML file.
+    """
+    Read and validate a scenario YAML file.
 
     Args
     ----

@@ -1,4 +1,5 @@
-"""A PX4-like multicopter under offboard velocity control, integrated at a fixed physics rate.
+"""
+A PX4-like multicopter under offboard velocity control, integrated at a fixed physics rate.
 
 The model stands in for PX4 SITL. It is deliberately not the MPC's model, so the MPC has to
 cope with the mismatch. At every physics step:
@@ -86,7 +87,8 @@ def quaternion_from_z_axis(axis: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 class UavModel:
-    """The UAV's state and its PX4-like velocity loop.
+    """
+    The UAV's state and its PX4-like velocity loop.
 
     Args
     ----
@@ -117,7 +119,8 @@ class UavModel:
 
     def set_state(self, position: ArrayLike, velocity: ArrayLike,
                   orientation: ArrayLike | None = None) -> None:
-        """Put the UAV where an external vehicle reports it (the model is not integrated then).
+        """
+        Put the UAV where an external vehicle reports it (the model is not integrated then).
 
         Args
         ----
@@ -140,7 +143,8 @@ class UavModel:
         self._reported_orientation = quaternion
 
     def command(self, v_ref_enu: ArrayLike | None) -> None:
-        """Send a velocity reference (3,) [m/s, ENU], or None to hold position.
+        """
+        Send a velocity reference (3,) [m/s, ENU], or None to hold position.
 
         It reaches the velocity loop ``command_latency_s`` after the current time.
         """
@@ -155,8 +159,10 @@ class UavModel:
         return self._wind_mean + self._gust
 
     def orientation_xyzw(self) -> NDArray[np.float64]:
-        """Attitude quaternion (x, y, z, w) of the thrust vector, yaw 0 (or the attitude an
-        external vehicle reported last, see :meth:`set_state`)."""
+        """
+        Attitude quaternion (x, y, z, w) of the thrust vector, yaw 0 (or the attitude an
+        external vehicle reported last, see :meth:`set_state`).
+        """
         if self._reported_orientation is not None:
             return self._reported_orientation.copy()
         thrust = self.acceleration + np.array([0.0, 0.0, self.config.gravity_m_s2])

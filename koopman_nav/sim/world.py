@@ -1,4 +1,5 @@
-"""The simulated world: a scenario's moving obstacles, the LiDAR and the PX4-like UAV.
+"""
+The simulated world: a scenario's moving obstacles, the LiDAR and the PX4-like UAV.
 
 ``World`` is the pure core that stands in for Gazebo + PX4 SITL. It never logs and never
 imports rclpy; the ``simulator`` node and the headless closed loops both drive it through
@@ -20,20 +21,20 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 import math
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from koopman_nav.extrinsics import SensorMount
+from koopman_nav.sim.faults import FaultSpec
 from koopman_nav.sim.lidar import Lidar, Shapes
 from koopman_nav.sim.motion import make_motion
-from koopman_nav.sim.faults import FaultSpec
 from koopman_nav.sim.scenario import Scenario
 from koopman_nav.sim.uav import UavModel, UavSimConfig
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 
 @dataclass(frozen=True)
 class LidarScan:
-    """One LiDAR revolution.
+    """
+    One LiDAR revolution.
 
     ``points`` (N, 3) [m] in the sensor frame ``lidar``; ``position`` (3,) [m] and
     ``orientation`` (4,) quaternion x, y, z, w of the sensor in ``map``; ``stamp_s`` [s].
@@ -47,8 +48,10 @@ class LidarScan:
 
 @dataclass(frozen=True)
 class UavState:
-    """The UAV: ``position`` (3,) [m], ``velocity`` (3,) [m/s] in ``map``, ``stamp_s`` [s];
-    also ``orientation`` (4,) quaternion x, y, z, w (thrust direction, yaw 0)."""
+    """
+    The UAV: ``position`` (3,) [m], ``velocity`` (3,) [m/s] in ``map``, ``stamp_s`` [s];
+    also ``orientation`` (4,) quaternion x, y, z, w (thrust direction, yaw 0).
+    """
 
     position: NDArray[np.float64]
     velocity: NDArray[np.float64]
@@ -59,9 +62,11 @@ class UavState:
 
 @dataclass(frozen=True)
 class ObstaclesTruth:
-    """Ground truth of the M obstacles: ``centers`` (M, 3) [m] (sphere centre, or the middle
+    """
+    Ground truth of the M obstacles: ``centers`` (M, 3) [m] (sphere centre, or the middle
     of a cylinder's axis), ``radii`` (M,) [m], ``velocities`` (M, 3) [m/s]; also ``heights``
-    (M,) [m] (0 for spheres)."""
+    (M,) [m] (0 for spheres).
+    """
 
     centers: NDArray[np.float64]
     radii: NDArray[np.float64]
@@ -81,7 +86,8 @@ ODOMETRY_HISTORY_SLACK_S = 1.0
 
 @dataclass(frozen=True)
 class MissionStatus:
-    """The mission now.
+    """
+    The mission now.
 
     Attributes
     ----------
@@ -110,7 +116,8 @@ class MissionStatus:
 
 
 def surface_distances(point: NDArray[np.float64], shapes: Shapes) -> NDArray[np.float64]:
-    """Signed distance (M,) [m] from ``point`` (3,) to each obstacle surface, spheres first.
+    """
+    Signed distance (M,) [m] from ``point`` (3,) to each obstacle surface, spheres first.
 
     Negative inside. Cylinders are capped: the exact distance to the solid.
     """
@@ -125,7 +132,8 @@ def surface_distances(point: NDArray[np.float64], shapes: Shapes) -> NDArray[np.
 
 
 class World:
-    """A scenario brought to life.
+    """
+    A scenario brought to life.
 
     Args
     ----
@@ -203,7 +211,8 @@ class World:
                               self._heights[cylinder])
 
     def step(self, v_ref_enu: ArrayLike | None, dt: float) -> None:
-        """Advance obstacles and UAV by ``dt`` [s] under the velocity reference.
+        """
+        Advance obstacles and UAV by ``dt`` [s] under the velocity reference.
 
         Args
         ----
@@ -219,7 +228,8 @@ class World:
 
     def step_external(self, position: ArrayLike, velocity: ArrayLike, dt: float,
                       orientation: ArrayLike | None = None) -> None:
-        """Advance the obstacles by ``dt`` [s] around a UAV flown by someone else.
+        """
+        Advance the obstacles by ``dt`` [s] around a UAV flown by someone else.
 
         The "external vehicle" mode: PX4 (SITL or real) flies the UAV and reports its state;
         the world keeps the obstacles, the LiDAR and the bookkeeping of collisions, with the
@@ -261,7 +271,8 @@ class World:
     # --- the sensors as the vehicle sees them (faults applied) ---------------------------
 
     def poll_scans(self) -> list[LidarScan]:
-        """The LiDAR revolutions delivered by now, oldest first (call it every step).
+        """
+        The LiDAR revolutions delivered by now, oldest first (call it every step).
 
         A revolution is captured at the first world instant at or after each multiple of
         1 / ``lidar.rate_hz``; it is lost with ``faults.lidar_drop_probability``; a kept one is
@@ -300,10 +311,12 @@ class World:
             history.popleft()
 
     def odometry(self) -> UavState:
-        """The UAV state as the odometry reports it now: the true state
+        """
+        The UAV state as the odometry reports it now: the true state
         ``faults.odometry_latency_s`` ago (linear between the world's instants), plus Gaussian
         noise of ``faults.odometry_noise_std_m`` / ``odometry_velocity_noise_std_m_s``; stamped
-        with the instant it describes. Without faults, :meth:`uav_state`."""
+        with the instant it describes. Without faults, :meth:`uav_state`.
+        """
         faults = self.faults
         state = self.uav_state()
         if not (faults.odometry_latency_s or faults.odometry_noise_std_m
@@ -325,9 +338,11 @@ class World:
     # --- the oracle --------------------------------------------------------------------------
 
     def obstacles_future(self, times_s: ArrayLike) -> NDArray[np.float64]:
-        """(M, T, 3) true obstacle centres [m] at the absolute times ``times_s`` (T,) [s], in
+        """
+        (M, T, 3) true obstacle centres [m] at the absolute times ``times_s`` (T,) [s], in
         the scenario's order (a cylinder's is the middle of its axis). The random walks are
-        generated forward on demand, so looking ahead does not change them."""
+        generated forward on demand, so looking ahead does not change them.
+        """
         times = np.atleast_1d(np.asarray(times_s, dtype=np.float64))
         centres = np.zeros((len(self._laws), times.size, 3))
         for index, law in enumerate(self._laws):
@@ -337,8 +352,10 @@ class World:
         return centres
 
     def enclosing_radii(self) -> NDArray[np.float64]:
-        """(M,) radius [m] of the sphere around each obstacle's centre that encloses it: the
-        radius of a sphere, hypot(radius, height / 2) of a cylinder."""
+        """
+        (M,) radius [m] of the sphere around each obstacle's centre that encloses it: the
+        radius of a sphere, hypot(radius, height / 2) of a cylinder.
+        """
         return np.hypot(self._radii, self._heights / 2.0)
 
     def uav_state(self) -> UavState:
@@ -354,17 +371,21 @@ class World:
                               self._heights.copy())
 
     def clearance(self) -> NDArray[np.float64]:
-        """(M,) distance [m] from the UAV centre to each obstacle surface minus the UAV
+        """
+        (M,) distance [m] from the UAV centre to each obstacle surface minus the UAV
         radius, in the scenario's order; a step with any value < 0 is a collision (so is one
-        with :meth:`ground_clearance` < 0)."""
+        with :meth:`ground_clearance` < 0).
+        """
         distances = surface_distances(self.uav.position, self._shapes)
         ordered = np.empty_like(distances)
         ordered[self._order] = distances
         return ordered - self.scenario.uav.radius
 
     def ground_clearance(self) -> float:
-        """Height [m] of the UAV sphere's bottom above the ground (:data:`GROUND_Z_M`): the
-        UAV centre's height minus the UAV radius; < 0 is a collision with the ground."""
+        """
+        Height [m] of the UAV sphere's bottom above the ground (:data:`GROUND_Z_M`): the
+        UAV centre's height minus the UAV radius; < 0 is a collision with the ground.
+        """
         return float(self.uav.position[2]) - GROUND_Z_M - self.scenario.uav.radius
 
     def mission(self) -> MissionStatus:

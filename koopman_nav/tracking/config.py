@@ -15,7 +15,8 @@ RIGHT_ANGLE_DEG = 90.0  # [deg] the elevation of the zenith (a field of view sta
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """Parameters of :class:`koopman_nav.tracking.Tracker`.
+    """
+    Parameters of :class:`koopman_nav.tracking.Tracker`.
 
     Attributes
     ----------

@@ -1,4 +1,5 @@
-"""Multi-obstacle tracker: detections to obstacles with ids and histories (paper, Section V).
+"""
+Multi-obstacle tracker: detections to obstacles with ids and histories (paper, Section V).
 
 Every scan the detections are associated with the live tracks by the Hungarian method
 (``scipy.optimize.linear_sum_assignment``) on the distance to each track's constant-velocity
@@ -37,13 +38,12 @@ import enum
 import math
 from typing import Any
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linear_sum_assignment
-
 from koopman_nav.prediction.smoothing import smooth
 from koopman_nav.tracking.config import TrackerConfig
 from koopman_nav.tracking.visibility import IDENTITY_XYZW, occluded, out_of_view
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linear_sum_assignment
 
 UNASSOCIABLE = 1e9  # [m] cost of a pair outside the gate (never chosen over a real pair)
 _MIN_SAMPLE_SPACING_S = 1e-6  # [s] guards the velocity of two samples stamped alike
@@ -59,7 +59,8 @@ class TrackStatus(enum.Enum):
 
 @dataclass(frozen=True)
 class Track:
-    """A snapshot of one track.
+    """
+    A snapshot of one track.
 
     ``track_id`` (never reused); ``status``; ``first_seen_s``, ``last_seen_s`` [s]; ``hits``
     detections associated; ``times_s`` (L,) [s] the history grid (spacing Ts, oldest first);
@@ -94,12 +95,14 @@ class Track:
 
 @dataclass
 class TrackerStats:
-    """Counters of :class:`Tracker`: ``updates`` accepted, ``skipped_times`` (time not after
+    """
+    Counters of :class:`Tracker`: ``updates`` accepted, ``skipped_times`` (time not after
     the previous update or not finite), ``malformed_inputs`` (arrays of the wrong shape),
     ``invalid_detections`` (non-finite or non-positive rows dropped), ``empty_scans``,
     ``tracks_created``, ``tracks_deleted``, ``invalid_poses`` (sensor poses ignored: not 3 +
     4 finite numbers), ``hidden_misses`` (a confirmed track missed while out of the sensor's
-    view, one per track and scan)."""
+    view, one per track and scan).
+    """
 
     updates: int = 0
     skipped_times: int = 0
@@ -180,7 +183,8 @@ class _State:
 
 
 class Tracker:
-    """Associates detections over time and keeps a smoothed history per obstacle.
+    """
+    Associates detections over time and keeps a smoothed history per obstacle.
 
     Args
     ----
@@ -201,7 +205,8 @@ class Tracker:
 
     def update(self, t: float, detections: Any, sensor_position: ArrayLike | None = None,
                sensor_orientation: ArrayLike | None = None) -> list[Track]:
-        """Feed one scan's detections.
+        """
+        Feed one scan's detections.
 
         Args
         ----
@@ -271,8 +276,10 @@ class Tracker:
 
     def _sensor_pose(self, position: ArrayLike | None, orientation: ArrayLike | None
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """The validated sensor pose (position (3,), quaternion (4,)), or None (none given, or
-        malformed: counted)."""
+        """
+        The validated sensor pose (position (3,), quaternion (4,)), or None (none given, or
+        malformed: counted).
+        """
         if position is None:
             return None
         try:
@@ -293,9 +300,11 @@ class Tracker:
                         pose: tuple[NDArray[np.float64], NDArray[np.float64]] | None,
                         detected_centres: NDArray[np.float64],
                         detected_radii: NDArray[np.float64]) -> None:
-        """Add ``elapsed_s`` [s] to the hidden time of each missed track whose predicted sphere
+        """
+        Add ``elapsed_s`` [s] to the hidden time of each missed track whose predicted sphere
         at ``t`` is out of the sensor's view, or (``occlusion_hides``) behind one of this
-        scan's detections (nothing without a pose)."""
+        scan's detections (nothing without a pose).
+        """
         states = [self._tracks[index] for index in missed]
         if pose is None or not states:
             return
@@ -327,9 +336,11 @@ class Tracker:
         return rows[keep].tolist(), cols[keep].tolist()
 
     def _expire(self, t: float, scanned: bool = True) -> None:
-        """Delete tracks missed for longer than delete_after_s while they could be seen, or
+        """
+        Delete tracks missed for longer than delete_after_s while they could be seen, or
         unseen for longer than unseen_delete_after_s, and, after a scanned update, tentative
-        tracks it missed (an empty scan is no evidence against them)."""
+        tracks it missed (an empty scan is no evidence against them).
+        """
         alive = []
         for state in self._tracks:
             missed_tentative = (scanned and state.status is TrackStatus.TENTATIVE
@@ -344,7 +355,8 @@ class Tracker:
 
 
 def tracks_from_rows(rows: ArrayLike, stamp_s: float) -> list[Track]:
-    """Tracks rebuilt from the rows the ``obstacle_tracker`` node publishes on /obstacles/tracks.
+    """
+    Tracks rebuilt from the rows the ``obstacle_tracker`` node publishes on /obstacles/tracks.
 
     The inverse of that node's serialisation, for the planner side of the topic.
 

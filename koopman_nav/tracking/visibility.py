@@ -1,4 +1,5 @@
-"""Which obstacle spheres the LiDAR cannot see from where it is: outside its field of view.
+"""
+Which obstacle spheres the LiDAR cannot see from where it is: outside its field of view.
 
 The sensor sees the directions whose elevation (in the sensor frame: x forward, y left, z up)
 lies in its vertical field of view, at ranges between its minimum range (the returns perception
@@ -18,7 +19,8 @@ IDENTITY_XYZW = (0.0, 0.0, 0.0, 1.0)  # the level sensor (its frame aligned with
 
 
 def rotation_from_quaternion(quaternion_xyzw: ArrayLike) -> NDArray[np.float64]:
-    """The (3, 3) rotation from the sensor frame to ``map`` of a quaternion (x, y, z, w).
+    """
+    The (3, 3) rotation from the sensor frame to ``map`` of a quaternion (x, y, z, w).
 
     Raises
     ------
@@ -39,7 +41,8 @@ def rotation_from_quaternion(quaternion_xyzw: ArrayLike) -> NDArray[np.float64]:
 def out_of_view(centres: ArrayLike, radii: ArrayLike, sensor_position: ArrayLike,
                 sensor_orientation_xyzw: ArrayLike, vertical_fov_deg: tuple[float, float],
                 min_range_m: float, max_range_m: float) -> NDArray[np.bool_]:
-    """Whether each sphere lies wholly outside the sensor's field of view.
+    """
+    Whether each sphere lies wholly outside the sensor's field of view.
 
     Args
     ----
@@ -72,7 +75,8 @@ def out_of_view(centres: ArrayLike, radii: ArrayLike, sensor_position: ArrayLike
 
 def occluded(centres: ArrayLike, radii: ArrayLike, sensor_position: ArrayLike,
              occluder_centres: ArrayLike, occluder_radii: ArrayLike) -> NDArray[np.bool_]:
-    """Whether each sphere is behind one of the occluders, seen from the sensor.
+    """
+    Whether each sphere is behind one of the occluders, seen from the sensor.
 
     A sphere counts as occluded when its angular disc (centre direction +- asin(r / d)) overlaps
     that of a sphere nearer to the sensor: its returns then merge with the nearer one's cluster

@@ -1,4 +1,5 @@
-"""Obstacle-position prediction benchmark: the paper's Tables I/II and Figs. 4/5, and the targets.
+"""
+Obstacle-position prediction benchmark: the paper's Tables I/II and Figs. 4/5, and the targets.
 
 Run ``python -m koopman_nav.bench.prediction [--quick] [--out DIR]``.  It writes ``report.md``,
 ``fig4_lifting.png`` and ``fig5_step_and_history.png`` to DIR (default ``results/prediction``)
@@ -28,23 +29,33 @@ timing (:func:`time_methods`), report (:func:`render_report`) and plots (:func:`
 
 from __future__ import annotations
 
-from koopman_nav.bench.prediction.protocol import (  # noqa: F401
-    BenchConfig, FULL, QUICK, PAPER_TABLE_I, PAPER_TABLE_II_MS, PAPER_FAMILIES, KOOPMAN_DEFAULT,
-    KOOPMAN_PAPER, GP, CV, STREAMING, MAIN_LABELS, PERIODS, GP_FAIR, STREAMING_METHOD,
-    NO_SELECTION, PRESET_STYLES, _spread, trajectory_families, MethodSpec, koopman_window_s,
-    gp_window_s, main_methods, lifting_label, history_label, lifting_methods, history_methods,
-    Run, build_runs, method_window_s, history_samples, prediction_instants, sample_run)
-from koopman_nav.bench.prediction.evaluation import (  # noqa: F401
-    InstantErrors, evaluate, _StreamingPredictor, instant_metrics, Summary, summarize,
-    mean_error_per_step, RunResult, evaluate_run, _THREAD_LIMITS, limit_threads, evaluate_runs,
-    group)
-from koopman_nav.bench.prediction.timing import (  # noqa: F401
-    _fmt, Timing, timing_calls, time_methods, _call_durations_ns, TimingReport, run_timing)
-from koopman_nav.bench.prediction.report import (  # noqa: F401
-    _ratio, _triple, _cell, _table, _family_label, render_protocol, _shared_parameters,
-    render_table_i, TargetRow, _beats, evaluate_targets, render_targets, render_table_ii,
-    render_figure_tables, render_failures, render_setup, render_report)
-from koopman_nav.bench.prediction.figures import (  # noqa: F401
-    path_snapshot, _step_axis, plot_fig4, plot_fig5)
-from koopman_nav.bench.prediction.cli import (  # noqa: F401
-    run_bench, main)
+from koopman_nav.bench.prediction.cli import main, run_bench  # noqa: F401
+from koopman_nav.bench.prediction.evaluation import (_StreamingPredictor,  # noqa: F401
+                                                     _THREAD_LIMITS, evaluate, evaluate_run,
+                                                     evaluate_runs, group, instant_metrics,
+                                                     InstantErrors, limit_threads,
+                                                     mean_error_per_step, RunResult, summarize,
+                                                     Summary)
+from koopman_nav.bench.prediction.figures import (_step_axis, path_snapshot,  # noqa: F401
+                                                  plot_fig4, plot_fig5)
+from koopman_nav.bench.prediction.protocol import (_spread, BenchConfig, build_runs,  # noqa: F401
+                                                   CV, FULL, GP, GP_FAIR, gp_window_s,
+                                                   history_label, history_methods, history_samples,
+                                                   KOOPMAN_DEFAULT, KOOPMAN_PAPER,
+                                                   koopman_window_s, lifting_label,
+                                                   lifting_methods, MAIN_LABELS, main_methods,
+                                                   method_window_s, MethodSpec, NO_SELECTION,
+                                                   PAPER_FAMILIES, PAPER_TABLE_I,
+                                                   PAPER_TABLE_II_MS, PERIODS, prediction_instants,
+                                                   PRESET_STYLES, QUICK, Run, sample_run,
+                                                   STREAMING, STREAMING_METHOD,
+                                                   trajectory_families)
+from koopman_nav.bench.prediction.report import (_beats, _cell, _family_label,  # noqa: F401
+                                                 _ratio, _shared_parameters, _table, _triple,
+                                                 evaluate_targets, render_failures,
+                                                 render_figure_tables, render_protocol,
+                                                 render_report, render_setup, render_table_i,
+                                                 render_table_ii, render_targets, TargetRow)
+from koopman_nav.bench.prediction.timing import (_call_durations_ns, _fmt,  # noqa: F401
+                                                 run_timing, time_methods, Timing, timing_calls,
+                                                 TimingReport)

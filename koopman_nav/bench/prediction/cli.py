@@ -8,13 +8,13 @@ from dataclasses import replace
 from pathlib import Path
 import sys
 import time
-from koopman_nav.bench.prediction.protocol import (
-    BenchConfig, FULL, QUICK, Run, build_runs, history_samples)
-from koopman_nav.bench.prediction.evaluation import limit_threads, evaluate_runs
-from koopman_nav.bench.prediction.timing import run_timing
-from koopman_nav.bench.prediction.report import render_report
-from koopman_nav.bench.prediction.figures import plot_fig4, plot_fig5
 
+from koopman_nav.bench.prediction.evaluation import evaluate_runs, limit_threads
+from koopman_nav.bench.prediction.figures import plot_fig4, plot_fig5
+from koopman_nav.bench.prediction.protocol import (BenchConfig, build_runs, FULL, history_samples,
+                                                   QUICK, Run)
+from koopman_nav.bench.prediction.report import render_report
+from koopman_nav.bench.prediction.timing import run_timing
 
 # ----------------------------------------------------------------------------------------------
 # Entry point
@@ -22,7 +22,8 @@ from koopman_nav.bench.prediction.figures import plot_fig4, plot_fig5
 
 def run_bench(cfg: BenchConfig, out_dir: Path, mode: str,
               log: Callable[[str], None] = lambda message: None) -> str:
-    """Run the whole benchmark, write the report and figures to ``out_dir``, return the report.
+    """
+    Run the whole benchmark, write the report and figures to ``out_dir``, return the report.
 
     Parameters
     ----------
@@ -57,7 +58,8 @@ def run_bench(cfg: BenchConfig, out_dir: Path, mode: str,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m koopman_nav.bench.prediction [--quick] [--out DIR] [--real DIR]``.
+    """
+    Command line: ``python -m koopman_nav.bench.prediction [--quick] [--out DIR] [--real DIR]``.
 
     With ``--real DIR`` only the real-data benchmark runs; its report goes to OUT/real.md.
     """

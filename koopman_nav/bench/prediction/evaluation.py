@@ -8,13 +8,14 @@ import contextlib
 from dataclasses import dataclass, replace
 from itertools import repeat
 import time
+
+from koopman_nav.bench.prediction.protocol import (BenchConfig, GP, MethodSpec,
+                                                   prediction_instants, Run, sample_run,
+                                                   STREAMING_METHOD)
+from koopman_nav.prediction import forecast, KoopmanConfig, KoopmanPredictor
 import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
-from koopman_nav.prediction import forecast, KoopmanConfig, KoopmanPredictor
-from koopman_nav.bench.prediction.protocol import (
-    BenchConfig, GP, STREAMING_METHOD, MethodSpec, Run, prediction_instants, sample_run)
-
 
 # ----------------------------------------------------------------------------------------------
 # Evaluation and aggregation
@@ -22,7 +23,8 @@ from koopman_nav.bench.prediction.protocol import (
 
 @dataclass(frozen=True)
 class InstantErrors:
-    """Errors of one method on one run.
+    """
+    Errors of one method on one run.
 
     Attributes
     ----------
@@ -57,7 +59,8 @@ def evaluate(
     ts_s: float,
     history_len: int,
 ) -> InstantErrors:
-    """Run one method at every instant and measure its errors against the noise-free truth.
+    """
+    Run one method at every instant and measure its errors against the noise-free truth.
 
     Parameters
     ----------
@@ -106,7 +109,8 @@ def evaluate(
 
 
 class _StreamingPredictor:
-    """A :class:`KoopmanPredictor` fed every sample of a run in order, as the MPC node feeds it.
+    """
+    A :class:`KoopmanPredictor` fed every sample of a run in order, as the MPC node feeds it.
 
     At each prediction instant (1 s apart, the node's T_kappa) it is refitted and predicts; its
     online selection runs at its own period (``selection_period_s``), not at every instant as in
@@ -131,7 +135,8 @@ class _StreamingPredictor:
 
 def instant_metrics(errors_m: NDArray[np.float64]
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Per-instant metrics over the horizon.
+    """
+    Per-instant metrics over the horizon.
 
     Parameters
     ----------
@@ -149,7 +154,8 @@ def instant_metrics(errors_m: NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Summary:
-    """Aggregate of per-instant metrics over the instants of one or several runs.
+    """
+    Aggregate of per-instant metrics over the instants of one or several runs.
 
     Attributes
     ----------
@@ -177,7 +183,8 @@ class Summary:
 
 
 def summarize(results: Sequence[InstantErrors], blowup_m: float) -> Summary:
-    """Pool the instants of several runs and average their per-instant metrics.
+    """
+    Pool the instants of several runs and average their per-instant metrics.
 
     Parameters
     ----------
@@ -217,7 +224,8 @@ class RunResult:
 
 
 def evaluate_run(run: Run, cfg: BenchConfig, history_len: int) -> RunResult:
-    """Sample a run and evaluate every method on it at the run's prediction instants.
+    """
+    Sample a run and evaluate every method on it at the run's prediction instants.
 
     Parameters
     ----------

@@ -5,17 +5,18 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 import time
+
+from koopman_nav.bench.prediction.evaluation import (group, mean_error_per_step, RunResult,
+                                                     summarize)
+from koopman_nav.bench.prediction.protocol import (BenchConfig, history_label, lifting_label,
+                                                   lifting_methods, MAIN_LABELS, PAPER_FAMILIES,
+                                                   prediction_instants, PRESET_STYLES, Run,
+                                                   sample_run)
+from koopman_nav.prediction import forecast
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 import numpy as np
 from numpy.typing import NDArray
-from koopman_nav.prediction import forecast
-from koopman_nav.bench.prediction.protocol import (
-    BenchConfig, PAPER_FAMILIES, MAIN_LABELS, PRESET_STYLES, lifting_label, history_label,
-    lifting_methods, Run, prediction_instants, sample_run)
-from koopman_nav.bench.prediction.evaluation import (
-    summarize, mean_error_per_step, RunResult, group)
-
 
 # ----------------------------------------------------------------------------------------------
 # Figures
@@ -24,7 +25,8 @@ from koopman_nav.bench.prediction.evaluation import (
 def path_snapshot(results: Sequence[RunResult], cfg: BenchConfig, history_len: int
                   ) -> tuple[str, NDArray[np.float64], NDArray[np.float64],
                              dict[str, NDArray[np.float64]]]:
-    """Predictions of the Fig. 4 settings at the middle instant of the first Gerono run.
+    """
+    Predictions of the Fig. 4 settings at the middle instant of the first Gerono run.
 
     Returns
     -------
@@ -65,7 +67,8 @@ def _step_axis(axes: Axes, cfg: BenchConfig, title: str) -> None:
 
 def plot_fig4(results: Sequence[RunResult], cfg: BenchConfig, history_len: int,
               path: Path) -> None:
-    """Fig. 4: error vs step for the lifts p, pv, pva (both presets), and one predicted path.
+    """
+    Fig. 4: error vs step for the lifts p, pv, pva (both presets), and one predicted path.
 
     Parameters
     ----------
@@ -110,7 +113,8 @@ def plot_fig4(results: Sequence[RunResult], cfg: BenchConfig, history_len: int,
 
 
 def plot_fig5(results: Sequence[RunResult], cfg: BenchConfig, path: Path) -> None:
-    """Fig. 5: error vs prediction step per method, and error vs history length O.
+    """
+    Fig. 5: error vs prediction step per method, and error vs history length O.
 
     Parameters
     ----------

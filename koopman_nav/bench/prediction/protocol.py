@@ -7,15 +7,17 @@ from dataclasses import dataclass, field, replace
 import math
 import time
 import zlib
-import numpy as np
-from numpy.typing import NDArray
+
 from koopman_nav.bench import trajectories as traj
 from koopman_nav.prediction import forecast, KoopmanConfig, KoopmanPredictor
+import numpy as np
+from numpy.typing import NDArray
 
 
 @dataclass(frozen=True)
 class BenchConfig:
-    """Every constant of the benchmark protocol (see :data:`FULL` and :data:`QUICK`).
+    """
+    Every constant of the benchmark protocol (see :data:`FULL` and :data:`QUICK`).
 
     Attributes
     ----------
@@ -170,7 +172,8 @@ def _spread(items: Sequence, count: int) -> tuple:
 
 
 def trajectory_families(cfg: BenchConfig) -> dict[str, tuple[traj.Trajectory, ...]]:
-    """The benchmark's trajectories by family.
+    """
+    The benchmark's trajectories by family.
 
     Parameters
     ----------
@@ -201,7 +204,8 @@ def trajectory_families(cfg: BenchConfig) -> dict[str, tuple[traj.Trajectory, ..
 
 @dataclass(frozen=True)
 class MethodSpec:
-    """One predictor setting: a ``forecast`` method with its options.
+    """
+    One predictor setting: a ``forecast`` method with its options.
 
     Attributes
     ----------
@@ -222,7 +226,8 @@ class MethodSpec:
 
 
 def koopman_window_s(ts_s: float, **options: object) -> float:
-    """``KoopmanConfig(ts=ts_s, **options).window_s`` [s], or NaN if the options are rejected.
+    """
+    ``KoopmanConfig(ts=ts_s, **options).window_s`` [s], or NaN if the options are rejected.
 
     A rejected setting is not an error of the benchmark: it fails, and is reported, at every
     instant.
@@ -276,7 +281,8 @@ def history_methods(cfg: BenchConfig) -> tuple[MethodSpec, ...]:
 
 @dataclass(frozen=True)
 class Run:
-    """One sampled trajectory and the methods evaluated on it.
+    """
+    One sampled trajectory and the methods evaluated on it.
 
     Attributes
     ----------
@@ -329,7 +335,8 @@ def history_samples(cfg: BenchConfig, runs: Sequence[Run]) -> int:
 
 
 def prediction_instants(cfg: BenchConfig, history_len: int, n_samples: int) -> NDArray[np.int_]:
-    """Sample indices k of the prediction instants of a run of ``n_samples`` samples.
+    """
+    Sample indices k of the prediction instants of a run of ``n_samples`` samples.
 
     The first instant has a full history (``history_len`` samples up to k); they are
     ``instant_stride`` samples apart, and the last leaves room for the horizon.

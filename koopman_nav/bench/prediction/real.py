@@ -1,4 +1,5 @@
-"""Real-data benchmark: recorded drones and people as obstacles, against the simplest baselines.
+"""
+Real-data benchmark: recorded drones and people as obstacles, against the simplest baselines.
 
 ``python -m koopman_nav.bench.prediction --real DIR`` reads the CSVs of DIR (EuRoC, UZH-FPV,
 ETH/UCY; see the folder's README), and at origins every ``origin_spacing`` samples of every
@@ -32,11 +33,10 @@ from pathlib import Path
 import time
 import zlib
 
+from koopman_nav.prediction import forecast, koopman_forecast, KoopmanConfig, KoopmanPredictor
+from koopman_nav.prediction.gaussian_process import gp_forecast, WarmStartGP
 import numpy as np
 from numpy.typing import NDArray
-
-from koopman_nav.prediction import forecast, koopman_forecast, KoopmanConfig, KoopmanPredictor
-from koopman_nav.prediction.gaussian_process import WarmStartGP, gp_forecast
 
 GROUPS = {'euroc': 'EuRoC', 'uzh_fpv': 'UZH-FPV', 'eth_ucy': 'ETH/UCY'}
 """Sub-folder of the data directory to group name."""
@@ -54,7 +54,8 @@ METHODS = (KOOPMAN, STREAMING, CV, CP, GP_PAPER, GP_FAIR)
 
 @dataclass(frozen=True)
 class RealConfig:
-    """Every constant of the real-data protocol (the issue's).
+    """
+    Every constant of the real-data protocol (the issue's).
 
     Attributes
     ----------

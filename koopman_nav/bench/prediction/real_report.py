@@ -8,12 +8,11 @@ from pathlib import Path
 import statistics
 import time
 
-import numpy as np
-
-from koopman_nav.bench.prediction.real import (
-    CP, CV, GP_FAIR, GP_PAPER, GROUPS, KOOPMAN, METHODS, RACING, STREAMING, RealConfig,
-    SequenceResult, TrackResult, evaluate_sequences, load_sequences)
+from koopman_nav.bench.prediction.real import (CP, CV, evaluate_sequences, GP_FAIR, GP_PAPER,
+                                               GROUPS, KOOPMAN, load_sequences, METHODS, RACING,
+                                               RealConfig, SequenceResult, STREAMING, TrackResult)
 from koopman_nav.prediction import KoopmanConfig
+import numpy as np
 
 ALONE = {'mixture_cv_windows': (), 'mixture_position_windows': (), 'mixture_damping_s': ()}
 """Koopman options: the Koopman expert alone (no baseline expert)."""

@@ -8,16 +8,17 @@ import importlib.metadata
 import os
 import platform
 import time
-import numpy as np
-from koopman_nav.bench import trajectories as traj
-from koopman_nav.prediction import forecast, KoopmanConfig
-from koopman_nav.bench.prediction.protocol import (
-    BenchConfig, PAPER_TABLE_I, PAPER_TABLE_II_MS, PAPER_FAMILIES, KOOPMAN_DEFAULT, GP, GP_FAIR,
-    CV, STREAMING, MAIN_LABELS, PERIODS, PRESET_STYLES, koopman_window_s, lifting_label,
-    history_label, Run)
-from koopman_nav.bench.prediction.evaluation import Summary, summarize, RunResult, group
-from koopman_nav.bench.prediction.timing import TimingReport, _fmt
 
+from koopman_nav.bench import trajectories as traj
+from koopman_nav.bench.prediction.evaluation import group, RunResult, summarize, Summary
+from koopman_nav.bench.prediction.protocol import (BenchConfig, CV, GP, GP_FAIR, history_label,
+                                                   KOOPMAN_DEFAULT, koopman_window_s,
+                                                   lifting_label, MAIN_LABELS, PAPER_FAMILIES,
+                                                   PAPER_TABLE_I, PAPER_TABLE_II_MS, PERIODS,
+                                                   PRESET_STYLES, Run, STREAMING)
+from koopman_nav.bench.prediction.timing import _fmt, TimingReport
+from koopman_nav.prediction import forecast, KoopmanConfig
+import numpy as np
 
 # ----------------------------------------------------------------------------------------------
 # Report
@@ -155,7 +156,8 @@ def _beats(a: Summary, b: Summary) -> bool:
 
 def evaluate_targets(results: Sequence[RunResult], timing: TimingReport, cfg: BenchConfig
                      ) -> tuple[list[TargetRow], list[list[str]]]:
-    """The issue's targets and the per-trajectory rows behind them.
+    """
+    The issue's targets and the per-trajectory rows behind them.
 
     Returns
     -------
@@ -325,7 +327,8 @@ def render_setup(mode: str, wall_s: float, cfg: BenchConfig) -> list[str]:
 def render_report(mode: str, wall_s: float, cfg: BenchConfig, runs: Sequence[Run],
                   history_len: int, results: Sequence[RunResult],
                   timing: TimingReport) -> str:
-    """The whole report as markdown.
+    """
+    The whole report as markdown.
 
     Parameters
     ----------

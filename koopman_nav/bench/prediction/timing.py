@@ -8,12 +8,13 @@ import functools
 import math
 import os
 import time
+
+from koopman_nav.bench.prediction.protocol import (BenchConfig, CV, GP, GP_FAIR, gp_window_s,
+                                                   KOOPMAN_DEFAULT, KOOPMAN_PAPER, PERIODS, Run,
+                                                   sample_run)
+from koopman_nav.prediction import forecast, KoopmanConfig, KoopmanPredictor
 import numpy as np
 from numpy.typing import NDArray
-from koopman_nav.prediction import forecast, KoopmanConfig, KoopmanPredictor
-from koopman_nav.bench.prediction.protocol import (
-    BenchConfig, KOOPMAN_DEFAULT, KOOPMAN_PAPER, GP, GP_FAIR, CV, PERIODS, gp_window_s, Run,
-    sample_run)
 
 
 def _fmt(value: float) -> str:
@@ -33,7 +34,8 @@ def _fmt(value: float) -> str:
 
 @dataclass(frozen=True)
 class Timing:
-    """Timing of one method.
+    """
+    Timing of one method.
 
     Attributes
     ----------
@@ -60,7 +62,8 @@ class Timing:
 def timing_calls(history: NDArray[np.float64], cfg: BenchConfig,
                  future: NDArray[np.float64] | None = None
                  ) -> dict[str, tuple[str, Callable[[], object]]]:
-    """The calls of Table II for one obstacle, each the call that is scored for accuracy.
+    """
+    The calls of Table II for one obstacle, each the call that is scored for accuracy.
 
     ``forecast()`` is timed whole (its replay of the predictor included). The streaming
     predictor is timed as the node runs it: one call is T_kappa / Ts control periods (update
@@ -118,7 +121,8 @@ def timing_calls(history: NDArray[np.float64], cfg: BenchConfig,
 
 def time_methods(calls: Mapping[str, Callable[[], object]], cfg: BenchConfig,
                  slow_labels: Sequence[str] = ()) -> dict[str, Timing]:
-    """Time calls in interleaved rounds in thread CPU time (``time.thread_time_ns``: the machine
+    """
+    Time calls in interleaved rounds in thread CPU time (``time.thread_time_ns``: the machine
     is shared, and wall time would count the other processes), after a warm-up.
 
     Parameters
@@ -168,7 +172,8 @@ def _call_durations_ns(call: Callable[[], object], warmup: int, reps: int) -> li
 
 @dataclass(frozen=True)
 class TimingReport:
-    """Table II: what was timed and the timings.
+    """
+    Table II: what was timed and the timings.
 
     Attributes
     ----------
