@@ -11,6 +11,9 @@ from koopman_nav.bench import closed_loop as bench
 from koopman_nav.sim import load_scenario
 import pytest
 
+# Closed-loop missions and benchmarks run through the headless evaluator.
+pytestmark = pytest.mark.integration
+
 SHORT_SCENARIO = bench.SCENARIO_DIR / 'single_circle.yaml'
 NEW_SCENARIOS = ('triple_orbit.yaml', 'long_crossings.yaml', 'far_figure8.yaml')
 

@@ -16,6 +16,9 @@ from koopman_nav.prediction.gaussian_process import GP_DEFAULTS, gp_forecast
 import numpy as np
 import pytest
 
+# Closed-loop missions and benchmarks run through the headless evaluator.
+pytestmark = pytest.mark.integration
+
 TS_S = 0.2
 
 

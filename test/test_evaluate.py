@@ -259,6 +259,7 @@ def _run_cli(*args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, cwd=REPO_ROOT, timeout=120)
 
 
+@pytest.mark.process
 def test_cli_prints_one_json_object_and_writes_the_figures(tmp_path):
     scenario = yaml.safe_load(PAPER_MISSION.read_text())
     scenario['duration_s'] = 4.0
@@ -277,6 +278,7 @@ def test_cli_prints_one_json_object_and_writes_the_figures(tmp_path):
         assert (tmp_path / 'plots' / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
 
 
+@pytest.mark.process
 def test_cli_rejects_a_malformed_scenario_with_status_2(tmp_path):
     bad = tmp_path / 'bad.yaml'
     scenario = yaml.safe_load(PAPER_MISSION.read_text())

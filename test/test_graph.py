@@ -85,7 +85,7 @@ def _fly_in_process(context, scenario, seed=None):
     return mission, commands, bound
 
 
-@pytest.mark.ros
+@pytest.mark.graph
 @pytest.mark.slow
 def test_the_graph_flies_the_paper_mission_in_lockstep(context):
     mission, commands, bound = _fly_in_process(context, PAPER_MISSION)
@@ -115,7 +115,7 @@ def _launch(args, timeout_s, tmp_path):
     return result, data
 
 
-@pytest.mark.ros
+@pytest.mark.process
 @pytest.mark.slow
 def test_launcher_flies_a_short_mission_in_processes(tmp_path):
     record = tmp_path / 'record.jsonl'
@@ -139,6 +139,7 @@ def test_launcher_flies_a_short_mission_in_processes(tmp_path):
     assert all(np.isfinite(row['position']).all() for row in rows)
 
 
+@pytest.mark.process
 def test_launcher_rejects_a_bad_scenario(tmp_path):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('name: bad\nduration_s: -1\n')
@@ -146,7 +147,7 @@ def test_launcher_rejects_a_bad_scenario(tmp_path):
     assert result.returncode == 2 and 'error' in result.stderr and summary is None
 
 
-@pytest.mark.ros
+@pytest.mark.graph
 @pytest.mark.slow
 def test_graph_and_evaluator_agree_on_a_mission(context):
     from koopman_nav.evaluate import evaluate
@@ -167,7 +168,7 @@ def _free_udp_port():
         return probe.getsockname()[1]
 
 
-@pytest.mark.ros
+@pytest.mark.process
 @pytest.mark.slow
 def test_launcher_flies_the_fake_px4_through_px4_bridge(tmp_path):
     """
@@ -208,7 +209,7 @@ def test_launcher_flies_the_fake_px4_through_px4_bridge(tmp_path):
     assert 'AUTO.LOITER' in last_status and 'armed=True' in last_status
 
 
-@pytest.mark.ros
+@pytest.mark.process
 @pytest.mark.slow
 def test_launcher_exits_at_once_when_px4_bridge_fails(tmp_path):
     """

@@ -17,7 +17,7 @@ from rclpy.executors import SingleThreadedExecutor
 from ros_helpers import spin_until
 from sensor_msgs.msg import PointCloud2
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.graph
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'koopman_nav.yaml'
 TS = 0.2
 

@@ -94,7 +94,7 @@ def _track_rows(positions, radius, ts=0.2):
                             np.full(len(positions), radius)])
 
 
-@pytest.mark.ros
+@pytest.mark.graph
 def test_the_mpc_plans_on_new_tracks_records_the_latency_and_markers_only_for_subscribers(
         context, monkeypatch):
     from geometry_msgs.msg import Twist
@@ -165,7 +165,7 @@ def test_the_mpc_plans_on_new_tracks_records_the_latency_and_markers_only_for_su
         node.destroy_node()
 
 
-@pytest.mark.ros
+@pytest.mark.graph
 def test_the_tracker_publishes_on_detections_and_markers_only_for_subscribers(
         context, monkeypatch):
     from koopman_nav.nodes import tracker_node
@@ -229,7 +229,7 @@ def test_the_tracker_publishes_on_detections_and_markers_only_for_subscribers(
         node.destroy_node()
 
 
-@pytest.mark.ros
+@pytest.mark.graph
 def test_the_wall_time_of_a_stamp_under_sim_time_comes_from_clock(context):
     from koopman_nav.nodes.common import StampWallClock
     from koopman_nav.nodes.qos import CLOCK_QOS

@@ -605,6 +605,7 @@ def test_arming_refused_past_arm_timeout_fails_with_the_reason(flights):
     assert flight.t < 5.0 + 2 * 4.0 + 3.0  # boot, the timeout, at most one long pause
 
 
+@pytest.mark.integration
 def test_like_px4_velocity_tracking_is_loose_and_zero_velocity_drifts():
     flight = Flight(FakeVehicleConfig(arming_ready_after_s=0.0, seed=3),
                     hold_below_speed_m_s=1e-9)

@@ -15,6 +15,9 @@ import numpy as np
 import pytest
 import yaml
 
+# Closed-loop missions and benchmarks run through the headless evaluator.
+pytestmark = pytest.mark.integration
+
 SMALL_GENERATOR = {  # short missions with few movers: fast runs for the tests
     'distance_m': [7.0, 8.0], 'movers': [1, 2], 'crossing_fraction': [0.4, 0.6],
     'duration_per_metre_s': 1.5, 'duration_extra_s': 4.0, 'keep_clear_m': 1.0}

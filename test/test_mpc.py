@@ -626,6 +626,7 @@ def test_warm_start_cuts_the_iterations_of_a_repeated_solve(rng):
     assert warm.iterations <= 25  # one termination check: already at the optimum
 
 
+@pytest.mark.integration
 def test_receding_horizon_warm_start_does_not_cost_iterations():
     """
     Summed over several closed-loop runs: on a single run ADMM from the shifted guess can
@@ -650,6 +651,7 @@ def test_receding_horizon_warm_start_does_not_cost_iterations():
     assert totals[True] < totals[False]
 
 
+@pytest.mark.integration
 def test_daqp_warm_start_cuts_the_iterations_of_the_receding_horizon():
     """
     DAQP takes its initial active set from the shifted previous solution: over the same

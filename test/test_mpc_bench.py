@@ -6,6 +6,10 @@ from dataclasses import replace
 
 from koopman_nav.bench import mpc as bench
 from koopman_nav.mpc import BACKENDS
+import pytest
+
+# The MPC benchmark on a tiny grid, in the test process.
+pytestmark = pytest.mark.integration
 
 TINY = replace(bench.QUICK, horizons=(5,), obstacle_counts=(0, 2), steps=4, weight_episodes=1,
                weight_steps=6, target_horizon=5, target_obstacles=2, target_episodes=1,

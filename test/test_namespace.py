@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 from ros_helpers import spin_until
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.graph
 SCENARIO = Path(__file__).resolve().parent.parent / 'config' / 'scenarios' / 'head_on.yaml'
 NAMESPACE = '/uav1'
 # Global by ROS convention (koopman_nav.nodes.topics): the rest must lie under the namespace.

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.graph
 
 
 class Published:

@@ -204,6 +204,7 @@ _IMPORT_PROBE = textwrap.dedent('''
 ''')
 
 
+@pytest.mark.process
 def test_core_modules_import_without_rclpy():
     """
     Import every module except the ROS adapters in a fresh interpreter; rclpy must stay out.
@@ -254,6 +255,7 @@ def test_no_open_work_markers():
 
 @pytest.mark.parametrize('script', ['scripts/setup', 'scripts/test', 'scripts/demo',
                                     'scripts/lock', '.ci/run'])
+@pytest.mark.process
 def test_scripts_are_executable(script):
     path = REPO_ROOT / script
     assert os.access(path, os.X_OK), f'{script} is not executable'
@@ -264,6 +266,7 @@ def test_scripts_are_executable(script):
         assert tracked.stdout.split()[0] == '100755', f'git records {script} as non-executable'
 
 
+@pytest.mark.process
 def test_env_sh_keeps_dds_on_loopback():
     env = {k: v for k, v in os.environ.items()
            if k not in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
@@ -283,6 +286,7 @@ def test_env_sh_keeps_dds_on_loopback():
     assert result.stdout.split()[1] == '7'
 
 
+@pytest.mark.process
 def test_scripts_test_fails_when_no_test_runs(tmp_path):
     """scripts/test must not turn pytest's exit 5 (nothing collected) into success."""
     result = subprocess.run(
@@ -304,6 +308,7 @@ def _colcon():
     return [found]
 
 
+@pytest.mark.process
 @pytest.mark.colcon
 def test_colcon_build_installs_an_ament_python_package(tmp_path):
     src = tmp_path / 'src' / PACKAGE

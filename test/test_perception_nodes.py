@@ -22,7 +22,7 @@ from ros_helpers import spin_until
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.graph
 SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
 SCENARIO = SCENARIOS / 'paper_three_movers.yaml'
 

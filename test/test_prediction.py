@@ -434,6 +434,7 @@ def test_paper_preset_has_no_selection_and_no_growth_guard():
     assert not config.selects and config.max_growth_per_s == float('inf')
 
 
+@pytest.mark.integration
 def test_constant_velocity_is_chosen_when_it_validates_better(rng):
     from koopman_nav.bench.trajectories import sample, SmoothRandomPath
     _, truth, measured = sample(SmoothRandomPath(seed=1), 150.0, TS, 0.05, rng)
@@ -526,6 +527,7 @@ def test_warmup_fits_from_its_minimum_history_and_beats_constant_velocity(rng):
     assert 'insufficient history' in too_short.fallback_reason
 
 
+@pytest.mark.integration
 def test_warmup_rank_3_rescues_the_unstable_rank_5_fits_of_short_histories(rng):
     t = np.arange(400) * TS
     truth = circle(t, radius=2.5, speed=1.8)
@@ -619,6 +621,7 @@ def test_streaming_predictor_runs_at_any_sample_time(ts):
     assert np.abs(predictor.predict(3) - future).max() < 1e-6
 
 
+@pytest.mark.integration
 def test_gp_honours_window_s_at_any_sample_time():
     ts = 0.4
     t = np.arange(60) * ts
@@ -720,6 +723,7 @@ def test_radius_covers_about_the_configured_share(trajectory):
     assert 0.7 <= np.mean(inside) <= 0.95
 
 
+@pytest.mark.integration
 def test_mixture_is_never_much_worse_than_constant_velocity_on_a_noisy_line():
     rng = np.random.default_rng(5)
     t = np.arange(400) * TS

@@ -24,7 +24,7 @@ from rclpy.parameter import Parameter
 from ros_helpers import spin_until
 from std_msgs.msg import String
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.graph
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'koopman_nav.yaml'
 TAKEOFF_M = 1.0  # [m] a short climb keeps the test quick
 

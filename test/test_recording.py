@@ -247,6 +247,7 @@ def test_a_recording_cut_off_without_its_summary_still_replays(flight, exact_con
     assert 'no summary' in format_result(result)[0]
 
 
+@pytest.mark.process
 def test_replay_command_line(flight, tmp_path, capsys):
     path, _ = flight
     out = tmp_path / 'replay.json'
@@ -286,7 +287,7 @@ def test_replay_exits_2_on_a_bad_file(tmp_path, capsys):
 
 # --- live recording with raw subscriptions ---------------------------------------------------
 
-@pytest.mark.ros
+@pytest.mark.graph
 def test_raw_subscriptions_record_a_live_graph(context, tmp_path):
     """
     Publishers in one node, the recorder's raw subscriptions in another: every message is
@@ -348,7 +349,7 @@ def test_raw_subscriptions_record_a_live_graph(context, tmp_path):
 
 # --- the launcher ---------------------------------------------------------------------------
 
-@pytest.mark.ros
+@pytest.mark.process
 @pytest.mark.slow
 def test_launcher_records_mcap_and_the_replay_agrees(tmp_path):
     """

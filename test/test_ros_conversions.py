@@ -18,6 +18,7 @@ import pytest
 from sensor_msgs.msg import PointCloud2, PointField
 
 
+@pytest.mark.process
 def test_the_module_does_not_import_rclpy():
     probe = 'import sys, koopman_nav.ros_conversions; print("rclpy" in sys.modules)'
     result = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True,

@@ -15,7 +15,7 @@ from rclpy.parameter import Parameter
 from ros_helpers import DEADLINE_S, spin_until
 from sensor_msgs.msg import PointCloud2
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.graph
 SCENARIO = Path(__file__).resolve().parent.parent / 'config' / 'scenarios' / 'head_on.yaml'
 
 
