@@ -21,6 +21,11 @@ import pytest
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 # Fast DDS derives its UDP ports from the domain id; 10..99 is safe with the default layout.
 os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 90 + 10))
+# pytest-xdist workers share the caller's environment: each worker moves
+# to a domain of its own, so the workers' graphs never see each other.
+if os.environ.get('PYTEST_XDIST_WORKER', '').startswith('gw'):
+    _shift = 1 + int(os.environ['PYTEST_XDIST_WORKER'][2:])
+    os.environ['ROS_DOMAIN_ID'] = str((int(os.environ['ROS_DOMAIN_ID']) - 10 + _shift) % 90 + 10)
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
