@@ -22,8 +22,6 @@ CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'koopman_nav.yaml'
 TS = 0.2
 
 
-
-
 def _track_rows(track_id, positions, radius, stamp_s):
     ages = TS * np.arange(len(positions) - 1, -1, -1)
     return np.column_stack([np.full(len(positions), track_id), ages, positions,
@@ -68,8 +66,9 @@ def test_commands_toward_the_goal_around_a_track_and_zero_without_fresh_inputs(c
     tracks = probe.create_publisher(PointCloud2, '/obstacles/tracks', STATE_QOS)
     v_max = np.asarray(node.control.config.max_velocity_m_s)
     try:
-        spin_until(executor, lambda: odom.get_subscription_count() > 0
-                    and tracks.get_subscription_count() > 0 and commands, 'a first command')
+        spin_until(executor, lambda: (odom.get_subscription_count() > 0
+                                      and tracks.get_subscription_count() > 0 and commands),
+                   'a first command')
         assert np.allclose(conv.twist_to_velocity(commands[-1]), 0.0)  # no odometry yet
         obstacle = np.tile([4.0, 0.0, 2.0], (40, 1))  # a still obstacle on the way
         rows = _track_rows(1, obstacle, 0.5, 8.0)

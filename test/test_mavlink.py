@@ -275,7 +275,8 @@ def test_mission_reaches_tracking_follows_the_command_and_lands_at_the_goal(flig
     assert np.allclose(flight.bridge.uav_state.velocity_enu, [1.0, 0.0, 0.0], atol=0.15)
     assert np.allclose(flight.vehicle.setpoint_ned, [0.0, 1.0, 0.0])
     flight.until_state('hover', command=toward(goal))
-    assert np.linalg.norm(flight.bridge.uav_state.position_enu - goal) <= flight.bridge.config.goal_tolerance_m
+    assert (np.linalg.norm(flight.bridge.uav_state.position_enu - goal)
+            <= flight.bridge.config.goal_tolerance_m)
     flight.until_state('landed')
     assert flight.states == MISSION_TO_TRACKING + ['hover', 'landing', 'landed']
     assert flight.vehicle.position_ned[2] == 0.0
@@ -595,7 +596,8 @@ def test_like_px4_arming_after_boot_is_retried_with_backoff_until_ready(flights)
     assert len(arms) == len(refusals) + 1 and len(arms) <= 8
     logged = [text for text in flight.log.texts('warning') if 'TEMPORARILY_REJECTED' in text]
     assert len(logged) == len(refusals) and 'retrying in' in logged[-1]
-    assert 'PX4 gave no reason' in logged[0] or 'unhealthy' in logged[0] or 'STATUSTEXT' in logged[0]
+    assert ('PX4 gave no reason' in logged[0] or 'unhealthy' in logged[0]
+            or 'STATUSTEXT' in logged[0])
 
 
 def test_arming_refused_past_arm_timeout_fails_with_the_reason(flights):

@@ -22,7 +22,7 @@ TOLERANCE = 1e-3
 
 # The tests fly the planner's own discrete model, so there is no latency to compensate unless a
 # test asks for it.
-EXACT_MODEL = dict(command_latency_s=0.0)
+EXACT_MODEL = {'command_latency_s': 0.0}
 
 
 def config(**options) -> MpcConfig:
@@ -205,7 +205,7 @@ def _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles):
 
 @pytest.mark.parametrize('backend', FAST_BACKENDS)
 def test_backends_and_cvxpy_agree_on_cost_and_first_command(planners, fast_planners, instances,
-                                                           backend):
+                                                            backend):
     cvxpy_planner = planners[1]
     for state, goal, obstacles in instances:
         _agreeing_plans(fast_planners[backend], cvxpy_planner, state, goal, obstacles)
@@ -308,7 +308,7 @@ def test_a_large_primal_residual_is_refined_below_the_bound(instances):
     With loose first-pass tolerances and no polishing, the solves end with constraint
     violations far above the bound; the continuation at refine_eps brings every one below.
     """
-    loose = dict(eps_abs=1e-2, eps_rel=1e-2, polishing=False)
+    loose = {'eps_abs': 1e-2, 'eps_rel': 1e-2, 'polishing': False}
     bound = 1e-5
     backends = {False: MpcPlanner(config(backend='osqp', max_primal_residual_m=1.0, **loose)),
                 True: MpcPlanner(config(backend='osqp', max_primal_residual_m=bound,
@@ -449,7 +449,7 @@ def test_a_start_on_the_ground_climbs_to_the_floor(planners, fast_planners, back
 
 @pytest.mark.parametrize('backend', FAST_BACKENDS)
 def test_backends_and_cvxpy_agree_with_the_floor_active(planners, fast_planners, low_instances,
-                                                       backend):
+                                                        backend):
     osqp_planner, cvxpy_planner = fast_planners[backend], planners[1]
     pressed = 0
     for state, goal, obstacles in low_instances:
@@ -579,7 +579,7 @@ def test_uav_inside_the_safety_distance_moves_away():
 
 
 # An iteration budget of one, per backend: the solve fails.
-ONE_ITERATION = {'osqp': dict(max_iter=1), 'daqp': dict(daqp_max_iter=1)}
+ONE_ITERATION = {'osqp': {'max_iter': 1}, 'daqp': {'daqp_max_iter': 1}}
 
 
 @pytest.mark.parametrize('backend', FAST_BACKENDS)

@@ -176,7 +176,7 @@ def test_installed_entry_points_match_setup_py():
 
 # --- import hygiene -----------------------------------------------------------------------
 
-_IMPORT_PROBE = textwrap.dedent('''
+_IMPORT_PROBE = textwrap.dedent("""
     import importlib, json, os, pkgutil, sys
 
     skip = set(json.loads(sys.argv[1]))
@@ -201,7 +201,7 @@ _IMPORT_PROBE = textwrap.dedent('''
             culprit = name
     print(json.dumps({'imported': imported, 'rclpy': 'rclpy' in sys.modules,
                       'culprit': culprit}))
-''')
+""")
 
 
 @pytest.mark.process

@@ -27,8 +27,6 @@ SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
 SCENARIO = SCENARIOS / 'paper_three_movers.yaml'
 
 
-
-
 def test_cloud_in_detections_then_tracks_out(context):
     perception = PerceptionNode(context=context)
     tracker = TrackerNode(context=context)
@@ -46,9 +44,9 @@ def test_cloud_in_detections_then_tracks_out(context):
     world = World(load_scenario(SCENARIO), seed=1)
     try:
         spin_until(executor, lambda: (clouds.get_subscription_count() > 0
-                                       and odom.get_subscription_count() > 0
-                                       and probe.count_publishers('/obstacles/tracks') > 0),
-                    'the topics to match')
+                                      and odom.get_subscription_count() > 0
+                                      and probe.count_publishers('/obstacles/tracks') > 0),
+                   'the topics to match')
         scan = world.lidar_scan()
         clouds.publish(conv.points_to_cloud(scan.points, 'lidar', 1.0))  # no pose yet: skipped
         bad = conv.points_to_cloud(scan.points, 'lidar', 1.0)
@@ -118,8 +116,8 @@ def test_perception_node_reads_a_driver_layout_cloud(context):
     driver.header = conv.points_to_cloud(scan.points, 'lidar', 2.0).header
     try:
         spin_until(executor, lambda: (clouds.get_subscription_count() > 0
-                                       and odom.get_subscription_count() > 0
-                                       and probe.count_publishers('/obstacles/detections')),
+                                      and odom.get_subscription_count() > 0
+                                      and probe.count_publishers('/obstacles/detections')),
                    'the topics to match')
         for stamp_s, msg in ((1.0, conv.points_to_cloud(scan.points, 'lidar', 1.0)),
                              (2.0, driver)):
@@ -152,7 +150,7 @@ def _feed_tracker(context, with_odometry):
     stamps = [1.0 + 0.2 * k for k in range(scans)]
     try:
         spin_until(executor, lambda: (clouds.get_subscription_count() > 0
-                                       and odom.get_subscription_count() > 0),
+                                      and odom.get_subscription_count() > 0),
                    'the topics to match')
         if with_odometry:
             for stamp_s in stamps:

@@ -16,10 +16,10 @@ from scipy.signal import savgol_filter
 
 TS = 0.2
 # The Koopman expert alone, without the online mixture's baseline experts.
-ALONE = dict(mixture_cv_windows=(), mixture_position_windows=(), mixture_damping_s=())
+ALONE = {'mixture_cv_windows': (), 'mixture_position_windows': (), 'mixture_damping_s': ()}
 # The online selection the default preset had before the mixture replaced it.
-SELECTING = dict(select_lag_spacings=(5, 10), select_savgol_windows=(11, 21, 41),
-                 select_ranks=(5,), select_constant_velocity=True)
+SELECTING = {'select_lag_spacings': (5, 10), 'select_savgol_windows': (11, 21, 41),
+             'select_ranks': (5,), 'select_constant_velocity': True}
 
 
 def circle(t: np.ndarray, radius: float = 3.0, speed: float = 1.0) -> np.ndarray:
@@ -134,8 +134,8 @@ def test_eig_fractional_power_matches_scipy(rng):
 
 def test_paper_preset_uses_kappa_snapshots_and_fractional_power():
     config = KoopmanConfig(preset='paper')
-    assert (config.history_vectors, config.snapshots, config.delay_lags) == (10, 'kappa',
-                                                                              (0, 3, 6))
+    assert (config.history_vectors, config.snapshots, config.delay_lags) == (
+        10, 'kappa', (0, 3, 6))
     assert config.window_samples == 5 * 9 + 7
     history, _ = exact_case(circle, 60, 1)
     predictor = KoopmanPredictor(config)
@@ -285,14 +285,14 @@ def test_bad_history_raises(history, match):
 
 
 @pytest.mark.parametrize('kwargs, match', [
-    (dict(steps=0), 'steps'), (dict(steps=-3), 'steps'), (dict(steps=2.5), 'steps'),
-    (dict(steps=True), 'steps'), (dict(ts=0.0), 'ts'), (dict(ts=-0.2), 'ts'),
-    (dict(ts=float('nan')), 'ts'), (dict(method='kalman'), 'method'),
-    (dict(preset='magic'), 'preset'), (dict(lifting='q'), 'lifting'),
-    (dict(history_vectors=1), 'history_vectors'), (dict(rank=-1), 'rank'),
-    (dict(snapshots='some'), 'snapshots'), (dict(rollout='x'), 'rollout'),
-    (dict(koopman_period_s=0.0), 'koopman_period_s'), (dict(windowz=3), 'unknown Koopman'),
-    (dict(method='constant_velocity', rank=3), 'unknown constant_velocity'),
+    ({'steps': 0}, 'steps'), ({'steps': -3}, 'steps'), ({'steps': 2.5}, 'steps'),
+    ({'steps': True}, 'steps'), ({'ts': 0.0}, 'ts'), ({'ts': -0.2}, 'ts'),
+    ({'ts': float('nan')}, 'ts'), ({'method': 'kalman'}, 'method'),
+    ({'preset': 'magic'}, 'preset'), ({'lifting': 'q'}, 'lifting'),
+    ({'history_vectors': 1}, 'history_vectors'), ({'rank': -1}, 'rank'),
+    ({'snapshots': 'some'}, 'snapshots'), ({'rollout': 'x'}, 'rollout'),
+    ({'koopman_period_s': 0.0}, 'koopman_period_s'), ({'windowz': 3}, 'unknown Koopman'),
+    ({'method': 'constant_velocity', 'rank': 3}, 'unknown constant_velocity'),
 ])
 def test_bad_arguments_raise(kwargs, match):
     kwargs.setdefault('steps', 5)
@@ -416,8 +416,8 @@ def test_growing_fit_is_rejected_by_the_growth_guard():
     t = np.arange(151) * TS
     scale = 1.15 ** t
     history = np.column_stack([scale * np.cos(0.3 * t), scale * np.sin(0.3 * t), 1.0 + 0.0 * t])
-    options = dict(savgol_window=0, max_speed_m_s=1000.0, select_lag_spacings=(),
-                   select_savgol_windows=())
+    options = {'savgol_window': 0, 'max_speed_m_s': 1000.0, 'select_lag_spacings': (),
+               'select_savgol_windows': ()}
     guarded = koopman_forecast(history, 5, KoopmanConfig(max_growth_per_s=1.1, **options))
     assert guarded.method == 'constant_velocity'
     assert 'unstable fit' in guarded.fallback_reason
@@ -635,8 +635,8 @@ def test_gp_honours_window_s_at_any_sample_time():
 
 def _mixture(experts: int = 2, steps: int = 3, **options):
     from koopman_nav.prediction.mixture import OnlineMixture
-    settings_ = dict(forgetting=0.97, sharpness=5.0, floor_m=1e-3, coverage=0.9, window=50,
-                     min_residuals=10, prior_speed_m_s=2.0)
+    settings_ = {'forgetting': 0.97, 'sharpness': 5.0, 'floor_m': 1e-3, 'coverage': 0.9,
+                 'window': 50, 'min_residuals': 10, 'prior_speed_m_s': 2.0}
     settings_.update(options)
     return OnlineMixture(experts, steps, TS, **settings_)
 
@@ -741,10 +741,10 @@ def test_mixture_is_never_much_worse_than_constant_velocity_on_a_noisy_line():
 
 
 @pytest.mark.parametrize('options, match', [
-    (dict(coverage=1.0), 'coverage'), (dict(mixture_forgetting=0.0), 'mixture_forgetting'),
-    (dict(mixture_cv_windows=(1,)), 'mixture_cv_windows'),
-    (dict(mixture_damping_s=(-1.0,)), 'mixture_damping_s'),
-    (dict(conformal_min_residuals=80), 'conformal_min_residuals'),
+    ({'coverage': 1.0}, 'coverage'), ({'mixture_forgetting': 0.0}, 'mixture_forgetting'),
+    ({'mixture_cv_windows': (1,)}, 'mixture_cv_windows'),
+    ({'mixture_damping_s': (-1.0,)}, 'mixture_damping_s'),
+    ({'conformal_min_residuals': 80}, 'conformal_min_residuals'),
 ])
 def test_bad_mixture_options_raise(options, match):
     with pytest.raises(ValueError, match=match):

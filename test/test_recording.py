@@ -220,7 +220,7 @@ def test_replay_without_commands_runs_one_step_per_scan(tmp_path, exact_configs)
     stripped = tmp_path / 'sensors.mcap'
     with mcap_io.McapRecorder(stripped, metadata=recording.read_metadata(source)) as out:
         for item in mcap_io.read_messages(source, [recording.LIDAR_TOPIC,
-                                                     recording.ODOM_TOPIC]):
+                                                   recording.ODOM_TOPIC]):
             out.write(item.topic, item.message, item.log_time_ns)
     result = replay(stripped, exact_configs)
     assert result.recorded is None and result.replayed.shape == (10, 3)
@@ -318,7 +318,7 @@ def test_raw_subscriptions_record_a_live_graph(context, tmp_path):
     try:
         mcap_io.subscribe_all(listener, recorder, topics)
         spin_until(executor, lambda: all(p.get_subscription_count() == 1
-                                          for p in publishers.values()), 'matching')
+                                         for p in publishers.values()), 'matching')
         points = np.arange(30, dtype=np.float32).reshape(10, 3)
         sent = 5
         for k in range(sent):

@@ -234,7 +234,7 @@ def test_an_unorganised_velodyne_cloud_is_read(rng):
               'intensity': np.full(len(points), 7.0), 'ring': np.arange(len(points)) % 16,
               'time': np.linspace(0.0, 0.1, len(points))}
     msg = driver_cloud(VELODYNE_LAYOUT, VELODYNE_POINT_STEP, values, 1, len(points),
-                        is_dense=True)
+                       is_dense=True)
     assert np.array_equal(conv.cloud_to_points(msg), points)
     assert np.array_equal(conv.cloud_to_array(msg, ('intensity',))[:, 0],
                           np.full(len(points), 7.0, np.float32))

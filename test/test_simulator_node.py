@@ -19,8 +19,6 @@ pytestmark = pytest.mark.graph
 SCENARIO = Path(__file__).resolve().parent.parent / 'config' / 'scenarios' / 'head_on.yaml'
 
 
-
-
 @pytest.mark.parametrize('lockstep', [False, True])
 def test_simulator_publishes_and_follows_cmd_vel(context, lockstep):
     simulator = SimulatorNode(context=context, parameter_overrides=[
@@ -104,7 +102,7 @@ def test_lockstep_advances_one_period_per_command_and_publishes_clock(context):
         for periods in (1, 2):
             cmd.publish(conv.velocity_to_twist([0.5, 0.0, 0.0]))
             spin_until(executor, lambda: simulator.world.time_s > (periods - 0.5) * period_s,
-                        f'lockstep period {periods}')
+                       f'lockstep period {periods}')
             assert simulator.world.time_s == pytest.approx(periods * period_s)
         spin_until(executor, lambda: clocks, 'a /clock message')
     finally:
@@ -167,8 +165,8 @@ def _external_simulator(context, **overrides):
 
     simulator = SimulatorNode(context=context, parameter_overrides=[
         Parameter('scenario', value=str(SCENARIO)), Parameter('vehicle', value='external'),
-        Parameter('wait_for_graph', value=False), Parameter('lidar.horizontal_samples',
-                                                               value=360)]
+        Parameter('wait_for_graph', value=False),
+        Parameter('lidar.horizontal_samples', value=360)]
         + [Parameter(name, value=value) for name, value in overrides.items()])
     probe = rclpy.create_node('probe', context=context)
     executor = SingleThreadedExecutor(context=context)

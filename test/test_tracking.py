@@ -121,8 +121,8 @@ def test_tracks_the_simulated_three_movers_near_the_truth():
         for _ in range(20):
             world.step(None, 0.01)
         scan = world.lidar_scan()
-        tracks = tracker.update(scan.stamp_s, detect(scan.points, Pose(scan.position,
-                                                                          scan.orientation)))
+        pose = Pose(scan.position, scan.orientation)
+        tracks = tracker.update(scan.stamp_s, detect(scan.points, pose))
     truth = world.obstacles_truth()
     confirmed = [track for track in tracks if track.confirmed]
     assert len(confirmed) >= 2 and tracker.stats.tracks_created <= 5
@@ -160,8 +160,8 @@ def test_two_simulated_obstacles_crossing_close_keep_their_ids():
         for _ in range(20):
             world.step(None, 0.01)
         scan = world.lidar_scan()
-        tracks = tracker.update(scan.stamp_s, detect(scan.points, Pose(scan.position,
-                                                                          scan.orientation)))
+        pose = Pose(scan.position, scan.orientation)
+        tracks = tracker.update(scan.stamp_s, detect(scan.points, pose))
         truth = world.obstacles_truth().centers
         for track in tracks:
             if track.confirmed:
