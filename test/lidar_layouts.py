@@ -1,7 +1,9 @@
 """
-PointCloud2 layouts of real LiDAR drivers, copied from their sources (cited per layout), and
-a writer that packs values into them with numpy structured arrays, independently of
-koopman_nav.ros_conversions' reader. Used by test_ros_conversions and test_perception.
+PointCloud2 layouts of real LiDAR drivers and an independent writer for them.
+
+The layouts are copied from the drivers' sources (cited per layout); the writer packs values
+into them with numpy structured arrays, independently of koopman_nav.ros_conversions' reader.
+Used by test_ros_conversions and test_perception.
 """
 
 import array
@@ -17,9 +19,10 @@ NUMPY_TYPES = {PointField.INT8: 'i1', PointField.UINT8: 'u1', PointField.INT16: 
 def driver_cloud(layout, point_step, columns, height, width, row_padding=0, bigendian=False,
                  is_dense=False):
     """
-    A PointCloud2 with ``layout`` [(name, datatype, offset)], the values ``columns``
-    {name: (height * width,) array} (points row by row), and ``row_padding`` bytes after each
-    row.
+    Build a PointCloud2 with ``layout`` [(name, datatype, offset)] holding ``columns``.
+
+    ``columns`` is {name: (height * width,) array} (points row by row); ``row_padding`` bytes
+    follow each row.
     """
     order = '>' if bigendian else '<'
     dtype = np.dtype({'names': [name for name, _, _ in layout],

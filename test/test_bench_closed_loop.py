@@ -1,6 +1,8 @@
 """
-The closed-loop predictor ablation: its quick path gives a sane table for every predictor,
-and the scenarios written for it load and validate.
+The closed-loop predictor ablation.
+
+Its quick path gives a sane table for every predictor, and the scenarios written for it load
+and validate.
 """
 
 from __future__ import annotations

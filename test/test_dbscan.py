@@ -23,8 +23,10 @@ def test_labels_are_open3d_s_on_random_clouds(seed):
 
 def test_labels_are_open3d_s_on_dense_touching_surfaces():
     """
-    Dense returns (far more neighbours than the nearest edges seeding the components),
-    spheres that touch through a thin bridge and isolated noise.
+    Check that the labels are Open3D's on dense, touching surfaces.
+
+    Dense returns (far more neighbours than the nearest edges seeding the components), spheres
+    that touch through a thin bridge and isolated noise.
     """
     rng = np.random.default_rng(3)
     directions = rng.normal(size=(600, 3))

@@ -1,6 +1,8 @@
 """
-The headless closed loop: koopman_nav.pipeline (the koopman_mpc node's per-period logic) and
-the evaluator that flies a scenario through simulator, perception, tracker, prediction and MPC.
+The headless closed loop.
+
+koopman_nav.pipeline (the koopman_mpc node's per-period logic) and the evaluator that flies a
+scenario through simulator, perception, tracker, prediction and MPC.
 """
 
 from __future__ import annotations
@@ -110,8 +112,10 @@ def test_baseline_predictors_fly_the_paper_mission(predictor):
 
 def _underground_goal() -> Scenario:
     """
-    No obstacle, a goal 1 m below the ground: the planner is pulled into it (the loader
-    rejects such a goal, so it is put there after loading, as a goal topic could).
+    Return a scenario without obstacles whose goal is 1 m below the ground.
+
+    The planner is pulled into it. The loader rejects such a goal, so it is put there after
+    loading, as a goal topic could.
     """
     scenario = Scenario.from_dict({
         'name': 'underground_goal', 'duration_s': 6.0, 'ts': TS,

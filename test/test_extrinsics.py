@@ -30,9 +30,11 @@ def test_the_mount_composes_with_the_base_pose():
 @pytest.mark.parametrize('name', ['head_on.yaml', 'single_circle.yaml'])
 def test_detections_with_a_mounted_lidar_stay_on_the_truth(name):
     """
-    0.1 m forward, 10 degrees pitch: perception with the mount puts the obstacle within
-    0.05 m of its true centre; ignoring the mount does not. (Movers at the UAV's height, wholly
-    inside the +-15 degree beams: a sphere the beams clip is off by its clipping, mount or not.)
+    Check that perception with the LiDAR mount puts the obstacle on its true centre.
+
+    Mount 0.1 m forward, 10 degrees pitch: with the mount the obstacle is within 0.05 m of its
+    true centre; ignoring the mount it is not. The movers are at the UAV's height, wholly inside
+    the +-15 degree beams (a sphere the beams clip is off by its clipping, mount or not).
     """
     scenario = load_scenario(SCENARIOS / name)
     world = World(scenario, seed=1, lidar_mount=MOUNT)

@@ -1,6 +1,8 @@
 """
-The evasive fallback (koopman_nav.mpc.fallback): a mover heading at a UAV whose QP fails must
-not just stop; braking stays the choice when it is safe.
+The evasive fallback (koopman_nav.mpc.fallback).
+
+A mover heading at a UAV whose QP fails must not just stop; braking stays the choice when it
+is safe.
 """
 
 from __future__ import annotations
@@ -38,7 +40,8 @@ def _mover(times: np.ndarray) -> np.ndarray:
 
 def _fly(planner: MpcPlanner, brake_only: bool) -> tuple[float, list[str]]:
     """
-    Hover at the goal (0, 0, 2), in the mover's way; the exact model.
+    Hover at the goal (0, 0, 2), in the mover's way, with the exact model.
+
     Returns the smallest clearance [m] and the plans' statuses.
     """
     config = planner.config

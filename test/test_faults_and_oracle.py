@@ -1,6 +1,8 @@
 """
-Sensor faults and the LiDAR rate in the World and the evaluator, the oracle references, and
-the scenarios and arguments the loader and the evaluator refuse (exit 2 naming the key).
+Sensor faults, the LiDAR rate, the oracle references and refused inputs.
+
+The faults and the LiDAR rate in the World and the evaluator, the oracle references, and the
+scenarios and arguments the loader and the evaluator refuse (exit 2 naming the key).
 """
 
 from __future__ import annotations

@@ -172,11 +172,12 @@ def _free_udp_port():
 @pytest.mark.slow
 def test_launcher_flies_the_fake_px4_through_px4_bridge(tmp_path):
     """
-    --vehicle px4: the bridge takes the PX4-like test vehicle (refusing to arm for its first
-    12 s after boot, like PX4 SITL, and longer than the nodes take to start on a loaded machine)
-    through take-off to tracking about 14 s after launch; the
-    simulator's world starts then, on the same clock as the vehicle's odometry, and the
-    mission reaches the goal; at the end the bridge leaves the vehicle in Hold.
+    Check that --vehicle px4 flies the PX4-like test vehicle through px4_bridge to the goal.
+
+    The vehicle refuses to arm for its first 12 s after boot, like PX4 SITL (longer than the nodes
+    take to start on a loaded machine); the bridge takes it through take-off to tracking about 14 s
+    after launch, the simulator's world starts then on the vehicle's odometry clock, the mission
+    reaches the goal, and at the end the bridge leaves the vehicle in Hold.
     """
     port = _free_udp_port()
     params = tmp_path / 'px4.yaml'
@@ -213,8 +214,10 @@ def test_launcher_flies_the_fake_px4_through_px4_bridge(tmp_path):
 @pytest.mark.slow
 def test_launcher_exits_at_once_when_px4_bridge_fails(tmp_path):
     """
-    A vehicle that refuses to arm: px4_bridge reaches 'failed' and the launcher exits 1 with
-    the reason, long before its timeout.
+    Check that the launcher exits 1 at once when px4_bridge fails.
+
+    A vehicle that refuses to arm: px4_bridge reaches 'failed' and the launcher exits 1 with the
+    reason, long before its timeout.
     """
     port = _free_udp_port()
     params = tmp_path / 'px4.yaml'

@@ -112,8 +112,10 @@ def test_commands_toward_the_goal_around_a_track_and_zero_without_fresh_inputs(c
 
 def test_goal_speed_and_margin_are_settable_at_run_time_and_validated(context):
     """
-    ros2 param set: the goal, mpc.max_velocity_m_s and mpc.safety_margin_m are applied
-    after validation; a bad value and a read-only parameter are refused with the reason.
+    Check ros2 param set of the goal, mpc.max_velocity_m_s and mpc.safety_margin_m.
+
+    They are applied after validation; a bad value and a read-only parameter are refused with the
+    reason.
     """
     from rclpy.parameter import Parameter
 

@@ -1,8 +1,9 @@
 """
-End-to-end latency and node overheads (issue 16), as behaviour: the timings reach
-/diagnostics and the launcher's summary, the MPC measures the latency of the scans it plans
-from, the wall time of a stamp under sim time, markers only for subscribers, the 10 Hz
-overlay. No timing is asserted.
+End-to-end latency and node overheads (issue 16), as behaviour.
+
+The timings reach /diagnostics and the launcher's summary, the MPC measures the latency of the
+scans it plans from, the wall time of a stamp under sim time, markers only for subscribers,
+the 10 Hz overlay. No timing is asserted.
 """
 
 from pathlib import Path

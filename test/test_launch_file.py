@@ -1,8 +1,9 @@
 """
-launch/simulation.launch.py with stand-ins for the launch packages (not on PyPI): every
-argument is checked before any node is made, rviz2's absence stops it before any node, and a
-good set of arguments gives the graph under its namespace. The real `ros2 launch` is checked by
-hand (docs/deploy.md).
+The launch file launch/simulation.launch.py, with stand-ins for the launch packages (not on PyPI).
+
+Every argument is checked before any node is made, rviz2's absence stops it before any node,
+and a good set of arguments gives the graph under its namespace. The real `ros2 launch` is
+checked by hand (docs/deploy.md).
 """
 
 import importlib.util

@@ -47,14 +47,15 @@ def free_udp_port():
 
 
 def ideal(**options):
-    """A fake vehicle without PX4's imperfections (for tests of the protocol alone)."""
+    """Return a FakeVehicleConfig without PX4's imperfections (for tests of the protocol alone)."""
     return FakeVehicleConfig(**{**IDEAL, **options})
 
 
 class Flight:
     """
-    A bridge and a fake vehicle on 127.0.0.1, stepped together on a simulated clock; the
-    vehicle is :func:`ideal` unless a config is given.
+    A bridge and a fake vehicle on 127.0.0.1, stepped together on a simulated clock.
+
+    The vehicle is :func:`ideal` unless a config is given.
     """
 
     def __init__(self, vehicle_config=None, **bridge_options):
@@ -246,7 +247,7 @@ def test_fake_vehicle_ignores_wrong_masks_and_frames():
 # --- the bridge flying the fake vehicle ---------------------------------------------------
 
 def toward(goal, gain=1.0, speed=1.0):
-    """A command(flight) that steers the bridge toward ``goal`` (ENU), as the MPC would."""
+    """Return a command(flight) that steers the bridge toward ``goal`` (ENU), as the MPC would."""
     def command(flight):
         if flight.bridge.uav_state is not None:
             error = np.asarray(goal) - flight.bridge.uav_state.position_enu

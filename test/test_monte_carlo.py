@@ -1,6 +1,8 @@
 """
-The Monte Carlo benchmark: the mission generator, the isolated runs, the attribution, the
-command line, and Dask giving the same results as local processes.
+The Monte Carlo benchmark.
+
+The mission generator, the isolated runs, the attribution, the command line, and Dask giving
+the same results as local processes.
 """
 
 from __future__ import annotations
@@ -175,8 +177,10 @@ def test_a_fault_preset_goes_into_every_mission_and_leaves_the_movers_alone():
 
 def test_a_later_unchecked_mover_on_the_start_does_not_break_the_generator():
     """
-    Seed 3: a mover drawn on the UAV's start used to make the loader refuse
-    the whole document while an earlier mover was being checked.
+    Check that seed 3 generates a mission although a mover is drawn on the UAV's start.
+
+    Such a mover used to make the loader refuse the whole document while an earlier mover was
+    being checked.
     """
     from koopman_nav.bench.monte_carlo import generate_mission
     from koopman_nav.sim.scenario import Scenario

@@ -30,7 +30,7 @@ def config(**options) -> MpcConfig:
 
 
 def crossing_instance(rng, obstacles=3, horizon=H, ts=0.2):
-    """A UAV flying towards a goal 6-15 m away with obstacles crossing near its route."""
+    """Draw a UAV flying towards a goal 6-15 m away with obstacles crossing near its route."""
     position = np.array([0.0, 0.0, 1.5]) + rng.normal(0.0, 0.5, 3)
     velocity = rng.uniform(-1.0, 1.0, 3) * np.array([2.0, 2.0, 1.0])
     heading = rng.uniform(0.0, 2.0 * np.pi)
@@ -191,8 +191,9 @@ def instances():
 
 def _agreeing_plans(osqp_planner, cvxpy_planner, state, goal, obstacles):
     """
-    Both backends' plans of one instance (the first one cold), after checking that they
-    agree on the status, the optimal cost and the first command.
+    Return both backends' plans of one instance (the first one cold).
+
+    Checks first that they agree on the status, the optimal cost and the first command.
     """
     osqp_planner.reset()
     ours, oracle = osqp_planner.plan(state, goal, obstacles), cvxpy_planner.plan(
@@ -258,8 +259,9 @@ def test_exact_penalty_returns_the_hard_solution_when_one_exists(planners, insta
 
 def inside_margin_instance():
     """
-    A UAV at rest 0.5 m from an obstacle centre with d = 1.1 m: the hard problem is
-    infeasible, the slacks are positive (and at mu = 0 fixed by the start).
+    Return a UAV at rest 0.5 m from an obstacle centre with d = 1.1 m.
+
+    The hard problem is infeasible, the slacks are positive (and at mu = 0 fixed by the start).
     """
     obstacle = np.array([1.0, 0.3, 1.5])
     state = np.array([0.6, 0.0, 1.5, 0.0, 0.0, 0.0])
@@ -270,10 +272,11 @@ def inside_margin_instance():
 @pytest.mark.parametrize('backend', FAST_BACKENDS)
 def test_backends_agree_with_cvxpy_when_slacks_are_positive(planners, fast_planners, backend):
     """
-    The OSQP and DAQP QPs leave out the mu = 0 rows (their slack is a constant they
-    compute), OSQP solves for the slacks in units of slack_unit_m, DAQP's condensed QP
-    eliminates the states; none of this changes the soft problem's solution, also where the penalty is
-    active.
+    Check that the backends agree with CVXPY where the penalty is active.
+
+    The OSQP and DAQP QPs leave out the mu = 0 rows (their slack is a constant they compute), OSQP
+    solves for the slacks in units of slack_unit_m, DAQP's condensed QP eliminates the states;
+    none of this changes the soft problem's solution.
     """
     osqp_planner, cvxpy_planner = fast_planners[backend], planners[1]
     state, goal, obstacles = inside_margin_instance()
@@ -305,8 +308,10 @@ def test_the_slack_unit_does_not_change_the_plan(planners, instances, slack_unit
 
 def test_a_large_primal_residual_is_refined_below_the_bound(instances):
     """
-    With loose first-pass tolerances and no polishing, the solves end with constraint
-    violations far above the bound; the continuation at refine_eps brings every one below.
+    Check that the continuation at refine_eps brings every violation below the bound.
+
+    With loose first-pass tolerances and no polishing, the solves end with constraint violations
+    far above the bound.
     """
     loose = {'eps_abs': 1e-2, 'eps_rel': 1e-2, 'polishing': False}
     bound = 1e-5
@@ -325,8 +330,10 @@ def test_a_large_primal_residual_is_refined_below_the_bound(instances):
 
 def _row_violation(planner, data, solution):
     """
-    Largest violation of any row of the QP: dynamics, hard bounds, soft half-spaces
-    (with their slacks) and slack signs [m, m/s, m/s^2].
+    Return the largest violation of any row of the QP.
+
+    The rows are the dynamics, hard bounds, soft half-spaces (with their slacks) and slack signs
+    [m, m/s, m/s^2].
     """
     cfg = planner.config
     states, inputs, slacks = solution.states, solution.inputs, solution.slacks_m
@@ -346,9 +353,11 @@ def _row_violation(planner, data, solution):
 @pytest.mark.parametrize('backend', FAST_BACKENDS)
 def test_switched_off_slots_do_not_change_the_plan(planners, fast_planners, backend):
     """
-    Three obstacles, then one: the two freed slots keep their old normals in OSQP's A (only
-    their bounds are switched off), DAQP's condensed QP drops their rows, and the plan still
-    agrees with the oracle's (the warm start carried across the changes).
+    Check that obstacle slots switched off do not change the plan.
+
+    Three obstacles, then one: the two freed slots keep their old normals in OSQP's A (only their
+    bounds are switched off), DAQP's condensed QP drops their rows, and the plan still agrees with
+    the oracle's (the warm start carried across the changes).
     """
     osqp_planner, cvxpy_planner = fast_planners[backend], planners[1]
     rng = np.random.default_rng(11)
@@ -370,8 +379,9 @@ DIVE = (np.array([0.0, 0.0, 1.2, 1.5, 0.0, -1.0]), np.array([10.0, 0.0, 0.0]))  
 
 def lowered(instance, drop_m=1.0):
     """
-    A crossing instance moved ``drop_m`` down: the UAV near (or below) the floor, goals and
-    obstacles pressing it there.
+    Return a crossing instance moved ``drop_m`` down.
+
+    The UAV is near (or below) the floor, goals and obstacles press it there.
     """
     state, goal, obstacles = instance
     down = np.array([0.0, 0.0, drop_m])
@@ -389,8 +399,9 @@ def low_instances():
 @pytest.mark.parametrize('backend', FAST_BACKENDS + ('cvxpy',))
 def test_floor_holds_a_dive_towards_a_goal_below_it(backend):
     """
-    Descending at 1 m/s towards a goal on the ground: the plan levels off at the floor (and
-    without the floor it goes down to the goal).
+    Check that the plan of a dive towards a goal on the ground levels off at the floor.
+
+    Descending at 1 m/s; without the floor the plan goes down to the goal.
     """
     planner = MpcPlanner(config(backend=backend))
     plan = planner.plan(*DIVE)
@@ -413,8 +424,10 @@ def test_floor_holds_a_dive_towards_a_goal_below_it(backend):
 @pytest.mark.parametrize('backend', FAST_BACKENDS)
 def test_a_start_on_the_ground_climbs_to_the_floor(planners, fast_planners, backend):
     """
-    At rest on the ground (z = 0, below the floor: the hard problem is infeasible), with a
-    goal on the ground: the plan climbs as fast as the bounds allow and stays at the floor.
+    Check that a UAV at rest on the ground climbs to the floor and stays there.
+
+    At z = 0 (below the floor: the hard problem is infeasible), with a goal on the ground, the plan
+    climbs as fast as the bounds allow.
     """
     osqp_planner, cvxpy_planner = fast_planners[backend], planners[1]
     state, goal = np.zeros(6), np.array([4.0, 0.0, 0.0])
@@ -461,8 +474,10 @@ def test_backends_and_cvxpy_agree_with_the_floor_active(planners, fast_planners,
 
 def test_exact_penalty_holds_for_the_floor(planners, low_instances):
     """
-    Where the hard problem (hard obstacles and hard floor) is feasible, the soft one returns
-    its solution; the floor's multipliers stay below the penalty weight like the obstacles'.
+    Check that the exact penalty holds for the floor.
+
+    Where the hard problem (hard obstacles and hard floor) is feasible, the soft one returns its
+    solution; the floor's multipliers stay below the penalty weight like the obstacles'.
     """
     _, cvxpy_planner, hard = planners
     slack_weight = cvxpy_planner.config.slack_weight
@@ -482,8 +497,10 @@ def test_exact_penalty_holds_for_the_floor(planners, low_instances):
 
 def test_the_floor_does_not_change_plans_far_above_it(planners, instances):
     """
-    At 2 m (the floor within the horizon's reach, its rows on, not binding) the plans are
-    those of a planner without a floor; at 6 m the rows are switched off.
+    Check that the floor does not change plans far above it.
+
+    At 2 m (the floor within the horizon's reach, its rows on, not binding) the plans are those of
+    a planner without a floor; at 6 m the rows are switched off.
     """
     osqp_planner = planners[0]
     unfloored = MpcPlanner(config(backend='osqp', altitude_floor=False))
@@ -510,9 +527,10 @@ def test_the_floor_does_not_change_plans_far_above_it(planners, instances):
 
 def test_a_shifted_plan_below_the_floor_is_not_reused():
     """
-    The fallback checks the floor too: a previous plan that, shifted, would sink below the
-    floor is replaced (by the escape of koopman_nav.mpc.fallback: braking would sink below the
-    floor too, so it climbs).
+    Check that the fallback does not reuse a shifted plan that sinks below the floor.
+
+    It is replaced by the escape of koopman_nav.mpc.fallback: braking would sink below the floor
+    too, so it climbs.
     """
     planner = MpcPlanner(config(altitude_floor=False))
     first = planner.plan(*DIVE)
@@ -546,9 +564,11 @@ def closed_loop(planner, state, goal, obstacle_path, radius, steps):
 @pytest.mark.parametrize('polytope, lateral_m', [('dodecahedron', 0.0), ('tangent', 0.2)])
 def test_uav_flying_head_on_at_an_obstacle_plans_around_it(polytope, lateral_m):
     """
+    Check that a UAV flying head-on at an obstacle plans around it.
+
     Exactly head-on, the tilted dodecahedral faces pick a side; the tangent plane is then
-    perpendicular to the route and symmetric, and the UAV only stops in front of it (safe, but
-    a deadlock), so the tangent case is run 0.2 m off the axis.
+    perpendicular to the route and symmetric, and the UAV only stops in front of it (safe, but a
+    deadlock), so the tangent case is run 0.2 m off the axis.
     """
     planner = MpcPlanner(config(polytope=polytope))
     start = np.array([0.0, 0.0, 1.5, 2.0, 0.0, 0.0])
@@ -629,11 +649,10 @@ def test_warm_start_cuts_the_iterations_of_a_repeated_solve(rng):
 @pytest.mark.integration
 def test_receding_horizon_warm_start_does_not_cost_iterations():
     """
-    Summed over several closed-loop runs: on a single run ADMM from the shifted guess can
-    take more iterations than from zeros, on the whole it saves. Thirty runs, since the altitude
-    floor binds in some of them: over the first nine alone warm starts took 37600 iterations
-    and cold ones 36350 (without the floor 35150 and 36400), over these thirty 96325 and 99050
-    (over seeds 10..39 91750 and 99900).
+    Check that OSQP's warm start saves iterations, summed over thirty closed-loop runs.
+
+    On a single run ADMM from the shifted guess can take more iterations than from zeros; thirty
+    runs, since the altitude floor binds in some of them.
     """
     totals = {True: 0, False: 0}
     for seed in range(1, 31):
@@ -654,8 +673,10 @@ def test_receding_horizon_warm_start_does_not_cost_iterations():
 @pytest.mark.integration
 def test_daqp_warm_start_cuts_the_iterations_of_the_receding_horizon():
     """
-    DAQP takes its initial active set from the shifted previous solution: over the same
-    thirty closed-loop runs as above, well under two thirds of the cold iterations.
+    Check that DAQP's warm start cuts the iterations of the receding horizon.
+
+    DAQP takes its initial active set from the shifted previous solution: over the same thirty
+    closed-loop runs as above, well under two thirds of the cold iterations.
     """
     totals = {True: 0, False: 0}
     for seed in range(1, 31):
@@ -743,8 +764,10 @@ def test_a_latency_above_ts_is_a_value_error():
 
 def test_the_plan_starts_where_the_command_takes_effect():
     """
-    x_0 is the measured state propagated over the latency with the command in force: the
-    measured velocity on the first call, then the previous plan's command, or the one given.
+    Check that the plan starts where the command takes effect.
+
+    x_0 is the measured state propagated over the latency with the command in force: the measured
+    velocity on the first call, then the previous plan's command, or the one given.
     """
     planner = MpcPlanner(config(command_latency_s=LATENCY_S))
     lead_a, lead_b = discretize(np.asarray(planner.config.velocity_gain_per_s), LATENCY_S)
@@ -764,8 +787,10 @@ def test_the_plan_starts_where_the_command_takes_effect():
 
 def test_obstacle_predictions_are_interpolated_to_the_plans_times():
     """
-    With the plan ahead of the measurement by the latency, a mover's half-spaces are those
-    of its centres latency later (linear between the samples, extrapolated past mu = H).
+    Check that obstacle predictions are interpolated to the plan's times.
+
+    With the plan ahead of the measurement by the latency, a mover's half-spaces are those of its
+    centres latency later (linear between the samples, extrapolated past mu = H).
     """
     planner = MpcPlanner(config(command_latency_s=LATENCY_S))
     ts = planner.config.ts
@@ -784,10 +809,11 @@ def test_obstacle_predictions_are_interpolated_to_the_plans_times():
 
 def _fly_plan_on_the_simulator(planner, velocity_m_s, goal_offset_m):
     """
-    Plan from steady flight at ``velocity_m_s`` (3,) on the simulator's UAV (3 m up, clear
-    of the floor), send the plan's inputs open loop one per Ts, and return the largest
-    differences between planned and flown positions [m] and velocities [m/s] at the plan's
-    times, per axis: (2, 3).
+    Fly a plan open loop on the simulator's UAV and return its tracking errors.
+
+    Plan from steady flight at ``velocity_m_s`` (3,) (3 m up, clear of the floor), send the plan's
+    inputs one per Ts, and return the largest differences between planned and flown positions [m]
+    and velocities [m/s] at the plan's times, per axis: (2, 3).
     """
     from koopman_nav.sim.uav import UavModel, UavSimConfig
 
@@ -816,10 +842,12 @@ def _fly_plan_on_the_simulator(planner, velocity_m_s, goal_offset_m):
 
 def test_the_planned_stop_matches_the_simulated_vehicle():
     """
-    A full stop from 2 m/s on the simulator's UAV (50 ms latency, 50 ms actuator lag, the
-    vehicle the planner is tuned for): planned from the latency-compensated state, the flown
-    stop follows the plan within a few centimetres; planned from the measured state, it lags
-    it by about three times that, as much as the margin's tolerance.
+    Check that a planned full stop from 2 m/s matches the simulated vehicle.
+
+    On the simulator's UAV (50 ms latency, 50 ms actuator lag, the vehicle the planner is tuned
+    for): planned from the latency-compensated state, the flown stop follows the plan within a few
+    centimetres; planned from the measured state, it lags it by about three times that, as much
+    as the margin's tolerance.
     """
     cruise, stop = [2.0, 0.0, 0.0], np.array([0.5, 0.0, 0.0])
     compensated = _fly_plan_on_the_simulator(MpcPlanner(config(command_latency_s=LATENCY_S)),
@@ -832,9 +860,11 @@ def test_the_planned_stop_matches_the_simulated_vehicle():
 @pytest.mark.parametrize('vertical_m_s, offset_z_m', [(0.0, 3.0), (0.0, -2.0), (1.0, 0.2)])
 def test_planned_climbs_and_descents_match_the_simulated_vehicle(vertical_m_s, offset_z_m):
     """
-    With the simulator's vertical gain (PX4 MPC_Z_VEL_P_ACC = 4) a planned climb, descent or
-    vertical stop is flown within centimetres; with the default 1.8 on z the vehicle is
-    decimetres off its plan (the default stays: see MpcConfig.velocity_gain_per_s).
+    Check that planned climbs, descents and vertical stops match the simulated vehicle.
+
+    With the simulator's vertical gain (PX4 MPC_Z_VEL_P_ACC = 4) they are flown within
+    centimetres; with the default 1.8 on z the vehicle is decimetres off its plan (the default
+    stays: see MpcConfig.velocity_gain_per_s).
     """
     cruise, offset = [1.0, 0.0, vertical_m_s], np.array([2.0, 0.0, offset_z_m])
     matched = _fly_plan_on_the_simulator(

@@ -39,8 +39,10 @@ def test_tiny_benchmark_reports_every_backend_and_targets(tmp_path):
 
 def test_the_default_backend_gives_the_same_commands_under_load():
     """
-    Iteration-limited, no wall clock: a replay with the machine loaded gives bit-identical
-    commands (the replay also repeats the idle one exactly).
+    Check that the default backend gives bit-identical commands under load.
+
+    Iteration-limited, no wall clock: a replay with the machine loaded gives the same commands
+    (the replay also repeats the idle one exactly).
     """
     episodes = bench.target_episodes(TINY)
     idle = bench.run_targets(TINY, episodes)

@@ -1,7 +1,9 @@
 """
-Bad input at the nodes (issue 12, item 8): the real scan is never dropped, stale inputs stop
-being trusted, a planner exception becomes a hold, a foreign or huge cloud is refused or
-bounded. The nodes' callbacks are called directly, so every case is deterministic.
+Bad input at the nodes (issue 12, item 8).
+
+The real scan is never dropped, stale inputs stop being trusted, a planner exception becomes a
+hold, a foreign or huge cloud is refused or bounded. The nodes' callbacks are called directly,
+so every case is deterministic.
 """
 
 from koopman_nav import ros_conversions as conv

@@ -379,8 +379,9 @@ NODE_JOIN_DEADLINE_S = 60.0  # [s] bound on the wait for the installed nodes to 
 
 def _installed_nodes_join_the_graph(prefix, site_packages, env):
     """
-    Do what `ros2 run koopman_nav <node>` does for every node: start the installed
-    lib/koopman_nav/<node> with the workspace sourced, and see each node appear in the graph.
+    Start every installed node as `ros2 run koopman_nav <node>` does and see it join the graph.
+
+    Each lib/koopman_nav/<node> is started with the workspace sourced.
     """
     import time
 
@@ -422,7 +423,7 @@ def _installed_nodes_join_the_graph(prefix, site_packages, env):
 
 
 def test_launch_file_compiles_and_starts_every_node(repo_root):
-    """launch is not on PyPI: compile the launch file and check it names every node entry."""
+    """Compile the launch file and check it names every node entry (launch is not on PyPI)."""
     import ast
     import re
 

@@ -29,7 +29,7 @@ def _scans(name, count, seed=1, self_points=0, steps_between=20, velocity=(0.5, 
 
 
 def _in_view(scan, truth):
-    """Indices of obstacles hit by at least MIN_VIEW_POINTS returns (map frame)."""
+    """Return the indices of obstacles hit by at least MIN_VIEW_POINTS returns (map frame)."""
     pose = Pose(scan.position, scan.orientation)
     points = scan.points @ pose.rotation().T + pose.position
     distance = np.linalg.norm(points[:, None, :] - truth.centers[None], axis=2)
@@ -149,8 +149,10 @@ def test_malformed_points_and_config_raise():
 
 def _ouster_like(points, rng, height=16, placeholder=np.nan):
     """
-    The scan's points in an organised ouster-ros cloud (os_point.h layout, see
-    lidar_layouts.py), in order, between no-return cells holding ``placeholder``.
+    Pack the scan's points in an organised ouster-ros cloud.
+
+    The os_point.h layout (see lidar_layouts.py), the points in order, between no-return cells
+    holding ``placeholder``.
     """
     from lidar_layouts import driver_cloud, OUSTER_LAYOUT, OUSTER_POINT_STEP
 
@@ -164,7 +166,7 @@ def _ouster_like(points, rng, height=16, placeholder=np.nan):
 
 
 def _livox_like(points, rng):
-    """The scan's points in a livox_ros_driver2 cloud (height 1), with (0, 0, 0) no-returns."""
+    """Pack the scan's points in a livox_ros_driver2 cloud (height 1) with (0, 0, 0) no-returns."""
     from lidar_layouts import driver_cloud, LIVOX_LAYOUT, LIVOX_POINT_STEP
 
     cells = np.zeros((len(points) + len(points) // 10, 3), dtype=np.float32)
@@ -176,7 +178,7 @@ def _livox_like(points, rng):
 
 
 def _float64_big_endian(points):
-    """The scan's points as big-endian FLOAT64 x y z with a padded organised layout."""
+    """Pack the scan's points as big-endian FLOAT64 x y z with a padded organised layout."""
     from lidar_layouts import driver_cloud
     from sensor_msgs.msg import PointField
 
@@ -192,9 +194,11 @@ def _float64_big_endian(points):
 @pytest.mark.parametrize('layout', ['ouster_nan', 'ouster_zero', 'livox', 'float64_be'])
 def test_driver_layouts_give_the_detections_of_the_plain_cloud(rng, layout):
     """
-    A simulator scan packed as a driver publishes it (no-return cells between the returns)
-    and read with cloud_to_points, as perception_node does, gives the same detections as the
-    plain cloud, each in-view obstacle found near its true centre.
+    Check that driver layouts give the detections of the plain cloud.
+
+    A simulator scan packed as a driver publishes it (no-return cells between the returns) and
+    read with cloud_to_points, as perception_node does, gives the same detections as the plain
+    cloud, each in-view obstacle found near its true centre.
     """
     from koopman_nav import ros_conversions as conv
 

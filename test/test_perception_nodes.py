@@ -1,7 +1,9 @@
 """
-perception_module and obstacle_tracker in-process: a simulator cloud in, detections and
-tracks out; a malformed cloud and a scan without a pose are skipped; with odometry the tracker
-keeps a track out of the LiDAR's view coasting past delete_after_s.
+The perception_module and obstacle_tracker nodes in-process.
+
+A simulator cloud in, detections and tracks out; a malformed cloud and a scan without a pose
+are skipped; with odometry the tracker keeps a track out of the LiDAR's view coasting past
+delete_after_s.
 """
 
 from __future__ import annotations
@@ -84,9 +86,11 @@ def test_cloud_in_detections_then_tracks_out(context):
 
 def test_perception_node_reads_a_driver_layout_cloud(context):
     """
-    An organised ouster-ros layout (lidar_layouts.py) whose x y z are big-endian FLOAT64,
-    with NaN and (0, 0, 0) no-return cells: the node detects what it detects in the plain
-    cloud of the same scan.
+    Check that the perception node reads a driver layout cloud.
+
+    An organised ouster-ros layout (lidar_layouts.py) whose x y z are big-endian FLOAT64, with NaN
+    and (0, 0, 0) no-return cells: the node detects what it detects in the plain cloud of the same
+    scan.
     """
     from lidar_layouts import driver_cloud, OUSTER_LAYOUT, OUSTER_POINT_STEP
     from sensor_msgs.msg import PointField
@@ -136,8 +140,10 @@ def test_perception_node_reads_a_driver_layout_cloud(context):
 
 def _feed_tracker(context, with_odometry):
     """
-    An obstacle 3 m above the UAV (out of the +-15 deg beams) detected in 4 scans, then in
-    none for 2 s (> delete_after_s): the tracker node's Tracker afterwards.
+    Feed the tracker node an obstacle out of the beams and return its Tracker afterwards.
+
+    The obstacle is 3 m above the UAV (out of the +-15 deg beams), detected in 4 scans, then in
+    none for 2 s (> delete_after_s).
     """
     tracker = TrackerNode(context=context)
     probe = rclpy.create_node('probe', context=context)

@@ -46,8 +46,10 @@ def test_node_parameters_equal_the_parameter_file():
 
 def _probe(context, node):
     """
-    A probe node beside ``node`` on one executor, recording /px4_bridge/state and /uav/odom:
-    (probe, executor, states, odometry messages).
+    Make a probe node beside ``node`` on one executor.
+
+    It records /px4_bridge/state and /uav/odom; returns (probe, executor, states, odometry
+    messages).
     """
     probe = rclpy.create_node('probe', context=context)
     executor = SingleThreadedExecutor(context=context)
@@ -162,7 +164,11 @@ def test_node_flies_the_vehicle_publishes_enu_odometry_and_follows_cmd_vel(conte
 
 
 def test_statustexts_of_mixed_severity_do_not_break_an_rclpy_logger():
-    """rclpy refuses one logging call site used with two severities: the bridge has two."""
+    """
+    Check that STATUSTEXTs of mixed severity do not break an rclpy logger.
+
+    rclpy refuses one logging call site used with two severities: the bridge has two.
+    """
     from koopman_nav.mavlink import MavlinkBridge
     from koopman_nav.mavlink.protocol import mavlink
     import rclpy.logging

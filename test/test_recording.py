@@ -49,7 +49,7 @@ def _independent(path):
 
 
 def _cloud_points(decoded):
-    """x y z (N, 3) of a PointCloud2 decoded by mcap_ros2 (plain namespace objects)."""
+    """Return x y z (N, 3) of a PointCloud2 decoded by mcap_ros2 (plain namespace objects)."""
     offsets = {f.name: f.offset for f in decoded.fields}
     layout = np.dtype({'names': ['x', 'y', 'z'], 'formats': ['<f4'] * 3,
                        'offsets': [offsets[n] for n in 'xyz'], 'itemsize': decoded.point_step})
@@ -59,14 +59,14 @@ def _cloud_points(decoded):
 
 @pytest.fixture(scope='module')
 def exact_configs():
-    """The parameter file's configs with the solver's time budget lifted (see above)."""
+    """Return the parameter file's configs with the solver's time budget lifted (see above)."""
     configs = load_configs()
     return replace(configs, mpc=replace(configs.mpc, time_limit_s=10.0))
 
 
 @pytest.fixture(scope='module')
 def flight(tmp_path_factory, exact_configs):
-    """A headless flight of head_on recorded as MCAP: (path, counts)."""
+    """Fly head_on headless, recorded as MCAP: (path, counts)."""
     path = tmp_path_factory.mktemp('flight') / 'head_on.mcap'
     counts = record_scenario(SCENARIO, path, exact_configs, max_steps=REPLAY_STEPS)
     return path, counts
@@ -231,8 +231,10 @@ def test_replay_without_commands_runs_one_step_per_scan(tmp_path, exact_configs)
 
 def test_a_recording_cut_off_without_its_summary_still_replays(flight, exact_configs, tmp_path):
     """
-    A recording that was never closed (killed, disk full) has no summary: it is read record
-    by record up to its last complete chunk, as a crashed flight's must be.
+    Check that a recording cut off without its summary still replays.
+
+    A recording that was never closed (killed, disk full) has no summary: it is read record by
+    record up to its last complete chunk, as a crashed flight's must be.
     """
     path, _ = flight
     cut = tmp_path / 'cut.mcap'
@@ -290,8 +292,10 @@ def test_replay_exits_2_on_a_bad_file(tmp_path, capsys):
 @pytest.mark.graph
 def test_raw_subscriptions_record_a_live_graph(context, tmp_path):
     """
-    Publishers in one node, the recorder's raw subscriptions in another: every message is
-    written as received, and decodes independently.
+    Check that raw subscriptions record a live graph.
+
+    Publishers in one node, the recorder's raw subscriptions in another: every message is written
+    as received, and decodes independently.
     """
     from geometry_msgs.msg import Twist
     from koopman_nav import ros_conversions as conv
@@ -353,9 +357,10 @@ def test_raw_subscriptions_record_a_live_graph(context, tmp_path):
 @pytest.mark.slow
 def test_launcher_records_mcap_and_the_replay_agrees(tmp_path):
     """
-    ``--record x.mcap`` of a lockstep mission in processes under the namespace /uav1:
-    every graph topic recorded under it, the figures drawn from it, and the replay of its LiDAR
-    and odometry (by the plain names) close to the commands the graph sent.
+    Check ``--record x.mcap`` of a lockstep mission in processes under the namespace /uav1.
+
+    Every graph topic is recorded under it, the figures are drawn from it, and the replay of its
+    LiDAR and odometry (by the plain names) is close to the commands the graph sent.
     """
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

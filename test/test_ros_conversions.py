@@ -1,6 +1,8 @@
 """
-Message <-> numpy conversions, without rclpy.init: round trips, malformed clouds, and the
-PointCloud2 layouts of the Ouster, Velodyne and Livox ROS 2 drivers.
+Message <-> numpy conversions, without rclpy.init.
+
+Round trips, malformed clouds, and the PointCloud2 layouts of the Ouster, Velodyne and Livox
+ROS 2 drivers.
 """
 
 import array
@@ -93,8 +95,10 @@ def test_odometry_twist_and_stamps_round_trip():
 
 def test_odometry_twist_is_in_the_child_frame_as_nav_msgs_says():
     """
-    REP-105 / nav_msgs: the twist is in child_frame_id (base_link); facing north (yaw 90
-    degrees), a velocity east in map is -y in the body frame (FLU: y is left).
+    Check that the odometry twist is in child_frame_id (base_link), as REP-105 and nav_msgs say.
+
+    Facing north (yaw 90 degrees), a velocity east in map is -y in the body frame (FLU: y is
+    left).
     """
     yaw = math.pi / 2
     north = [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]
@@ -264,8 +268,10 @@ def test_a_livox_mid360_cloud_with_zero_returns_is_read(rng):
 
 def test_a_big_endian_float64_cloud_with_row_padding_is_read():
     """
-    x y z FLOAT64 big-endian and an INT16 field, 3 rows of 2 points, 5 bytes after each
-    row; packed with struct so the reader is checked against an independent writer.
+    Check that a big-endian FLOAT64 cloud with row padding is read.
+
+    x y z FLOAT64 big-endian and an INT16 field, 3 rows of 2 points, 5 bytes after each row;
+    packed with struct so the reader is checked against an independent writer.
     """
     points = [(1.5, -2.25, 3.0), (math.nan, math.nan, math.nan), (0.0, 0.0, 0.0),
               (1e-3, 123456.789, -7.0), (-0.5, 0.25, 1e6), (4.0, 5.0, 6.0)]

@@ -247,8 +247,10 @@ def test_clearance_and_collisions():
 
 def test_ground_contact_is_a_collision():
     """
-    The UAV sphere below the ground (centre z < radius) is a collision step, counted with
-    the obstacle collisions; clearance() stays the obstacles'.
+    Check that ground contact is a collision.
+
+    The UAV sphere below the ground (centre z < radius) is a collision step, counted with the
+    obstacle collisions; clearance() stays the obstacles'.
     """
     low = World(_scenario([_static([8.0, 0.0, 2.0])], start=(0.0, 0.0, 0.4)))
     assert low.ground_clearance() == pytest.approx(0.4 - 0.3)

@@ -115,6 +115,8 @@ def test_lockstep_advances_one_period_per_command_and_publishes_clock(context):
 
 def test_transforms_go_out_with_the_odometry_where_tf2_ros_exists(context, monkeypatch):
     """
+    Check that the transforms go out with the odometry where tf2_ros exists.
+
     tf2_ros is not on PyPI: stand-in broadcasters record what real ones would send: map ->
     base_link with every odometry on /tf, the LiDAR mount once on /tf_static.
     """
@@ -193,6 +195,8 @@ def _external_simulator(context, **overrides):
 
 def test_an_external_vehicle_that_starts_late_gets_scans_stamped_on_its_own_clock(context):
     """
+    Check that an external vehicle that starts late gets scans stamped on its own clock.
+
     The world starts at 'tracking' seconds after launch: the scans are stamped then, as the
     vehicle's odometry, so perception finds the pose of every scan.
     """
@@ -276,8 +280,10 @@ def test_the_final_outcome_is_latched(context):
 
 def test_the_simulator_node_honours_the_scenario_faults_and_lidar_rate(context, tmp_path):
     """
-    lidar.rate_hz 2, 50 % frame drops and 0.1 s scan latency: fewer clouds, each stamped
-    with its capture instant, published 0.1 s of world time after it.
+    Check that the simulator node honours the scenario's faults and LiDAR rate.
+
+    lidar.rate_hz 2, 50 % frame drops and 0.1 s scan latency: fewer clouds, each stamped with its
+    capture instant, published 0.1 s of world time after it.
     """
     import yaml
 

@@ -174,10 +174,12 @@ def test_two_simulated_obstacles_crossing_close_keep_their_ids():
 
 def _pass_overhead(sensor_position, hidden_scans, config=None):
     """
-    A sphere (radius 0.5 m) drifting along x at 2 m height: seen for 10 scans at x = -6..-4
-    m, then not detected for ``hidden_scans`` scans (every other one empty, the others with
-    one new detection far away), then seen again further on. Returns the tracker and the
-    first track id of each scan (None when there is no track near the sphere).
+    Track a sphere that is hidden for ``hidden_scans`` scans and seen again.
+
+    The sphere (radius 0.5 m) drifts along x at 2 m height: seen for 10 scans at x = -6..-4 m,
+    then not detected for ``hidden_scans`` scans (every other one empty, the others with one new
+    detection far away), then seen again further on. Returns the tracker and the first track id
+    of each scan (None when there is no track near the sphere).
     """
     tracker = Tracker(config)
     history = []
@@ -321,8 +323,10 @@ def test_a_sphere_behind_a_nearer_detection_is_occluded_and_one_beside_it_is_not
 @pytest.mark.parametrize('occlusion_hides', [True, False])
 def test_a_track_shadowed_by_a_nearer_obstacle_coasts_only_with_occlusion(occlusion_hides):
     """
-    A still sphere 10 m ahead is seen, then a nearer one (5 m) moves in front of it and only
-    the nearer one is detected: behind it, the far track is hidden, not missed.
+    Check that a track shadowed by a nearer obstacle coasts only with occlusion_hides.
+
+    A still sphere 10 m ahead is seen, then a nearer one (5 m) moves in front of it and only the
+    nearer one is detected: behind it, the far track is hidden, not missed.
     """
     config = TrackerConfig(occlusion_hides=occlusion_hides)
     tracker = Tracker(config)

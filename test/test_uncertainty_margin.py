@@ -1,7 +1,9 @@
 """
-Margins that know their uncertainty (issue 12, item 7): the planner keeps each step's
-calibrated prediction error on top of R + R_i + delta, and the pipeline passes the Koopman
-predictor's radius per step when ``pipeline.uncertainty_margin`` > 0.
+Margins that know their uncertainty (issue 12, item 7).
+
+The planner keeps each step's calibrated prediction error on top of R + R_i + delta, and the
+pipeline passes the Koopman predictor's radius per step when
+``pipeline.uncertainty_margin`` > 0.
 """
 
 from koopman_nav.mpc import MpcConfig, MpcPlanner, ObstaclePrediction
