@@ -47,14 +47,15 @@ def free_udp_port():
 
 
 def ideal(**options):
-    """A fake vehicle without PX4's imperfections (for tests of the protocol alone)."""
+    """Return a FakeVehicleConfig without PX4's imperfections (for tests of the protocol alone)."""
     return FakeVehicleConfig(**{**IDEAL, **options})
 
 
 class Flight:
     """
-    A bridge and a fake vehicle on 127.0.0.1, stepped together on a simulated clock; the
-    vehicle is :func:`ideal` unless a config is given.
+    A bridge and a fake vehicle on 127.0.0.1, stepped together on a simulated clock.
+
+    The vehicle is :func:`ideal` unless a config is given.
     """
 
     def __init__(self, vehicle_config=None, **bridge_options):
@@ -246,7 +247,7 @@ def test_fake_vehicle_ignores_wrong_masks_and_frames():
 # --- the bridge flying the fake vehicle ---------------------------------------------------
 
 def toward(goal, gain=1.0, speed=1.0):
-    """A command(flight) that steers the bridge toward ``goal`` (ENU), as the MPC would."""
+    """Return a command(flight) that steers the bridge toward ``goal`` (ENU), as the MPC would."""
     def command(flight):
         if flight.bridge.uav_state is not None:
             error = np.asarray(goal) - flight.bridge.uav_state.position_enu
@@ -275,7 +276,8 @@ def test_mission_reaches_tracking_follows_the_command_and_lands_at_the_goal(flig
     assert np.allclose(flight.bridge.uav_state.velocity_enu, [1.0, 0.0, 0.0], atol=0.15)
     assert np.allclose(flight.vehicle.setpoint_ned, [0.0, 1.0, 0.0])
     flight.until_state('hover', command=toward(goal))
-    assert np.linalg.norm(flight.bridge.uav_state.position_enu - goal) <= flight.bridge.config.goal_tolerance_m
+    assert (np.linalg.norm(flight.bridge.uav_state.position_enu - goal)
+            <= flight.bridge.config.goal_tolerance_m)
     flight.until_state('landed')
     assert flight.states == MISSION_TO_TRACKING + ['hover', 'landing', 'landed']
     assert flight.vehicle.position_ned[2] == 0.0
@@ -595,7 +597,8 @@ def test_like_px4_arming_after_boot_is_retried_with_backoff_until_ready(flights)
     assert len(arms) == len(refusals) + 1 and len(arms) <= 8
     logged = [text for text in flight.log.texts('warning') if 'TEMPORARILY_REJECTED' in text]
     assert len(logged) == len(refusals) and 'retrying in' in logged[-1]
-    assert 'PX4 gave no reason' in logged[0] or 'unhealthy' in logged[0] or 'STATUSTEXT' in logged[0]
+    assert ('PX4 gave no reason' in logged[0] or 'unhealthy' in logged[0]
+            or 'STATUSTEXT' in logged[0])
 
 
 def test_arming_refused_past_arm_timeout_fails_with_the_reason(flights):

@@ -1,7 +1,9 @@
 """
-perception_module and obstacle_tracker in-process: a simulator cloud in, detections and
-tracks out; a malformed cloud and a scan without a pose are skipped; with odometry the tracker
-keeps a track out of the LiDAR's view coasting past delete_after_s.
+The perception_module and obstacle_tracker nodes in-process.
+
+A simulator cloud in, detections and tracks out; a malformed cloud and a scan without a pose
+are skipped; with odometry the tracker keeps a track out of the LiDAR's view coasting past
+delete_after_s.
 """
 
 from __future__ import annotations
@@ -27,8 +29,6 @@ SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
 SCENARIO = SCENARIOS / 'paper_three_movers.yaml'
 
 
-
-
 def test_cloud_in_detections_then_tracks_out(context):
     perception = PerceptionNode(context=context)
     tracker = TrackerNode(context=context)
@@ -46,9 +46,9 @@ def test_cloud_in_detections_then_tracks_out(context):
     world = World(load_scenario(SCENARIO), seed=1)
     try:
         spin_until(executor, lambda: (clouds.get_subscription_count() > 0
-                                       and odom.get_subscription_count() > 0
-                                       and probe.count_publishers('/obstacles/tracks') > 0),
-                    'the topics to match')
+                                      and odom.get_subscription_count() > 0
+                                      and probe.count_publishers('/obstacles/tracks') > 0),
+                   'the topics to match')
         scan = world.lidar_scan()
         clouds.publish(conv.points_to_cloud(scan.points, 'lidar', 1.0))  # no pose yet: skipped
         bad = conv.points_to_cloud(scan.points, 'lidar', 1.0)
@@ -86,9 +86,11 @@ def test_cloud_in_detections_then_tracks_out(context):
 
 def test_perception_node_reads_a_driver_layout_cloud(context):
     """
-    An organised ouster-ros layout (lidar_layouts.py) whose x y z are big-endian FLOAT64,
-    with NaN and (0, 0, 0) no-return cells: the node detects what it detects in the plain
-    cloud of the same scan.
+    Check that the perception node reads a driver layout cloud.
+
+    An organised ouster-ros layout (lidar_layouts.py) whose x y z are big-endian FLOAT64, with NaN
+    and (0, 0, 0) no-return cells: the node detects what it detects in the plain cloud of the same
+    scan.
     """
     from lidar_layouts import driver_cloud, OUSTER_LAYOUT, OUSTER_POINT_STEP
     from sensor_msgs.msg import PointField
@@ -118,8 +120,8 @@ def test_perception_node_reads_a_driver_layout_cloud(context):
     driver.header = conv.points_to_cloud(scan.points, 'lidar', 2.0).header
     try:
         spin_until(executor, lambda: (clouds.get_subscription_count() > 0
-                                       and odom.get_subscription_count() > 0
-                                       and probe.count_publishers('/obstacles/detections')),
+                                      and odom.get_subscription_count() > 0
+                                      and probe.count_publishers('/obstacles/detections')),
                    'the topics to match')
         for stamp_s, msg in ((1.0, conv.points_to_cloud(scan.points, 'lidar', 1.0)),
                              (2.0, driver)):
@@ -138,8 +140,10 @@ def test_perception_node_reads_a_driver_layout_cloud(context):
 
 def _feed_tracker(context, with_odometry):
     """
-    An obstacle 3 m above the UAV (out of the +-15 deg beams) detected in 4 scans, then in
-    none for 2 s (> delete_after_s): the tracker node's Tracker afterwards.
+    Feed the tracker node an obstacle out of the beams and return its Tracker afterwards.
+
+    The obstacle is 3 m above the UAV (out of the +-15 deg beams), detected in 4 scans, then in
+    none for 2 s (> delete_after_s).
     """
     tracker = TrackerNode(context=context)
     probe = rclpy.create_node('probe', context=context)
@@ -152,7 +156,7 @@ def _feed_tracker(context, with_odometry):
     stamps = [1.0 + 0.2 * k for k in range(scans)]
     try:
         spin_until(executor, lambda: (clouds.get_subscription_count() > 0
-                                       and odom.get_subscription_count() > 0),
+                                      and odom.get_subscription_count() > 0),
                    'the topics to match')
         if with_odometry:
             for stamp_s in stamps:

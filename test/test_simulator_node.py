@@ -19,8 +19,6 @@ pytestmark = pytest.mark.graph
 SCENARIO = Path(__file__).resolve().parent.parent / 'config' / 'scenarios' / 'head_on.yaml'
 
 
-
-
 @pytest.mark.parametrize('lockstep', [False, True])
 def test_simulator_publishes_and_follows_cmd_vel(context, lockstep):
     simulator = SimulatorNode(context=context, parameter_overrides=[
@@ -104,7 +102,7 @@ def test_lockstep_advances_one_period_per_command_and_publishes_clock(context):
         for periods in (1, 2):
             cmd.publish(conv.velocity_to_twist([0.5, 0.0, 0.0]))
             spin_until(executor, lambda: simulator.world.time_s > (periods - 0.5) * period_s,
-                        f'lockstep period {periods}')
+                       f'lockstep period {periods}')
             assert simulator.world.time_s == pytest.approx(periods * period_s)
         spin_until(executor, lambda: clocks, 'a /clock message')
     finally:
@@ -117,6 +115,8 @@ def test_lockstep_advances_one_period_per_command_and_publishes_clock(context):
 
 def test_transforms_go_out_with_the_odometry_where_tf2_ros_exists(context, monkeypatch):
     """
+    Check that the transforms go out with the odometry where tf2_ros exists.
+
     tf2_ros is not on PyPI: stand-in broadcasters record what real ones would send: map ->
     base_link with every odometry on /tf, the LiDAR mount once on /tf_static.
     """
@@ -167,8 +167,8 @@ def _external_simulator(context, **overrides):
 
     simulator = SimulatorNode(context=context, parameter_overrides=[
         Parameter('scenario', value=str(SCENARIO)), Parameter('vehicle', value='external'),
-        Parameter('wait_for_graph', value=False), Parameter('lidar.horizontal_samples',
-                                                               value=360)]
+        Parameter('wait_for_graph', value=False),
+        Parameter('lidar.horizontal_samples', value=360)]
         + [Parameter(name, value=value) for name, value in overrides.items()])
     probe = rclpy.create_node('probe', context=context)
     executor = SingleThreadedExecutor(context=context)
@@ -195,6 +195,8 @@ def _external_simulator(context, **overrides):
 
 def test_an_external_vehicle_that_starts_late_gets_scans_stamped_on_its_own_clock(context):
     """
+    Check that an external vehicle that starts late gets scans stamped on its own clock.
+
     The world starts at 'tracking' seconds after launch: the scans are stamped then, as the
     vehicle's odometry, so perception finds the pose of every scan.
     """
@@ -278,8 +280,10 @@ def test_the_final_outcome_is_latched(context):
 
 def test_the_simulator_node_honours_the_scenario_faults_and_lidar_rate(context, tmp_path):
     """
-    lidar.rate_hz 2, 50 % frame drops and 0.1 s scan latency: fewer clouds, each stamped
-    with its capture instant, published 0.1 s of world time after it.
+    Check that the simulator node honours the scenario's faults and LiDAR rate.
+
+    lidar.rate_hz 2, 50 % frame drops and 0.1 s scan latency: fewer clouds, each stamped with its
+    capture instant, published 0.1 s of world time after it.
     """
     import yaml
 
