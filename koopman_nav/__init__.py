@@ -1,5 +1,5 @@
 """
-koopman_nav: Koopman-operator obstacle prediction and convex MPC for UAV navigation.
+The koopman_nav package: Koopman-operator obstacle prediction and convex MPC for UAV navigation.
 
 Predicts the motion of moving obstacles seen by a 3D LiDAR with a Koopman-operator model and
 plans with a convex MPC for PX4 quadrotors, after Bueno, Azarbahram, Farina and Fagiano,

@@ -2,33 +2,15 @@
 Multi-process launcher: the node graph as ``ros2 launch`` would start it, without ``launch``.
 
 ``python -m koopman_nav.launch [--scenario FILE] [--lockstep] [--record FILE] [--vehicle sim|px4]
-[--seed N] [--predictor NAME] [--params FILE] [--timeout S] [--summary-json FILE]
-[--figures DIR]`` starts every node of the mission
-as its own process (``python -m koopman_nav.nodes.<node>`` with ``--ros-args``, the same
-arguments ``ros2 run koopman_nav <node>`` takes), forwards each node's output with a
-``[node]`` prefix, prints a progress line (mission time, distance to the goal, nearest
-clearance) and stops every node cleanly (SIGINT, then SIGTERM, then SIGKILL) on Ctrl-C or when
-the mission ends: the goal reached, a collision, or the time limit (the simulator reports these
-on ``/sim/mission``), a node that died, or the wall-clock ``--timeout``. It ends with a summary
-(outcome, time to goal, minimum clearance, collisions, every node's cycle times, the
-end-to-end latency (a scan's stamp to the command planned from it) with each node's share,
-the stages of each cycle, all from ``/diagnostics``) and exits 0 when the goal was reached
-without a collision, 1 on any other outcome, 2 on bad arguments, 130 on Ctrl-C.
-
-``ros2 launch`` is not on PyPI; on a real Jazzy install ``ros2 launch koopman_nav
-simulation.launch.py`` starts the same nodes with the same parameter file.
-
-- ``--lockstep``: the world advances one control period only when its command arrived; every
-  node then runs on the simulator's ``/clock`` (use_sim_time), so a slow machine flies the same
-  mission, only slower.
-- ``--vehicle px4``: PX4 (SITL or real) flies the UAV through ``px4_bridge``; the simulator
-  keeps the obstacles and the LiDAR, with the UAV taken from ``/uav/odom`` (docs/px4.md).
-- ``--record FILE``: one JSON object per line, at every mission report (the LiDAR rate): the
-  status, the UAV velocity command, the true obstacles and the predicted obstacle paths;
-  :func:`read_record` loads it, :func:`record_figures` draws the mission figures from it.
-  ``--record FILE.mcap``: a ROS 2 MCAP (rosbag2's profile) of the graph's topics instead, which
-  ``ros2 bag``, Foxglove and ``python -m koopman_nav.replay`` open (:mod:`koopman_nav.recording`,
-  docs/recording.md); :func:`read_record` reads the same rows from it.
+...`` (``--help`` lists every option) starts each node as its own process (``python -m
+koopman_nav.nodes.<node> --ros-args ...``, what ``ros2 run`` takes), forwards its output with a
+``[node]`` prefix, prints a progress line, and stops every node (SIGINT, SIGTERM, SIGKILL) on
+Ctrl-C or when the mission ends (``/sim/mission``), a node dies or ``--timeout`` passes. It
+prints a summary (outcome, clearance, cycle times, end-to-end latency and each node's share,
+from ``/diagnostics``) and exits 0 when the goal was reached without a collision, 1 on any other
+outcome, 2 on bad arguments, 130 on Ctrl-C. ``--record FILE`` writes JSON lines
+(:func:`read_record`, :func:`record_figures`), ``--record FILE.mcap`` a ROS 2 MCAP of every
+topic (docs/recording.md). The options and the launcher's timings: docs/design/launcher.md.
 """
 
 from __future__ import annotations
@@ -67,10 +49,10 @@ PX4_NODES = SIM_NODES + ('px4_bridge',)
 VEHICLES = ('sim', 'px4')
 
 EXIT_SUCCESS, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+# Why these timings: docs/design/launcher.md, "Timings".
 STARTUP_ALLOWANCE_S = 60.0  # [s] wall time for the processes to start and discover each other
 LOCKSTEP_PERIOD_BOUND_S = 1.0  # [s] a lockstep period waits at most this (lockstep_timeout_s)
-# [s] px4_bridge's grace: above its exit_timeout_s (4 s), the wait for PX4 to confirm Hold
-BRIDGE_STOP_GRACE_S = 10.0
+BRIDGE_STOP_GRACE_S = 10.0  # [s] px4_bridge's stop grace (it waits for PX4 to confirm Hold)
 # px4_bridge states that end the mission: (outcome, what the bridge did)
 BRIDGE_END_STATES = {'failed': ('vehicle_failed', 'failed'),
                      'link_lost': ('vehicle_lost', 'lost the vehicle')}
@@ -94,7 +76,7 @@ def node_commands(scenario_path: Path, scenario: Scenario, *, params: Path,
                   predictor: str | None = None, namespace: str = '',
                   python: str = sys.executable) -> list[NodeCommand]:
     """
-    The processes of the mission, each with the ``--ros-args`` that ros2 launch would pass.
+    Return the processes of the mission, each with the ``--ros-args`` ros2 launch would pass.
 
     Every node reads ``params`` (the one parameter file); the launcher adds only what the
     scenario fixes (the goal, the scenario file, the seed), the mode (lockstep, vehicle) and
@@ -161,18 +143,18 @@ class Outcome:
 
     @property
     def success(self) -> bool:
-        """The goal reached without a collision."""
+        """Whether the goal was reached without a collision."""
         return (self.reason == 'goal_reached' and self.status is not None
                 and self.status.collisions == 0)
 
     def exit_status(self) -> int:
-        """0 success, 130 interrupted, 1 otherwise."""
+        """Return the exit status: 0 success, 130 interrupted, 1 otherwise."""
         if self.success:
             return EXIT_SUCCESS
         return EXIT_INTERRUPTED if self.reason == 'interrupted' else EXIT_FAILURE
 
     def summary(self) -> dict[str, Any]:
-        """The outcome as a JSON-ready object."""
+        """Return the outcome as a JSON-ready object."""
         status = self.status
 
         def finite(value: float) -> float | None:
@@ -203,8 +185,10 @@ class Outcome:
 
 def format_summary(outcome: Outcome) -> list[str]:
     """
-    The closing lines: outcome, time to goal, minimum clearance, collisions, the end-to-end
-    latency and each node's share, cycle times, the stages of every node's cycle.
+    Return the closing lines of a launch.
+
+    Outcome, time to goal, minimum clearance, collisions, the end-to-end latency and each
+    node's share, cycle times, the stages of every node's cycle.
     """
     data = outcome.summary()
     lines = [f"outcome: {data['outcome']}" + (f" ({data['detail']})" if data['detail'] else '')]
@@ -350,8 +334,9 @@ def run_mission(commands: Sequence[NodeCommand], *, timeout_s: float,
 
 def read_record(path: str | Path) -> list[dict[str, Any]]:
     """
-    The lines of a ``--record`` file as dicts (a truncated last line is skipped); of an
-    ``.mcap``, the same rows from its recorded topics.
+    Return the lines of a ``--record`` file as dicts (a truncated last line is skipped).
+
+    Of an ``.mcap``, the same rows from its recorded topics.
     """
     if Path(path).suffix == '.mcap':
         from koopman_nav.nodes.mcap_io import mission_rows
@@ -368,8 +353,9 @@ def read_record(path: str | Path) -> list[dict[str, Any]]:
 def record_figures(record: Sequence[dict[str, Any]], scenario: Scenario,
                    directory: str | Path) -> list[Path]:
     """
-    The mission figures (3D trajectory, distance to the nearest obstacle, top view with
-    predicted paths) from a ``--record``, through the evaluator's plotting.
+    Draw the mission figures of a ``--record`` through the evaluator's plotting.
+
+    3D trajectory, distance to the nearest obstacle, top view with predicted paths.
     """
     from koopman_nav.evaluate import Evaluation, LoopConfigs, RunLog, write_plots
     from koopman_nav.pipeline import TrackPrediction
@@ -409,15 +395,16 @@ def default_timeout_s(scenario: Scenario, lockstep: bool, real_time_factor: floa
 
 def isolate_dds(environ=os.environ) -> None:
     """
-    DDS on loopback and a domain of its own unless the caller chose them: this process (the
-    monitor) and every node then meet only each other.
+    Keep DDS on loopback, in a domain of its own, unless the caller chose them.
+
+    This process (the monitor) and every node then meet only each other.
     """
     environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % DOMAIN_SPAN + FIRST_DOMAIN))
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The command line; returns the exit status."""
+    """Run the command line; return the exit status."""
     isolate_dds()
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.launch',
                                      description=__doc__.splitlines()[0])

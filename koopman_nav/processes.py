@@ -1,6 +1,8 @@
 """
-The launcher's processes: one node a process, its output forwarded with a prefix, stopped
-in order (SIGINT, SIGTERM, SIGKILL), never orphaned. No ROS here.
+The launcher's processes: one node a process, never orphaned.
+
+Each node's output is forwarded with a prefix; nodes stop in order (SIGINT, SIGTERM,
+SIGKILL). No ROS here.
 """
 
 from __future__ import annotations
@@ -65,8 +67,9 @@ class NodeProcess:
 
     def stop(self, grace_s: float = STOP_GRACE_S) -> int:
         """
-        SIGINT (a node's clean shutdown), then SIGTERM, then SIGKILL, each given
-        ``grace_s``; the exit status.
+        Stop the node and return its exit status.
+
+        SIGINT (a node's clean shutdown), then SIGTERM, then SIGKILL, each given ``grace_s``.
         """
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
             if sig == signal.SIGINT and self._interrupted:
@@ -88,8 +91,10 @@ _PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
 
 def _interrupt_when_parent_dies() -> None:
     """
-    In the child before exec: SIGINT when the launcher dies, even by SIGKILL, so no node is
-    orphaned (and px4_bridge still hands the vehicle over). Linux only; elsewhere a no-op.
+    Ask, in the child before exec, for a SIGINT when the launcher dies.
+
+    Even when it dies by SIGKILL, so no node is orphaned (and px4_bridge still hands the
+    vehicle over). Linux only; elsewhere a no-op.
     """
     try:
         import ctypes
@@ -100,7 +105,7 @@ def _interrupt_when_parent_dies() -> None:
 
 
 def child_environment() -> dict[str, str]:
-    """The nodes' environment: this one, DDS on loopback, and this checkout importable."""
+    """Return the nodes' environment: this one, DDS on loopback, this checkout importable."""
     env = dict(os.environ)
     # Mandatory here, and harmless elsewhere: discovery stays on this host.
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')

@@ -107,9 +107,10 @@ class RecordingError(ValueError):
 
 def _share_prefixes(package: str) -> list[Path]:
     """
-    Where ``share/<package>`` may lie: AMENT_PREFIX_PATH, the prefix the package's Python
-    module is installed under (``<prefix>/lib/pythonX.Y/site-packages/<package>``), this
-    interpreter's prefix.
+    Return the prefixes ``share/<package>`` may lie under.
+
+    AMENT_PREFIX_PATH, the prefix the package's Python module is installed under
+    (``<prefix>/lib/pythonX.Y/site-packages/<package>``), this interpreter's prefix.
     """
     prefixes = [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     try:
@@ -127,7 +128,7 @@ def _share_prefixes(package: str) -> list[Path]:
 
 
 def _msg_file(type_name: str) -> Path:
-    """The installed ``.msg`` file of ``package/msg/Type`` (or ``package/Type``)."""
+    """Return the installed ``.msg`` file of ``package/msg/Type`` (or ``package/Type``)."""
     package, name = _split_type(type_name)
     for prefix in _share_prefixes(package):
         path = prefix / 'share' / package / 'msg' / f'{name}.msg'
@@ -147,7 +148,7 @@ def _split_type(type_name: str) -> tuple[str, str]:
 
 
 def _dependencies(package: str, text: str) -> list[str]:
-    """The non-primitive field types of a ``.msg`` text, as ``package/Type``, in order."""
+    """Return the non-primitive field types of a ``.msg`` text, as ``package/Type``."""
     found = []
     for line in text.splitlines():
         words = line.split('#', 1)[0].split()
@@ -169,9 +170,10 @@ def _dependencies(package: str, text: str) -> list[str]:
 
 def message_definition(type_name: str) -> str:
     """
-    The full ``ros2msg`` definition of ``type_name`` as rosbag2 writes it: the type's
-    ``.msg`` text, then each type it depends on (depth first, each once) after the separator
-    and a ``MSG: package/Type`` line.
+    Return the full ``ros2msg`` definition of ``type_name`` as rosbag2 writes it.
+
+    The type's ``.msg`` text, then each type it depends on (depth first, each once) after the
+    separator and a ``MSG: package/Type`` line.
     """
     package, _ = _split_type(type_name)
     text = _msg_file(type_name).read_text(encoding='utf-8')
@@ -192,14 +194,14 @@ def message_definition(type_name: str) -> str:
 
 
 def type_name_of(message: Any) -> str:
-    """``package/msg/Type`` of an rclpy message instance or class."""
+    """Return ``package/msg/Type`` of an rclpy message instance or class."""
     cls = message if isinstance(message, type) else type(message)
     package = cls.__module__.split('.')[0]
     return f'{package}/msg/{cls.__name__}'
 
 
 def message_class(type_name: str) -> type:
-    """The rclpy message class of ``package/msg/Type``."""
+    """Return the rclpy message class of ``package/msg/Type``."""
     package, name = _split_type(type_name)
     try:
         return getattr(importlib.import_module(f'{package}.msg'), name)
@@ -210,7 +212,7 @@ def message_class(type_name: str) -> type:
 # --- writing -------------------------------------------------------------------------------------
 
 def absolute_topic(topic: str) -> str:
-    """``topic`` with one leading '/' (as rosbag2 stores the resolved names)."""
+    """Return ``topic`` with one leading '/' (as rosbag2 stores the resolved names)."""
     return '/' + topic.lstrip('/')
 
 
@@ -269,8 +271,9 @@ class McapRecorder:
     def write(self, topic: str, message: Any, log_time_ns: int | None = None,
               type_name: str | None = None) -> None:
         """
-        Write one message (an rclpy message, or CDR bytes with ``type_name``) on ``topic``
-        (made absolute) at ``log_time_ns`` [ns] (default: now, system clock).
+        Write one message (an rclpy message, or CDR bytes with ``type_name``).
+
+        On ``topic`` (made absolute) at ``log_time_ns`` [ns] (default: now, system clock).
         """
         if self._closed:
             return
@@ -315,8 +318,10 @@ class McapRecorder:
 
 def topic_matches(recorded: str, wanted: str) -> bool:
     """
-    ``recorded`` (a stored, absolute name) is ``wanted`` with or without a leading '/', or
-    ``wanted`` (relative) under a namespace.
+    Say whether the stored topic ``recorded`` is the topic ``wanted``.
+
+    It is when it is ``wanted`` with or without a leading '/', or ``wanted`` (relative) under
+    a namespace.
     """
     recorded, bare = recorded.lstrip('/'), wanted.lstrip('/')
     if wanted.startswith('/'):
@@ -343,8 +348,9 @@ def _open_reader(path: str | Path):
 
 def _summary(reader: Any) -> Any:
     """
-    The file's summary, or None when it has none or it is unreadable (a recording that was
-    not closed: killed, or the disk filled).
+    Return the file's summary, or None when it has none or it is unreadable.
+
+    A recording that was not closed (killed, or the disk filled) has none.
     """
     try:
         return reader.get_summary()
@@ -354,8 +360,9 @@ def _summary(reader: Any) -> Any:
 
 def is_complete(path: str | Path) -> bool:
     """
-    Whether the file has its summary (it was closed); a file without one is read record by
-    record up to its last complete chunk.
+    Say whether the file has its summary (it was closed).
+
+    A file without one is read record by record up to its last complete chunk.
     """
     handle, reader, _ = _open_reader(path)
     with handle:
@@ -364,8 +371,10 @@ def is_complete(path: str | Path) -> bool:
 
 def _iter_records(path: str | Path) -> Iterator[tuple[Any, Any, Any]]:
     """
-    (schema, channel, message) of every message: in log-time order through the summary's
-    index, or, without a summary, in file order up to the first incomplete record.
+    Yield (schema, channel, message) of every message.
+
+    In log-time order through the summary's index, or, without a summary, in file order up
+    to the first incomplete record.
     """
     from mcap.reader import NonSeekingReader
 
@@ -388,7 +397,7 @@ def _iter_records(path: str | Path) -> Iterator[tuple[Any, Any, Any]]:
 
 
 def file_topics(path: str | Path) -> dict[str, str]:
-    """{topic: type name} of every channel in the file."""
+    """Return {topic: type name} of every channel in the file."""
     handle, reader, _ = _open_reader(path)
     with handle:
         summary = _summary(reader)
@@ -402,7 +411,7 @@ def file_topics(path: str | Path) -> dict[str, str]:
 
 
 def resolve_topics(path: str | Path, wanted: Iterable[str]) -> dict[str, str | None]:
-    """{wanted name: the file's topic it matches, or None}; RecordingError when ambiguous."""
+    """Return {wanted name: the file's topic it matches, or None}; RecordingError if ambiguous."""
     stored = file_topics(path)
     result: dict[str, str | None] = {}
     for name in wanted:
@@ -418,7 +427,7 @@ def resolve_topics(path: str | Path, wanted: Iterable[str]) -> dict[str, str | N
 
 
 def read_metadata(path: str | Path) -> dict[str, Any]:
-    """The ``koopman_nav`` metadata record (goal, scenario, ...), {} when absent."""
+    """Return the ``koopman_nav`` metadata record (goal, scenario, ...), {} when absent."""
     from mcap.records import Metadata
     from mcap.stream_reader import StreamReader
 
@@ -442,10 +451,11 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
 def cdr_messages(path: str | Path, topics: Iterable[str] | None = None
                  ) -> Iterator[tuple[str, str, int, bytes]]:
     """
-    (topic, type name, log time [ns], CDR bytes) of the messages of ``topics`` (names as
-    :func:`topic_matches` takes them; None: all), in log-time order (file order in a file
-    without summary, see :func:`is_complete`); deserialise them with
-    :func:`koopman_nav.nodes.mcap_io.read_messages`.
+    Yield (topic, type name, log time [ns], CDR bytes) of the messages of ``topics``.
+
+    Names as :func:`topic_matches` takes them (None: all); in log-time order (file order in a
+    file without summary, see :func:`is_complete`).
+    :func:`koopman_nav.nodes.mcap_io.read_messages` deserialises them.
     """
     wanted = None if topics is None else list(topics)
     for schema, channel, message in _iter_records(path):
@@ -459,7 +469,7 @@ def cdr_messages(path: str | Path, topics: Iterable[str] | None = None
 
 
 def summarise(path: str | Path) -> dict[str, Any]:
-    """{'topics': {topic: {'type', 'count'}}, 'messages', 'duration_s', 'bytes'} of a file."""
+    """Return {'topics': {topic: {'type', 'count'}}, 'messages', 'duration_s', 'bytes'}."""
     handle, reader, _ = _open_reader(path)
     with handle:
         summary = _summary(reader)
@@ -475,7 +485,7 @@ def summarise(path: str | Path) -> dict[str, Any]:
 
 
 def format_summary(info: Mapping[str, Any]) -> list[str]:
-    """Lines like ``ros2 bag info``'s topic table."""
+    """Return lines like ``ros2 bag info``'s topic table."""
     lines = [f"messages: {info['messages']}, duration: {info['duration_s']:.1f} s, "
              f"size: {info['bytes'] / 1e6:.2f} MB"]
     for topic, item in sorted(info['topics'].items()):

@@ -28,10 +28,7 @@ What runs, as the graph runs it (:class:`ReplayCore`):
   ``obstacles/tracks`` stamp logged before it (else the scans logged before it), zero when
   older than ``stale_input_s``. The command is clipped to +-v_max.
 
-Aligned by log time alone, a lockstep recording of head_on replayed with an RMSE of 0.33 m/s:
-which message a node had taken when its timer fired is not in the file, and the planner
-switches at those instants. Aligned by the node's own outputs, 72 of 73 commands agreed within
-1e-3 m/s (docs/recording.md).
+Why the node's outputs align it: docs/recording.md, "Which inputs each step gets".
 
 Without a recorded ``cmd_vel`` one step runs per scan (state: the odometry at the scan's stamp)
 and only the replayed commands are reported. The goal is ``--goal``, else the one the recording's
@@ -70,8 +67,8 @@ AXES = ('x', 'y', 'z')
 # [s] a tracks stamp and a scan stamp this close are the same scan (stamps are float seconds)
 SAME_STAMP_S = 1e-6
 ALIGNMENTS = ('auto', 'node', 'receipt')
-# [m] a plan's first pose is its odometry's position up to the QP's tolerance on the initial
-# state equality (seen: 1.1e-6 m); odometry 20 ms apart at 2 m/s lies 40 mm apart
+# [m] a plan's first pose and its odometry's propagated position agree this closely
+# (why 1 mm: docs/recording.md, "Matching tolerances")
 PLAN_MATCH_M = 1e-3
 # [m] a predicted path's first point is a track's newest sample, exactly (float32 rows)
 TRACK_MATCH_M = 1e-6
@@ -81,10 +78,11 @@ AGREEMENT_M_S = 1e-3  # [m/s] a replayed command this close to a recorded one ag
 @dataclass
 class ReplayResult:
     """
-    What :func:`replay` found. ``recorded`` and ``replayed`` are (N, 3) [m/s], one row per
-    recorded command (or per scan without them); ``active`` (N,) whether the replay ran a
-    control step there (False: stale inputs, zero command); ``times_s`` (N,) log times [s]
-    from the file's first message.
+    What :func:`replay` found.
+
+    ``recorded`` and ``replayed`` are (N, 3) [m/s], one row per recorded command (or per scan
+    without them); ``active`` (N,) whether the replay ran a control step there (False: stale
+    inputs, zero command); ``times_s`` (N,) log times [s] from the file's first message.
     """
 
     path: Path
@@ -99,8 +97,9 @@ class ReplayResult:
 
     def comparison(self) -> dict[str, Any]:
         """
-        RMSE and largest |difference| per axis [m/s] over the commands where a step ran,
-        the largest difference norm, and the counts.
+        Return the RMSE and largest |difference| per axis [m/s], and the counts.
+
+        Over the commands where a step ran; also the largest difference norm.
         """
         result: dict[str, Any] = {'commands': int(self.replayed.shape[0]),
                                   'compared': int(self.active.sum()),
@@ -122,7 +121,7 @@ class ReplayResult:
         return result
 
     def summary(self) -> dict[str, Any]:
-        """The JSON object ``--json`` writes."""
+        """Return the JSON object ``--json`` writes."""
         return {'file': str(self.path), 'complete': self.complete, 'topics': self.topics,
                 'counts': self.counts,
                 'goal': self.goal.tolist(), **self.comparison()}
@@ -148,11 +147,12 @@ def _odometry_table(path: Path, topic: str):
 @dataclass
 class _NodeInputs:
     """
-    What koopman_mpc published with one recorded command: ``plan_start`` the first pose of
-    its plan (the measured position propagated over ``mpc.command_latency_s``) and when it
-    was logged, ``tracks_stamp_s`` the stamp of the tracks message its predictions start
-    from (None unknown); ``planned`` False when no plan followed the command (the node
-    commanded zero on stale inputs).
+    What koopman_mpc published with one recorded command.
+
+    ``plan_start`` is the first pose of its plan (the measured position propagated over
+    ``mpc.command_latency_s``) and ``plan_log_s`` when it was logged, ``tracks_stamp_s`` the
+    stamp of the tracks message its predictions start from (None unknown); ``planned`` False
+    when no plan followed the command (the node commanded zero on stale inputs).
     """
 
     planned: bool = True
@@ -163,9 +163,10 @@ class _NodeInputs:
 
 def _node_inputs(path: Path, topics: dict[str, str | None]) -> list[_NodeInputs]:
     """
-    Per recorded command, what koopman_mpc published with it: the plan after the command
-    (before the next), and the tracks message, logged by then, holding the newest sample a
-    predicted path of its markers starts at.
+    Return, per recorded command, what koopman_mpc published with it.
+
+    The plan after the command (before the next), and the tracks message, logged by then,
+    holding the newest sample a predicted path of its markers starts at.
     """
     from koopman_nav import ros_conversions as conv
 
@@ -217,10 +218,11 @@ def _odometry_for_plan(core: ReplayCore, used: _NodeInputs, window_s: float,
                        odom_log: NDArray[np.float64], odom_p: NDArray[np.float64],
                        odom_v: NDArray[np.float64]) -> int:
     """
-    The odometry (index) the node planned from: the one logged by the plan, within
-    ``window_s`` before it, whose state propagated as the planner propagates it (its
-    ``lead_state``, with the command in force) is the plan's first pose, within PLAN_MATCH_M;
-    the newest of equals; -1 when none is.
+    Return the index of the odometry the node planned from.
+
+    The one logged by the plan, within ``window_s`` before it, whose state propagated as the
+    planner propagates it (its ``lead_state``, with the command in force) is the plan's first
+    pose, within PLAN_MATCH_M; the newest of equals; -1 when none is.
     """
     count = int(np.searchsorted(odom_log, used.plan_log_s, side='right'))
     first = int(np.searchsorted(odom_log, used.plan_log_s - window_s, side='left'))
@@ -253,6 +255,7 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
     Raises
     ------
     recording.RecordingError: not a ROS 2 MCAP, or no LiDAR or odometry topic in it.
+
     """
     from koopman_nav import ros_conversions as conv
 
@@ -402,7 +405,7 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
 
 
 def format_result(result: ReplayResult) -> list[str]:
-    """The printed report: inputs, then the per-axis table."""
+    """Return the printed report: inputs, then the per-axis table."""
     counts, topics = result.counts, result.topics
     lines = [f'replay of {result.path}' + ('' if result.complete else
                                            ' (no summary: read up to its last complete chunk)'),
@@ -411,7 +414,7 @@ def format_result(result: ReplayResult) -> list[str]:
              f"{counts['scans_not_detected_by_node']} the graph's perception skipped), "
              f"{counts['detections']} detections",
              f"  {topics['odom']}: {counts['odometry']} odometry messages",
-             f"  goal: {np.array2string(result.goal, precision=2)}; replayed plans that fell "
+             f'  goal: {np.array2string(result.goal, precision=2)}; replayed plans that fell '
              f"back: {counts['fallbacks']}"]
     data = result.comparison()
     if result.recorded is None:
@@ -451,7 +454,7 @@ def write_csv(result: ReplayResult, path: str | Path) -> None:
 # --- command line -------------------------------------------------------------------------------
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """The command line; returns the exit status."""
+    """Run the command line; return the exit status."""
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.replay',
                                      description=__doc__.splitlines()[0])
     parser.add_argument('file', help='ROS 2 MCAP recording (.mcap)')

@@ -1,6 +1,7 @@
 """
-The replay's core: perception, tracker and control step fed as the graph feeds them
-(:class:`ReplayCore`), its parameters, and :func:`record_scenario`, which writes a recording
+The replay's core: perception, tracker and control step fed as the graph feeds them.
+
+:class:`ReplayCore`, its parameters, and :func:`record_scenario`, which writes a recording
 from the headless loop (the tests replay it). :mod:`koopman_nav.replay` compares a recording's
 commands with the replayed ones.
 """
@@ -32,9 +33,10 @@ COMMAND_LAG_NS = 1_000_000  # [ns] record_scenario logs a command this long afte
 @dataclass(frozen=True)
 class ReplayParameters:
     """
-    The nodes' parameters the replay needs besides the cores' configs: perception's
-    ``max_pose_age_s``, ``lidar_frame``, ``max_points`` and ``lidar_mount`` (base_link ->
-    lidar), koopman_mpc's ``stale_input_s`` and ``goal``.
+    The nodes' parameters the replay needs besides the cores' configs.
+
+    Perception's ``max_pose_age_s``, ``lidar_frame``, ``max_points`` and ``lidar_mount``
+    (base_link -> lidar), koopman_mpc's ``stale_input_s`` and ``goal``.
     """
 
     max_pose_age_s: float = DEFAULT_MAX_POSE_AGE_S
@@ -62,15 +64,16 @@ class ReplayParameters:
 
 def _mcap_io():
     """
-    The rclpy side of the recording (imported when a file is read or written: the rest of
-    this module imports without ROS).
+    Import and return the rclpy side of the recording.
+
+    Imported only when a file is read or written: the rest of this module imports without ROS.
     """
     from koopman_nav.nodes import mcap_io
     return mcap_io
 
 
 def _through_float32(values: ArrayLike) -> NDArray[np.float64]:
-    """What a float32 PointCloud2 field does to float64 values."""
+    """Round float64 values through float32, as a PointCloud2 field does."""
     return np.asarray(values, dtype=np.float64).astype(np.float32).astype(np.float64)
 
 
@@ -104,8 +107,10 @@ class ReplayCore:
 
     def add_odometry(self, stamp_s: float, position: ArrayLike, orientation: ArrayLike) -> None:
         """
-        The base's pose [m, map] and quaternion xyzw at ``stamp_s``; the sensor's pose (the
-        mount composed on it) is kept, as perception and the tracker keep it.
+        Add the base's pose [m, map] and quaternion xyzw at ``stamp_s``.
+
+        The sensor's pose (the mount composed on it) is kept, as perception and the tracker
+        keep it.
         """
         sensor_position, sensor_orientation = self.mount.sensor_pose(position, orientation)
         self._stamps.append(float(stamp_s))
@@ -113,7 +118,7 @@ class ReplayCore:
                             np.asarray(sensor_orientation, dtype=np.float64)))
 
     def pose_at(self, stamp_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """The pose nearest ``stamp_s`` within max_pose_age_s, else None."""
+        """Return the pose nearest ``stamp_s`` within max_pose_age_s, else None."""
         if not self._stamps:
             return None
         stamps = np.asarray(self._stamps)
@@ -124,8 +129,9 @@ class ReplayCore:
 
     def add_scan(self, stamp_s: float, points: ArrayLike) -> bool:
         """
-        Detect and track one cloud (N, 3) [m, sensor frame, valid returns]; False when
-        skipped (no pose, or not after the previous scan).
+        Detect and track one cloud (N, 3) [m, sensor frame, valid returns].
+
+        False when skipped (no pose, or not after the previous scan).
         """
         pose = self.pose_at(stamp_s)
         if pose is None:
@@ -154,9 +160,9 @@ class ReplayCore:
         self.tracks_stamp_s = float(stamp_s)
         return True
 
-    def control(self, position: ArrayLike, velocity: ArrayLike) -> tuple[NDArray[np.float64],
-                                                                           ControlOutput]:
-        """One control period with the newest tracks: (command clipped to +-v_max, output)."""
+    def control(self, position: ArrayLike,
+                velocity: ArrayLike) -> tuple[NDArray[np.float64], ControlOutput]:
+        """Run one period on the newest tracks: (command clipped to +-v_max, output)."""
         t = self.tracks_stamp_s if self.tracks_stamp_s is not None else 0.0
         output = self.control_step.step(t, position, velocity, self.goal, self.tracks)
         self.fallbacks += bool(output.plan.fallback)
@@ -172,10 +178,12 @@ def record_scenario(scenario: Any, path: str | Path, configs: LoopConfigs | None
                     seed: int | None = None, max_steps: int | None = None,
                     odom_per_period: int = 1) -> dict[str, int]:
     """
-    Fly ``scenario`` (a Scenario or its YAML path) in lockstep through the simulator and the
-    :class:`ReplayCore` (one command per period Ts) and record it as the graph would: LiDAR
-    clouds, odometry, commands, detections, tracks, the true obstacles, the mission and the
-    predicted paths; the goal, scenario and seed in the ``koopman_nav`` metadata.
+    Fly ``scenario`` in lockstep through the simulator and the core, and record it.
+
+    ``scenario`` is a Scenario or its YAML path; one command per period Ts through the
+    :class:`ReplayCore`, recorded as the graph would record it: LiDAR clouds, odometry,
+    commands, detections, tracks, the true obstacles, the mission and the predicted paths;
+    the goal, scenario and seed in the ``koopman_nav`` metadata.
 
     Log time of period k is k Ts (the command 1 ms later). Returns the message counts per topic.
     """
@@ -241,7 +249,7 @@ def record_scenario(scenario: Any, path: str | Path, configs: LoopConfigs | None
 
 
 def _track_rows(core: ReplayCore) -> NDArray[np.float64]:
-    """The rows of ``obstacles/tracks`` for the core's current tracks."""
+    """Return the rows of ``obstacles/tracks`` for the core's current tracks."""
     stamp = core.tracks_stamp_s or 0.0
     rows = [np.column_stack([np.full(len(t.times_s), t.track_id), stamp - t.times_s,
                              t.positions, np.full(len(t.times_s), t.radius)])

@@ -38,7 +38,7 @@ OBSTACLE_FIELDS = ('x', 'y', 'z', 'radius', 'vx', 'vy', 'vz')
 
 
 def seconds_to_stamp(stamp_s: float) -> Time:
-    """A builtin_interfaces/Time from seconds (>= 0, rounded to the nanosecond)."""
+    """Return a builtin_interfaces/Time from seconds (>= 0, rounded to the nanosecond)."""
     if not math.isfinite(stamp_s) or stamp_s < 0:
         raise ValueError(f'stamp_s: expected a finite time >= 0, got {stamp_s!r}')
     total_ns = int(round(stamp_s * NANOSECONDS_PER_SECOND))
@@ -47,21 +47,26 @@ def seconds_to_stamp(stamp_s: float) -> Time:
 
 
 def stamp_to_seconds(stamp: Time) -> float:
-    """Seconds of a builtin_interfaces/Time."""
+    """Return the seconds of a builtin_interfaces/Time."""
     return stamp.sec + stamp.nanosec / NANOSECONDS_PER_SECOND
 
 
 def array_to_cloud(values: ArrayLike, field_names: Sequence[str], frame_id: str,
                    stamp_s: float) -> PointCloud2:
     """
-    An unorganised PointCloud2 (height 1) of float32 fields.
+    Return an unorganised PointCloud2 (height 1) of float32 fields.
 
-    Args
-    ----
-    values: (N, F) numbers, one column per field.
-    field_names: the F field names, e.g. ('x', 'y', 'z').
-    frame_id: the header frame.
-    stamp_s: the header stamp [s].
+    Parameters
+    ----------
+    values
+        (N, F) numbers, one column per field.
+    field_names
+        The F field names, e.g. ('x', 'y', 'z').
+    frame_id
+        The header frame.
+    stamp_s
+        The header stamp [s].
+
     """
     data = np.ascontiguousarray(values, dtype='<f4')
     if data.ndim != 2 or data.shape[1] != len(field_names):
@@ -79,7 +84,7 @@ def array_to_cloud(values: ArrayLike, field_names: Sequence[str], frame_id: str,
 
 
 def points_to_cloud(points: ArrayLike, frame_id: str, stamp_s: float) -> PointCloud2:
-    """A cloud with fields x y z float32 from (N, 3) points [m]."""
+    """Return a cloud with fields x y z float32 from (N, 3) points [m]."""
     return array_to_cloud(points, XYZ, frame_id, stamp_s)
 
 
@@ -109,6 +114,7 @@ def cloud_field_views(msg: PointCloud2, field_names: Sequence[str] = XYZ
     ValueError naming the problem when a field is missing, has an unknown datatype, a count
     other than 1 or does not fit in point_step, or row_step or the data length disagree with
     the layout.
+
     """
     fields = {field.name: field for field in msg.fields}
     order = '>' if msg.is_bigendian else '<'
@@ -146,16 +152,17 @@ def cloud_field_views(msg: PointCloud2, field_names: Sequence[str] = XYZ
 def cloud_to_array(msg: PointCloud2, field_names: Sequence[str] = XYZ,
                    dtype: type = np.float32) -> NDArray[np.floating]:
     """
-    The named fields of a PointCloud2 as a float32 (height * width, F) array (``dtype``:
-    another type to read them into, e.g. float64, in the same single copy).
+    Return the named fields of a PointCloud2 as a float32 (height * width, F) array.
 
-    Rows are the points in the message's order (row by row for an organised cloud, invalid
-    returns included: see :func:`cloud_to_points`). Fields of any datatype (INT8..FLOAT64) and
-    either byte order are converted to float32, in one copy into the result.
+    ``dtype``: another type to read them into, e.g. float64, in the same single copy. Rows are
+    the points in the message's order (row by row for an organised cloud, invalid returns
+    included: see :func:`cloud_to_points`). Fields of any datatype (INT8..FLOAT64) and either
+    byte order are converted, in one copy into the result.
 
     Raises
     ------
     ValueError as :func:`cloud_field_views`.
+
     """
     views = cloud_field_views(msg, field_names)
     result = np.empty((msg.width * msg.height, len(field_names)), dtype=dtype)
@@ -166,7 +173,7 @@ def cloud_to_array(msg: PointCloud2, field_names: Sequence[str] = XYZ,
 
 def valid_points_mask(points: ArrayLike) -> NDArray[np.bool_]:
     """
-    (N,) True for the real returns of (N, 3) points: finite and not exactly (0, 0, 0).
+    Return (N,) True for the real returns of (N, 3) points: finite and not exactly (0, 0, 0).
 
     LiDAR drivers keep a cloud organised by writing a placeholder where a beam saw nothing:
     NaN (velodyne_pointcloud's organised cloud, ouster-ros since 2024) or (0, 0, 0) (the
@@ -174,14 +181,14 @@ def valid_points_mask(points: ArrayLike) -> NDArray[np.bool_]:
     """
     values = np.asarray(points)
     finite, nonzero = np.isfinite(values), values != 0
-    # Column by column: numpy's reductions along a length-3 axis are 30 times slower.
+    # Column by column, not a reduction along axis 1: docs/design/nodes.md, "Conversions".
     return ((finite[:, 0] & finite[:, 1] & finite[:, 2])
             & (nonzero[:, 0] | nonzero[:, 1] | nonzero[:, 2]))
 
 
 def cloud_to_points(msg: PointCloud2) -> NDArray[np.float32]:
     """
-    The real returns of a LiDAR cloud: float32 (M, 3) x y z [m] in the cloud's frame.
+    Return the real returns of a LiDAR cloud: float32 (M, 3) x y z [m] in the cloud's frame.
 
     Reads any layout :func:`cloud_to_array` reads (organised or not, extra fields, padding,
     FLOAT64 or big-endian coordinates) and drops the no-return placeholders (NaN or inf
@@ -191,6 +198,7 @@ def cloud_to_points(msg: PointCloud2) -> NDArray[np.float32]:
     Raises
     ------
     ValueError as :func:`cloud_field_views`.
+
     """
     points = cloud_to_array(msg, XYZ)
     mask = valid_points_mask(points)
@@ -201,14 +209,24 @@ def odometry_from_state(position: ArrayLike, velocity: ArrayLike, orientation_xy
                         stamp_s: float, frame_id: str = 'map',
                         child_frame_id: str = 'base_link') -> Odometry:
     """
-    nav_msgs/Odometry: pose and twist of the UAV, as nav_msgs defines them.
+    Return a nav_msgs/Odometry: pose and twist of the UAV, as nav_msgs defines them.
 
-    Args
-    ----
-    position: (3,) [m] in ``frame_id``; velocity: (3,) [m/s] in ``frame_id``, written into the
-        twist in ``child_frame_id`` (nav_msgs: the twist is in the child frame), i.e. rotated
-        by the inverse of the orientation; orientation_xyzw: (4,) of the child in the parent.
-    stamp_s: the header stamp [s].
+    Parameters
+    ----------
+    position
+        (3,) [m] in ``frame_id``.
+    velocity
+        (3,) [m/s] in ``frame_id``, written into the twist in ``child_frame_id`` (nav_msgs:
+        the twist is in the child frame), i.e. rotated by the inverse of the orientation.
+    orientation_xyzw
+        (4,) of the child in the parent.
+    stamp_s
+        The header stamp [s].
+    frame_id
+        The parent frame.
+    child_frame_id
+        The child frame.
+
     """
     msg = Odometry()
     msg.header.frame_id = frame_id
@@ -226,8 +244,10 @@ def odometry_from_state(position: ArrayLike, velocity: ArrayLike, orientation_xy
 
 def _child_rotation(orientation_xyzw: NDArray[np.float64]) -> NDArray[np.float64]:
     """
-    The rotation of the child frame in the parent; all-NaN for a degenerate quaternion, so
-    a velocity rotated by it is non-finite and consumers drop it.
+    Return the rotation of the child frame in the parent.
+
+    All-NaN for a degenerate quaternion, so a velocity rotated by it is non-finite and
+    consumers drop it.
     """
     try:
         return quaternion_xyzw_to_matrix(orientation_xyzw)
@@ -237,7 +257,7 @@ def _child_rotation(orientation_xyzw: NDArray[np.float64]) -> NDArray[np.float64
 
 def transform_from_pose(position: ArrayLike, orientation_xyzw: ArrayLike, stamp_s: float,
                         frame_id: str, child_frame_id: str) -> TransformStamped:
-    """geometry_msgs/TransformStamped of ``child_frame_id`` in ``frame_id`` (a pose)."""
+    """Return the geometry_msgs/TransformStamped of ``child_frame_id`` in ``frame_id``."""
     msg = TransformStamped()
     msg.header.frame_id = frame_id
     msg.header.stamp = seconds_to_stamp(stamp_s)
@@ -249,11 +269,12 @@ def transform_from_pose(position: ArrayLike, orientation_xyzw: ArrayLike, stamp_
 
 
 def odometry_to_arrays(msg: Odometry) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                                NDArray[np.float64], float]:
+                                               NDArray[np.float64], float]:
     """
-    (position (3,), velocity (3,), orientation xyzw (4,), stamp [s]) of an Odometry, all in
-    its parent frame (``map``): the twist, which nav_msgs puts in the child frame, is rotated
-    back by the orientation (non-finite if that quaternion is degenerate).
+    Return (position (3,), velocity (3,), orientation xyzw (4,), stamp [s]) of an Odometry.
+
+    All in its parent frame (``map``): the twist, which nav_msgs puts in the child frame, is
+    rotated back by the orientation (non-finite if that quaternion is degenerate).
     """
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
     v = msg.twist.twist.linear
@@ -264,7 +285,7 @@ def odometry_to_arrays(msg: Odometry) -> tuple[NDArray[np.float64], NDArray[np.f
 
 
 def twist_to_velocity(msg: Twist) -> NDArray[np.float64]:
-    """The linear part of a Twist as a (3,) velocity [m/s]; ValueError if not finite."""
+    """Return the linear part of a Twist as a (3,) velocity [m/s]; ValueError if not finite."""
     velocity = np.array([msg.linear.x, msg.linear.y, msg.linear.z], dtype=float)
     if not np.all(np.isfinite(velocity)):
         raise ValueError(f'Twist.linear: expected finite values, got {velocity.tolist()}')
@@ -272,7 +293,7 @@ def twist_to_velocity(msg: Twist) -> NDArray[np.float64]:
 
 
 def velocity_to_twist(velocity: ArrayLike) -> Twist:
-    """A Twist whose linear part is ``velocity`` (3,) [m/s]."""
+    """Return a Twist whose linear part is ``velocity`` (3,) [m/s]."""
     msg = Twist()
     msg.linear.x, msg.linear.y, msg.linear.z = (float(c) for c in np.asarray(velocity))
     return msg
@@ -280,7 +301,7 @@ def velocity_to_twist(velocity: ArrayLike) -> Twist:
 
 def mission_to_msg(status: MissionStatus) -> String:
     """
-    The simulator's mission status as a std_msgs/String holding one JSON object.
+    Return the simulator's mission status as a std_msgs/String holding one JSON object.
 
     Keys: time_s, outcome, distance_to_goal_m, clearance_m, min_clearance_m (null when there is
     no obstacle), collisions, position [x, y z]. JSON keeps ``ros2 topic echo`` readable and
@@ -299,7 +320,7 @@ def mission_to_msg(status: MissionStatus) -> String:
 
 
 def mission_from_msg(msg: String) -> MissionStatus:
-    """The MissionStatus of :func:`mission_to_msg`; ValueError naming what is wrong."""
+    """Return the MissionStatus of :func:`mission_to_msg`; ValueError naming what is wrong."""
     try:
         data = json.loads(msg.data)
         status = MissionStatus(
@@ -333,7 +354,7 @@ def cycle_diagnostics(node_name: str, durations_s: Sequence[float], stamp_s: flo
                       series: Mapping[str, tuple[Sequence[float], int]] | None = None
                       ) -> DiagnosticArray:
     """
-    A /diagnostics message with one node's cycle times (count, p50, p99, max [ms]).
+    Return a /diagnostics message with one node's cycle times (count, p50, p99, max [ms]).
 
     The standard ROS diagnostics topic: any tool (rqt_runtime_monitor, the launcher) reads it.
     ``count`` is the number of cycles since the start (default: len(durations_s)); the
@@ -369,8 +390,9 @@ def _series_status(node_name: str, name: str, values_s: Sequence[float], total: 
 def series_from_diagnostics(msg: DiagnosticArray, nodes: Sequence[str] | None = None
                             ) -> dict[str, dict[str, dict[str, float]]]:
     """
-    {node: {series: {count, p50_ms, p95_ms, p99_ms, max_ms}}} of the timing statuses of a
-    /diagnostics message (:func:`cycle_diagnostics`' ``series``); the cycle statuses, other
+    Return {node: {series: {count, p50_ms, p95_ms, p99_ms, max_ms}}} of a /diagnostics message.
+
+    The timing statuses (:func:`cycle_diagnostics`' ``series``); the cycle statuses, other
     statuses and unreadable values are skipped.
     """
     result: dict[str, dict[str, dict[str, float]]] = {}
@@ -411,8 +433,9 @@ def _cycle_diagnostics(node_name: str, durations_s: Sequence[float], stamp_s: fl
 
 def cycle_times_from_diagnostics(msg: DiagnosticArray) -> dict[str, dict[str, float]]:
     """
-    {node: {count, p50_ms, p99_ms, max_ms}} of the cycle statuses in a /diagnostics message
-    (other statuses and unreadable values are skipped).
+    Return {node: {count, p50_ms, p99_ms, max_ms}} of the cycle statuses in a /diagnostics.
+
+    Other statuses and unreadable values are skipped.
     """
     result = {}
     for status in msg.status:
@@ -441,7 +464,7 @@ PLANE_THICKNESS_M = 0.02  # [m]
 
 
 def positions_to_path(positions: ArrayLike, frame_id: str, stamp_s: float) -> Path:
-    """nav_msgs/Path through ``positions`` (N, 3) [m] (identity orientations)."""
+    """Return a nav_msgs/Path through ``positions`` (N, 3) [m] (identity orientations)."""
     header = Header(frame_id=frame_id, stamp=seconds_to_stamp(stamp_s))
     path = Path(header=header)
     for position in np.asarray(positions, dtype=float):
@@ -455,14 +478,24 @@ def positions_to_path(positions: ArrayLike, frame_id: str, stamp_s: float) -> Pa
 def plan_to_markers(predicted_paths: Sequence[ArrayLike], plane_points: ArrayLike,
                     plane_normals: ArrayLike, frame_id: str, stamp_s: float) -> MarkerArray:
     """
-    The MPC's view for RViz: a DELETEALL, each obstacle's predicted path (LINE_STRIP, ns
-    'predictions') and its chosen constraint plane (a thin square, ns 'constraints').
+    Return the MPC's view for RViz as a MarkerArray.
 
-    Args
-    ----
-    predicted_paths: per obstacle, (H + 1, 3) predicted centres [m].
-    plane_points: (M, 3) a point of each plane [m]; plane_normals: (M, 3) unit normals (the
-        plane's side away from the obstacle is the allowed one).
+    A DELETEALL, each obstacle's predicted path (LINE_STRIP, ns 'predictions') and its chosen
+    constraint plane (a thin square, ns 'constraints').
+
+    Parameters
+    ----------
+    predicted_paths
+        Per obstacle, (H + 1, 3) predicted centres [m].
+    plane_points
+        (M, 3) a point of each plane [m].
+    plane_normals
+        (M, 3) unit normals (the plane's side away from the obstacle is the allowed one).
+    frame_id
+        The header frame.
+    stamp_s
+        The header stamp [s].
+
     """
     header = Header(frame_id=frame_id, stamp=seconds_to_stamp(stamp_s))
     markers = [Marker(header=header, action=Marker.DELETEALL)]
@@ -495,12 +528,23 @@ def plan_to_markers(predicted_paths: Sequence[ArrayLike], plane_points: ArrayLik
 def tracks_to_markers(ids: ArrayLike, positions: ArrayLike, radii: ArrayLike, frame_id: str,
                       stamp_s: float, lifetime_s: float) -> MarkerArray:
     """
-    visualization_msgs/MarkerArray: a DELETEALL, then per track a sphere and an id label.
+    Return a visualization_msgs/MarkerArray: a DELETEALL, then per track a sphere and a label.
 
-    Args
-    ----
-    ids: (M,) track ids; positions: (M, 3) [m]; radii: (M,) [m] (sphere diameter 2 r).
-    frame_id: the header frame; stamp_s: the header stamp [s]; lifetime_s: marker lifetime [s].
+    Parameters
+    ----------
+    ids
+        (M,) track ids.
+    positions
+        (M, 3) [m].
+    radii
+        (M,) [m] (sphere diameter 2 r).
+    frame_id
+        The header frame.
+    stamp_s
+        The header stamp [s].
+    lifetime_s
+        The markers' lifetime [s].
+
     """
     header = Header(frame_id=frame_id, stamp=seconds_to_stamp(stamp_s))
     lifetime_ns = int(round(lifetime_s * NANOSECONDS_PER_SECOND))

@@ -121,7 +121,7 @@ def _graph(context):
 
 
 def generate_launch_description():
-    """The mission's nodes, sharing one parameter file."""
+    """Return the mission's nodes, sharing one parameter file."""
     return LaunchDescription([
         *_environment(),
         DeclareLaunchArgument('scenario', default_value='',

@@ -39,13 +39,19 @@ def declare(node: Node, extra: Mapping[str, tuple[object, str]],
     Every parameter is read-only except those named in ``runtime``, which ``ros2 param set``
     may change while the node runs (the node validates and applies them).
 
-    Args
-    ----
-    extra: name -> (default, description) of the node's own parameters.
-    groups: (prefix, defaults) pairs; every field of the dataclass instance ``defaults`` is
+    Parameters
+    ----------
+    node
+        The node that declares them.
+    extra
+        Name -> (default, description) of the node's own parameters.
+    groups
+        (prefix, defaults) pairs; every field of the dataclass instance ``defaults`` is
         declared as ``prefix.field`` with its value as the default (tuples as lists, as ROS
         parameters hold arrays).
-    runtime: the names that stay settable at run time.
+    runtime
+        The names that stay settable at run time.
+
     """
     declared = [(name, default, text) for name, (default, text) in extra.items()]
     for prefix, defaults in groups:
@@ -123,7 +129,8 @@ class CycleTimes:
 
     def add_cycle(self, seconds: float, cpu_seconds: float | None = None) -> None:
         """
-        Count one cycle timed by the caller (a callback that is a cycle only sometimes);
+        Count one cycle timed by the caller (a callback that is a cycle only sometimes).
+
         ``cpu_seconds``, the thread's CPU time in it, goes to the series ``'cpu'`` (on a busy
         machine the wall time holds the waits for a core, the CPU time does not).
         """
@@ -143,11 +150,11 @@ class CycleTimes:
 
     @property
     def durations_s(self) -> list[float]:
-        """The newest cycle times [s], oldest first."""
+        """Return the newest cycle times [s], oldest first."""
         return list(self._durations_s)
 
     def series_s(self, name: str) -> list[float]:
-        """The newest values [s] of the series ``name``, oldest first ([] if none yet)."""
+        """Return the newest values [s] of the series ``name``, oldest first ([] if none)."""
         return list(self._series.get(name, ()))
 
     def _report(self) -> None:
@@ -159,14 +166,15 @@ class CycleTimes:
 
 
 def wall_ns() -> int:
-    """The system clock [ns]: the clock of the DDS source timestamps of every process here."""
+    """Return the system clock [ns], the clock of every process's DDS source timestamps."""
     return time.time_ns()
 
 
 def source_ns(info: Mapping[str, int] | None) -> int | None:
     """
-    The DDS source timestamp [ns, system clock] of a message, from the message info rclpy
-    hands a two-argument subscription callback (None when unknown).
+    Return the DDS source timestamp [ns, system clock] of a message (None when unknown).
+
+    ``info`` is the message info rclpy hands a two-argument subscription callback.
     """
     if not info:
         return None
@@ -176,9 +184,9 @@ def source_ns(info: Mapping[str, int] | None) -> int | None:
 
 class StampWallClock:
     """
-    When, on the system clock, a node's ROS time was a given stamp: the origin of the
-    end-to-end latency "now - scan stamp" in wall time.
+    When, on the system clock, a node's ROS time was a given stamp.
 
+    It is the origin of the end-to-end latency "now - scan stamp" in wall time.
     Without use_sim_time ROS time is the system clock, and a stamp is its own wall time. Under
     use_sim_time (the lockstep simulator), the wall time of stamp S is the source timestamp of
     the /clock message that set the time to S: the simulator publishes it right after the scan
@@ -214,15 +222,16 @@ class StampWallClock:
                 self.when_known(stamp, callback)
 
     def wall_ns_of(self, stamp_ns: int) -> int | None:
-        """The wall time [ns] of the ROS time ``stamp_ns``, or None if not known (yet)."""
+        """Return the wall time [ns] of the ROS time ``stamp_ns``, or None if not known yet."""
         if not self.sim_time:
             return int(stamp_ns)
         return self._walls.get(int(stamp_ns))
 
     def when_known(self, stamp_ns: int, callback: Callable[[int], None]) -> None:
         """
-        Call ``callback(wall_ns)`` once the wall time of ``stamp_ns`` is known (at once if it
-        is; forgotten after KEPT newer instants).
+        Call ``callback(wall_ns)`` once the wall time of ``stamp_ns`` is known.
+
+        At once if it is; the request is forgotten after KEPT newer instants.
         """
         wall = self.wall_ns_of(stamp_ns)
         if wall is not None:

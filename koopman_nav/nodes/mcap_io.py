@@ -28,7 +28,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 
 class McapRecorder(recording.McapRecorder):
-    """:class:`koopman_nav.recording.McapRecorder` that also writes rclpy message objects."""
+    """The MCAP recorder of :mod:`koopman_nav.recording` that also writes rclpy messages."""
 
     def __init__(self, path: str | Path, metadata: Mapping[str, Any] | None = None,
                  qos_profiles: Mapping[str, str] | None = None) -> None:
@@ -38,8 +38,9 @@ class McapRecorder(recording.McapRecorder):
 @dataclass(frozen=True)
 class RecordedMessage:
     """
-    One message of a file: ``topic`` (as stored), ``type_name``, ``log_time_ns`` and the
-    deserialised rclpy ``message``.
+    One message of a file.
+
+    ``topic`` as stored, ``type_name``, ``log_time_ns`` and the deserialised rclpy ``message``.
     """
 
     topic: str
@@ -49,14 +50,16 @@ class RecordedMessage:
 
     @property
     def log_time_s(self) -> float:
+        """Return the log time [s]."""
         return self.log_time_ns * 1e-9
 
 
 def read_messages(path: str | Path, topics: Iterable[str] | None = None
                   ) -> Iterator[RecordedMessage]:
     """
-    The messages of ``topics`` (as :func:`koopman_nav.recording.cdr_messages` takes them),
-    deserialised with rclpy.
+    Yield the messages of ``topics``, deserialised with rclpy.
+
+    ``topics`` as :func:`koopman_nav.recording.cdr_messages` takes them.
     """
     classes: dict[str, type] = {}
     for topic, type_name, log_time_ns, data in cdr_messages(path, topics):
@@ -85,11 +88,12 @@ def _qos_for(topic: str):
 def subscribe_all(node: Any, recorder: recording.McapRecorder,
                   topics: Mapping[str, str] = GRAPH_TOPICS) -> list[Any]:
     """
-    Record ``topics`` ({name: type}) of a live graph into ``recorder`` from ``node``: one raw
-    subscription per topic (the CDR bytes as received, written unchanged), stamped on receipt
-    with the system clock. Names resolve against the node's namespace; the stored topic is the
-    resolved one. A type whose package is not installed (tf2_msgs with rclpy from PyPI) is
-    left out. Returns the subscriptions.
+    Record ``topics`` ({name: type}) of a live graph into ``recorder`` from ``node``.
+
+    One raw subscription per topic (the CDR bytes as received, written unchanged), stamped on
+    receipt with the system clock. Names resolve against the node's namespace; the stored
+    topic is the resolved one. A type whose package is not installed (tf2_msgs with rclpy from
+    PyPI) is left out. Returns the subscriptions.
     """
     subscriptions = []
     for topic, type_name in topics.items():
@@ -112,9 +116,10 @@ def subscribe_all(node: Any, recorder: recording.McapRecorder,
 
 def mission_rows(path: str | Path) -> list[dict[str, Any]]:
     """
-    The rows of the JSON-lines ``--record`` (one per ``sim/mission`` report, up to the final
-    outcome) from an MCAP: status, the last command, true obstacles and predicted paths, for
-    :func:`koopman_nav.launch.record_figures`.
+    Return the rows of the JSON-lines ``--record`` read from an MCAP.
+
+    One row per ``sim/mission`` report, up to the final outcome: status, the last command,
+    true obstacles and predicted paths, for :func:`koopman_nav.launch.record_figures`.
     """
     from koopman_nav import ros_conversions as conv
 

@@ -1,7 +1,8 @@
 """
-The launcher's monitor: an rclpy node of its own context that follows the mission status,
-the bridge's state, every node's diagnostics and, with ``--record FILE.jsonl``, writes the
-record (:mod:`koopman_nav.launch` runs it).
+The launcher's monitor: an rclpy node, in a context of its own, that watches the mission.
+
+It follows the mission status, the bridge's state and every node's diagnostics and, with
+``--record FILE.jsonl``, writes the record (:mod:`koopman_nav.launch` runs it).
 """
 
 from __future__ import annotations

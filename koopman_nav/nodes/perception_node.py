@@ -40,7 +40,7 @@ WAITING_SCANS = 5  # [-] scans kept while their odometry is on its way (1 s at 5
 POSE_QOS = QoSProfile(depth=POSE_BUFFER, reliability=ReliabilityPolicy.RELIABLE)
 NODE_PARAMETERS = {  # name: (default, description)
     'max_pose_age_s': (0.1, '[s] largest |odometry stamp - scan stamp| of the pose used'),
-    'lidar_frame': ('lidar', "clouds in another frame_id are rejected (they are not the "
+    'lidar_frame': ('lidar', 'clouds in another frame_id are rejected (they are not the '
                     "mounted LiDAR's)"),
     'max_points': (300000, '[-] larger clouds are thinned evenly to this many points'),
 }
@@ -52,7 +52,7 @@ class PerceptionNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('perception_module', **kwargs)
         p = declare(self, NODE_PARAMETERS, [('perception', PerceptionConfig()),
-                                             ('lidar_mount', SensorMount())])
+                                            ('lidar_mount', SensorMount())])
         self.lidar_mount = SensorMount.from_parameters(p)
         self.config = PerceptionConfig.from_parameters(p, 'perception')
         self._max_pose_age_s = float(p['max_pose_age_s'])
@@ -135,7 +135,7 @@ class PerceptionNode(Node):
             record('share', (wall_ns() - source) * 1e-9)
 
     def _pose_at(self, stamp_s: float) -> Pose | None:
-        """The buffered pose nearest to ``stamp_s``, or None if none is close enough."""
+        """Return the buffered pose nearest to ``stamp_s``, or None if none is close enough."""
         if not self._poses:
             return None
         stamp, pose = min(self._poses, key=lambda item: abs(item[0] - stamp_s))

@@ -47,7 +47,7 @@ GROUPS = (('bridge', BridgeConfig),)
 
 
 def console_logger(name: str) -> logging.Logger:
-    """A plain stderr logger for after ROS shut down (its node logger then fails to publish)."""
+    """Return a plain stderr logger for after ROS shut down (the node's logger then fails)."""
     logger = logging.getLogger(f'koopman_nav.{name}.exit')
     if not logger.handlers:
         handler = logging.StreamHandler(sys.stderr)
@@ -123,9 +123,10 @@ class Px4BridgeNode(Node):
 
     def hand_over(self) -> None:
         """
-        Leave PX4 in the ``on_exit`` mode before the node goes. ROS may be down already:
-        this needs only the MAVLink link, logs to the console, and a second Ctrl-C does not cut
-        it short (it is bounded by ``exit_timeout_s``).
+        Leave PX4 in the ``on_exit`` mode before the node goes.
+
+        ROS may be down already: this needs only the MAVLink link, logs to the console, and a
+        second Ctrl-C does not cut it short (it is bounded by ``exit_timeout_s``).
         """
         bridge = self.bridge
         bridge.set_logger(console_logger(self.get_name()))

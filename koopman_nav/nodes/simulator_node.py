@@ -66,7 +66,7 @@ NODE_PARAMETERS = {  # name: (default, description)
     'start_timeout_s': (30.0, '[s] wall time the world waits for them at most'),
     'settle_s': (2.0, '[s] wall time the world waits after they are up'),
     'publish_tf': (True, 'broadcast map -> base_link -> lidar when tf2_ros is installed'),
-    'external_start_state': ('tracking', "external vehicle: the world starts when "
+    'external_start_state': ('tracking', 'external vehicle: the world starts when '
                              "/px4_bridge/state says this ('' = at once)"),
     'vehicle_timeout_s': (1.0, '[s] external vehicle: no /uav/odom this long ends the '
                           "mission as 'vehicle_lost'"),
@@ -76,20 +76,19 @@ NODE_PARAMETERS = {  # name: (default, description)
     'exit_delay_s': (1.0, '[s] wall time the final outcome stays latched before that exit'),
 }
 VEHICLE_LOST_STATES = ('link_lost',)  # /px4_bridge/state values that end the mission
-# The world starts only when every stage of the pipeline is up (the perception, the tracker and
-# the MPC take seconds to import and start): these topics need a publisher and a subscriber,
-# and /lidar/points a matched subscriber, or the first seconds of the mission fly blind. The
-# nodes' own publishers match their subscribers up to ~2 s after the graph shows both (Fast
-# DDS endpoint discovery), which the simulator cannot see: settle_s.
+# The world starts once these topics have a publisher and a subscriber, and /lidar/points a
+# matched subscriber, then waits settle_s more.
+# Why: docs/design/nodes.md, "The simulator waits for the pipeline".
 LOCKSTEP_GRAPH_TOPICS = (topics.DETECTIONS, topics.TRACKS, topics.CMD_VEL)
 VEHICLES = ('sim', 'external')
 
 
 def transform_broadcaster(node: Node, static: bool = False):
     """
-    A tf2_ros TransformBroadcaster (or StaticTransformBroadcaster), or None where tf2_ros is
-    missing (rclpy from PyPI has no tf2; every real Jazzy install has it, and RViz needs the
-    transforms).
+    Return a tf2_ros TransformBroadcaster (or StaticTransformBroadcaster), or None.
+
+    None where tf2_ros is missing: rclpy from PyPI has no tf2; every real Jazzy install has
+    it, and RViz needs the transforms.
     """
     try:
         from tf2_ros import StaticTransformBroadcaster, TransformBroadcaster
@@ -99,7 +98,7 @@ def transform_broadcaster(node: Node, static: bool = False):
 
 
 def default_scenario_path() -> Path:
-    """The installed scenario (ament index), else the one in this checkout's config/."""
+    """Return the installed scenario (ament index), else the one in this checkout's config/."""
     try:
         from ament_index_python.packages import get_package_share_directory
         share = Path(get_package_share_directory('koopman_nav'))
@@ -114,7 +113,7 @@ class SimulatorNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('simulator', **kwargs)
         p = declare(self, NODE_PARAMETERS, [('uav', UavSimConfig()), ('lidar', LidarSpec()),
-                                             ('lidar_mount', SensorMount())])
+                                            ('lidar_mount', SensorMount())])
         uav = UavSimConfig(**{f.name: type(f.default)(p[f'uav.{f.name}'])
                               for f in fields(UavSimConfig)})
         lidar = LidarSpec(**{f.name: (tuple(p[f'lidar.{f.name}'])
@@ -251,7 +250,7 @@ class SimulatorNode(Node):
                 self._advance(self.scenario.ts / steps, period_end=step == steps - 1)
 
     def _start_world(self, now_s: float) -> None:
-        """The world's t = 0 is now: in ROS time (the stamps' epoch) and on the steady clock."""
+        """Start the world's t = 0 now, in ROS time (the stamps' epoch) and on the steady clock."""
         self._world_started_s = now_s
         if not self._use_sim_time:
             self._epoch_s = self.get_clock().now().nanoseconds * 1e-9 - self.world.time_s
@@ -299,10 +298,8 @@ class SimulatorNode(Node):
 
         ``period_end`` is None free-running (odometry at ``odom_rate_hz``, /clock every step);
         in lockstep it says whether this step ends the period: odometry and /clock are then
-        published once per period, after the scan. rclpy takes one message per subscription
-        per wait, so a node handed ten odometry messages per scan falls behind a lockstep
-        world that waits only for the command; once per period, every node keeps up, and
-        every timer fires with its period's data already sent.
+        published once per period, after the scan (why: docs/design/nodes.md, "Lockstep
+        publishes once per period").
         """
         if self._external:
             uav = self.world.uav_state()
@@ -348,13 +345,12 @@ class SimulatorNode(Node):
         if self.clock_pub is not None and period_end is not False:
             self.clock_pub.publish(ClockMsg(clock=conv.seconds_to_stamp(time_s)))
 
-
     def _exit(self) -> None:
         self.get_logger().info('exit_on_mission_end: the simulator exits')
         self.context.try_shutdown()
 
     def _publish_mission(self) -> None:
-        """The mission status; its first final outcome (or the vehicle's loss) is latched."""
+        """Publish the mission status; its first final outcome (or a vehicle's loss) is latched."""
         if self._final_status is None:
             status = self.world.mission()
             if self._vehicle_lost is not None:

@@ -1,32 +1,21 @@
 """
 The ``obstacle_tracker`` node: detections to tracked obstacles with histories (paper, Sec. V).
 
-Subscribes ``/obstacles/detections`` (PointCloud2 in ``map``, fields x y z radius) and
-``/uav/odom`` (Odometry in ``map``: the LiDAR's pose, the one perception used); publishes at
-``publish_rate_hz`` ``/obstacles/tracks`` (PointCloud2 in ``map``, fields id age_s x y z radius:
-one point per buffered, smoothed sample of every confirmed or coasting track, oldest first per
-track; age_s is how long before the stamp the sample was taken, so the planner rebuilds the Ts
-grid) and ``/obstacles/markers`` (MarkerArray, a sphere and an id label per track). Each
-detection cloud is fed with the odometry pose nearest to its stamp (within ``max_pose_age_s``),
-so a track out of the LiDAR's field of view coasts longer (``tracking.unseen_delete_after_s``);
-without such a pose it is fed without one (every miss counts). A malformed cloud is logged
-(throttled) and skipped. The core is :class:`koopman_nav.tracking.Tracker`.
+Subscribes ``obstacles/detections`` (PointCloud2 in ``map``, x y z radius) and ``uav/odom``;
+publishes ``obstacles/tracks`` (PointCloud2 in ``map``, id age_s x y z radius: one row per
+buffered smoothed sample of every confirmed or coasting track, oldest first per track, age_s
+before the stamp; :func:`koopman_nav.tracking.tracks_to_rows`) and ``obstacles/markers``
+(only while someone subscribes). Each cloud is fed to :class:`koopman_nav.tracking.Tracker`
+with the LiDAR pose nearest its stamp (within ``max_pose_age_s``; without one every miss
+counts). The tracks go out as soon as a cloud is fed (``publish_on_detections``), the
+``publish_rate_hz`` timer republishing only when none went out for WATCHDOG_PERIODS periods.
 
-Bad input never drops a real scan: a second cloud with the stamp of the last one is merged
-into that update (the tracker is rewound to before it and fed the union), a cloud stamped
-more than ``max_future_s`` ahead of the node's clock is rejected (it would make every real
-scan look late), and an older one is skipped with a warning. When no detections came for
-``detections_timeout_s`` (perception dead or silent) no tracks are published, so koopman_mpc
-sees them go stale and holds.
-
-The tracks go out as soon as a detection cloud is fed (``publish_on_detections``, the default:
-the planner gets them without waiting for a timer), stamped with the cloud's stamp; the
-``publish_rate_hz`` timer republishes the newest tracks only when none went out for 1.5 of its
-periods (no scans: the planner still sees the tracker alive, as before). With
-``publish_on_detections: false`` the timer alone publishes, every period. The markers are built
-only while someone subscribes to them. ``/diagnostics`` carries the stages (``stage.convert``,
-``stage.track``, ``stage.publish``) and the node's share of the end-to-end latency (``share``:
-from the detections' publication to that of the tracks updated with them).
+Bad input never drops a real scan: a second cloud with the last one's stamp is merged into
+that update, one stamped more than ``max_future_s`` ahead is rejected, an older one skipped;
+after ``detections_timeout_s`` without detections no tracks are published (koopman_mpc sees
+them go stale and holds). Why these choices: docs/design/nodes.md, "obstacle_tracker".
+``/diagnostics`` carries the stages (``stage.convert``, ``stage.track``, ``stage.publish``) and
+``share``, from the detections' publication to that of the tracks updated with them.
 """
 
 from __future__ import annotations
@@ -68,7 +57,7 @@ class TrackerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('obstacle_tracker', **kwargs)
         p = declare(self, NODE_PARAMETERS, [('tracking', TrackerConfig()),
-                                             ('lidar_mount', SensorMount())])
+                                            ('lidar_mount', SensorMount())])
         self.lidar_mount = SensorMount.from_parameters(p)
         self.tracker = Tracker(TrackerConfig.from_parameters(p, 'tracking'))
         self._period_s = 1.0 / float(p['publish_rate_hz'])
@@ -101,8 +90,9 @@ class TrackerNode(Node):
 
     def _pose_at(self, stamp_s: float) -> tuple[np.ndarray | None, np.ndarray | None]:
         """
-        The buffered (position, orientation) nearest to ``stamp_s``, or (None, None) if none
-        is within max_pose_age_s (the tracker then checks no visibility).
+        Return the buffered (position, orientation) nearest to ``stamp_s``.
+
+        (None, None) if none is within max_pose_age_s: the tracker then checks no visibility.
         """
         if not self._poses:
             return None, None
@@ -174,7 +164,7 @@ class TrackerNode(Node):
         self._publish()
 
     def _publish(self) -> None:
-        """The confirmed tracks as of the newest detections (and their markers if wanted)."""
+        """Publish the confirmed tracks as of the newest detections (and markers if wanted)."""
         start = time.perf_counter()
         tracks = [track for track in self.tracker.tracks if track.confirmed]
         rows = [np.column_stack([np.full(len(t.times_s), t.track_id), self._stamp_s - t.times_s,
