@@ -1,20 +1,11 @@
 """
 ROS 2 MCAP recording and reading: the files ``ros2 bag``, Foxglove and PlotJuggler open.
 
-A file written here follows rosbag2's MCAP storage profile:
-
-- the MCAP header's profile is ``ros2``;
-- every channel's message encoding is ``cdr`` (the bytes a ROS 2 subscription takes, as
-  ``rclpy.serialization.serialize_message`` makes them);
-- every schema is named as ROS 2 names the type (``sensor_msgs/msg/PointCloud2``), its encoding
-  is ``ros2msg`` and its text the full message definition: the type's ``.msg`` file, then each
-  type it uses, depth first, after a line of 80 ``=`` and a ``MSG: package/Type`` line (the
-  text rosbag2 writes, read from the ``.msg`` files the message packages install in
-  ``share/<package>/msg``);
-- channels carry ``offered_qos_profiles`` only when the caller gives them (rosbag2 then uses
-  its defaults on play);
-- the log time of a message is the receipt time [ns, system clock], as ``ros2 bag record``
-  stamps it; publish time is the same.
+A file written here follows rosbag2's MCAP storage profile (:mod:`koopman_nav.mcap_profile`:
+profile ``ros2``, ``cdr`` messages, ``ros2msg`` schemas holding the full message
+definitions); channels carry ``offered_qos_profiles`` only when the caller gives them (rosbag2
+then uses its defaults on play); the log time of a message is the receipt time [ns, system
+clock], as ``ros2 bag record`` stamps it, and so is the publish time.
 
 :class:`McapRecorder` writes (topic, CDR bytes, log time); :func:`cdr_messages` reads a file
 back as (topic, type name, log time, CDR bytes). No rclpy here: serialising and deserialising
@@ -30,16 +21,17 @@ a name when it is that name with or without a leading '/', or that name under a 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator, Mapping
-import importlib
 import json
-import os
 from pathlib import Path
-import re
-import sys
 import time
 from typing import Any
 
+from koopman_nav.mcap_profile import (DEFINITION_SEPARATOR, message_class,  # noqa: F401 (export)
+                                      message_definition, MESSAGE_ENCODING, PRIMITIVE_TYPES,
+                                      PROFILE, RecordingError, SCHEMA_ENCODING, split_type,
+                                      type_name_of)
 from koopman_nav.nodes import topics
+from koopman_nav.nodes.topics import PREDICTIONS_NAMESPACE  # noqa: F401 (re-export)
 
 # --- the graph's topics (relative names, from the nodes' one home of them) -----------------------
 LIDAR_TOPIC = topics.LIDAR_POINTS
@@ -87,126 +79,7 @@ LATCHED_TOPICS = frozenset(name.lstrip('/') for name in (
 BEST_EFFORT_TOPICS = frozenset({LIDAR_TOPIC.lstrip('/')})
 RECORD_DEPTH = 100  # [-] queue depth of the recording subscriptions (bursts in lockstep)
 
-PROFILE = 'ros2'
-MESSAGE_ENCODING = 'cdr'
-SCHEMA_ENCODING = 'ros2msg'
-DEFINITION_SEPARATOR = '=' * 80
 METADATA_NAME = 'koopman_nav'  # MCAP metadata record: the mission (goal, scenario, parameters)
-PREDICTIONS_NAMESPACE = 'predictions'  # = ros_conversions.PREDICTIONS_NAMESPACE (no messages here)
-PRIMITIVE_TYPES = frozenset({
-    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
-    'uint32', 'int64', 'uint64', 'string', 'wstring'})
-_FIELD_TYPE = re.compile(r'^([A-Za-z0-9_/]+)')  # a field's base type (no array, no bound)
-
-
-class RecordingError(ValueError):
-    """A file that is not a readable ROS 2 MCAP, or misses what was asked of it."""
-
-
-# --- message definitions -------------------------------------------------------------------------
-
-def _share_prefixes(package: str) -> list[Path]:
-    """
-    Return the prefixes ``share/<package>`` may lie under.
-
-    AMENT_PREFIX_PATH, the prefix the package's Python module is installed under
-    (``<prefix>/lib/pythonX.Y/site-packages/<package>``), this interpreter's prefix.
-    """
-    prefixes = [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
-    try:
-        from ament_index_python.packages import get_package_prefix
-        prefixes.insert(0, Path(get_package_prefix(package)))
-    except Exception:  # noqa: BLE001 (no ament index: fall back to the paths below)
-        pass
-    try:
-        module = importlib.import_module(package)
-        prefixes.append(Path(module.__file__).resolve().parents[4])
-    except (ImportError, AttributeError, TypeError, IndexError):
-        pass
-    prefixes += [Path(sys.prefix), Path(sys.base_prefix)]
-    return list(dict.fromkeys(prefixes))
-
-
-def _msg_file(type_name: str) -> Path:
-    """Return the installed ``.msg`` file of ``package/msg/Type`` (or ``package/Type``)."""
-    package, name = _split_type(type_name)
-    for prefix in _share_prefixes(package):
-        path = prefix / 'share' / package / 'msg' / f'{name}.msg'
-        if path.is_file():
-            return path
-    raise RecordingError(f'{type_name}: no {package}/msg/{name}.msg installed (looked in '
-                         f'share/{package}/msg under AMENT_PREFIX_PATH and {sys.prefix})')
-
-
-def _split_type(type_name: str) -> tuple[str, str]:
-    parts = type_name.split('/')
-    if len(parts) == 3 and parts[1] == 'msg':
-        return parts[0], parts[2]
-    if len(parts) == 2:
-        return parts[0], parts[1]
-    raise RecordingError(f'{type_name!r}: expected a message type package/msg/Type')
-
-
-def _dependencies(package: str, text: str) -> list[str]:
-    """Return the non-primitive field types of a ``.msg`` text, as ``package/Type``."""
-    found = []
-    for line in text.splitlines():
-        words = line.split('#', 1)[0].split()
-        if len(words) < 2:
-            continue
-        match = _FIELD_TYPE.match(words[0])
-        base = match.group(1) if match else ''
-        if not base or base in PRIMITIVE_TYPES:
-            continue  # constants are primitives too
-        if '/' in base:
-            dep_package, dep_name = _split_type(base)
-        elif base == 'Header':
-            dep_package, dep_name = 'std_msgs', 'Header'
-        else:
-            dep_package, dep_name = package, base
-        found.append(f'{dep_package}/{dep_name}')
-    return list(dict.fromkeys(found))
-
-
-def message_definition(type_name: str) -> str:
-    """
-    Return the full ``ros2msg`` definition of ``type_name`` as rosbag2 writes it.
-
-    The type's ``.msg`` text, then each type it depends on (depth first, each once) after the
-    separator and a ``MSG: package/Type`` line.
-    """
-    package, _ = _split_type(type_name)
-    text = _msg_file(type_name).read_text(encoding='utf-8')
-    parts = [text.rstrip('\n')]
-    seen = {'/'.join(_split_type(type_name))}
-    stack = list(reversed(_dependencies(package, text)))
-    while stack:
-        dependency = stack.pop()
-        if dependency in seen:
-            continue
-        seen.add(dependency)
-        dep_package, _ = _split_type(dependency)
-        dep_text = _msg_file(dependency).read_text(encoding='utf-8')
-        parts.append(f'{DEFINITION_SEPARATOR}\nMSG: {dependency}\n{dep_text.rstrip()}')
-        stack.extend(reversed([d for d in _dependencies(dep_package, dep_text)
-                               if d not in seen]))
-    return '\n'.join(parts) + '\n'
-
-
-def type_name_of(message: Any) -> str:
-    """Return ``package/msg/Type`` of an rclpy message instance or class."""
-    cls = message if isinstance(message, type) else type(message)
-    package = cls.__module__.split('.')[0]
-    return f'{package}/msg/{cls.__name__}'
-
-
-def message_class(type_name: str) -> type:
-    """Return the rclpy message class of ``package/msg/Type``."""
-    package, name = _split_type(type_name)
-    try:
-        return getattr(importlib.import_module(f'{package}.msg'), name)
-    except (ImportError, AttributeError) as error:
-        raise RecordingError(f'{type_name}: message type not importable ({error})') from error
 
 
 # --- writing -------------------------------------------------------------------------------------
@@ -288,7 +161,7 @@ class McapRecorder:
             type_name = type_name or type_name_of(message)
             data = self._serialize(message)
         topic = absolute_topic(topic)
-        package, name = _split_type(type_name)
+        package, name = split_type(type_name)
         channel_id = self._channel(topic, f'{package}/msg/{name}')
         stamp = time.time_ns() if log_time_ns is None else int(log_time_ns)
         sequence = self._sequence.get(topic, 0)

@@ -18,10 +18,11 @@ import time
 from typing import Any
 
 from koopman_nav import recording
+from koopman_nav.nodes.topics import PREDICTIONS_NAMESPACE
 from koopman_nav.recording import (BEST_EFFORT_TOPICS, BRIDGE_STATE_TOPIC, cdr_messages, CMD_TOPIC,
                                    GRAPH_TOPICS, LATCHED_TOPICS, MARKERS_TOPIC, message_class,
-                                   message_definition, MISSION_TOPIC, PREDICTIONS_NAMESPACE,
-                                   RECORD_DEPTH, RecordingError, resolve_topics, TRUTH_TOPIC)
+                                   message_definition, MISSION_TOPIC, RECORD_DEPTH, RecordingError,
+                                   resolve_topics, TRUTH_TOPIC)
 import numpy as np
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message

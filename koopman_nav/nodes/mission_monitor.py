@@ -12,7 +12,7 @@ import math
 from typing import TextIO
 
 from koopman_nav.nodes import topics
-from koopman_nav.ros_conversions import PREDICTIONS_NAMESPACE
+from koopman_nav.nodes.topics import PREDICTIONS_NAMESPACE
 from koopman_nav.sim import MissionStatus
 import numpy as np
 

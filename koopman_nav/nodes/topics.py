@@ -24,3 +24,7 @@ BRIDGE_STATE = 'px4_bridge/state'      # std_msgs/String, latched
 BRIDGE_FAILURE = 'px4_bridge/failure'  # std_msgs/String, latched
 DIAGNOSTICS = 'diagnostics'            # diagnostic_msgs/DiagnosticArray, cycle times
 CLOCK = '/clock'                       # rosgraph_msgs/Clock (global: use_sim_time)
+
+# The marker namespace of koopman_mpc's predicted paths on PLAN_MARKERS (the launcher's record
+# and the replay pick them out by it).
+PREDICTIONS_NAMESPACE = 'predictions'
