@@ -1,4 +1,10 @@
-"""What every koopman_nav node shares: the Jazzy main(), read-only parameter declaration."""
+"""
+What every koopman_nav node shares.
+
+The Jazzy main() (:func:`run`), read-only parameter declaration (:func:`declare`), cycle times on
+/diagnostics (:class:`CycleTimes`), the odometry looked up by stamp (:class:`PoseBuffer`) and
+the wall time of a stamp (:class:`StampWallClock`).
+"""
 
 from __future__ import annotations
 
@@ -8,26 +14,24 @@ from contextlib import contextmanager
 from dataclasses import fields
 import signal
 import time
+from typing import Generic, TypeVar
 
 from diagnostic_msgs.msg import DiagnosticArray
 from koopman_nav import ros_conversions as conv
 from koopman_nav.nodes import topics
-from koopman_nav.nodes.qos import STATE_QOS
+from koopman_nav.nodes.qos import CLOCK_KEPT_QOS, POSE_BUFFER, STATE_QOS
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
 DIAGNOSTICS_PERIOD_S = 1.0  # [s] wall time between two /diagnostics cycle reports
 CYCLE_WINDOW = 500  # [-] newest cycle times a report summarises
 CPU_SERIES = 'cpu'  # the series of the cycles' CPU time (the calling thread's)
-# /clock as StampWallClock reads it: every instant (rclpy's own time source keeps only the
-# newest), so that a burst of periods loses none of their wall times.
-CLOCK_KEPT_QOS = QoSProfile(depth=16, reliability=ReliabilityPolicy.RELIABLE)
+PoseT = TypeVar('PoseT')
 
 
 def declare(node: Node, extra: Mapping[str, tuple[object, str]],
@@ -163,6 +167,41 @@ class CycleTimes:
             self._node.get_clock().now().nanoseconds * 1e-9, count=self._count,
             series={name: (values, self._series_counts[name])
                     for name, values in self._series.items()}))
+
+
+class PoseBuffer(Generic[PoseT]):
+    """
+    The poses a node received last, looked up by stamp.
+
+    perception_module and obstacle_tracker keep the sensor pose of each odometry message here
+    and look up the one of a cloud's instant. It keeps the ``capacity`` poses added last, in
+    whatever order their stamps come; :meth:`at` is the pose whose stamp is nearest, within
+    ``max_age_s``. Why 200 poses: docs/design/nodes.md, "The pose buffer".
+    """
+
+    def __init__(self, max_age_s: float, capacity: int = POSE_BUFFER) -> None:
+        self.max_age_s = float(max_age_s)
+        self._entries: deque[tuple[float, PoseT]] = deque(maxlen=capacity)
+
+    def append(self, entry: tuple[float, PoseT]) -> None:
+        """Add one (stamp [s], pose); when full, the pose added first goes."""
+        stamp_s, pose = entry
+        self._entries.append((float(stamp_s), pose))
+
+    def at(self, stamp_s: float) -> PoseT | None:
+        """Return the pose whose stamp is nearest ``stamp_s`` (first added on a tie), or None."""
+        if not self._entries:
+            return None
+        stamp, pose = min(self._entries, key=lambda item: abs(item[0] - stamp_s))
+        return pose if abs(stamp - stamp_s) <= self.max_age_s else None
+
+    @property
+    def last_stamp_s(self) -> float | None:
+        """Stamp [s] of the pose added last (None when empty)."""
+        return self._entries[-1][0] if self._entries else None
+
+    def __len__(self) -> int:
+        return len(self._entries)
 
 
 def wall_ns() -> int:

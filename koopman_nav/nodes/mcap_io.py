@@ -18,13 +18,13 @@ import time
 from typing import Any
 
 from koopman_nav import recording
+from koopman_nav.nodes.qos import RECORD_BEST_EFFORT_QOS, RECORD_LATCHED_QOS, RECORD_RELIABLE_QOS
 from koopman_nav.nodes.topics import PREDICTIONS_NAMESPACE
 from koopman_nav.recording import (BEST_EFFORT_TOPICS, BRIDGE_STATE_TOPIC, cdr_messages, CMD_TOPIC,
                                    GRAPH_TOPICS, LATCHED_TOPICS, MARKERS_TOPIC, message_class,
-                                   message_definition, MISSION_TOPIC, RECORD_DEPTH, RecordingError,
+                                   message_definition, MISSION_TOPIC, RecordingError,
                                    resolve_topics, TRUTH_TOPIC)
 import numpy as np
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
 
@@ -78,12 +78,8 @@ def read_messages(path: str | Path, topics: Iterable[str] | None = None
 def _qos_for(topic: str):
     bare = topic.lstrip('/')
     if bare in LATCHED_TOPICS:
-        # deep: every report is kept (the latched publisher keeps its last one for late joiners)
-        return QoSProfile(depth=RECORD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    reliability = (ReliabilityPolicy.BEST_EFFORT if bare in BEST_EFFORT_TOPICS
-                   else ReliabilityPolicy.RELIABLE)
-    return QoSProfile(depth=RECORD_DEPTH, reliability=reliability)
+        return RECORD_LATCHED_QOS
+    return RECORD_BEST_EFFORT_QOS if bare in BEST_EFFORT_TOPICS else RECORD_RELIABLE_QOS
 
 
 def subscribe_all(node: Any, recorder: recording.McapRecorder,

@@ -24,20 +24,16 @@ import time
 from koopman_nav import ros_conversions as conv
 from koopman_nav.extrinsics import SensorMount
 from koopman_nav.nodes import topics
-from koopman_nav.nodes.common import CycleTimes, declare, run, source_ns, wall_ns, WARN_PERIOD_S
-from koopman_nav.nodes.qos import SENSOR_QOS, STATE_QOS
+from koopman_nav.nodes.common import (CycleTimes, declare, PoseBuffer, run, source_ns, wall_ns,
+                                      WARN_PERIOD_S)
+from koopman_nav.nodes.qos import POSE_QOS, SENSOR_QOS, STATE_QOS
 from koopman_nav.perception import detect, PerceptionConfig, Pose, STAGES
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
-POSE_BUFFER = 200  # [-] odometry messages kept to look up the pose at a scan's stamp
-# Odometry comes at 50 Hz and in bursts (lockstep): a queue as deep as the pose buffer keeps
-# the pose of every scan's instant while a slow scan is processed.
 WAITING_SCANS = 5  # [-] scans kept while their odometry is on its way (1 s at 5 Hz)
-POSE_QOS = QoSProfile(depth=POSE_BUFFER, reliability=ReliabilityPolicy.RELIABLE)
 NODE_PARAMETERS = {  # name: (default, description)
     'max_pose_age_s': (0.1, '[s] largest |odometry stamp - scan stamp| of the pose used'),
     'lidar_frame': ('lidar', 'clouds in another frame_id are rejected (they are not the '
@@ -60,7 +56,7 @@ class PerceptionNode(Node):
         self._max_points = int(p['max_points'])
         if self._max_points <= 0:
             raise ValueError(f'max_points: expected a positive number, got {self._max_points}')
-        self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, Pose)
+        self._poses: PoseBuffer[Pose] = PoseBuffer(self._max_pose_age_s)  # the LiDAR's poses
         self._waiting: deque = deque()  # (scan, source ns) newer than every pose, oldest first
         self._stage_names = {stage: f'stage.{stage}' for stage in STAGES}
         self.detections_pub = self.create_publisher(PointCloud2, topics.DETECTIONS,
@@ -96,8 +92,9 @@ class PerceptionNode(Node):
                        f'{self._lidar_frame!r}')
             return
         stamp_s = conv.stamp_to_seconds(msg.header.stamp)
-        pose = self._pose_at(stamp_s)
-        if pose is None and may_wait and (not self._poses or self._poses[-1][0] < stamp_s):
+        pose = self._poses.at(stamp_s)
+        newest_s = self._poses.last_stamp_s
+        if pose is None and may_wait and (newest_s is None or newest_s < stamp_s):
             # The odometry of this instant may still be on its way (it and the scan are
             # published together, and callbacks run in no set order): wait for it.
             if len(self._waiting) == WAITING_SCANS:
@@ -133,13 +130,6 @@ class PerceptionNode(Node):
         record('stage.publish', time.perf_counter() - start)
         if source is not None:
             record('share', (wall_ns() - source) * 1e-9)
-
-    def _pose_at(self, stamp_s: float) -> Pose | None:
-        """Return the buffered pose nearest to ``stamp_s``, or None if none is close enough."""
-        if not self._poses:
-            return None
-        stamp, pose = min(self._poses, key=lambda item: abs(item[0] - stamp_s))
-        return pose if abs(stamp - stamp_s) <= self._max_pose_age_s else None
 
 
 def main(args: list[str] | None = None) -> None:

@@ -20,26 +20,23 @@ them go stale and holds). Why these choices: docs/design/nodes.md, "obstacle_tra
 
 from __future__ import annotations
 
-from collections import deque
 import copy
 import time
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.extrinsics import SensorMount
 from koopman_nav.nodes import topics
-from koopman_nav.nodes.common import CycleTimes, declare, run, source_ns, wall_ns, WARN_PERIOD_S
-from koopman_nav.nodes.qos import STATE_QOS
+from koopman_nav.nodes.common import (CycleTimes, declare, PoseBuffer, run, source_ns, wall_ns,
+                                      WARN_PERIOD_S)
+from koopman_nav.nodes.qos import POSE_QOS, STATE_QOS
 from koopman_nav.perception import Detections
 from koopman_nav.tracking import Tracker, TrackerConfig
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-POSE_BUFFER = 200  # [-] odometry messages kept (4 s at 50 Hz) to look up a cloud's pose
-POSE_QOS = QoSProfile(depth=POSE_BUFFER, reliability=ReliabilityPolicy.RELIABLE)
 NODE_PARAMETERS = {  # name: (default, description)
     'publish_rate_hz': (5.0, '[Hz] rate of /obstacles/tracks and /obstacles/markers'),
     'max_pose_age_s': (0.1, '[s] largest |odometry stamp - detections stamp| of the pose used'),
@@ -71,7 +68,9 @@ class TrackerNode(Node):
         self._detections_timeout_s = float(p['detections_timeout_s'])
         self._last_detections = None  # (stamp_s, values, the tracker before that update)
         self._detections_received_s = None  # node-clock time of the newest detections
-        self._poses: deque = deque(maxlen=POSE_BUFFER)  # (stamp_s, position, orientation)
+        # The sensor's (position, orientation) at each odometry stamp.
+        self._poses: PoseBuffer[tuple[np.ndarray, np.ndarray]] = PoseBuffer(
+            self._max_pose_age_s)
         self.tracks_pub = self.create_publisher(PointCloud2, topics.TRACKS, STATE_QOS)
         self.markers_pub = self.create_publisher(MarkerArray, topics.TRACK_MARKERS, STATE_QOS)
         self.create_subscription(PointCloud2, topics.DETECTIONS, self._on_detections,
@@ -83,7 +82,7 @@ class TrackerNode(Node):
     def _on_odom(self, msg: Odometry) -> None:
         position, _, orientation, stamp_s = conv.odometry_to_arrays(msg)
         try:  # the visibility checks need the sensor's pose: the base's with the mount
-            self._poses.append((stamp_s, *self.lidar_mount.sensor_pose(position, orientation)))
+            self._poses.append((stamp_s, self.lidar_mount.sensor_pose(position, orientation)))
         except ValueError:
             self.get_logger().warn('dropped odometry with a degenerate orientation',
                                    throttle_duration_sec=WARN_PERIOD_S)
@@ -94,12 +93,8 @@ class TrackerNode(Node):
 
         (None, None) if none is within max_pose_age_s: the tracker then checks no visibility.
         """
-        if not self._poses:
-            return None, None
-        stamp, position, orientation = min(self._poses, key=lambda item: abs(item[0] - stamp_s))
-        if abs(stamp - stamp_s) > self._max_pose_age_s:
-            return None, None
-        return position, orientation
+        pose = self._poses.at(stamp_s)
+        return (None, None) if pose is None else pose
 
     def _on_detections(self, msg: PointCloud2, info) -> None:  # two arguments: the info too
         with self.cycle_times.measure():
