@@ -20,6 +20,7 @@ from koopman_nav.parameters import read_node_parameters
 from koopman_nav.perception import detect, Detections, Pose
 from koopman_nav.pipeline import ControlOutput, ControlStep
 from koopman_nav.tracking import Tracker, tracks_from_rows
+from koopman_nav.tracking.tracker import tracks_to_rows
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -152,10 +153,7 @@ class ReplayCore:
         self.scans += 1
         self.detections += len(found.radii)
         confirmed = [t for t in self.tracker.tracks if t.confirmed]
-        rows = [np.column_stack([np.full(len(t.times_s), t.track_id), stamp_s - t.times_s,
-                                 t.positions, np.full(len(t.times_s), t.radius)])
-                for t in confirmed]
-        table = _through_float32(np.vstack(rows)) if rows else np.zeros((0, 6))
+        table = _through_float32(tracks_to_rows(confirmed, stamp_s))
         self.tracks = tracks_from_rows(table, stamp_s)
         self.tracks_stamp_s = float(stamp_s)
         return True
@@ -250,8 +248,4 @@ def record_scenario(scenario: Any, path: str | Path, configs: LoopConfigs | None
 
 def _track_rows(core: ReplayCore) -> NDArray[np.float64]:
     """Return the rows of ``obstacles/tracks`` for the core's current tracks."""
-    stamp = core.tracks_stamp_s or 0.0
-    rows = [np.column_stack([np.full(len(t.times_s), t.track_id), stamp - t.times_s,
-                             t.positions, np.full(len(t.times_s), t.radius)])
-            for t in core.tracks]
-    return np.vstack(rows) if rows else np.zeros((0, 6))
+    return tracks_to_rows(core.tracks, core.tracks_stamp_s or 0.0)

@@ -4,7 +4,7 @@ The ``obstacle_tracker`` node: detections to tracked obstacles with histories (p
 Subscribes ``obstacles/detections`` (PointCloud2 in ``map``, x y z radius) and ``uav/odom``;
 publishes ``obstacles/tracks`` (PointCloud2 in ``map``, id age_s x y z radius: one row per
 buffered smoothed sample of every confirmed or coasting track, oldest first per track, age_s
-before the stamp; :func:`koopman_nav.tracking.tracks_to_rows`) and ``obstacles/markers``
+before the stamp; :func:`koopman_nav.tracking.tracker.tracks_to_rows`) and ``obstacles/markers``
 (only while someone subscribes). Each cloud is fed to :class:`koopman_nav.tracking.Tracker`
 with the LiDAR pose nearest its stamp (within ``max_pose_age_s``; without one every miss
 counts). The tracks go out as soon as a cloud is fed (``publish_on_detections``), the
@@ -31,6 +31,7 @@ from koopman_nav.nodes.common import (CycleTimes, declare, PoseBuffer, run, sour
 from koopman_nav.nodes.qos import POSE_QOS, STATE_QOS
 from koopman_nav.perception import Detections
 from koopman_nav.tracking import Tracker, TrackerConfig
+from koopman_nav.tracking.tracker import tracks_to_rows
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
@@ -162,12 +163,8 @@ class TrackerNode(Node):
         """Publish the confirmed tracks as of the newest detections (and markers if wanted)."""
         start = time.perf_counter()
         tracks = [track for track in self.tracker.tracks if track.confirmed]
-        rows = [np.column_stack([np.full(len(t.times_s), t.track_id), self._stamp_s - t.times_s,
-                                 t.positions, np.full(len(t.times_s), t.radius)])
-                for t in tracks]
-        values = np.vstack(rows) if rows else np.zeros((0, len(conv.TRACK_FIELDS)))
-        self.tracks_pub.publish(conv.array_to_cloud(values, conv.TRACK_FIELDS, 'map',
-                                                    self._stamp_s))
+        self.tracks_pub.publish(conv.array_to_cloud(tracks_to_rows(tracks, self._stamp_s),
+                                                    conv.TRACK_FIELDS, 'map', self._stamp_s))
         self._published_s = self._now_s()
         if self.markers_pub.get_subscription_count() > 0:  # RViz (or a recorder) listens
             self.markers_pub.publish(conv.tracks_to_markers(

@@ -396,3 +396,18 @@ def tracks_from_rows(rows: ArrayLike, stamp_s: float) -> list[Track]:
                             raw_positions=positions, position=positions[-1], velocity=velocity,
                             radius=float(own[-1, 5])))
     return tracks
+
+
+def tracks_to_rows(tracks: Iterable[Track], stamp_s: float) -> NDArray[np.float64]:
+    """
+    Return the rows the ``obstacle_tracker`` node publishes on /obstacles/tracks.
+
+    The inverse of :func:`tracks_from_rows`: (N, 6) rows [id, age_s, x, y, z, radius], one per
+    buffered smoothed sample of each track in ``tracks`` (the caller picks them, e.g. the
+    confirmed ones), each track's samples oldest first; age_s = ``stamp_s`` - sample time [s].
+    No track gives (0, 6).
+    """
+    rows = [np.column_stack([np.full(len(t.times_s), t.track_id), stamp_s - t.times_s,
+                             t.positions, np.full(len(t.times_s), t.radius)])
+            for t in tracks]
+    return np.vstack(rows) if rows else np.zeros((0, 6))
