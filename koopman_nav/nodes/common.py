@@ -12,6 +12,8 @@ from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import fields
+import functools
+import math
 import signal
 import time
 from typing import Generic, TypeVar
@@ -72,6 +74,39 @@ def declare(node: Node, extra: Mapping[str, tuple[object, str]],
     return {parameter.name: parameter.value for parameter in parameters}
 
 
+def guarded(node: Node, callback: Callable[..., None]) -> Callable[..., None]:
+    """
+    Wrap a subscription or timer callback so that an exception in it cannot end the node.
+
+    The exception is logged as an error, at most once per WARN_PERIOD_S per callback (with how
+    many went unlogged), and the message is dropped. While the node's context shuts down it is
+    raised as before (:func:`run` then ends the node quietly). The wrapper keeps the callback's
+    signature, from which rclpy decides whether to pass the message info too.
+    """
+    name = getattr(callback, '__name__', 'callback').lstrip('_')
+    state = {'next_s': -math.inf, 'unlogged': 0}
+
+    @functools.wraps(callback)
+    def wrapper(*args):
+        try:
+            return callback(*args)
+        except Exception as error:  # noqa: BLE001 - one bad message must not end the node
+            if not node.context.ok():
+                raise
+            now_s = time.monotonic()
+            if now_s < state['next_s']:
+                state['unlogged'] += 1
+                return None
+            unlogged, state['unlogged'] = state['unlogged'], 0
+            state['next_s'] = now_s + WARN_PERIOD_S
+            node.get_logger().error(
+                f'{name} failed and was skipped: {error!r}'
+                + (f' ({unlogged} more failures since the last report)' if unlogged else ''))
+            return None
+
+    return wrapper
+
+
 def run(make_node: Callable[[], Node], args: list[str] | None = None) -> None:
     """Run one node until shutdown, the Jazzy way (rclpy.init returns None there)."""
     rclpy.init(args=args)
@@ -120,7 +155,8 @@ class CycleTimes:
         self._series_counts: dict[str, int] = {}
         self._publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, STATE_QOS)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        node.create_timer(DIAGNOSTICS_PERIOD_S, self._report, clock=self._steady)
+        node.create_timer(DIAGNOSTICS_PERIOD_S, guarded(node, self._report),
+                          clock=self._steady)
 
     @contextmanager
     def measure(self) -> Iterator[None]:
@@ -244,7 +280,8 @@ class StampWallClock:
         self._order: deque[int] = deque()
         self._pending: list[tuple[int, Callable[[int], None]]] = []
         if self.sim_time:
-            node.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, CLOCK_KEPT_QOS)
+            node.create_subscription(ClockMsg, topics.CLOCK, guarded(node, self._on_clock),
+                                     CLOCK_KEPT_QOS)
 
     def _on_clock(self, msg, info) -> None:  # two arguments: rclpy passes the message info
         stamp_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec

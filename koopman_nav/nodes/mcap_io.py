@@ -18,6 +18,7 @@ import time
 from typing import Any
 
 from koopman_nav import recording
+from koopman_nav.nodes.common import guarded
 from koopman_nav.nodes.qos import RECORD_BEST_EFFORT_QOS, RECORD_LATCHED_QOS, RECORD_RELIABLE_QOS
 from koopman_nav.nodes.topics import PREDICTIONS_NAMESPACE
 from koopman_nav.recording import (BEST_EFFORT_TOPICS, BRIDGE_STATE_TOPIC, cdr_messages, CMD_TOPIC,
@@ -104,8 +105,8 @@ def subscribe_all(node: Any, recorder: recording.McapRecorder,
         def on_message(data: bytes, holder=holder, type_name=type_name) -> None:
             recorder.write(holder['topic'], data, time.time_ns(), type_name=type_name)
 
-        subscription = node.create_subscription(cls, topic, on_message, _qos_for(topic),
-                                                raw=True)
+        subscription = node.create_subscription(cls, topic, guarded(node, on_message),
+                                                _qos_for(topic), raw=True)
         holder['topic'] = subscription.topic_name
         subscriptions.append(subscription)
     return subscriptions

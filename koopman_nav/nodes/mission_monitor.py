@@ -24,6 +24,7 @@ class MissionMonitor:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Twist
         from koopman_nav import ros_conversions
+        from koopman_nav.nodes.common import guarded
         from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
         import rclpy
         from rclpy.context import Context
@@ -49,19 +50,22 @@ class MissionMonitor:
         self._command = None
         self._truth = None
         self._predictions: list[list[float]] = []
-        self.node.create_subscription(String, topics.SIM_MISSION, self._on_mission, LATCHED_QOS)
-        self.node.create_subscription(String, topics.BRIDGE_STATE, self._on_bridge_state,
-                                      LATCHED_QOS)
-        self.node.create_subscription(String, topics.BRIDGE_FAILURE, self._on_bridge_failure,
-                                      LATCHED_QOS)
-        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
-                                      STATE_QOS)
+        node = self.node
+        node.create_subscription(String, topics.SIM_MISSION, guarded(node, self._on_mission),
+                                 LATCHED_QOS)
+        node.create_subscription(String, topics.BRIDGE_STATE,
+                                 guarded(node, self._on_bridge_state), LATCHED_QOS)
+        node.create_subscription(String, topics.BRIDGE_FAILURE,
+                                 guarded(node, self._on_bridge_failure), LATCHED_QOS)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                                 guarded(node, self._on_diagnostics), STATE_QOS)
         if record is not None:
-            self.node.create_subscription(Twist, topics.CMD_VEL, self._on_command, COMMAND_QOS)
-            self.node.create_subscription(PointCloud2, topics.SIM_OBSTACLES, self._on_truth,
-                                          STATE_QOS)
-            self.node.create_subscription(MarkerArray, topics.PLAN_MARKERS,
-                                          self._on_markers, STATE_QOS)
+            node.create_subscription(Twist, topics.CMD_VEL, guarded(node, self._on_command),
+                                     COMMAND_QOS)
+            node.create_subscription(PointCloud2, topics.SIM_OBSTACLES,
+                                     guarded(node, self._on_truth), STATE_QOS)
+            node.create_subscription(MarkerArray, topics.PLAN_MARKERS,
+                                     guarded(node, self._on_markers), STATE_QOS)
 
     def _on_mission(self, msg) -> None:
         try:

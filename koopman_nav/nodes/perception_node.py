@@ -24,8 +24,8 @@ import time
 from koopman_nav import ros_conversions as conv
 from koopman_nav.extrinsics import SensorMount
 from koopman_nav.nodes import topics
-from koopman_nav.nodes.common import (CycleTimes, declare, PoseBuffer, run, source_ns, wall_ns,
-                                      WARN_PERIOD_S)
+from koopman_nav.nodes.common import (CycleTimes, declare, guarded, PoseBuffer, run, source_ns,
+                                      wall_ns, WARN_PERIOD_S)
 from koopman_nav.nodes.qos import POSE_QOS, SENSOR_QOS, STATE_QOS
 from koopman_nav.perception import detect, PerceptionConfig, Pose, STAGES
 from nav_msgs.msg import Odometry
@@ -61,8 +61,10 @@ class PerceptionNode(Node):
         self._stage_names = {stage: f'stage.{stage}' for stage in STAGES}
         self.detections_pub = self.create_publisher(PointCloud2, topics.DETECTIONS,
                                                     STATE_QOS)
-        self.create_subscription(Odometry, topics.UAV_ODOM, self._on_odom, POSE_QOS)
-        self.create_subscription(PointCloud2, topics.LIDAR_POINTS, self._on_cloud, SENSOR_QOS)
+        self.create_subscription(Odometry, topics.UAV_ODOM, guarded(self, self._on_odom),
+                                 POSE_QOS)
+        self.create_subscription(PointCloud2, topics.LIDAR_POINTS,
+                                 guarded(self, self._on_cloud), SENSOR_QOS)
         self.cycle_times = CycleTimes(self)
 
     def _warn(self, text: str) -> None:

@@ -31,7 +31,7 @@ from geometry_msgs.msg import PoseStamped, Twist
 from koopman_nav import ros_conversions as conv
 from koopman_nav.mavlink import BridgeConfig, BridgeState, MavlinkBridge
 from koopman_nav.nodes import topics
-from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.common import CycleTimes, declare, guarded, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -78,10 +78,12 @@ class Px4BridgeNode(Node):
         self.odom_pub = self.create_publisher(Odometry, topics.UAV_ODOM, STATE_QOS)
         self.state_pub = self.create_publisher(String, topics.BRIDGE_STATE, LATCHED_QOS)
         self.failure_pub = self.create_publisher(String, topics.BRIDGE_FAILURE, LATCHED_QOS)
-        self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, COMMAND_QOS)
-        self.create_subscription(PoseStamped, topics.GOAL_POSE, self._on_goal, STATE_QOS)
+        self.create_subscription(Twist, topics.CMD_VEL, guarded(self, self._on_cmd_vel),
+                                 COMMAND_QOS)
+        self.create_subscription(PoseStamped, topics.GOAL_POSE, guarded(self, self._on_goal),
+                                 STATE_QOS)
         # A steady-clock timer: it keeps the stream alive even when /clock (sim time) stalls.
-        self.create_timer(1.0 / rate_hz, self._on_timer,
+        self.create_timer(1.0 / rate_hz, guarded(self, self._on_timer),
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._publish_state()
 

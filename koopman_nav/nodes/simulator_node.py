@@ -40,7 +40,7 @@ from geometry_msgs.msg import Twist
 from koopman_nav import ros_conversions as conv
 from koopman_nav.extrinsics import SensorMount
 from koopman_nav.nodes import topics
-from koopman_nav.nodes.common import CycleTimes, declare, run, WARN_PERIOD_S
+from koopman_nav.nodes.common import CycleTimes, declare, guarded, run, WARN_PERIOD_S
 from koopman_nav.nodes.qos import CLOCK_QOS, COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, STATE_QOS
 from koopman_nav.sim import LidarSpec, load_scenario, UavSimConfig, World
 from nav_msgs.msg import Odometry
@@ -161,11 +161,14 @@ class SimulatorNode(Node):
                           if self._use_sim_time else None)
         self._vehicle_ready = not (self._external and p['external_start_state'])
         if self._external:
-            self.create_subscription(Odometry, topics.UAV_ODOM, self._on_vehicle_odom, STATE_QOS)
-            self.create_subscription(String, topics.BRIDGE_STATE, self._on_vehicle_state,
+            self.create_subscription(Odometry, topics.UAV_ODOM,
+                                     guarded(self, self._on_vehicle_odom), STATE_QOS)
+            self.create_subscription(String, topics.BRIDGE_STATE,
+                                     guarded(self, self._on_vehicle_state),
                                      LATCHED_QOS)
         else:
-            self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, COMMAND_QOS)
+            self.create_subscription(Twist, topics.CMD_VEL, guarded(self, self._on_cmd_vel),
+                                     COMMAND_QOS)
         self.cycle_times = CycleTimes(self)
         self.tf_broadcaster = transform_broadcaster(self) if p['publish_tf'] else None
         if p['publish_tf'] and self.tf_broadcaster is None:
@@ -177,7 +180,7 @@ class SimulatorNode(Node):
                 'base_link', 'lidar'))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         period_s = p['physics_step_s'] / (1.0 if p['lockstep'] else p['real_time_factor'])
-        self.create_timer(period_s, self._on_tick, clock=self._steady)
+        self.create_timer(period_s, guarded(self, self._on_tick), clock=self._steady)
         self.get_logger().info(f'simulating {self.scenario.name} ({path}), seed '
                                f'{self.world.seed}, lockstep {p["lockstep"]}, vehicle '
                                f'{p["vehicle"]}')
@@ -360,7 +363,8 @@ class SimulatorNode(Node):
                 self.get_logger().info(f'mission over: {status.outcome} at t = '
                                        f'{status.time_s:.1f} s')
                 if self._p['exit_on_mission_end']:
-                    self.create_timer(self._p['exit_delay_s'], self._exit, clock=self._steady)
+                    self.create_timer(self._p['exit_delay_s'], guarded(self, self._exit),
+                                      clock=self._steady)
         else:
             status = self._final_status
         self.mission_pub.publish(conv.mission_to_msg(status))

@@ -26,8 +26,8 @@ import time
 from koopman_nav import ros_conversions as conv
 from koopman_nav.extrinsics import SensorMount
 from koopman_nav.nodes import topics
-from koopman_nav.nodes.common import (CycleTimes, declare, PoseBuffer, run, source_ns, wall_ns,
-                                      WARN_PERIOD_S)
+from koopman_nav.nodes.common import (CycleTimes, declare, guarded, PoseBuffer, run, source_ns,
+                                      wall_ns, WARN_PERIOD_S)
 from koopman_nav.nodes.qos import POSE_QOS, STATE_QOS
 from koopman_nav.perception import Detections
 from koopman_nav.tracking import Tracker, TrackerConfig
@@ -74,10 +74,12 @@ class TrackerNode(Node):
             self._max_pose_age_s)
         self.tracks_pub = self.create_publisher(PointCloud2, topics.TRACKS, STATE_QOS)
         self.markers_pub = self.create_publisher(MarkerArray, topics.TRACK_MARKERS, STATE_QOS)
-        self.create_subscription(PointCloud2, topics.DETECTIONS, self._on_detections,
+        self.create_subscription(PointCloud2, topics.DETECTIONS,
+                                 guarded(self, self._on_detections),
                                  STATE_QOS)
-        self.create_subscription(Odometry, topics.UAV_ODOM, self._on_odom, POSE_QOS)
-        self.create_timer(self._period_s, self._on_timer)
+        self.create_subscription(Odometry, topics.UAV_ODOM, guarded(self, self._on_odom),
+                                 POSE_QOS)
+        self.create_timer(self._period_s, guarded(self, self._on_timer))
         self.cycle_times = CycleTimes(self)
 
     def _on_odom(self, msg: Odometry) -> None:
