@@ -230,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit status."""
     isolate_dds()
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.launch',
-                                     description=__doc__.splitlines()[0])
+                                     description=__doc__.strip().splitlines()[0])
     parser.add_argument('--scenario', default=str(DEFAULT_SCENARIO),
                         help='scenario YAML (default: the paper mission, %(default)s)')
     parser.add_argument('--lockstep', action='store_true',

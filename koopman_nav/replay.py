@@ -357,7 +357,7 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit status."""
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.replay',
-                                     description=__doc__.splitlines()[0])
+                                     description=__doc__.strip().splitlines()[0])
     parser.add_argument('file', help='ROS 2 MCAP recording (.mcap)')
     parser.add_argument('--params', default=str(DEFAULT_PARAMETERS),
                         help='ROS 2 parameter file of the nodes (default: %(default)s)')
