@@ -1,20 +1,11 @@
 """
 ROS 2 MCAP recording and reading: the files ``ros2 bag``, Foxglove and PlotJuggler open.
 
-A file written here follows rosbag2's MCAP storage profile:
-
-- the MCAP header's profile is ``ros2``;
-- every channel's message encoding is ``cdr`` (the bytes a ROS 2 subscription takes, as
-  ``rclpy.serialization.serialize_message`` makes them);
-- every schema is named as ROS 2 names the type (``sensor_msgs/msg/PointCloud2``), its encoding
-  is ``ros2msg`` and its text the full message definition: the type's ``.msg`` file, then each
-  type it uses, depth first, after a line of 80 ``=`` and a ``MSG: package/Type`` line (the
-  text rosbag2 writes, read from the ``.msg`` files the message packages install in
-  ``share/<package>/msg``);
-- channels carry ``offered_qos_profiles`` only when the caller gives them (rosbag2 then uses
-  its defaults on play);
-- the log time of a message is the receipt time [ns, system clock], as ``ros2 bag record``
-  stamps it; publish time is the same.
+A file written here follows rosbag2's MCAP storage profile (:mod:`koopman_nav.mcap_profile`:
+profile ``ros2``, ``cdr`` messages, ``ros2msg`` schemas holding the full message
+definitions); channels carry ``offered_qos_profiles`` only when the caller gives them (rosbag2
+then uses its defaults on play); the log time of a message is the receipt time [ns, system
+clock], as ``ros2 bag record`` stamps it, and so is the publish time.
 
 :class:`McapRecorder` writes (topic, CDR bytes, log time); :func:`cdr_messages` reads a file
 back as (topic, type name, log time, CDR bytes). No rclpy here: serialising and deserialising
@@ -30,16 +21,17 @@ a name when it is that name with or without a leading '/', or that name under a 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator, Mapping
-import importlib
 import json
-import os
 from pathlib import Path
-import re
-import sys
 import time
 from typing import Any
 
+from koopman_nav.mcap_profile import (DEFINITION_SEPARATOR, message_class,  # noqa: F401 (export)
+                                      message_definition, MESSAGE_ENCODING, PRIMITIVE_TYPES,
+                                      PROFILE, RecordingError, SCHEMA_ENCODING, split_type,
+                                      type_name_of)
 from koopman_nav.nodes import topics
+from koopman_nav.nodes.topics import PREDICTIONS_NAMESPACE  # noqa: F401 (re-export)
 
 # --- the graph's topics (relative names, from the nodes' one home of them) -----------------------
 LIDAR_TOPIC = topics.LIDAR_POINTS
@@ -87,130 +79,13 @@ LATCHED_TOPICS = frozenset(name.lstrip('/') for name in (
 BEST_EFFORT_TOPICS = frozenset({LIDAR_TOPIC.lstrip('/')})
 RECORD_DEPTH = 100  # [-] queue depth of the recording subscriptions (bursts in lockstep)
 
-PROFILE = 'ros2'
-MESSAGE_ENCODING = 'cdr'
-SCHEMA_ENCODING = 'ros2msg'
-DEFINITION_SEPARATOR = '=' * 80
 METADATA_NAME = 'koopman_nav'  # MCAP metadata record: the mission (goal, scenario, parameters)
-PREDICTIONS_NAMESPACE = 'predictions'  # = ros_conversions.PREDICTIONS_NAMESPACE (no messages here)
-PRIMITIVE_TYPES = frozenset({
-    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
-    'uint32', 'int64', 'uint64', 'string', 'wstring'})
-_FIELD_TYPE = re.compile(r'^([A-Za-z0-9_/]+)')  # a field's base type (no array, no bound)
-
-
-class RecordingError(ValueError):
-    """A file that is not a readable ROS 2 MCAP, or misses what was asked of it."""
-
-
-# --- message definitions -------------------------------------------------------------------------
-
-def _share_prefixes(package: str) -> list[Path]:
-    """
-    Where ``share/<package>`` may lie: AMENT_PREFIX_PATH, the prefix the package's Python
-    module is installed under (``<prefix>/lib/pythonX.Y/site-packages/<package>``), this
-    interpreter's prefix.
-    """
-    prefixes = [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
-    try:
-        from ament_index_python.packages import get_package_prefix
-        prefixes.insert(0, Path(get_package_prefix(package)))
-    except Exception:  # noqa: BLE001 (no ament index: fall back to the paths below)
-        pass
-    try:
-        module = importlib.import_module(package)
-        prefixes.append(Path(module.__file__).resolve().parents[4])
-    except (ImportError, AttributeError, TypeError, IndexError):
-        pass
-    prefixes += [Path(sys.prefix), Path(sys.base_prefix)]
-    return list(dict.fromkeys(prefixes))
-
-
-def _msg_file(type_name: str) -> Path:
-    """The installed ``.msg`` file of ``package/msg/Type`` (or ``package/Type``)."""
-    package, name = _split_type(type_name)
-    for prefix in _share_prefixes(package):
-        path = prefix / 'share' / package / 'msg' / f'{name}.msg'
-        if path.is_file():
-            return path
-    raise RecordingError(f'{type_name}: no {package}/msg/{name}.msg installed (looked in '
-                         f'share/{package}/msg under AMENT_PREFIX_PATH and {sys.prefix})')
-
-
-def _split_type(type_name: str) -> tuple[str, str]:
-    parts = type_name.split('/')
-    if len(parts) == 3 and parts[1] == 'msg':
-        return parts[0], parts[2]
-    if len(parts) == 2:
-        return parts[0], parts[1]
-    raise RecordingError(f'{type_name!r}: expected a message type package/msg/Type')
-
-
-def _dependencies(package: str, text: str) -> list[str]:
-    """The non-primitive field types of a ``.msg`` text, as ``package/Type``, in order."""
-    found = []
-    for line in text.splitlines():
-        words = line.split('#', 1)[0].split()
-        if len(words) < 2:
-            continue
-        match = _FIELD_TYPE.match(words[0])
-        base = match.group(1) if match else ''
-        if not base or base in PRIMITIVE_TYPES:
-            continue  # constants are primitives too
-        if '/' in base:
-            dep_package, dep_name = _split_type(base)
-        elif base == 'Header':
-            dep_package, dep_name = 'std_msgs', 'Header'
-        else:
-            dep_package, dep_name = package, base
-        found.append(f'{dep_package}/{dep_name}')
-    return list(dict.fromkeys(found))
-
-
-def message_definition(type_name: str) -> str:
-    """
-    The full ``ros2msg`` definition of ``type_name`` as rosbag2 writes it: the type's
-    ``.msg`` text, then each type it depends on (depth first, each once) after the separator
-    and a ``MSG: package/Type`` line.
-    """
-    package, _ = _split_type(type_name)
-    text = _msg_file(type_name).read_text(encoding='utf-8')
-    parts = [text.rstrip('\n')]
-    seen = {'/'.join(_split_type(type_name))}
-    stack = list(reversed(_dependencies(package, text)))
-    while stack:
-        dependency = stack.pop()
-        if dependency in seen:
-            continue
-        seen.add(dependency)
-        dep_package, _ = _split_type(dependency)
-        dep_text = _msg_file(dependency).read_text(encoding='utf-8')
-        parts.append(f'{DEFINITION_SEPARATOR}\nMSG: {dependency}\n{dep_text.rstrip()}')
-        stack.extend(reversed([d for d in _dependencies(dep_package, dep_text)
-                               if d not in seen]))
-    return '\n'.join(parts) + '\n'
-
-
-def type_name_of(message: Any) -> str:
-    """``package/msg/Type`` of an rclpy message instance or class."""
-    cls = message if isinstance(message, type) else type(message)
-    package = cls.__module__.split('.')[0]
-    return f'{package}/msg/{cls.__name__}'
-
-
-def message_class(type_name: str) -> type:
-    """The rclpy message class of ``package/msg/Type``."""
-    package, name = _split_type(type_name)
-    try:
-        return getattr(importlib.import_module(f'{package}.msg'), name)
-    except (ImportError, AttributeError) as error:
-        raise RecordingError(f'{type_name}: message type not importable ({error})') from error
 
 
 # --- writing -------------------------------------------------------------------------------------
 
 def absolute_topic(topic: str) -> str:
-    """``topic`` with one leading '/' (as rosbag2 stores the resolved names)."""
+    """Return ``topic`` with one leading '/' (as rosbag2 stores the resolved names)."""
     return '/' + topic.lstrip('/')
 
 
@@ -269,8 +144,9 @@ class McapRecorder:
     def write(self, topic: str, message: Any, log_time_ns: int | None = None,
               type_name: str | None = None) -> None:
         """
-        Write one message (an rclpy message, or CDR bytes with ``type_name``) on ``topic``
-        (made absolute) at ``log_time_ns`` [ns] (default: now, system clock).
+        Write one message (an rclpy message, or CDR bytes with ``type_name``).
+
+        On ``topic`` (made absolute) at ``log_time_ns`` [ns] (default: now, system clock).
         """
         if self._closed:
             return
@@ -285,7 +161,7 @@ class McapRecorder:
             type_name = type_name or type_name_of(message)
             data = self._serialize(message)
         topic = absolute_topic(topic)
-        package, name = _split_type(type_name)
+        package, name = split_type(type_name)
         channel_id = self._channel(topic, f'{package}/msg/{name}')
         stamp = time.time_ns() if log_time_ns is None else int(log_time_ns)
         sequence = self._sequence.get(topic, 0)
@@ -315,8 +191,10 @@ class McapRecorder:
 
 def topic_matches(recorded: str, wanted: str) -> bool:
     """
-    ``recorded`` (a stored, absolute name) is ``wanted`` with or without a leading '/', or
-    ``wanted`` (relative) under a namespace.
+    Say whether the stored topic ``recorded`` is the topic ``wanted``.
+
+    It is when it is ``wanted`` with or without a leading '/', or ``wanted`` (relative) under
+    a namespace.
     """
     recorded, bare = recorded.lstrip('/'), wanted.lstrip('/')
     if wanted.startswith('/'):
@@ -343,8 +221,9 @@ def _open_reader(path: str | Path):
 
 def _summary(reader: Any) -> Any:
     """
-    The file's summary, or None when it has none or it is unreadable (a recording that was
-    not closed: killed, or the disk filled).
+    Return the file's summary, or None when it has none or it is unreadable.
+
+    A recording that was not closed (killed, or the disk filled) has none.
     """
     try:
         return reader.get_summary()
@@ -354,8 +233,9 @@ def _summary(reader: Any) -> Any:
 
 def is_complete(path: str | Path) -> bool:
     """
-    Whether the file has its summary (it was closed); a file without one is read record by
-    record up to its last complete chunk.
+    Say whether the file has its summary (it was closed).
+
+    A file without one is read record by record up to its last complete chunk.
     """
     handle, reader, _ = _open_reader(path)
     with handle:
@@ -364,8 +244,10 @@ def is_complete(path: str | Path) -> bool:
 
 def _iter_records(path: str | Path) -> Iterator[tuple[Any, Any, Any]]:
     """
-    (schema, channel, message) of every message: in log-time order through the summary's
-    index, or, without a summary, in file order up to the first incomplete record.
+    Yield (schema, channel, message) of every message.
+
+    In log-time order through the summary's index, or, without a summary, in file order up
+    to the first incomplete record.
     """
     from mcap.reader import NonSeekingReader
 
@@ -388,7 +270,7 @@ def _iter_records(path: str | Path) -> Iterator[tuple[Any, Any, Any]]:
 
 
 def file_topics(path: str | Path) -> dict[str, str]:
-    """{topic: type name} of every channel in the file."""
+    """Return {topic: type name} of every channel in the file."""
     handle, reader, _ = _open_reader(path)
     with handle:
         summary = _summary(reader)
@@ -402,7 +284,7 @@ def file_topics(path: str | Path) -> dict[str, str]:
 
 
 def resolve_topics(path: str | Path, wanted: Iterable[str]) -> dict[str, str | None]:
-    """{wanted name: the file's topic it matches, or None}; RecordingError when ambiguous."""
+    """Return {wanted name: the file's topic it matches, or None}; RecordingError if ambiguous."""
     stored = file_topics(path)
     result: dict[str, str | None] = {}
     for name in wanted:
@@ -418,7 +300,7 @@ def resolve_topics(path: str | Path, wanted: Iterable[str]) -> dict[str, str | N
 
 
 def read_metadata(path: str | Path) -> dict[str, Any]:
-    """The ``koopman_nav`` metadata record (goal, scenario, ...), {} when absent."""
+    """Return the ``koopman_nav`` metadata record (goal, scenario, ...), {} when absent."""
     from mcap.records import Metadata
     from mcap.stream_reader import StreamReader
 
@@ -442,10 +324,11 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
 def cdr_messages(path: str | Path, topics: Iterable[str] | None = None
                  ) -> Iterator[tuple[str, str, int, bytes]]:
     """
-    (topic, type name, log time [ns], CDR bytes) of the messages of ``topics`` (names as
-    :func:`topic_matches` takes them; None: all), in log-time order (file order in a file
-    without summary, see :func:`is_complete`); deserialise them with
-    :func:`koopman_nav.nodes.mcap_io.read_messages`.
+    Yield (topic, type name, log time [ns], CDR bytes) of the messages of ``topics``.
+
+    Names as :func:`topic_matches` takes them (None: all); in log-time order (file order in a
+    file without summary, see :func:`is_complete`).
+    :func:`koopman_nav.nodes.mcap_io.read_messages` deserialises them.
     """
     wanted = None if topics is None else list(topics)
     for schema, channel, message in _iter_records(path):
@@ -459,7 +342,7 @@ def cdr_messages(path: str | Path, topics: Iterable[str] | None = None
 
 
 def summarise(path: str | Path) -> dict[str, Any]:
-    """{'topics': {topic: {'type', 'count'}}, 'messages', 'duration_s', 'bytes'} of a file."""
+    """Return {'topics': {topic: {'type', 'count'}}, 'messages', 'duration_s', 'bytes'}."""
     handle, reader, _ = _open_reader(path)
     with handle:
         summary = _summary(reader)
@@ -475,7 +358,7 @@ def summarise(path: str | Path) -> dict[str, Any]:
 
 
 def format_summary(info: Mapping[str, Any]) -> list[str]:
-    """Lines like ``ros2 bag info``'s topic table."""
+    """Return lines like ``ros2 bag info``'s topic table."""
     lines = [f"messages: {info['messages']}, duration: {info['duration_s']:.1f} s, "
              f"size: {info['bytes'] / 1e6:.2f} MB"]
     for topic, item in sorted(info['topics'].items()):

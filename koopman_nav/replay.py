@@ -28,10 +28,7 @@ What runs, as the graph runs it (:class:`ReplayCore`):
   ``obstacles/tracks`` stamp logged before it (else the scans logged before it), zero when
   older than ``stale_input_s``. The command is clipped to +-v_max.
 
-Aligned by log time alone, a lockstep recording of head_on replayed with an RMSE of 0.33 m/s:
-which message a node had taken when its timer fired is not in the file, and the planner
-switches at those instants. Aligned by the node's own outputs, 72 of 73 commands agreed within
-1e-3 m/s (docs/recording.md).
+Why the node's outputs align it: docs/recording.md, "Which inputs each step gets".
 
 Without a recorded ``cmd_vel`` one step runs per scan (state: the odometry at the scan's stamp)
 and only the replayed commands are reported. The goal is ``--goal``, else the one the recording's
@@ -49,7 +46,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import json
 import math
 from pathlib import Path
@@ -58,74 +55,24 @@ from typing import Any
 
 from koopman_nav import recording
 from koopman_nav.evaluate import DEFAULT_PARAMETERS, load_configs, LoopConfigs
+from koopman_nav.nodes.topics import PREDICTIONS_NAMESPACE
 from koopman_nav.pipeline import PREDICTORS
 from koopman_nav.replay_core import _mcap_io, record_scenario, ReplayCore, ReplayParameters
+from koopman_nav.replay_result import format_result, ReplayResult, write_csv
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ['format_result', 'main', 'record_scenario', 'replay', 'ReplayCore',
            'ReplayParameters', 'ReplayResult', 'write_csv']
 EXIT_OK, EXIT_DIFFERS, EXIT_USAGE = 0, 1, 2
-AXES = ('x', 'y', 'z')
 # [s] a tracks stamp and a scan stamp this close are the same scan (stamps are float seconds)
 SAME_STAMP_S = 1e-6
 ALIGNMENTS = ('auto', 'node', 'receipt')
-# [m] a plan's first pose is its odometry's position up to the QP's tolerance on the initial
-# state equality (seen: 1.1e-6 m); odometry 20 ms apart at 2 m/s lies 40 mm apart
+# [m] a plan's first pose and its odometry's propagated position agree this closely
+# (why 1 mm: docs/recording.md, "Matching tolerances")
 PLAN_MATCH_M = 1e-3
 # [m] a predicted path's first point is a track's newest sample, exactly (float32 rows)
 TRACK_MATCH_M = 1e-6
-AGREEMENT_M_S = 1e-3  # [m/s] a replayed command this close to a recorded one agrees
-
-
-@dataclass
-class ReplayResult:
-    """
-    What :func:`replay` found. ``recorded`` and ``replayed`` are (N, 3) [m/s], one row per
-    recorded command (or per scan without them); ``active`` (N,) whether the replay ran a
-    control step there (False: stale inputs, zero command); ``times_s`` (N,) log times [s]
-    from the file's first message.
-    """
-
-    path: Path
-    topics: dict[str, str | None]
-    times_s: NDArray[np.float64]
-    recorded: NDArray[np.float64] | None
-    replayed: NDArray[np.float64]
-    active: NDArray[np.bool_]
-    counts: dict[str, int] = field(default_factory=dict)
-    goal: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-    complete: bool = True  # False: the file has no summary (the recording was cut off)
-
-    def comparison(self) -> dict[str, Any]:
-        """
-        RMSE and largest |difference| per axis [m/s] over the commands where a step ran,
-        the largest difference norm, and the counts.
-        """
-        result: dict[str, Any] = {'commands': int(self.replayed.shape[0]),
-                                  'compared': int(self.active.sum()),
-                                  'stale': int((~self.active).sum())}
-        if self.recorded is None or not self.active.any():
-            return result
-        diff = self.replayed[self.active] - self.recorded[self.active]
-        result['rmse_m_s'] = dict(zip(AXES, np.sqrt(np.mean(diff ** 2, axis=0)).tolist()))
-        result['max_abs_m_s'] = dict(zip(AXES, np.abs(diff).max(axis=0).tolist()))
-        norms = np.linalg.norm(diff, axis=1)
-        result['max_norm_m_s'] = float(norms.max())
-        result['max_norm_time_s'] = float(self.times_s[self.active][int(np.argmax(norms))])
-        result['rmse_norm_m_s'] = float(np.sqrt(np.mean(norms ** 2)))
-        result['median_norm_m_s'] = float(np.median(norms))
-        result['within_agreement'] = int(np.count_nonzero(norms <= AGREEMENT_M_S))
-        stale_recorded = self.recorded[~self.active]
-        result['stale_recorded_nonzero'] = int(np.count_nonzero(
-            np.linalg.norm(stale_recorded, axis=1) > 1e-9)) if stale_recorded.size else 0
-        return result
-
-    def summary(self) -> dict[str, Any]:
-        """The JSON object ``--json`` writes."""
-        return {'file': str(self.path), 'complete': self.complete, 'topics': self.topics,
-                'counts': self.counts,
-                'goal': self.goal.tolist(), **self.comparison()}
 
 
 def _odometry_table(path: Path, topic: str):
@@ -148,11 +95,12 @@ def _odometry_table(path: Path, topic: str):
 @dataclass
 class _NodeInputs:
     """
-    What koopman_mpc published with one recorded command: ``plan_start`` the first pose of
-    its plan (the measured position propagated over ``mpc.command_latency_s``) and when it
-    was logged, ``tracks_stamp_s`` the stamp of the tracks message its predictions start
-    from (None unknown); ``planned`` False when no plan followed the command (the node
-    commanded zero on stale inputs).
+    What koopman_mpc published with one recorded command.
+
+    ``plan_start`` is the first pose of its plan (the measured position propagated over
+    ``mpc.command_latency_s``) and ``plan_log_s`` when it was logged, ``tracks_stamp_s`` the
+    stamp of the tracks message its predictions start from (None unknown); ``planned`` False
+    when no plan followed the command (the node commanded zero on stale inputs).
     """
 
     planned: bool = True
@@ -163,9 +111,10 @@ class _NodeInputs:
 
 def _node_inputs(path: Path, topics: dict[str, str | None]) -> list[_NodeInputs]:
     """
-    Per recorded command, what koopman_mpc published with it: the plan after the command
-    (before the next), and the tracks message, logged by then, holding the newest sample a
-    predicted path of its markers starts at.
+    Return, per recorded command, what koopman_mpc published with it.
+
+    The plan after the command (before the next), and the tracks message, logged by then,
+    holding the newest sample a predicted path of its markers starts at.
     """
     from koopman_nav import ros_conversions as conv
 
@@ -192,7 +141,7 @@ def _node_inputs(path: Path, topics: dict[str, str | None]) -> list[_NodeInputs]
             events[-1]['plan'] = (item.log_time_s, np.array([point.x, point.y, point.z]))
         elif item.topic == topics['markers'] and 'markers' not in events[-1]:
             firsts = [m.points[0] for m in msg.markers
-                      if m.ns == recording.PREDICTIONS_NAMESPACE and m.points]
+                      if m.ns == PREDICTIONS_NAMESPACE and m.points]
             if firsts:
                 events[-1]['markers'] = (item.log_time_s,
                                          np.array([firsts[0].x, firsts[0].y, firsts[0].z]))
@@ -217,10 +166,11 @@ def _odometry_for_plan(core: ReplayCore, used: _NodeInputs, window_s: float,
                        odom_log: NDArray[np.float64], odom_p: NDArray[np.float64],
                        odom_v: NDArray[np.float64]) -> int:
     """
-    The odometry (index) the node planned from: the one logged by the plan, within
-    ``window_s`` before it, whose state propagated as the planner propagates it (its
-    ``lead_state``, with the command in force) is the plan's first pose, within PLAN_MATCH_M;
-    the newest of equals; -1 when none is.
+    Return the index of the odometry the node planned from.
+
+    The one logged by the plan, within ``window_s`` before it, whose state propagated as the
+    planner propagates it (its ``lead_state``, with the command in force) is the plan's first
+    pose, within PLAN_MATCH_M; the newest of equals; -1 when none is.
     """
     count = int(np.searchsorted(odom_log, used.plan_log_s, side='right'))
     first = int(np.searchsorted(odom_log, used.plan_log_s - window_s, side='left'))
@@ -253,6 +203,7 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
     Raises
     ------
     recording.RecordingError: not a ROS 2 MCAP, or no LiDAR or odometry topic in it.
+
     """
     from koopman_nav import ros_conversions as conv
 
@@ -401,59 +352,12 @@ def replay(path: str | Path, configs: LoopConfigs | None = None,
         complete=recording.is_complete(path))
 
 
-def format_result(result: ReplayResult) -> list[str]:
-    """The printed report: inputs, then the per-axis table."""
-    counts, topics = result.counts, result.topics
-    lines = [f'replay of {result.path}' + ('' if result.complete else
-                                           ' (no summary: read up to its last complete chunk)'),
-             f"  {topics['lidar']}: {counts['scans']} clouds ({counts['scans_processed']} "
-             f"processed, {counts['scans_skipped']} skipped, "
-             f"{counts['scans_not_detected_by_node']} the graph's perception skipped), "
-             f"{counts['detections']} detections",
-             f"  {topics['odom']}: {counts['odometry']} odometry messages",
-             f"  goal: {np.array2string(result.goal, precision=2)}; replayed plans that fell "
-             f"back: {counts['fallbacks']}"]
-    data = result.comparison()
-    if result.recorded is None:
-        lines.append(f"  no {recording.CMD_TOPIC} recorded: {data['commands']} commands "
-                     'replayed (one per cloud), nothing to compare')
-        return lines
-    lines.append(f"  {topics['cmd']}: {data['commands']} recorded commands, {data['compared']} "
-                 f"compared, {data['stale']} with stale inputs (replayed as zero; "
-                 f"{data.get('stale_recorded_nonzero', 0)} recorded non-zero)")
-    if 'rmse_m_s' not in data:
-        lines.append('  no command to compare')
-        return lines
-    lines.append('')
-    lines.append(f"{'axis':<6}{'RMSE [m/s]':>14}{'max |diff| [m/s]':>20}")
-    for axis in AXES:
-        lines.append(f"{axis:<6}{data['rmse_m_s'][axis]:>14.5f}{data['max_abs_m_s'][axis]:>20.5f}")
-    lines.append(f"{'norm':<6}{data['rmse_norm_m_s']:>14.5f}{data['max_norm_m_s']:>20.5f}"
-                 f"   (largest at t = {data['max_norm_time_s']:.1f} s)")
-    lines.append('')
-    lines.append(f"{data['within_agreement']} of {data['compared']} commands within "
-                 f"{AGREEMENT_M_S} m/s (median difference {data['median_norm_m_s']:.2e} m/s); "
-                 f"inputs read off the node's plan: odometry {counts['odometry_from_plan']}, "
-                 f"tracks {counts['tracks_from_markers']} (the rest aligned by log time)")
-    return lines
-
-
-def write_csv(result: ReplayResult, path: str | Path) -> None:
-    """One row per command: t_s, compared (1/0), recorded x y z, replayed x y z [m/s]."""
-    recorded = (result.recorded if result.recorded is not None
-                else np.full_like(result.replayed, np.nan))
-    header = 't_s,compared,recorded_x,recorded_y,recorded_z,replayed_x,replayed_y,replayed_z'
-    rows = np.column_stack([result.times_s, result.active.astype(float), recorded,
-                            result.replayed])
-    np.savetxt(path, rows, delimiter=',', header=header, comments='', fmt='%.9g')
-
-
 # --- command line -------------------------------------------------------------------------------
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """The command line; returns the exit status."""
+    """Run the command line; return the exit status."""
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.replay',
-                                     description=__doc__.splitlines()[0])
+                                     description=__doc__.strip().splitlines()[0])
     parser.add_argument('file', help='ROS 2 MCAP recording (.mcap)')
     parser.add_argument('--params', default=str(DEFAULT_PARAMETERS),
                         help='ROS 2 parameter file of the nodes (default: %(default)s)')

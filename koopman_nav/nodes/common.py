@@ -1,4 +1,10 @@
-"""What every koopman_nav node shares: the Jazzy main(), read-only parameter declaration."""
+"""
+What every koopman_nav node shares.
+
+The Jazzy main() (:func:`run`), read-only parameter declaration (:func:`declare`), cycle times on
+/diagnostics (:class:`CycleTimes`), the odometry looked up by stamp (:class:`PoseBuffer`) and
+the wall time of a stamp (:class:`StampWallClock`).
+"""
 
 from __future__ import annotations
 
@@ -6,28 +12,28 @@ from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import fields
+import functools
+import math
 import signal
 import time
+from typing import Generic, TypeVar
 
 from diagnostic_msgs.msg import DiagnosticArray
 from koopman_nav import ros_conversions as conv
 from koopman_nav.nodes import topics
-from koopman_nav.nodes.qos import STATE_QOS
+from koopman_nav.nodes.qos import CLOCK_KEPT_QOS, POSE_BUFFER, STATE_QOS
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 WARN_PERIOD_S = 1.0  # [s] throttle of repeated warnings
 DIAGNOSTICS_PERIOD_S = 1.0  # [s] wall time between two /diagnostics cycle reports
 CYCLE_WINDOW = 500  # [-] newest cycle times a report summarises
 CPU_SERIES = 'cpu'  # the series of the cycles' CPU time (the calling thread's)
-# /clock as StampWallClock reads it: every instant (rclpy's own time source keeps only the
-# newest), so that a burst of periods loses none of their wall times.
-CLOCK_KEPT_QOS = QoSProfile(depth=16, reliability=ReliabilityPolicy.RELIABLE)
+PoseT = TypeVar('PoseT')
 
 
 def declare(node: Node, extra: Mapping[str, tuple[object, str]],
@@ -39,13 +45,19 @@ def declare(node: Node, extra: Mapping[str, tuple[object, str]],
     Every parameter is read-only except those named in ``runtime``, which ``ros2 param set``
     may change while the node runs (the node validates and applies them).
 
-    Args
-    ----
-    extra: name -> (default, description) of the node's own parameters.
-    groups: (prefix, defaults) pairs; every field of the dataclass instance ``defaults`` is
+    Parameters
+    ----------
+    node
+        The node that declares them.
+    extra
+        Name -> (default, description) of the node's own parameters.
+    groups
+        (prefix, defaults) pairs; every field of the dataclass instance ``defaults`` is
         declared as ``prefix.field`` with its value as the default (tuples as lists, as ROS
         parameters hold arrays).
-    runtime: the names that stay settable at run time.
+    runtime
+        The names that stay settable at run time.
+
     """
     declared = [(name, default, text) for name, (default, text) in extra.items()]
     for prefix, defaults in groups:
@@ -60,6 +72,39 @@ def declare(node: Node, extra: Mapping[str, tuple[object, str]],
                                                  else ''), read_only=name not in runtime))
         for name, value, text in declared])
     return {parameter.name: parameter.value for parameter in parameters}
+
+
+def guarded(node: Node, callback: Callable[..., None]) -> Callable[..., None]:
+    """
+    Wrap a subscription or timer callback so that an exception in it cannot end the node.
+
+    The exception is logged as an error, at most once per WARN_PERIOD_S per callback (with how
+    many went unlogged), and the message is dropped. While the node's context shuts down it is
+    raised as before (:func:`run` then ends the node quietly). The wrapper keeps the callback's
+    signature, from which rclpy decides whether to pass the message info too.
+    """
+    name = getattr(callback, '__name__', 'callback').lstrip('_')
+    state = {'next_s': -math.inf, 'unlogged': 0}
+
+    @functools.wraps(callback)
+    def wrapper(*args):
+        try:
+            return callback(*args)
+        except Exception as error:  # noqa: BLE001 - one bad message must not end the node
+            if not node.context.ok():
+                raise
+            now_s = time.monotonic()
+            if now_s < state['next_s']:
+                state['unlogged'] += 1
+                return None
+            unlogged, state['unlogged'] = state['unlogged'], 0
+            state['next_s'] = now_s + WARN_PERIOD_S
+            node.get_logger().error(
+                f'{name} failed and was skipped: {error!r}'
+                + (f' ({unlogged} more failures since the last report)' if unlogged else ''))
+            return None
+
+    return wrapper
 
 
 def run(make_node: Callable[[], Node], args: list[str] | None = None) -> None:
@@ -110,7 +155,8 @@ class CycleTimes:
         self._series_counts: dict[str, int] = {}
         self._publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, STATE_QOS)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        node.create_timer(DIAGNOSTICS_PERIOD_S, self._report, clock=self._steady)
+        node.create_timer(DIAGNOSTICS_PERIOD_S, guarded(node, self._report),
+                          clock=self._steady)
 
     @contextmanager
     def measure(self) -> Iterator[None]:
@@ -123,7 +169,8 @@ class CycleTimes:
 
     def add_cycle(self, seconds: float, cpu_seconds: float | None = None) -> None:
         """
-        Count one cycle timed by the caller (a callback that is a cycle only sometimes);
+        Count one cycle timed by the caller (a callback that is a cycle only sometimes).
+
         ``cpu_seconds``, the thread's CPU time in it, goes to the series ``'cpu'`` (on a busy
         machine the wall time holds the waits for a core, the CPU time does not).
         """
@@ -143,11 +190,11 @@ class CycleTimes:
 
     @property
     def durations_s(self) -> list[float]:
-        """The newest cycle times [s], oldest first."""
+        """Return the newest cycle times [s], oldest first."""
         return list(self._durations_s)
 
     def series_s(self, name: str) -> list[float]:
-        """The newest values [s] of the series ``name``, oldest first ([] if none yet)."""
+        """Return the newest values [s] of the series ``name``, oldest first ([] if none)."""
         return list(self._series.get(name, ()))
 
     def _report(self) -> None:
@@ -158,15 +205,51 @@ class CycleTimes:
                     for name, values in self._series.items()}))
 
 
+class PoseBuffer(Generic[PoseT]):
+    """
+    The poses a node received last, looked up by stamp.
+
+    perception_module and obstacle_tracker keep the sensor pose of each odometry message here
+    and look up the one of a cloud's instant. It keeps the ``capacity`` poses added last, in
+    whatever order their stamps come; :meth:`at` is the pose whose stamp is nearest, within
+    ``max_age_s``. Why 200 poses: docs/design/nodes.md, "The pose buffer".
+    """
+
+    def __init__(self, max_age_s: float, capacity: int = POSE_BUFFER) -> None:
+        self.max_age_s = float(max_age_s)
+        self._entries: deque[tuple[float, PoseT]] = deque(maxlen=capacity)
+
+    def append(self, entry: tuple[float, PoseT]) -> None:
+        """Add one (stamp [s], pose); when full, the pose added first goes."""
+        stamp_s, pose = entry
+        self._entries.append((float(stamp_s), pose))
+
+    def at(self, stamp_s: float) -> PoseT | None:
+        """Return the pose whose stamp is nearest ``stamp_s`` (first added on a tie), or None."""
+        if not self._entries:
+            return None
+        stamp, pose = min(self._entries, key=lambda item: abs(item[0] - stamp_s))
+        return pose if abs(stamp - stamp_s) <= self.max_age_s else None
+
+    @property
+    def last_stamp_s(self) -> float | None:
+        """Stamp [s] of the pose added last (None when empty)."""
+        return self._entries[-1][0] if self._entries else None
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+
 def wall_ns() -> int:
-    """The system clock [ns]: the clock of the DDS source timestamps of every process here."""
+    """Return the system clock [ns], the clock of every process's DDS source timestamps."""
     return time.time_ns()
 
 
 def source_ns(info: Mapping[str, int] | None) -> int | None:
     """
-    The DDS source timestamp [ns, system clock] of a message, from the message info rclpy
-    hands a two-argument subscription callback (None when unknown).
+    Return the DDS source timestamp [ns, system clock] of a message (None when unknown).
+
+    ``info`` is the message info rclpy hands a two-argument subscription callback.
     """
     if not info:
         return None
@@ -176,9 +259,9 @@ def source_ns(info: Mapping[str, int] | None) -> int | None:
 
 class StampWallClock:
     """
-    When, on the system clock, a node's ROS time was a given stamp: the origin of the
-    end-to-end latency "now - scan stamp" in wall time.
+    When, on the system clock, a node's ROS time was a given stamp.
 
+    It is the origin of the end-to-end latency "now - scan stamp" in wall time.
     Without use_sim_time ROS time is the system clock, and a stamp is its own wall time. Under
     use_sim_time (the lockstep simulator), the wall time of stamp S is the source timestamp of
     the /clock message that set the time to S: the simulator publishes it right after the scan
@@ -197,7 +280,8 @@ class StampWallClock:
         self._order: deque[int] = deque()
         self._pending: list[tuple[int, Callable[[int], None]]] = []
         if self.sim_time:
-            node.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, CLOCK_KEPT_QOS)
+            node.create_subscription(ClockMsg, topics.CLOCK, guarded(node, self._on_clock),
+                                     CLOCK_KEPT_QOS)
 
     def _on_clock(self, msg, info) -> None:  # two arguments: rclpy passes the message info
         stamp_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
@@ -214,15 +298,16 @@ class StampWallClock:
                 self.when_known(stamp, callback)
 
     def wall_ns_of(self, stamp_ns: int) -> int | None:
-        """The wall time [ns] of the ROS time ``stamp_ns``, or None if not known (yet)."""
+        """Return the wall time [ns] of the ROS time ``stamp_ns``, or None if not known yet."""
         if not self.sim_time:
             return int(stamp_ns)
         return self._walls.get(int(stamp_ns))
 
     def when_known(self, stamp_ns: int, callback: Callable[[int], None]) -> None:
         """
-        Call ``callback(wall_ns)`` once the wall time of ``stamp_ns`` is known (at once if it
-        is; forgotten after KEPT newer instants).
+        Call ``callback(wall_ns)`` once the wall time of ``stamp_ns`` is known.
+
+        At once if it is; the request is forgotten after KEPT newer instants.
         """
         wall = self.wall_ns_of(stamp_ns)
         if wall is not None:

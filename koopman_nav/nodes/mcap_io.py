@@ -18,17 +18,19 @@ import time
 from typing import Any
 
 from koopman_nav import recording
+from koopman_nav.nodes.common import guarded
+from koopman_nav.nodes.qos import RECORD_BEST_EFFORT_QOS, RECORD_LATCHED_QOS, RECORD_RELIABLE_QOS
+from koopman_nav.nodes.topics import PREDICTIONS_NAMESPACE
 from koopman_nav.recording import (BEST_EFFORT_TOPICS, BRIDGE_STATE_TOPIC, cdr_messages, CMD_TOPIC,
                                    GRAPH_TOPICS, LATCHED_TOPICS, MARKERS_TOPIC, message_class,
-                                   message_definition, MISSION_TOPIC, PREDICTIONS_NAMESPACE,
-                                   RECORD_DEPTH, RecordingError, resolve_topics, TRUTH_TOPIC)
+                                   message_definition, MISSION_TOPIC, RecordingError,
+                                   resolve_topics, TRUTH_TOPIC)
 import numpy as np
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
 
 class McapRecorder(recording.McapRecorder):
-    """:class:`koopman_nav.recording.McapRecorder` that also writes rclpy message objects."""
+    """The MCAP recorder of :mod:`koopman_nav.recording` that also writes rclpy messages."""
 
     def __init__(self, path: str | Path, metadata: Mapping[str, Any] | None = None,
                  qos_profiles: Mapping[str, str] | None = None) -> None:
@@ -38,8 +40,9 @@ class McapRecorder(recording.McapRecorder):
 @dataclass(frozen=True)
 class RecordedMessage:
     """
-    One message of a file: ``topic`` (as stored), ``type_name``, ``log_time_ns`` and the
-    deserialised rclpy ``message``.
+    One message of a file.
+
+    ``topic`` as stored, ``type_name``, ``log_time_ns`` and the deserialised rclpy ``message``.
     """
 
     topic: str
@@ -49,14 +52,16 @@ class RecordedMessage:
 
     @property
     def log_time_s(self) -> float:
+        """Return the log time [s]."""
         return self.log_time_ns * 1e-9
 
 
 def read_messages(path: str | Path, topics: Iterable[str] | None = None
                   ) -> Iterator[RecordedMessage]:
     """
-    The messages of ``topics`` (as :func:`koopman_nav.recording.cdr_messages` takes them),
-    deserialised with rclpy.
+    Yield the messages of ``topics``, deserialised with rclpy.
+
+    ``topics`` as :func:`koopman_nav.recording.cdr_messages` takes them.
     """
     classes: dict[str, type] = {}
     for topic, type_name, log_time_ns, data in cdr_messages(path, topics):
@@ -74,22 +79,19 @@ def read_messages(path: str | Path, topics: Iterable[str] | None = None
 def _qos_for(topic: str):
     bare = topic.lstrip('/')
     if bare in LATCHED_TOPICS:
-        # deep: every report is kept (the latched publisher keeps its last one for late joiners)
-        return QoSProfile(depth=RECORD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    reliability = (ReliabilityPolicy.BEST_EFFORT if bare in BEST_EFFORT_TOPICS
-                   else ReliabilityPolicy.RELIABLE)
-    return QoSProfile(depth=RECORD_DEPTH, reliability=reliability)
+        return RECORD_LATCHED_QOS
+    return RECORD_BEST_EFFORT_QOS if bare in BEST_EFFORT_TOPICS else RECORD_RELIABLE_QOS
 
 
 def subscribe_all(node: Any, recorder: recording.McapRecorder,
                   topics: Mapping[str, str] = GRAPH_TOPICS) -> list[Any]:
     """
-    Record ``topics`` ({name: type}) of a live graph into ``recorder`` from ``node``: one raw
-    subscription per topic (the CDR bytes as received, written unchanged), stamped on receipt
-    with the system clock. Names resolve against the node's namespace; the stored topic is the
-    resolved one. A type whose package is not installed (tf2_msgs with rclpy from PyPI) is
-    left out. Returns the subscriptions.
+    Record ``topics`` ({name: type}) of a live graph into ``recorder`` from ``node``.
+
+    One raw subscription per topic (the CDR bytes as received, written unchanged), stamped on
+    receipt with the system clock. Names resolve against the node's namespace; the stored
+    topic is the resolved one. A type whose package is not installed (tf2_msgs with rclpy from
+    PyPI) is left out. Returns the subscriptions.
     """
     subscriptions = []
     for topic, type_name in topics.items():
@@ -103,8 +105,8 @@ def subscribe_all(node: Any, recorder: recording.McapRecorder,
         def on_message(data: bytes, holder=holder, type_name=type_name) -> None:
             recorder.write(holder['topic'], data, time.time_ns(), type_name=type_name)
 
-        subscription = node.create_subscription(cls, topic, on_message, _qos_for(topic),
-                                                raw=True)
+        subscription = node.create_subscription(cls, topic, guarded(node, on_message),
+                                                _qos_for(topic), raw=True)
         holder['topic'] = subscription.topic_name
         subscriptions.append(subscription)
     return subscriptions
@@ -112,9 +114,10 @@ def subscribe_all(node: Any, recorder: recording.McapRecorder,
 
 def mission_rows(path: str | Path) -> list[dict[str, Any]]:
     """
-    The rows of the JSON-lines ``--record`` (one per ``sim/mission`` report, up to the final
-    outcome) from an MCAP: status, the last command, true obstacles and predicted paths, for
-    :func:`koopman_nav.launch.record_figures`.
+    Return the rows of the JSON-lines ``--record`` read from an MCAP.
+
+    One row per ``sim/mission`` report, up to the final outcome: status, the last command,
+    true obstacles and predicted paths, for :func:`koopman_nav.launch.record_figures`.
     """
     from koopman_nav import ros_conversions as conv
 
