@@ -6,7 +6,7 @@ from koopman_nav.nodes.common import guarded, WARN_PERIOD_S
 import pytest
 from ros_helpers import spin_until
 
-pytestmark = pytest.mark.ros
+pytestmark = pytest.mark.graph
 
 
 class _Logger:
