@@ -27,6 +27,47 @@ PRIMITIVE_TYPES = frozenset({
 _FIELD_TYPE = re.compile(r'^([A-Za-z0-9_/]+)')  # a field's base type (no array, no bound)
 
 
+# rosbag2's metadata record (BagMetadata as YAML): what ``ros2 bag info`` reads the distro from.
+ROSBAG2_METADATA_NAME = 'rosbag2'
+ROSBAG2_METADATA_KEY = 'serialized_metadata'
+ROSBAG2_METADATA_VERSION = 9  # the BagMetadata version rosbag2 on Jazzy writes
+# A QoS duration of "infinite", as rosbag2 serialises it.
+_INFINITE_DURATION = {'sec': 9223372036, 'nsec': 854775807}
+
+
+def offered_qos_yaml(reliability: str, durability: str) -> str:
+    """
+    Return a channel's ``offered_qos_profiles`` in rosbag2's version-9 YAML (policy names).
+
+    ``ros2 bag play`` publishes the topic with this reliability (``reliable`` or
+    ``best_effort``) and durability (``volatile`` or ``transient_local``).
+    """
+    import yaml
+
+    profile = {'history': 'unknown', 'depth': 0, 'reliability': reliability,
+               'durability': durability, 'deadline': dict(_INFINITE_DURATION),
+               'lifespan': dict(_INFINITE_DURATION), 'liveliness': 'automatic',
+               'liveliness_lease_duration': dict(_INFINITE_DURATION),
+               'avoid_ros_namespace_conventions': False}
+    return yaml.safe_dump([profile], sort_keys=False).rstrip('\n')
+
+
+def rosbag2_metadata_yaml(file_name: str, ros_distro: str) -> str:
+    """Return the BagMetadata YAML rosbag2 writes when it opens an MCAP file (zero counts)."""
+    import yaml
+
+    zero_time = {'nanoseconds_since_epoch': 0}
+    metadata = {'version': ROSBAG2_METADATA_VERSION, 'storage_identifier': 'mcap',
+                'duration': {'nanoseconds': 0}, 'starting_time': zero_time,
+                'message_count': 0, 'topics_with_message_count': [],
+                'compression_format': '', 'compression_mode': '',
+                'relative_file_paths': [file_name],
+                'files': [{'path': file_name, 'starting_time': dict(zero_time),
+                           'duration': {'nanoseconds': 0}, 'message_count': 0}],
+                'custom_data': None, 'ros_distro': ros_distro}
+    return yaml.safe_dump(metadata, sort_keys=False).rstrip('\n')
+
+
 class RecordingError(ValueError):
     """A file that is not a readable ROS 2 MCAP, or misses what was asked of it."""
 

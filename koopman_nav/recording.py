@@ -3,9 +3,10 @@ ROS 2 MCAP recording and reading: the files ``ros2 bag``, Foxglove and PlotJuggl
 
 A file written here follows rosbag2's MCAP storage profile (:mod:`koopman_nav.mcap_profile`:
 profile ``ros2``, ``cdr`` messages, ``ros2msg`` schemas holding the full message
-definitions); channels carry ``offered_qos_profiles`` only when the caller gives them (rosbag2
-then uses its defaults on play); the log time of a message is the receipt time [ns, system
-clock], as ``ros2 bag record`` stamps it, and so is the publish time.
+definitions, a ``rosbag2`` metadata record naming the distro); every channel carries the
+``offered_qos_profiles`` its publisher uses, so ``ros2 bag play`` republishes the LiDAR best
+effort and the latched topics transient local; the log time of a message is the receipt time
+[ns, system clock], as ``ros2 bag record`` stamps it, and so is the publish time.
 
 :class:`McapRecorder` writes (topic, CDR bytes, log time); :func:`cdr_messages` reads a file
 back as (topic, type name, log time, CDR bytes). No rclpy here: serialising and deserialising
@@ -22,13 +23,16 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator, Mapping
 import json
+import os
 from pathlib import Path
 import time
 from typing import Any
 
 from koopman_nav.mcap_profile import (DEFINITION_SEPARATOR, message_class,  # noqa: F401 (export)
-                                      message_definition, MESSAGE_ENCODING, PRIMITIVE_TYPES,
-                                      PROFILE, RecordingError, SCHEMA_ENCODING, split_type,
+                                      message_definition, MESSAGE_ENCODING, offered_qos_yaml,
+                                      PRIMITIVE_TYPES, PROFILE, RecordingError,
+                                      ROSBAG2_METADATA_KEY, ROSBAG2_METADATA_NAME,
+                                      rosbag2_metadata_yaml, SCHEMA_ENCODING, split_type,
                                       type_name_of)
 from koopman_nav.nodes import topics
 from koopman_nav.nodes.topics import PREDICTIONS_NAMESPACE  # noqa: F401 (re-export)
@@ -80,6 +84,7 @@ BEST_EFFORT_TOPICS = frozenset({LIDAR_TOPIC.lstrip('/')})
 RECORD_DEPTH = 100  # [-] queue depth of the recording subscriptions (bursts in lockstep)
 
 METADATA_NAME = 'koopman_nav'  # MCAP metadata record: the mission (goal, scenario, parameters)
+DEFAULT_ROS_DISTRO = 'jazzy'  # the distro named in rosbag2's record when ROS_DISTRO is unset
 
 
 # --- writing -------------------------------------------------------------------------------------
@@ -111,6 +116,9 @@ class McapRecorder:
         self._file = self.path.open('wb')
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library='koopman_nav')
+        distro = os.environ.get('ROS_DISTRO') or DEFAULT_ROS_DISTRO
+        self._writer.add_metadata(ROSBAG2_METADATA_NAME, {
+            ROSBAG2_METADATA_KEY: rosbag2_metadata_yaml(self.path.name, distro)})
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str]] = {}
         self._sequence: dict[str, int] = {}
@@ -133,9 +141,7 @@ class McapRecorder:
                 name=type_name, encoding=SCHEMA_ENCODING,
                 data=message_definition(type_name).encode('utf-8'))
             self._schemas[type_name] = schema_id
-        metadata = {}
-        if topic in self._qos:
-            metadata['offered_qos_profiles'] = self._qos[topic]
+        metadata = {'offered_qos_profiles': self._qos.get(topic) or default_offered_qos(topic)}
         channel_id = self._writer.register_channel(topic=topic, message_encoding=MESSAGE_ENCODING,
                                                    schema_id=schema_id, metadata=metadata)
         self._channels[topic] = (channel_id, type_name)
@@ -188,6 +194,20 @@ class McapRecorder:
 
 
 # --- reading -------------------------------------------------------------------------------------
+
+def default_offered_qos(topic: str) -> str:
+    """
+    Return the QoS ``ros2 bag play`` should offer ``topic`` with: the one its publisher uses.
+
+    Best effort for the LiDAR, transient local for the latched topics, else reliable and
+    volatile (the recorder's subscriptions, :func:`koopman_nav.nodes.mcap_io`, match the same).
+    """
+    reliability = ('best_effort' if any(topic_matches(topic, name) for name in BEST_EFFORT_TOPICS)
+                   else 'reliable')
+    durability = ('transient_local' if any(topic_matches(topic, name) for name in LATCHED_TOPICS)
+                  else 'volatile')
+    return offered_qos_yaml(reliability, durability)
+
 
 def topic_matches(recorded: str, wanted: str) -> bool:
     """

@@ -25,6 +25,7 @@ from koopman_nav.sim import load_scenario
 import numpy as np
 import pytest
 from ros_helpers import DEADLINE_S, spin_until
+import yaml
 
 SCENARIO = REPO_ROOT / 'config' / 'scenarios' / 'head_on.yaml'
 REPLAY_STEPS = 40  # [periods] of the recorded headless flights (8 s at Ts = 0.2 s)
@@ -158,6 +159,41 @@ def test_written_file_reads_back_with_an_independent_reader(tmp_path):
     assert recording.read_metadata(path) == {'goal': [1.0, 2.0, 3.0]}
     info = recording.summarise(path)
     assert info['messages'] == 48 and info['topics']['/uav/odom']['count'] == 40
+
+
+def test_ros2_bag_play_gets_the_publishers_qos_and_info_the_distro(tmp_path, monkeypatch):
+    """
+    Check the rosbag2 parts of a file: each channel's offered QoS and the BagMetadata record.
+
+    ``ros2 bag play`` republishes a topic with its channel's ``offered_qos_profiles``: the LiDAR
+    best effort, the latched mission report transient local (under a namespace too), the rest
+    reliable; ``ros2 bag info`` names the distro from the ``rosbag2`` record.
+    """
+    from mcap.reader import make_reader
+
+    monkeypatch.setenv('ROS_DISTRO', 'jazzy')
+    path = tmp_path / 'qos.mcap'
+    with recording.McapRecorder(path) as recorder:
+        for topic, type_name in (('/uav1/lidar/points', 'sensor_msgs/msg/PointCloud2'),
+                                 ('/uav1/sim/mission', 'std_msgs/msg/String'),
+                                 ('/uav1/uav/odom', 'nav_msgs/msg/Odometry')):
+            recorder.write(topic, b'\x00\x01\x00\x00', 1, type_name=type_name)
+    with path.open('rb') as handle:
+        reader = make_reader(handle)
+        summary = reader.get_summary()
+        records = {record.name: record.metadata for record in reader.iter_metadata()}
+    offered = {c.topic: yaml.safe_load(c.metadata['offered_qos_profiles'])[0]
+               for c in summary.channels.values()}
+    assert {topic: (qos['reliability'], qos['durability']) for topic, qos in offered.items()} == {
+        '/uav1/lidar/points': ('best_effort', 'volatile'),
+        '/uav1/sim/mission': ('reliable', 'transient_local'),
+        '/uav1/uav/odom': ('reliable', 'volatile')}
+    assert all(qos['liveliness'] == 'automatic' and qos['deadline']['sec'] == 9223372036
+               for qos in offered.values())
+    bag = yaml.safe_load(records['rosbag2']['serialized_metadata'])
+    assert bag['version'] == 9 and bag['storage_identifier'] == 'mcap'
+    assert bag['ros_distro'] == 'jazzy' and bag['relative_file_paths'] == ['qos.mcap']
+    assert recording.read_metadata(path) == {}  # the mission record stays separate
 
 
 def test_a_file_that_is_not_mcap_is_refused_with_the_reason(tmp_path):
