@@ -49,12 +49,12 @@ class SensorMount:
         return rz @ ry @ rx
 
     def quaternion_xyzw(self) -> NDArray[np.float64]:
-        """The mount's rotation as a unit quaternion (x, y, z, w) (for /tf_static)."""
+        """Return the mount's rotation as a unit quaternion (x, y, z, w), for /tf_static."""
         return matrix_to_quaternion_xyzw(self.rotation())
 
     def sensor_pose(self, base_position: ArrayLike, base_orientation_xyzw: ArrayLike
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The sensor's (position (3,), orientation xyzw (4,)) in ``map`` from the base's."""
+        """Return the sensor's position (3,) and orientation xyzw (4,) in ``map``."""
         base_rotation = quaternion_xyzw_to_matrix(base_orientation_xyzw)
         position = np.asarray(base_position, dtype=float) + base_rotation @ np.asarray(
             self.translation_m)

@@ -16,8 +16,10 @@ import yaml
 
 def merge_parameter_files(base: str | Path, *overlays: str | Path) -> dict[str, Any]:
     """
-    The document of ``base`` with every overlay laid over it, in order, as ROS 2 does with
-    several ``--params-file`` (a later file's value wins; nested groups merge key by key).
+    Return the document of ``base`` with every overlay laid over it, in order.
+
+    As ROS 2 does with several ``--params-file``: a later file's value wins; nested groups
+    merge key by key.
     """
     def load(path: str | Path) -> dict[str, Any]:
         with open(path, encoding='utf-8') as stream:
@@ -51,7 +53,7 @@ def write_merged_parameters(target: str | Path, base: str | Path, *overlays: str
 
 def read_node_parameters(path: str | Path, node: str) -> dict[str, Any]:
     """
-    The parameters of ``node`` in a ROS 2 parameter file, nested groups as dotted names.
+    Return the parameters of ``node`` in a ROS 2 parameter file, groups as dotted names.
 
     Raises ValueError when the file has no ``node: ros__parameters:`` section.
     """
@@ -65,7 +67,7 @@ def read_node_parameters(path: str | Path, node: str) -> dict[str, Any]:
 
 
 def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
-    """{'a': {'b': 1}} -> {'a.b': 1}, as ROS 2 names nested parameters."""
+    """Flatten nested parameters as ROS 2 names them: {'a': {'b': 1}} -> {'a.b': 1}."""
     flat: dict[str, Any] = {}
     for key, value in tree.items():
         name = f'{prefix}{key}'
@@ -77,7 +79,7 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
 
 
 def group(parameters: Mapping[str, Any], prefix: str) -> dict[str, Any]:
-    """The parameters under ``prefix.``, with the prefix removed."""
+    """Return the parameters under ``prefix.``, with the prefix removed."""
     head = f'{prefix}.'
     return {name[len(head):]: value for name, value in parameters.items()
             if name.startswith(head)}
@@ -86,7 +88,7 @@ def group(parameters: Mapping[str, Any], prefix: str) -> dict[str, Any]:
 def config_options(parameters: Mapping[str, Any], prefix: str, known: Iterable[str],
                    what: str) -> dict[str, Any]:
     """
-    The options of one config dataclass from flat ROS-style parameters.
+    Return the options of one config dataclass from flat ROS-style parameters.
 
     Takes the names under ``prefix.``, raises ValueError naming any that ``known`` lacks, and
     turns lists (as YAML and ROS give arrays) into tuples, as the frozen configs hold them.

@@ -71,6 +71,7 @@ class PipelineConfig:
         the samples fed to the predictors.
     uncertainty_margin: the Koopman predictor's calibrated radius per step, times this, is
         kept from each obstacle on top of R + R_i + delta (0: off) [-].
+
     """
 
     predictor: str = 'koopman'
@@ -89,8 +90,9 @@ class PipelineConfig:
     def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'pipeline'
                         ) -> 'PipelineConfig':
         """
-        Build a config from flat ROS-style parameters, e.g. {'pipeline.predictor': 'gp'};
-        names absent keep their defaults, unknown names under ``prefix`` raise ValueError.
+        Build a config from flat ROS-style parameters, e.g. {'pipeline.predictor': 'gp'}.
+
+        Names absent keep their defaults, unknown names under ``prefix`` raise ValueError.
         """
         return cls(**config_options(parameters, prefix, (f.name for f in fields(cls)),
                                     'pipeline option'))
@@ -110,6 +112,7 @@ class TrackPrediction:
         other predictors).
     uncertainty_m: (H + 1,) extra distance per step the planner keeps [m] (the calibrated
         radius times ``uncertainty_margin``), or None.
+
     """
 
     track_id: int
@@ -119,7 +122,7 @@ class TrackPrediction:
     uncertainty_m: NDArray[np.float64] | None = None
 
     def obstacle(self) -> ObstaclePrediction:
-        """The planner's view of this prediction (the default safety margin)."""
+        """Return the planner's view of this prediction (the default safety margin)."""
         return ObstaclePrediction(self.positions, self.radius, uncertainty_m=self.uncertainty_m)
 
 
@@ -136,12 +139,13 @@ class ObstaclePredictors:
     """
     One predictor per track id, refitted every T_kappa, predicting over the MPC horizon.
 
-    Args
+    Args:
     ----
     horizon_steps: H, the steps predicted after the current instant.
     config: the Koopman predictor's parameters; its ``ts`` is the sampling period Ts [s] of
         the tracks and of the predictions, and its ``koopman_period_s`` the refit period.
     pipeline: the predictor choice and the feed (default: PipelineConfig()).
+
     """
 
     def __init__(self, horizon_steps: int, config: KoopmanConfig | None = None,
@@ -159,21 +163,22 @@ class ObstaclePredictors:
 
     @property
     def track_ids(self) -> list[int]:
-        """The ids that currently have a predictor, ascending."""
+        """Return the ids that currently have a predictor, ascending."""
         return sorted(self._states)
 
     def predictor(self, track_id: int) -> KoopmanPredictor:
-        """The Koopman predictor of ``track_id`` (KeyError when the id has none)."""
+        """Return the Koopman predictor of ``track_id`` (KeyError when the id has none)."""
         return self._states[track_id].predictor
 
     def update(self, t: float, tracks: Sequence[Track]) -> None:
         """
         Feed the tracks' new samples, refit the due predictors, drop vanished ids.
 
-        Args
+        Args:
         ----
         t: the current time [s] (the scan time the tracks were updated at).
         tracks: every live track (tentative ones too: their history starts the predictor's).
+
         """
         live = {track.track_id for track in tracks}
         for track_id in [i for i in self._states if i not in live]:
@@ -198,12 +203,14 @@ class ObstaclePredictors:
 
     def predict(self, t: float, tracks: Sequence[Track]) -> list[TrackPrediction]:
         """
-        Predictions of the confirmed tracks at t + mu Ts, mu = 0..H (call :meth:`update`
-        with the same tracks first).
+        Predict the confirmed tracks at t + mu Ts, mu = 0..H.
+
+        Call :meth:`update` with the same tracks first.
 
         Returns
         -------
         One :class:`TrackPrediction` per confirmed track, in the order of ``tracks``.
+
         """
         predictions = []
         for track in tracks:
@@ -252,6 +259,7 @@ class ControlOutput:
     predictions: the predictions the plan avoids, one per confirmed track.
     stage_times_s: {'prediction': feeding, refitting and rolling out the predictors,
         'qp': the planner's plan() (its QP and what surrounds it)} [s, wall].
+
     """
 
     plan: Plan
@@ -268,12 +276,13 @@ class ControlStep:
     """
     Tracks, UAV state and goal in, the velocity reference out: the node's timer callback.
 
-    Args
+    Args:
     ----
     mpc: the planner's parameters (default: MpcConfig()).
     prediction: the Koopman predictor's parameters (default: KoopmanConfig() at the planner's
         Ts). Its ``ts`` must equal the planner's: the predictions are the planner's horizon.
     pipeline: the predictor choice and the feed (default: PipelineConfig()).
+
     """
 
     def __init__(self, mpc: MpcConfig | None = None, prediction: KoopmanConfig | None = None,
@@ -282,13 +291,13 @@ class ControlStep:
         prediction = prediction or KoopmanConfig(ts=mpc.ts)
         if not math.isclose(prediction.ts, mpc.ts):
             raise ValueError(f'prediction.ts ({prediction.ts} s) must equal mpc.ts '
-                             f'({mpc.ts} s): the predictions are sampled at the planner\'s Ts')
+                             f"({mpc.ts} s): the predictions are sampled at the planner's Ts")
         self.planner = MpcPlanner(mpc)
         self.predictors = ObstaclePredictors(mpc.horizon_steps, prediction, pipeline)
 
     @property
     def config(self) -> MpcConfig:
-        """The planner's parameters."""
+        """Return the planner's parameters."""
         return self.planner.config
 
     def step(self, t: float, position: ArrayLike, velocity: ArrayLike, goal: ArrayLike,
@@ -296,7 +305,7 @@ class ControlStep:
         """
         One control period.
 
-        Args
+        Args:
         ----
         t: the current time [s] (the time of the tracks' last update).
         position: (3,) UAV position [m, map].
@@ -307,6 +316,7 @@ class ControlStep:
         Returns
         -------
         The plan and the predictions it avoids; see :class:`ControlOutput`.
+
         """
         start = time.perf_counter()
         self.predictors.update(t, tracks)

@@ -71,12 +71,13 @@ class MavlinkBridge(TelemetryHandling, CommandService):
     read-only ``state``, ``failure``, ``uav_state``, ``last_setpoint``, ``vehicle_mode``,
     ``vehicle_armed``, ``home_enu`` and ``vehicle_parameters``.
 
-    Args
+    Args:
     ----
     config: the parameters.
     logger: anything with info/warning/error methods (a logging.Logger, an rclpy logger).
     connect: opens the connection from the config; raising OSError or ValueError means
         "retry in heartbeat_period_s" (a port in use, a missing serial device).
+
     """
 
     def __init__(self, config: BridgeConfig, logger=None,
@@ -126,7 +127,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
 
     def set_velocity_command(self, velocity_enu: ArrayLike, now_s: float) -> None:
         """
-        The newest velocity reference (3,) in ENU [m/s]; ValueError if not finite.
+        Set the newest velocity reference (3,) in ENU [m/s]; ValueError if not finite.
 
         While tracking, it is sent at the next ``update`` rather than the next tick of the
         stream, which then goes on from there (the latency is one update, not one period).
@@ -140,7 +141,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
             self._next_setpoint_s = -math.inf  # a new command goes out at the next update
 
     def set_goal(self, goal_enu: ArrayLike | None) -> None:
-        """The goal (3,) in ENU [m] ('at the goal' ends tracking); None: no goal."""
+        """Set the goal (3,) in ENU [m] ('at the goal' ends tracking); None: no goal."""
         if goal_enu is None:
             self._goal = None
             return
@@ -150,7 +151,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
         self._goal = goal
 
     def take_uav_state(self) -> UavState | None:
-        """The newest vehicle state if it was not taken yet, else None (one per telemetry)."""
+        """Return the newest vehicle state if not taken yet, else None (one per telemetry)."""
         if self._uav_state_taken:
             return None
         self._uav_state_taken = True
@@ -158,9 +159,11 @@ class MavlinkBridge(TelemetryHandling, CommandService):
 
     def request_exit(self, now_s: float) -> None:
         """
-        Hand the vehicle over before stopping: in flight, switch PX4 to ``on_exit`` (Hold
-        or Land) and keep holding until its HEARTBEAT confirms it; keep calling ``update``
-        until ``exit_done``. On the ground, or with no link, the bridge exits at once.
+        Hand the vehicle over before stopping.
+
+        In flight, switch PX4 to ``on_exit`` (Hold or Land) and keep holding until its
+        HEARTBEAT confirms it; keep calling ``update`` until ``exit_done``. On the ground, or
+        with no link, the bridge exits at once.
         """
         now_s = float(now_s)
         if self.state in (BridgeState.EXITING, BridgeState.EXITED):
@@ -469,6 +472,6 @@ class MavlinkBridge(TelemetryHandling, CommandService):
 
 
 def _next_due(previous_s: float, period_s: float, now_s: float) -> float:
-    """The next deadline of a periodic send: on the grid, or one period from now if late."""
+    """Return the next deadline of a periodic send: on the grid, or a period from now if late."""
     following = previous_s + period_s
     return following if following > now_s else now_s + period_s

@@ -58,8 +58,10 @@ class UavState:
 @dataclass(frozen=True)
 class Setpoint:
     """
-    What the bridge streams: a velocity [m/s] or a position [m] in ENU ``map``, and the
-    heading ``yaw_enu`` [rad] (REP-103), or None to leave yaw to PX4.
+    What the bridge streams, in ENU ``map``.
+
+    A velocity [m/s] or a position [m], and the heading ``yaw_enu`` [rad] (REP-103), or
+    None to leave yaw to PX4.
     """
 
     kind: str  # 'velocity' or 'position'
@@ -68,7 +70,7 @@ class Setpoint:
 
 
 def open_connection(config: BridgeConfig):
-    """The pymavlink connection of ``config`` (MAVLink 2, our system and component ids)."""
+    """Open the pymavlink connection of ``config`` (MAVLink 2, our system and component ids)."""
     from pymavlink import mavutil  # imported here: protocol set MAVLINK20 first
 
     return mavutil.mavlink_connection(config.connection, baud=config.baud_rate,

@@ -1,6 +1,8 @@
 """
-Serving the bridge's COMMAND_LONGs: ACKs, resends, the heartbeat's confirmation, and the
-arming retries with a doubling pause while PX4 answers TEMPORARILY_REJECTED.
+Serving the bridge's COMMAND_LONGs.
+
+ACKs, resends, the heartbeat's confirmation, and the arming retries with a doubling pause
+while PX4 answers TEMPORARILY_REJECTED.
 
 :class:`CommandService` is a part of :class:`koopman_nav.mavlink.bridge.MavlinkBridge` (it
 uses the bridge's config, logger, link and pending command).
@@ -114,7 +116,7 @@ class CommandService:
         return False
 
     def _refusal_reason(self, command: _Command) -> str:
-        """What PX4 said since the command was first sent, and its unhealthy sensors."""
+        """Return what PX4 said since the command was first sent, and its unhealthy sensors."""
         parts = []
         if self._status_text is not None and self._status_text[1] >= (
                 command.first_sent_s or 0.0):

@@ -85,6 +85,7 @@ class BridgeConfig:
         [m/s].
     vehicle_parameters: PX4 parameters read and logged once connected (their values decide
         what PX4 does when the stream stops).
+
     """
 
     connection: str = 'udpin:127.0.0.1:14540'

@@ -124,12 +124,12 @@ class FakeVehicle:
 
     @property
     def port(self) -> int:
-        """The UDP port it listens on."""
+        """Return the UDP port it listens on."""
         return self._sock.getsockname()[1]
 
     @property
     def position_ned(self) -> np.ndarray:
-        """The position estimate [m, local NED]: the truth plus the estimate's error."""
+        """Return the position estimate [m, local NED]: the truth plus the estimate's error."""
         return self.true_position_ned + self._estimate_error
 
     def mute(self) -> None:
@@ -294,7 +294,7 @@ class FakeVehicle:
         return velocity
 
     def _velocity_target(self) -> tuple[np.ndarray, bool]:
-        """The velocity the inner loop tracks, and whether it is under position control."""
+        """Return the velocity the inner loop tracks, and whether it is under position control."""
         if not self.armed:
             return np.zeros(3), True
         if self.failsafe or self.in_mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND):
@@ -423,9 +423,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument('--duration', type=float, default=0.0,
                         help='stop after this many seconds (0: run until Ctrl-C)')
     args = parser.parse_args(argv)
-    options = dict(local_port=args.local_port, remote_port=args.remote_port,
-                   arm_rejections=args.arm_rejections, seed=args.seed,
-                   arming_ready_after_s=args.arming_ready_after)
+    options = {'local_port': args.local_port, 'remote_port': args.remote_port,
+               'arm_rejections': args.arm_rejections, 'seed': args.seed,
+               'arming_ready_after_s': args.arming_ready_after}
     if args.ideal:
         options.update(IDEAL)
     vehicle = FakeVehicle(FakeVehicleConfig(**options))

@@ -22,8 +22,9 @@ _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSO
 @dataclass(frozen=True)
 class FakeVehicleConfig:
     """
-    Parameters of :class:`FakeVehicle` (PX4 names in brackets); the defaults are what PX4
-    v1.14.3 SITL was measured to do.
+    Parameters of :class:`FakeVehicle`, PX4 names in brackets.
+
+    The defaults are what PX4 v1.14.3 SITL was measured to do.
 
     local_port: UDP port it binds on 127.0.0.1 (0: any free port; SITL: 14580).
     remote_port: UDP port it sends to until someone talks to it (SITL: 14540).
@@ -86,7 +87,7 @@ class FakeVehicleConfig:
     seed: int = 0
 
 
-IDEAL = dict(velocity_tracking_ratio=1.0, drift_speed_std_m_s=0.0, estimate_error_std_m=0.0,
-             arming_ready_after_s=0.0)
+IDEAL = {'velocity_tracking_ratio': 1.0, 'drift_speed_std_m_s': 0.0,
+         'estimate_error_std_m': 0.0, 'arming_ready_after_s': 0.0}
 """Options that turn off the imperfections (loose tracking, drift, estimate error, the boot
 delay): for tests of the protocol alone."""

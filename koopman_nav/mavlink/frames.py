@@ -30,18 +30,18 @@ _HALF_PI = 0.5 * math.pi
 
 
 def ned_to_enu(vector: ArrayLike) -> NDArray[np.float64]:
-    """A position or velocity (..., 3) from NED to ENU: (x, y, z)_enu = (y, x, -z)_ned."""
+    """Convert a position or velocity (..., 3) from NED to ENU: (x, y, z)_enu = (y, x, -z)_ned."""
     v = _as_vectors(vector)
     return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
 
 
 def enu_to_ned(vector: ArrayLike) -> NDArray[np.float64]:
-    """A position or velocity (..., 3) from ENU to NED (the same swap: it is an involution)."""
+    """Convert a position or velocity (..., 3) from ENU to NED (the same swap, an involution)."""
     return ned_to_enu(vector)
 
 
 def wrap_angle(angle: float) -> float:
-    """The angle in [-pi, pi) [rad]."""
+    """Return the angle in [-pi, pi) [rad]."""
     return (float(angle) + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -58,7 +58,7 @@ def yaw_enu_to_ned(yaw_enu: float) -> float:
 def euler_ned_frd_to_quaternion_enu_flu(roll: float, pitch: float,
                                         yaw: float) -> NDArray[np.float64]:
     """
-    The ROS orientation (x, y, z, w) of FLU in ENU from MAVLink ATTITUDE angles [rad].
+    Return the ROS orientation (x, y, z, w) of FLU in ENU from MAVLink ATTITUDE angles [rad].
 
     ``roll``, ``pitch``, ``yaw`` are the Z-Y-X Euler angles of the FRD body in NED, as in
     MAVLink ATTITUDE.
@@ -75,15 +75,16 @@ def quaternion_enu_flu_to_euler_ned_frd(q_xyzw: ArrayLike) -> tuple[float, float
 
 def mavlink_quaternion_to_enu_flu(q_wxyz: ArrayLike) -> NDArray[np.float64]:
     """
-    The ROS orientation (x, y, z, w) from a MAVLink quaternion (w, x, y, z) of FRD in NED
-    (ATTITUDE_QUATERNION.q, ODOMETRY.q).
+    Return the ROS orientation (x, y, z, w) from a MAVLink quaternion (w, x, y, z).
+
+    The MAVLink quaternion is that of FRD in NED (ATTITUDE_QUATERNION.q, ODOMETRY.q).
     """
     w, x, y, z = np.asarray(q_wxyz, dtype=float)
     return matrix_to_quaternion_xyzw(_WORLD @ quaternion_xyzw_to_matrix([x, y, z, w]) @ _BODY)
 
 
 def quaternion_xyzw_to_matrix(q_xyzw: ArrayLike) -> NDArray[np.float64]:
-    """The rotation matrix of a quaternion (x, y, z, w); it need not be normalised."""
+    """Return the rotation matrix of a quaternion (x, y, z, w); it need not be normalised."""
     q = np.asarray(q_xyzw, dtype=float)
     norm = np.linalg.norm(q)
     if q.shape != (4,) or not np.isfinite(norm) or norm == 0.0:
@@ -96,7 +97,7 @@ def quaternion_xyzw_to_matrix(q_xyzw: ArrayLike) -> NDArray[np.float64]:
 
 
 def matrix_to_quaternion_xyzw(r: ArrayLike) -> NDArray[np.float64]:
-    """The unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method)."""
+    """Return the unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd)."""
     m = np.asarray(r, dtype=float)
     trace = np.trace(m)
     # Divide by the largest of the four candidates for a well-conditioned result.

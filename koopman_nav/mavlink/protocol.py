@@ -103,7 +103,7 @@ def decode_px4_custom_mode(custom_mode: int) -> tuple[int, int]:
 
 
 def mode_name(custom_mode: int) -> str:
-    """A readable name of a PX4 custom mode, e.g. 'OFFBOARD' or 'AUTO.LAND'."""
+    """Return a readable name of a PX4 custom mode, e.g. 'OFFBOARD' or 'AUTO.LAND'."""
     main, sub = decode_px4_custom_mode(custom_mode)
     try:
         name = Px4MainMode(main).name
@@ -119,8 +119,10 @@ def mode_name(custom_mode: int) -> str:
 
 def is_velocity_setpoint(type_mask: int, coordinate_frame: int) -> bool:
     """
-    Whether PX4 takes a SET_POSITION_TARGET_LOCAL_NED as a pure local-NED velocity setpoint:
-    the local NED frame, no velocity bit set, every position and acceleration bit set.
+    Tell whether PX4 takes a SET_POSITION_TARGET_LOCAL_NED as a velocity setpoint.
+
+    A pure local-NED velocity setpoint: the local NED frame, no velocity bit set, every
+    position and acceleration bit set.
     """
     groups = int(type_mask) & _SETPOINT_GROUPS
     return (int(coordinate_frame) == SETPOINT_FRAME
@@ -129,8 +131,10 @@ def is_velocity_setpoint(type_mask: int, coordinate_frame: int) -> bool:
 
 def is_position_setpoint(type_mask: int, coordinate_frame: int) -> bool:
     """
-    Whether PX4 takes a SET_POSITION_TARGET_LOCAL_NED as a pure local-NED position setpoint:
-    the local NED frame, no position bit set, every velocity and acceleration bit set.
+    Tell whether PX4 takes a SET_POSITION_TARGET_LOCAL_NED as a position setpoint.
+
+    A pure local-NED position setpoint: the local NED frame, no position bit set, every
+    velocity and acceleration bit set.
     """
     groups = int(type_mask) & _SETPOINT_GROUPS
     return (int(coordinate_frame) == SETPOINT_FRAME
@@ -143,7 +147,7 @@ def uses_yaw(type_mask: int) -> bool:
 
 
 def time_boot_ms(elapsed_s: float) -> int:
-    """A MAVLink time_boot_ms (uint32, wrapping) from seconds since start."""
+    """Convert seconds since start to a MAVLink boot time in ms (uint32, wrapping)."""
     return int(round(elapsed_s * MILLISECONDS_PER_SECOND)) % _UINT32_MODULUS
 
 
@@ -159,8 +163,10 @@ def velocity_setpoint(mav: mavlink.MAVLink, elapsed_s: float, target_system: int
                       yaw_ned: float | None = None
                       ) -> mavlink.MAVLink_set_position_target_local_ned_message:
     """
-    SET_POSITION_TARGET_LOCAL_NED: a velocity (3,) [m/s] in MAV_FRAME_LOCAL_NED, with the
-    heading ``yaw_ned`` [rad] when given (else yaw is left to PX4).
+    Build a SET_POSITION_TARGET_LOCAL_NED velocity setpoint.
+
+    A velocity (3,) [m/s] in MAV_FRAME_LOCAL_NED, with the heading ``yaw_ned`` [rad] when
+    given (else yaw is left to PX4).
     """
     vx, vy, vz = _finite3(velocity_ned, 'velocity_ned')
     mask, yaw = ((VELOCITY_ONLY_TYPE_MASK, 0.0) if yaw_ned is None
@@ -174,8 +180,10 @@ def position_setpoint(mav: mavlink.MAVLink, elapsed_s: float, target_system: int
                       target_component: int, position_ned: ArrayLike, yaw_ned: float
                       ) -> mavlink.MAVLink_set_position_target_local_ned_message:
     """
-    SET_POSITION_TARGET_LOCAL_NED: a position (3,) [m] in MAV_FRAME_LOCAL_NED and the
-    heading ``yaw_ned`` [rad]; PX4's position loop holds it (a zero velocity does not).
+    Build a SET_POSITION_TARGET_LOCAL_NED position setpoint.
+
+    A position (3,) [m] in MAV_FRAME_LOCAL_NED and the heading ``yaw_ned`` [rad]; PX4's
+    position loop holds it (a zero velocity does not).
     """
     x, y, z = _finite3(position_ned, 'position_ned')
     return mav.set_position_target_local_ned_encode(
@@ -208,7 +216,6 @@ def command_long(mav: mavlink.MAVLink, target_system: int, target_component: int
                                    *padded)
 
 
-
 def set_mode_params(main_mode: int, sub_mode: int = 0) -> tuple[float, ...]:
     """MAV_CMD_DO_SET_MODE parameters selecting a PX4 custom mode."""
     return (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main_mode), float(sub_mode))
@@ -231,15 +238,17 @@ def is_autopilot_heartbeat(msg) -> bool:
 
 
 def result_name(result: int) -> str:
-    """The MAV_RESULT name of a COMMAND_ACK result, e.g. 'MAV_RESULT_DENIED'."""
+    """Return the MAV_RESULT name of a COMMAND_ACK result, e.g. 'MAV_RESULT_DENIED'."""
     entry = mavlink.enums['MAV_RESULT'].get(int(result))
     return entry.name if entry is not None else f'MAV_RESULT {result}'
 
 
 def param_value(msg) -> float | int:
     """
-    The value of a PARAM_VALUE: integer types are bit-packed into its float field (the
-    MAVLink parameter protocol's bytewise encoding, which PX4 uses), so they are unpacked.
+    Return the value of a PARAM_VALUE, integer types unpacked.
+
+    Integer types are bit-packed into its float field (the MAVLink parameter protocol's
+    bytewise encoding, which PX4 uses).
     """
     kind = int(msg.param_type)
     if kind in _PARAM_INTEGER_FORMATS:
@@ -250,7 +259,7 @@ def param_value(msg) -> float | int:
 
 
 def param_name(msg) -> str:
-    """The name of a PARAM_VALUE (pymavlink may hand bytes or str, NUL-padded)."""
+    """Return the name of a PARAM_VALUE (pymavlink may hand bytes or str, NUL-padded)."""
     name = msg.param_id
     if isinstance(name, bytes):
         name = name.decode('ascii', errors='replace')
@@ -275,7 +284,7 @@ _PARAM_INTEGER_FORMATS = {
 
 
 def unhealthy_sensors(msg) -> list[str]:
-    """The MAV_SYS_STATUS_SENSOR names that a SYS_STATUS reports enabled but not healthy."""
+    """Return the MAV_SYS_STATUS_SENSOR names a SYS_STATUS reports enabled but not healthy."""
     enabled = int(msg.onboard_control_sensors_enabled)
     healthy = int(msg.onboard_control_sensors_health)
     bad = enabled & ~healthy
@@ -294,7 +303,7 @@ class HomePosition:
 
 
 def parse_home_position(msg) -> HomePosition:
-    """The local NED position of a HOME_POSITION; ValueError if not finite."""
+    """Return the local NED position of a HOME_POSITION; ValueError if not finite."""
     position = np.array([msg.x, msg.y, msg.z], dtype=float)
     if not np.all(np.isfinite(position)):
         raise ValueError('HOME_POSITION: non-finite local position')
@@ -310,7 +319,7 @@ class LocalPosition:
 
 
 def parse_local_position(msg) -> LocalPosition:
-    """The NED position and velocity of a LOCAL_POSITION_NED; ValueError if not finite."""
+    """Return the NED position and velocity of a LOCAL_POSITION_NED; ValueError if not finite."""
     position = np.array([msg.x, msg.y, msg.z], dtype=float)
     velocity = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
     if not (np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))):

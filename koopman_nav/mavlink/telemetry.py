@@ -1,6 +1,8 @@
 """
-Reading the vehicle: HEARTBEAT, COMMAND_ACK, position, attitude, landed state, home,
-SYS_STATUS, PARAM_VALUE and STATUSTEXT into the bridge's state.
+Reading the vehicle's messages into the bridge's state.
+
+HEARTBEAT, COMMAND_ACK, position, attitude, landed state, home, SYS_STATUS, PARAM_VALUE
+and STATUSTEXT.
 
 :class:`TelemetryHandling` is a part of :class:`koopman_nav.mavlink.bridge.MavlinkBridge` (it
 writes the bridge's view of the vehicle).

@@ -1,6 +1,7 @@
 """
-Convex MPC planner of the paper (Sec. IV): dodecahedral obstacle half-spaces; DAQP, OSQP or
-CVXPY.
+Convex MPC planner of the paper (Sec. IV).
+
+Dodecahedral obstacle half-spaces; DAQP, OSQP or CVXPY backends.
 
 Pure numpy/scipy/daqp/osqp/cvxpy; no ROS. The entry point is :class:`MpcPlanner`::
 

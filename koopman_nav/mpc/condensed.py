@@ -45,6 +45,7 @@ class CondensedQp:
         the floor slacks f (the floor is within reach).
     obstacle_rows: slice of the obstacle rows in g_matrix, in (slot, step) order.
     slots: the active obstacle slots, in the order of the obstacle rows.
+
     """
 
     p_matrix: NDArray[np.float64]
@@ -64,9 +65,10 @@ class Condenser:
     """
     Builds the condensed QP of each step for H, M_max and the configuration's weights.
 
-    Args
+    Args:
     ----
     config: the planner's configuration.
+
     """
 
     def __init__(self, config: MpcConfig) -> None:
@@ -121,8 +123,9 @@ class Condenser:
 
     def floor_active(self, data: QpData) -> bool:
         """
-        Whether the floor rows can bind: a floor within the horizon's reach of z_0 (the OSQP
-        backend's rule).
+        Tell whether the floor rows can bind (the OSQP backend's rule).
+
+        They can when a floor is within the horizon's reach of z_0.
         """
         if not self.config.altitude_floor or data.floor_m is None:
             return False
@@ -130,7 +133,7 @@ class Condenser:
         return bool(data.state[2] - reach <= data.floor_m)
 
     def build(self, data: QpData) -> CondensedQp:
-        """The condensed QP of one step's data, in the frame centred at p_0."""
+        """Build the condensed QP of one step's data, in the frame centred at p_0."""
         config, horizon, n_u = self.config, self.horizon, self.n_inputs
         origin, velocity = data.state[:3], data.state[3:]
         has_slacks, has_floor = bool(data.active.any()), self.floor_active(data)
@@ -195,8 +198,10 @@ class Condenser:
                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
                           NDArray[np.float64] | None]:
         """
-        States (H + 1, 6), inputs (H, 3), slacks s (H + 1,) and floor slacks (H + 1,) or
-        None, in the map frame, from a solution z (the states by the exact dynamics).
+        Unpack a solution z into states, inputs, slacks and floor slacks, in the map frame.
+
+        States (H + 1, 6) (by the exact dynamics), inputs (H, 3), slacks s (H + 1,) and floor
+        slacks (H + 1,) or None.
         """
         horizon, n_u = self.horizon, self.n_inputs
         origin = data.state[:3]
@@ -223,8 +228,9 @@ class Condenser:
     def guess(self, previous: NDArray[np.float64] | None, previous_qp: CondensedQp | None,
               qp: CondensedQp) -> NDArray[np.float64] | None:
         """
-        The previous solution moved one step on (the last input and slacks repeated), laid
-        out for ``qp``; None without a previous solution.
+        Return the previous solution moved one step on, laid out for ``qp``.
+
+        The last input and slacks are repeated; None without a previous solution.
         """
         if previous is None or previous_qp is None:
             return None

@@ -3,9 +3,8 @@ Parameters of the convex MPC planner: one frozen, validated dataclass.
 
 The defaults are those of a PX4 multicopter flying among moving obstacles at walking-to-jogging
 speed: the velocity loop of PX4 (MPC_XY_VEL_P_ACC = 1.8 1/s), PX4-like acceleration limits
-(MPC_ACC_HOR = 3 m/s^2), the paper's Ts = 0.2 s and a 3 s horizon. How the weights that the
-paper lacks (terminal weight, input-rate weight) were chosen is measured by the MPC benchmark
-(``python -m koopman_nav.bench.mpc``).
+(MPC_ACC_HOR = 3 m/s^2), the paper's Ts = 0.2 s and a 3 s horizon. The measured choices:
+docs/design/mpc.md.
 """
 
 from __future__ import annotations
@@ -43,14 +42,12 @@ class MpcConfig:
         problem as a DPP CVXPY problem, the oracle and the paper's baseline). All three solve
         the same exact-penalty problem.
     max_obstacles: M_max, the most obstacles one QP holds; nearer ones are kept when more are
-        given [-]. Every allocated slot costs OSQP time per iteration even when switched off
-        (H = 15, M = 5, the benchmark's instances replayed three times, fastest of the three
-        per call: plan() p50 1.3 ms with M_max = 5, 1.6 ms with 10, 2.0 ms with 20), and ten
-        obstacles are more than a 3 s horizon meets.
+        given [-]. Every allocated slot costs OSQP time per iteration even when switched off,
+        and ten obstacles are more than a 3 s horizon meets (docs/design/mpc.md, "Obstacle
+        slots").
     velocity_gain_per_s: K_vel, the gain of the vehicle's velocity loop per axis [1/s]
-        (PX4 MPC_XY_VEL_P_ACC = 1.8, the paper's value). The simulator's UAV, like PX4
-        (MPC_Z_VEL_P_ACC), has 4.0 vertically; planning with 4.0 on z matches its climbs and
-        stops far better but, with a_max unchanged, flew crowd_ten worse (docs/mpc.md).
+        (PX4 MPC_XY_VEL_P_ACC = 1.8, the paper's value), also on z (why:
+        docs/design/mpc.md, "Vertical velocity gain").
     max_velocity_m_s: v_max per axis [m/s]; bounds the planned velocities and every velocity
         reference sent, the command included.
     max_acceleration_m_s2: a_max per axis [m/s^2]; bounds K_vel (u_mu - v_mu), the acceleration
@@ -73,10 +70,8 @@ class MpcConfig:
         (tracking error of the velocity loop, a gust, the path between two steps), with the
         ground at z = 0 (the simulator's, and PX4's home altitude in an ENU frame at take-off).
         Any height is accepted (a frame whose ground lies below z = 0); a start below it
-        (on the ground before take-off) is a plan that climbs. In the closed-loop ablation
-        (``python -m koopman_nav.bench.closed_loop --seeds 5 --no-time-budget``, 135 runs)
-        the lowest UAV centre was 0.476 m: 0.024 m below the floor, the sphere 0.18 m above
-        the ground (without the floor 32 of the runs touched it).
+        (on the ground before take-off) is a plan that climbs (docs/design/mpc.md, "Altitude
+        floor").
     polytope: 'dodecahedron' (the paper: the face of a regular dodecahedron, fixed in the map
         frame, with the largest signed distance from p_0) or 'tangent' (the plane normal to
         p_0 - p_i,mu, the plane the dodecahedron approximates).
@@ -88,24 +83,20 @@ class MpcConfig:
     slack_quadratic_weight: weight of an added quadratic penalty on the slacks [1/m^2]. Its
         gradient is zero at a zero slack, so the L1 penalty stays exact; it makes the slack
         directions of the QP strictly convex, which OSQP converges on in about half the
-        iterations (measured in koopman_nav.bench.mpc: H = 15, M = 5, p50 662 -> 350).
+        iterations (docs/design/mpc.md, "Quadratic slack penalty").
     slack_unit_m: the unit in which the OSQP backend solves for the slacks [m]; it brings the
         penalty's linear cost slack_weight * slack_unit_m (100) to the scale of the tracking
         gradient (2 w_H max(Q) max_reference_distance_m = 100), which keeps OSQP's cost
         scaling and relative tolerances meaningful for the tracking part (see
-        :mod:`koopman_nav.mpc.osqp_backend`). It does not change the problem. Much smaller
-        units slow the case with positive slacks (a start inside the margin: 650 iterations
-        with 0.2, 1050 with 0.1, 6875 with 0.02, 675 with 1).
+        :mod:`koopman_nav.mpc.osqp_backend`). It does not change the problem
+        (docs/design/mpc.md, "Slack unit").
     max_reference_distance_m: the goal is moved towards p_0 to at most this distance [m]; it
         keeps the cost, hence the multipliers the exact penalty must exceed, bounded. Keep it
         above the horizon's reach v_max H Ts (6 m with the defaults), so that a far goal still
         gives the same dash at full speed.
     osqp_rho: OSQP's initial ADMM step size rho [-]; 1.0 instead of OSQP's 0.1 suits the many
         active obstacle rows (it adapts from there).
-    eps_abs: OSQP absolute tolerance [-]. 3e-4 instead of 1e-4 (H = 15, M = 5: 225 instead
-        of 350 ADMM iterations at the median, the continuation below included): with the
-        slack unit above the cost agrees with the interior-point oracle's to about 1e-4
-        relative (exactly where polishing finds the active set).
+    eps_abs: OSQP absolute tolerance [-] (why 3e-4: docs/design/mpc.md, "OSQP tolerances").
     eps_rel: OSQP relative tolerance [-].
     max_primal_residual_m: largest OSQP primal residual ||A z - proj(A z)||_inf accepted from
         the first solve [m]; it bounds every constraint violation of the plan. Above it (the
@@ -113,11 +104,10 @@ class MpcConfig:
         leaves millimetres) OSQP continues from its iterate at ``refine_eps``.
     refine_eps: OSQP absolute and relative tolerance of that continuation [-].
     max_iter: OSQP iteration budget [-]; a plan that needs more falls back. It, not the wall
-        clock, ends OSQP's solves (4000 iterations take about 25 ms here).
-    time_limit_s: OSQP's wall-clock budget [s] (OSQP time_limit), a watchdog only: 1 s is
-        hundreds of times OSQP's p99 (docs/mpc.md), so a loaded machine gets the same plans as
-        an idle one. A budget near the solve times (the former 50 ms) makes outcomes depend on
-        the machine's load. DAQP has no wall-clock budget at all.
+        clock, ends OSQP's solves.
+    time_limit_s: OSQP's wall-clock budget [s] (OSQP time_limit), a watchdog only, far above
+        the solve times so that a loaded machine gets the same plans as an idle one
+        (docs/design/mpc.md, "Solver budget"). DAQP has no wall-clock budget at all.
     polishing: OSQP solution polishing (an active-set refinement to high accuracy).
     warm_start: start OSQP from the previous solution shifted by one step.
     cvxpy_solver: solver of the CVXPY backend: 'CLARABEL' (interior point, the default),
@@ -127,14 +117,13 @@ class MpcConfig:
         measured state propagated over it with the previous command (the one in force until
         the new one arrives), and the obstacles' predictions interpolated to the same times,
         so the plan, its braking included, starts where the vehicle will be when the command
-        takes effect; 0 plans from the measured state. The vehicle's actuator lag (the
-        simulator's ``uav.actuator_time_constant_s``) is deliberately not added: it leaves the
-        mean delay of the velocity loop unchanged, and counting it as more latency made planned
-        and flown stops agree worse (docs/mpc.md).
+        takes effect; 0 plans from the measured state. The vehicle's actuator lag is
+        deliberately not added (docs/design/mpc.md, "Command latency").
     daqp_max_iter: DAQP iteration budget (active-set changes) [-]; a plan that needs more
         falls back.
     daqp_primal_tol: DAQP primal feasibility tolerance [m, m/s^2]: the largest violation of a
         constraint row it accepts.
+
     """
 
     horizon_steps: int = 15

@@ -31,12 +31,13 @@ class CvxpyBackend:
     """
     The MPC QP as one DPP CVXPY problem.
 
-    Args
+    Args:
     ----
     config: the planner's configuration (``cvxpy_solver`` chooses the solver).
     hard_obstacles: write the obstacle constraints without slacks (the hard problem, which may
         be infeasible); the tests use it to check that the soft problem's penalty is exact.
     hard_floor: the same for the altitude floor (z_mu >= z_min, mu = 1..H, without slacks).
+
     """
 
     def __init__(self, config: MpcConfig, hard_obstacles: bool = False,
@@ -112,11 +113,12 @@ class CvxpyBackend:
         """
         Fill the Parameters with one step's data and solve.
 
-        Args
+        Args:
         ----
         data: the step's QP data.
         warm_start: accepted for interface parity with the OSQP backend; CLARABEL (interior
             point) does not warm-start.
+
         """
         self._state.value = data.state
         self._reference.value = data.reference
@@ -165,8 +167,9 @@ class CvxpyBackend:
 
     def _floor_solution(self, data: QpData) -> tuple[np.ndarray | None, np.ndarray | None]:
         """
-        The floor's slacks and multipliers (H + 1,) of a solved problem (None without a
-        floor; the hard floor's slacks are zero, its multiplier at mu = 0 is zero).
+        Return the floor's slacks and multipliers (H + 1,) of a solved problem.
+
+        None without a floor; the hard floor's slacks are zero, its multiplier at mu = 0 is zero.
         """
         if self._floor_constraint is None or data.floor_m is None:
             return None, None

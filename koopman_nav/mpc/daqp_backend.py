@@ -35,9 +35,10 @@ class DaqpBackend:
     """
     The MPC QP solved by DAQP each step.
 
-    Args
+    Args:
     ----
     config: the planner's configuration (``daqp_max_iter``, ``daqp_primal_tol``).
+
     """
 
     def __init__(self, config: MpcConfig) -> None:
@@ -52,7 +53,7 @@ class DaqpBackend:
         """
         Build the condensed QP of one step and solve it.
 
-        Args
+        Args:
         ----
         data: the step's QP data.
         warm_start: 'shift' or 'previous' (the previous step's active set, or, when the
@@ -62,6 +63,7 @@ class DaqpBackend:
         Returns
         -------
         The solution; NaN arrays when DAQP returned none.
+
         """
         if warm_start not in WARM_STARTS:
             raise ValueError(f'warm_start: expected one of {WARM_STARTS}, got {warm_start!r}')
@@ -101,8 +103,10 @@ class DaqpBackend:
     def _daqp(self, qp: CondensedQp, guess: NDArray[np.float64] | None, warm: bool
               ) -> tuple[NDArray[np.float64], int, dict]:
         """
-        Solve ``qp``: an update of the kept workspace when ``warm`` and the dimensions are
-        unchanged, else a new workspace (from ``guess`` if given).
+        Solve ``qp`` with DAQP.
+
+        An update of the kept workspace when ``warm`` and the dimensions are unchanged, else a
+        new workspace (from ``guess`` if given).
         """
         upper = np.minimum(np.concatenate([qp.upper, qp.g_upper]), _DAQP_INF)
         lower = np.maximum(np.concatenate([qp.lower, qp.g_lower]), -_DAQP_INF)
@@ -119,8 +123,8 @@ class DaqpBackend:
             flag, _ = self._model.setup(qp.p_matrix, qp.c, matrix, upper, lower,
                                         np.zeros(upper.size, dtype=np.int32), **options)
             if flag < 0:
-                return np.full(qp.c.size, np.nan), int(flag), {'iterations': 0,
-                                                              'solve_time': 0.0}
+                return (np.full(qp.c.size, np.nan), int(flag),
+                        {'iterations': 0, 'solve_time': 0.0})
         z, _, flag, info = self._model.solve()
         return np.asarray(z, dtype=np.float64), int(flag), info
 

@@ -47,7 +47,7 @@ EVASION = 'evasion'
 
 
 def _directions() -> NDArray[np.float64]:
-    """The 26 unit directions to the faces, edges and corners of a cube, in a fixed order."""
+    """Return the 26 unit directions to the faces, edges and corners of a cube, fixed order."""
     cells = [np.array(c, dtype=float) for c in itertools.product((-1, 0, 1), repeat=3)
              if any(c)]
     return np.array([c / np.linalg.norm(c) for c in cells])
@@ -59,9 +59,11 @@ DIRECTIONS = _directions()
 def worst_margin(states: NDArray[np.float64], centres: NDArray[np.float64],
                  distances: NDArray[np.float64], floor_m: float | None) -> float:
     """
-    The smallest margin [m] over mu = 1..H of ``states``: |p_mu - c_i,mu| - d_i for the
-    obstacles ``centres`` (M, H + 1, 3) with required distances ``distances`` (M,), and
-    z_mu - ``floor_m`` (None: no floor); +inf with neither.
+    Return the smallest margin [m] over mu = 1..H of ``states``.
+
+    The margins are |p_mu - c_i,mu| - d_i for the obstacles ``centres`` (M, H + 1, 3) with
+    required distances ``distances`` (M,), and z_mu - ``floor_m`` (None: no floor); +inf
+    with neither.
     """
     positions = states[1:, POSITION]
     worst = np.inf
@@ -79,9 +81,9 @@ def escape_plan(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
                 config: MpcConfig, floor_m: float | None = None
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float]:
     """
-    The best candidate plan (see the module docstring).
+    Return the best candidate plan (see the module docstring).
 
-    Args
+    Args:
     ----
     a_matrix, b_matrix: the planner's discrete model.
     state: (6,) measured state [p, v]; reference: (3,) the (clipped) goal [m].
@@ -92,6 +94,7 @@ def escape_plan(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
     Returns
     -------
     inputs (H, 3), states (H + 1, 6), the action ('braking' or 'evasion') and its score [m].
+
     """
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, config.horizon_steps + 1, 3)
     distances = np.asarray(distances, dtype=np.float64).reshape(-1)
@@ -126,10 +129,12 @@ def better_escape(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
                   config: MpcConfig, floor_m: float | None, qp_states: NDArray[np.float64]
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float] | None:
     """
-    The escape to fly instead of an infeasible QP plan (states ``qp_states`` (H + 1, 6)),
-    or None to keep the QP's: (inputs, states, escape score, QP score) when the QP plan's
-    obstacle margin is below -:data:`ENTRY_TOLERANCE_M` and the best escape's worst margin is
-    at least :data:`ESCAPE_GAIN_M` higher than the plan's.
+    Return the escape to fly instead of an infeasible QP plan, or None to keep the QP's.
+
+    The QP plan's states are ``qp_states`` (H + 1, 6). The result is (inputs, states,
+    escape score, QP score) when the QP plan's obstacle margin is below
+    -:data:`ENTRY_TOLERANCE_M` and the best escape's worst margin is at least
+    :data:`ESCAPE_GAIN_M` higher than the plan's.
     """
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, config.horizon_steps + 1, 3)
     distances = np.asarray(distances, dtype=np.float64).reshape(-1)
@@ -146,8 +151,10 @@ def better_escape(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
 def prediction_arrays(obstacles: Sequence[object], config: MpcConfig
                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """
-    (M, H + 1, 3) centres and (M,) required distances R + R_i + delta_i of the planner's
-    :class:`~koopman_nav.mpc.planner.ObstaclePrediction` list.
+    Return the centres and required distances of the planner's obstacle predictions.
+
+    (M, H + 1, 3) centres and (M,) required distances R + R_i + delta_i of a list of
+    :class:`~koopman_nav.mpc.planner.ObstaclePrediction`.
     """
     if not obstacles:
         return np.zeros((0, config.horizon_steps + 1, 3)), np.zeros(0)

@@ -25,22 +25,18 @@ constraints are always feasible, and with the slacks the whole QP is. There is o
 step, shared by the obstacles: s_mu is the largest violation of a half-space at step mu, the
 penalty is the L1 norm over the steps of these largest violations, and a step with violations
 is penalised as much as its worst one (two obstacles violated at the same step, which needs
-both within their margins at once, cost only the larger violation). Against one slack per
-obstacle and step it drops (M_max - 1) (H + 1) variables and as many rows, a third of the OSQP
-problem with M_max = 10, and makes plan() about a quarter faster (H = 15, M = 5, in
-``koopman_nav.bench.mpc``); with one obstacle the two are the same problem.
+both within their margins at once, cost only the larger violation); with one obstacle it is
+the same problem as one slack per obstacle and step. Why: docs/design/mpc.md, "One slack per
+step".
 
 The altitude floor z_min (``min_altitude_m``; the rows are left out when ``altitude_floor`` is
 false) is one more half-space, eta = (0, 0, 1) with offset z_min, with a slack f_mu of its own
 rather than a share of s_mu: with a shared slack, a step that must violate an obstacle's
 half-space by s_mu (a start inside the margin) could also sink s_mu below the floor at no
 cost, and the floor is the one constraint whose violation is a crash whatever the predictions
-say. Its own slack costs H variables and 2 H rows in OSQP; the median plan() did not change,
-the tail grows where the floor binds (H = 15, the benchmark's instances, floor on / off,
-fastest of three replays per call: M = 5 p50 1.80 / 1.81 ms, p99 3.44 / 3.61 ms; M = 10 p50
-1.75 / 1.88 ms, p99 4.95 / 3.57 ms, iterations p99 825 / 613). A start below the floor (on the
-ground before take-off) makes f_0 > 0 and the first steps' f_mu > 0: the plan climbs as fast as
-the bounds allow, every step below the floor costing rho per metre.
+say (its cost in solve time: docs/design/mpc.md, "The floor's own slack"). A start below the
+floor (on the ground before take-off) makes f_0 > 0 and the first steps' f_mu > 0: the plan
+climbs as fast as the bounds allow, every step below the floor costing rho per metre.
 
 Exactness of the penalty: if the hard problem (all s = 0 and f = 0) is feasible and
 lambda*_i,mu and phi*_mu are the multipliers of its obstacle and floor rows, then every
@@ -50,25 +46,11 @@ with the norm sum_mu (l_inf over the obstacles + |floor violation|), whose dual 
 over the steps of the larger of l1 over the obstacles and the floor's |phi*_mu|): a slack s_mu
 lowers every half-space of step mu by s_mu, which saves at most sum_i lambda*_i,mu s_mu of the
 cost and costs rho s_mu, and f_mu lowers the floor, saving at most |phi*_mu| f_mu for rho f_mu.
-(One slack per obstacle and step needs rho > max |lambda*| instead, one slack per obstacle for
-the whole horizon rho > max_i sum_mu |lambda*_i,mu|; on the benchmark's instances all three
-bounds came out the same, 509, because at most one half-space per obstacle and step pressed.)
 The multipliers are the cost's sensitivity to moving one half-space by 1 m; the goal is clipped
 to ``max_reference_distance_m`` from p_0, so they stay bounded, roughly by 2 max(Q) (H + w_H)
-times that distance. On the benchmark's crossing scenarios (H = 15, M = 5
-and 10) and the tests' random instances the largest per-step sum is 509 (the median 68), so
-rho = 1e3 [1/m] with the goal clipped to 10 m keeps a margin of about 2. A larger rho is
-not free: OSQP scales the cost by 1 / ||q||_inf, so rho sets the cost scale the ADMM sees and
-every factor of rho costs iterations. The test suite checks exactness against a CVXPY solve
-with hard obstacle constraints (and a hard floor).
-
-The floor needs no larger rho than the obstacles: its multiplier is the cost's sensitivity to
-raising z_min by 1 m at one step, bounded like the obstacles' through the clipped goal (for a
-goal below the floor, roughly 2 w_mu max(Q) times the goal's depth below it: about 20 per
-step and 100 at mu = H for the deepest, 10 m). Measured on 352 feasible instances (the
-benchmark's H = 15, M = 5 and 10, and the tests' crossings moved 0.7 and 1 m down) the floor
-pressed in 23, with multipliers up to 99 (the median 14): a margin of 10 for rho = 1e3,
-against 2 for the obstacles' per-step sums (509).
+times that distance; the floor's are bounded the same way. The test suite checks exactness
+against a CVXPY solve with hard obstacle constraints (and a hard floor). Why rho = 1e3 [1/m]:
+docs/design/mpc.md, "Penalty weight".
 """
 
 from __future__ import annotations
@@ -91,7 +73,7 @@ def discretize(velocity_gain_per_s: NDArray[np.float64], ts: float
     """
     Zero-order-hold discretisation of the double integrator with velocity loop.
 
-    Args
+    Args:
     ----
     velocity_gain_per_s: (3,) diagonal of K_vel [1/s].
     ts: sampling period [s].
@@ -99,6 +81,7 @@ def discretize(velocity_gain_per_s: NDArray[np.float64], ts: float
     Returns
     -------
     A: (6, 6) state matrix; B: (6, 3) input matrix of x(k+1) = A x(k) + B u(k).
+
     """
     gain = np.diag(np.asarray(velocity_gain_per_s, dtype=np.float64))
     continuous = np.zeros((STATE_DIM + INPUT_DIM, STATE_DIM + INPUT_DIM))
@@ -138,7 +121,7 @@ def velocity_envelope(velocity_m_s: NDArray[np.float64], config: MpcConfig
     exceeds a_max when even u = v_max needs more than a_max. That braking sequence satisfies
     every bound, so the QP is always feasible, and the command stays within v_max.
 
-    Args
+    Args:
     ----
     velocity_m_s: (3,) measured velocity v_0 [m/s].
     config: the planner's configuration (H, Ts, K_vel, v_max, a_max).
@@ -147,6 +130,7 @@ def velocity_envelope(velocity_m_s: NDArray[np.float64], config: MpcConfig
     -------
     velocity_bounds: (H + 1, 3) b_mu [m/s] (row 0 is |v_0| or v_max, the measurement itself).
     acceleration_bounds: (H, 3) a_mu [m/s^2].
+
     """
     v_max = np.asarray(config.max_velocity_m_s)
     a_max = np.asarray(config.max_acceleration_m_s2)
@@ -173,13 +157,15 @@ def ramped_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
                   state: NDArray[np.float64], target: ArrayLike, config: MpcConfig
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """
-    References that reach the velocity ``target`` (3,) within the acceleration bound:
-    u_mu = v_mu + clip(target - v_mu, -a_max / K, a_max / K), clipped to +-v_max (so each is a
-    valid command even when the vehicle flies faster than v_max + a_max / K).
+    Return references that reach the velocity ``target`` (3,) within the acceleration bound.
+
+    u_mu = v_mu + clip(target - v_mu, -a_max / K, a_max / K), clipped to +-v_max (so each
+    is a valid command even when the vehicle flies faster than v_max + a_max / K).
 
     Returns
     -------
     inputs: (H, 3) velocity references [m/s]; states: (H + 1, 6) the states they lead to.
+
     """
     target = np.asarray(target, dtype=float)
     v_max = np.asarray(config.max_velocity_m_s)
@@ -224,6 +210,7 @@ class QpData:
     velocity_bounds_m_s: (H + 1, 3) b_mu.
     acceleration_bounds_m_s2: (H, 3) a_mu.
     floor_m: z_min, the altitude floor of the UAV centre [m], or None without a floor.
+
     """
 
     state: NDArray[np.float64]
@@ -253,6 +240,7 @@ class QpSolution:
     floor_slacks_m: (H + 1,) f_mu, the floor's slacks [m] (NaN when the solver returned none),
         or None without a floor.
     floor_multipliers: (H + 1,) multipliers of the floor rows, or None.
+
     """
 
     states: NDArray[np.float64]
@@ -269,8 +257,9 @@ class QpSolution:
 
 def floor_violations(data: QpData, states: NDArray[np.float64]) -> NDArray[np.float64]:
     """
-    (H + 1,) max(0, z_min - z_mu) [m], the smallest floor slacks ``states`` allow (zeros
-    without a floor).
+    Return the smallest floor slacks ``states`` allow, (H + 1,) [m].
+
+    They are max(0, z_min - z_mu), zeros without a floor.
     """
     if data.floor_m is None:
         return np.zeros(states.shape[0])
@@ -281,16 +270,19 @@ def qp_cost(config: MpcConfig, data: QpData, states: NDArray[np.float64],
             inputs: NDArray[np.float64], slacks_m: NDArray[np.float64],
             floor_slacks_m: NDArray[np.float64] | None = None) -> float:
     """
-    The QP's objective at a point (both backends' solutions are compared with it).
+    Return the QP's objective at a point (both backends' solutions are compared with it).
 
-    Args
+    Args:
     ----
     config: the planner's configuration (weights).
     data: the step's QP data (reference, v_0, active slots, floor).
-    states: (H + 1, 6); inputs: (H, 3); slacks_m: (H + 1,) the per-step slacks s_mu [m]
-        (they only enter the cost when an obstacle is present).
+    states: (H + 1, 6) states.
+    inputs: (H, 3) inputs.
+    slacks_m: (H + 1,) the per-step slacks s_mu [m] (they only enter the cost when an
+        obstacle is present).
     floor_slacks_m: (H + 1,) the floor's slacks f_mu [m]; None takes the smallest that
         ``states`` allow, :func:`floor_violations` (they only enter the cost with a floor).
+
     """
     error = states[:, POSITION] - data.reference
     tracking = float(np.sum(stage_weights(config)[:, None] * np.asarray(config.position_weight)

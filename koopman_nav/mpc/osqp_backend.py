@@ -36,13 +36,12 @@ changes its solution:
   metres, the penalty's linear cost rho = 1e3 is 10 to 50 times the tracking gradients
   (2 w_mu Q |r - p|: 100 at the terminal stage, 20 at the others, with the goal clipped to
   10 m), and OSQP, which scales the whole cost by 1 / ||q||_inf, then sees the tracking part of
-  the problem as almost flat, so its relative tolerances do not resolve it: at eps 3e-4 the
-  cost differed from the oracle's by up to 1.4e-3 relative in metres, 1.3e-4 with
-  slack_unit_m = 0.1 (H = 15, M = 5, the instances of ``koopman_nav.bench.mpc``).
+  the problem as almost flat, so its relative tolerances do not resolve it
+  (docs/design/mpc.md, "Slack unit").
 
 Each solve runs at ``eps_abs``/``eps_rel``; when it ends with a primal residual above
-``max_primal_residual_m`` (13 to 18 % of the solves with M = 10 and 5: polishing missed the
-active set, and eps_rel times row values of a few metres leaves millimetres), OSQP continues
+``max_primal_residual_m`` (polishing missed the active set, and eps_rel times row values of
+a few metres leaves millimetres; how often: docs/design/mpc.md, "OSQP tolerances"), OSQP continues
 from its iterate at ``refine_eps`` (within what is left of the time budget; should that fail,
 the first solution is kept), which bounds the constraint violations of the returned plan.
 """
@@ -70,9 +69,10 @@ class OsqpBackend:
     """
     The MPC QP as one OSQP problem, built for H and M_max in the constructor.
 
-    Args
+    Args:
     ----
     config: the planner's configuration.
+
     """
 
     def __init__(self, config: MpcConfig) -> None:
@@ -310,8 +310,10 @@ class OsqpBackend:
 
     def _floor_active(self, data: QpData) -> bool:
         """
-        Whether the floor rows can bind: a floor (data.floor_m None: none this step) within
-        the horizon's reach of z_0.
+        Tell whether the floor rows can bind.
+
+        They can when a floor (data.floor_m None: none this step) is within the horizon's reach
+        of z_0.
         """
         if not self._n_floor or data.floor_m is None:
             return False
@@ -319,7 +321,7 @@ class OsqpBackend:
         return bool(data.state[2] - reach <= data.floor_m)
 
     def _shifted(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """The previous primal and dual solution moved one step on, the last step repeated."""
+        """Return the previous primal and dual solution moved one step on, the last repeated."""
         if self._previous is None:
             return None
         z, y = self._previous
@@ -333,7 +335,7 @@ class OsqpBackend:
         """
         Update the QP with one step's data and solve it.
 
-        Args
+        Args:
         ----
         data: the step's QP data.
         warm_start: 'shift' (the previous solution one step on, the receding-horizon guess),
@@ -343,6 +345,7 @@ class OsqpBackend:
         Returns
         -------
         The solution; NaN arrays when OSQP returned none.
+
         """
         if warm_start not in WARM_STARTS:
             raise ValueError(f'warm_start: expected one of {WARM_STARTS}, got {warm_start!r}')

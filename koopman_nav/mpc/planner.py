@@ -52,6 +52,7 @@ class ObstaclePrediction:
     uncertainty_m: (H + 1,) extra distance per step [m], >= 0 (the prediction's calibrated
         error at that step), or None for none: the distance kept at step mu is then
         R + R_i + delta_i + uncertainty_m[mu].
+
     """
 
     positions: NDArray[np.float64]
@@ -115,6 +116,7 @@ class Plan:
     half_space_offsets_m: (K, H + 1) their right-hand sides: the plan keeps
         eta_i,mu^T p_mu >= offset_i,mu (up to the slack) [m].
     half_space_obstacles: (K,) the index of each kept obstacle in the ``obstacles`` given.
+
     """
 
     command: NDArray[np.float64]
@@ -139,12 +141,14 @@ class Plan:
 
 class MpcPlanner:
     """
-    Convex MPC of the paper (Sec. IV): soft obstacle half-spaces, a soft altitude floor, and
-    a safe fallback.
+    Convex MPC of the paper (Sec. IV).
 
-    Args
+    Soft obstacle half-spaces, a soft altitude floor, and a safe fallback.
+
+    Args:
     ----
     config: planner parameters; None uses the defaults.
+
     """
 
     def __init__(self, config: MpcConfig | None = None) -> None:
@@ -171,7 +175,7 @@ class MpcPlanner:
         """
         Validate the arguments and build the QP data of one step (see :meth:`plan`).
 
-        Args
+        Args:
         ----
         state: (6,) x_0, the state the plan starts from.
         goal, obstacles: as for :meth:`plan`.
@@ -181,6 +185,7 @@ class MpcPlanner:
         Returns
         -------
         The QP data and the number of obstacles dropped beyond M_max.
+
         """
         data, dropped, _ = self._qp_data(state, goal, obstacles, lead_s)
         return data, dropped
@@ -236,7 +241,7 @@ class MpcPlanner:
         """
         Plan one step.
 
-        Args
+        Args:
         ----
         state: (6,) measured UAV state [p (m), v (m/s)] in the ENU map frame.
         goal: (3,) goal position r [m].
@@ -256,6 +261,7 @@ class MpcPlanner:
         ------
         ValueError: a wrong shape, a non-finite state, goal or obstacle position, a negative
             radius or margin; the message names the argument.
+
         """
         start_state = self.lead_state(state, previous_command)
         lead = self.config.command_latency_s
@@ -311,8 +317,10 @@ class MpcPlanner:
     def lead_state(self, state: ArrayLike, previous_command: ArrayLike | None = None
                    ) -> NDArray[np.float64]:
         """
+        Return the state a plan starts from.
+
         The measured state propagated over ``command_latency_s`` under the command in force
-        (see :meth:`plan`): the state a plan starts from (the state itself without latency).
+        (see :meth:`plan`); the state itself without latency.
         """
         state = _vector(state, STATE_DIM, 'state')
         if self.config.command_latency_s == 0.0:
@@ -329,9 +337,11 @@ class MpcPlanner:
                   solver_status: str, solve_time_s: float, dropped: int,
                   obstacles: Sequence[ObstaclePrediction] = ()) -> Plan:
         """
-        The previous plan shifted one step if it is still feasible, else the escape that
-        keeps the most clearance from ``obstacles`` (koopman_nav.mpc.fallback; braking is one
-        of its candidates).
+        Return the fallback plan.
+
+        The previous plan shifted one step if it is still feasible, else the escape that keeps
+        the most clearance from ``obstacles`` (koopman_nav.mpc.fallback; braking is one of its
+        candidates).
         """
         horizon = self.config.horizon_steps
         previous = self._last_plan
@@ -368,10 +378,7 @@ class MpcPlanner:
 
     def _feasible(self, data: QpData, states: NDArray[np.float64],
                   inputs: NDArray[np.float64]) -> bool:
-        """
-        True if ``states``/``inputs`` meet this step's hard bounds, every half-space and the
-        floor.
-        """
+        """Tell whether ``states``/``inputs`` meet the step's hard bounds, half-spaces, floor."""
         tolerance = FEASIBILITY_TOLERANCE
         gain = np.asarray(self.config.velocity_gain_per_s)
         velocity = states[:, VELOCITY]
@@ -385,8 +392,10 @@ class MpcPlanner:
 
 def _max_violation(data: QpData, states: NDArray[np.float64]) -> float:
     """
-    Largest d_i + eta^T p_i,mu - eta^T p_mu over the active obstacle rows and
-    z_min - z_mu over the steps, or 0 [m].
+    Return the largest constraint violation [m], or 0.
+
+    The largest of d_i + eta^T p_i,mu - eta^T p_mu over the active obstacle rows and
+    z_min - z_mu over the steps.
     """
     floor = float(floor_violations(data, states).max())
     if not data.active.any():
@@ -398,8 +407,9 @@ def _max_violation(data: QpData, states: NDArray[np.float64]) -> float:
 
 def _interpolated(centres: NDArray[np.float64], steps: float) -> NDArray[np.float64]:
     """
-    (M, H + 1, 3) centres at mu + ``steps`` (0 <= steps <= 1): linear between the samples,
-    along the last step past mu = H.
+    Return the (M, H + 1, 3) centres at mu + ``steps`` (0 <= steps <= 1).
+
+    Linear between the samples, along the last step past mu = H.
     """
     if steps == 0.0:
         return centres
@@ -436,4 +446,3 @@ def _obstacles(obstacles: Sequence[ObstaclePrediction], horizon: int
                              f'(H + 1 = {horizon + 1}), got {obstacle.positions.shape}')
         checked.append(obstacle)
     return checked
-

@@ -45,9 +45,9 @@ DODECAHEDRON_NORMALS = _dodecahedron_normals()
 def select_normals(uav_position_m: NDArray[np.float64], obstacle_positions_m: NDArray[np.float64],
                    polytope: str = 'dodecahedron') -> NDArray[np.float64]:
     """
-    The normal eta_i,mu of the half-space kept for each obstacle and step.
+    Return the normal eta_i,mu of the half-space kept for each obstacle and step.
 
-    Args
+    Args:
     ----
     uav_position_m: (3,) p_0, the current UAV position [m].
     obstacle_positions_m: (..., 3) predicted obstacle centres p_i,mu [m], e.g. (M, H + 1, 3).
@@ -57,6 +57,7 @@ def select_normals(uav_position_m: NDArray[np.float64], obstacle_positions_m: ND
     Returns
     -------
     (..., 3) unit normals, pointing from the obstacle towards the UAV's side.
+
     """
     offsets = np.asarray(uav_position_m, dtype=np.float64) - obstacle_positions_m
     faces = DODECAHEDRON_NORMALS[np.argmax(offsets @ DODECAHEDRON_NORMALS.T, axis=-1)]

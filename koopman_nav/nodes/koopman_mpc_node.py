@@ -101,8 +101,9 @@ class KoopmanMpcNode(Node):
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         """
-        Validate and apply a runtime change of the goal, the speed bound or the margin; a
-        refusal says why (ros2 param set prints it).
+        Validate and apply a runtime change of the goal, the speed bound or the margin.
+
+        A refusal says why (ros2 param set prints it).
         """
         goal = self.goal
         changes = {}

@@ -2,7 +2,7 @@
 Parameters of the perception pipeline: one frozen, validated dataclass (no rclpy).
 
 The defaults were chosen with ``python -m koopman_nav.bench.perception`` on the simulator's
-scans (16 channels, 0.01 m range noise); the figures are in that module's docstring.
+scans (16 channels, 0.01 m range noise): docs/design/perception.md.
 """
 
 from __future__ import annotations
@@ -44,9 +44,8 @@ class PerceptionConfig:
     voxel_max_points: downsample only when more points than this remain after the ground.
     cluster_eps_m: DBSCAN neighbourhood radius [m] (open3d ``cluster_dbscan``). It must span
         the gap between two LiDAR rings on an obstacle (2 degrees apart with 16 channels over
-        30 degrees: 0.35 m at 10 m), or far obstacles split into one cluster per ring. Measured
-        over 40 s of the paper's mission (seed 1): 0.4 m made 23 tracks for 3 obstacles,
-        0.7 m 8, with centre errors 0.072 -> 0.011 m mean; on crowd_ten 49 -> 19 tracks.
+        30 degrees: 0.35 m at 10 m), or far obstacles split into one cluster per ring
+        (docs/design/perception.md, "Cluster radius").
     cluster_min_neighbours: DBSCAN core-point neighbour count.
     min_cluster_points: clusters with fewer points are dropped.
     centre_estimator: 'sphere_fit' (least-squares sphere, the measured better one) or
@@ -57,6 +56,7 @@ class PerceptionConfig:
     sphere_fit_max_radius_m: a fitted radius [m] larger than this falls back to the centroid.
     sphere_fit_max_condition: a fit whose Gauss-Newton system is worse conditioned (the points
         lie on an arc of one or two beams) falls back to the horizontal circle fit.
+
     """
 
     self_filter_shape: str = 'sphere'
@@ -122,5 +122,3 @@ class PerceptionConfig:
         """
         return cls(**config_options(parameters, prefix, (f.name for f in fields(cls)),
                                     'perception option'))
-
-

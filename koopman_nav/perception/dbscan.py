@@ -1,13 +1,13 @@
 """
 DBSCAN with the labels of open3d's ``PointCloud.cluster_dbscan``, single-threaded.
 
-open3d's DBSCAN runs on an OpenMP team: on a machine with fewer free cores than threads its
-calls on the few hundred obstacle returns of a scan took from 1 to 58 ms (p99), 14-22 ms at the
-median under a load of 16 (``docs/profile.md``). Here one ``scipy.spatial.cKDTree`` query of the
-NEAREST_EDGES nearest points within eps gives the core points, the edges that seed the
-clusters (``scipy.sparse.csgraph.connected_components``) and the border points' neighbours;
-components are then joined where two of them come within eps (which the nearest edges may have
-missed), checked only for components whose boxes, grown by eps, overlap.
+open3d's DBSCAN runs on an OpenMP team, whose calls stall on a machine with fewer free cores
+than threads (docs/design/perception.md, "Single-threaded DBSCAN"). Here one
+``scipy.spatial.cKDTree`` query of the NEAREST_EDGES nearest points within eps gives the core
+points, the edges that seed the clusters (``scipy.sparse.csgraph.connected_components``) and
+the border points' neighbours; components are then joined where two of them come within eps
+(which the nearest edges may have missed), checked only for components whose boxes, grown by
+eps, overlap.
 
 The labels are open3d's, point for point (``test/test_dbscan.py`` compares them):
 
@@ -78,8 +78,10 @@ def dbscan_labels(points: ArrayLike, eps: float, min_points: int) -> NDArray[np.
 def _core_components(points: NDArray[np.float64], eps: float, first: NDArray[np.int64],
                      second: NDArray[np.int64]) -> NDArray[np.int64]:
     """
-    (C,) component of each core point in the graph of pairs closer than ``eps``, from the
-    pairs (``first``, ``second``) among each point's nearest neighbours.
+    Return the (C,) component of each core point.
+
+    Components of the graph of pairs closer than ``eps``, from the pairs (``first``,
+    ``second``) among each point's nearest neighbours.
 
     Listing every pair is what makes DBSCAN slow on dense returns (hundreds of neighbours per
     point); the components need far fewer edges. The NEAREST_EDGES nearest neighbours within

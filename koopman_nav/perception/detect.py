@@ -34,8 +34,10 @@ FIT_CENTROID, FIT_CIRCLE, FIT_SPHERE = 0, 1, 2  # how a detection's centre was e
 @dataclass(frozen=True)
 class Pose:
     """
-    The sensor pose in ``map`` at the scan time: ``position`` (3,) [m], ``orientation_xyzw``
-    (4,) unit quaternion (x, y, z, w) of the sensor frame (x forward, y left, z up).
+    The sensor pose in ``map`` at the scan time.
+
+    ``position`` (3,) [m], ``orientation_xyzw`` (4,) unit quaternion (x, y, z, w) of the
+    sensor frame (x forward, y left, z up).
     """
 
     position: NDArray[np.float64]
@@ -54,7 +56,7 @@ class Pose:
         object.__setattr__(self, 'orientation_xyzw', orientation / np.linalg.norm(orientation))
 
     def rotation(self) -> NDArray[np.float64]:
-        """The (3, 3) rotation from the sensor frame to ``map``."""
+        """Return the (3, 3) rotation from the sensor frame to ``map``."""
         x, y, z, w = self.orientation_xyzw
         return np.array([
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -108,7 +110,7 @@ class Detections:
 
 
 def empty_detections(stats: DetectionStats | None = None) -> Detections:
-    """Detections with no obstacle."""
+    """Return detections with no obstacle."""
     return Detections(np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64),
                       np.zeros(0, np.int64), stats or DetectionStats())
 
@@ -118,7 +120,7 @@ def detect(points_sensor: ArrayLike, pose: Pose, config: PerceptionConfig | None
     """
     Detect the obstacles of one scan.
 
-    Args
+    Args:
     ----
     points_sensor: (N, 3) returns [m] in the sensor frame; NaN or inf rows are dropped.
     pose: the sensor pose in ``map`` at the scan time.
@@ -131,6 +133,7 @@ def detect(points_sensor: ArrayLike, pose: Pose, config: PerceptionConfig | None
     Raises
     ------
     ValueError when ``points_sensor`` is not an (N, 3) array of numbers.
+
     """
     config = config or PerceptionConfig()
     times: dict[str, float] = {}
@@ -202,7 +205,7 @@ def _self_mask(points: NDArray[np.float64], config: PerceptionConfig) -> NDArray
 def _ground_plane(points: NDArray[np.float64], sensor: NDArray[np.float64],
                   config: PerceptionConfig) -> NDArray[np.float64] | None:
     """
-    The accepted ground plane (4,) with unit normal pointing up, or None.
+    Return the accepted ground plane (4,) with unit normal pointing up, or None.
 
     RANSAC runs on the points at least ``ground_min_clearance_m`` below the sensor (an even
     stride of at most ``ground_ransac_max_points`` of them); the plane must be within
@@ -233,13 +236,13 @@ def _ground_plane(points: NDArray[np.float64], sensor: NDArray[np.float64],
 
 def _clusters(points: NDArray[np.float64], config: PerceptionConfig
               ) -> tuple[list[NDArray[np.float64]], int]:
-    """The clusters (each (K, 3)) with at least ``min_cluster_points``, and how many were not."""
+    """Return the clusters (each (K, 3)) of at least ``min_cluster_points``, and how many not."""
     if points.shape[0] == 0:
         return [], 0
     if points.shape[0] > config.voxel_max_points:
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
         points = np.asarray(cloud.voxel_down_sample(config.voxel_size_m).points)
-    # open3d's cluster_dbscan labels, about ten times faster (koopman_nav.perception.dbscan)
+    # open3d's cluster_dbscan labels, single-threaded (docs/design/perception.md)
     labels = dbscan_labels(points, config.cluster_eps_m, config.cluster_min_neighbours)
     keep = labels != NOISE_LABEL
     labels, points = labels[keep], points[keep]
@@ -276,7 +279,7 @@ def _centre(cluster: NDArray[np.float64], sensor: NDArray[np.float64],
 
 def _plausible(fit: SphereFit | None, centroid: NDArray[np.float64],
                sensor: NDArray[np.float64], config: PerceptionConfig) -> bool:
-    """True if a sphere (3-D centre) or circle (2-D centre) fit passes the tests of _centre."""
+    """Tell whether a sphere (3-D centre) or circle (2-D centre) fit passes _centre's tests."""
     if fit is None:
         return False
     dim = fit.centre.shape[0]

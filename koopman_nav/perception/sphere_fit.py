@@ -25,8 +25,10 @@ MAX_CONDITION = 1e12  # [-] a Gauss-Newton system worse than this is singular (r
 @dataclass(frozen=True)
 class SphereFit:
     """
-    A fitted sphere or circle: ``centre`` (3,) or (2,) [m], ``radius`` [m], ``rms_m`` RMS
-    residual [m], ``condition`` the condition number of the final Gauss-Newton system.
+    A fitted sphere or circle.
+
+    ``centre`` (3,) or (2,) [m], ``radius`` [m], ``rms_m`` RMS residual [m], ``condition``
+    the condition number of the final Gauss-Newton system.
     """
 
     centre: NDArray[np.float64]
@@ -42,6 +44,7 @@ def fit_sphere(points: NDArray[np.float64]) -> SphereFit | None:
     Returns
     -------
     The geometric least-squares sphere, or None when the system is singular or not finite.
+
     """
     return _fit(points, MIN_SPHERE_POINTS)
 
@@ -53,6 +56,7 @@ def fit_circle_xy(points: NDArray[np.float64]) -> SphereFit | None:
     Returns
     -------
     The fit with a (2,) centre (x, y), or None when degenerate (K < 3, collinear).
+
     """
     return _fit(np.ascontiguousarray(points[:, :2]), MIN_CIRCLE_POINTS)
 

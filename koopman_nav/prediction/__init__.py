@@ -33,7 +33,7 @@ def forecast(history: ArrayLike, steps: int, *, ts: float = 0.2, method: str = '
     """
     Predict an obstacle's positions ``steps`` samples past the end of ``history``.
 
-    Args
+    Args:
     ----
     history: (N, 3) raw, noisy positions [m] sampled every ``ts`` seconds, oldest first.
     steps: number of future samples, >= 1.
@@ -54,6 +54,7 @@ def forecast(history: ArrayLike, steps: int, *, ts: float = 0.2, method: str = '
     ------
     ValueError: bad history, steps, ts, method or option. Too little history is not an error:
         the Koopman method then falls back to constant velocity or constant position.
+
     """
     history = as_history(history)
     steps = check_steps(steps)

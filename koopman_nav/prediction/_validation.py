@@ -11,9 +11,11 @@ def as_history(history: ArrayLike, name: str = 'history') -> NDArray[np.float64]
     """
     Return ``history`` as a float (N, 3) array, or raise ValueError saying what is wrong.
 
-    Args
+    Args:
     ----
     history: (N, 3) obstacle positions [m], oldest first; N >= 1.
+    name: what the error messages call it.
+
     """
     try:
         array = np.asarray(history, dtype=np.float64)

@@ -19,7 +19,7 @@ def constant_velocity_forecast(history: NDArray[np.float64], steps: int, ts: flo
     """
     Extrapolate a least-squares line fit of the newest ``window`` samples of ``history``.
 
-    Args
+    Args:
     ----
     history: (N, 3) positions [m] every ``ts`` seconds, oldest first, N >= 1 (validated).
     steps: samples to predict.
@@ -29,6 +29,7 @@ def constant_velocity_forecast(history: NDArray[np.float64], steps: int, ts: flo
     Returns
     -------
     (steps, 3) positions [m] at k+1 ... k+steps, from the fitted position at k.
+
     """
     if isinstance(window, bool) or not isinstance(window, int) or window < 2:
         raise ValueError(f'window: expected an integer >= 2, got {window!r}')

@@ -6,11 +6,11 @@ Two presets fill whatever is not given explicitly:
 - ``'paper'``, the pipeline of Bueno et al. as written: O = 10 snapshot vectors 1 s apart, the
   delay embedding [p(k), p(k-3), p(k-6)], the psi_pva lift, K_tilde = O[:, 1:] pinv(O[:, :-1]),
   K = K_tilde^(Ts / T_kappa), the lifted recursive rollout;
-- ``'default'``, the configuration our prediction benchmark measured best (see the README): every
-  consecutive pair of a 25-vector window is a snapshot, so K is fitted at Ts with no fractional
-  power; a seven-lag embedding 1 s apart; a rank-5 truncated pseudo-inverse; a constant
-  observable; and an online choice of the lag spacing and smoothing window by validation on the
-  predictor's own buffer.
+- ``'default'``, the configuration the prediction benchmark measured best
+  (docs/design/prediction.md, "The default preset"): every consecutive pair of a 25-vector
+  window is a snapshot, so K is fitted at Ts with no fractional power; a seven-lag embedding
+  1 s apart; a rank-5 truncated pseudo-inverse; a constant observable; and an online choice
+  of the lag spacing and smoothing window by validation on the predictor's own buffer.
 """
 
 from __future__ import annotations
@@ -35,20 +35,22 @@ _MAX_FIT_SAMPLES = 10000  # [samples] bound of min_fit_samples and warmup_min_sa
 
 # Fields a preset sets; anything given explicitly beside the preset overrides it.
 _PRESET_VALUES: dict[str, dict[str, object]] = {
-    'paper': dict(history_vectors=10, delay_lags=(0, 3, 6), lifting='pva',
-                  constant_observable=False, snapshots='kappa', rank=0, rollout='lifted',
-                  savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=math.pi,
-                  max_growth_per_s=math.inf, select_lag_spacings=(), select_savgol_windows=(),
-                  select_ranks=(), select_constant_velocity=False, warmup_lags=(),
-                  warmup_ranks=(), warmup_min_samples=0, mixture_cv_windows=(),
-                  mixture_position_windows=(), mixture_damping_s=()),
-    'default': dict(history_vectors=25, delay_lags=(0, 5, 10, 15, 20, 25, 30), lifting='p',
-                    constant_observable=True, snapshots='all', rank=5, rollout='lifted',
-                    savgol_window=11, savgol_polyorder=3, max_eigen_phase_rad=0.75 * math.pi,
-                    max_growth_per_s=1.1, select_lag_spacings=(), select_savgol_windows=(),
-                    select_ranks=(), select_constant_velocity=False, warmup_lags=(0, 3, 6),
-                    warmup_ranks=(3, 5), warmup_min_samples=12, mixture_cv_windows=(6, 10),
-                    mixture_position_windows=(1, 3), mixture_damping_s=(1.0, 2.0, 4.0)),
+    'paper': {
+        'history_vectors': 10, 'delay_lags': (0, 3, 6), 'lifting': 'pva',
+        'constant_observable': False, 'snapshots': 'kappa', 'rank': 0, 'rollout': 'lifted',
+        'savgol_window': 11, 'savgol_polyorder': 3, 'max_eigen_phase_rad': math.pi,
+        'max_growth_per_s': math.inf, 'select_lag_spacings': (), 'select_savgol_windows': (),
+        'select_ranks': (), 'select_constant_velocity': False, 'warmup_lags': (),
+        'warmup_ranks': (), 'warmup_min_samples': 0, 'mixture_cv_windows': (),
+        'mixture_position_windows': (), 'mixture_damping_s': ()},
+    'default': {
+        'history_vectors': 25, 'delay_lags': (0, 5, 10, 15, 20, 25, 30), 'lifting': 'p',
+        'constant_observable': True, 'snapshots': 'all', 'rank': 5, 'rollout': 'lifted',
+        'savgol_window': 11, 'savgol_polyorder': 3, 'max_eigen_phase_rad': 0.75 * math.pi,
+        'max_growth_per_s': 1.1, 'select_lag_spacings': (), 'select_savgol_windows': (),
+        'select_ranks': (), 'select_constant_velocity': False, 'warmup_lags': (0, 3, 6),
+        'warmup_ranks': (3, 5), 'warmup_min_samples': 12, 'mixture_cv_windows': (6, 10),
+        'mixture_position_windows': (1, 3), 'mixture_damping_s': (1.0, 2.0, 4.0)},
 }
 
 
@@ -59,7 +61,7 @@ class KoopmanConfig:
 
     Attributes
     ----------
-    preset: 'default' (measured best, see the README) or 'paper' (the paper's literal pipeline).
+    preset: 'default' (measured best) or 'paper' (the paper's literal pipeline).
     ts: sampling period of the position history [s] (the paper: Ts = 0.2 s).
     koopman_period_s: spacing T_kappa of the paper's snapshot vectors [s] (the paper: 1 s),
         rounded to a whole number of samples (:attr:`kappa_samples`).
@@ -93,45 +95,37 @@ class KoopmanConfig:
         ``delay_lags``, ``savgol_window`` and ``rank`` are always candidates, and first; when
         the grid holds nothing else there is no selection.
     select_savgol_windows: candidate Savitzky-Golay windows [samples].
-    select_ranks: candidate truncation ranks (0: no truncation). Measured (README, ablation):
-        adding 0 improves lemniscates (0.60 -> 0.43 m) but adds instants above 5 m, so the
-        default validates rank 5 only.
+    select_ranks: candidate truncation ranks (0: no truncation). The default validates rank 5
+        only (why: docs/design/prediction.md, "Candidate ranks").
     select_constant_velocity: also validate the constant-velocity prediction, and use it when
         it predicts the buffer's newer samples better than every Koopman candidate (motion
         that no linear model of the buffer explains, such as random turns).
     warmup_lags: delay lags [samples] used while the history is too short for ``delay_lags``
         (a newly seen obstacle): the shorter embedding fits from ``warmup_min_samples`` (2.2 s)
         instead of 11.4 s of history, and beats constant velocity long before the full one can
-        fit (measured with 30 samples, 6 s: circle R = 2 m at 2 m/s 0.58 m RMSE against
-        4.7 m). Empty: constant velocity until the history is long enough.
+        fit (docs/design/prediction.md, "Warm-up"). Empty: constant velocity until the
+        history is long enough.
     warmup_ranks: truncation ranks of the warm-up fit, the first tried first: they are
         validated like the grid once the history holds a validation horizon beyond
         ``warmup_min_samples``, and before that each is tried in this order until one is
         usable. Empty: the warm-up fits at ``rank``. Rank 3 (one rotation and the constant)
         fits a circle or a line from few samples, where the rank-5 fit of a short noisy
-        history often has a growing mode: over 27 closed-loop runs (9 scenarios x 3 seeds)
-        the growth guard rejected 35 % of the rank-5 warm-up fits, and ranks (3, 5) from 12
-        samples on predict the tracks younger than 57 samples at 1.39 m RMSE (share 60 %)
-        against 1.74 m (rank 5 from 21 samples on, share 26 %), 1.42 m for (5, 3) and
-        2.11 m for constant velocity (replayed on the runs' histories).
+        history often has a growing mode (docs/design/prediction.md, "Warm-up ranks").
     warmup_min_samples: fewest samples with which the warm-up fit is attempted; 0 means the
         warm-up lags' own minimum (``min_samples``: 21 for lags 0, 3, 6).
     warmup_refit_every_sample: during the warm-up, :class:`KoopmanPredictor` refits before a
         prediction whenever samples arrived since its last fit, instead of only when refit()
-        is called (every T_kappa): a fit on a dozen samples changes with each one. In closed
-        loop a 1-s-old warm-up fit extrapolated the rising centre of a half-seen cylinder to
-        5 m above it and the UAV hit the cylinder in 4 runs of 5; refitting every sample
-        flew 5 of 5 (python -m koopman_nav.bench.closed_loop, scenario cylinder).
+        is called (every T_kappa): a fit on a dozen samples changes with each one
+        (docs/design/prediction.md, "Warm-up refits").
     min_fit_samples: fewest samples with which a fit of this configuration is attempted; 0
         means max(delay_lags) + T_kappa / Ts + the lift dimension (set by the warm-up to
         ``warmup_min_samples``).
     validation_steps: horizon [samples] of the validation of the candidates.
     validation_origins: number of validation origins, ``validation_steps`` apart, newest first.
     validation_min_samples: fewest samples of history before a validation origin for it to be
-        scored (besides the candidate's ``min_samples``). A warm-up fit validated on a dozen
-        samples ranks its candidates by chance: over the same closed-loop runs, scoring from
-        27 samples on gave 1.38 m RMSE over every prediction against 1.41 m from 12 on (21:
-        1.38 m, 33: 1.40 m). The full embedding needs more (57) anyway.
+        scored (besides the candidate's ``min_samples``): a warm-up fit validated on a dozen
+        samples ranks its candidates by chance (docs/design/prediction.md, "Validation
+        start").
     selection_margin: relative validation-RMSE improvement another candidate needs to replace
         the first (the configured lags and smoothing window).
     selection_period_s: how often [s] :class:`KoopmanPredictor` repeats the selection; a
@@ -167,10 +161,8 @@ class KoopmanConfig:
         quantile level by gamma (miss - (1 - coverage)), so that the share of misses follows
         the target when the motion changes character; 0: the fixed level ``coverage``.
     radius_noise_factor: multiple of the estimated noise variance taken out of each squared
-        quantile. Where the noise dominates the error, 3 (the mean 3-D noise power) leaves the
-        radius too wide (circles at sigma = 0.05 m: 99 % inside for 90 %) and chi2_3(0.9) = 6.25
-        too narrow (72 %); 4.5 measured within 3 points on circles, eights and lines
-        (docs/prediction.md).
+        quantile (why 4.5: docs/design/prediction.md, "Radius noise factor").
+
     """
 
     preset: str = 'default'
@@ -351,7 +343,7 @@ class KoopmanConfig:
 
     @property
     def window_samples(self) -> int:
-        """Samples of history one fit uses (the newest ones)."""
+        """Return the samples of history one fit uses (the newest ones)."""
         return self.kappa_samples * (self.history_vectors - 1) + max(self.delay_lags) + 1
 
     @property
@@ -371,20 +363,22 @@ class KoopmanConfig:
 
     @property
     def expert_names(self) -> tuple[str, ...]:
-        """The experts of the online mixture, the Koopman prediction first."""
+        """Return the experts of the online mixture, the Koopman prediction first."""
         return expert_names(self.mixture_cv_windows, self.mixture_position_windows,
                             self.mixture_damping_s)
 
     @property
     def selects(self) -> bool:
-        """True if the predictor chooses among candidate configurations online."""
+        """Tell whether the predictor chooses among candidate configurations online."""
         return self.select_constant_velocity or len(_candidates(self)) > 1
 
     def for_history(self, samples: int) -> 'KoopmanConfig':
         """
-        The configuration to use with ``samples`` of history: this one, or while the history
-        is shorter than it needs, the warm-up one (``warmup_lags``, ``warmup_ranks`` as its only
-        candidates, at least ``warmup_min_samples``).
+        Return the configuration to use with ``samples`` of history.
+
+        This one, or while the history is shorter than it needs, the warm-up one
+        (``warmup_lags``, ``warmup_ranks`` as its only candidates, at least
+        ``warmup_min_samples``).
         """
         if samples >= self.min_samples or not self.warmup_lags:
             return self
@@ -392,7 +386,7 @@ class KoopmanConfig:
 
     def candidates(self) -> tuple['KoopmanConfig', ...]:
         """
-        The configurations the online selection validates (just this one without selection).
+        Return the configurations the online selection validates (this one without selection).
 
         Candidate lags keep the number of lags: spacing s gives (0, s, 2 s, ...).
         """
@@ -403,7 +397,7 @@ class KoopmanConfig:
 @functools.lru_cache(maxsize=64)
 def _candidates(config: KoopmanConfig) -> tuple[KoopmanConfig, ...]:
     """
-    The grid of lag spacings x smoothing windows x ranks, the configured values first.
+    Return the grid of lag spacings x smoothing windows x ranks, configured values first.
 
     Every candidate reads the same history as the configuration itself (its window_samples):
     longer lags leave room for fewer T_kappa-spaced vectors, so history_vectors shrinks to fit.

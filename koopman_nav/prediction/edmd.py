@@ -50,6 +50,7 @@ class KoopmanModel:
     origin: (3,) position [m] subtracted from every position before the fit.
     singular_values: singular values of the snapshot matrix, largest first.
     reduced: (M, E, e, C) of the reduced rollout (see :func:`_reduced_rollout`), or None.
+
     """
 
     factors: tuple[NDArray[np.float64], NDArray[np.float64]]
@@ -90,7 +91,7 @@ class KoopmanModel:
 
     @property
     def rollout_offset(self) -> NDArray[np.float64]:
-        """g (n_s,) of the one-step rollout map."""
+        """Return g (n_s,) of the one-step rollout map."""
         return self._rollout_map[1]
 
     @property
@@ -153,13 +154,15 @@ def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: i
 
     Works on the Gram matrix x^T x (d x d) instead of x (n x d): its eigenvectors are x's right
     singular vectors and its eigenvalues their squares, and the symmetric eigensolver on it is
-    2-3 times faster than an SVD of x, the largest cost of the fit. Singular values below
+    faster than an SVD of x, the largest cost of the fit (docs/design/prediction.md, "Gram
+    matrix"). Singular values below
     ``rcond`` times the largest are dropped.
 
     Returns
     -------
     (u, w, singular_values, kept): K^T = w u^T, i.e. K = u w^T, with u, w of shape (d, kept);
     the singular values largest first (only the top ``rank`` are computed when rank > 0).
+
     """
     gram = x.T @ x
     dim = gram.shape[0]
@@ -191,11 +194,11 @@ def fractional_power(matrix: NDArray[np.float64], exponent: float,
     """
     Real part of matrix^exponent, by eigendecomposition (Schur-Pade when that is ill-posed).
 
-    The eigendecomposition costs about 0.05 ms on a 9 x 9 matrix, against 2.3 ms for
-    ``scipy.linalg.fractional_matrix_power``; the two agree to 1e-10 when the eigenvectors are
-    well conditioned, and the Schur-Pade algorithm takes over when they are not. Raises FitError
-    when an eigenvalue that matters (above 1e-3 of the largest) turns by more than
-    ``max_phase_rad`` per application: its principal root would then alias the motion.
+    The eigendecomposition is far cheaper than ``scipy.linalg.fractional_matrix_power``
+    (docs/design/prediction.md, "Fractional power"); the two agree to 1e-10 when the
+    eigenvectors are well conditioned, and the Schur-Pade algorithm takes over when they are
+    not. Raises FitError when an eigenvalue that matters (above 1e-3 of the largest) turns by
+    more than ``max_phase_rad`` per application: its principal root would then alias the motion.
     """
     eigenvalues, eigenvectors = np.linalg.eig(matrix)
     if max_phase_rad < math.pi:
@@ -263,7 +266,7 @@ def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Koopman
 def _rollout_map(operator: NDArray[np.float64], lift: LinearLift, lags: tuple[int, ...],
                  rollout: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """
-    The affine map s' = F s + g that one rollout step applies to the rollout state s.
+    Return the affine map s' = F s + g one rollout step applies to the rollout state s.
 
     'lifted': s = theta and theta' = psi^-1(K psi(theta)), affine since psi is.
     'shift': s = [p(k); p(k-1); ...; p(k - max lag)]; the newest position is the first block of
@@ -301,7 +304,7 @@ def _reduced_rollout(u: NDArray[np.float64], w: NDArray[np.float64], lift: Linea
 
 
 def _augmented(matrix: NDArray[np.float64], offset: NDArray[np.float64]) -> NDArray[np.float64]:
-    """[[A, b], [0, 1]]: the affine map x' = A x + b as one linear map on [x; 1]."""
+    """Return [[A, b], [0, 1]]: the affine map x' = A x + b as one linear map on [x; 1]."""
     size = matrix.shape[0]
     augmented = np.zeros((size + 1, size + 1))
     augmented[:size, :size] = matrix
@@ -312,7 +315,7 @@ def _augmented(matrix: NDArray[np.float64], offset: NDArray[np.float64]) -> NDAr
 
 def rollout_state(smoothed: NDArray[np.float64], model: KoopmanModel, config: KoopmanConfig
                   ) -> NDArray[np.float64]:
-    """The rollout state s of the newest sample of ``smoothed`` (L, 3), relative to the origin."""
+    """Return the rollout state s of the newest sample of ``smoothed`` (L, 3), origin-relative."""
     lags = config.delay_lags
     if config.rollout == 'lifted':
         return (smoothed[-1 - np.asarray(lags)] - model.origin).reshape(-1)

@@ -90,6 +90,7 @@ def gp_forecast(
     ------
     ValueError
         If ``steps`` < 1, ``ts`` <= 0 or ``window_s`` <= 0.
+
     """
     if steps < 1:
         raise ValueError(f'steps must be >= 1, got {steps}')
@@ -142,9 +143,10 @@ def _kernel(
 
 class WarmStartGP:
     """
-    The GP baseline as a user would build it for speed: one multi-output fit of the three
-    axes (shared kernel, each axis normalised), hyper-parameters optimised from the previous
-    fit's values instead of a fixed start. One instance per obstacle.
+    The GP baseline as a user would build it for speed; one instance per obstacle.
+
+    One multi-output fit of the three axes (shared kernel, each axis normalised),
+    hyper-parameters optimised from the previous fit's values instead of a fixed start.
 
     Same kernel, bounds and window semantics as :func:`gp_forecast`.
     """
@@ -160,7 +162,7 @@ class WarmStartGP:
 
     def forecast(self, history: NDArray[np.float64], steps: int, ts: float
                  ) -> NDArray[np.float64]:
-        """(steps, 3) predictive mean at +ts ... +steps ts; the fitted kernel starts the next."""
+        """Return the (steps, 3) mean at +ts ... +steps ts; the fitted kernel starts the next."""
         positions = np.asarray(history, dtype=np.float64)
         t_rel_s = ts * (np.arange(positions.shape[0]) - (positions.shape[0] - 1))
         if self.window_s is not None:

@@ -66,6 +66,7 @@ class Forecast:
     ``method`` and ``fallback_reason`` describe the Koopman expert; ``positions`` is the
     mixture's combination of it with the baseline experts (the Koopman prediction alone when
     the configuration lists no baseline expert).
+
     """
 
     positions: NDArray[np.float64]
@@ -89,6 +90,7 @@ class Selection:
     scores: validation RMSE [m] of every candidate (inf: unusable), in candidate order.
     constant_velocity_score: validation RMSE [m] of constant velocity, or None if not validated.
     margin: relative improvement constant velocity needs over the best candidate to be used.
+
     """
 
     ranked: tuple[KoopmanConfig, ...]
@@ -99,7 +101,7 @@ class Selection:
     @property
     def prefers_constant_velocity(self) -> bool:
         """
-        True if constant velocity validated clearly better than every usable Koopman candidate.
+        Tell whether constant velocity validated clearly better than every usable candidate.
 
         With no usable candidate the Koopman fits are tried anyway, so their reasons are told.
         """
@@ -111,7 +113,7 @@ class Selection:
 
     @property
     def config(self) -> KoopmanConfig:
-        """The best-ranked candidate."""
+        """Return the best-ranked candidate."""
         return self.ranked[0]
 
 
@@ -122,7 +124,7 @@ def _smoothed(history: NDArray[np.float64], config: KoopmanConfig) -> NDArray[np
 
 def _roll(model: KoopmanModel, smoothed: NDArray[np.float64], steps: int,
           config: KoopmanConfig) -> NDArray[np.float64]:
-    """The model's prediction from the newest smoothed samples; FitError if not physical."""
+    """Return the model's prediction from the newest smoothed samples; FitError if unphysical."""
     predictions = rollout(model, rollout_state(smoothed, model, config), steps)
     check_speed(smoothed[-1], predictions, config.ts, config.max_speed_m_s)
     return predictions
@@ -187,11 +189,14 @@ def select_config(history: NDArray[np.float64], config: KoopmanConfig) -> Select
               for candidate in candidates]
     cv_score = None
     if config.select_constant_velocity:
-        cv_score = _validation_rmse(history, config, lambda past, steps: (
-            constant_velocity_forecast(past, steps, config.ts, window=config.fallback_window,
-                                       max_speed_m_s=config.max_speed_m_s)),
-            max(min(candidate.min_samples for candidate in candidates),
-                config.validation_min_samples))
+        def cv_forecast(past, steps):
+            return constant_velocity_forecast(past, steps, config.ts,
+                                              window=config.fallback_window,
+                                              max_speed_m_s=config.max_speed_m_s)
+
+        cv_score = _validation_rmse(history, config, cv_forecast,
+                                    max(min(candidate.min_samples for candidate in candidates),
+                                        config.validation_min_samples))
     # The first candidate (the configured lags and window) ranks first unless another predicts
     # the newer samples clearly better: where all are at the noise floor the choice would be
     # noise. The others follow by score, and unusable ones come last.
@@ -252,10 +257,11 @@ def _koopman_forecast(history: NDArray[np.float64], steps: int, config: KoopmanC
 def _replayed_forecast(history: NDArray[np.float64], steps: int, config: KoopmanConfig
                        ) -> Forecast:
     """
-    Run a :class:`KoopmanPredictor` over the history as the node would (refit every
-    T_kappa, ending on a refit; a prediction every sample over the newest
-    ``mixture_replay_samples``), so that the mixture's weights and the radius come from the
-    predictor's own past forecasts; then predict from the newest sample.
+    Replay a :class:`KoopmanPredictor` over the history, then predict from the newest sample.
+
+    It runs as the node would (refit every T_kappa, ending on a refit; a prediction every
+    sample over the newest ``mixture_replay_samples``), so that the mixture's weights and
+    the radius come from the predictor's own past forecasts.
     """
     count = history.shape[0]
     start = max(0, count - config.mixture_replay_samples)
@@ -287,7 +293,6 @@ def _single_fit_forecast(history: NDArray[np.float64], steps: int, config: Koopm
     return Forecast(positions=fit.predictions, method='koopman', config=fit.config)
 
 
-
 @dataclass
 class KoopmanPredictor:
     """
@@ -306,6 +311,7 @@ class KoopmanPredictor:
     model: the last usable fit, or None.
     selection: the last online selection, or None.
     fallback_reason: why the last refit or prediction fell back, or None.
+
     """
 
     config: KoopmanConfig = field(default_factory=KoopmanConfig)
@@ -337,17 +343,17 @@ class KoopmanPredictor:
 
     @property
     def operator(self) -> NDArray[np.float64] | None:
-        """The fitted one-step Koopman operator K, or None."""
+        """Return the fitted one-step Koopman operator K, or None."""
         return None if self.model is None else self.model.operator
 
     @property
     def active_config(self) -> KoopmanConfig:
-        """The configuration of the current fit (the selected candidate, if any)."""
+        """Return the configuration of the current fit (the selected candidate, if any)."""
         return self._fit_config or self.config
 
     @property
     def sample_count(self) -> int:
-        """Samples in the buffer."""
+        """Return the number of samples in the buffer."""
         return len(self._samples)
 
     def reset(self) -> None:
@@ -394,7 +400,7 @@ class KoopmanPredictor:
 
     def history(self) -> NDArray[np.float64]:
         """
-        The buffered positions resampled every Ts, ending at the newest sample; (L, 3).
+        Return the buffered positions resampled every Ts, ending at the newest sample; (L, 3).
 
         Missed samples (a scan without the obstacle) are filled by linear interpolation.
         """
@@ -445,7 +451,7 @@ class KoopmanPredictor:
         return self.forecast(steps).positions
 
     def radius(self, steps: int) -> NDArray[np.float64]:
-        """(steps,) radius [m] per step of the current prediction at ``config.coverage``."""
+        """Return the (steps,) radius [m] per step of the current prediction at ``coverage``."""
         if self._noise_variance is None:  # estimated once per refit: it changes slowly
             config = self.config
             self._noise_variance = 0.0 if not config.noise_savgol_window else noise_variance(
@@ -455,7 +461,7 @@ class KoopmanPredictor:
 
     def forecast(self, steps: int) -> Forecast:
         """
-        The prediction of :meth:`predict` with its radius and expert weights per step.
+        Return the prediction of :meth:`predict` with its radius and expert weights per step.
 
         Each call is kept (one per newest sample, the last call wins) and scored as the samples
         it predicted arrive; that is what the weights and the radius learn from.
@@ -485,7 +491,7 @@ class KoopmanPredictor:
                         experts=self._experts)
 
     def _koopman_predict(self, steps: int) -> Forecast:
-        """The Koopman expert's prediction (or its fallback) from the newest samples."""
+        """Return the Koopman expert's prediction (or its fallback) from the newest samples."""
         if not self._samples:
             raise ValueError('predict: no sample yet; call update(t, position) first')
         if (self.config.warmup_refit_every_sample and self.config.warmup_lags

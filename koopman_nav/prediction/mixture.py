@@ -20,7 +20,6 @@ Pure numpy, no ROS; one :class:`OnlineMixture` per obstacle.
 from __future__ import annotations
 
 import functools
-import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,8 +43,10 @@ def expert_names(cv_windows: tuple[int, ...], position_windows: tuple[int, ...],
 @functools.lru_cache(maxsize=128)
 def _line_fit_rows(count: int, windows: tuple[int, ...], ts: float) -> NDArray[np.float64]:
     """
-    (2 W, count) rows giving, for each window w, the position now and the velocity of the
-    least-squares line through the newest min(w, count) of ``count`` samples (linear in them).
+    Return the (2 W, count) rows of the line fits, linear in the samples.
+
+    For each window w, the position now and the velocity of the least-squares line through
+    the newest min(w, count) of ``count`` samples.
     """
     rows = np.zeros((2 * len(windows), count))
     for index, window in enumerate(windows):
@@ -89,7 +90,7 @@ def baseline_forecasts(history: NDArray[np.float64], steps: int, ts: float, *,
 def _baseline_matrices(count: int, steps: int, ts: float, cv_windows: tuple[int, ...],
                        position_windows: tuple[int, ...], damping_s: tuple[float, ...],
                        damping_window: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The velocity rows of the line fits, and the (E steps, count) matrix of the forecasts."""
+    """Return the line fits' velocity rows and the (E steps, count) matrix of the forecasts."""
     fits = _line_fit_rows(count, cv_windows + (damping_window,), ts)
     positions, velocities = fits[0::2], fits[1::2]
     lead = _lead_factors(steps, ts, damping_s)
@@ -109,7 +110,7 @@ def _baseline_matrices(count: int, steps: int, ts: float, cv_windows: tuple[int,
 def _capped_forecasts(recent: NDArray[np.float64], velocity_rows: NDArray[np.float64],
                       velocities: NDArray[np.float64], key: tuple, max_speed_m_s: float
                       ) -> NDArray[np.float64]:
-    """The forecasts of :func:`baseline_forecasts` with fitted speeds above the cap scaled down."""
+    """Return :func:`baseline_forecasts` with fitted speeds above the cap scaled down."""
     count, steps, ts, cv_windows, position_windows, damping_s, damping_window = key
     fits = _line_fit_rows(count, cv_windows + (damping_window,), ts) @ recent
     positions = fits[0::2]
@@ -128,7 +129,7 @@ def _capped_forecasts(recent: NDArray[np.float64], velocity_rows: NDArray[np.flo
 
 @functools.lru_cache(maxsize=16)
 def _high_pass(window: int, polyorder: int) -> tuple[NDArray[np.float64], float]:
-    """The kernel x - SG(x) at a window's centre, and its noise gain sum(k^2)."""
+    """Return the kernel x - SG(x) at a window's centre, and its noise gain sum(k^2)."""
     kernel = -savgol_coeffs(window, polyorder)
     kernel[window // 2] += 1.0
     kernel.setflags(write=False)
@@ -204,8 +205,10 @@ class OnlineMixture:
     def record(self, t: float, forecasts: NDArray[np.float64], combined: NDArray[np.float64]
                ) -> None:
         """
-        Keep the (E, >= steps, 3) expert forecasts and the combination made at origin t, and
-        the radius valid now (for the adaptation of the quantile levels).
+        Keep the expert forecasts and the combination made at origin t, and the radius now.
+
+        The forecasts are (E, >= steps, 3); the radius valid now serves the adaptation of the
+        quantile levels.
         """
         newest = self._origins[self._slot]
         if newest != t:  # a new origin: take the next slot
@@ -246,7 +249,7 @@ class OnlineMixture:
 
     def weights(self) -> NDArray[np.float64]:
         """
-        (steps, E) expert weights per horizon step, each row summing to 1.
+        Return the (steps, E) expert weights per horizon step, each row summing to 1.
 
         A step not scored yet takes the weights of the nearest shorter scored step (the nearest
         longer one before the first); with no score at all the Koopman expert (the first) has
@@ -267,8 +270,9 @@ class OnlineMixture:
 
     def combine(self, forecasts: NDArray[np.float64]) -> NDArray[np.float64]:
         """
-        (S, 3) weighted combination of (E, S, 3) forecasts; steps beyond ``steps`` reuse the
-        last step's weights.
+        Return the (S, 3) weighted combination of (E, S, 3) forecasts.
+
+        Steps beyond ``steps`` reuse the last step's weights.
         """
         weights = self.weights()
         count = forecasts.shape[1]

@@ -39,6 +39,7 @@ class LinearLift:
     name: 'p', 'pv' or 'pva'.
     matrix: (n_psi, 3 n_lags) linear part.
     offset: (n_psi,) constant part (1 in the last row when the constant observable is on).
+
     """
 
     name: str

@@ -1,8 +1,9 @@
 """
 Savitzky-Golay smoothing of a position buffer, as a cached linear operator.
 
-``scipy.signal.savgol_filter`` costs about 0.3 ms per call on a 50 x 3 buffer, more than the whole
-Koopman fit. The filter is linear in the data, so we apply it once to the identity matrix and cache
+``scipy.signal.savgol_filter`` costs more per call than the whole Koopman fit
+(docs/design/prediction.md, "Smoothing operator"). The filter is linear in the data, so we apply
+it once to the identity matrix and cache
 the resulting (L, L) matrix per (L, window, polyorder): smoothing is then one small matmul, and the
 result is exactly the one of ``savgol_filter(..., mode='interp')``.
 """
@@ -18,7 +19,7 @@ from scipy.signal import savgol_filter
 
 def effective_window(length: int, window: int, polyorder: int) -> int:
     """
-    The odd window actually used on a buffer of ``length`` samples, or 0 for no smoothing.
+    Return the odd window used on a buffer of ``length`` samples, or 0 for no smoothing.
 
     A window longer than the buffer is shrunk to the longest odd length that fits; a window that
     cannot exceed ``polyorder`` (or is <= 1) means no smoothing.

@@ -8,8 +8,10 @@ from numpy.typing import NDArray
 
 def _limit_steps(path: NDArray[np.float64], longest_m: float) -> NDArray[np.float64]:
     """
-    ``path`` with every step from one position to the next shortened to at most
-    ``longest_m``: per-step weights can mix experts that disagree into a jump.
+    Return ``path`` with every step shortened to at most ``longest_m``.
+
+    Per-step weights can mix experts that disagree into a jump from one position to the
+    next.
     """
     lengths = np.linalg.norm(np.diff(path, axis=0), axis=1)
     if lengths.size == 0 or lengths.max() <= longest_m:

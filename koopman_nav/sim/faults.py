@@ -35,8 +35,9 @@ MAX_ODOMETRY_VELOCITY_NOISE_M_S = 10.0  # [m/s] velocity noise std
 @dataclass(frozen=True)
 class FaultSpec:
     """
-    The faults of a scenario (all zero: perfect sensors and link); see the module docstring
-    for the meaning of each field.
+    The faults of a scenario (all zero: perfect sensors and link).
+
+    See the module docstring for the meaning of each field.
     """
 
     lidar_drop_probability: float = 0.0
@@ -66,7 +67,7 @@ class FaultSpec:
                              'scan: no LiDAR at all)')
 
     @property
-    def any(self) -> bool:
+    def any(self) -> bool:  # noqa: A003 (reads like numpy's .any(); callers use it)
         """Whether any fault is set."""
         return any(getattr(self, f.name) for f in fields(self))
 
@@ -83,7 +84,7 @@ class FaultSpec:
         return cls(**dict(data))
 
     def to_dict(self) -> dict[str, float]:
-        """The non-zero fields, as a scenario's ``faults:`` section."""
+        """Return the non-zero fields, as a scenario's ``faults:`` section."""
         return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name)}
 
 

@@ -44,7 +44,7 @@ class Shapes:
 
 
 def rotation_matrix(quaternion_xyzw: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The (3, 3) rotation matrix of a unit quaternion (x, y, z, w)."""
+    """Return the (3, 3) rotation matrix of a unit quaternion (x, y, z, w)."""
     x, y, z, w = quaternion_xyzw / np.linalg.norm(quaternion_xyzw)
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -55,7 +55,7 @@ def rotation_matrix(quaternion_xyzw: NDArray[np.float64]) -> NDArray[np.float64]
 
 def beam_directions(spec: LidarSpec) -> NDArray[np.float64]:
     """
-    Unit ray directions (channels * horizontal_samples, 3) in the sensor frame.
+    Return unit ray directions (channels * horizontal_samples, 3) in the sensor frame.
 
     Ordered azimuth-major, as a spinning sensor fires: all channels at azimuth 0, then the next.
     """
@@ -73,7 +73,7 @@ def ray_ranges(origin: NDArray[np.float64], directions: NDArray[np.float64],
     """
     Distance along each unit ray to the first surface: ground, sphere or cylinder.
 
-    Args
+    Args:
     ----
     origin: (3,) common start of the rays [m, map].
     directions: (N, 3) unit directions in the map frame.
@@ -82,6 +82,7 @@ def ray_ranges(origin: NDArray[np.float64], directions: NDArray[np.float64],
     Returns
     -------
     (N,) ranges [m]; inf where a ray hits nothing.
+
     """
     ranges = np.full(directions.shape[0], np.inf)
     dz = directions[:, 2]
@@ -158,10 +159,11 @@ class Lidar:
     """
     The LiDAR of a scenario: fixed beam pattern, its own seeded noise generator.
 
-    Args
+    Args:
     ----
     spec: channels, field of view, resolution, range, rate, noise and self points.
     rng: the generator of the range noise and the self points.
+
     """
 
     def __init__(self, spec: LidarSpec, rng: np.random.Generator) -> None:
@@ -174,11 +176,12 @@ class Lidar:
         """
         One revolution: the returns (K, 3) [m] in the sensor frame, self points last.
 
-        Args
+        Args:
         ----
         position: (3,) sensor position [m, map].
         orientation_xyzw: (4,) sensor attitude in the map frame.
         shapes: the obstacles at the scan instant.
+
         """
         rotation = rotation_matrix(orientation_xyzw)
         world_directions = self.directions @ rotation.T

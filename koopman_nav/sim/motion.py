@@ -47,7 +47,7 @@ def reflect(start: NDArray[np.float64], velocity: NDArray[np.float64], low: NDAr
     """
     Constant-velocity motion reflected between ``low`` and ``high`` on each axis.
 
-    Args
+    Args:
     ----
     start, velocity, low, high: (3,) start [m], velocity [m/s] and bounds [m]; low <= start
         <= high. An axis with low == high stays there.
@@ -56,6 +56,7 @@ def reflect(start: NDArray[np.float64], velocity: NDArray[np.float64], low: NDAr
     Returns
     -------
     position (3,) [m] and velocity (3,) [m/s]: a triangle wave per axis.
+
     """
     span = high - low
     moving = span > 0
@@ -209,7 +210,7 @@ class RandomLaw(MotionLaw):
 
 
 def make_motion(spec: Motion, rng: np.random.Generator) -> MotionLaw:
-    """The motion law of a scenario motion spec; ``rng`` seeds the random walk only."""
+    """Build the motion law of a scenario motion spec; ``rng`` seeds the random walk only."""
     if isinstance(spec, StaticMotion):
         return StaticLaw(spec)
     if isinstance(spec, LinearMotion):

@@ -143,7 +143,7 @@ def _inside(point: Vec3, bounds: tuple[Vec3, Vec3], path: str) -> None:
 class StaticMotion:
     """An obstacle that does not move: ``position`` [m]."""
 
-    type: ClassVar[str] = 'static'
+    type: ClassVar[str] = 'static'  # noqa: A003 (the scenario key)
     position: Vec3
 
 
@@ -151,7 +151,7 @@ class StaticMotion:
 class LinearMotion:
     """Constant velocity from ``start`` [m] at ``velocity`` [m/s], reflecting at ``bounds``."""
 
-    type: ClassVar[str] = 'linear'
+    type: ClassVar[str] = 'linear'  # noqa: A003 (the scenario key)
     start: Vec3
     velocity: Vec3
     bounds: tuple[Vec3, Vec3] | None = None
@@ -160,11 +160,13 @@ class LinearMotion:
 @dataclass(frozen=True)
 class CircleMotion:
     """
-    A circle in the XY plane: ``center`` [m], ``radius`` [m], ``speed`` [m/s] (sign =
-    direction, positive counter-clockwise seen from above) and ``phase`` [rad] at t = 0.
+    A circle in the XY plane.
+
+    ``center`` [m], ``radius`` [m], ``speed`` [m/s] (sign = direction, positive
+    counter-clockwise seen from above) and ``phase`` [rad] at t = 0.
     """
 
-    type: ClassVar[str] = 'circle'
+    type: ClassVar[str] = 'circle'  # noqa: A003 (the scenario key)
     center: Vec3
     radius: float
     speed: float
@@ -174,11 +176,13 @@ class CircleMotion:
 @dataclass(frozen=True)
 class Figure8Motion:
     """
-    A figure eight in the XY plane, x = a sin(th), y = b sin(2 th), th = 2 pi t / period +
-    phase: ``center`` [m], ``size`` (a, b) half-extents [m], ``period`` [s], ``phase`` [rad].
+    A figure eight in the XY plane.
+
+    x = a sin(th), y = b sin(2 th), th = 2 pi t / period + phase: ``center`` [m], ``size``
+    (a, b) half-extents [m], ``period`` [s], ``phase`` [rad].
     """
 
-    type: ClassVar[str] = 'figure8'
+    type: ClassVar[str] = 'figure8'  # noqa: A003 (the scenario key)
     center: Vec3
     size: tuple[float, float]
     period: float
@@ -188,11 +192,12 @@ class Figure8Motion:
 @dataclass(frozen=True)
 class WaypointsMotion:
     """
-    Straight segments through ``points`` [m] at ``speed`` [m/s]; ``loop`` closes the path,
-    otherwise the obstacle stops at the last point.
+    Straight segments through ``points`` [m] at ``speed`` [m/s].
+
+    ``loop`` closes the path, otherwise the obstacle stops at the last point.
     """
 
-    type: ClassVar[str] = 'waypoints'
+    type: ClassVar[str] = 'waypoints'  # noqa: A003 (the scenario key)
     points: tuple[Vec3, ...]
     speed: float
     loop: bool = True
@@ -201,12 +206,13 @@ class WaypointsMotion:
 @dataclass(frozen=True)
 class RandomMotion:
     """
-    A smooth random walk in the XY plane at constant ``speed`` [m/s] from ``start`` [m]:
-    the turn rate is an Ornstein-Uhlenbeck process of stationary std ``turn_rate_std``
+    A smooth random walk in the XY plane at constant ``speed`` [m/s] from ``start`` [m].
+
+    The turn rate is an Ornstein-Uhlenbeck process of stationary std ``turn_rate_std``
     [rad/s]; the walk reflects at ``bounds``. Reproducible from the world's seed.
     """
 
-    type: ClassVar[str] = 'random'
+    type: ClassVar[str] = 'random'  # noqa: A003 (the scenario key)
     start: Vec3
     speed: float
     bounds: tuple[Vec3, Vec3]
@@ -270,7 +276,9 @@ def _parse_motion(data: Any, path: str) -> Motion:
 @dataclass(frozen=True)
 class UavSpec:
     """
-    The mission: ``start`` and ``goal`` [m, ENU map], safety ``radius`` R [m] and the
+    The mission: start, goal, safety radius and goal tolerance.
+
+    ``start`` and ``goal`` [m, ENU map], safety ``radius`` R [m] and the
     ``goal_tolerance_m`` [m] within which the goal counts as reached.
     """
 
@@ -283,8 +291,10 @@ class UavSpec:
 @dataclass(frozen=True)
 class ObstacleSpec:
     """
-    One obstacle: ``shape`` ('sphere' or 'cylinder'), ``radius`` [m], ``height`` [m]
-    (cylinders only; None for spheres) and its ``motion`` law.
+    One obstacle: its shape, size and motion.
+
+    ``shape`` ('sphere' or 'cylinder'), ``radius`` [m], ``height`` [m] (cylinders only;
+    None for spheres) and its ``motion`` law.
     """
 
     shape: str
@@ -345,8 +355,10 @@ def _parse_lidar(data: Any, path: str, defaults: LidarSpec) -> LidarSpec:
 
 def check_lidar_bounds(spec: LidarSpec, path: str = 'lidar') -> None:
     """
-    ValueError naming the key when the LiDAR is unbounded (too many rays, too fast, too
-    far): a 1e11-ray LiDAR would try to allocate hundreds of GiB.
+    Raise ValueError naming the key when the LiDAR is unbounded.
+
+    Too many rays, too fast, too far: a 1e11-ray LiDAR would try to allocate hundreds of
+    GiB.
     """
     rays = spec.channels * spec.horizontal_samples
     if rays > MAX_LIDAR_RAYS:
@@ -388,7 +400,7 @@ class Scenario:
         """
         Validate a parsed scenario document and build the Scenario.
 
-        Args
+        Args:
         ----
         data: the YAML document as a mapping.
         lidar_defaults: LiDAR values the document's ``lidar:`` section overrides (default:
@@ -397,6 +409,7 @@ class Scenario:
         Raises
         ------
         ValueError naming the key path of the first problem found.
+
         """
         data = _mapping(data, 'scenario')
         _check_keys(data, '', ('name', 'duration_s', 'ts', 'uav', 'obstacles'),
@@ -414,8 +427,8 @@ class Scenario:
         raw_obstacles = data['obstacles']
         if raw_obstacles is None:
             raw_obstacles = []
-        if isinstance(raw_obstacles, (str, bytes, Mapping)) or not isinstance(raw_obstacles,
-                                                                             Sequence):
+        if (isinstance(raw_obstacles, (str, bytes, Mapping))
+                or not isinstance(raw_obstacles, Sequence)):
             raise _fail('obstacles', f'expected a list, got {raw_obstacles!r}')
         obstacles = tuple(_parse_obstacle(item, f'obstacles[{index}]')
                           for index, item in enumerate(raw_obstacles))
@@ -446,8 +459,9 @@ class Scenario:
 
 def _check_mission(uav: UavSpec, obstacles: Sequence[ObstacleSpec]) -> None:
     """
-    ValueError naming the key when the start or goal is out of the world (below the
-    ground, too far) or inside an obstacle.
+    Raise ValueError naming the key when the start or goal is not a valid position.
+
+    That is out of the world (below the ground, too far) or inside an obstacle.
     """
     # Imported here: these modules import this one (the scenario dataclasses).
     from koopman_nav.sim.lidar import Shapes
@@ -486,7 +500,7 @@ def _check_mission(uav: UavSpec, obstacles: Sequence[ObstacleSpec]) -> None:
 
 
 def _speed_bound(motion: Motion, path: str) -> None:
-    """ValueError naming the key when the motion's top speed is not physical."""
+    """Raise ValueError naming the key when the motion's top speed is not physical."""
     if isinstance(motion, LinearMotion):
         speed, key = math.hypot(*motion.velocity), 'velocity'
     elif isinstance(motion, (CircleMotion, WaypointsMotion, RandomMotion)):
@@ -522,7 +536,7 @@ def load_scenario(path: str | Path, lidar_defaults: LidarSpec | None = None) -> 
     """
     Read and validate a scenario YAML file.
 
-    Args
+    Args:
     ----
     path: the scenario file.
     lidar_defaults: LiDAR values the file's ``lidar:`` section overrides.
@@ -530,6 +544,7 @@ def load_scenario(path: str | Path, lidar_defaults: LidarSpec | None = None) -> 
     Raises
     ------
     ValueError (prefixed with the file name) when the file is not a valid scenario.
+
     """
     with open(path, encoding='utf-8') as stream:
         try:

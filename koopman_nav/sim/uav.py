@@ -77,7 +77,7 @@ class UavSimConfig:
 
 
 def quaternion_from_z_axis(axis: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The shortest rotation (quaternion x, y, z, w) taking +z onto the unit vector ``axis``."""
+    """Return the shortest rotation (quaternion x, y, z, w) taking +z onto the unit ``axis``."""
     x, y, z = axis
     w = 1.0 + z
     if w < 1e-9:  # pointing straight down: a half turn about x
@@ -90,12 +90,13 @@ class UavModel:
     """
     The UAV's state and its PX4-like velocity loop.
 
-    Args
+    Args:
     ----
     config: the model parameters.
     position: (3,) start position [m, ENU map].
     wind_mean_m_s: (3,) mean wind [m/s]; ``gust_std_m_s`` [m/s] the gusts' std per axis.
     rng: the generator of the gusts.
+
     """
 
     def __init__(self, config: UavSimConfig, position: ArrayLike,
@@ -122,10 +123,13 @@ class UavModel:
         """
         Put the UAV where an external vehicle reports it (the model is not integrated then).
 
-        Args
+        Args:
         ----
-        position, velocity: (3,) [m, m/s, ENU map]; orientation: (4,) quaternion x, y, z, w,
-        or None to derive the attitude from the model as usual.
+        position: (3,) [m, ENU map].
+        velocity: (3,) [m/s, ENU map].
+        orientation: (4,) quaternion x, y, z, w, or None to derive the attitude from the
+            model as usual.
+
         """
         values = [np.array(position, dtype=float), np.array(velocity, dtype=float)]
         for name, value in zip(('position', 'velocity'), values):
@@ -155,13 +159,14 @@ class UavModel:
 
     @property
     def wind_m_s(self) -> NDArray[np.float64]:
-        """The current wind velocity (3,) [m/s]: mean plus gust."""
+        """Return the current wind velocity (3,) [m/s]: mean plus gust."""
         return self._wind_mean + self._gust
 
     def orientation_xyzw(self) -> NDArray[np.float64]:
         """
-        Attitude quaternion (x, y, z, w) of the thrust vector, yaw 0 (or the attitude an
-        external vehicle reported last, see :meth:`set_state`).
+        Return the attitude quaternion (x, y, z, w) of the thrust vector, yaw 0.
+
+        Or the attitude an external vehicle reported last, see :meth:`set_state`.
         """
         if self._reported_orientation is not None:
             return self._reported_orientation.copy()

@@ -49,8 +49,10 @@ class LidarScan:
 @dataclass(frozen=True)
 class UavState:
     """
-    The UAV: ``position`` (3,) [m], ``velocity`` (3,) [m/s] in ``map``, ``stamp_s`` [s];
-    also ``orientation`` (4,) quaternion x, y, z, w (thrust direction, yaw 0).
+    The UAV state in ``map``.
+
+    ``position`` (3,) [m], ``velocity`` (3,) [m/s], ``stamp_s`` [s]; also ``orientation``
+    (4,) quaternion x, y, z, w (thrust direction, yaw 0).
     """
 
     position: NDArray[np.float64]
@@ -63,9 +65,10 @@ class UavState:
 @dataclass(frozen=True)
 class ObstaclesTruth:
     """
-    Ground truth of the M obstacles: ``centers`` (M, 3) [m] (sphere centre, or the middle
-    of a cylinder's axis), ``radii`` (M,) [m], ``velocities`` (M, 3) [m/s]; also ``heights``
-    (M,) [m] (0 for spheres).
+    Ground truth of the M obstacles.
+
+    ``centers`` (M, 3) [m] (sphere centre, or the middle of a cylinder's axis), ``radii``
+    (M,) [m], ``velocities`` (M, 3) [m/s]; also ``heights`` (M,) [m] (0 for spheres).
     """
 
     centers: NDArray[np.float64]
@@ -99,6 +102,7 @@ class MissionStatus:
     :meth:`World.ground_clearance`); min_clearance_m: the smallest so far [m];
     collisions: steps in collision (with an obstacle or the ground) so far; position: (3,) UAV
     position [m, map].
+
     """
 
     time_s: float
@@ -135,12 +139,13 @@ class World:
     """
     A scenario brought to life.
 
-    Args
+    Args:
     ----
     scenario: the obstacles, the mission, the LiDAR and the wind.
     seed: the seed of every random stream; None uses the scenario's seed (or 0).
     uav_config: the UAV model's parameters (default: PX4 defaults, see koopman_nav.sim.uav).
     lidar_mount: the LiDAR's base_link -> lidar transform (default: at the UAV centre, level).
+
     """
 
     def __init__(self, scenario: Scenario, seed: int | None = 0,
@@ -198,7 +203,7 @@ class World:
 
     @property
     def time_s(self) -> float:
-        """Simulated time since the start [s]."""
+        """Return the simulated time since the start [s]."""
         return self._time_s
 
     def _update_obstacles(self) -> None:
@@ -214,11 +219,12 @@ class World:
         """
         Advance obstacles and UAV by ``dt`` [s] under the velocity reference.
 
-        Args
+        Args:
         ----
         v_ref_enu: (3,) velocity reference [m/s, map], or None to hold position (a lost
             offboard link). It reaches the velocity loop after the command latency.
         dt: the step [s], > 0.
+
         """
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f'dt: expected a positive number, got {dt!r}')
@@ -235,10 +241,13 @@ class World:
         the world keeps the obstacles, the LiDAR and the bookkeeping of collisions, with the
         UAV put where the vehicle says it is.
 
-        Args
+        Args:
         ----
-        position, velocity: (3,) the vehicle's state [m, m/s, map].
+        position: (3,) the vehicle's position [m, map].
+        velocity: (3,) the vehicle's velocity [m/s, map].
+        dt: the time step [s].
         orientation: (4,) quaternion x, y, z, w, or None to keep the thrust-axis attitude.
+
         """
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f'dt: expected a positive number, got {dt!r}')
@@ -262,7 +271,7 @@ class World:
             self.ground_collision_steps += 1
 
     def lidar_scan(self) -> LidarScan:
-        """A scan at the current instant, from the sensor where ``lidar_mount`` puts it."""
+        """Return a scan at the current instant, from the sensor where ``lidar_mount`` puts it."""
         position, orientation = self.lidar_mount.sensor_pose(self.uav.position,
                                                              self.uav.orientation_xyzw())
         points = self.lidar.scan(position, orientation, self._shapes)
@@ -272,7 +281,7 @@ class World:
 
     def poll_scans(self) -> list[LidarScan]:
         """
-        The LiDAR revolutions delivered by now, oldest first (call it every step).
+        Return the LiDAR revolutions delivered by now, oldest first (call it every step).
 
         A revolution is captured at the first world instant at or after each multiple of
         1 / ``lidar.rate_hz``; it is lost with ``faults.lidar_drop_probability``; a kept one is
@@ -312,10 +321,12 @@ class World:
 
     def odometry(self) -> UavState:
         """
-        The UAV state as the odometry reports it now: the true state
-        ``faults.odometry_latency_s`` ago (linear between the world's instants), plus Gaussian
-        noise of ``faults.odometry_noise_std_m`` / ``odometry_velocity_noise_std_m_s``; stamped
-        with the instant it describes. Without faults, :meth:`uav_state`.
+        Return the UAV state as the odometry reports it now.
+
+        The true state ``faults.odometry_latency_s`` ago (linear between the world's instants),
+        plus Gaussian noise of ``faults.odometry_noise_std_m`` /
+        ``odometry_velocity_noise_std_m_s``; stamped with the instant it describes. Without
+        faults, :meth:`uav_state`.
         """
         faults = self.faults
         state = self.uav_state()
@@ -339,8 +350,9 @@ class World:
 
     def obstacles_future(self, times_s: ArrayLike) -> NDArray[np.float64]:
         """
-        (M, T, 3) true obstacle centres [m] at the absolute times ``times_s`` (T,) [s], in
-        the scenario's order (a cylinder's is the middle of its axis). The random walks are
+        Return the (M, T, 3) true obstacle centres [m] at the absolute times ``times_s`` (T,).
+
+        In the scenario's order (a cylinder's is the middle of its axis). The random walks are
         generated forward on demand, so looking ahead does not change them.
         """
         times = np.atleast_1d(np.asarray(times_s, dtype=np.float64))
@@ -353,13 +365,14 @@ class World:
 
     def enclosing_radii(self) -> NDArray[np.float64]:
         """
-        (M,) radius [m] of the sphere around each obstacle's centre that encloses it: the
-        radius of a sphere, hypot(radius, height / 2) of a cylinder.
+        Return the (M,) radius [m] of the sphere around each obstacle's centre enclosing it.
+
+        The radius of a sphere, hypot(radius, height / 2) of a cylinder.
         """
         return np.hypot(self._radii, self._heights / 2.0)
 
     def uav_state(self) -> UavState:
-        """The UAV's position, velocity and attitude now."""
+        """Return the UAV's position, velocity and attitude now."""
         return UavState(self.uav.position.copy(), self.uav.velocity.copy(), self._time_s,
                         self.uav.orientation_xyzw())
 
@@ -372,9 +385,10 @@ class World:
 
     def clearance(self) -> NDArray[np.float64]:
         """
-        (M,) distance [m] from the UAV centre to each obstacle surface minus the UAV
-        radius, in the scenario's order; a step with any value < 0 is a collision (so is one
-        with :meth:`ground_clearance` < 0).
+        Return the (M,) distance [m] from the UAV's surface to each obstacle's surface.
+
+        The distance from the UAV centre minus the UAV radius, in the scenario's order; a step
+        with any value < 0 is a collision (so is one with :meth:`ground_clearance` < 0).
         """
         distances = surface_distances(self.uav.position, self._shapes)
         ordered = np.empty_like(distances)
@@ -383,8 +397,10 @@ class World:
 
     def ground_clearance(self) -> float:
         """
-        Height [m] of the UAV sphere's bottom above the ground (:data:`GROUND_Z_M`): the
-        UAV centre's height minus the UAV radius; < 0 is a collision with the ground.
+        Return the height [m] of the UAV sphere's bottom above the ground.
+
+        The UAV centre's height above :data:`GROUND_Z_M` minus the UAV radius; < 0 is a
+        collision with the ground.
         """
         return float(self.uav.position[2]) - GROUND_Z_M - self.scenario.uav.radius
 

@@ -31,24 +31,20 @@ class TrackerConfig:
         the track's predicted sphere spent out of the sensor's field of view does not.
     unseen_delete_after_s: a confirmed track not seen for longer than this [s] is deleted even
         if it was out of view all along (>= delete_after_s): how long an obstacle passing
-        over or under the UAV, out of the vertical field of view, is kept coasting (2 s and
-        4 s measured alike in the closed loop; 4 s covers a slow pass).
+        over or under the UAV, out of the vertical field of view, is kept coasting
+        (docs/design/tracking.md, "Unseen tracks").
     hidden_radius_growth_m_s: while a track is out of view its radius grows by this much per
         second hidden [m/s] (how far the unseen obstacle may have strayed from its predicted
-        path; back to the measured radius when it is seen again; 0: no growth). Measured with
-        koopman_nav.bench.closed_loop: coasting without growth doubled the constant-velocity
-        collisions on crowd_ten (its extrapolations drift from curving movers), 0.5 m/s
-        removed most of them; 1 m/s was no better and slower.
+        path; back to the measured radius when it is seen again; 0: no growth). Why 0.5 m/s:
+        docs/design/tracking.md, "Hidden radius growth".
     sensor_vertical_fov_deg: (lowest, highest) elevation [deg] of the LiDAR's beams in the
         sensor frame (the simulator's lidar.vertical_fov_deg).
     sensor_min_range_m: closer returns are dropped [m] (perception's self_filter_radius_m).
     sensor_max_range_m: the LiDAR's range [m] (the simulator's lidar.range_m).
     occlusion_hides: a missed track whose predicted sphere is behind (overlaps, seen from the
         sensor) a nearer detection of the scan counts as hidden too, like one out of view
-        (its returns merge into the nearer cluster or are shadowed). Measured with
-        koopman_nav.bench.closed_loop on 5 scenarios x 10 seeds: static 43 -> 50 of 50
-        successes (crowd_ten 3 -> 10 of 10), constant velocity 16 -> 14 and static 18 -> 14
-        runs under the margin, koopman unchanged (50/50, 9).
+        (its returns merge into the nearer cluster or are shadowed; docs/design/tracking.md,
+        "Occlusion").
     history_length: samples kept per track (the paper's buffer H, oldest dropped); 151 samples
         (30 s) is what the default Koopman predictor reads (KoopmanConfig().window_samples).
     savgol_window: Savitzky-Golay window [samples] of the history; shorter buffers use the
@@ -57,6 +53,7 @@ class TrackerConfig:
     velocity_window: samples of smoothed history over which the velocity is differenced.
     radius_window: the radius is the median of the last this many radii (robust to partial
         views and to one bad cluster).
+
     """
 
     ts: float = 0.2

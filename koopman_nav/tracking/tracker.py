@@ -89,19 +89,21 @@ class Track:
 
     @property
     def confirmed(self) -> bool:
-        """True for confirmed and coasting tracks (the ones published to the planner)."""
+        """Tell whether the track is confirmed or coasting (the ones published to the planner)."""
         return self.status is not TrackStatus.TENTATIVE
 
 
 @dataclass
 class TrackerStats:
     """
-    Counters of :class:`Tracker`: ``updates`` accepted, ``skipped_times`` (time not after
-    the previous update or not finite), ``malformed_inputs`` (arrays of the wrong shape),
-    ``invalid_detections`` (non-finite or non-positive rows dropped), ``empty_scans``,
-    ``tracks_created``, ``tracks_deleted``, ``invalid_poses`` (sensor poses ignored: not 3 +
-    4 finite numbers), ``hidden_misses`` (a confirmed track missed while out of the sensor's
-    view, one per track and scan).
+    Counters of :class:`Tracker`.
+
+    ``updates`` accepted, ``skipped_times`` (time not after the previous update or not
+    finite), ``malformed_inputs`` (arrays of the wrong shape), ``invalid_detections``
+    (non-finite or non-positive rows dropped), ``empty_scans``, ``tracks_created``,
+    ``tracks_deleted``, ``invalid_poses`` (sensor poses ignored: not 3 + 4 finite numbers),
+    ``hidden_misses`` (a confirmed track missed while out of the sensor's view, one per
+    track and scan).
     """
 
     updates: int = 0
@@ -170,7 +172,7 @@ class _State:
                          if lag > 0 else np.zeros(3))
 
     def snapshot(self) -> Track:
-        """The frozen view of this track."""
+        """Return the frozen view of this track."""
         times = self.first_seen_s + self.config.ts * np.array(self.slots, dtype=np.float64)
         return Track(self.track_id, self.status, self.first_seen_s, self.last_seen_s, self.hits,
                      times, self.smoothed.copy(), np.array(self.samples),
@@ -178,7 +180,7 @@ class _State:
                      self.radius() + self.config.hidden_radius_growth_m_s * self.hidden_s)
 
     def radius(self) -> float:
-        """The robust radius [m]: the median of the recent ones."""
+        """Return the robust radius [m]: the median of the recent ones."""
         return float(np.median(np.array(self.radii)))
 
 
@@ -186,9 +188,10 @@ class Tracker:
     """
     Associates detections over time and keeps a smoothed history per obstacle.
 
-    Args
+    Args:
     ----
     config: the tracker parameters (default: TrackerConfig()).
+
     """
 
     def __init__(self, config: TrackerConfig | None = None) -> None:
@@ -200,7 +203,7 @@ class Tracker:
 
     @property
     def tracks(self) -> list[Track]:
-        """Snapshots of the live tracks (tentative, confirmed and coasting), by id."""
+        """Return snapshots of the live tracks, by id: tentative, confirmed and coasting ones."""
         return [state.snapshot() for state in self._tracks]
 
     def update(self, t: float, detections: Any, sensor_position: ArrayLike | None = None,
@@ -208,7 +211,7 @@ class Tracker:
         """
         Feed one scan's detections.
 
-        Args
+        Args:
         ----
         t: the scan time [s]; must be later than the previous accepted update.
         detections: anything with ``centres`` (M, 3) [m, map] and ``radii`` (M,) [m], e.g.
@@ -222,6 +225,7 @@ class Tracker:
         Returns
         -------
         The live tracks after the update (bad input leaves them unchanged).
+
         """
         if not (isinstance(t, (int, float)) and math.isfinite(t)) or t <= self._last_t:
             self.stats.skipped_times += 1
@@ -277,8 +281,9 @@ class Tracker:
     def _sensor_pose(self, position: ArrayLike | None, orientation: ArrayLike | None
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """
-        The validated sensor pose (position (3,), quaternion (4,)), or None (none given, or
-        malformed: counted).
+        Return the validated sensor pose (position (3,), quaternion (4,)), or None.
+
+        None when none was given, or when it is malformed (counted).
         """
         if position is None:
             return None
@@ -301,9 +306,10 @@ class Tracker:
                         detected_centres: NDArray[np.float64],
                         detected_radii: NDArray[np.float64]) -> None:
         """
-        Add ``elapsed_s`` [s] to the hidden time of each missed track whose predicted sphere
-        at ``t`` is out of the sensor's view, or (``occlusion_hides``) behind one of this
-        scan's detections (nothing without a pose).
+        Add ``elapsed_s`` [s] to the hidden time of each missed track that could not be seen.
+
+        That is a track whose predicted sphere at ``t`` is out of the sensor's view, or
+        (``occlusion_hides``) behind one of this scan's detections (nothing without a pose).
         """
         states = [self._tracks[index] for index in missed]
         if pose is None or not states:
@@ -337,9 +343,11 @@ class Tracker:
 
     def _expire(self, t: float, scanned: bool = True) -> None:
         """
-        Delete tracks missed for longer than delete_after_s while they could be seen, or
-        unseen for longer than unseen_delete_after_s, and, after a scanned update, tentative
-        tracks it missed (an empty scan is no evidence against them).
+        Delete the tracks that are gone.
+
+        Tracks missed for longer than delete_after_s while they could be seen, or unseen for
+        longer than unseen_delete_after_s, and, after a scanned update, tentative tracks it
+        missed (an empty scan is no evidence against them).
         """
         alive = []
         for state in self._tracks:
@@ -360,7 +368,7 @@ def tracks_from_rows(rows: ArrayLike, stamp_s: float) -> list[Track]:
 
     The inverse of that node's serialisation, for the planner side of the topic.
 
-    Args
+    Args:
     ----
     rows: (N, 6) rows [id, age_s, x, y, z, radius], one per buffered smoothed sample of every
         confirmed track, each track's samples oldest first; age_s = stamp_s - sample time [s].
@@ -374,6 +382,7 @@ def tracks_from_rows(rows: ArrayLike, stamp_s: float) -> list[Track]:
     Raises
     ------
     ValueError: rows of the wrong shape or with non-finite values.
+
     """
     rows = np.asarray(rows, dtype=np.float64)
     if rows.ndim != 2 or rows.shape[1] != 6:

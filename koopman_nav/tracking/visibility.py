@@ -20,11 +20,12 @@ IDENTITY_XYZW = (0.0, 0.0, 0.0, 1.0)  # the level sensor (its frame aligned with
 
 def rotation_from_quaternion(quaternion_xyzw: ArrayLike) -> NDArray[np.float64]:
     """
-    The (3, 3) rotation from the sensor frame to ``map`` of a quaternion (x, y, z, w).
+    Return the (3, 3) rotation from the sensor frame to ``map`` of a quaternion (x, y, z, w).
 
     Raises
     ------
     ValueError: not 4 finite numbers, or the zero quaternion.
+
     """
     q = np.asarray(quaternion_xyzw, dtype=np.float64)
     norm = float(np.linalg.norm(q)) if q.shape == (4,) else 0.0
@@ -44,7 +45,7 @@ def out_of_view(centres: ArrayLike, radii: ArrayLike, sensor_position: ArrayLike
     """
     Whether each sphere lies wholly outside the sensor's field of view.
 
-    Args
+    Args:
     ----
     centres: (N, 3) sphere centres [m, map].
     radii: (N,) sphere radii [m].
@@ -57,6 +58,7 @@ def out_of_view(centres: ArrayLike, radii: ArrayLike, sensor_position: ArrayLike
     Returns
     -------
     (N,) True where no part of the sphere can be seen.
+
     """
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
     radii = np.asarray(radii, dtype=np.float64).reshape(-1)
@@ -82,7 +84,7 @@ def occluded(centres: ArrayLike, radii: ArrayLike, sensor_position: ArrayLike,
     that of a sphere nearer to the sensor: its returns then merge with the nearer one's cluster
     or are shadowed by it, so a missed detection is expected, not evidence it is gone.
 
-    Args
+    Args:
     ----
     centres: (N, 3), radii: (N,): the spheres [m, map]; occluder_centres: (K, 3),
     occluder_radii: (K,): what the sensor sees this scan [m, map]; sensor_position: (3,) [m].
@@ -90,6 +92,7 @@ def occluded(centres: ArrayLike, radii: ArrayLike, sensor_position: ArrayLike,
     Returns
     -------
     (N,) True where a nearer occluder overlaps the sphere's disc.
+
     """
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
     radii = np.asarray(radii, dtype=np.float64).reshape(-1)
