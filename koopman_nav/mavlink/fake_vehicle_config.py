@@ -1,4 +1,4 @@
-"""The fake vehicle's parameters: what PX4 v1.14.3 SITL was measured to do (docs/px4.md)."""
+"""The fake vehicle's parameters: what PX4 v1.14.3 SITL was measured to do."""
 
 from __future__ import annotations
 
@@ -24,7 +24,8 @@ class FakeVehicleConfig:
     """
     Parameters of :class:`FakeVehicle`, PX4 names in brackets.
 
-    The defaults are what PX4 v1.14.3 SITL was measured to do.
+    The defaults are what PX4 v1.14.3 SITL was measured to do (the measurements:
+    docs/design/mavlink.md, "Fake vehicle defaults").
 
     local_port: UDP port it binds on 127.0.0.1 (0: any free port; SITL: 14580).
     remote_port: UDP port it sends to until someone talks to it (SITL: 14540).
@@ -34,22 +35,21 @@ class FakeVehicleConfig:
     velocity_gain_per_s: [MPC_XY_VEL_P_ACC] gain of its velocity loop [1/s].
     max_acceleration_m_s2: [MPC_ACC_HOR] bound on the norm of that acceleration [m/s^2].
     velocity_tracking_ratio: the steady velocity reached for a velocity setpoint, as a share
-        of it (SITL: 0.76-0.88).
+        of it.
     position_gain_per_s: [MPC_XY_P] gain of the position loop of position setpoints and Hold.
     max_hold_speed_m_s: speed bound of that position loop [m/s].
     drift_speed_std_m_s: stationary std of the disturbance velocity that velocity control does
-        not reject (SITL: 3-9 m in 40 s under zero velocity) [m/s].
+        not reject [m/s].
     drift_time_constant_s: its correlation time [s].
-    estimate_error_std_m: stationary std of the position estimate's error per axis (SITL: up
-        to 0.9 m on the ground, -1.9 to +1.3 m in flight) [m].
+    estimate_error_std_m: stationary std of the position estimate's error per axis [m].
     estimate_time_constant_s: its correlation time [s].
     yaw_rate_rad_s: the turn rate toward a yaw setpoint [rad/s].
     min_setpoint_rate_hz: the proof-of-life rate of the setpoint stream [Hz] (PX4: 2).
     arm_min_stream_s: stream needed before arming in OFFBOARD is accepted [s].
-    arming_ready_after_s: arming is TEMPORARILY_REJECTED this long after boot [s] (SITL: ~7).
+    arming_ready_after_s: arming is TEMPORARILY_REJECTED this long after boot [s].
     offboard_loss_timeout_s: [COM_OF_LOSS_T] stream gap that leaves OFFBOARD [s] (PX4: 1).
-    descent_speed_m_s: landing and failsafe descent speed [m/s] (SITL: about 0.7).
-    disarm_after_landing_s: disarm this long after touching down [s] (SITL: 2).
+    descent_speed_m_s: landing and failsafe descent speed [m/s].
+    disarm_after_landing_s: disarm this long after touching down [s].
     preflight_disarm_s: [COM_DISARM_PRFLT] disarm when armed this long without take-off [s].
     arm_rejections: how many arm requests it refuses (MAV_RESULT_DENIED) before accepting.
     offboard_requires_stream: refuse OFFBOARD (TEMPORARILY_REJECTED) without a stream, as the

@@ -4,9 +4,7 @@ A spinning multi-channel LiDAR, ray-cast analytically against spheres, cylinders
 The beams are ``channels`` elevations spread evenly over the vertical field of view, each sampled
 at ``horizontal_samples`` azimuths per revolution; a scan is taken at one instant (no motion
 distortion). All rays start at the sensor, so each shape needs one matrix product and a masked
-quadratic: for the paper's 28,800-ray scan of 3 spheres this is far below a millisecond per
-shape (``python -m koopman_nav.bench.sim`` measures it against open3d's RaycastingScene, which
-must rebuild its BVH every scan because the obstacles move and meshes the spheres).
+quadratic (why not open3d's RaycastingScene: docs/design/sim.md, "Analytic ray casting").
 
 Returns beyond ``range_m`` are dropped, Gaussian noise of ``noise_std_m`` is added along each
 ray, and optionally ``self_points`` airframe returns are appended (perception must drop them).
