@@ -6,9 +6,10 @@ The simulated world that stands in for Gazebo + PX4 SITL (paper, Section V); no 
 """
 
 from koopman_nav.sim.lidar import Lidar, Shapes
-from koopman_nav.sim.scenario import (CircleMotion, Figure8Motion, LidarSpec, LinearMotion,
-                                      load_scenario, ObstacleSpec, RandomMotion, Scenario,
-                                      StaticMotion, UavSpec, WaypointsMotion, WindSpec)
+from koopman_nav.sim.motion_specs import (CircleMotion, Figure8Motion, LinearMotion, RandomMotion,
+                                          StaticMotion, WaypointsMotion)
+from koopman_nav.sim.scenario import (LidarSpec, load_scenario, ObstacleSpec, Scenario, UavSpec,
+                                      WindSpec)
 from koopman_nav.sim.uav import UavModel, UavSimConfig
 from koopman_nav.sim.world import (LidarScan, MISSION_OUTCOMES, MissionStatus, ObstaclesTruth,
                                    UavState, World)

@@ -20,11 +20,10 @@ the simulator node calls the same methods.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, fields
-import math
-import numbers
 from typing import Any
+
+from koopman_nav.validation import bounded, check_keys, mapping
 
 # Upper bounds of the validation: beyond them a fault is not a fault but a broken sensor.
 MAX_LATENCY_S = 5.0  # [s] scan, odometry and command latencies
@@ -56,12 +55,8 @@ class FaultSpec:
                   'odometry_noise_std_m': MAX_ODOMETRY_NOISE_M,
                   'odometry_velocity_noise_std_m_s': MAX_ODOMETRY_VELOCITY_NOISE_M_S}
         for name, high in bounds.items():
-            value = getattr(self, name)
-            if (isinstance(value, bool) or not isinstance(value, numbers.Real)
-                    or not math.isfinite(value) or not 0.0 <= value <= high):
-                raise ValueError(f'faults.{name}: expected a number in [0, {high:g}], got '
-                                 f'{value!r}')
-            object.__setattr__(self, name, float(value))
+            object.__setattr__(self, name, bounded(getattr(self, name), f'faults.{name}', 0.0,
+                                                   high))
         if self.lidar_drop_probability >= 1.0:
             raise ValueError('faults.lidar_drop_probability: expected < 1 (1 drops every '
                              'scan: no LiDAR at all)')
@@ -74,13 +69,8 @@ class FaultSpec:
     @classmethod
     def from_dict(cls, data: Any, path: str = 'faults') -> 'FaultSpec':
         """Build from a scenario's ``faults:`` mapping; unknown keys raise ValueError."""
-        if not isinstance(data, Mapping):
-            raise ValueError(f'{path}: expected a mapping, got {data!r}')
-        known = {f.name for f in fields(cls)}
-        for key in data:
-            if key not in known:
-                raise ValueError(f'{path}.{key}: unknown key (allowed: '
-                                 f'{", ".join(sorted(known))})')
+        data = mapping(data, path)
+        check_keys(data, path, (), tuple(f.name for f in fields(cls)))
         return cls(**dict(data))
 
     def to_dict(self) -> dict[str, float]:

@@ -12,8 +12,8 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 import math
 
-from koopman_nav.sim.scenario import (CircleMotion, Figure8Motion, LinearMotion, Motion,
-                                      RandomMotion, StaticMotion, WaypointsMotion)
+from koopman_nav.sim.motion_specs import (CircleMotion, Figure8Motion, LinearMotion, Motion,
+                                          RandomMotion, StaticMotion, WaypointsMotion)
 import numpy as np
 from numpy.typing import NDArray
 

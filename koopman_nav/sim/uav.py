@@ -30,6 +30,7 @@ from collections import deque
 from dataclasses import dataclass
 import math
 
+from koopman_nav.validation import finite, non_negative_number, positive
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -62,13 +63,11 @@ class UavSimConfig:
         """Validate: gains and limits positive, latency and lag non-negative."""
         non_negative = ('command_latency_s', 'actuator_time_constant_s', 'wind_drag_per_s')
         for name, value in vars(self).items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    math.isfinite(value)):
-                raise ValueError(f'uav.{name}: expected a finite number, got {value!r}')
-            if name in non_negative and value < 0:
-                raise ValueError(f'uav.{name}: expected a non-negative number, got {value}')
-            if name not in non_negative and value <= 0:
-                raise ValueError(f'uav.{name}: expected a positive number, got {value}')
+            finite(value, f'uav.{name}')
+            if name in non_negative:
+                non_negative_number(value, f'uav.{name}')
+            else:
+                positive(value, f'uav.{name}')
         if self.physics_rate_hz < MIN_PHYSICS_RATE_HZ:
             raise ValueError(f'uav.physics_rate_hz: expected >= {MIN_PHYSICS_RATE_HZ}, '
                              f'got {self.physics_rate_hz}')
