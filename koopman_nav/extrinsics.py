@@ -11,11 +11,9 @@ from dataclasses import dataclass
 import math
 
 from koopman_nav.mavlink.frames import matrix_to_quaternion_xyzw, quaternion_xyzw_to_matrix
-from koopman_nav.validation import finite
+from koopman_nav.validation import axes, finite
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
-_AXES = 3
 
 
 @dataclass(frozen=True)
@@ -33,10 +31,7 @@ class SensorMount:
 
     def __post_init__(self) -> None:
         for name in ('translation_m', 'rpy_deg'):
-            values = tuple(getattr(self, name))
-            if len(values) != _AXES:
-                raise ValueError(f'{name}: expected {_AXES} numbers, got {values!r}')
-            object.__setattr__(self, name, tuple(finite(v, name) for v in values))
+            object.__setattr__(self, name, axes(getattr(self, name), name, finite))
 
     def rotation(self) -> NDArray[np.float64]:
         """(3, 3): sensor axes expressed in ``base_link``."""

@@ -48,7 +48,7 @@ from koopman_nav.parameters import config_options
 from koopman_nav.prediction import forecast, KoopmanConfig, KoopmanPredictor
 from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.tracking import Track
-from koopman_nav.validation import non_negative
+from koopman_nav.validation import integer, non_negative, one_of
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -81,10 +81,8 @@ class PipelineConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, 'uncertainty_margin', non_negative(
             self.uncertainty_margin, 'uncertainty_margin'))
-        if self.predictor not in PREDICTORS:
-            raise ValueError(f'predictor: expected one of {PREDICTORS}, got {self.predictor!r}')
-        if self.feed not in FEEDS:
-            raise ValueError(f'feed: expected one of {FEEDS}, got {self.feed!r}')
+        one_of(self.predictor, 'predictor', PREDICTORS)
+        one_of(self.feed, 'feed', FEEDS)
 
     @classmethod
     def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'pipeline'
@@ -150,10 +148,7 @@ class ObstaclePredictors:
 
     def __init__(self, horizon_steps: int, config: KoopmanConfig | None = None,
                  pipeline: PipelineConfig | None = None) -> None:
-        if isinstance(horizon_steps, bool) or not isinstance(horizon_steps, int) or (
-                horizon_steps < 1):
-            raise ValueError(f'horizon_steps: expected an integer >= 1, got {horizon_steps!r}')
-        self.horizon_steps = horizon_steps
+        self.horizon_steps = integer(horizon_steps, 'horizon_steps', 1)
         self.config = config or KoopmanConfig()
         self.pipeline = pipeline or PipelineConfig()
         self.ts = self.config.ts

@@ -373,7 +373,7 @@ def test_selection_keeps_the_configured_candidate_at_the_noise_floor():
 
 
 def test_predictor_falls_through_to_next_candidate(monkeypatch):
-    import koopman_nav.prediction.koopman as koopman_module
+    import koopman_nav.prediction.selection as koopman_module
     real_fit = koopman_module.fit_koopman
     history, _ = exact_case(circle, 200, 1)
     config = KoopmanConfig(savgol_window=0, select_lag_spacings=(), select_savgol_windows=(21,))
@@ -545,7 +545,7 @@ def test_warmup_rank_3_rescues_the_unstable_rank_5_fits_of_short_histories(rng):
 
 
 def test_warmup_falls_through_to_its_next_rank(monkeypatch, rng):
-    import koopman_nav.prediction.koopman as koopman_module
+    import koopman_nav.prediction.selection as koopman_module
     real_fit = koopman_module.fit_koopman
     history = circle(np.arange(25) * TS) + rng.normal(0.0, 0.01, (25, 3))
 

@@ -12,14 +12,11 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
-import math
-import numbers
 
 from koopman_nav.mavlink.protocol import mavlink
 from koopman_nav.parameters import config_options
-from koopman_nav.validation import integer
+from koopman_nav.validation import axes, boolean, finite, integer, non_negative, one_of, positive
 
-_AXES = 3
 _MAX_MAVLINK_ID = 255  # system and component ids are uint8
 CONNECTION_PREFIXES = ('udpin:', 'udpout:', 'udp:', 'tcp:', 'tcpin:', '/dev/', 'COM')
 ON_EXIT_MODES = ('hold', 'land')
@@ -137,20 +134,17 @@ class BridgeConfig:
                      'takeoff_altitude_m', 'takeoff_speed_m_s', 'goal_tolerance_m',
                      'hold_below_speed_m_s',
                      'arm_timeout_s', 'arm_retry_max_s', 'exit_timeout_s'):
-            object.__setattr__(self, name, _number(getattr(self, name), name, positive=True))
+            object.__setattr__(self, name, positive(getattr(self, name), name))
         for name in ('offboard_warmup_s', 'takeoff_tolerance_m', 'hover_before_land_s',
                      'yaw_min_speed_m_s'):
-            object.__setattr__(self, name, _number(getattr(self, name), name, positive=False))
+            object.__setattr__(self, name, non_negative(getattr(self, name), name))
         object.__setattr__(self, 'max_velocity_m_s',
-                           _axes(self.max_velocity_m_s, 'max_velocity_m_s', positive=True))
-        object.__setattr__(self, 'local_origin_m', _axes(self.local_origin_m, 'local_origin_m'))
-        if not isinstance(self.land_at_goal, bool):
-            raise ValueError(f'land_at_goal: expected true or false, got {self.land_at_goal!r}')
+                           axes(self.max_velocity_m_s, 'max_velocity_m_s', positive))
+        object.__setattr__(self, 'local_origin_m', axes(self.local_origin_m, 'local_origin_m'))
+        boolean(self.land_at_goal, 'land_at_goal')
         for name, choices in (('on_exit', ON_EXIT_MODES), ('yaw_mode', YAW_MODES)):
-            if getattr(self, name) not in choices:
-                raise ValueError(f'{name}: expected one of {choices}, got '
-                                 f'{getattr(self, name)!r}')
-        object.__setattr__(self, 'yaw_deg', _number_any(self.yaw_deg, 'yaw_deg'))
+            one_of(getattr(self, name), name, choices)
+        object.__setattr__(self, 'yaw_deg', finite(self.yaw_deg, 'yaw_deg'))
         try:
             names = tuple(self.vehicle_parameters)
         except TypeError:
@@ -172,36 +166,3 @@ class BridgeConfig:
     def setpoint_period_s(self) -> float:
         """Period of the setpoint stream [s]."""
         return 1.0 / self.setpoint_rate_hz
-
-
-def _axes(value: object, name: str, positive: bool | None = None) -> tuple[float, ...]:
-    """(x, y, z) as floats: positive ones, non-negative ones, or (None) any finite ones."""
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ValueError(f'{name}: expected {_AXES} numbers, got {value!r}') from None
-    if len(items) != _AXES:
-        raise ValueError(f'{name}: expected {_AXES} numbers, got {len(items)}')
-    if positive is not None:
-        return tuple(_number(item, name, positive) for item in items)
-    if any(isinstance(item, bool) or not isinstance(item, numbers.Real)
-           or not math.isfinite(item) for item in items):
-        raise ValueError(f'{name}: expected {_AXES} finite numbers, got {items!r}')
-    return tuple(float(item) for item in items)
-
-
-def _number_any(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(
-            value):
-        raise ValueError(f'{name}: expected a finite number, got {value!r}')
-    return float(value)
-
-
-def _number(value: object, name: str, positive: bool) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'{name}: expected a number, got {value!r}')
-    value = float(value)
-    if not math.isfinite(value) or value < 0.0 or (positive and value == 0.0):
-        kind = 'a positive finite number' if positive else 'a finite number >= 0'
-        raise ValueError(f'{name}: expected {kind}, got {value}')
-    return value

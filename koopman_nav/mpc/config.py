@@ -9,11 +9,11 @@ docs/design/mpc.md.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 
 from koopman_nav.parameters import config_options
-from koopman_nav.validation import finite, integer, non_negative, positive
+from koopman_nav.validation import axes, boolean, finite, integer, non_negative, one_of, positive
 
 BACKENDS = ('daqp', 'osqp', 'cvxpy')
 POLYTOPES = ('dodecahedron', 'tangent')
@@ -23,7 +23,6 @@ CVXPY_SOLVERS = ('CLARABEL', 'OSQP', 'SCS')
 # typing errors (a horizon in seconds given as steps, say) before a huge QP is allocated.
 _MAX_HORIZON_STEPS = 500
 _MAX_OBSTACLES = 1000
-_AXES = 3
 
 
 @dataclass(frozen=True)
@@ -173,15 +172,12 @@ class MpcConfig:
             object.__setattr__(self, name, non_negative(getattr(self, name), name))
         for name in ('velocity_gain_per_s', 'max_velocity_m_s', 'max_acceleration_m_s2',
                      'position_weight'):
-            object.__setattr__(self, name, _axis_tuple(getattr(self, name), name, positive))
+            object.__setattr__(self, name, axes(getattr(self, name), name, positive))
         object.__setattr__(self, 'input_rate_weight',
-                           _axis_tuple(self.input_rate_weight, 'input_rate_weight',
-                                       non_negative))
+                           axes(self.input_rate_weight, 'input_rate_weight', non_negative))
         for name, allowed in (('backend', BACKENDS), ('polytope', POLYTOPES),
                               ('cvxpy_solver', CVXPY_SOLVERS)):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f'{name}: expected one of {allowed}, '
-                                 f'got {getattr(self, name)!r}')
+            one_of(getattr(self, name), name, allowed)
         object.__setattr__(self, 'min_altitude_m',
                            finite(self.min_altitude_m, 'min_altitude_m'))
         if self.command_latency_s > self.ts:
@@ -189,8 +185,7 @@ class MpcConfig:
                              f'previous command is in force over the latency), got '
                              f'{self.command_latency_s} s')
         for name in ('polishing', 'warm_start', 'altitude_floor'):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f'{name}: expected true or false, got {getattr(self, name)!r}')
+            boolean(getattr(self, name), name)
 
     @classmethod
     def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'mpc'
@@ -207,14 +202,3 @@ class MpcConfig:
     def horizon_s(self) -> float:
         """Length H Ts of the horizon [s]."""
         return self.horizon_steps * self.ts
-
-
-def _axis_tuple(value: object, name: str, check: Callable[[object, str], float]
-                ) -> tuple[float, ...]:
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ValueError(f'{name}: expected {_AXES} numbers (x, y, z), got {value!r}') from None
-    if len(items) != _AXES:
-        raise ValueError(f'{name}: expected {_AXES} numbers (x, y, z), got {len(items)}')
-    return tuple(check(item, name) for item in items)

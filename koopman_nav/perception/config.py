@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 
 from koopman_nav.parameters import config_options
-from koopman_nav.validation import integer, non_negative, positive
+from koopman_nav.validation import axes, integer, non_negative, one_of, positive
 
 CENTRE_ESTIMATORS = ('sphere_fit', 'centroid')
 SELF_FILTER_SHAPES = ('sphere', 'box')
@@ -81,18 +81,11 @@ class PerceptionConfig:
     sphere_fit_max_condition: float = 1.0e4
 
     def __post_init__(self) -> None:
-        if self.self_filter_shape not in SELF_FILTER_SHAPES:
-            raise ValueError(f'self_filter_shape: expected one of {SELF_FILTER_SHAPES}, got '
-                             f'{self.self_filter_shape!r}')
-        if self.centre_estimator not in CENTRE_ESTIMATORS:
-            raise ValueError(f'centre_estimator: expected one of {CENTRE_ESTIMATORS}, got '
-                             f'{self.centre_estimator!r}')
-        extents = tuple(self.self_filter_half_extents_m)
-        if len(extents) != 3:
-            raise ValueError(f'self_filter_half_extents_m: expected 3 numbers, got {extents}')
+        one_of(self.self_filter_shape, 'self_filter_shape', SELF_FILTER_SHAPES)
+        one_of(self.centre_estimator, 'centre_estimator', CENTRE_ESTIMATORS)
         object.__setattr__(self, 'self_filter_half_extents_m',
-                           tuple(non_negative(v, 'self_filter_half_extents_m')
-                                 for v in extents))
+                           axes(self.self_filter_half_extents_m, 'self_filter_half_extents_m',
+                                non_negative))
         for name in ('self_filter_radius_m', 'ground_min_clearance_m'):
             object.__setattr__(self, name, non_negative(getattr(self, name), name))
         for name in ('ground_distance_threshold_m', 'voxel_size_m', 'cluster_eps_m',

@@ -9,13 +9,15 @@ Pure numpy/scipy (scikit-learn for the GP baseline); no ROS. The entry points ar
 
 from __future__ import annotations
 
-from koopman_nav.prediction._validation import as_history, check_positive, check_steps
+from koopman_nav.prediction._validation import as_history, check_steps
 from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.edmd import fit_koopman, FitError, KoopmanModel
 from koopman_nav.prediction.koopman import (_koopman_forecast, Forecast, koopman_forecast,
-                                            KoopmanPredictor, select_config, Selection)
+                                            KoopmanPredictor)
 from koopman_nav.prediction.observables import LIFTING_NAMES, make_lift
+from koopman_nav.prediction.selection import select_config, Selection
+from koopman_nav.validation import positive
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -58,7 +60,7 @@ def forecast(history: ArrayLike, steps: int, *, ts: float = 0.2, method: str = '
     """
     history = as_history(history)
     steps = check_steps(steps)
-    ts = check_positive(ts, 'ts')
+    ts = positive(ts, 'ts')
     if method == 'koopman':
         return _koopman_forecast(history, steps, KoopmanConfig.from_options(ts=ts, **options)
                                  ).positions

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from koopman_nav.validation import integer, positive
+from koopman_nav.validation import integer
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -50,8 +50,3 @@ def as_position(position: ArrayLike, name: str = 'position') -> NDArray[np.float
 def check_steps(steps: object) -> int:
     """Return ``steps`` as an int >= 1, or raise ValueError."""
     return integer(steps, 'steps', 1)
-
-
-def check_positive(value: object, name: str) -> float:
-    """Return ``value`` as a finite float > 0, or raise ValueError."""
-    return positive(value, name)

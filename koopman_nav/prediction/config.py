@@ -23,9 +23,9 @@ import math
 import numbers
 
 from koopman_nav.parameters import group
-from koopman_nav.prediction._validation import check_positive
 from koopman_nav.prediction.mixture import expert_names
 from koopman_nav.prediction.observables import LIFTING_NAMES, make_lift
+from koopman_nav.validation import integer, integer_tuple, number_tuple, one_of, positive
 
 PRESETS = ('default', 'paper')
 SNAPSHOT_MODES = ('all', 'kappa', 'strided')
@@ -227,23 +227,22 @@ class KoopmanConfig:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     def __post_init__(self) -> None:
-        if self.preset not in PRESETS:
-            raise ValueError(f'preset: expected one of {PRESETS}, got {self.preset!r}')
+        one_of(self.preset, 'preset', PRESETS)
         for name, value in _PRESET_VALUES[self.preset].items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
         for name in ('delay_lags', 'select_lag_spacings', 'select_savgol_windows',
                      'select_ranks', 'warmup_lags', 'warmup_ranks', 'mixture_cv_windows',
                      'mixture_position_windows'):
-            object.__setattr__(self, name, _int_tuple(getattr(self, name), name))
+            object.__setattr__(self, name, integer_tuple(getattr(self, name), name))
         for name in ('history_vectors', 'stride_samples', 'rank', 'savgol_window',
                      'savgol_polyorder', 'validation_steps', 'validation_origins',
                      'fallback_window', 'warmup_min_samples', 'min_fit_samples',
                      'validation_min_samples', 'mixture_steps', 'mixture_replay_samples',
                      'conformal_window', 'conformal_min_residuals', 'noise_savgol_window'):
-            object.__setattr__(self, name, _int(getattr(self, name), name))
-        object.__setattr__(self, 'mixture_damping_s', _positive_tuple(self.mixture_damping_s,
-                                                                      'mixture_damping_s'))
+            object.__setattr__(self, name, integer(getattr(self, name), name))
+        object.__setattr__(self, 'mixture_damping_s',
+                           number_tuple(self.mixture_damping_s, 'mixture_damping_s', positive))
         object.__setattr__(self, 'constant_observable', bool(self.constant_observable))
         object.__setattr__(self, 'select_constant_velocity',
                            bool(self.select_constant_velocity))
@@ -252,22 +251,22 @@ class KoopmanConfig:
         for name in ('ts', 'koopman_period_s', 'max_speed_m_s', 'max_gap_s', 'rcond',
                      'selection_period_s', 'max_eigen_phase_rad', 'mixture_sharpness',
                      'mixture_floor_m', 'radius_prior_speed_m_s', 'radius_noise_factor'):
-            object.__setattr__(self, name, check_positive(getattr(self, name), name))
-        _check_range('history_vectors', self.history_vectors, 2, 100)
-        _check_range('stride_samples', self.stride_samples, 0, 1000)
-        _check_range('rank', self.rank, 0, 1000)
-        _check_range('savgol_window', self.savgol_window, 0, 1001)
-        _check_range('savgol_polyorder', self.savgol_polyorder, 0, 10)
-        _check_range('validation_steps', self.validation_steps, 1, 1000)
-        _check_range('validation_origins', self.validation_origins, 1, 20)
-        _check_range('validation_min_samples', self.validation_min_samples, 0, _MAX_FIT_SAMPLES)
-        _check_range('fallback_window', self.fallback_window, 2, 1000)
-        _check_range('mixture_steps', self.mixture_steps, 1, 1000)
-        _check_range('mixture_replay_samples', self.mixture_replay_samples, 0, _MAX_FIT_SAMPLES)
-        _check_range('conformal_window', self.conformal_window, 1, _MAX_FIT_SAMPLES)
-        _check_range('noise_savgol_window', self.noise_savgol_window, 0, 1001)
-        _check_range('conformal_min_residuals', self.conformal_min_residuals, 1,
-                     self.conformal_window)
+            object.__setattr__(self, name, positive(getattr(self, name), name))
+        integer(self.history_vectors, 'history_vectors', 2, 100)
+        integer(self.stride_samples, 'stride_samples', 0, 1000)
+        integer(self.rank, 'rank', 0, 1000)
+        integer(self.savgol_window, 'savgol_window', 0, 1001)
+        integer(self.savgol_polyorder, 'savgol_polyorder', 0, 10)
+        integer(self.validation_steps, 'validation_steps', 1, 1000)
+        integer(self.validation_origins, 'validation_origins', 1, 20)
+        integer(self.validation_min_samples, 'validation_min_samples', 0, _MAX_FIT_SAMPLES)
+        integer(self.fallback_window, 'fallback_window', 2, 1000)
+        integer(self.mixture_steps, 'mixture_steps', 1, 1000)
+        integer(self.mixture_replay_samples, 'mixture_replay_samples', 0, _MAX_FIT_SAMPLES)
+        integer(self.conformal_window, 'conformal_window', 1, _MAX_FIT_SAMPLES)
+        integer(self.noise_savgol_window, 'noise_savgol_window', 0, 1001)
+        integer(self.conformal_min_residuals, 'conformal_min_residuals', 1,
+                self.conformal_window)
         for name in ('mixture_cv_windows', 'mixture_position_windows'):
             if any(not 1 <= window <= 1000 for window in getattr(self, name)):
                 raise ValueError(f'{name}: expected integers in 1..1000, got '
@@ -295,9 +294,7 @@ class KoopmanConfig:
                              f'{self.max_eigen_phase_rad}')
         for name, allowed in (('lifting', LIFTING_NAMES), ('snapshots', SNAPSHOT_MODES),
                               ('rollout', ROLLOUT_MODES)):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f'{name}: expected one of {allowed}, '
-                                 f'got {getattr(self, name)!r}')
+            one_of(getattr(self, name), name, allowed)
         for name in ('select_ranks', 'warmup_ranks'):
             if any(rank < 0 for rank in getattr(self, name)):
                 raise ValueError(f'{name}: expected integers >= 0, got {getattr(self, name)}')
@@ -437,36 +434,9 @@ def _cached_config(items: tuple[tuple[str, object], ...]) -> KoopmanConfig:
     return KoopmanConfig(**dict(items))
 
 
-def _int(value: object, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f'{name}: expected an integer, got {value!r}')
-    return int(value)
-
-
-def _int_tuple(value: object, name: str) -> tuple[int, ...]:
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ValueError(f'{name}: expected a sequence of integers, got {value!r}') from None
-    return tuple(_int(item, name) for item in items)
-
-
-def _positive_tuple(value: object, name: str) -> tuple[float, ...]:
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ValueError(f'{name}: expected a sequence of numbers, got {value!r}') from None
-    return tuple(check_positive(item, name) for item in items)
-
-
 def _check_fit_samples(name: str, value: int, lags: tuple[int, ...]) -> None:
     """0, or enough samples for two snapshot pairs of the delay embedding ``lags``."""
     fewest = max(lags) + _FEWEST_PAIRS + 1
     if value != 0 and not fewest <= value <= _MAX_FIT_SAMPLES:
         raise ValueError(f'{name}: expected 0 or an integer in {fewest}..{_MAX_FIT_SAMPLES} '
                          f'(two snapshot pairs of the lags {lags}), got {value}')
-
-
-def _check_range(name: str, value: int, low: int, high: int) -> None:
-    if not low <= value <= high:
-        raise ValueError(f'{name}: expected an integer in {low}..{high}, got {value}')
