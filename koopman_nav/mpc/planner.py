@@ -116,6 +116,9 @@ class Plan:
     half_space_offsets_m: (K, H + 1) their right-hand sides: the plan keeps
         eta_i,mu^T p_mu >= offset_i,mu (up to the slack) [m].
     half_space_obstacles: (K,) the index of each kept obstacle in the ``obstacles`` given.
+    half_space_points_m: (K, H + 1, 3) the point of each plane facing its obstacle, the
+        centre the QP used moved by the kept distance along the normal [m] (what a display
+        draws).
 
     """
 
@@ -137,6 +140,8 @@ class Plan:
     half_space_offsets_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
     half_space_obstacles: NDArray[np.int64] = field(
         default_factory=lambda: np.zeros(0, dtype=np.int64))
+    half_space_points_m: NDArray[np.float64] = field(
+        default_factory=lambda: np.zeros((0, 0, 3)))
 
 
 class MpcPlanner:
@@ -192,8 +197,8 @@ class MpcPlanner:
 
     def _qp_data(self, state: ArrayLike, goal: ArrayLike,
                  obstacles: Sequence[ObstaclePrediction], lead_s: float
-                 ) -> tuple[QpData, int, NDArray[np.int64]]:
-        """:meth:`qp_data` and the indices of the obstacles kept."""
+                 ) -> tuple[QpData, int, dict[str, NDArray]]:
+        """:meth:`qp_data`, and the kept half-spaces as :class:`Plan` fields."""
         config = self.config
         state = _vector(state, STATE_DIM, 'state')
         goal = _vector(goal, 3, 'goal')
@@ -214,6 +219,7 @@ class MpcPlanner:
         normals = np.zeros((slots, horizon + 1, 3))
         offsets = np.zeros((slots, horizon + 1))
         active = np.zeros(slots, dtype=bool)
+        points = np.zeros((len(obstacles), horizon + 1, 3))
         if obstacles:
             centres = _interpolated(np.stack([o.positions for o in obstacles]),
                                     lead_s / config.ts)
@@ -225,15 +231,20 @@ class MpcPlanner:
             per_step = np.stack([np.zeros(horizon + 1) if o.uncertainty_m is None
                                  else o.uncertainty_m for o in obstacles])
             normals[:count] = select_normals(position, centres, config.polytope)
-            offsets[:count] = (distances[:, None] + per_step
+            kept_distances = distances[:, None] + per_step  # (K, H + 1) [m]
+            offsets[:count] = (kept_distances
                                + np.einsum('ijk,ijk->ij', normals[:count], centres))
+            points = centres + normals[:count] * kept_distances[:, :, None]
             active[:count] = True
         velocity_bounds, acceleration_bounds = velocity_envelope(state[VELOCITY], config)
         data = QpData(state=state, reference=reference, normals=normals, offsets_m=offsets,
                       active=active, velocity_bounds_m_s=velocity_bounds,
                       acceleration_bounds_m_s2=acceleration_bounds,
                       floor_m=config.min_altitude_m if config.altitude_floor else None)
-        return data, dropped, keep
+        half_spaces = {'half_space_normals': normals[active], 'half_space_offsets_m':
+                       offsets[active], 'half_space_obstacles': keep,
+                       'half_space_points_m': points}
+        return data, dropped, half_spaces
 
     def plan(self, state: ArrayLike, goal: ArrayLike,
              obstacles: Sequence[ObstaclePrediction] = (),
@@ -265,8 +276,7 @@ class MpcPlanner:
         """
         start_state = self.lead_state(state, previous_command)
         lead = self.config.command_latency_s
-        data, dropped, kept = self._qp_data(start_state, goal, obstacles, lead)
-        half_spaces = (data.normals[data.active], data.offsets_m[data.active], kept)
+        data, dropped, half_spaces = self._qp_data(start_state, goal, obstacles, lead)
         start = time.perf_counter()
         solution = self.backend.solve(data, 'shift' if self.config.warm_start else 'cold')
         solve_time = time.perf_counter() - start
@@ -284,8 +294,7 @@ class MpcPlanner:
                              solution.slacks_m, solution.floor_slacks_m),
                 iterations=solution.iterations, solver_time_s=solution.solver_time_s,
                 solver_status=solution.status, reference=data.reference,
-                obstacles_dropped=dropped, lead_s=lead, half_space_normals=half_spaces[0],
-                half_space_offsets_m=half_spaces[1], half_space_obstacles=half_spaces[2])
+                obstacles_dropped=dropped, lead_s=lead, **half_spaces)
             if plan.max_violation_m > FEASIBILITY_TOLERANCE:  # the soft constraints gave way
                 centres, distances = prediction_arrays(obstacles, self.config)
                 escape = better_escape(self.a_matrix, self.b_matrix, data.state,
@@ -297,9 +306,7 @@ class MpcPlanner:
                         data, escape[1], escape[0], f'infeasible QP (worst margin '
                         f'{escape[3]:.3f} m)', 'evasion', solution.iterations,
                         solution.solver_time_s, solution.status, solve_time, dropped)
-                    plan = replace(plan, lead_s=lead, half_space_normals=half_spaces[0],
-                                   half_space_offsets_m=half_spaces[1],
-                                   half_space_obstacles=half_spaces[2])
+                    plan = replace(plan, lead_s=lead, **half_spaces)
                     self._last_command = plan.command
                     return plan
             self._last_plan, self._shifts = plan, 0
@@ -309,8 +316,7 @@ class MpcPlanner:
                   else 'non-finite solution')
         plan = self._fallback(data, reason, solution.iterations, solution.solver_time_s,
                               solution.status, solve_time, dropped, obstacles)
-        plan = replace(plan, lead_s=lead, half_space_normals=half_spaces[0],
-                       half_space_offsets_m=half_spaces[1], half_space_obstacles=half_spaces[2])
+        plan = replace(plan, lead_s=lead, **half_spaces)
         self._last_command = plan.command
         return plan
 
