@@ -17,15 +17,16 @@ from typing import Any
 AXES = 3
 
 
-def _is_real(value: object) -> bool:
+def _is_real(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
-def integer(value: object, name: str, low: int | None = None, high: int | None = None) -> int:
+def integer(value: Any, name: str, low: int | None = None, high: int | None = None) -> int:
     """Return ``value`` as an int in low..high (None: no bound on that side)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ValueError(f'{name}: expected an integer, got {value!r}')
-    if (low is not None and value < low) or (high is not None and value > high):
+    number = int(value)
+    if (low is not None and number < low) or (high is not None and number > high):
         if high is None:
             expected = f'>= {low}'
         elif low is None:
@@ -33,24 +34,24 @@ def integer(value: object, name: str, low: int | None = None, high: int | None =
         else:
             expected = f'in {low}..{high}'
         raise ValueError(f'{name}: expected an integer {expected}, got {value}')
-    return int(value)
+    return number
 
 
-def finite(value: object, name: str) -> float:
+def finite(value: Any, name: str) -> float:
     """Return ``value`` as a finite float."""
     if not _is_real(value):
         raise ValueError(f'{name}: expected a number, got {value!r}')
-    value = float(value)  # type: ignore[arg-type]
+    value = float(value)
     if not math.isfinite(value):
         raise ValueError(f'{name}: expected a finite number, got {value}')
     return value
 
 
-def positive(value: object, name: str) -> float:
+def positive(value: Any, name: str) -> float:
     """Return ``value`` as a finite float > 0."""
     if not _is_real(value):
         raise ValueError(f'{name}: expected a positive number, got {value!r}')
-    value = float(value)  # type: ignore[arg-type]
+    value = float(value)
     if not math.isfinite(value):
         raise ValueError(f'{name}: expected a positive finite number, got {value}')
     if value <= 0.0:
@@ -58,49 +59,49 @@ def positive(value: object, name: str) -> float:
     return value
 
 
-def non_negative(value: object, name: str) -> float:
+def non_negative(value: Any, name: str) -> float:
     """Return ``value`` as a finite float >= 0."""
     if not _is_real(value):
         raise ValueError(f'{name}: expected a number >= 0, got {value!r}')
-    value = float(value)  # type: ignore[arg-type]
+    value = float(value)
     if not math.isfinite(value) or value < 0.0:
         raise ValueError(f'{name}: expected a finite number >= 0, got {value}')
     return value
 
 
-def bounded(value: object, name: str, low: float, high: float) -> float:
+def bounded(value: Any, name: str, low: float, high: float) -> float:
     """Return ``value`` as a float in [low, high]."""
-    if not _is_real(value) or not low <= value <= high:  # type: ignore[operator]
+    if not _is_real(value) or not low <= value <= high:
         raise ValueError(f'{name}: expected a number in [{low:g}, {high:g}], got {value!r}')
-    return float(value)  # type: ignore[arg-type]
+    return float(value)
 
 
-def non_negative_number(value: object, name: str) -> float:
+def non_negative_number(value: Any, name: str) -> float:
     """Return ``value`` as a finite float >= 0, in the scenario files' wording."""
-    if not _is_real(value) or not math.isfinite(value) or value < 0:  # type: ignore[arg-type]
+    if not _is_real(value) or not math.isfinite(value) or value < 0:
         raise ValueError(f'{name}: expected a non-negative number, got {value!r}')
-    return float(value)  # type: ignore[arg-type]
+    return float(value)
 
 
-def boolean(value: object, name: str) -> bool:
+def boolean(value: Any, name: str) -> bool:
     """Return ``value`` if it is a bool (1 and 'yes' are refused)."""
     if not isinstance(value, bool):
         raise ValueError(f'{name}: expected true or false, got {value!r}')
     return value
 
 
-def one_of(value: object, name: str, choices: Sequence[object]) -> Any:
+def one_of(value: Any, name: str, choices: Sequence[object]) -> Any:
     """Return ``value`` if it is one of ``choices``."""
     if value not in choices:
         raise ValueError(f'{name}: expected one of {tuple(choices)}, got {value!r}')
     return value
 
 
-def axes(value: object, name: str, check: Callable[[object, str], float] = finite
+def axes(value: Any, name: str, check: Callable[[Any, str], float] = finite
          ) -> tuple[float, ...]:
     """Return (x, y, z) as floats, each passed through ``check``."""
     try:
-        items = tuple(value)  # type: ignore[call-overload]
+        items = tuple(value)
     except TypeError:
         raise ValueError(f'{name}: expected {AXES} numbers (x, y, z), got {value!r}') from None
     if len(items) != AXES:
@@ -108,20 +109,20 @@ def axes(value: object, name: str, check: Callable[[object, str], float] = finit
     return tuple(check(item, name) for item in items)
 
 
-def number_tuple(value: object, name: str, check: Callable[[object, str], float] = finite
+def number_tuple(value: Any, name: str, check: Callable[[Any, str], float] = finite
                  ) -> tuple[float, ...]:
     """Return a sequence of any length as a tuple of floats, each passed through ``check``."""
     try:
-        items = tuple(value)  # type: ignore[call-overload]
+        items = tuple(value)
     except TypeError:
         raise ValueError(f'{name}: expected a sequence of numbers, got {value!r}') from None
     return tuple(check(item, name) for item in items)
 
 
-def integer_tuple(value: object, name: str) -> tuple[int, ...]:
+def integer_tuple(value: Any, name: str) -> tuple[int, ...]:
     """Return a sequence of any length as a tuple of ints."""
     try:
-        items = tuple(value)  # type: ignore[call-overload]
+        items = tuple(value)
     except TypeError:
         raise ValueError(f'{name}: expected a sequence of integers, got {value!r}') from None
     return tuple(integer(item, name) for item in items)

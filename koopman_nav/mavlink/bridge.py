@@ -310,6 +310,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
             if not self.vehicle_armed:
                 self._fail(now_s, 'the vehicle disarmed in flight')
                 return
+        assert self._state_since_s is not None  # set by the first update
         if state == BridgeState.STREAMING:
             if now_s - self._state_since_s >= cfg.offboard_warmup_s:
                 self._pending = _Command(mavlink.MAV_CMD_DO_SET_MODE,
@@ -330,6 +331,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
                             f'armed at {np.round(self._takeoff_from, 2).tolist()} m (map); '
                             f'climbing to z = {self._takeoff_z:.2f} m (map)')
         elif state == BridgeState.TAKEOFF:
+            assert self._takeoff_z is not None  # set when arming began the take-off
             if self.uav_state is not None and (self.uav_state.position_enu[2]
                                                >= self._takeoff_z - cfg.takeoff_tolerance_m):
                 self._enter(BridgeState.TRACKING, now_s,
@@ -364,7 +366,8 @@ class MavlinkBridge(TelemetryHandling, CommandService):
             self._enter(BridgeState.EXITED, now_s,
                         f'PX4 confirms {proto.mode_name(self.vehicle_mode)} (armed '
                         f'{self.vehicle_armed})')
-        elif self.state == BridgeState.EXITING and now_s >= self._exit_deadline_s:
+        elif (self.state == BridgeState.EXITING and self._exit_deadline_s is not None
+              and now_s >= self._exit_deadline_s):  # request_exit set the deadline
             self._pending = None
             self._log.error(f'PX4 did not confirm {self.config.on_exit} within '
                             f'{self.config.exit_timeout_s} s (mode '
@@ -395,6 +398,9 @@ class MavlinkBridge(TelemetryHandling, CommandService):
     def _setpoint(self, now_s: float) -> Setpoint:
         state, cfg = self.state, self.config
         if state == BridgeState.TAKEOFF:
+            # Set by the first update, and when arming began the take-off.
+            assert (self._state_since_s is not None and self._takeoff_from is not None
+                    and self._takeoff_z is not None)
             climbed = cfg.takeoff_speed_m_s * (now_s - self._state_since_s)
             start_z = float(self._takeoff_from[2])
             z = (min(self._takeoff_z, start_z + climbed) if self._takeoff_z >= start_z
@@ -415,6 +421,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
                 self._log.warning(f'watchdog: {why} (> {cfg.command_timeout_s} s); holding '
                                   f'position')
             return self._hold('watchdog')
+        assert self._command_enu is not None  # set with _command_s
         if float(np.linalg.norm(self._command_enu)) < cfg.hold_below_speed_m_s:
             if self._hold_reason != 'planner':
                 self._end_hold()
@@ -446,6 +453,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
             setpoint = Setpoint('velocity', np.clip(setpoint.vector_enu, -self._v_max,
                                                     self._v_max), setpoint.yaw_enu)
         self.last_setpoint = setpoint
+        assert self._start_s is not None  # set by the first update
         elapsed_s = now_s - self._start_s
         yaw_ned = None if setpoint.yaw_enu is None else frames.yaw_enu_to_ned(setpoint.yaw_enu)
         if setpoint.kind == 'position':

@@ -10,10 +10,15 @@ uses the bridge's config, logger, link and pending command).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, TYPE_CHECKING
 
 from koopman_nav.mavlink import protocol as proto
 from koopman_nav.mavlink.protocol import mavlink
+
+if TYPE_CHECKING:
+    from koopman_nav.mavlink.config import BridgeConfig
 
 _ARM_BACKOFF_FACTOR = 2.0  # the pause between TEMPORARILY_REJECTED arm requests doubles
 _UINT8_MAX = 255  # COMMAND_LONG.confirmation is a uint8
@@ -38,6 +43,20 @@ class _Command:
 
 class CommandService:
     """The pending command's service; mixed into the bridge."""
+
+    if TYPE_CHECKING:  # the bridge's state this mixin reads and writes (set in its __init__)
+        config: BridgeConfig
+        _log: Any
+        _conn: Any
+        _target_system: int
+        _target_component: int
+        _pending: _Command | None
+        _status_text: tuple[str, float] | None
+        _unhealthy: list[str]
+
+        def _fail(self, now_s: float, reason: str) -> None: ...  # noqa: E704 (the bridge's)
+
+        def _send(self, build: Callable[[Any], object]) -> None: ...  # noqa: E704 (the bridge's)
 
     def _run_command(self, now_s: float, confirmed: bool) -> bool:
         """

@@ -147,7 +147,7 @@ class FakeVehicle:
 
     def step(self, now_s: float) -> None:
         """Receive, apply PX4's rules, integrate the motion and send what is due."""
-        if self._start_s is None:
+        if self._start_s is None or self._last_step_s is None:
             self._start_s = self._last_step_s = now_s
         self._receive(now_s)
         self._check_offboard_loss(now_s)
@@ -197,10 +197,10 @@ class FakeVehicle:
         elif proto.is_position_setpoint(msg.type_mask, msg.coordinate_frame):
             kind, vector = 'position', np.array([msg.x, msg.y, msg.z], dtype=float)
         else:
-            kind, vector = None, None
+            self.ignored_setpoints += 1
+            return
         yaw = float(msg.yaw) if proto.uses_yaw(msg.type_mask) else None
-        if kind is None or not np.all(np.isfinite(vector)) or (
-                yaw is not None and not math.isfinite(yaw)):
+        if not np.all(np.isfinite(vector)) or (yaw is not None and not math.isfinite(yaw)):
             self.ignored_setpoints += 1
             return
         if not self._stream_alive(now_s, 1.0 / self.config.min_setpoint_rate_hz):
@@ -215,7 +215,7 @@ class FakeVehicle:
 
     def _stream_ready(self, now_s: float, needed_s: float) -> bool:
         return (self._stream_alive(now_s, 1.0 / self.config.min_setpoint_rate_hz)
-                and now_s - self._stream_since_s > needed_s)
+                and self._stream_since_s is not None and now_s - self._stream_since_s > needed_s)
 
     def _on_command(self, msg, now_s: float) -> None:
         self.commands.append((msg.command, msg.param1, msg.param2, msg.param3))
@@ -244,6 +244,7 @@ class FakeVehicle:
                                                   target_component=msg.get_srcComponent()))
 
     def _arm(self, now_s: float) -> int:
+        assert self._start_s is not None  # set by the first step
         if now_s - self._start_s < self.config.arming_ready_after_s:
             return mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # no reason given, as on SITL
         if self.in_mode(Px4MainMode.OFFBOARD) and not self._stream_ready(
@@ -352,6 +353,7 @@ class FakeVehicle:
         if -self.true_position_ned[2] > TAKEOFF_HEIGHT_M:
             self._took_off = True
         on_ground = self._on_ground()
+        assert self._armed_s is not None  # set when it armed
         if not self._took_off and now_s - self._armed_s >= self.config.preflight_disarm_s:
             self.armed = False
             self._statustext(mavlink.MAV_SEVERITY_INFO, 'Disarmed by auto preflight disarming')
@@ -377,6 +379,7 @@ class FakeVehicle:
             self.mav.send(self.mav.statustext_encode(severity, text.encode()))
 
     def _send_due(self, now_s: float) -> None:
+        assert self._start_s is not None  # set by the first step
         boot_ms = proto.time_boot_ms(now_s - self._start_s)
         if now_s >= self._next_heartbeat_s:
             self._next_heartbeat_s = now_s + 1.0 / self.config.heartbeat_rate_hz

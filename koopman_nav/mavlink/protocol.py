@@ -102,8 +102,10 @@ def decode_px4_custom_mode(custom_mode: int) -> tuple[int, int]:
             (int(custom_mode) >> _SUB_MODE_SHIFT) & _BYTE)
 
 
-def mode_name(custom_mode: int) -> str:
-    """Return a readable name of a PX4 custom mode, e.g. 'OFFBOARD' or 'AUTO.LAND'."""
+def mode_name(custom_mode: int | None) -> str:
+    """Return a readable name of a PX4 custom mode, e.g. 'OFFBOARD' ('unknown' for None)."""
+    if custom_mode is None:  # no HEARTBEAT yet
+        return 'unknown'
     main, sub = decode_px4_custom_mode(custom_mode)
     try:
         name = Px4MainMode(main).name

@@ -10,13 +10,21 @@ writes the bridge's view of the vehicle).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+import functools
 import math
+from typing import Any, TYPE_CHECKING
 
 from koopman_nav.mavlink import frames
 from koopman_nav.mavlink import protocol as proto
 from koopman_nav.mavlink.bridge_types import UavState
 from koopman_nav.mavlink.protocol import mavlink
 import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from koopman_nav.mavlink.commands import _Command
+    from koopman_nav.mavlink.config import BridgeConfig
 
 MAX_MESSAGES_PER_UPDATE = 2000  # bound on the reads of one update (a flood cannot stall it)
 _WARNING_SEVERITY = mavlink.MAV_SEVERITY_WARNING  # STATUSTEXT at or below: logged as warnings
@@ -24,6 +32,32 @@ _WARNING_SEVERITY = mavlink.MAV_SEVERITY_WARNING  # STATUSTEXT at or below: logg
 
 class TelemetryHandling:
     """What arrives from the vehicle; mixed into the bridge."""
+
+    if TYPE_CHECKING:  # the bridge's state this mixin reads and writes (set in its __init__)
+        config: BridgeConfig
+        _log: Any
+        _conn: Any
+        _target_system: int
+        _target_component: int
+        _heartbeat_s: float | None
+        vehicle_mode: int | None
+        vehicle_armed: bool
+        _landed_state: int | None
+        _attitude_xyzw: NDArray[np.float64]
+        _yaw_enu: float | None
+        uav_state: UavState | None
+        _uav_state_taken: bool
+        _pending: _Command | None
+        _status_text: tuple[str, float] | None
+        _unhealthy: list[str]
+        _parameters_requested: bool
+        vehicle_parameters: dict[str, float | int]
+        home_enu: NDArray[np.float64] | None
+        _origin: NDArray[np.float64]
+
+        def close(self) -> None: ...  # noqa: D102, E704 (the bridge's)
+
+        def _send(self, build: Callable[[Any], object]) -> None: ...  # noqa: E704 (the bridge's)
 
     def _read(self, now_s: float) -> None:
         for _ in range(MAX_MESSAGES_PER_UPDATE):
@@ -116,5 +150,11 @@ class TelemetryHandling:
     def _request_parameters(self) -> None:
         self._parameters_requested = True
         for name in self.config.vehicle_parameters:
-            self._send(lambda mav, name=name: mav.param_request_read_encode(
-                self._target_system, self._target_component, name.encode(), -1))
+            self._send(functools.partial(_param_request, target=(self._target_system,
+                                                                 self._target_component),
+                                         name=name))
+
+
+def _param_request(mav: Any, target: tuple[int, int], name: str) -> Any:
+    """Build the PARAM_REQUEST_READ of ``name`` (by name: index -1) for ``target``."""
+    return mav.param_request_read_encode(target[0], target[1], name.encode(), -1)

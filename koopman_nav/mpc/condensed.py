@@ -158,10 +158,10 @@ class Condenser:
         fast = np.abs(velocity) > self._v_max
         if fast.any():
             bounds = data.velocity_bounds_m_s[1:]
-            rows = np.tile(fast, horizon)
-            blocks.append(self._velocity_rows[rows])
-            lows.append((-bounds - v_free[1:]).ravel()[rows])
-            highs.append((bounds - v_free[1:]).ravel()[rows])
+            fast_rows = np.tile(fast, horizon)
+            blocks.append(self._velocity_rows[fast_rows])
+            lows.append((-bounds - v_free[1:]).ravel()[fast_rows])
+            highs.append((bounds - v_free[1:]).ravel()[fast_rows])
         general = [np.hstack([block, np.zeros((block.shape[0], n - n_u))]) for block in blocks]
         start = sum(block.shape[0] for block in general)
         slots = np.flatnonzero(data.active)

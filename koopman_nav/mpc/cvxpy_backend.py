@@ -92,11 +92,13 @@ class CvxpyBackend:
             cp.abs(inputs) <= np.broadcast_to(v_max, (3, horizon)),
         ]
         self._obstacle_constraints = []
-        for step in range(horizon + 1 if slots else 0):
-            lhs = self._normals[step] @ states[:3, step]
-            if self._slacks_var is not None:
-                lhs = lhs + self._slacks_var[step]
-            self._obstacle_constraints.append(lhs >= self._offsets[:, step])
+        offsets = self._offsets
+        if offsets is not None:  # there are obstacle slots
+            for step in range(horizon + 1):
+                lhs = self._normals[step] @ states[:3, step]
+                if self._slacks_var is not None:
+                    lhs = lhs + self._slacks_var[step]
+                self._obstacle_constraints.append(lhs >= offsets[:, step])
         self._floor_constraint = None
         if self._floor_slacks_var is not None:
             self._floor_constraint = states[2, :] + self._floor_slacks_var >= self._floor
@@ -105,7 +107,8 @@ class CvxpyBackend:
         floor_constraints = [self._floor_constraint] if self._floor_constraint is not None else []
         self._problem = cp.Problem(cp.Minimize(objective),
                                    constraints + self._obstacle_constraints + floor_constraints)
-        if not self._problem.is_dcp(dpp=True):
+        # cvxpy's caching decorator hides is_dcp's dpp argument from type checkers.
+        if not self._problem.is_dcp(dpp=True):  # type: ignore[call-arg]
             raise RuntimeError('the CVXPY MPC problem is not DPP; it would be recompiled '
                                'every step')
 
@@ -124,7 +127,7 @@ class CvxpyBackend:
         self._reference.value = data.reference
         self._velocity_bounds.value = data.velocity_bounds_m_s[1:].T
         self._acceleration_bounds.value = data.acceleration_bounds_m_s2.T
-        if self._slots:
+        if self._offsets is not None:  # there are obstacle slots
             active = data.active[:, None]
             normals = np.where(active[:, :, None], data.normals, 0.0)
             for step, parameter in enumerate(self._normals):

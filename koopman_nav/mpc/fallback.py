@@ -31,11 +31,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import itertools
+from typing import TYPE_CHECKING
 
 from koopman_nav.mpc.config import MpcConfig
 from koopman_nav.mpc.model import braking_inputs, POSITION, ramped_inputs
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:  # planner.py imports this module
+    from koopman_nav.mpc.planner import ObstaclePrediction
 
 SPEED_FRACTIONS = (1.0, 0.5)  # [-] of v_max, the escape speeds tried
 # [m] margin an escape must gain over an infeasible QP plan to replace it: small against the
@@ -119,6 +123,7 @@ def escape_plan(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
         key = (safe, progress if safe else score)
         if best is None or key > best[0]:
             best = (key, action, inputs, states, score)
+    assert best is not None  # braking is always a candidate
     _, action, inputs, states, score = best
     return inputs, states, action, score
 
@@ -148,7 +153,7 @@ def better_escape(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
     return inputs, states, score, qp_score
 
 
-def prediction_arrays(obstacles: Sequence[object], config: MpcConfig
+def prediction_arrays(obstacles: Sequence[ObstaclePrediction], config: MpcConfig
                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """
     Return the centres and required distances of the planner's obstacle predictions.

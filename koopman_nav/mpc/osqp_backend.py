@@ -48,6 +48,8 @@ the first solution is kept), which bounds the constraint violations of the retur
 
 from __future__ import annotations
 
+from typing import Any
+
 from koopman_nav.mpc.config import MpcConfig
 from koopman_nav.mpc.model import (discretize, INPUT_DIM, QpData, QpSolution, stage_weights,
                                    STATE_DIM)
@@ -409,9 +411,9 @@ class OsqpBackend:
             slacks_m=slacks, solved=bool(solved), status=str(info.status),
             iterations=iterations, solver_time_s=solver_time, floor_slacks_m=floor_slacks)
 
-    def _refine(self, spent_s: float) -> object | None:
+    def _refine(self, spent_s: float) -> Any:
         """
-        Continue the solve at ``refine_eps`` from where it stopped; None if that fails.
+        Continue the solve at ``refine_eps`` from where it stopped: OSQP's result, or None.
 
         Called when the first solve ended with a primal residual above
         ``max_primal_residual_m`` (its polishing did not find the active set): its ADMM

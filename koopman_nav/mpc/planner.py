@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 import time
+from typing import TypedDict
 
 from koopman_nav.mpc.config import MpcConfig
 from koopman_nav.mpc.cvxpy_backend import CvxpyBackend
@@ -36,7 +37,18 @@ SOLVED = 'solved'
 # Slack [m, m/s, m/s^2] allowed when a shifted previous plan is checked against the current
 # bounds and half-spaces: rounding, far below any physical effect.
 FEASIBILITY_TOLERANCE = 1e-6
-_BACKEND_CLASSES = {'daqp': DaqpBackend, 'osqp': OsqpBackend, 'cvxpy': CvxpyBackend}
+Backend = DaqpBackend | OsqpBackend | CvxpyBackend
+_BACKEND_CLASSES: dict[str, type[Backend]] = {'daqp': DaqpBackend, 'osqp': OsqpBackend,
+                                              'cvxpy': CvxpyBackend}
+
+
+class _HalfSpaces(TypedDict):
+    """The :class:`Plan` fields of the half-spaces a step's QP kept."""
+
+    half_space_normals: NDArray[np.float64]
+    half_space_offsets_m: NDArray[np.float64]
+    half_space_obstacles: NDArray[np.int64]
+    half_space_points_m: NDArray[np.float64]
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,7 +175,7 @@ class MpcPlanner:
         # x(t + lead) = A_lead x(t) + B_lead u_previous: the delay compensation.
         self._lead_a, self._lead_b = discretize(gain, self.config.command_latency_s)
         self._last_command: NDArray[np.float64] | None = None
-        self.backend = _BACKEND_CLASSES[self.config.backend](self.config)
+        self.backend: Backend = _BACKEND_CLASSES[self.config.backend](self.config)
         self._last_plan: Plan | None = None
         self._shifts = 0
 
@@ -197,7 +209,7 @@ class MpcPlanner:
 
     def _qp_data(self, state: ArrayLike, goal: ArrayLike,
                  obstacles: Sequence[ObstaclePrediction], lead_s: float
-                 ) -> tuple[QpData, int, dict[str, NDArray]]:
+                 ) -> tuple[QpData, int, _HalfSpaces]:
         """:meth:`qp_data`, and the kept half-spaces as :class:`Plan` fields."""
         config = self.config
         state = _vector(state, STATE_DIM, 'state')
@@ -241,9 +253,9 @@ class MpcPlanner:
                       active=active, velocity_bounds_m_s=velocity_bounds,
                       acceleration_bounds_m_s2=acceleration_bounds,
                       floor_m=config.min_altitude_m if config.altitude_floor else None)
-        half_spaces = {'half_space_normals': normals[active], 'half_space_offsets_m':
-                       offsets[active], 'half_space_obstacles': keep,
-                       'half_space_points_m': points}
+        half_spaces = _HalfSpaces(half_space_normals=normals[active],
+                                  half_space_offsets_m=offsets[active],
+                                  half_space_obstacles=keep, half_space_points_m=points)
         return data, dropped, half_spaces
 
     def plan(self, state: ArrayLike, goal: ArrayLike,

@@ -27,12 +27,12 @@ MIN_TANGENT_DISTANCE_M = 1e-9
 
 
 def _dodecahedron_normals() -> NDArray[np.float64]:
-    normals = []
+    vectors: list[NDArray[np.float64]] = []
     for first in (1.0, -1.0):
         for second in (GOLDEN_RATIO, -GOLDEN_RATIO):
             base = np.array([0.0, first, second])
-            normals.extend(np.roll(base, shift) for shift in range(3))
-    normals = np.array(normals)
+            vectors.extend(np.roll(base, shift) for shift in range(3))
+    normals = np.array(vectors)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     normals.setflags(write=False)
     return normals

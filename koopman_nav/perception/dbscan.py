@@ -110,16 +110,17 @@ def _core_components(points: NDArray[np.float64], eps: float, first: NDArray[np.
     high = np.maximum.reduceat(sorted_points, starts, axis=0) + eps
     # Only components whose boxes, grown by eps, overlap can hold a missing pair.
     overlap = np.all((low[:, None] <= high[None]) & (low[None] <= high[:, None]), axis=2)
-    for first, second in zip(*np.nonzero(np.triu(overlap, 1))):
-        inside = sorted_points[starts[first]:starts[first] + np.count_nonzero(
-            components == first)]
-        others = points[components == second]
-        others = others[np.all((others >= low[first]) & (others <= high[first]), axis=1)]
-        if others.size == 0 or root(first) == root(second):
+    pairs = np.nonzero(np.triu(overlap, 1))
+    for one, other in zip(pairs[0].tolist(), pairs[1].tolist()):
+        inside = sorted_points[starts[one]:starts[one] + np.count_nonzero(
+            components == one)]
+        others = points[components == other]
+        others = others[np.all((others >= low[one]) & (others <= high[one]), axis=1)]
+        if others.size == 0 or root(one) == root(other):
             continue
         gap, _ = cKDTree(inside).query(others, distance_upper_bound=eps)
         if np.isfinite(gap).any():
-            a, b = root(first), root(second)
+            a, b = root(one), root(other)
             parent[max(a, b)] = min(a, b)
     roots = np.array([root(c) for c in range(found)])
     return roots[components]

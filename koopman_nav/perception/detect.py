@@ -269,10 +269,10 @@ def _centre(cluster: NDArray[np.float64], sensor: NDArray[np.float64],
     if config.centre_estimator == 'centroid':
         return centroid, FIT_CENTROID
     sphere = fit_sphere(cluster) if cluster.shape[0] >= config.sphere_fit_min_points else None
-    if _plausible(sphere, centroid, sensor, config):
+    if sphere is not None and _plausible(sphere, centroid, sensor, config):
         return sphere.centre, FIT_SPHERE
     circle = fit_circle_xy(cluster)
-    if _plausible(circle, centroid, sensor, config):
+    if circle is not None and _plausible(circle, centroid, sensor, config):
         return np.array([circle.centre[0], circle.centre[1], centroid[2]]), FIT_CIRCLE
     return centroid, FIT_CENTROID
 

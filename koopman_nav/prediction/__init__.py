@@ -9,6 +9,8 @@ Pure numpy/scipy (scikit-learn for the GP baseline); no ROS. The entry points ar
 
 from __future__ import annotations
 
+from typing import Any
+
 from koopman_nav.prediction._validation import as_history, check_steps
 from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
@@ -31,7 +33,7 @@ _CV_OPTIONS = ('window', 'max_speed_m_s')
 
 
 def forecast(history: ArrayLike, steps: int, *, ts: float = 0.2, method: str = 'koopman',
-             **options: object) -> NDArray[np.float64]:
+             **options: Any) -> NDArray[np.float64]:
     """
     Predict an obstacle's positions ``steps`` samples past the end of ``history``.
 

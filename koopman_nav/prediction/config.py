@@ -21,6 +21,7 @@ import functools
 import itertools
 import math
 import numbers
+from typing import Any
 
 from koopman_nav.parameters import group
 from koopman_nav.prediction.mixture import expert_names
@@ -33,6 +34,9 @@ ROLLOUT_MODES = ('lifted', 'shift')
 _FEWEST_PAIRS = 2  # [-] snapshot pairs the least-squares fit needs at the very least
 _MAX_FIT_SAMPLES = 10000  # [samples] bound of min_fit_samples and warmup_min_samples
 
+# The default of the fields a preset sets (typed Any: after __post_init__ the field holds a
+# value of its declared type).
+FROM_PRESET: Any = None
 # Fields a preset sets; anything given explicitly beside the preset overrides it.
 _PRESET_VALUES: dict[str, dict[str, object]] = {
     'paper': {
@@ -168,26 +172,26 @@ class KoopmanConfig:
     preset: str = 'default'
     ts: float = 0.2
     koopman_period_s: float = 1.0
-    history_vectors: int | None = None
-    delay_lags: tuple[int, ...] | None = None
-    lifting: str | None = None
-    constant_observable: bool | None = None
-    snapshots: str | None = None
+    history_vectors: int = FROM_PRESET
+    delay_lags: tuple[int, ...] = FROM_PRESET
+    lifting: str = FROM_PRESET
+    constant_observable: bool = FROM_PRESET
+    snapshots: str = FROM_PRESET
     stride_samples: int = 0
-    max_eigen_phase_rad: float | None = None
-    max_growth_per_s: float | None = None
-    rank: int | None = None
+    max_eigen_phase_rad: float = FROM_PRESET
+    max_growth_per_s: float = FROM_PRESET
+    rank: int = FROM_PRESET
     rcond: float = 1e-6
-    rollout: str | None = None
-    savgol_window: int | None = None
-    savgol_polyorder: int | None = None
-    select_lag_spacings: tuple[int, ...] | None = None
-    select_savgol_windows: tuple[int, ...] | None = None
-    select_ranks: tuple[int, ...] | None = None
-    select_constant_velocity: bool | None = None
-    warmup_lags: tuple[int, ...] | None = None
-    warmup_ranks: tuple[int, ...] | None = None
-    warmup_min_samples: int | None = None
+    rollout: str = FROM_PRESET
+    savgol_window: int = FROM_PRESET
+    savgol_polyorder: int = FROM_PRESET
+    select_lag_spacings: tuple[int, ...] = FROM_PRESET
+    select_savgol_windows: tuple[int, ...] = FROM_PRESET
+    select_ranks: tuple[int, ...] = FROM_PRESET
+    select_constant_velocity: bool = FROM_PRESET
+    warmup_lags: tuple[int, ...] = FROM_PRESET
+    warmup_ranks: tuple[int, ...] = FROM_PRESET
+    warmup_min_samples: int = FROM_PRESET
     warmup_refit_every_sample: bool = True
     min_fit_samples: int = 0
     validation_steps: int = 15
@@ -198,9 +202,9 @@ class KoopmanConfig:
     max_speed_m_s: float = 15.0
     fallback_window: int = 6
     max_gap_s: float = 1.0
-    mixture_cv_windows: tuple[int, ...] | None = None
-    mixture_position_windows: tuple[int, ...] | None = None
-    mixture_damping_s: tuple[float, ...] | None = None
+    mixture_cv_windows: tuple[int, ...] = FROM_PRESET
+    mixture_position_windows: tuple[int, ...] = FROM_PRESET
+    mixture_damping_s: tuple[float, ...] = FROM_PRESET
     mixture_steps: int = 15
     mixture_forgetting: float = 0.97
     mixture_sharpness: float = 5.0
@@ -309,7 +313,7 @@ class KoopmanConfig:
             make_lift(self.lifting, self.warmup_lags, self.ts, self.constant_observable)
 
     @classmethod
-    def from_options(cls, **options: object) -> 'KoopmanConfig':
+    def from_options(cls, **options: Any) -> 'KoopmanConfig':
         """Build a config from keyword options (``preset`` plus any field), naming unknown keys."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(options) - known)
@@ -429,7 +433,7 @@ def _warmup(config: KoopmanConfig) -> KoopmanConfig:
 
 
 @functools.lru_cache(maxsize=128)
-def _cached_config(items: tuple[tuple[str, object], ...]) -> KoopmanConfig:
+def _cached_config(items: tuple[tuple[str, Any], ...]) -> KoopmanConfig:
     """Configs are frozen, so the validation of a repeated option set is done once."""
     return KoopmanConfig(**dict(items))
 

@@ -148,7 +148,7 @@ def _lifted_states(relative: NDArray[np.float64], lift: LinearLift, lags: tuple[
 
 def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: int,
                          rcond: float) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                                NDArray[np.float64], NDArray[np.float64]]:
+                                                NDArray[np.float64], int]:
     """
     Least squares K^T = pinv_r(x) y, with the pseudo-inverse truncated to ``rank``.
 

@@ -136,7 +136,7 @@ def _single_fit_forecast(history: NDArray[np.float64], steps: int, config: Koopm
     ranked = selection.ranked if selection is not None else (config,)
     fit = fit_ranked(history, ranked, steps)
     if fit.predictions is None:
-        return _fallback(history, steps, config, fit.reason)
+        return _fallback(history, steps, config, fit.reason or 'no candidate')
     return Forecast(positions=fit.predictions, method='koopman', config=fit.config)
 
 

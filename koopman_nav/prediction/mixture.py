@@ -304,7 +304,7 @@ class OnlineMixture:
         known = counts >= self.min_residuals
         if not known.any():
             self._cached_measured = np.full(self.steps, np.inf)
-            return self.prior_speed_m_s * self.ts * lead
+            return np.asarray(self.prior_speed_m_s * self.ts * lead, dtype=np.float64)
         ordered = np.sort(self._residuals, axis=1)  # nan (unfilled) sorts last
         ranks = np.minimum(counts, np.ceil((counts + 1) * self.levels).astype(int)) - 1
         measured = ordered[self._step_index, np.maximum(ranks, 0)]

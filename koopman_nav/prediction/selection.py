@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+import functools
 import math
 
 from koopman_nav.prediction.baselines import constant_velocity_forecast
@@ -132,8 +133,7 @@ def select_config(history: NDArray[np.float64], config: KoopmanConfig) -> Select
     candidates = config.candidates()
     if not config.selects:
         return Selection(ranked=candidates, scores=(0.0,))
-    scores = [_validation_rmse(history, config, lambda past, steps, c=candidate:
-                               _fit_and_roll(past, steps, c),
+    scores = [_validation_rmse(history, config, functools.partial(_fit_and_roll, config=candidate),
                                max(candidate.min_samples, config.validation_min_samples))
               for candidate in candidates]
     cv_score = None

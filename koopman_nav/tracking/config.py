@@ -63,7 +63,7 @@ class TrackerConfig:
     delete_after_s: float = 1.0
     unseen_delete_after_s: float = 4.0
     hidden_radius_growth_m_s: float = 0.5
-    sensor_vertical_fov_deg: tuple[float, ...] = (-15.0, 15.0)
+    sensor_vertical_fov_deg: tuple[float, float] = (-15.0, 15.0)
     sensor_min_range_m: float = 0.5
     sensor_max_range_m: float = 20.0
     occlusion_hides: bool = True
