@@ -436,11 +436,6 @@ class MavlinkBridge(TelemetryHandling, CommandService):
             self._heading_enu = math.atan2(velocity[1], velocity[0])
         return Setpoint('velocity', velocity, self._heading_enu)
 
-    @property
-    def watchdog_engaged(self) -> bool:
-        """Whether the watchdog holds the vehicle (the velocity commands are stale)."""
-        return self._hold_reason == 'watchdog'
-
     def _send_due(self, now_s: float) -> None:
         if now_s >= self._next_heartbeat_s:
             self._send(lambda mav: proto.heartbeat(mav, OWN_MAV_TYPE))

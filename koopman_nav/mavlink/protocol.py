@@ -223,8 +223,7 @@ def set_mode_params(main_mode: int, sub_mode: int = 0) -> tuple[float, ...]:
     return (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main_mode), float(sub_mode))
 
 
-ARM = (1.0,)     # MAV_CMD_COMPONENT_ARM_DISARM param1: 1 arms
-DISARM = (0.0,)  # ... and 0 disarms
+ARM = (1.0,)  # MAV_CMD_COMPONENT_ARM_DISARM param1: 1 arms
 HOLD_MODE = (Px4MainMode.AUTO, Px4AutoSubMode.LOITER)  # PX4's Hold mode
 
 

@@ -20,7 +20,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 GOLDEN_RATIO = (1.0 + np.sqrt(5.0)) / 2.0
-FACE_COUNT = 12
 # Below this UAV-obstacle distance [m] the tangent normal (p_0 - p_i)/||.|| is undefined; the
 # dodecahedral face is used instead.
 MIN_TANGENT_DISTANCE_M = 1e-9
