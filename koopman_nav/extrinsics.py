@@ -11,11 +11,9 @@ from dataclasses import dataclass
 import math
 
 from koopman_nav.mavlink.frames import matrix_to_quaternion_xyzw, quaternion_xyzw_to_matrix
-from koopman_nav.validation import finite
+from koopman_nav.validation import axes, finite
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
-_AXES = 3
 
 
 @dataclass(frozen=True)
@@ -33,10 +31,7 @@ class SensorMount:
 
     def __post_init__(self) -> None:
         for name in ('translation_m', 'rpy_deg'):
-            values = tuple(getattr(self, name))
-            if len(values) != _AXES:
-                raise ValueError(f'{name}: expected {_AXES} numbers, got {values!r}')
-            object.__setattr__(self, name, tuple(finite(v, name) for v in values))
+            object.__setattr__(self, name, axes(getattr(self, name), name, finite))
 
     def rotation(self) -> NDArray[np.float64]:
         """(3, 3): sensor axes expressed in ``base_link``."""
@@ -49,12 +44,12 @@ class SensorMount:
         return rz @ ry @ rx
 
     def quaternion_xyzw(self) -> NDArray[np.float64]:
-        """The mount's rotation as a unit quaternion (x, y, z, w) (for /tf_static)."""
+        """Return the mount's rotation as a unit quaternion (x, y, z, w), for /tf_static."""
         return matrix_to_quaternion_xyzw(self.rotation())
 
     def sensor_pose(self, base_position: ArrayLike, base_orientation_xyzw: ArrayLike
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The sensor's (position (3,), orientation xyzw (4,)) in ``map`` from the base's."""
+        """Return the sensor's position (3,) and orientation xyzw (4,) in ``map``."""
         base_rotation = quaternion_xyzw_to_matrix(base_orientation_xyzw)
         position = np.asarray(base_position, dtype=float) + base_rotation @ np.asarray(
             self.translation_m)

@@ -71,12 +71,13 @@ class MavlinkBridge(TelemetryHandling, CommandService):
     read-only ``state``, ``failure``, ``uav_state``, ``last_setpoint``, ``vehicle_mode``,
     ``vehicle_armed``, ``home_enu`` and ``vehicle_parameters``.
 
-    Args
+    Args:
     ----
     config: the parameters.
     logger: anything with info/warning/error methods (a logging.Logger, an rclpy logger).
     connect: opens the connection from the config; raising OSError or ValueError means
         "retry in heartbeat_period_s" (a port in use, a missing serial device).
+
     """
 
     def __init__(self, config: BridgeConfig, logger=None,
@@ -126,7 +127,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
 
     def set_velocity_command(self, velocity_enu: ArrayLike, now_s: float) -> None:
         """
-        The newest velocity reference (3,) in ENU [m/s]; ValueError if not finite.
+        Set the newest velocity reference (3,) in ENU [m/s]; ValueError if not finite.
 
         While tracking, it is sent at the next ``update`` rather than the next tick of the
         stream, which then goes on from there (the latency is one update, not one period).
@@ -140,7 +141,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
             self._next_setpoint_s = -math.inf  # a new command goes out at the next update
 
     def set_goal(self, goal_enu: ArrayLike | None) -> None:
-        """The goal (3,) in ENU [m] ('at the goal' ends tracking); None: no goal."""
+        """Set the goal (3,) in ENU [m] ('at the goal' ends tracking); None: no goal."""
         if goal_enu is None:
             self._goal = None
             return
@@ -150,7 +151,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
         self._goal = goal
 
     def take_uav_state(self) -> UavState | None:
-        """The newest vehicle state if it was not taken yet, else None (one per telemetry)."""
+        """Return the newest vehicle state if not taken yet, else None (one per telemetry)."""
         if self._uav_state_taken:
             return None
         self._uav_state_taken = True
@@ -158,9 +159,11 @@ class MavlinkBridge(TelemetryHandling, CommandService):
 
     def request_exit(self, now_s: float) -> None:
         """
-        Hand the vehicle over before stopping: in flight, switch PX4 to ``on_exit`` (Hold
-        or Land) and keep holding until its HEARTBEAT confirms it; keep calling ``update``
-        until ``exit_done``. On the ground, or with no link, the bridge exits at once.
+        Hand the vehicle over before stopping.
+
+        In flight, switch PX4 to ``on_exit`` (Hold or Land) and keep holding until its
+        HEARTBEAT confirms it; keep calling ``update`` until ``exit_done``. On the ground, or
+        with no link, the bridge exits at once.
         """
         now_s = float(now_s)
         if self.state in (BridgeState.EXITING, BridgeState.EXITED):
@@ -307,6 +310,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
             if not self.vehicle_armed:
                 self._fail(now_s, 'the vehicle disarmed in flight')
                 return
+        assert self._state_since_s is not None  # set by the first update
         if state == BridgeState.STREAMING:
             if now_s - self._state_since_s >= cfg.offboard_warmup_s:
                 self._pending = _Command(mavlink.MAV_CMD_DO_SET_MODE,
@@ -327,6 +331,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
                             f'armed at {np.round(self._takeoff_from, 2).tolist()} m (map); '
                             f'climbing to z = {self._takeoff_z:.2f} m (map)')
         elif state == BridgeState.TAKEOFF:
+            assert self._takeoff_z is not None  # set when arming began the take-off
             if self.uav_state is not None and (self.uav_state.position_enu[2]
                                                >= self._takeoff_z - cfg.takeoff_tolerance_m):
                 self._enter(BridgeState.TRACKING, now_s,
@@ -361,7 +366,8 @@ class MavlinkBridge(TelemetryHandling, CommandService):
             self._enter(BridgeState.EXITED, now_s,
                         f'PX4 confirms {proto.mode_name(self.vehicle_mode)} (armed '
                         f'{self.vehicle_armed})')
-        elif self.state == BridgeState.EXITING and now_s >= self._exit_deadline_s:
+        elif (self.state == BridgeState.EXITING and self._exit_deadline_s is not None
+              and now_s >= self._exit_deadline_s):  # request_exit set the deadline
             self._pending = None
             self._log.error(f'PX4 did not confirm {self.config.on_exit} within '
                             f'{self.config.exit_timeout_s} s (mode '
@@ -392,6 +398,9 @@ class MavlinkBridge(TelemetryHandling, CommandService):
     def _setpoint(self, now_s: float) -> Setpoint:
         state, cfg = self.state, self.config
         if state == BridgeState.TAKEOFF:
+            # Set by the first update, and when arming began the take-off.
+            assert (self._state_since_s is not None and self._takeoff_from is not None
+                    and self._takeoff_z is not None)
             climbed = cfg.takeoff_speed_m_s * (now_s - self._state_since_s)
             start_z = float(self._takeoff_from[2])
             z = (min(self._takeoff_z, start_z + climbed) if self._takeoff_z >= start_z
@@ -412,6 +421,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
                 self._log.warning(f'watchdog: {why} (> {cfg.command_timeout_s} s); holding '
                                   f'position')
             return self._hold('watchdog')
+        assert self._command_enu is not None  # set with _command_s
         if float(np.linalg.norm(self._command_enu)) < cfg.hold_below_speed_m_s:
             if self._hold_reason != 'planner':
                 self._end_hold()
@@ -426,11 +436,6 @@ class MavlinkBridge(TelemetryHandling, CommandService):
             self._heading_enu = math.atan2(velocity[1], velocity[0])
         return Setpoint('velocity', velocity, self._heading_enu)
 
-    @property
-    def watchdog_engaged(self) -> bool:
-        """Whether the watchdog holds the vehicle (the velocity commands are stale)."""
-        return self._hold_reason == 'watchdog'
-
     def _send_due(self, now_s: float) -> None:
         if now_s >= self._next_heartbeat_s:
             self._send(lambda mav: proto.heartbeat(mav, OWN_MAV_TYPE))
@@ -443,6 +448,7 @@ class MavlinkBridge(TelemetryHandling, CommandService):
             setpoint = Setpoint('velocity', np.clip(setpoint.vector_enu, -self._v_max,
                                                     self._v_max), setpoint.yaw_enu)
         self.last_setpoint = setpoint
+        assert self._start_s is not None  # set by the first update
         elapsed_s = now_s - self._start_s
         yaw_ned = None if setpoint.yaw_enu is None else frames.yaw_enu_to_ned(setpoint.yaw_enu)
         if setpoint.kind == 'position':
@@ -469,6 +475,6 @@ class MavlinkBridge(TelemetryHandling, CommandService):
 
 
 def _next_due(previous_s: float, period_s: float, now_s: float) -> float:
-    """The next deadline of a periodic send: on the grid, or one period from now if late."""
+    """Return the next deadline of a periodic send: on the grid, or a period from now if late."""
     following = previous_s + period_s
     return following if following > now_s else now_s + period_s

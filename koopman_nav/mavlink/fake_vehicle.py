@@ -124,12 +124,12 @@ class FakeVehicle:
 
     @property
     def port(self) -> int:
-        """The UDP port it listens on."""
+        """Return the UDP port it listens on."""
         return self._sock.getsockname()[1]
 
     @property
     def position_ned(self) -> np.ndarray:
-        """The position estimate [m, local NED]: the truth plus the estimate's error."""
+        """Return the position estimate [m, local NED]: the truth plus the estimate's error."""
         return self.true_position_ned + self._estimate_error
 
     def mute(self) -> None:
@@ -147,7 +147,7 @@ class FakeVehicle:
 
     def step(self, now_s: float) -> None:
         """Receive, apply PX4's rules, integrate the motion and send what is due."""
-        if self._start_s is None:
+        if self._start_s is None or self._last_step_s is None:
             self._start_s = self._last_step_s = now_s
         self._receive(now_s)
         self._check_offboard_loss(now_s)
@@ -197,10 +197,10 @@ class FakeVehicle:
         elif proto.is_position_setpoint(msg.type_mask, msg.coordinate_frame):
             kind, vector = 'position', np.array([msg.x, msg.y, msg.z], dtype=float)
         else:
-            kind, vector = None, None
+            self.ignored_setpoints += 1
+            return
         yaw = float(msg.yaw) if proto.uses_yaw(msg.type_mask) else None
-        if kind is None or not np.all(np.isfinite(vector)) or (
-                yaw is not None and not math.isfinite(yaw)):
+        if not np.all(np.isfinite(vector)) or (yaw is not None and not math.isfinite(yaw)):
             self.ignored_setpoints += 1
             return
         if not self._stream_alive(now_s, 1.0 / self.config.min_setpoint_rate_hz):
@@ -215,7 +215,7 @@ class FakeVehicle:
 
     def _stream_ready(self, now_s: float, needed_s: float) -> bool:
         return (self._stream_alive(now_s, 1.0 / self.config.min_setpoint_rate_hz)
-                and now_s - self._stream_since_s > needed_s)
+                and self._stream_since_s is not None and now_s - self._stream_since_s > needed_s)
 
     def _on_command(self, msg, now_s: float) -> None:
         self.commands.append((msg.command, msg.param1, msg.param2, msg.param3))
@@ -244,6 +244,7 @@ class FakeVehicle:
                                                   target_component=msg.get_srcComponent()))
 
     def _arm(self, now_s: float) -> int:
+        assert self._start_s is not None  # set by the first step
         if now_s - self._start_s < self.config.arming_ready_after_s:
             return mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # no reason given, as on SITL
         if self.in_mode(Px4MainMode.OFFBOARD) and not self._stream_ready(
@@ -294,7 +295,7 @@ class FakeVehicle:
         return velocity
 
     def _velocity_target(self) -> tuple[np.ndarray, bool]:
-        """The velocity the inner loop tracks, and whether it is under position control."""
+        """Return the velocity the inner loop tracks, and whether it is under position control."""
         if not self.armed:
             return np.zeros(3), True
         if self.failsafe or self.in_mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND):
@@ -352,6 +353,7 @@ class FakeVehicle:
         if -self.true_position_ned[2] > TAKEOFF_HEIGHT_M:
             self._took_off = True
         on_ground = self._on_ground()
+        assert self._armed_s is not None  # set when it armed
         if not self._took_off and now_s - self._armed_s >= self.config.preflight_disarm_s:
             self.armed = False
             self._statustext(mavlink.MAV_SEVERITY_INFO, 'Disarmed by auto preflight disarming')
@@ -377,6 +379,7 @@ class FakeVehicle:
             self.mav.send(self.mav.statustext_encode(severity, text.encode()))
 
     def _send_due(self, now_s: float) -> None:
+        assert self._start_s is not None  # set by the first step
         boot_ms = proto.time_boot_ms(now_s - self._start_s)
         if now_s >= self._next_heartbeat_s:
             self._next_heartbeat_s = now_s + 1.0 / self.config.heartbeat_rate_hz
@@ -423,9 +426,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument('--duration', type=float, default=0.0,
                         help='stop after this many seconds (0: run until Ctrl-C)')
     args = parser.parse_args(argv)
-    options = dict(local_port=args.local_port, remote_port=args.remote_port,
-                   arm_rejections=args.arm_rejections, seed=args.seed,
-                   arming_ready_after_s=args.arming_ready_after)
+    options = {'local_port': args.local_port, 'remote_port': args.remote_port,
+               'arm_rejections': args.arm_rejections, 'seed': args.seed,
+               'arming_ready_after_s': args.arming_ready_after}
     if args.ideal:
         options.update(IDEAL)
     vehicle = FakeVehicle(FakeVehicleConfig(**options))

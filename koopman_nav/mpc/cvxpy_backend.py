@@ -31,12 +31,13 @@ class CvxpyBackend:
     """
     The MPC QP as one DPP CVXPY problem.
 
-    Args
+    Args:
     ----
     config: the planner's configuration (``cvxpy_solver`` chooses the solver).
     hard_obstacles: write the obstacle constraints without slacks (the hard problem, which may
         be infeasible); the tests use it to check that the soft problem's penalty is exact.
     hard_floor: the same for the altitude floor (z_mu >= z_min, mu = 1..H, without slacks).
+
     """
 
     def __init__(self, config: MpcConfig, hard_obstacles: bool = False,
@@ -91,11 +92,13 @@ class CvxpyBackend:
             cp.abs(inputs) <= np.broadcast_to(v_max, (3, horizon)),
         ]
         self._obstacle_constraints = []
-        for step in range(horizon + 1 if slots else 0):
-            lhs = self._normals[step] @ states[:3, step]
-            if self._slacks_var is not None:
-                lhs = lhs + self._slacks_var[step]
-            self._obstacle_constraints.append(lhs >= self._offsets[:, step])
+        offsets = self._offsets
+        if offsets is not None:  # there are obstacle slots
+            for step in range(horizon + 1):
+                lhs = self._normals[step] @ states[:3, step]
+                if self._slacks_var is not None:
+                    lhs = lhs + self._slacks_var[step]
+                self._obstacle_constraints.append(lhs >= offsets[:, step])
         self._floor_constraint = None
         if self._floor_slacks_var is not None:
             self._floor_constraint = states[2, :] + self._floor_slacks_var >= self._floor
@@ -104,7 +107,8 @@ class CvxpyBackend:
         floor_constraints = [self._floor_constraint] if self._floor_constraint is not None else []
         self._problem = cp.Problem(cp.Minimize(objective),
                                    constraints + self._obstacle_constraints + floor_constraints)
-        if not self._problem.is_dcp(dpp=True):
+        # cvxpy's caching decorator hides is_dcp's dpp argument from type checkers.
+        if not self._problem.is_dcp(dpp=True):  # type: ignore[call-arg]
             raise RuntimeError('the CVXPY MPC problem is not DPP; it would be recompiled '
                                'every step')
 
@@ -112,17 +116,18 @@ class CvxpyBackend:
         """
         Fill the Parameters with one step's data and solve.
 
-        Args
+        Args:
         ----
         data: the step's QP data.
         warm_start: accepted for interface parity with the OSQP backend; CLARABEL (interior
             point) does not warm-start.
+
         """
         self._state.value = data.state
         self._reference.value = data.reference
         self._velocity_bounds.value = data.velocity_bounds_m_s[1:].T
         self._acceleration_bounds.value = data.acceleration_bounds_m_s2.T
-        if self._slots:
+        if self._offsets is not None:  # there are obstacle slots
             active = data.active[:, None]
             normals = np.where(active[:, :, None], data.normals, 0.0)
             for step, parameter in enumerate(self._normals):
@@ -165,8 +170,9 @@ class CvxpyBackend:
 
     def _floor_solution(self, data: QpData) -> tuple[np.ndarray | None, np.ndarray | None]:
         """
-        The floor's slacks and multipliers (H + 1,) of a solved problem (None without a
-        floor; the hard floor's slacks are zero, its multiplier at mu = 0 is zero).
+        Return the floor's slacks and multipliers (H + 1,) of a solved problem.
+
+        None without a floor; the hard floor's slacks are zero, its multiplier at mu = 0 is zero.
         """
         if self._floor_constraint is None or data.floor_m is None:
             return None, None

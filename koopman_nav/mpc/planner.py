@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 import time
+from typing import TypedDict
 
 from koopman_nav.mpc.config import MpcConfig
 from koopman_nav.mpc.cvxpy_backend import CvxpyBackend
@@ -36,7 +37,18 @@ SOLVED = 'solved'
 # Slack [m, m/s, m/s^2] allowed when a shifted previous plan is checked against the current
 # bounds and half-spaces: rounding, far below any physical effect.
 FEASIBILITY_TOLERANCE = 1e-6
-_BACKEND_CLASSES = {'daqp': DaqpBackend, 'osqp': OsqpBackend, 'cvxpy': CvxpyBackend}
+Backend = DaqpBackend | OsqpBackend | CvxpyBackend
+_BACKEND_CLASSES: dict[str, type[Backend]] = {'daqp': DaqpBackend, 'osqp': OsqpBackend,
+                                              'cvxpy': CvxpyBackend}
+
+
+class _HalfSpaces(TypedDict):
+    """The :class:`Plan` fields of the half-spaces a step's QP kept."""
+
+    half_space_normals: NDArray[np.float64]
+    half_space_offsets_m: NDArray[np.float64]
+    half_space_obstacles: NDArray[np.int64]
+    half_space_points_m: NDArray[np.float64]
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,6 +64,7 @@ class ObstaclePrediction:
     uncertainty_m: (H + 1,) extra distance per step [m], >= 0 (the prediction's calibrated
         error at that step), or None for none: the distance kept at step mu is then
         R + R_i + delta_i + uncertainty_m[mu].
+
     """
 
     positions: NDArray[np.float64]
@@ -115,6 +128,10 @@ class Plan:
     half_space_offsets_m: (K, H + 1) their right-hand sides: the plan keeps
         eta_i,mu^T p_mu >= offset_i,mu (up to the slack) [m].
     half_space_obstacles: (K,) the index of each kept obstacle in the ``obstacles`` given.
+    half_space_points_m: (K, H + 1, 3) the point of each plane facing its obstacle, the
+        centre the QP used moved by the kept distance along the normal [m] (what a display
+        draws).
+
     """
 
     command: NDArray[np.float64]
@@ -135,16 +152,20 @@ class Plan:
     half_space_offsets_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
     half_space_obstacles: NDArray[np.int64] = field(
         default_factory=lambda: np.zeros(0, dtype=np.int64))
+    half_space_points_m: NDArray[np.float64] = field(
+        default_factory=lambda: np.zeros((0, 0, 3)))
 
 
 class MpcPlanner:
     """
-    Convex MPC of the paper (Sec. IV): soft obstacle half-spaces, a soft altitude floor, and
-    a safe fallback.
+    Convex MPC of the paper (Sec. IV).
 
-    Args
+    Soft obstacle half-spaces, a soft altitude floor, and a safe fallback.
+
+    Args:
     ----
     config: planner parameters; None uses the defaults.
+
     """
 
     def __init__(self, config: MpcConfig | None = None) -> None:
@@ -154,7 +175,7 @@ class MpcPlanner:
         # x(t + lead) = A_lead x(t) + B_lead u_previous: the delay compensation.
         self._lead_a, self._lead_b = discretize(gain, self.config.command_latency_s)
         self._last_command: NDArray[np.float64] | None = None
-        self.backend = _BACKEND_CLASSES[self.config.backend](self.config)
+        self.backend: Backend = _BACKEND_CLASSES[self.config.backend](self.config)
         self._last_plan: Plan | None = None
         self._shifts = 0
 
@@ -171,7 +192,7 @@ class MpcPlanner:
         """
         Validate the arguments and build the QP data of one step (see :meth:`plan`).
 
-        Args
+        Args:
         ----
         state: (6,) x_0, the state the plan starts from.
         goal, obstacles: as for :meth:`plan`.
@@ -181,14 +202,15 @@ class MpcPlanner:
         Returns
         -------
         The QP data and the number of obstacles dropped beyond M_max.
+
         """
         data, dropped, _ = self._qp_data(state, goal, obstacles, lead_s)
         return data, dropped
 
     def _qp_data(self, state: ArrayLike, goal: ArrayLike,
                  obstacles: Sequence[ObstaclePrediction], lead_s: float
-                 ) -> tuple[QpData, int, NDArray[np.int64]]:
-        """:meth:`qp_data` and the indices of the obstacles kept."""
+                 ) -> tuple[QpData, int, _HalfSpaces]:
+        """:meth:`qp_data`, and the kept half-spaces as :class:`Plan` fields."""
         config = self.config
         state = _vector(state, STATE_DIM, 'state')
         goal = _vector(goal, 3, 'goal')
@@ -209,6 +231,7 @@ class MpcPlanner:
         normals = np.zeros((slots, horizon + 1, 3))
         offsets = np.zeros((slots, horizon + 1))
         active = np.zeros(slots, dtype=bool)
+        points = np.zeros((len(obstacles), horizon + 1, 3))
         if obstacles:
             centres = _interpolated(np.stack([o.positions for o in obstacles]),
                                     lead_s / config.ts)
@@ -220,15 +243,20 @@ class MpcPlanner:
             per_step = np.stack([np.zeros(horizon + 1) if o.uncertainty_m is None
                                  else o.uncertainty_m for o in obstacles])
             normals[:count] = select_normals(position, centres, config.polytope)
-            offsets[:count] = (distances[:, None] + per_step
+            kept_distances = distances[:, None] + per_step  # (K, H + 1) [m]
+            offsets[:count] = (kept_distances
                                + np.einsum('ijk,ijk->ij', normals[:count], centres))
+            points = centres + normals[:count] * kept_distances[:, :, None]
             active[:count] = True
         velocity_bounds, acceleration_bounds = velocity_envelope(state[VELOCITY], config)
         data = QpData(state=state, reference=reference, normals=normals, offsets_m=offsets,
                       active=active, velocity_bounds_m_s=velocity_bounds,
                       acceleration_bounds_m_s2=acceleration_bounds,
                       floor_m=config.min_altitude_m if config.altitude_floor else None)
-        return data, dropped, keep
+        half_spaces = _HalfSpaces(half_space_normals=normals[active],
+                                  half_space_offsets_m=offsets[active],
+                                  half_space_obstacles=keep, half_space_points_m=points)
+        return data, dropped, half_spaces
 
     def plan(self, state: ArrayLike, goal: ArrayLike,
              obstacles: Sequence[ObstaclePrediction] = (),
@@ -236,7 +264,7 @@ class MpcPlanner:
         """
         Plan one step.
 
-        Args
+        Args:
         ----
         state: (6,) measured UAV state [p (m), v (m/s)] in the ENU map frame.
         goal: (3,) goal position r [m].
@@ -256,11 +284,11 @@ class MpcPlanner:
         ------
         ValueError: a wrong shape, a non-finite state, goal or obstacle position, a negative
             radius or margin; the message names the argument.
+
         """
         start_state = self.lead_state(state, previous_command)
         lead = self.config.command_latency_s
-        data, dropped, kept = self._qp_data(start_state, goal, obstacles, lead)
-        half_spaces = (data.normals[data.active], data.offsets_m[data.active], kept)
+        data, dropped, half_spaces = self._qp_data(start_state, goal, obstacles, lead)
         start = time.perf_counter()
         solution = self.backend.solve(data, 'shift' if self.config.warm_start else 'cold')
         solve_time = time.perf_counter() - start
@@ -278,8 +306,7 @@ class MpcPlanner:
                              solution.slacks_m, solution.floor_slacks_m),
                 iterations=solution.iterations, solver_time_s=solution.solver_time_s,
                 solver_status=solution.status, reference=data.reference,
-                obstacles_dropped=dropped, lead_s=lead, half_space_normals=half_spaces[0],
-                half_space_offsets_m=half_spaces[1], half_space_obstacles=half_spaces[2])
+                obstacles_dropped=dropped, lead_s=lead, **half_spaces)
             if plan.max_violation_m > FEASIBILITY_TOLERANCE:  # the soft constraints gave way
                 centres, distances = prediction_arrays(obstacles, self.config)
                 escape = better_escape(self.a_matrix, self.b_matrix, data.state,
@@ -291,9 +318,7 @@ class MpcPlanner:
                         data, escape[1], escape[0], f'infeasible QP (worst margin '
                         f'{escape[3]:.3f} m)', 'evasion', solution.iterations,
                         solution.solver_time_s, solution.status, solve_time, dropped)
-                    plan = replace(plan, lead_s=lead, half_space_normals=half_spaces[0],
-                                   half_space_offsets_m=half_spaces[1],
-                                   half_space_obstacles=half_spaces[2])
+                    plan = replace(plan, lead_s=lead, **half_spaces)
                     self._last_command = plan.command
                     return plan
             self._last_plan, self._shifts = plan, 0
@@ -303,16 +328,17 @@ class MpcPlanner:
                   else 'non-finite solution')
         plan = self._fallback(data, reason, solution.iterations, solution.solver_time_s,
                               solution.status, solve_time, dropped, obstacles)
-        plan = replace(plan, lead_s=lead, half_space_normals=half_spaces[0],
-                       half_space_offsets_m=half_spaces[1], half_space_obstacles=half_spaces[2])
+        plan = replace(plan, lead_s=lead, **half_spaces)
         self._last_command = plan.command
         return plan
 
     def lead_state(self, state: ArrayLike, previous_command: ArrayLike | None = None
                    ) -> NDArray[np.float64]:
         """
+        Return the state a plan starts from.
+
         The measured state propagated over ``command_latency_s`` under the command in force
-        (see :meth:`plan`): the state a plan starts from (the state itself without latency).
+        (see :meth:`plan`); the state itself without latency.
         """
         state = _vector(state, STATE_DIM, 'state')
         if self.config.command_latency_s == 0.0:
@@ -329,9 +355,11 @@ class MpcPlanner:
                   solver_status: str, solve_time_s: float, dropped: int,
                   obstacles: Sequence[ObstaclePrediction] = ()) -> Plan:
         """
-        The previous plan shifted one step if it is still feasible, else the escape that
-        keeps the most clearance from ``obstacles`` (koopman_nav.mpc.fallback; braking is one
-        of its candidates).
+        Return the fallback plan.
+
+        The previous plan shifted one step if it is still feasible, else the escape that keeps
+        the most clearance from ``obstacles`` (koopman_nav.mpc.fallback; braking is one of its
+        candidates).
         """
         horizon = self.config.horizon_steps
         previous = self._last_plan
@@ -368,10 +396,7 @@ class MpcPlanner:
 
     def _feasible(self, data: QpData, states: NDArray[np.float64],
                   inputs: NDArray[np.float64]) -> bool:
-        """
-        True if ``states``/``inputs`` meet this step's hard bounds, every half-space and the
-        floor.
-        """
+        """Tell whether ``states``/``inputs`` meet the step's hard bounds, half-spaces, floor."""
         tolerance = FEASIBILITY_TOLERANCE
         gain = np.asarray(self.config.velocity_gain_per_s)
         velocity = states[:, VELOCITY]
@@ -385,8 +410,10 @@ class MpcPlanner:
 
 def _max_violation(data: QpData, states: NDArray[np.float64]) -> float:
     """
-    Largest d_i + eta^T p_i,mu - eta^T p_mu over the active obstacle rows and
-    z_min - z_mu over the steps, or 0 [m].
+    Return the largest constraint violation [m], or 0.
+
+    The largest of d_i + eta^T p_i,mu - eta^T p_mu over the active obstacle rows and
+    z_min - z_mu over the steps.
     """
     floor = float(floor_violations(data, states).max())
     if not data.active.any():
@@ -398,8 +425,9 @@ def _max_violation(data: QpData, states: NDArray[np.float64]) -> float:
 
 def _interpolated(centres: NDArray[np.float64], steps: float) -> NDArray[np.float64]:
     """
-    (M, H + 1, 3) centres at mu + ``steps`` (0 <= steps <= 1): linear between the samples,
-    along the last step past mu = H.
+    Return the (M, H + 1, 3) centres at mu + ``steps`` (0 <= steps <= 1).
+
+    Linear between the samples, along the last step past mu = H.
     """
     if steps == 0.0:
         return centres
@@ -436,4 +464,3 @@ def _obstacles(obstacles: Sequence[ObstaclePrediction], horizon: int
                              f'(H + 1 = {horizon + 1}), got {obstacle.positions.shape}')
         checked.append(obstacle)
     return checked
-

@@ -20,19 +20,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 GOLDEN_RATIO = (1.0 + np.sqrt(5.0)) / 2.0
-FACE_COUNT = 12
 # Below this UAV-obstacle distance [m] the tangent normal (p_0 - p_i)/||.|| is undefined; the
 # dodecahedral face is used instead.
 MIN_TANGENT_DISTANCE_M = 1e-9
 
 
 def _dodecahedron_normals() -> NDArray[np.float64]:
-    normals = []
+    vectors: list[NDArray[np.float64]] = []
     for first in (1.0, -1.0):
         for second in (GOLDEN_RATIO, -GOLDEN_RATIO):
             base = np.array([0.0, first, second])
-            normals.extend(np.roll(base, shift) for shift in range(3))
-    normals = np.array(normals)
+            vectors.extend(np.roll(base, shift) for shift in range(3))
+    normals = np.array(vectors)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     normals.setflags(write=False)
     return normals
@@ -45,9 +44,9 @@ DODECAHEDRON_NORMALS = _dodecahedron_normals()
 def select_normals(uav_position_m: NDArray[np.float64], obstacle_positions_m: NDArray[np.float64],
                    polytope: str = 'dodecahedron') -> NDArray[np.float64]:
     """
-    The normal eta_i,mu of the half-space kept for each obstacle and step.
+    Return the normal eta_i,mu of the half-space kept for each obstacle and step.
 
-    Args
+    Args:
     ----
     uav_position_m: (3,) p_0, the current UAV position [m].
     obstacle_positions_m: (..., 3) predicted obstacle centres p_i,mu [m], e.g. (M, H + 1, 3).
@@ -57,6 +56,7 @@ def select_normals(uav_position_m: NDArray[np.float64], obstacle_positions_m: ND
     Returns
     -------
     (..., 3) unit normals, pointing from the obstacle towards the UAV's side.
+
     """
     offsets = np.asarray(uav_position_m, dtype=np.float64) - obstacle_positions_m
     faces = DODECAHEDRON_NORMALS[np.argmax(offsets @ DODECAHEDRON_NORMALS.T, axis=-1)]

@@ -2,7 +2,7 @@
 Parameters of the perception pipeline: one frozen, validated dataclass (no rclpy).
 
 The defaults were chosen with ``python -m koopman_nav.bench.perception`` on the simulator's
-scans (16 channels, 0.01 m range noise); the figures are in that module's docstring.
+scans (16 channels, 0.01 m range noise): docs/design/perception.md.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 
 from koopman_nav.parameters import config_options
-from koopman_nav.validation import integer, non_negative, positive
+from koopman_nav.validation import axes, integer, non_negative, one_of, positive
 
 CENTRE_ESTIMATORS = ('sphere_fit', 'centroid')
 SELF_FILTER_SHAPES = ('sphere', 'box')
@@ -44,9 +44,8 @@ class PerceptionConfig:
     voxel_max_points: downsample only when more points than this remain after the ground.
     cluster_eps_m: DBSCAN neighbourhood radius [m] (open3d ``cluster_dbscan``). It must span
         the gap between two LiDAR rings on an obstacle (2 degrees apart with 16 channels over
-        30 degrees: 0.35 m at 10 m), or far obstacles split into one cluster per ring. Measured
-        over 40 s of the paper's mission (seed 1): 0.4 m made 23 tracks for 3 obstacles,
-        0.7 m 8, with centre errors 0.072 -> 0.011 m mean; on crowd_ten 49 -> 19 tracks.
+        30 degrees: 0.35 m at 10 m), or far obstacles split into one cluster per ring
+        (docs/design/perception.md, "Cluster radius").
     cluster_min_neighbours: DBSCAN core-point neighbour count.
     min_cluster_points: clusters with fewer points are dropped.
     centre_estimator: 'sphere_fit' (least-squares sphere, the measured better one) or
@@ -57,6 +56,7 @@ class PerceptionConfig:
     sphere_fit_max_radius_m: a fitted radius [m] larger than this falls back to the centroid.
     sphere_fit_max_condition: a fit whose Gauss-Newton system is worse conditioned (the points
         lie on an arc of one or two beams) falls back to the horizontal circle fit.
+
     """
 
     self_filter_shape: str = 'sphere'
@@ -81,18 +81,11 @@ class PerceptionConfig:
     sphere_fit_max_condition: float = 1.0e4
 
     def __post_init__(self) -> None:
-        if self.self_filter_shape not in SELF_FILTER_SHAPES:
-            raise ValueError(f'self_filter_shape: expected one of {SELF_FILTER_SHAPES}, got '
-                             f'{self.self_filter_shape!r}')
-        if self.centre_estimator not in CENTRE_ESTIMATORS:
-            raise ValueError(f'centre_estimator: expected one of {CENTRE_ESTIMATORS}, got '
-                             f'{self.centre_estimator!r}')
-        extents = tuple(self.self_filter_half_extents_m)
-        if len(extents) != 3:
-            raise ValueError(f'self_filter_half_extents_m: expected 3 numbers, got {extents}')
+        one_of(self.self_filter_shape, 'self_filter_shape', SELF_FILTER_SHAPES)
+        one_of(self.centre_estimator, 'centre_estimator', CENTRE_ESTIMATORS)
         object.__setattr__(self, 'self_filter_half_extents_m',
-                           tuple(non_negative(v, 'self_filter_half_extents_m')
-                                 for v in extents))
+                           axes(self.self_filter_half_extents_m, 'self_filter_half_extents_m',
+                                non_negative))
         for name in ('self_filter_radius_m', 'ground_min_clearance_m'):
             object.__setattr__(self, name, non_negative(getattr(self, name), name))
         for name in ('ground_distance_threshold_m', 'voxel_size_m', 'cluster_eps_m',
@@ -122,5 +115,3 @@ class PerceptionConfig:
         """
         return cls(**config_options(parameters, prefix, (f.name for f in fields(cls)),
                                     'perception option'))
-
-
