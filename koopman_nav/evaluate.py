@@ -96,8 +96,7 @@ LATENCY_PERCENTILES = (50.0, 95.0)  # [%] reported percentiles of the latency (a
 SHARES = ('perception_module', 'obstacle_tracker', 'koopman_mpc', 'koopman_mpc.prediction',
           'koopman_mpc.qp')  # the latency's shares, named after the graph's nodes
 # A predicted track farther than this [m] from every true obstacle centre is clutter (a false
-# detection), not a prediction of an obstacle: it is not scored. Well above the tracker's gate
-# (1 m) and the centre errors of perception (~0.01 m), well below the obstacles' spacing.
+# detection), not scored. Why 1.5 m: docs/design/evaluator.md, "Matching predictions to truth".
 MATCH_GATE_M = 1.5
 PERCENTILES = (50.0, 99.0)  # [%] reported percentiles of the timings
 MS_PER_S = 1e3
@@ -124,6 +123,7 @@ class LoopConfigs:
     ----------
     perception, tracking, prediction, mpc, pipeline: the cores' configs.
     uav: the simulated UAV; lidar: the LiDAR defaults a scenario's ``lidar:`` overrides.
+
     """
 
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
@@ -148,6 +148,7 @@ def load_configs(path: str | Path = DEFAULT_PARAMETERS, predictor: str | None = 
     Raises
     ------
     ValueError: a missing section or an invalid parameter.
+
     """
     mpc_node = read_node_parameters(path, 'koopman_mpc')
     simulator = read_node_parameters(path, 'simulator')
@@ -166,7 +167,7 @@ def load_configs(path: str | Path = DEFAULT_PARAMETERS, predictor: str | None = 
 
 
 def _group(parameters: Mapping[str, Any], prefix: str, cls: type) -> dict[str, Any]:
-    """The ``prefix.`` parameters as keyword arguments of the dataclass ``cls``."""
+    """Return the ``prefix.`` parameters as keyword arguments of the dataclass ``cls``."""
     head = f'{prefix}.'
     known = {f.name for f in fields(cls)}
     options = {name[len(head):]: value for name, value in parameters.items()
@@ -193,6 +194,7 @@ class RunLog:
     predictions: per period, the predictions planned against; plans_fallback: (K,) bools;
     solve_s, cycle_s: (K,) [s]; statuses: the plans' statuses; shares_s: {share: (K,) [s]},
     the parts of cycle_s (:data:`SHARES`).
+
     """
 
     times_s: list[float] = field(default_factory=list)
@@ -213,8 +215,10 @@ class RunLog:
 @dataclass
 class Evaluation:
     """
-    The outcome of :func:`evaluate`: ``metrics`` (the JSON object, keys
-    :data:`METRIC_KEYS`), the ``log`` of the run, and the ``scenario`` and ``configs`` used.
+    The outcome of :func:`evaluate`.
+
+    ``metrics``: the JSON object (keys :data:`METRIC_KEYS`); ``log``: the run's log;
+    ``scenario``, ``configs`` and ``seed``: what was flown.
     """
 
     metrics: dict[str, Any]
@@ -226,20 +230,24 @@ class Evaluation:
 
 def check_compatible(scenario: Scenario, configs: LoopConfigs) -> None:
     """
-    ValueError naming the key when the scenario cannot be flown with these parameters: a
-    ``ts`` that is not the planner's (``mpc.ts``) or the tracker's (``tracking.ts``).
+    Check that the scenario can be flown with these parameters.
+
+    Raises ValueError naming the key for a scenario ``ts`` that is not the planner's
+    (``mpc.ts``) or the tracker's (``tracking.ts``).
     """
     for name, value in (('mpc.ts', configs.mpc.ts), ('tracking.ts', configs.tracking.ts)):
         if not math.isclose(scenario.ts, value, rel_tol=TS_REL_TOL):
-            raise ValueError(f'ts: the scenario\'s control period {scenario.ts:g} s is not the '
+            raise ValueError(f"ts: the scenario's control period {scenario.ts:g} s is not the "
                              f'{name} of the parameters ({value:g} s)')
 
 
 @dataclass(frozen=True)
 class TruthDetections:
     """
-    Detections made from the ground truth (``--perception truth``): ``centres`` (M, 3) [m,
-    map] and ``radii`` (M,) [m], what :meth:`koopman_nav.tracking.Tracker.update` reads.
+    Detections made from the ground truth (``--perception truth``).
+
+    ``centres`` (M, 3) [m, map] and ``radii`` (M,) [m], what
+    :meth:`koopman_nav.tracking.Tracker.update` reads.
     """
 
     centres: NDArray[np.float64]
@@ -248,8 +256,10 @@ class TruthDetections:
 
 def truth_detections(world: World, range_m: float) -> TruthDetections:
     """
-    Every obstacle whose surface lies within ``range_m`` of the UAV centre, at its true
-    centre and enclosing radius: perfect perception (no field of view, no occlusion).
+    Detect every obstacle whose surface lies within ``range_m`` of the UAV centre.
+
+    At its true centre and enclosing radius: perfect perception (no field of view, no
+    occlusion).
     """
     truth = world.obstacles_truth()
     radii = world.enclosing_radii()
@@ -261,7 +271,7 @@ def oracle_predictions(world: World, t: float, ts: float, horizon_steps: int,
                        tracks: Sequence[Track] | None, range_m: float
                        ) -> list[TrackPrediction]:
     """
-    The oracle: true future centres at t + mu Ts, mu = 0..H, and true (enclosing) radii.
+    Predict as the oracle: true future centres at t + mu Ts, mu = 0..H, and true radii.
 
     ``tracks`` None: every obstacle within ``range_m`` of the UAV (the oracle of perception,
     tracking and prediction; ids -1, -2, ... by scenario index). Otherwise one prediction per
@@ -317,6 +327,7 @@ def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
     ------
     ValueError: an invalid scenario, predictor or perception, or a scenario whose ``ts`` is not
         the parameters' (:func:`check_compatible`).
+
     """
     configs = configs or load_configs()
     if predictor is not None and predictor not in EVALUATOR_PREDICTORS:
@@ -407,7 +418,7 @@ def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
 
 
 def _percentiles_ms(values_s: Sequence[float]) -> dict[str, float | None]:
-    """{'p50': ..., 'p99': ...} [ms] of ``values_s`` [s] (None without values)."""
+    """Return {'p50': ..., 'p99': ...} [ms] of ``values_s`` [s] (None without values)."""
     if not values_s:
         return {f'p{p:.0f}': None for p in PERCENTILES}
     values = np.percentile(np.asarray(values_s) * MS_PER_S, PERCENTILES)
@@ -415,7 +426,7 @@ def _percentiles_ms(values_s: Sequence[float]) -> dict[str, float | None]:
 
 
 def _latency_ms(values_s: Sequence[float]) -> dict[str, float | None]:
-    """{'p50', 'p95', 'max'} [ms] of ``values_s`` [s] (None without values)."""
+    """Return {'p50', 'p95', 'max'} [ms] of ``values_s`` [s] (None without values)."""
     keys = [f'p{p:.0f}' for p in LATENCY_PERCENTILES] + ['max']
     if not values_s:
         return dict.fromkeys(keys)
@@ -453,7 +464,7 @@ def prediction_errors(log: RunLog, horizon_steps: int) -> NDArray[np.float64]:
 
 def _metrics(log: RunLog, world: World, time_to_goal: float | None, wall_s: float,
              horizon_steps: int) -> dict[str, Any]:
-    """The JSON object of the run, keys :data:`METRIC_KEYS`."""
+    """Return the JSON object of the run, keys :data:`METRIC_KEYS`."""
     positions = np.asarray(log.positions)
     errors = prediction_errors(log, horizon_steps)
     clearance = world.min_obstacle_clearance_m
@@ -500,6 +511,7 @@ def write_plots(evaluation: Evaluation, directory: str | Path) -> list[Path]:
     obstacle with the minimum distance d = R + R_i + delta the MPC imposes, and the contact
     distance R + R_i), ``avoidance_top.png`` (Fig. 8: top view of the closest avoidance with the
     obstacle's predicted paths at a few instants before it).
+
     """
     import matplotlib
     matplotlib.use('Agg')
@@ -556,7 +568,7 @@ def write_plots(evaluation: Evaluation, directory: str | Path) -> list[Path]:
         axes.plot(truth[:, obstacle, 0], truth[:, obstacle, 1], color='b', linestyle='--',
                   label=f'obstacle {obstacle + 1} (truth)')
         spacing = max(1, int(round(AVOIDANCE_SPACING_S / scenario.ts)))
-        instants = [k for k in range(closest_k, -1, -spacing)][:AVOIDANCE_INSTANTS][::-1]
+        instants = list(range(closest_k, -1, -spacing))[:AVOIDANCE_INSTANTS][::-1]
         for number, k in enumerate(instants):
             colour = colours[(number + 1) % len(colours)]
             for prediction in log.predictions[k]:
@@ -597,7 +609,7 @@ def _save(figure: Any, path: Path) -> Path:
 # --- command line -----------------------------------------------------------------------------
 
 def non_negative_seed(text: str) -> int:
-    """argparse type of ``--seed``: an integer >= 0 (numpy seeds cannot be negative)."""
+    """Parse ``--seed`` (an argparse type): an integer >= 0 (numpy seeds cannot be negative)."""
     try:
         value = int(text)
     except ValueError:
@@ -609,9 +621,10 @@ def non_negative_seed(text: str) -> int:
 
 def check_output_file(path: str | Path, option: str) -> None:
     """
-    ValueError naming ``option`` unless ``path`` can be written (its folder exists and is
-    writable, and the file, if it exists, is a writable file): checked before a run, so a typo
-    does not cost the run.
+    Raise ValueError naming ``option`` unless the file ``path`` can be written.
+
+    Its folder exists and is writable, and the file, if it exists, is a writable file; checked
+    before a run, so that a typo does not cost the run.
     """
     path = Path(path)
     parent = path.parent if str(path.parent) else Path('.')
@@ -626,8 +639,10 @@ def check_output_file(path: str | Path, option: str) -> None:
 
 def check_output_dir(path: str | Path, option: str) -> None:
     """
-    ValueError naming ``option`` unless the folder ``path`` exists and is writable or can be
-    created (the nearest existing ancestor is a writable folder); creates nothing.
+    Raise ValueError naming ``option`` unless the folder ``path`` can be written.
+
+    It exists and is writable, or can be created (the nearest existing ancestor is a writable
+    folder); creates nothing.
     """
     path = Path(path)
     if path.exists() and not path.is_dir():
@@ -641,11 +656,13 @@ def check_output_dir(path: str | Path, option: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """
-    The command line; returns the exit status (0 ran, 2 invalid arguments, scenario or
-    parameters, with a message naming the key or option on stderr).
+    Run the command line and return the exit status.
+
+    0 ran; 2 invalid arguments, scenario or parameters, with a message naming the key or
+    option on stderr.
     """
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.evaluate',
-                                     description=__doc__.splitlines()[0])
+                                     description=__doc__.strip().splitlines()[0])
     parser.add_argument('scenario', help='scenario YAML file (config/scenarios/*.yaml)')
     parser.add_argument('--seed', type=non_negative_seed, default=None,
                         help="seed of the world's random streams, >= 0 (default: the "
@@ -686,8 +703,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def read_configs(path: str | Path, predictor: str | None = None) -> LoopConfigs:
     """
-    :func:`load_configs`, with every way a parameter file can be bad (unreadable, not YAML,
-    a wrong value) as ValueError or OSError naming the file and the key.
+    Read the parameters as :func:`load_configs` does, with every error named.
+
+    Every way a parameter file can be bad (unreadable, not YAML, a wrong value) raises
+    ValueError or OSError naming the file and the key.
     """
     try:
         return load_configs(path, predictor)

@@ -1,52 +1,23 @@
 """
-Closed-loop predictor ablation: does the Koopman predictor make the missions safer?
+Closed-loop predictor ablation: whether the Koopman predictor makes the missions safer.
 
 ``python -m koopman_nav.bench.closed_loop [--quick] [--seeds N] [--scenarios FILE ...]
-[--predictors NAME ...] [--jobs J] [--json FILE]`` flies every scenario with every predictor
-and every seed 0..N-1 through :func:`koopman_nav.evaluate.evaluate` (simulator, perception,
-tracker, prediction and MPC in lockstep, the parameters of ``config/koopman_nav.yaml``) and
-prints a Markdown table per scenario and predictor, then the totals per predictor.
+[--predictors NAME ...] [--jobs J] [--json FILE] [--no-time-budget]`` flies every scenario with
+every predictor and every seed 0..N-1 through :func:`koopman_nav.evaluate.evaluate` (the
+parameters of ``config/koopman_nav.yaml``) and prints a Markdown table per scenario and
+predictor, then the totals per predictor. A scenario and seed give every predictor the same
+obstacle motion, LiDAR noise and wind, so the rows of a scenario differ only by the predictor.
 
-Why: the offline prediction benchmark (:mod:`koopman_nav.bench.prediction`) scores forecasts
-on clean trajectories with long histories; what matters on the vehicle is whether the UAV
-reaches its goal without touching an obstacle, with tracks that start late, restart after
-occlusions and are short when the obstacle is met. The same scenario and seed give every
-predictor the same obstacle motion, the same LiDAR noise and the same wind, so the rows of one
-scenario differ only by the predictor (and by the path the UAV takes because of it).
+Columns, over the seeds: success (goal reached, no collision), collision runs, under margin
+(``min_clearance_m`` below ``mpc.safety_margin_m``), clearance mean / min, time to goal p50,
+RMSE (mean ``prediction_rmse_m``), Koopman share (for 'koopman': the predictions the Koopman
+model made, not its constant-velocity fallback), lowest z of the UAV centre [m], MPC fallbacks,
+real-time factor p50. ``--quick`` flies one seed of :data:`QUICK_SCENARIOS`; ``--jobs 2`` runs
+two processes (each run single-threaded). ``--no-time-budget`` lifts the solver's wall-clock
+budget so that the outcomes depend on the seeds only.
 
-Columns (per scenario and predictor, over the seeds):
-
-- ``success``: the fraction of runs that reached the goal with no collision (a run ends at its
-  first collision, as the evaluator does by default);
-- ``collision runs``: runs with at least one collision;
-- ``under margin``: runs whose ``min_clearance_m`` fell below the planner's safety margin
-  delta (``mpc.safety_margin_m``, 0.3 m): the obstacle came closer than the plan allowed, a
-  sign of a prediction error (or of an obstacle lost from view);
-- ``clearance mean / min``: the mean and the smallest of the runs' ``min_clearance_m`` (the
-  UAV-surface distance minus the UAV radius; negative is a collision);
-- ``time to goal p50``: the median ``time_to_goal_s`` of the runs that reached the goal;
-- ``RMSE``: the mean of the runs' ``prediction_rmse_m`` (every confirmed track, every period,
-  over the 3 s horizon);
-- ``Koopman share``: for 'koopman', the fraction of the predictions planned against that the
-  Koopman model made (the others are its constant-velocity fallback: a track too young for
-  even the warm-up fit, a history restarted after a gap, an unusable fit, or the online
-  validation preferring constant velocity); '-' for the other predictors;
-- ``lowest z``: the lowest altitude of the UAV centre over the runs [m] (the planner may
-  avoid a sphere by diving under it; the simulated ground stops the descent at z = 0);
-- ``fallbacks``: MPC plans that fell back, summed over the runs.
-
-``--quick`` flies one seed of :data:`QUICK_SCENARIOS`. ``--jobs 2`` runs two processes; the
-default is one (each run is single-threaded, BLAS limited to one thread). Prints the wall time.
-
-Reproducibility: the default solver (DAQP) is limited by iterations only; the OSQP backend
-also has a wall-clock budget (``mpc.time_limit_s``, 1 s, far above its solves; with the former
-50 ms, a loaded machine made solves fall back now and then, and the same seed gave another
-outcome from one invocation to the next, 4 runs in 20). ``--no-time-budget`` lifts that budget
-to :data:`UNBOUNDED_TIME_LIMIT_S` (the iteration budget stays), so the figures depend on the
-seeds (nearly: the seeded RANSAC of the ground plane in perception still picks one of two
-planes now and then on the same points, a 1e-5 m change of the centres that the loop can
-amplify; 1 run in 60 differed when repeated). Use it to compare predictors; the default flies
-the nodes' parameters as they are.
+Why this benchmark, the columns in full and how reproducible it is: docs/design/benchmarks.md,
+"Closed-loop ablation".
 """
 
 from __future__ import annotations
@@ -76,9 +47,8 @@ QUICK_SEEDS = 1  # [-] seeds of --quick
 # --quick: two short single-obstacle missions (about 10 s of flight each).
 QUICK_SCENARIOS = ('single_circle.yaml', 'head_on.yaml')
 MAX_JOBS = 2  # [-] the machine has two shared cores
-# [s] the solver time budget of --no-time-budget: 10 times the nodes' 1 s, far above any
-# solve seen here (tens of ms under load), so only the iteration budget (mpc.max_iter) can end
-# a solve.
+# [s] the solver time budget of --no-time-budget: only the iteration budget (mpc.max_iter) can
+# end a solve (docs/design/benchmarks.md, "Closed-loop ablation").
 UNBOUNDED_TIME_LIMIT_S = 10.0
 # Digits of the printed figures: metres and seconds to the centimetre / tenth.
 CLEARANCE_DIGITS = 2
@@ -123,7 +93,7 @@ class RunResult:
 
     @property
     def under_margin(self) -> bool:
-        """The minimum clearance fell below the planner's safety margin."""
+        """Whether the minimum clearance fell below the planner's safety margin."""
         clearance = self.metrics['min_clearance_m']
         return clearance is not None and clearance < self.margin_m
 
@@ -155,8 +125,10 @@ class Summary:
 
 def koopman_share(predictions_per_period: Iterable[Iterable[Any]]) -> float | None:
     """
-    The fraction of the predictions whose ``fallback_reason`` is None (made by the Koopman
-    model), over every period of a run; None when nothing was predicted.
+    Return the fraction of a run's predictions that the Koopman model made.
+
+    Those are the predictions whose ``fallback_reason`` is None, over every period of the run;
+    None when nothing was predicted.
     """
     total = used = 0
     for predictions in predictions_per_period:
@@ -180,8 +152,10 @@ def run_one(spec: RunSpec, configs: LoopConfigs | None = None) -> RunResult:
 
 def bench_configs(time_budget: bool = True) -> LoopConfigs:
     """
-    The nodes' parameters (``config/koopman_nav.yaml``); without ``time_budget`` the
-    solver's wall-clock budget is lifted to :data:`UNBOUNDED_TIME_LIMIT_S`.
+    Return the nodes' parameters (``config/koopman_nav.yaml``).
+
+    Without ``time_budget`` the solver's wall-clock budget is lifted to
+    :data:`UNBOUNDED_TIME_LIMIT_S`.
     """
     configs = load_configs()
     if time_budget:
@@ -193,8 +167,9 @@ def run_all(specs: Sequence[RunSpec], jobs: int = 1,
             log: Callable[[str], None] = lambda message: None,
             configs: LoopConfigs | None = None) -> list[RunResult]:
     """
-    Every run, in ``jobs`` processes (1: in this one), with ``configs`` (default: the
-    nodes' parameters); the results in the order of ``specs``.
+    Fly every run, in ``jobs`` processes (1: in this one); return the results in spec order.
+
+    ``configs`` defaults to the nodes' parameters.
     """
     configs = configs or load_configs()
     results: list[RunResult] = []
@@ -218,7 +193,7 @@ def run_all(specs: Sequence[RunSpec], jobs: int = 1,
 
 
 def summarize(results: Sequence[RunResult]) -> list[Summary]:
-    """One :class:`Summary` per (scenario, predictor), in the order they first appear."""
+    """Return one :class:`Summary` per (scenario, predictor), in the order they first appear."""
     groups: dict[tuple[str, str], list[RunResult]] = {}
     for result in results:
         groups.setdefault((result.scenario_name, result.spec.predictor), []).append(result)
@@ -227,7 +202,7 @@ def summarize(results: Sequence[RunResult]) -> list[Summary]:
 
 
 def totals(results: Sequence[RunResult]) -> list[Summary]:
-    """One :class:`Summary` per predictor over every scenario (scenario 'all')."""
+    """Return one :class:`Summary` per predictor over every scenario (scenario 'all')."""
     groups: dict[str, list[RunResult]] = {}
     for result in results:
         groups.setdefault(result.spec.predictor, []).append(result)
@@ -241,7 +216,7 @@ def _summary(scenario: str, predictor: str, runs: Sequence[RunResult]) -> Summar
     rmses = [r.metrics['prediction_rmse_m'] for r in runs
              if r.metrics['prediction_rmse_m'] is not None]
     shares = [r.koopman_share for r in runs if r.koopman_share is not None]
-    # The evaluator's speed (issue target: at least 10 times real time), measured, not asserted.
+    # The evaluator's speed, measured, not asserted.
     factors = [r.metrics['steps'] * r.ts_s / r.metrics['wall_s'] for r in runs
                if r.metrics['wall_s'] > 0]
     return Summary(
@@ -269,7 +244,7 @@ HEADER = ('| scenario | predictor | runs | success | collision runs | under marg
 
 
 def render_table(summaries: Sequence[Summary]) -> str:
-    """The Markdown table of ``summaries``, one row each."""
+    """Return the Markdown table of ``summaries``, one row each."""
     lines = [HEADER, '|' + '---|' * HEADER.count(' | ') + '---|']
     for s in summaries:
         share = '-' if s.koopman_share is None else f'{s.koopman_share * PERCENT:.0f} %'
@@ -287,8 +262,9 @@ def render_table(summaries: Sequence[Summary]) -> str:
 def render_report(results: Sequence[RunResult], seeds: int, wall_s: float, jobs: int,
                   time_limit_s: float | None = None) -> str:
     """
-    The Markdown report: the per-scenario table, the totals and how it was run
-    (``time_limit_s``: the solver budget used, None when not said).
+    Return the Markdown report: the per-scenario table, the totals and how it was run.
+
+    ``time_limit_s`` is the solver budget used, None when not said.
     """
     machine = platform.processor() or platform.machine()
     budget = '' if time_limit_s is None else f', solver time budget {time_limit_s:g} s'
@@ -303,14 +279,14 @@ def render_report(results: Sequence[RunResult], seeds: int, wall_s: float, jobs:
 
 def make_specs(scenarios: Sequence[str | Path], predictors: Sequence[str], seeds: int
                ) -> list[RunSpec]:
-    """Every scenario x predictor x seed 0..seeds-1 (scenario-major)."""
+    """Return every scenario x predictor x seed 0..seeds-1 (scenario-major)."""
     return [RunSpec(str(scenario), predictor, seed) for scenario in scenarios
             for predictor in predictors for seed in range(seeds)]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ablation and print the report (and write the runs as JSON with ``--json``)."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--quick', action='store_true',
                         help=f'{QUICK_SEEDS} seed of {", ".join(QUICK_SCENARIOS)}')
     parser.add_argument('--seeds', type=int, default=None,

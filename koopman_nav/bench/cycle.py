@@ -1,6 +1,5 @@
 """
-Cycle benchmark: the running graph's cycle times and end-to-end latency, and the evaluator's
-speed, each against the figures of the issue that asked for them (issue 16).
+Cycle benchmark: the graph's cycle times and latency, and the evaluator's speed.
 
 ``python -m koopman_nav.bench.cycle [--scenario FILE] [--params FILE] [--rate-10hz]
 [--evaluator-scenarios NAME...] [--repeats N] [--no-graph] [--no-evaluator] [--json FILE]`` runs
@@ -13,10 +12,10 @@ speed, each against the figures of the issue that asked for them (issue 16).
    crowd_ten, ``--repeats`` times each: its real-time factor (simulated seconds per wall
    second of the loop), the median run's.
 
-It prints each figure next to the issue's (measured at commit 26e141e on an idle machine,
-:data:`ISSUE_CYCLE_MS`, :data:`ISSUE_EVALUATOR_X`) with the ratio issue / now (above 1: faster
-now), next to the target, and the machine's load average (``os.getloadavg``), which the figures
-depend on: on a shared 2-core machine they are only comparable at a similar load.
+It prints each figure next to issue 16's (:data:`ISSUE_CYCLE_MS`, :data:`ISSUE_EVALUATOR_X`)
+with the ratio issue / now (above 1: faster now), the target, and the load average, which the
+figures depend on. Where the issue's figures come from: docs/design/benchmarks.md, "Cycle
+benchmark".
 
 ``--rate-10hz``: ts = 0.1 s (10 Hz control, a 20 Hz LiDAR): the parameter file merged with
 ``config/rate_10hz.yaml`` and the scenario's 10 Hz twin (``<name>_10hz.yaml``), for the graph
@@ -42,7 +41,7 @@ import numpy as np
 
 SCENARIOS = PACKAGE_ROOT / 'config' / 'scenarios'
 RATE_10HZ_OVERLAY = PACKAGE_ROOT / 'config' / 'rate_10hz.yaml'
-# The issue's table: node -> (p50, p99, max) [ms], `scripts/demo` on an idle 2-core machine.
+# Issue 16's table: node -> (p50, p99, max) [ms] (docs/design/benchmarks.md, "Cycle benchmark").
 ISSUE_CYCLE_MS = {'perception_module': (12.7, 65.4, 77.6), 'koopman_mpc': (9.2, 40.2, 120.3),
                   'obstacle_tracker': (2.0, 6.8, 8.4), 'simulator': (0.04, 24.2, 33.9)}
 ISSUE_EVALUATOR_X = 9.9  # [x real time] the evaluator on denser scenarios
@@ -74,7 +73,7 @@ def _figure(value: float | None) -> str:
 
 def run_graph(scenario: Path, params: Path, log: Path, timeout_s: float = GRAPH_TIMEOUT_S
               ) -> tuple[int, dict[str, Any] | None]:
-    """The launcher in lockstep; (exit status, its --summary-json or None)."""
+    """Run the launcher in lockstep; return (exit status, its --summary-json or None)."""
     summary = log.with_suffix('.json')
     command = [sys.executable, '-m', 'koopman_nav.launch', '--lockstep', '--scenario',
                str(scenario), '--params', str(params), '--summary-json', str(summary)]
@@ -86,7 +85,7 @@ def run_graph(scenario: Path, params: Path, log: Path, timeout_s: float = GRAPH_
 
 
 def graph_lines(summary: dict[str, Any]) -> list[str]:
-    """The graph's figures, each with the issue's and the target."""
+    """Return the graph's figures as lines, each with the issue's and the target."""
     def rounded(value: float | None, digits: int) -> str:
         return '-' if value is None else f'{value:.{digits}f}'
 
@@ -118,7 +117,7 @@ def graph_lines(summary: dict[str, Any]) -> list[str]:
         p95 = latency['p95_ms']
         lines.append(f"end-to-end (scan stamp -> /cmd_vel): p50 {latency['p50_ms']:.2f}, p95 "
                      f"{p95:.2f}, max {latency['max_ms']:.2f} ms over {latency['count']:.0f} "
-                     f"scans | issue: not measured | target p95 <= {TARGET_LATENCY_P95_MS:g} ms: "
+                     f'scans | issue: not measured | target p95 <= {TARGET_LATENCY_P95_MS:g} ms: '
                      + ('met' if p95 <= TARGET_LATENCY_P95_MS else 'missed'))
     else:
         lines.append('end-to-end latency: not measured (no latency in the summary)')
@@ -134,7 +133,7 @@ def graph_lines(summary: dict[str, Any]) -> list[str]:
 
 
 def run_evaluator(scenario: Path, params: Path) -> dict[str, Any]:
-    """The evaluator's metrics on ``scenario`` with the parameter file ``params``."""
+    """Return the evaluator's metrics on ``scenario`` with the parameter file ``params``."""
     from koopman_nav.evaluate import evaluate, load_configs
     from koopman_nav.sim import load_scenario
 
@@ -146,14 +145,15 @@ def run_evaluator(scenario: Path, params: Path) -> dict[str, Any]:
 def evaluator_line(name: str, metrics: dict[str, Any], factors: list[float] | None = None
                    ) -> str:
     """
-    One scenario's real-time factor (the median of ``factors``, the repeats, when given)
-    with the issue's and the target.
+    Return one scenario's real-time factor line, with the issue's and the target.
+
+    The factor is the median of ``factors`` (the repeats) when given.
     """
     factor = float(np.median(factors)) if factors else metrics['real_time_factor']
     key = name[:-len('_10hz')] if name.endswith('_10hz') else name
     target = TARGET_EVALUATOR_X.get(key)
     latency = metrics['latency_ms']
-    runs = (f"median of {len(factors)} runs: " + ', '.join(f'{f:.1f}' for f in factors) + '; '
+    runs = (f'median of {len(factors)} runs: ' + ', '.join(f'{f:.1f}' for f in factors) + '; '
             if factors and len(factors) > 1 else '')
     return (f"evaluator {name}: {factor:.1f}x real time ({runs}{metrics['steps']} steps in "
             f"{metrics['wall_s']:.2f} s; goal {metrics['reached_goal']}, collisions "
@@ -166,9 +166,9 @@ def evaluator_line(name: str, metrics: dict[str, Any], factors: list[float] | No
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The command line; 0 when the graph reached the goal without a collision."""
+    """Run the command line; return 0 when the graph reached the goal without a collision."""
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.bench.cycle',
-                                     description=__doc__.splitlines()[0])
+                                     description=__doc__.strip().splitlines()[0])
     parser.add_argument('--scenario', default=str(DEFAULT_SCENARIO),
                         help='scenario of the graph (default: the paper mission)')
     parser.add_argument('--params', default=str(DEFAULT_PARAMETERS),

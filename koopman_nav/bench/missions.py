@@ -1,8 +1,9 @@
 """
-The Monte Carlo benchmark's random missions (:mod:`koopman_nav.bench.monte_carlo`): start and
-goal on a random heading, movers of mixed motion laws that all cross the straight path and keep
-clear of both ends, each mission validated by the scenario loader; and the benchmark's
-settings file (config/monte_carlo.yaml).
+Random missions of the Monte Carlo benchmark, and its settings file.
+
+Missions (:mod:`koopman_nav.bench.monte_carlo`): start and goal on a random heading, movers of
+mixed motion laws that all cross the straight path and keep clear of both ends, each mission
+validated by the scenario loader. Settings: config/monte_carlo.yaml.
 """
 
 from __future__ import annotations
@@ -26,8 +27,9 @@ DEFAULT_CONFIG = REPO_ROOT / 'config' / 'monte_carlo.yaml'
 @dataclass(frozen=True)
 class GeneratorConfig:
     """
-    Ranges of the random missions (``generator:`` of config/monte_carlo.yaml; the meaning
-    and unit of every field are there). Pairs are (low, high).
+    Ranges of the random missions: ``generator:`` of config/monte_carlo.yaml.
+
+    The meaning and unit of every field are in that file. Pairs are (low, high).
     """
 
     distance_m: tuple[float, float] = (20.0, 30.0)
@@ -72,7 +74,9 @@ class GeneratorConfig:
 @dataclass(frozen=True)
 class RunnerConfig:
     """
-    ``runner:`` of config/monte_carlo.yaml: the hang limit [s] of one run and the solver
+    Runner settings: ``runner:`` of config/monte_carlo.yaml.
+
+    ``mission_timeout_s``: the hang limit [s] of one run; ``solver_time_limit_s``: the solver
     budget [s] of the benchmark's runs.
     """
 
@@ -80,11 +84,12 @@ class RunnerConfig:
     solver_time_limit_s: float = 10.0
 
 
-def read_bench_config(path: str | Path = DEFAULT_CONFIG) -> tuple[GeneratorConfig,
-                                                                 RunnerConfig]:
+def read_bench_config(path: str | Path = DEFAULT_CONFIG
+                      ) -> tuple[GeneratorConfig, RunnerConfig]:
     """
-    The generator and runner settings of a config/monte_carlo.yaml file (ValueError naming
-    the key when one is wrong).
+    Read the generator and runner settings of a config/monte_carlo.yaml file.
+
+    Raises ValueError naming the key when one is wrong.
     """
     with open(path, encoding='utf-8') as stream:
         try:
@@ -180,8 +185,9 @@ def _mover_ok(world: World, index: int, config: GeneratorConfig, start: np.ndarr
 def generate_mission(seed: int, index: int, config: GeneratorConfig | None = None,
                      faults: FaultSpec | None = None) -> dict[str, Any]:
     """
-    Mission ``index`` of ``seed``: a scenario document (what a scenario YAML holds),
-    validated by the loader; the same (seed, index, config) always gives the same mission.
+    Draw mission ``index`` of ``seed``: a scenario document (what a scenario YAML holds).
+
+    Validated by the loader; the same (seed, index, config) always gives the same mission.
     """
     config = config or GeneratorConfig()
     rng = np.random.default_rng([seed, index])
@@ -227,7 +233,7 @@ def _without_faults(document: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def mission_features(document: Mapping[str, Any]) -> dict[str, Any]:
-    """What the plots bin a mission by: mover count, fastest and mean mover speed [m/s]."""
+    """Return what the plots bin a mission by: mover count, fastest and mean mover speed [m/s]."""
     speeds = []
     for obstacle in document['obstacles']:
         motion = obstacle['motion']

@@ -4,34 +4,15 @@ Monte Carlo benchmark: many random hard missions, every failure attributed.
 ``python -m koopman_nav.bench.monte_carlo --count N --seed S [--jobs J] [--predictors ...]
 [--faults PRESET] [--out DIR] [--dask-scheduler ADDRESS] [--solver-budget] [--no-references]``
 
-1. :func:`generate_mission` draws mission i of seed S (numpy generator seeded with [S, i]):
-   start and goal 20-30 m apart on a random heading, 3-10 spherical movers of radius 0.3-0.8 m
-   and speed 0.3-2 m/s under mixed motion laws (linear with bounds, circle, figure8, random,
-   waypoints), each timed to cross the straight start-goal line about when the UAV gets there;
-   a mover that does not cross it, or that comes near the start or the goal, is redrawn (the
-   check flies the world's own motion laws). Ranges: ``config/monte_carlo.yaml``. Every
-   mission is validated by the scenario loader.
-2. Every mission is flown by :func:`koopman_nav.evaluate.evaluate` with each predictor
-   (LiDAR perception), plus the two references that attribute the failures: ``oracle`` (the
-   true future of the tracked obstacles) and ``oracle_truth`` (the true future of every
-   obstacle in range, no perception, no tracker).
-3. Each run executes in its own forked process (:func:`run_isolated`): a run that crashes or
-   hangs (past ``runner.mission_timeout_s``) is recorded as such and the benchmark goes on.
-   Locally ``--jobs`` runs go at once; with ``--dask-scheduler`` the same function runs on a
-   Dask distributed cluster. A run's outcome depends only on its mission, its variant and the
-   parameters (the solver's wall-clock budget is lifted, BLAS single-threaded), so the results
-   are the same either way and on an idle or a loaded machine.
-4. Output in ``--out``: ``runs.jsonl`` (one line per run, as they finish), ``missions.jsonl``
-   (one line per mission: the scenario, every run, the attribution), ``summary.md`` (the
-   table, also printed) and the plots ``success_vs_movers.png``, ``success_vs_speed.png``,
-   ``clearance_hist.png``.
+Mission i of seed S (:func:`generate_mission`, ranges in ``config/monte_carlo.yaml``) is flown
+by :func:`koopman_nav.evaluate.evaluate` with each predictor and with the two references that
+attribute the failures, ``oracle`` and ``oracle_truth``. Every run executes in its own forked
+process (:func:`run_isolated`: a crash or a hang is recorded and the benchmark goes on), locally
+(``--jobs``) or on a Dask cluster, with the same results either way. Output in ``--out``:
+``runs.jsonl``, ``missions.jsonl``, ``summary.md`` (the table, also printed) and the plots
+``success_vs_movers.png``, ``success_vs_speed.png``, ``clearance_hist.png``.
 
-Attribution of a failed run (docs/monte_carlo.md has the definitions and why):
-``infeasible`` the oracle with truth perception fails too; ``perception/tracking`` it succeeds
-but the oracle on the tracks fails, or the obstacle hit had no track in the last second;
-``prediction`` both oracles succeed and the prediction of the obstacle hit was off by more
-than the safety margin; ``planner`` the rest (a time-out, a ground contact, a hit despite a
-good prediction).
+The missions, the references, the attribution categories and why: docs/monte_carlo.md.
 """
 
 from __future__ import annotations
@@ -88,8 +69,11 @@ MAX_LOCAL_JOBS = 64  # [-] sanity bound of --jobs
 @dataclass(frozen=True)
 class Task:
     """
-    One run: mission ``index`` (its scenario ``document``), a ``variant`` (a predictor, or
-    :data:`ORACLE_TRUTH`), the parameter file and the solver budget [s] (None: the file's).
+    One run: mission ``index`` (its scenario ``document``) flown as a ``variant``.
+
+    ``variant``: a predictor, or :data:`ORACLE_TRUTH`; ``params``: the parameter file;
+    ``solver_time_limit_s``: the solver budget [s] (None: the file's); ``timeout_s``: the hang
+    limit [s].
     """
 
     index: int
@@ -140,9 +124,10 @@ def run_task(task: Task) -> dict[str, Any]:
 
 def failure_detail(evaluation: Evaluation) -> dict[str, Any]:
     """
-    What a failed run tells the attribution: the kind ('collision', 'ground' or
-    'timeout'), the obstacle hit, and the prediction error of that obstacle for the collision
-    instant (see docs/monte_carlo.md).
+    Return what a failed run tells the attribution (docs/monte_carlo.md).
+
+    The kind ('collision', 'ground' or 'timeout'), the obstacle hit, and the prediction error
+    of that obstacle for the collision instant.
     """
     log, metrics = evaluation.log, evaluation.metrics
     if metrics['collisions'] == 0:
@@ -190,8 +175,10 @@ def _child(task: Task, connection: Any) -> None:
 
 def run_isolated(task: Task) -> dict[str, Any]:
     """
-    :func:`run_task` in a forked process: a crash (an exception, or the process dying) is
-    recorded as 'crashed', a run past ``task.timeout_s`` is killed and recorded as 'hung'.
+    Run :func:`run_task` in a forked process and return its record.
+
+    A crash (an exception, or the process dying) is recorded as 'crashed', a run past
+    ``task.timeout_s`` is killed and recorded as 'hung'.
     """
     context = multiprocessing.get_context('fork')
     receiver, sender = context.Pipe(duplex=False)
@@ -222,10 +209,10 @@ def run_isolated(task: Task) -> dict[str, Any]:
 
 
 def _failed_fields(record: dict[str, Any]) -> dict[str, Any]:
-    """A crashed or hung record with the outcome fields of a failure, so tables count it."""
+    """Give a crashed or hung record the outcome fields of a failure, so tables count it."""
     if record.get('status') == 'ok':
         return record
-    return {**{key: None for key in OUTCOME_KEYS}, 'success': False, 'reached_goal': False,
+    return {**dict.fromkeys(OUTCOME_KEYS), 'success': False, 'reached_goal': False,
             **record, 'failure': {'kind': record['status']}}
 
 
@@ -234,7 +221,7 @@ def _failed_fields(record: dict[str, Any]) -> dict[str, Any]:
 def make_tasks(documents: Sequence[Mapping[str, Any]], variants: Sequence[str],
                params: str, solver_time_limit_s: float | None, timeout_s: float
                ) -> list[Task]:
-    """Every mission x variant, mission-major."""
+    """Return every mission x variant, mission-major."""
     return [Task(index, dict(document), variant, params, solver_time_limit_s, timeout_s)
             for index, document in enumerate(documents) for variant in variants]
 
@@ -251,8 +238,9 @@ def run_local(tasks: Sequence[Task], jobs: int,
 def run_dask(tasks: Sequence[Task], address: Any,
              on_result: Callable[[dict[str, Any]], None]) -> None:
     """
-    Run ``tasks`` on the Dask distributed scheduler at ``address`` (or a Client / cluster
-    object): each task is :func:`run_isolated`, as locally, so the results are the same.
+    Run ``tasks`` on the Dask distributed scheduler at ``address`` (or a Client / cluster).
+
+    Each task is :func:`run_isolated`, as locally, so the results are the same.
     """
     from dask.distributed import as_completed as dask_completed
     from dask.distributed import Client
@@ -304,8 +292,9 @@ class Progress:
 
 def attribute(runs: Mapping[str, Mapping[str, Any]], variant: str) -> str | None:
     """
-    The category (:data:`CATEGORIES`) of ``variant``'s failure on one mission, None when it
-    succeeded or when the references needed are missing (see docs/monte_carlo.md).
+    Return the category (:data:`CATEGORIES`) of ``variant``'s failure on one mission.
+
+    None when it succeeded or when the references needed are missing (docs/monte_carlo.md).
     """
     run = runs[variant]
     if run.get('success'):
@@ -343,11 +332,11 @@ class Row:
     hung: int = 0
     clearances: list[float] = field(default_factory=list)
     fallbacks: int = 0
-    categories: dict[str, int] = field(default_factory=lambda: {c: 0 for c in CATEGORIES})
+    categories: dict[str, int] = field(default_factory=lambda: dict.fromkeys(CATEGORIES, 0))
 
 
 def summarize(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]) -> list[Row]:
-    """The table rows, in the order of ``variants``."""
+    """Return the table rows, in the order of ``variants``."""
     rows = {variant: Row(variant) for variant in variants}
     for mission in missions:
         for variant in variants:
@@ -373,11 +362,12 @@ def summarize(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]) ->
 
 
 def _fmt(value: float | None, digits: int = 2) -> str:
+    """Format ``value`` with ``digits`` decimals, '-' when None or not finite."""
     return '-' if value is None or not math.isfinite(value) else f'{value:.{digits}f}'
 
 
 def render_table(rows: Sequence[Row]) -> str:
-    """The Markdown summary table."""
+    """Return the Markdown summary table."""
     header = ('| variant | reached without collision | obstacle collisions | ground | '
               'time-outs | crashed / hung | clearance p5 / p50 / min [m] | MPC fallbacks | '
               + ' | '.join(CATEGORIES) + ' |')
@@ -399,8 +389,10 @@ def render_table(rows: Sequence[Row]) -> str:
 def write_plots(missions: Sequence[Mapping[str, Any]], variants: Sequence[str],
                 directory: Path) -> list[Path]:
     """
-    Success rate against mover count and against the fastest mover's speed, and the
-    histogram of the runs' minimum clearance, per variant (PNGs in ``directory``).
+    Plot the success rates and the clearance histogram per variant (PNGs in ``directory``).
+
+    Success rate against mover count and against the fastest mover's speed, and the histogram
+    of the runs' minimum clearance.
     """
     import matplotlib
     matplotlib.use('Agg')
@@ -465,9 +457,10 @@ def run_benchmark(count: int, seed: int, variants: Sequence[str], jobs: int = 1,
                   solver_budget: bool = False, config_path: str | Path = DEFAULT_CONFIG,
                   progress: bool = True) -> list[dict[str, Any]]:
     """
-    Generate ``count`` missions of ``seed``, fly every variant on each, and return one
-    mapping per mission (``index``, ``scenario``, ``features``, ``runs`` {variant: record},
-    ``attribution`` {variant: category}); writes the outputs into ``out`` when given.
+    Generate ``count`` missions of ``seed`` and fly every variant on each.
+
+    Returns one mapping per mission (``index``, ``scenario``, ``features``, ``runs`` {variant:
+    record}, ``attribution`` {variant: category}); writes the outputs into ``out`` when given.
     """
     generator, runner = read_bench_config(config_path)
     documents = [generate_mission(seed, index, generator, faults) for index in range(count)]
@@ -518,10 +511,10 @@ def run_benchmark(count: int, seed: int, variants: Sequence[str], jobs: int = 1,
 def render_report(missions: Sequence[Mapping[str, Any]], variants: Sequence[str], seed: int,
                   wall_s: float, jobs: int, dask_scheduler: Any, faults: FaultSpec | None,
                   solver_time_limit_s: float | None) -> str:
-    """The summary: how it was run and the table."""
+    """Return the summary: how it was run and the table."""
     where = f'Dask scheduler {dask_scheduler}' if dask_scheduler is not None else (
         f'{jobs} local process(es)')
-    budget = ('the parameter file\'s solver budget' if solver_time_limit_s is None else
+    budget = ("the parameter file's solver budget" if solver_time_limit_s is None else
               f'solver budget lifted to {solver_time_limit_s:g} s')
     fault_text = 'no faults' if faults is None or not faults.any else (
         'faults ' + ', '.join(f'{k} {v:g}' for k, v in faults.to_dict().items()))
@@ -533,11 +526,12 @@ def render_report(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]
 
 def main(argv: Sequence[str] | None = None) -> int:
     """
-    The command line; exit 0 after a run, 2 on invalid arguments (the message names the
-    option).
+    Run the command line and return the exit status.
+
+    0 after a run, 2 on invalid arguments (the message names the option).
     """
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.bench.monte_carlo',
-                                     description=__doc__.splitlines()[0])
+                                     description=__doc__.strip().splitlines()[0])
     parser.add_argument('--count', type=int, required=True, help='missions (>= 1)')
     parser.add_argument('--seed', type=non_negative_seed, default=0,
                         help='generator seed (>= 0, default 0)')

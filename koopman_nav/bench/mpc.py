@@ -4,21 +4,12 @@ MPC planner benchmark: solve time of the DAQP, OSQP and CVXPY backends, ratios a
 Run ``python -m koopman_nav.bench.mpc [--quick] [--targets-only] [--out DIR]``. It prints a
 Markdown report and writes ``report.md`` and ``scaling.png`` to DIR (default ``results/mpc``).
 
-Protocol: for every horizon H and obstacle count M, seeded episodes put a UAV at rest 20 m from
-its goal with M obstacles crossing its route on straight or curved (constant turn rate) paths,
-timed to meet it; the obstacles' true future positions are their predictions. Each episode is
-flown in closed loop (the exact discrete model) by an OSQP planner, which records the sequence
-of consecutive instances (state, goal, predictions). Every backend, set up once per episode
-(M_max = max(10, M)), then re-plans the same sequences in order, as a 5 Hz loop does, so the
-warm starts work as they would on the vehicle; the backends take turns episode by episode, in
-one process, so they share the machine's load. Timed is the wall time of ``MpcPlanner.plan``
-(validation, face selection, QP update and solve) and the solver's own solve time. The targets
-are measured on a larger set of the target cell's episodes, replayed ``target_repeats`` times
-(all calls pooled), and the same set is replayed once more while ``load_processes`` busy
-processes load the machine: the commands of each backend must come out bit-identical (no
-wall-clock dependent outcome). A last table flies the same crossing episodes with the paper's
-cost and with the extra weights, to show what the terminal and input-rate weights do. BLAS runs
-single-threaded.
+For every horizon H and obstacle count M, seeded closed-loop episodes (a UAV at rest 20 m from
+its goal, M obstacles crossing its route) record the planner's instances; every backend re-plans
+the same instances in order, taking turns episode by episode, and ``MpcPlanner.plan`` is timed.
+The targets are measured on a larger set of the target cell, replayed again under load (the
+commands must be bit-identical), and a last table compares cost weights. BLAS runs
+single-threaded. The protocol in full and why: docs/design/benchmarks.md, "MPC benchmark".
 """
 
 from __future__ import annotations
@@ -65,6 +56,7 @@ class BenchConfig:
     target_speedup: required ratio of CVXPY to the default backend's p50 plan() time.
     load_processes: busy processes of the load check (0: no check).
     backends: the backends compared, the default first.
+
     """
 
     horizons: tuple[int, ...] = (10, 15, 20, 30)
@@ -104,7 +96,7 @@ _START = np.array([0.0, 0.0, 1.5])
 _GOAL_LATERAL_M = 3.0
 _GOAL_VERTICAL_M = 0.5
 # The episodes fly the planner's own discrete model: no command latency to compensate.
-EXACT_MODEL = dict(command_latency_s=0.0)
+EXACT_MODEL = {'command_latency_s': 0.0}
 # The UAV is "arrived" within this distance of the goal [m].
 _ARRIVAL_M = 0.3
 
@@ -181,8 +173,9 @@ def fly(planner: MpcPlanner, goal: NDArray[np.float64], paths: Sequence[Obstacle
 
 def _config(horizon: int, backend: str, obstacles: int) -> MpcConfig:
     """
-    The default planner for a grid cell, with room for its M obstacles (M_max >= M), for
-    the exact discrete model the episodes fly (no command latency to compensate).
+    Return the default planner config for a grid cell, with room for its M obstacles.
+
+    M_max >= M, and the exact discrete model the episodes fly (no command latency).
     """
     return MpcConfig(horizon_steps=horizon, backend=backend,
                      max_obstacles=max(MpcConfig().max_obstacles, obstacles),
@@ -236,7 +229,7 @@ def replay(backend: str, horizon: int, episodes: Sequence[Episode]) -> Timing:
 
 
 def _joined(timings: Sequence[Timing]) -> Timing:
-    """The calls of several replays, pooled in order."""
+    """Pool the calls of several replays, in order."""
     return Timing(*(np.concatenate([getattr(t, name) for t in timings])
                     for name in ('plan_s', 'solver_s', 'iterations')),
                   sum(t.fallbacks for t in timings),
@@ -247,8 +240,9 @@ def _joined(timings: Sequence[Timing]) -> Timing:
 def replay_all(backends: Sequence[str], horizon: int, episodes: Sequence[Episode],
                repeats: int = 1) -> dict[str, Timing]:
     """
-    Every backend on the same episodes, taking turns episode by episode (so they share the
-    machine's load), ``repeats`` times; the calls of each backend pooled.
+    Replay every backend on the same episodes, ``repeats`` times; pool each backend's calls.
+
+    The backends take turns episode by episode, so they share the machine's load.
     """
     runs: dict[str, list[Timing]] = {backend: [] for backend in backends}
     for _ in range(repeats):
@@ -259,7 +253,7 @@ def replay_all(backends: Sequence[str], horizon: int, episodes: Sequence[Episode
 
 
 def run_grid(cfg: BenchConfig) -> dict[tuple[int, int], dict[str, Timing]]:
-    """Every backend on the same instances for every (H, M)."""
+    """Replay every backend on the same instances for every (H, M)."""
     results = {}
     for horizon in cfg.horizons:
         for obstacles in cfg.obstacle_counts:
@@ -269,18 +263,18 @@ def run_grid(cfg: BenchConfig) -> dict[tuple[int, int], dict[str, Timing]]:
 
 
 def target_episodes(cfg: BenchConfig) -> list[Episode]:
-    """The target set: ``target_episodes`` episodes of the target cell (their own seeds)."""
+    """Return the target set: ``target_episodes`` episodes of the target cell (own seeds)."""
     return make_episodes(cfg, cfg.target_horizon, cfg.target_obstacles, cfg.target_episodes,
                          seed_offset=1)
 
 
 def run_targets(cfg: BenchConfig, episodes: Sequence[Episode]) -> dict[str, Timing]:
-    """Every backend on the target set, ``target_repeats`` times."""
+    """Replay every backend on the target set, ``target_repeats`` times."""
     return replay_all(cfg.backends, cfg.target_horizon, episodes, cfg.target_repeats)
 
 
 def _spin(stop: Event) -> None:
-    """A busy loop until ``stop`` is set: the load of the load check."""
+    """Spin until ``stop`` is set: the load of the load check."""
     while not stop.is_set():
         for _ in range(10000):
             pass
@@ -298,8 +292,9 @@ class LoadCheck:
 def load_check(cfg: BenchConfig, episodes: Sequence[Episode],
                idle: dict[str, Timing]) -> dict[str, LoadCheck]:
     """
-    Replay the target set once more per backend with ``load_processes`` busy processes
-    running, and compare the commands with the first idle replay's, bit for bit.
+    Replay the target set once more per backend with ``load_processes`` busy processes.
+
+    The commands are compared with the first idle replay's, bit for bit.
     """
     stop = Event()
     workers = [Process(target=_spin, args=(stop,), daemon=True)
@@ -324,9 +319,10 @@ def load_check(cfg: BenchConfig, episodes: Sequence[Episode],
 
 
 WEIGHT_VARIANTS = (
-    ('paper cost (terminal 1, rate 0)', dict(terminal_weight=1.0, input_rate_weight=(0.0,) * 3)),
-    ('terminal weight only', dict(input_rate_weight=(0.0,) * 3)),
-    ('input-rate weight only', dict(terminal_weight=1.0)),
+    ('paper cost (terminal 1, rate 0)', {'terminal_weight': 1.0,
+                                         'input_rate_weight': (0.0,) * 3}),
+    ('terminal weight only', {'input_rate_weight': (0.0,) * 3}),
+    ('input-rate weight only', {'terminal_weight': 1.0}),
     ('default (both)', {}),
 )
 
@@ -360,18 +356,18 @@ def weight_study(cfg: BenchConfig) -> list[dict[str, float | str]]:
             iterations.extend(plan.iterations for plan in episode.plans)
             fallbacks += sum(plan.fallback for plan in episode.plans)
         arrived_times = [value for value in arrival if math.isfinite(value)]
-        rows.append(dict(variant=name,
-                         arrival_s=float(np.mean(arrived_times)) if arrived_times else math.nan,
-                         arrived=len(arrived_times), episodes=len(setups),
-                         overshoot_m=float(np.mean(overshoot)),
-                         command_change_m_s=float(np.mean(change)),
-                         min_clearance_m=float(np.min(clearance)),
-                         iterations_p50=float(np.median(iterations)), fallbacks=fallbacks))
+        rows.append({'variant': name,
+                     'arrival_s': float(np.mean(arrived_times)) if arrived_times else math.nan,
+                     'arrived': len(arrived_times), 'episodes': len(setups),
+                     'overshoot_m': float(np.mean(overshoot)),
+                     'command_change_m_s': float(np.mean(change)),
+                     'min_clearance_m': float(np.min(clearance)),
+                     'iterations_p50': float(np.median(iterations)), 'fallbacks': fallbacks})
     return rows
 
 
 def _load_average() -> str:
-    """The 1-minute load average (other processes inflate the p99 times), or 'n/a'."""
+    """Return the 1-minute load average (other processes inflate the p99 times), or 'n/a'."""
     try:
         return f'{os.getloadavg()[0]:.1f}'
     except OSError:
@@ -379,13 +375,15 @@ def _load_average() -> str:
 
 
 def _ms(value: float) -> str:
+    """Format seconds as milliseconds with two decimals."""
     return f'{value * 1e3:.2f}'
 
 
 def _agreement(ours: Timing, oracle: Timing) -> tuple[float, float]:
     """
-    Median relative cost difference and largest first-command difference [m/s] against the
-    oracle, over the calls both solved.
+    Compare with the oracle over the calls both solved.
+
+    Returns the median relative cost difference and the largest first-command difference [m/s].
     """
     both = np.isfinite(ours.costs) & np.isfinite(oracle.costs)
     if not both.any():
@@ -398,8 +396,9 @@ def _agreement(ours: Timing, oracle: Timing) -> tuple[float, float]:
 
 def _backend_rows(timings: dict[str, Timing], default: str, label: str) -> list[str]:
     """
-    One table row per backend: times, iterations, fallbacks, ratio to the default backend
-    and agreement with CVXPY.
+    Return one table row per backend.
+
+    Times, iterations, fallbacks, ratio to the default backend and agreement with CVXPY.
     """
     rows = []
     reference = np.median(timings[default].plan_s)
@@ -423,7 +422,7 @@ def render_report(cfg: BenchConfig, grid: dict[tuple[int, int], dict[str, Timing
                   weights: list[dict[str, float | str]], quick: bool,
                   targets: dict[str, Timing] | None = None,
                   loads: dict[str, LoadCheck] | None = None) -> str:
-    """The Markdown report."""
+    """Return the Markdown report."""
     default = cfg.backends[0]
     lines = ['# MPC planner benchmark', '',
              f'{"Quick" if quick else "Full"} run, {platform.processor() or platform.machine()}, '
@@ -431,7 +430,7 @@ def render_report(cfg: BenchConfig, grid: dict[tuple[int, int], dict[str, Timing
              f'Python {sys.version.split()[0]}, BLAS single-threaded. '
              f'{cfg.episodes} episode(s) x {cfg.steps} consecutive plan() calls per cell, the '
              'same instances for every backend; M_max = max(10, M). Times in ms; ratios are '
-             f'p50 plan() times over the default backend\'s ({default}); the cost and command '
+             f"p50 plan() times over the default backend's ({default}); the cost and command "
              'differences are against CVXPY (CLARABEL). The first call of each episode is timed '
              'too (for CVXPY it compiles the DPP problem, which sets its p99).', '',
              '| H | M | backend | ' + _BACKEND_HEADER, '|' + '---|' * 12]

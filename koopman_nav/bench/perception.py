@@ -37,8 +37,10 @@ PERCENTILE = 95.0  # [%] reported error tail
 def in_view(points_map: NDArray[np.float64], centres: NDArray[np.float64],
             reach_m: NDArray[np.float64]) -> NDArray[np.int64]:
     """
-    Indices of the obstacles with at least MIN_VIEW_POINTS of ``points_map`` (N, 3) within
-    ``reach_m`` (M,) [m] of their centres (M, 3).
+    Return the indices of the obstacles in view.
+
+    In view: at least MIN_VIEW_POINTS of ``points_map`` (N, 3) within ``reach_m`` (M,) [m] of
+    their centres (M, 3).
     """
     distance = np.linalg.norm(points_map[:, None, :] - centres[None], axis=2)
     return np.flatnonzero((distance <= reach_m[None]).sum(axis=0) >= MIN_VIEW_POINTS)
@@ -47,8 +49,10 @@ def in_view(points_map: NDArray[np.float64], centres: NDArray[np.float64],
 def run(scenario_path: Path, scans: int, repeats: int, every_s: float, seed: int
         ) -> dict[str, dict[str, object]]:
     """
-    Time and score both estimators; {estimator: {'times': {stage: [s]}, 'centre': [m],
-    'radius': [m], 'missed': int, 'total': [s], 'dense': [s]}}.
+    Time and score both estimators.
+
+    Returns {estimator: {'times': {stage: [s]}, 'centre': [m], 'radius': [m], 'missed': int,
+    'total': [s], 'dense': [s]}}.
     """
     scenario = load_scenario(scenario_path)
     world = World(scenario, seed=seed)

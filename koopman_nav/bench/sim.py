@@ -25,7 +25,7 @@ COMMAND_M_S = (1.0, 0.0, 0.0)  # [m/s] velocity reference of the real-time-facto
 
 
 def _open3d_scan(world: World) -> np.ndarray:
-    """The world's scan ray-cast by open3d (ranges only, no noise): (N,) ranges [m]."""
+    """Ray-cast the world's scan with open3d (ranges only, no noise): (N,) ranges [m]."""
     import open3d as o3d
 
     scene = o3d.t.geometry.RaycastingScene()

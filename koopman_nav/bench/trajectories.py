@@ -92,6 +92,7 @@ class Circle:
         Polar angle of the position at t = 0 [rad].
     name : str
         Label; built from the parameters when empty.
+
     """
 
     radius_m: float = 3.0
@@ -106,19 +107,7 @@ class Circle:
         _name(self, f'circle R={self.radius_m:g} v={self.speed_m_s:g}')
 
     def position(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """
-        Positions at times ``t``.
-
-        Parameters
-        ----------
-        t : ndarray, shape (M,)
-            Times [s].
-
-        Returns
-        -------
-        ndarray, shape (M, 3)
-            Positions [m].
-        """
+        """Return the positions [m], shape (M, 3), at times ``t`` [s], shape (M,)."""
         angle = self.phase_rad + self.speed_m_s / self.radius_m * _times(t)
         cx, cy, cz = self.center_m
         return np.column_stack([
@@ -168,19 +157,7 @@ class _Figure8(ABC):
         return 2.0 * np.pi * self.mean_speed_m_s / self.period_length_m
 
     def position(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """
-        Positions at times ``t``.
-
-        Parameters
-        ----------
-        t : ndarray, shape (M,)
-            Times [s].
-
-        Returns
-        -------
-        ndarray, shape (M, 3)
-            Positions [m].
-        """
+        """Return the positions [m], shape (M, 3), at times ``t`` [s], shape (M,)."""
         x, y = self._shape(self.phase_rad + self.parameter_rate_rad_s * _times(t))
         cx, cy, cz = self.center_m
         return np.column_stack([
@@ -207,6 +184,7 @@ class Gerono(_Figure8):
         Curve parameter s at t = 0 [rad].
     name : str
         Label; built from the parameters when empty.
+
     """
 
     family: ClassVar[str] = 'gerono'
@@ -233,6 +211,7 @@ class Bernoulli(_Figure8):
         Curve parameter s at t = 0 [rad].
     name : str
         Label; built from the parameters when empty.
+
     """
 
     family: ClassVar[str] = 'bernoulli'
@@ -258,6 +237,7 @@ class Line:
         Position at t = 0 [m].
     name : str
         Label; built from the parameters when empty.
+
     """
 
     speed_m_s: float = 1.0
@@ -270,19 +250,7 @@ class Line:
         _name(self, f'line v={self.speed_m_s:g}')
 
     def position(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """
-        Positions at times ``t``.
-
-        Parameters
-        ----------
-        t : ndarray, shape (M,)
-            Times [s].
-
-        Returns
-        -------
-        ndarray, shape (M, 3)
-            Positions [m].
-        """
+        """Return the positions [m], shape (M, 3), at times ``t`` [s], shape (M,)."""
         distance_m = self.speed_m_s * _times(t)
         return np.asarray(self.start_m) + distance_m[:, np.newaxis] * _unit(self.direction)
 
@@ -304,6 +272,7 @@ class AcceleratingLine:
         Position at t = 0 [m].
     name : str
         Label; built from the parameters when empty.
+
     """
 
     initial_speed_m_s: float = 0.5
@@ -317,19 +286,7 @@ class AcceleratingLine:
         _name(self, f'accel-line v0={self.initial_speed_m_s:g} a={self.acceleration_m_s2:g}')
 
     def position(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """
-        Positions at times ``t``.
-
-        Parameters
-        ----------
-        t : ndarray, shape (M,)
-            Times [s].
-
-        Returns
-        -------
-        ndarray, shape (M, 3)
-            Positions [m].
-        """
+        """Return the positions [m], shape (M, 3), at times ``t`` [s], shape (M,)."""
         times = _times(t)
         distance_m = self.initial_speed_m_s * times + 0.5 * self.acceleration_m_s2 * times**2
         return np.asarray(self.start_m) + distance_m[:, np.newaxis] * _unit(self.direction)
@@ -355,6 +312,7 @@ class Helix:
         Polar angle at t = 0 [rad].
     name : str
         Label; built from the parameters when empty.
+
     """
 
     radius_m: float = 3.0
@@ -371,19 +329,7 @@ class Helix:
                     f'climb={self.climb_rate_m_s:g}')
 
     def position(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """
-        Positions at times ``t``.
-
-        Parameters
-        ----------
-        t : ndarray, shape (M,)
-            Times [s].
-
-        Returns
-        -------
-        ndarray, shape (M, 3)
-            Positions [m].
-        """
+        """Return the positions [m], shape (M, 3), at times ``t`` [s], shape (M,)."""
         times = _times(t)
         angle = self.phase_rad + self.speed_m_s / self.radius_m * times
         cx, cy, cz = self.center_m
@@ -429,6 +375,7 @@ class SmoothRandomPath:
         Integration grid step [s].
     name : str
         Label; built from the parameters when empty.
+
     """
 
     seed: int = 0
@@ -473,22 +420,9 @@ class SmoothRandomPath:
 
     def position(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
         """
-        Positions at times ``t``.
+        Return the positions [m], shape (M, 3), at times ``t`` [s], shape (M,).
 
-        Parameters
-        ----------
-        t : ndarray, shape (M,)
-            Times [s], within [0, duration_s].
-
-        Returns
-        -------
-        ndarray, shape (M, 3)
-            Positions [m].
-
-        Raises
-        ------
-        ValueError
-            If a time lies outside [0, duration_s].
+        Raises ValueError if a time lies outside [0, duration_s].
         """
         times = _times(t)
         if times.size and (times.min() < 0.0 or times.max() > self.duration_s):
@@ -548,6 +482,7 @@ def sample(
         Noise-free positions [m].
     measured : ndarray, shape (M, 3)
         ``truth`` plus the noise [m].
+
     """
     if not ts > 0.0 or not duration_s >= 0.0 or not noise_std_m >= 0.0:
         raise ValueError('need ts > 0, duration_s >= 0 and noise_std_m >= 0')

@@ -12,7 +12,7 @@ import time
 from koopman_nav.bench.prediction.evaluation import evaluate_runs, limit_threads
 from koopman_nav.bench.prediction.figures import plot_fig4, plot_fig5
 from koopman_nav.bench.prediction.protocol import (BenchConfig, build_runs, FULL, history_samples,
-                                                   QUICK, Run)
+                                                   QUICK)
 from koopman_nav.bench.prediction.report import render_report
 from koopman_nav.bench.prediction.timing import run_timing
 
@@ -40,6 +40,7 @@ def run_bench(cfg: BenchConfig, out_dir: Path, mode: str,
     -------
     str
         The report (markdown).
+
     """
     started = time.perf_counter()
     out_dir.mkdir(parents=True, exist_ok=True)

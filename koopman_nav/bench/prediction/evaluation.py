@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 from itertools import repeat
 import time
 
-from koopman_nav.bench.prediction.protocol import (BenchConfig, GP, MethodSpec,
+from koopman_nav.bench.prediction.protocol import (BenchConfig, MethodSpec,
                                                    prediction_instants, Run, sample_run,
                                                    STREAMING_METHOD)
 from koopman_nav.prediction import forecast, KoopmanConfig, KoopmanPredictor
@@ -36,6 +36,7 @@ class InstantErrors:
         Instants where the method raised or returned a non-finite or mis-shaped array.
     first_failure : str
         Message of the first failure ('' if none).
+
     """
 
     instants: NDArray[np.int_]
@@ -44,7 +45,7 @@ class InstantErrors:
     first_failure: str = ''
 
     def restricted(self, instants: NDArray[np.int_]) -> InstantErrors:
-        """The rows at the given instants (those this method predicted at)."""
+        """Return the rows at the given instants (those this method predicted at)."""
         keep = np.isin(self.instants, instants)
         return replace(self, instants=self.instants[keep], errors_m=self.errors_m[keep])
 
@@ -83,6 +84,7 @@ def evaluate(
     -------
     InstantErrors
         Errors (n, N) [m]; failures are counted and leave a NaN row.
+
     """
     errors = np.full((instants.size, steps), np.nan)
     failures, first_failure = 0, ''
@@ -147,6 +149,7 @@ def instant_metrics(errors_m: NDArray[np.float64]
     -------
     rmse, mae, max : ndarray, shape (n,)
         sqrt(mean_mu e^2), mean_mu e and max_mu e [m].
+
     """
     return (np.sqrt(np.mean(errors_m**2, axis=1)), np.mean(errors_m, axis=1),
             np.max(errors_m, axis=1))
@@ -167,6 +170,7 @@ class Summary:
         Scored instants (predictions that did not fail).
     failures : int
         Instants where the method failed.
+
     """
 
     rmse_m: float
@@ -197,6 +201,7 @@ def summarize(results: Sequence[InstantErrors], blowup_m: float) -> Summary:
     -------
     Summary
         Means of RMSE_i, MAE_i, Max_i over the instants that did not fail.
+
     """
     errors = np.vstack([r.errors_m for r in results])
     errors = errors[np.all(np.isfinite(errors), axis=1)]
@@ -240,6 +245,7 @@ def evaluate_run(run: Run, cfg: BenchConfig, history_len: int) -> RunResult:
     -------
     RunResult
         Per-method errors.
+
     """
     _, truth, measured = sample_run(run, cfg)
     instants = prediction_instants(cfg, history_len, truth.shape[0])

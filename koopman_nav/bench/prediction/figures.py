@@ -4,14 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-import time
 
 from koopman_nav.bench.prediction.evaluation import (group, mean_error_per_step, RunResult,
                                                      summarize)
 from koopman_nav.bench.prediction.protocol import (BenchConfig, history_label, lifting_label,
                                                    lifting_methods, MAIN_LABELS, PAPER_FAMILIES,
-                                                   prediction_instants, PRESET_STYLES, Run,
-                                                   sample_run)
+                                                   prediction_instants, PRESET_STYLES, sample_run)
 from koopman_nav.prediction import forecast
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
@@ -36,6 +34,7 @@ def path_snapshot(results: Sequence[RunResult], cfg: BenchConfig, history_len: i
         Measured history (its last ``cfg.path_history_s``) and noise-free future [m].
     predictions : dict of str to ndarray, shape (N, 3)
         Label to predicted positions [m] (settings that raise are left out).
+
     """
     run = next(r.run for r in results
                if r.run.family == 'gerono' and r.run.noise_std_m == cfg.paper_noise_m)
@@ -80,6 +79,7 @@ def plot_fig4(results: Sequence[RunResult], cfg: BenchConfig, history_len: int,
         History samples the methods get (for the path plot).
     path : pathlib.Path
         PNG file to write.
+
     """
     figure = Figure(figsize=(15, 4.6), layout='constrained')
     axes = figure.subplots(1, 3)
@@ -124,6 +124,7 @@ def plot_fig5(results: Sequence[RunResult], cfg: BenchConfig, path: Path) -> Non
         Protocol constants.
     path : pathlib.Path
         PNG file to write.
+
     """
     figure = Figure(figsize=(15, 4.6), layout='constrained')
     axes = figure.subplots(1, 3)

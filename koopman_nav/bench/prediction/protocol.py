@@ -5,11 +5,10 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 import math
-import time
 import zlib
 
 from koopman_nav.bench import trajectories as traj
-from koopman_nav.prediction import forecast, KoopmanConfig, KoopmanPredictor
+from koopman_nav.prediction import KoopmanConfig
 import numpy as np
 from numpy.typing import NDArray
 
@@ -81,6 +80,7 @@ class BenchConfig:
         Target on the streaming predictor's amortized time per obstacle and control period [ms].
     gp_speedup_target : float
         Target on the ratio of the fair GP to that time.
+
     """
 
     ts_s: float = 0.2
@@ -120,7 +120,7 @@ class BenchConfig:
 
     @property
     def instant_stride(self) -> int:
-        """Samples between two prediction instants."""
+        """Return the samples between two prediction instants."""
         return int(round(self.instant_spacing_s / self.ts_s))
 
 
@@ -173,7 +173,7 @@ def _spread(items: Sequence, count: int) -> tuple:
 
 def trajectory_families(cfg: BenchConfig) -> dict[str, tuple[traj.Trajectory, ...]]:
     """
-    The benchmark's trajectories by family.
+    Return the benchmark's trajectories by family.
 
     Parameters
     ----------
@@ -184,6 +184,7 @@ def trajectory_families(cfg: BenchConfig) -> dict[str, tuple[traj.Trajectory, ..
     -------
     dict of str to tuple of Trajectory
         Family name to its trajectories, paper families first.
+
     """
     grid = [(size, speed) for size in cfg.circle_radii_m for speed in cfg.curve_speeds_m_s]
     eights = [(size, speed) for size in cfg.figure8_sizes_m for speed in cfg.curve_speeds_m_s]
@@ -217,6 +218,7 @@ class MethodSpec:
         Keyword options passed to ``forecast``.
     instant_stride : int
         The method predicts at every ``instant_stride``-th prediction instant of a run.
+
     """
 
     label: str
@@ -245,7 +247,7 @@ def gp_window_s(ts_s: float) -> float | None:
 
 
 def main_methods(cfg: BenchConfig) -> tuple[MethodSpec, ...]:
-    """The four methods of Table I; the GP gets the default Koopman window."""
+    """Return the methods of Table I; the GP gets the default Koopman window."""
     return (
         MethodSpec(KOOPMAN_DEFAULT, 'koopman', {'preset': 'default'}),
         MethodSpec(STREAMING, STREAMING_METHOD, {'preset': 'default'}),
@@ -294,6 +296,7 @@ class Run:
         Measurement noise per axis [m].
     methods : tuple of MethodSpec
         Settings evaluated on this run.
+
     """
 
     family: str
@@ -303,7 +306,7 @@ class Run:
 
     @property
     def name(self) -> str:
-        """Unique run name, also the source of its noise seed."""
+        """Return the unique run name, also the source of its noise seed."""
         return f'{self.trajectory.name} sigma={self.noise_std_m:g}'
 
 
@@ -329,7 +332,7 @@ def method_window_s(spec: MethodSpec, ts_s: float) -> float:
 
 
 def history_samples(cfg: BenchConfig, runs: Sequence[Run]) -> int:
-    """Samples of history every method gets: the longest window plus the margin."""
+    """Return the history samples every method gets: the longest window plus the margin."""
     longest_s = max(method_window_s(spec, cfg.ts_s) for run in runs for spec in run.methods)
     return int(round((longest_s + cfg.history_margin_s) / cfg.ts_s)) + 1
 

@@ -74,6 +74,7 @@ class RealConfig:
     gp_speedup_target: the fair GP at least this many times slower.
     seed: base of the per-track noise seeds.
     options: Koopman options of both Koopman methods (ablation rows change them).
+
     """
 
     ts_s: float = 0.2
@@ -213,7 +214,7 @@ def _stream(measured: NDArray[np.float64], scored: range, cfg: RealConfig,
 
 
 def noisy(track: NDArray[np.float64], key: str, cfg: RealConfig) -> NDArray[np.float64]:
-    """The track with the protocol's iid noise, seeded by the track's name."""
+    """Add the protocol's iid noise to the track, seeded by the track's name."""
     rng = np.random.default_rng([cfg.seed, zlib.crc32(key.encode())])
     return track + rng.normal(0.0, cfg.noise_std_m, track.shape)
 

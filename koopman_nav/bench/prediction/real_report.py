@@ -152,7 +152,7 @@ def _group_timing(groups: dict[str, TrackResult]) -> list[str]:
 
 def render_real(results: Sequence[SequenceResult], cfg: RealConfig, wall_s: float,
                 ablation: Sequence[tuple[AblationRow, list[SequenceResult]]] = ()) -> str:
-    """The report: per group and per sequence, targets, timing, coverage, ablation."""
+    """Return the report: per group and per sequence, targets, timing, coverage, ablation."""
     coverage = KoopmanConfig.from_options(ts=cfg.ts_s, **cfg.options).coverage
     groups = {folder: _merge([r for r in results if r.group == folder])
               for folder in GROUPS if any(r.group == folder for r in results)}
@@ -202,7 +202,7 @@ def render_real(results: Sequence[SequenceResult], cfg: RealConfig, wall_s: floa
 
 
 def _gp_subset(result: TrackResult) -> TrackResult:
-    """The windows the GPs scored (every gp_origin_stride-th origin of each track)."""
+    """Return the windows the GPs scored (every gp_origin_stride-th origin of each track)."""
     mask = np.asarray(result.gp_mask, dtype=bool)
     subset = TrackResult()
     for label, values in result.rmse.items():

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 import importlib.metadata
 import os
 import platform
-import time
 
 from koopman_nav.bench import trajectories as traj
 from koopman_nav.bench.prediction.evaluation import group, RunResult, summarize, Summary
@@ -17,7 +16,7 @@ from koopman_nav.bench.prediction.protocol import (BenchConfig, CV, GP, GP_FAIR,
                                                    PAPER_TABLE_I, PAPER_TABLE_II_MS, PERIODS,
                                                    PRESET_STYLES, Run, STREAMING)
 from koopman_nav.bench.prediction.timing import _fmt, TimingReport
-from koopman_nav.prediction import forecast, KoopmanConfig
+from koopman_nav.prediction import KoopmanConfig
 import numpy as np
 
 # ----------------------------------------------------------------------------------------------
@@ -25,7 +24,7 @@ import numpy as np
 
 
 def _ratio(value: float) -> str:
-    """A speed ratio such as '2327x'."""
+    """Format a speed ratio such as '2327x'."""
     return f'{value:.0f}x' if np.isfinite(value) else 'n/a'
 
 
@@ -119,7 +118,7 @@ def render_table_i(results: Sequence[RunResult], cfg: BenchConfig) -> list[str]:
              f'Horizon {cfg.horizon_steps} steps ({cfg.horizon_steps * cfg.ts_s:g} s). Each cell '
              'is RMSE / MAE / Max [m], means over instants, and (in brackets) the count of '
              f'instants with Max_i > {cfg.blowup_m:g} m. The first two families are the '
-             'paper\'s (circle and planar figure-eight of Gerono).', '']
+             "paper's (circle and planar figure-eight of Gerono).", '']
     families = list(dict.fromkeys(r.run.family for r in results))
     for noise in cfg.noise_levels_m:
         rows = []
@@ -130,7 +129,7 @@ def render_table_i(results: Sequence[RunResult], cfg: BenchConfig) -> list[str]:
                                 cfg.blowup_m)) for label in MAIN_LABELS])
         lines += [f'**sigma = {noise:g} m**', '']
         lines += _table(['family'] + list(MAIN_LABELS), rows) + ['']
-    lines += ['The paper\'s Table I (Gazebo, LiDAR noise 0.01 m; horizon and aggregation not '
+    lines += ["The paper's Table I (Gazebo, LiDAR noise 0.01 m; horizon and aggregation not "
               'stated), RMSE / MAE / MaxErr [m]:', '']
     lines += _table(['motion', 'GP (paper)', 'Koopman (paper)'],
                     [[family, ' / '.join(f'{v:.2f}' for v in values['GP']),
@@ -150,14 +149,14 @@ class TargetRow:
 
 
 def _beats(a: Summary, b: Summary) -> bool:
-    """True if ``a`` is strictly below ``b`` on RMSE, MAE and Max."""
+    """Return whether ``a`` is strictly below ``b`` on RMSE, MAE and Max."""
     return all(x < y for x, y in zip(a.metrics, b.metrics))
 
 
 def evaluate_targets(results: Sequence[RunResult], timing: TimingReport, cfg: BenchConfig
                      ) -> tuple[list[TargetRow], list[list[str]]]:
     """
-    The issue's targets and the per-trajectory rows behind them.
+    Evaluate the issue's targets; return them and the per-trajectory rows behind them.
 
     Returns
     -------
@@ -165,6 +164,7 @@ def evaluate_targets(results: Sequence[RunResult], timing: TimingReport, cfg: Be
         Measured value, target and verdict.
     per_trajectory : list of list of str
         One table row per target trajectory.
+
     """
     target_runs = [r for r in results
                    if r.run.family in PAPER_FAMILIES and r.run.noise_std_m == cfg.target_noise_m]
@@ -266,7 +266,7 @@ def render_table_ii(timing: TimingReport, cfg: BenchConfig) -> list[str]:
 
 
 def render_figure_tables(results: Sequence[RunResult], cfg: BenchConfig) -> list[str]:
-    """The numbers behind Figs. 4 and 5 (mean RMSE over instants, paper noise)."""
+    """Return the numbers behind Figs. 4 and 5 (mean RMSE over instants, paper noise)."""
     noise = cfg.paper_noise_m
     lines = ['## Figures', '',
              f'Both figures use the circle and Gerono runs at sigma = {noise:g} m.', '',
@@ -328,7 +328,7 @@ def render_report(mode: str, wall_s: float, cfg: BenchConfig, runs: Sequence[Run
                   history_len: int, results: Sequence[RunResult],
                   timing: TimingReport) -> str:
     """
-    The whole report as markdown.
+    Return the whole report as markdown.
 
     Parameters
     ----------
@@ -351,6 +351,7 @@ def render_report(mode: str, wall_s: float, cfg: BenchConfig, runs: Sequence[Run
     -------
     str
         Markdown.
+
     """
     n_instants = int(results[0].errors[KOOPMAN_DEFAULT].instants.size)
     lines = render_setup(mode, wall_s, cfg)

@@ -45,6 +45,7 @@ class Timing:
         Timed calls in all rounds.
     failure : str
         Error message if a call raised (the method is then not timed any further), else ''.
+
     """
 
     round_medians_ms: tuple[float, ...]
@@ -63,7 +64,7 @@ def timing_calls(history: NDArray[np.float64], cfg: BenchConfig,
                  future: NDArray[np.float64] | None = None
                  ) -> dict[str, tuple[str, Callable[[], object]]]:
     """
-    The calls of Table II for one obstacle, each the call that is scored for accuracy.
+    Return the calls of Table II for one obstacle, each the call that is scored for accuracy.
 
     ``forecast()`` is timed whole (its replay of the predictor included). The streaming
     predictor is timed as the node runs it: one call is T_kappa / Ts control periods (update
@@ -81,7 +82,7 @@ def timing_calls(history: NDArray[np.float64], cfg: BenchConfig,
 
     @functools.cache
     def fed_predictor() -> KoopmanPredictor:
-        """The predictor after update(t, p) with the whole history (built on the first call)."""
+        """Return the predictor after update(t, p) with the whole history (built on first call)."""
         predictor = KoopmanPredictor(config=config)
         for index, position in enumerate(history):
             predictor.update(index * ts_s, position)
@@ -122,8 +123,10 @@ def timing_calls(history: NDArray[np.float64], cfg: BenchConfig,
 def time_methods(calls: Mapping[str, Callable[[], object]], cfg: BenchConfig,
                  slow_labels: Sequence[str] = ()) -> dict[str, Timing]:
     """
-    Time calls in interleaved rounds in thread CPU time (``time.thread_time_ns``: the machine
-    is shared, and wall time would count the other processes), after a warm-up.
+    Time calls in interleaved rounds in thread CPU time, after a warm-up.
+
+    Thread CPU time (``time.thread_time_ns``): the machine is shared, and wall time would count
+    the other processes.
 
     Parameters
     ----------
@@ -138,6 +141,7 @@ def time_methods(calls: Mapping[str, Callable[[], object]], cfg: BenchConfig,
     -------
     dict of str to Timing
         Per-label round medians; a call that raises is reported and not timed any further.
+
     """
     medians: dict[str, list[float]] = {label: [] for label in calls}
     failures: dict[str, str] = {}
@@ -183,6 +187,7 @@ class TimingReport:
         Label to the code of the timed call.
     timings : dict of str to Timing
         Label to its timing.
+
     """
 
     description: str
