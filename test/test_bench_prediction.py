@@ -177,7 +177,7 @@ def test_ablation_has_a_row_per_setting_and_the_paper_is_worst():
     from dataclasses import replace as dc_replace
 
     from koopman_nav.bench import ablation
-    from koopman_nav.bench.prediction import QUICK
+    from koopman_nav.bench.prediction.protocol import QUICK
     cfg = dc_replace(QUICK, runs_per_family=1, duration_s=45.0, workers=1,
                      noise_levels_m=(QUICK.target_noise_m,))
     report = ablation.run_ablation(cfg)

@@ -17,9 +17,9 @@ from pathlib import Path
 import sys
 import time
 
-from koopman_nav.bench.prediction import (BenchConfig, evaluate_runs, FULL, group, history_samples,
-                                          limit_threads, MethodSpec, NO_SELECTION, QUICK, Run,
-                                          summarize, trajectory_families)
+from koopman_nav.bench.prediction.evaluation import evaluate_runs, group, limit_threads, summarize
+from koopman_nav.bench.prediction.protocol import (BenchConfig, FULL, history_samples, MethodSpec,
+                                                   NO_SELECTION, QUICK, Run, trajectory_families)
 
 THREE_LAGS = {'delay_lags': (0, 3, 6)}
 ALONE = {**NO_SELECTION, 'mixture_cv_windows': (), 'mixture_position_windows': (),
@@ -105,7 +105,7 @@ def run_ablation(cfg: BenchConfig, log=lambda message: None) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: ``python -m koopman_nav.bench.ablation [--quick] [--out FILE]``."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='the reduced grid of --quick')
     parser.add_argument('--out', type=Path, default=Path('results/prediction/ablation.md'),
                         help='Markdown output (default: results/prediction/ablation.md)')

@@ -9,9 +9,8 @@ from dataclasses import dataclass, replace
 from itertools import repeat
 import time
 
-from koopman_nav.bench.prediction.protocol import (BenchConfig, MethodSpec,
-                                                   prediction_instants, Run, sample_run,
-                                                   STREAMING_METHOD)
+from koopman_nav.bench.prediction.protocol import (BenchConfig, MethodSpec, prediction_instants,
+                                                   Run, sample_run, STREAMING_METHOD)
 from koopman_nav.prediction import forecast, KoopmanConfig, KoopmanPredictor
 import numpy as np
 from numpy.typing import NDArray

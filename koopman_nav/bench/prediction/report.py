@@ -15,7 +15,7 @@ from koopman_nav.bench.prediction.protocol import (BenchConfig, CV, GP, GP_FAIR,
                                                    lifting_label, MAIN_LABELS, PAPER_FAMILIES,
                                                    PAPER_TABLE_I, PAPER_TABLE_II_MS, PERIODS,
                                                    PRESET_STYLES, Run, STREAMING)
-from koopman_nav.bench.prediction.timing import _fmt, TimingReport
+from koopman_nav.bench.prediction.timing import format_value, TimingReport
 from koopman_nav.prediction import KoopmanConfig
 import numpy as np
 
@@ -30,7 +30,7 @@ def _ratio(value: float) -> str:
 
 def _triple(summary: Summary) -> str:
     """'RMSE / MAE / Max' of a summary."""
-    return ' / '.join(_fmt(v) for v in summary.metrics)
+    return ' / '.join(format_value(v) for v in summary.metrics)
 
 
 def _cell(summary: Summary) -> str:
@@ -58,7 +58,7 @@ def render_protocol(cfg: BenchConfig, runs: Sequence[Run], history_len: int,
         members = families.setdefault(run.family, [])
         if run.trajectory not in members:
             members.append(run.trajectory)
-    window_s = _fmt(koopman_window_s(cfg.ts_s))
+    window_s = format_value(koopman_window_s(cfg.ts_s))
     first_s = (history_len - 1) * cfg.ts_s
     lines = [
         '## Protocol',
@@ -188,7 +188,7 @@ def evaluate_targets(results: Sequence[RunResult], timing: TimingReport, cfg: Be
         found = group(target_runs, KOOPMAN_DEFAULT, family=family)
         rmse = summarize(found, cfg.blowup_m).rmse_m
         rows.append(TargetRow(f'Koopman (default) RMSE, {_family_label(family, len(found))}',
-                              f'{_fmt(rmse)} m', f'<= {target:g} m', bool(rmse <= target)))
+                              f'{format_value(rmse)} m', f'<= {target:g} m', bool(rmse <= target)))
     n = len(target_runs)
     rows += [
         TargetRow('Koopman (default) below the GP on RMSE, MAE and Max, per trajectory',
@@ -202,8 +202,8 @@ def evaluate_targets(results: Sequence[RunResult], timing: TimingReport, cfg: Be
     fair_ms, gp_ms = timing.median_ms(GP_FAIR), timing.median_ms(GP)
     rows += [
         TargetRow(f'{PERIODS}: update, forecast and 1/{KoopmanConfig().kappa_samples} refit per '
-                  f'obstacle (forecast(): {_fmt(forecast_ms)} ms per call)',
-                  f'{_fmt(period_ms)} ms', f'<= {cfg.koopman_time_target_ms:g} ms',
+                  f'obstacle (forecast(): {format_value(forecast_ms)} ms per call)',
+                  f'{format_value(period_ms)} ms', f'<= {cfg.koopman_time_target_ms:g} ms',
                   bool(period_ms <= cfg.koopman_time_target_ms)),
         TargetRow(f'{GP_FAIR} / {PERIODS}, same run (paper-style GP: '
                   f'{_ratio(gp_ms / period_ms)}; fair GP / forecast(): '
@@ -242,11 +242,11 @@ def render_table_ii(timing: TimingReport, cfg: BenchConfig) -> list[str]:
     rows = []
     for label, measured in timing.timings.items():
         scale = timing.median_ms(label) / measured.median_ms if measured.median_ms else 1.0
-        spread = (f'{_fmt(min(measured.round_medians_ms) * scale)} - '
-                  f'{_fmt(max(measured.round_medians_ms) * scale)}'
+        spread = (f'{format_value(min(measured.round_medians_ms) * scale)} - '
+                  f'{format_value(max(measured.round_medians_ms) * scale)}'
                   if measured.round_medians_ms else 'n/a')
-        rows.append([label, f'`{timing.codes[label]}`', _fmt(timing.median_ms(label)), spread,
-                     str(measured.calls), _ratio(gp_ms / timing.median_ms(label)),
+        rows.append([label, f'`{timing.codes[label]}`', format_value(timing.median_ms(label)),
+                     spread, str(measured.calls), _ratio(gp_ms / timing.median_ms(label)),
                      measured.failure.replace('|', '/') or '-'])
     lines = ['## Table II: time per prediction', '',
              f'One obstacle, the scored calls ({cfg.horizon_steps} steps) on '
@@ -288,7 +288,7 @@ def render_figure_tables(results: Sequence[RunResult], cfg: BenchConfig) -> list
         for count in cfg.history_vectors_sweep:
             label = history_label(preset, count)
             window_s = koopman_window_s(cfg.ts_s, preset=preset, history_vectors=count)
-            rows.append([f'{label} ({_fmt(window_s)} s)'] + [
+            rows.append([f'{label} ({format_value(window_s)} s)'] + [
                 _cell(summarize(group(results, label, family=family, noise_std_m=noise),
                                 cfg.blowup_m)) for family in PAPER_FAMILIES])
     lines += _table(['setting (window)'] + list(PAPER_FAMILIES), rows)

@@ -17,8 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 
-def _fmt(value: float) -> str:
-    """Three significant digits below 1000, whole numbers up to 1e5, else scientific."""
+def format_value(value: float) -> str:
+    """Format ``value``: three significant digits below 1000, whole up to 1e5, else scientific."""
     if not np.isfinite(value):
         return 'n/a'
     if value == 0.0 or 1e-3 <= abs(value) < 1e3:
@@ -113,9 +113,10 @@ def timing_calls(history: NDArray[np.float64], cfg: BenchConfig,
                         lambda: forecast(history, steps, ts=ts_s, preset='paper')),
         CV: (f'forecast(history, {steps}, method="constant_velocity")',
              lambda: forecast(history, steps, ts=ts_s, method='constant_velocity')),
-        GP: (f'forecast(history, {steps}, method="gp", window_s={_fmt(window_s or math.nan)})',
+        GP: (f'forecast(history, {steps}, method="gp", '
+             f'window_s={format_value(window_s or math.nan)})',
              lambda: forecast(history, steps, ts=ts_s, method='gp', window_s=window_s)),
-        GP_FAIR: (f'WarmStartGP(window_s={_fmt(window_s or math.nan)}).forecast(history, '
+        GP_FAIR: (f'WarmStartGP(window_s={format_value(window_s or math.nan)}).forecast(history, '
                   f'{steps}, ts)', lambda: fair.forecast(history, steps, ts_s)),
     }
 
