@@ -20,9 +20,8 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import as_completed, ThreadPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 import json
-import math
 import multiprocessing
 from pathlib import Path
 import statistics
@@ -34,6 +33,9 @@ from typing import Any
 from koopman_nav.bench.missions import (DEFAULT_CONFIG, generate_mission, GeneratorConfig,
                                         mission_features, read_bench_config, REPO_ROOT,
                                         RunnerConfig)
+from koopman_nav.bench.monte_carlo_summary import (attribute, ORACLE_TRUTH, render_report,
+                                                   render_table, run_clearances, speed_groups,
+                                                   success_rates, summarize)
 from koopman_nav.evaluate import (check_compatible, check_output_dir, evaluate, Evaluation,
                                   EVALUATOR_PREDICTORS, load_configs, LoopConfigs, MATCH_GATE_M,
                                   non_negative_seed, ORACLE, read_configs)
@@ -45,20 +47,14 @@ __all__ = ['attribute', 'generate_mission', 'GeneratorConfig', 'main', 'mission_
            'read_bench_config', 'run_benchmark', 'run_isolated', 'RunnerConfig', 'Task']
 DEFAULT_PARAMETERS = REPO_ROOT / 'config' / 'koopman_nav.yaml'
 DEFAULT_PREDICTORS = ('koopman', 'constant_velocity', 'static')
-ORACLE_TRUTH = 'oracle_truth'  # variant: the oracle with truth perception
 # The variants a run can be: a predictor with LiDAR perception, or the oracle on truth.
 VARIANTS = (*EVALUATOR_PREDICTORS, ORACLE_TRUTH)
 REFERENCES = (ORACLE, ORACLE_TRUTH)
-CATEGORIES = ('infeasible', 'perception/tracking', 'prediction', 'planner')
 # Run statuses: it ran ('ok'), raised ('crashed'), or passed the wall-clock limit ('hung').
 STATUSES = ('ok', 'crashed', 'hung')
 EXIT_INVALID = 2
-PERCENT = 100.0
-CLEARANCE_PERCENTILES = (5.0, 50.0)  # [%]
 PREDICTION_WINDOW_S = 1.0  # [s] predictions before a collision that attribute it
-HIST_BINS = 30  # [-] bins of the clearance histogram
 SPEED_BINS_M_S = (0.3, 0.9, 1.4, 2.0)  # [m/s] bins of the fastest mover's speed
-FIGURE_DPI = 120
 PROGRESS_FRACTION = 0.05  # [-] non-tty progress: a line every this fraction of the runs
 JOIN_GRACE_S = 5.0  # [s] wait for a killed worker process to go
 MAX_LOCAL_JOBS = 64  # [-] sanity bound of --jobs
@@ -288,165 +284,28 @@ class Progress:
             print(line, file=self.stream, flush=True)
 
 
-# --- attribution and the table -----------------------------------------------------------------
-
-def attribute(runs: Mapping[str, Mapping[str, Any]], variant: str) -> str | None:
-    """
-    Return the category (:data:`CATEGORIES`) of ``variant``'s failure on one mission.
-
-    None when it succeeded or when the references needed are missing (docs/monte_carlo.md).
-    """
-    run = runs[variant]
-    if run.get('success'):
-        return None
-    truth, tracked = runs.get(ORACLE_TRUTH), runs.get(ORACLE)
-    if truth is None or (variant != ORACLE_TRUTH and tracked is None):
-        return None
-    if not truth.get('success'):
-        return 'infeasible'
-    if variant == ORACLE_TRUTH:
-        return 'planner'  # cannot happen: truth succeeded
-    if not tracked.get('success'):
-        return 'perception/tracking'
-    failure = run.get('failure') or {}
-    if failure.get('kind') == 'collision':
-        if not failure.get('tracked'):
-            return 'perception/tracking'
-        error = failure.get('prediction_error_m')
-        if error is not None and error > failure.get('margin_m', 0.0):
-            return 'prediction'
-    return 'planner'
-
-
-@dataclass
-class Row:
-    """One line of the summary table: a variant over every mission."""
-
-    variant: str
-    runs: int = 0
-    successes: int = 0
-    collision_runs: int = 0
-    ground_runs: int = 0
-    timeouts: int = 0
-    crashed: int = 0
-    hung: int = 0
-    clearances: list[float] = field(default_factory=list)
-    fallbacks: int = 0
-    categories: dict[str, int] = field(default_factory=lambda: dict.fromkeys(CATEGORIES, 0))
-
-
-def summarize(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]) -> list[Row]:
-    """Return the table rows, in the order of ``variants``."""
-    rows = {variant: Row(variant) for variant in variants}
-    for mission in missions:
-        for variant in variants:
-            run = mission['runs'].get(variant)
-            if run is None:
-                continue
-            row = rows[variant]
-            row.runs += 1
-            row.successes += bool(run.get('success'))
-            row.crashed += run.get('status') == 'crashed'
-            row.hung += run.get('status') == 'hung'
-            if run.get('status') == 'ok':
-                row.collision_runs += (run['collisions'] or 0) > (run['ground_collisions'] or 0)
-                row.ground_runs += (run['ground_collisions'] or 0) > 0
-                row.timeouts += not run['reached_goal'] and not run['collisions']
-                row.fallbacks += run['fallbacks'] or 0
-                if run['min_clearance_m'] is not None:
-                    row.clearances.append(run['min_clearance_m'])
-            category = mission['attribution'].get(variant)
-            if category is not None:
-                row.categories[category] += 1
-    return list(rows.values())
-
-
-def _fmt(value: float | None, digits: int = 2) -> str:
-    """Format ``value`` with ``digits`` decimals, '-' when None or not finite."""
-    return '-' if value is None or not math.isfinite(value) else f'{value:.{digits}f}'
-
-
-def render_table(rows: Sequence[Row]) -> str:
-    """Return the Markdown summary table."""
-    header = ('| variant | reached without collision | obstacle collisions | ground | '
-              'time-outs | crashed / hung | clearance p5 / p50 / min [m] | MPC fallbacks | '
-              + ' | '.join(CATEGORIES) + ' |')
-    lines = [header, '|' + '---|' * (header.count('|') - 1)]
-    for row in rows:
-        if row.clearances:
-            p5, p50 = np.percentile(row.clearances, CLEARANCE_PERCENTILES)
-            low = min(row.clearances)
-        else:
-            p5 = p50 = low = None
-        lines.append(
-            f'| {row.variant} | {row.successes}/{row.runs} | {row.collision_runs} | '
-            f'{row.ground_runs} | {row.timeouts} | {row.crashed} / {row.hung} | '
-            f'{_fmt(p5)} / {_fmt(p50)} / {_fmt(low)} | {row.fallbacks} | '
-            + ' | '.join(str(row.categories[c]) for c in CATEGORIES) + ' |')
-    return '\n'.join(lines)
-
-
 def write_plots(missions: Sequence[Mapping[str, Any]], variants: Sequence[str],
                 directory: Path) -> list[Path]:
     """
     Plot the success rates and the clearance histogram per variant (PNGs in ``directory``).
 
-    Success rate against mover count and against the fastest mover's speed, and the histogram
-    of the runs' minimum clearance.
+    Success rate against mover count and against the fastest mover's speed
+    (:data:`SPEED_BINS_M_S`), and the histogram of the runs' minimum clearance.
     """
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    from koopman_nav.figures import clearance_histogram, success_rate_figure
 
-    written = []
     counts = sorted({m['features']['movers'] for m in missions})
-    edges = np.asarray(SPEED_BINS_M_S)
-    for name, key, xs, label in (
-            ('success_vs_movers.png', 'movers', counts, 'movers per mission'),
-            ('success_vs_speed.png', 'max_speed_m_s', list(range(len(edges) - 1)),
-             'fastest mover [m/s]')):
-        figure, axes = plt.subplots(figsize=(7, 4))
-        for variant in variants:
-            rates = []
-            for x in xs:
-                if key == 'movers':
-                    chosen = [m for m in missions if m['features']['movers'] == x]
-                else:
-                    chosen = [m for m in missions if edges[x] <= m['features'][key]
-                              < edges[x + 1] or (x == len(edges) - 2 and m['features'][key]
-                                                 >= edges[-1])]
-                outcomes = [bool(m['runs'][variant].get('success')) for m in chosen
-                            if variant in m['runs']]
-                rates.append(PERCENT * statistics.fmean(outcomes) if outcomes else np.nan)
-            axes.plot(xs, rates, marker='o', label=variant)
-        if key != 'movers':
-            axes.set_xticks(xs, [f'{edges[i]:.1f}-{edges[i + 1]:.1f}' for i in xs])
-        axes.set_xlabel(label)
-        axes.set_ylabel('reached without collision [%]')
-        axes.set_ylim(0, PERCENT + 5)
-        axes.grid(True, alpha=0.3)
-        axes.legend(fontsize='small')
-        figure.tight_layout()
-        figure.savefig(directory / name, dpi=FIGURE_DPI)
-        plt.close(figure)
-        written.append(directory / name)
-    figure, axes = plt.subplots(figsize=(7, 4))
-    values = [[m['runs'][v]['min_clearance_m'] for m in missions if v in m['runs']
-               and m['runs'][v].get('min_clearance_m') is not None] for v in variants]
-    finite = [x for vs in values for x in vs]
-    if finite:
-        bins = np.linspace(min(finite), max(finite), HIST_BINS)
-        for variant, vs in zip(variants, values):
-            axes.hist(vs, bins=bins, histtype='step', label=variant)
-    axes.axvline(0.0, color='k', linewidth=1)
-    axes.set_xlabel('minimum clearance of a run [m] (< 0: collision)')
-    axes.set_ylabel('runs')
-    axes.legend(fontsize='small')
-    figure.tight_layout()
-    figure.savefig(directory / 'clearance_hist.png', dpi=FIGURE_DPI)
-    plt.close(figure)
-    written.append(directory / 'clearance_hist.png')
-    return written
+    movers = [[m for m in missions if m['features']['movers'] == x] for x in counts]
+    edges = SPEED_BINS_M_S
+    bins = list(range(len(edges) - 1))
+    return [
+        success_rate_figure(directory / 'success_vs_movers.png', counts,
+                            success_rates(movers, variants), 'movers per mission'),
+        success_rate_figure(directory / 'success_vs_speed.png', bins,
+                            success_rates(speed_groups(missions, edges), variants),
+                            'fastest mover [m/s]',
+                            [f'{edges[i]:.1f}-{edges[i + 1]:.1f}' for i in bins]),
+        clearance_histogram(directory / 'clearance_hist.png', run_clearances(missions, variants))]
 
 
 # --- the benchmark ---------------------------------------------------------------------------
@@ -506,22 +365,6 @@ def run_benchmark(count: int, seed: int, variants: Sequence[str], jobs: int = 1,
         (out / 'summary.md').write_text(report + '\n', encoding='utf-8')
         write_plots(missions, variants, out)
     return missions
-
-
-def render_report(missions: Sequence[Mapping[str, Any]], variants: Sequence[str], seed: int,
-                  wall_s: float, jobs: int, dask_scheduler: Any, faults: FaultSpec | None,
-                  solver_time_limit_s: float | None) -> str:
-    """Return the summary: how it was run and the table."""
-    where = f'Dask scheduler {dask_scheduler}' if dask_scheduler is not None else (
-        f'{jobs} local process(es)')
-    budget = ("the parameter file's solver budget" if solver_time_limit_s is None else
-              f'solver budget lifted to {solver_time_limit_s:g} s')
-    fault_text = 'no faults' if faults is None or not faults.any else (
-        'faults ' + ', '.join(f'{k} {v:g}' for k, v in faults.to_dict().items()))
-    return '\n'.join([
-        '# Monte Carlo benchmark', '',
-        f'{len(missions)} random missions of seed {seed}; {where}; {budget}; {fault_text}; '
-        f'wall time {wall_s:.0f} s.', '', render_table(summarize(missions, variants)), ''])
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -97,7 +97,7 @@ def run(scenario_path: Path, scans: int, repeats: int, every_s: float, seed: int
 
 def main(argv: list[str] | None = None) -> None:
     """Print the benchmark table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--scenario', type=Path, default=SCENARIO)
     parser.add_argument('--scans', type=int, default=50)
     parser.add_argument('--repeats', type=int, default=2)

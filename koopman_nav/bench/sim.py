@@ -58,7 +58,7 @@ def _times_ms(function, repeats: int) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> None:
     """Measure and print the scan times and the real-time factor."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--scenario', default=str(SCENARIO))
     parser.add_argument('--scans', type=int, default=200)
     parser.add_argument('--seconds', type=float, default=40.0, help='simulated time [s]')

@@ -1,4 +1,10 @@
-"""Figures 4 and 5 of the synthetic benchmark."""
+"""
+The data of Figs. 4 and 5 of the synthetic benchmark, drawn by :mod:`koopman_nav.figures`.
+
+Fig. 4: the mean error against the prediction step for the lifts p, pv, pva (both presets) on
+the paper's families, and the paths they predict at one instant; Fig. 5: the error against the
+step per method, and the RMSE against the history length O.
+"""
 
 from __future__ import annotations
 
@@ -10,14 +16,10 @@ from koopman_nav.bench.prediction.evaluation import (group, mean_error_per_step,
 from koopman_nav.bench.prediction.protocol import (BenchConfig, history_label, lifting_label,
                                                    lifting_methods, MAIN_LABELS, PAPER_FAMILIES,
                                                    prediction_instants, PRESET_STYLES, sample_run)
+from koopman_nav.figures import Curve, history_figure, lifting_figure
 from koopman_nav.prediction import forecast
-from matplotlib.axes import Axes
-from matplotlib.figure import Figure
 import numpy as np
 from numpy.typing import NDArray
-
-# ----------------------------------------------------------------------------------------------
-# Figures
 
 
 def path_snapshot(results: Sequence[RunResult], cfg: BenchConfig, history_len: int
@@ -54,104 +56,59 @@ def path_snapshot(results: Sequence[RunResult], cfg: BenchConfig, history_len: i
     return name, past[-shown:], truth[k + 1:k + 1 + cfg.horizon_steps], predictions
 
 
-def _step_axis(axes: Axes, cfg: BenchConfig, title: str) -> None:
-    """Labels, log scale and grid of an error-vs-step panel."""
-    axes.set_xlabel('prediction step mu')
-    axes.set_ylabel('mean error e_mu [m]')
-    axes.set_yscale('log')
-    axes.set_title(title, fontsize=10)
-    axes.grid(True, which='both', alpha=0.3)
-    axes.set_xlim(1, cfg.horizon_steps)
-
-
 def plot_fig4(results: Sequence[RunResult], cfg: BenchConfig, history_len: int,
               path: Path) -> None:
     """
-    Fig. 4: error vs step for the lifts p, pv, pva (both presets), and one predicted path.
+    Draw Fig. 4 to the PNG ``path``: error vs step for the lifts, and one predicted path.
 
-    Parameters
-    ----------
-    results : sequence of RunResult
-        Accuracy runs; the circle and Gerono runs at ``cfg.paper_noise_m`` are drawn.
-    cfg : BenchConfig
-        Protocol constants.
-    history_len : int
-        History samples the methods get (for the path plot).
-    path : pathlib.Path
-        PNG file to write.
-
+    ``results``: the accuracy runs (the circle and Gerono runs at ``cfg.paper_noise_m`` are
+    drawn); ``history_len``: the history samples the methods get (for the path).
     """
-    figure = Figure(figsize=(15, 4.6), layout='constrained')
-    axes = figure.subplots(1, 3)
     steps = np.arange(1, cfg.horizon_steps + 1)
-    for ax, family in zip(axes[:2], PAPER_FAMILIES):
+    panels = []
+    for family in PAPER_FAMILIES:
+        curves = []
         for preset, style in PRESET_STYLES.items():
             for color, lift in enumerate(cfg.liftings):
                 label = lifting_label(preset, lift)
                 found = group(results, label, family=family, noise_std_m=cfg.paper_noise_m)
-                ax.plot(steps, mean_error_per_step(found), style, color=f'C{color}',
-                        marker='.', label=label)
-        _step_axis(ax, cfg, f'{family}, sigma = {cfg.paper_noise_m:g} m')
-        ax.legend(fontsize=7)
+                curves.append(Curve(label, steps, mean_error_per_step(found), style,
+                                    color=f'C{color}', marker='.'))
+        panels.append((f'{family}, sigma = {cfg.paper_noise_m:g} m', curves))
     name, past, future, predictions = path_snapshot(results, cfg, history_len)
-    ax = axes[2]
-    ax.plot(past[:, 0], past[:, 1], '.', color='0.6', markersize=3, label='measured history')
-    ax.plot(future[:, 0], future[:, 1], 'k-', linewidth=2.5, label='true future')
+    snapshot = [Curve('measured history', past[:, 0], past[:, 1], '.', color='0.6',
+                      markersize=3),
+                Curve('true future', future[:, 0], future[:, 1], 'k-', linewidth=2.5)]
     for preset, style in PRESET_STYLES.items():
         for color, lift in enumerate(cfg.liftings):
             label = lifting_label(preset, lift)
             if label in predictions:
-                ax.plot(predictions[label][:, 0], predictions[label][:, 1], style,
-                        color=f'C{color}', marker='.', markersize=4, label=label)
-    ax.set_aspect('equal', adjustable='datalim')
-    ax.set_xlabel('x [m]')
-    ax.set_ylabel('y [m]')
-    ax.set_title(name, fontsize=10)
-    ax.legend(fontsize=7)
-    figure.suptitle('Fig. 4: lifting functions psi_p, psi_pv, psi_pva')
-    figure.savefig(path, dpi=110)
+                snapshot.append(Curve(label, predictions[label][:, 0], predictions[label][:, 1],
+                                      style, color=f'C{color}', marker='.', markersize=4))
+    lifting_figure(path, panels, cfg.horizon_steps, name, snapshot)
 
 
 def plot_fig5(results: Sequence[RunResult], cfg: BenchConfig, path: Path) -> None:
     """
-    Fig. 5: error vs prediction step per method, and error vs history length O.
+    Draw Fig. 5 to the PNG ``path``: error vs step per method, and error vs history length O.
 
-    Parameters
-    ----------
-    results : sequence of RunResult
-        Accuracy runs; the circle and Gerono runs at ``cfg.paper_noise_m`` are drawn.
-    cfg : BenchConfig
-        Protocol constants.
-    path : pathlib.Path
-        PNG file to write.
-
+    ``results``: the accuracy runs (the circle and Gerono runs at ``cfg.paper_noise_m`` are
+    drawn).
     """
-    figure = Figure(figsize=(15, 4.6), layout='constrained')
-    axes = figure.subplots(1, 3)
     steps = np.arange(1, cfg.horizon_steps + 1)
     noise = cfg.paper_noise_m
-    for ax, family in zip(axes[:2], PAPER_FAMILIES):
-        for label in MAIN_LABELS:
-            ax.plot(steps, mean_error_per_step(group(results, label, family=family,
-                                                     noise_std_m=noise)),
-                    marker='.', label=label)
-        _step_axis(ax, cfg, f'{family}, sigma = {noise:g} m')
-        ax.legend(fontsize=8)
-    ax = axes[2]
+    panels = [(f'{family}, sigma = {noise:g} m',
+               [Curve(label, steps, mean_error_per_step(group(results, label, family=family,
+                                                              noise_std_m=noise)), marker='.')
+                for label in MAIN_LABELS])
+              for family in PAPER_FAMILIES]
     counts = np.asarray(cfg.history_vectors_sweep)
+    sweep = []
     for preset, style in PRESET_STYLES.items():
         for color, family in enumerate(PAPER_FAMILIES):
             rmse = [summarize(group(results, history_label(preset, count), family=family,
                                     noise_std_m=noise), cfg.blowup_m).rmse_m
                     for count in counts]
-            ax.plot(counts, rmse, style, color=f'C{color}', marker='o',
-                    label=f'{preset}, {family}')
-    ax.set_xlabel('history length O (history_vectors, 1 s apart)')
-    ax.set_ylabel(f'mean RMSE over {cfg.horizon_steps} steps [m]')
-    ax.set_yscale('log')
-    ax.set_xticks(counts)
-    ax.grid(True, which='both', alpha=0.3)
-    ax.set_title(f'history length, sigma = {noise:g} m', fontsize=10)
-    ax.legend(fontsize=8)
-    figure.suptitle('Fig. 5: prediction step and history length')
-    figure.savefig(path, dpi=110)
+            sweep.append(Curve(f'{preset}, {family}', counts, rmse, style, color=f'C{color}',
+                               marker='o'))
+    history_figure(path, panels, cfg.horizon_steps, counts, sweep, noise)

@@ -1,0 +1,168 @@
+"""
+The Monte Carlo benchmark's attribution of failures and its summary table.
+
+A failed run is attributed to a category (:data:`CATEGORIES`) by the two references flown on the
+same mission: ``oracle`` (the true future of the tracked obstacles) and ``oracle_truth`` (the
+true future of every obstacle in range, no perception, no tracker). The definitions and why:
+docs/monte_carlo.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+import math
+import statistics
+from typing import Any
+
+from koopman_nav.evaluate import ORACLE
+from koopman_nav.sim.faults import FaultSpec
+import numpy as np
+
+ORACLE_TRUTH = 'oracle_truth'  # variant: the oracle with truth perception
+CATEGORIES = ('infeasible', 'perception/tracking', 'prediction', 'planner')
+CLEARANCE_PERCENTILES = (5.0, 50.0)  # [%]
+PERCENT = 100.0
+
+
+def attribute(runs: Mapping[str, Mapping[str, Any]], variant: str) -> str | None:
+    """
+    Return the category (:data:`CATEGORIES`) of ``variant``'s failure on one mission.
+
+    None when it succeeded or when the references needed are missing (docs/monte_carlo.md).
+    """
+    run = runs[variant]
+    if run.get('success'):
+        return None
+    truth, tracked = runs.get(ORACLE_TRUTH), runs.get(ORACLE)
+    if truth is None or (variant != ORACLE_TRUTH and tracked is None):
+        return None
+    if not truth.get('success'):
+        return 'infeasible'
+    if variant == ORACLE_TRUTH:
+        return 'planner'  # cannot happen: truth succeeded
+    if not tracked.get('success'):
+        return 'perception/tracking'
+    failure = run.get('failure') or {}
+    if failure.get('kind') == 'collision':
+        if not failure.get('tracked'):
+            return 'perception/tracking'
+        error = failure.get('prediction_error_m')
+        if error is not None and error > failure.get('margin_m', 0.0):
+            return 'prediction'
+    return 'planner'
+
+
+@dataclass
+class Row:
+    """One line of the summary table: a variant over every mission."""
+
+    variant: str
+    runs: int = 0
+    successes: int = 0
+    collision_runs: int = 0
+    ground_runs: int = 0
+    timeouts: int = 0
+    crashed: int = 0
+    hung: int = 0
+    clearances: list[float] = field(default_factory=list)
+    fallbacks: int = 0
+    categories: dict[str, int] = field(default_factory=lambda: dict.fromkeys(CATEGORIES, 0))
+
+
+def summarize(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]) -> list[Row]:
+    """Return the table rows, in the order of ``variants``."""
+    rows = {variant: Row(variant) for variant in variants}
+    for mission in missions:
+        for variant in variants:
+            run = mission['runs'].get(variant)
+            if run is None:
+                continue
+            row = rows[variant]
+            row.runs += 1
+            row.successes += bool(run.get('success'))
+            row.crashed += run.get('status') == 'crashed'
+            row.hung += run.get('status') == 'hung'
+            if run.get('status') == 'ok':
+                row.collision_runs += (run['collisions'] or 0) > (run['ground_collisions'] or 0)
+                row.ground_runs += (run['ground_collisions'] or 0) > 0
+                row.timeouts += not run['reached_goal'] and not run['collisions']
+                row.fallbacks += run['fallbacks'] or 0
+                if run['min_clearance_m'] is not None:
+                    row.clearances.append(run['min_clearance_m'])
+            category = mission['attribution'].get(variant)
+            if category is not None:
+                row.categories[category] += 1
+    return list(rows.values())
+
+
+def _fmt(value: float | None, digits: int = 2) -> str:
+    """Format ``value`` with ``digits`` decimals, '-' when None or not finite."""
+    return '-' if value is None or not math.isfinite(value) else f'{value:.{digits}f}'
+
+
+def render_table(rows: Sequence[Row]) -> str:
+    """Return the Markdown summary table."""
+    header = ('| variant | reached without collision | obstacle collisions | ground | '
+              'time-outs | crashed / hung | clearance p5 / p50 / min [m] | MPC fallbacks | '
+              + ' | '.join(CATEGORIES) + ' |')
+    lines = [header, '|' + '---|' * (header.count('|') - 1)]
+    for row in rows:
+        if row.clearances:
+            p5, p50 = np.percentile(row.clearances, CLEARANCE_PERCENTILES)
+            low = min(row.clearances)
+        else:
+            p5 = p50 = low = None
+        lines.append(
+            f'| {row.variant} | {row.successes}/{row.runs} | {row.collision_runs} | '
+            f'{row.ground_runs} | {row.timeouts} | {row.crashed} / {row.hung} | '
+            f'{_fmt(p5)} / {_fmt(p50)} / {_fmt(low)} | {row.fallbacks} | '
+            + ' | '.join(str(row.categories[c]) for c in CATEGORIES) + ' |')
+    return '\n'.join(lines)
+
+
+def render_report(missions: Sequence[Mapping[str, Any]], variants: Sequence[str], seed: int,
+                  wall_s: float, jobs: int, dask_scheduler: Any, faults: FaultSpec | None,
+                  solver_time_limit_s: float | None) -> str:
+    """Return the summary: how it was run and the table."""
+    where = f'Dask scheduler {dask_scheduler}' if dask_scheduler is not None else (
+        f'{jobs} local process(es)')
+    budget = ("the parameter file's solver budget" if solver_time_limit_s is None else
+              f'solver budget lifted to {solver_time_limit_s:g} s')
+    fault_text = 'no faults' if faults is None or not faults.any else (
+        'faults ' + ', '.join(f'{k} {v:g}' for k, v in faults.to_dict().items()))
+    return '\n'.join([
+        '# Monte Carlo benchmark', '',
+        f'{len(missions)} random missions of seed {seed}; {where}; {budget}; {fault_text}; '
+        f'wall time {wall_s:.0f} s.', '', render_table(summarize(missions, variants)), ''])
+
+
+def success_rates(groups: Sequence[Sequence[Mapping[str, Any]]], variants: Sequence[str]
+                  ) -> dict[str, list[float]]:
+    """Return {variant: success rate [%] in each group of missions} (NaN for an empty group)."""
+    rates: dict[str, list[float]] = {}
+    for variant in variants:
+        rates[variant] = []
+        for chosen in groups:
+            outcomes = [bool(m['runs'][variant].get('success')) for m in chosen
+                        if variant in m['runs']]
+            rates[variant].append(PERCENT * statistics.fmean(outcomes) if outcomes else np.nan)
+    return rates
+
+
+def speed_groups(missions: Sequence[Mapping[str, Any]], edges: Sequence[float]
+                 ) -> list[list[Mapping[str, Any]]]:
+    """Group the missions by their fastest mover's speed [m/s], the last bin open-ended."""
+    groups = []
+    for x in range(len(edges) - 1):
+        groups.append([m for m in missions if edges[x] <= m['features']['max_speed_m_s']
+                       < edges[x + 1] or (x == len(edges) - 2
+                                          and m['features']['max_speed_m_s'] >= edges[-1])])
+    return groups
+
+
+def run_clearances(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]
+                   ) -> dict[str, list[float]]:
+    """Return {variant: the minimum clearance [m] of each of its runs that has one}."""
+    return {v: [m['runs'][v]['min_clearance_m'] for m in missions if v in m['runs']
+                and m['runs'][v].get('min_clearance_m') is not None] for v in variants}
