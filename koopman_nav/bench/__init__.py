@@ -1,7 +1,9 @@
 """
-Offline benchmarks of ``koopman_nav`` (pure numpy/scipy/sklearn/matplotlib, no ROS).
+Offline benchmarks of ``koopman_nav`` (pure numpy/scipy/sklearn, no ROS).
 
-``trajectories`` holds the noise-free obstacle trajectories and the noisy sampling used by the
-benchmarks; ``prediction`` is the obstacle-position prediction benchmark
-(``python -m koopman_nav.bench.prediction``).
+Each is ``python -m koopman_nav.bench.<name>``: ``prediction`` (the obstacle-position prediction
+benchmark, on the trajectories of ``trajectories``), ``ablation``, ``closed_loop``,
+``monte_carlo`` (with ``missions`` and ``monte_carlo_summary``), ``mpc`` (with
+``mpc_episodes`` and ``mpc_timing``), ``cycle``, ``perception`` and ``sim``. Their figures are
+drawn by :mod:`koopman_nav.figures`; their measured choices: docs/design/benchmarks.md.
 """
