@@ -4,34 +4,15 @@ Monte Carlo benchmark: many random hard missions, every failure attributed.
 ``python -m koopman_nav.bench.monte_carlo --count N --seed S [--jobs J] [--predictors ...]
 [--faults PRESET] [--out DIR] [--dask-scheduler ADDRESS] [--solver-budget] [--no-references]``
 
-1. :func:`generate_mission` draws mission i of seed S (numpy generator seeded with [S, i]):
-   start and goal 20-30 m apart on a random heading, 3-10 spherical movers of radius 0.3-0.8 m
-   and speed 0.3-2 m/s under mixed motion laws (linear with bounds, circle, figure8, random,
-   waypoints), each timed to cross the straight start-goal line about when the UAV gets there;
-   a mover that does not cross it, or that comes near the start or the goal, is redrawn (the
-   check flies the world's own motion laws). Ranges: ``config/monte_carlo.yaml``. Every
-   mission is validated by the scenario loader.
-2. Every mission is flown by :func:`koopman_nav.evaluate.evaluate` with each predictor
-   (LiDAR perception), plus the two references that attribute the failures: ``oracle`` (the
-   true future of the tracked obstacles) and ``oracle_truth`` (the true future of every
-   obstacle in range, no perception, no tracker).
-3. Each run executes in its own forked process (:func:`run_isolated`): a run that crashes or
-   hangs (past ``runner.mission_timeout_s``) is recorded as such and the benchmark goes on.
-   Locally ``--jobs`` runs go at once; with ``--dask-scheduler`` the same function runs on a
-   Dask distributed cluster. A run's outcome depends only on its mission, its variant and the
-   parameters (the solver's wall-clock budget is lifted, BLAS single-threaded), so the results
-   are the same either way and on an idle or a loaded machine.
-4. Output in ``--out``: ``runs.jsonl`` (one line per run, as they finish), ``missions.jsonl``
-   (one line per mission: the scenario, every run, the attribution), ``summary.md`` (the
-   table, also printed) and the plots ``success_vs_movers.png``, ``success_vs_speed.png``,
-   ``clearance_hist.png``.
+Mission i of seed S (:func:`generate_mission`, ranges in ``config/monte_carlo.yaml``) is flown
+by :func:`koopman_nav.evaluate.evaluate` with each predictor and with the two references that
+attribute the failures, ``oracle`` and ``oracle_truth``. Every run executes in its own forked
+process (:func:`run_isolated`: a crash or a hang is recorded and the benchmark goes on), locally
+(``--jobs``) or on a Dask cluster, with the same results either way. Output in ``--out``:
+``runs.jsonl``, ``missions.jsonl``, ``summary.md`` (the table, also printed) and the plots
+``success_vs_movers.png``, ``success_vs_speed.png``, ``clearance_hist.png``.
 
-Attribution of a failed run (docs/monte_carlo.md has the definitions and why):
-``infeasible`` the oracle with truth perception fails too; ``perception/tracking`` it succeeds
-but the oracle on the tracks fails, or the obstacle hit had no track in the last second;
-``prediction`` both oracles succeed and the prediction of the obstacle hit was off by more
-than the safety margin; ``planner`` the rest (a time-out, a ground contact, a hit despite a
-good prediction).
+The missions, the references, the attribution categories and why: docs/monte_carlo.md.
 """
 
 from __future__ import annotations
@@ -39,9 +20,8 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import as_completed, ThreadPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 import json
-import math
 import multiprocessing
 from pathlib import Path
 import statistics
@@ -53,6 +33,9 @@ from typing import Any
 from koopman_nav.bench.missions import (DEFAULT_CONFIG, generate_mission, GeneratorConfig,
                                         mission_features, read_bench_config, REPO_ROOT,
                                         RunnerConfig)
+from koopman_nav.bench.monte_carlo_summary import (attribute, ORACLE_TRUTH, render_report,
+                                                   render_table, run_clearances, speed_groups,
+                                                   success_rates, summarize)
 from koopman_nav.evaluate import (check_compatible, check_output_dir, evaluate, Evaluation,
                                   EVALUATOR_PREDICTORS, load_configs, LoopConfigs, MATCH_GATE_M,
                                   non_negative_seed, ORACLE, read_configs)
@@ -64,20 +47,14 @@ __all__ = ['attribute', 'generate_mission', 'GeneratorConfig', 'main', 'mission_
            'read_bench_config', 'run_benchmark', 'run_isolated', 'RunnerConfig', 'Task']
 DEFAULT_PARAMETERS = REPO_ROOT / 'config' / 'koopman_nav.yaml'
 DEFAULT_PREDICTORS = ('koopman', 'constant_velocity', 'static')
-ORACLE_TRUTH = 'oracle_truth'  # variant: the oracle with truth perception
 # The variants a run can be: a predictor with LiDAR perception, or the oracle on truth.
 VARIANTS = (*EVALUATOR_PREDICTORS, ORACLE_TRUTH)
 REFERENCES = (ORACLE, ORACLE_TRUTH)
-CATEGORIES = ('infeasible', 'perception/tracking', 'prediction', 'planner')
 # Run statuses: it ran ('ok'), raised ('crashed'), or passed the wall-clock limit ('hung').
 STATUSES = ('ok', 'crashed', 'hung')
 EXIT_INVALID = 2
-PERCENT = 100.0
-CLEARANCE_PERCENTILES = (5.0, 50.0)  # [%]
 PREDICTION_WINDOW_S = 1.0  # [s] predictions before a collision that attribute it
-HIST_BINS = 30  # [-] bins of the clearance histogram
 SPEED_BINS_M_S = (0.3, 0.9, 1.4, 2.0)  # [m/s] bins of the fastest mover's speed
-FIGURE_DPI = 120
 PROGRESS_FRACTION = 0.05  # [-] non-tty progress: a line every this fraction of the runs
 JOIN_GRACE_S = 5.0  # [s] wait for a killed worker process to go
 MAX_LOCAL_JOBS = 64  # [-] sanity bound of --jobs
@@ -88,8 +65,11 @@ MAX_LOCAL_JOBS = 64  # [-] sanity bound of --jobs
 @dataclass(frozen=True)
 class Task:
     """
-    One run: mission ``index`` (its scenario ``document``), a ``variant`` (a predictor, or
-    :data:`ORACLE_TRUTH`), the parameter file and the solver budget [s] (None: the file's).
+    One run: mission ``index`` (its scenario ``document``) flown as a ``variant``.
+
+    ``variant``: a predictor, or :data:`ORACLE_TRUTH`; ``params``: the parameter file;
+    ``solver_time_limit_s``: the solver budget [s] (None: the file's); ``timeout_s``: the hang
+    limit [s].
     """
 
     index: int
@@ -140,9 +120,10 @@ def run_task(task: Task) -> dict[str, Any]:
 
 def failure_detail(evaluation: Evaluation) -> dict[str, Any]:
     """
-    What a failed run tells the attribution: the kind ('collision', 'ground' or
-    'timeout'), the obstacle hit, and the prediction error of that obstacle for the collision
-    instant (see docs/monte_carlo.md).
+    Return what a failed run tells the attribution (docs/monte_carlo.md).
+
+    The kind ('collision', 'ground' or 'timeout'), the obstacle hit, and the prediction error
+    of that obstacle for the collision instant.
     """
     log, metrics = evaluation.log, evaluation.metrics
     if metrics['collisions'] == 0:
@@ -190,8 +171,10 @@ def _child(task: Task, connection: Any) -> None:
 
 def run_isolated(task: Task) -> dict[str, Any]:
     """
-    :func:`run_task` in a forked process: a crash (an exception, or the process dying) is
-    recorded as 'crashed', a run past ``task.timeout_s`` is killed and recorded as 'hung'.
+    Run :func:`run_task` in a forked process and return its record.
+
+    A crash (an exception, or the process dying) is recorded as 'crashed', a run past
+    ``task.timeout_s`` is killed and recorded as 'hung'.
     """
     context = multiprocessing.get_context('fork')
     receiver, sender = context.Pipe(duplex=False)
@@ -222,10 +205,10 @@ def run_isolated(task: Task) -> dict[str, Any]:
 
 
 def _failed_fields(record: dict[str, Any]) -> dict[str, Any]:
-    """A crashed or hung record with the outcome fields of a failure, so tables count it."""
+    """Give a crashed or hung record the outcome fields of a failure, so tables count it."""
     if record.get('status') == 'ok':
         return record
-    return {**{key: None for key in OUTCOME_KEYS}, 'success': False, 'reached_goal': False,
+    return {**dict.fromkeys(OUTCOME_KEYS), 'success': False, 'reached_goal': False,
             **record, 'failure': {'kind': record['status']}}
 
 
@@ -234,7 +217,7 @@ def _failed_fields(record: dict[str, Any]) -> dict[str, Any]:
 def make_tasks(documents: Sequence[Mapping[str, Any]], variants: Sequence[str],
                params: str, solver_time_limit_s: float | None, timeout_s: float
                ) -> list[Task]:
-    """Every mission x variant, mission-major."""
+    """Return every mission x variant, mission-major."""
     return [Task(index, dict(document), variant, params, solver_time_limit_s, timeout_s)
             for index, document in enumerate(documents) for variant in variants]
 
@@ -251,8 +234,9 @@ def run_local(tasks: Sequence[Task], jobs: int,
 def run_dask(tasks: Sequence[Task], address: Any,
              on_result: Callable[[dict[str, Any]], None]) -> None:
     """
-    Run ``tasks`` on the Dask distributed scheduler at ``address`` (or a Client / cluster
-    object): each task is :func:`run_isolated`, as locally, so the results are the same.
+    Run ``tasks`` on the Dask distributed scheduler at ``address`` (or a Client / cluster).
+
+    Each task is :func:`run_isolated`, as locally, so the results are the same.
     """
     from dask.distributed import as_completed as dask_completed
     from dask.distributed import Client
@@ -300,161 +284,28 @@ class Progress:
             print(line, file=self.stream, flush=True)
 
 
-# --- attribution and the table -----------------------------------------------------------------
-
-def attribute(runs: Mapping[str, Mapping[str, Any]], variant: str) -> str | None:
-    """
-    The category (:data:`CATEGORIES`) of ``variant``'s failure on one mission, None when it
-    succeeded or when the references needed are missing (see docs/monte_carlo.md).
-    """
-    run = runs[variant]
-    if run.get('success'):
-        return None
-    truth, tracked = runs.get(ORACLE_TRUTH), runs.get(ORACLE)
-    if truth is None or (variant != ORACLE_TRUTH and tracked is None):
-        return None
-    if not truth.get('success'):
-        return 'infeasible'
-    if variant == ORACLE_TRUTH:
-        return 'planner'  # cannot happen: truth succeeded
-    if not tracked.get('success'):
-        return 'perception/tracking'
-    failure = run.get('failure') or {}
-    if failure.get('kind') == 'collision':
-        if not failure.get('tracked'):
-            return 'perception/tracking'
-        error = failure.get('prediction_error_m')
-        if error is not None and error > failure.get('margin_m', 0.0):
-            return 'prediction'
-    return 'planner'
-
-
-@dataclass
-class Row:
-    """One line of the summary table: a variant over every mission."""
-
-    variant: str
-    runs: int = 0
-    successes: int = 0
-    collision_runs: int = 0
-    ground_runs: int = 0
-    timeouts: int = 0
-    crashed: int = 0
-    hung: int = 0
-    clearances: list[float] = field(default_factory=list)
-    fallbacks: int = 0
-    categories: dict[str, int] = field(default_factory=lambda: {c: 0 for c in CATEGORIES})
-
-
-def summarize(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]) -> list[Row]:
-    """The table rows, in the order of ``variants``."""
-    rows = {variant: Row(variant) for variant in variants}
-    for mission in missions:
-        for variant in variants:
-            run = mission['runs'].get(variant)
-            if run is None:
-                continue
-            row = rows[variant]
-            row.runs += 1
-            row.successes += bool(run.get('success'))
-            row.crashed += run.get('status') == 'crashed'
-            row.hung += run.get('status') == 'hung'
-            if run.get('status') == 'ok':
-                row.collision_runs += (run['collisions'] or 0) > (run['ground_collisions'] or 0)
-                row.ground_runs += (run['ground_collisions'] or 0) > 0
-                row.timeouts += not run['reached_goal'] and not run['collisions']
-                row.fallbacks += run['fallbacks'] or 0
-                if run['min_clearance_m'] is not None:
-                    row.clearances.append(run['min_clearance_m'])
-            category = mission['attribution'].get(variant)
-            if category is not None:
-                row.categories[category] += 1
-    return list(rows.values())
-
-
-def _fmt(value: float | None, digits: int = 2) -> str:
-    return '-' if value is None or not math.isfinite(value) else f'{value:.{digits}f}'
-
-
-def render_table(rows: Sequence[Row]) -> str:
-    """The Markdown summary table."""
-    header = ('| variant | reached without collision | obstacle collisions | ground | '
-              'time-outs | crashed / hung | clearance p5 / p50 / min [m] | MPC fallbacks | '
-              + ' | '.join(CATEGORIES) + ' |')
-    lines = [header, '|' + '---|' * (header.count('|') - 1)]
-    for row in rows:
-        if row.clearances:
-            p5, p50 = np.percentile(row.clearances, CLEARANCE_PERCENTILES)
-            low = min(row.clearances)
-        else:
-            p5 = p50 = low = None
-        lines.append(
-            f'| {row.variant} | {row.successes}/{row.runs} | {row.collision_runs} | '
-            f'{row.ground_runs} | {row.timeouts} | {row.crashed} / {row.hung} | '
-            f'{_fmt(p5)} / {_fmt(p50)} / {_fmt(low)} | {row.fallbacks} | '
-            + ' | '.join(str(row.categories[c]) for c in CATEGORIES) + ' |')
-    return '\n'.join(lines)
-
-
 def write_plots(missions: Sequence[Mapping[str, Any]], variants: Sequence[str],
                 directory: Path) -> list[Path]:
     """
-    Success rate against mover count and against the fastest mover's speed, and the
-    histogram of the runs' minimum clearance, per variant (PNGs in ``directory``).
-    """
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    Plot the success rates and the clearance histogram per variant (PNGs in ``directory``).
 
-    written = []
+    Success rate against mover count and against the fastest mover's speed
+    (:data:`SPEED_BINS_M_S`), and the histogram of the runs' minimum clearance.
+    """
+    from koopman_nav.figures import clearance_histogram, success_rate_figure
+
     counts = sorted({m['features']['movers'] for m in missions})
-    edges = np.asarray(SPEED_BINS_M_S)
-    for name, key, xs, label in (
-            ('success_vs_movers.png', 'movers', counts, 'movers per mission'),
-            ('success_vs_speed.png', 'max_speed_m_s', list(range(len(edges) - 1)),
-             'fastest mover [m/s]')):
-        figure, axes = plt.subplots(figsize=(7, 4))
-        for variant in variants:
-            rates = []
-            for x in xs:
-                if key == 'movers':
-                    chosen = [m for m in missions if m['features']['movers'] == x]
-                else:
-                    chosen = [m for m in missions if edges[x] <= m['features'][key]
-                              < edges[x + 1] or (x == len(edges) - 2 and m['features'][key]
-                                                 >= edges[-1])]
-                outcomes = [bool(m['runs'][variant].get('success')) for m in chosen
-                            if variant in m['runs']]
-                rates.append(PERCENT * statistics.fmean(outcomes) if outcomes else np.nan)
-            axes.plot(xs, rates, marker='o', label=variant)
-        if key != 'movers':
-            axes.set_xticks(xs, [f'{edges[i]:.1f}-{edges[i + 1]:.1f}' for i in xs])
-        axes.set_xlabel(label)
-        axes.set_ylabel('reached without collision [%]')
-        axes.set_ylim(0, PERCENT + 5)
-        axes.grid(True, alpha=0.3)
-        axes.legend(fontsize='small')
-        figure.tight_layout()
-        figure.savefig(directory / name, dpi=FIGURE_DPI)
-        plt.close(figure)
-        written.append(directory / name)
-    figure, axes = plt.subplots(figsize=(7, 4))
-    values = [[m['runs'][v]['min_clearance_m'] for m in missions if v in m['runs']
-               and m['runs'][v].get('min_clearance_m') is not None] for v in variants]
-    finite = [x for vs in values for x in vs]
-    if finite:
-        bins = np.linspace(min(finite), max(finite), HIST_BINS)
-        for variant, vs in zip(variants, values):
-            axes.hist(vs, bins=bins, histtype='step', label=variant)
-    axes.axvline(0.0, color='k', linewidth=1)
-    axes.set_xlabel('minimum clearance of a run [m] (< 0: collision)')
-    axes.set_ylabel('runs')
-    axes.legend(fontsize='small')
-    figure.tight_layout()
-    figure.savefig(directory / 'clearance_hist.png', dpi=FIGURE_DPI)
-    plt.close(figure)
-    written.append(directory / 'clearance_hist.png')
-    return written
+    movers = [[m for m in missions if m['features']['movers'] == x] for x in counts]
+    edges = SPEED_BINS_M_S
+    bins = list(range(len(edges) - 1))
+    return [
+        success_rate_figure(directory / 'success_vs_movers.png', counts,
+                            success_rates(movers, variants), 'movers per mission'),
+        success_rate_figure(directory / 'success_vs_speed.png', bins,
+                            success_rates(speed_groups(missions, edges), variants),
+                            'fastest mover [m/s]',
+                            [f'{edges[i]:.1f}-{edges[i + 1]:.1f}' for i in bins]),
+        clearance_histogram(directory / 'clearance_hist.png', run_clearances(missions, variants))]
 
 
 # --- the benchmark ---------------------------------------------------------------------------
@@ -465,9 +316,10 @@ def run_benchmark(count: int, seed: int, variants: Sequence[str], jobs: int = 1,
                   solver_budget: bool = False, config_path: str | Path = DEFAULT_CONFIG,
                   progress: bool = True) -> list[dict[str, Any]]:
     """
-    Generate ``count`` missions of ``seed``, fly every variant on each, and return one
-    mapping per mission (``index``, ``scenario``, ``features``, ``runs`` {variant: record},
-    ``attribution`` {variant: category}); writes the outputs into ``out`` when given.
+    Generate ``count`` missions of ``seed`` and fly every variant on each.
+
+    Returns one mapping per mission (``index``, ``scenario``, ``features``, ``runs`` {variant:
+    record}, ``attribution`` {variant: category}); writes the outputs into ``out`` when given.
     """
     generator, runner = read_bench_config(config_path)
     documents = [generate_mission(seed, index, generator, faults) for index in range(count)]
@@ -515,29 +367,14 @@ def run_benchmark(count: int, seed: int, variants: Sequence[str], jobs: int = 1,
     return missions
 
 
-def render_report(missions: Sequence[Mapping[str, Any]], variants: Sequence[str], seed: int,
-                  wall_s: float, jobs: int, dask_scheduler: Any, faults: FaultSpec | None,
-                  solver_time_limit_s: float | None) -> str:
-    """The summary: how it was run and the table."""
-    where = f'Dask scheduler {dask_scheduler}' if dask_scheduler is not None else (
-        f'{jobs} local process(es)')
-    budget = ('the parameter file\'s solver budget' if solver_time_limit_s is None else
-              f'solver budget lifted to {solver_time_limit_s:g} s')
-    fault_text = 'no faults' if faults is None or not faults.any else (
-        'faults ' + ', '.join(f'{k} {v:g}' for k, v in faults.to_dict().items()))
-    return '\n'.join([
-        '# Monte Carlo benchmark', '',
-        f'{len(missions)} random missions of seed {seed}; {where}; {budget}; {fault_text}; '
-        f'wall time {wall_s:.0f} s.', '', render_table(summarize(missions, variants)), ''])
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """
-    The command line; exit 0 after a run, 2 on invalid arguments (the message names the
-    option).
+    Run the command line and return the exit status.
+
+    0 after a run, 2 on invalid arguments (the message names the option).
     """
     parser = argparse.ArgumentParser(prog='python -m koopman_nav.bench.monte_carlo',
-                                     description=__doc__.splitlines()[0])
+                                     description=__doc__.strip().splitlines()[0])
     parser.add_argument('--count', type=int, required=True, help='missions (>= 1)')
     parser.add_argument('--seed', type=non_negative_seed, default=0,
                         help='generator seed (>= 0, default 0)')

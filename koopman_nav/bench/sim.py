@@ -25,7 +25,7 @@ COMMAND_M_S = (1.0, 0.0, 0.0)  # [m/s] velocity reference of the real-time-facto
 
 
 def _open3d_scan(world: World) -> np.ndarray:
-    """The world's scan ray-cast by open3d (ranges only, no noise): (N,) ranges [m]."""
+    """Ray-cast the world's scan with open3d (ranges only, no noise): (N,) ranges [m]."""
     import open3d as o3d
 
     scene = o3d.t.geometry.RaycastingScene()
@@ -58,7 +58,7 @@ def _times_ms(function, repeats: int) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> None:
     """Measure and print the scan times and the real-time factor."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--scenario', default=str(SCENARIO))
     parser.add_argument('--scans', type=int, default=200)
     parser.add_argument('--seconds', type=float, default=40.0, help='simulated time [s]')

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 import importlib.metadata
 import os
 import platform
-import time
 
 from koopman_nav.bench import trajectories as traj
 from koopman_nav.bench.prediction.evaluation import group, RunResult, summarize, Summary
@@ -16,8 +15,8 @@ from koopman_nav.bench.prediction.protocol import (BenchConfig, CV, GP, GP_FAIR,
                                                    lifting_label, MAIN_LABELS, PAPER_FAMILIES,
                                                    PAPER_TABLE_I, PAPER_TABLE_II_MS, PERIODS,
                                                    PRESET_STYLES, Run, STREAMING)
-from koopman_nav.bench.prediction.timing import _fmt, TimingReport
-from koopman_nav.prediction import forecast, KoopmanConfig
+from koopman_nav.bench.prediction.timing import format_value, TimingReport
+from koopman_nav.prediction import KoopmanConfig
 import numpy as np
 
 # ----------------------------------------------------------------------------------------------
@@ -25,13 +24,13 @@ import numpy as np
 
 
 def _ratio(value: float) -> str:
-    """A speed ratio such as '2327x'."""
+    """Format a speed ratio such as '2327x'."""
     return f'{value:.0f}x' if np.isfinite(value) else 'n/a'
 
 
 def _triple(summary: Summary) -> str:
     """'RMSE / MAE / Max' of a summary."""
-    return ' / '.join(_fmt(v) for v in summary.metrics)
+    return ' / '.join(format_value(v) for v in summary.metrics)
 
 
 def _cell(summary: Summary) -> str:
@@ -59,7 +58,7 @@ def render_protocol(cfg: BenchConfig, runs: Sequence[Run], history_len: int,
         members = families.setdefault(run.family, [])
         if run.trajectory not in members:
             members.append(run.trajectory)
-    window_s = _fmt(koopman_window_s(cfg.ts_s))
+    window_s = format_value(koopman_window_s(cfg.ts_s))
     first_s = (history_len - 1) * cfg.ts_s
     lines = [
         '## Protocol',
@@ -119,7 +118,7 @@ def render_table_i(results: Sequence[RunResult], cfg: BenchConfig) -> list[str]:
              f'Horizon {cfg.horizon_steps} steps ({cfg.horizon_steps * cfg.ts_s:g} s). Each cell '
              'is RMSE / MAE / Max [m], means over instants, and (in brackets) the count of '
              f'instants with Max_i > {cfg.blowup_m:g} m. The first two families are the '
-             'paper\'s (circle and planar figure-eight of Gerono).', '']
+             "paper's (circle and planar figure-eight of Gerono).", '']
     families = list(dict.fromkeys(r.run.family for r in results))
     for noise in cfg.noise_levels_m:
         rows = []
@@ -130,7 +129,7 @@ def render_table_i(results: Sequence[RunResult], cfg: BenchConfig) -> list[str]:
                                 cfg.blowup_m)) for label in MAIN_LABELS])
         lines += [f'**sigma = {noise:g} m**', '']
         lines += _table(['family'] + list(MAIN_LABELS), rows) + ['']
-    lines += ['The paper\'s Table I (Gazebo, LiDAR noise 0.01 m; horizon and aggregation not '
+    lines += ["The paper's Table I (Gazebo, LiDAR noise 0.01 m; horizon and aggregation not "
               'stated), RMSE / MAE / MaxErr [m]:', '']
     lines += _table(['motion', 'GP (paper)', 'Koopman (paper)'],
                     [[family, ' / '.join(f'{v:.2f}' for v in values['GP']),
@@ -150,14 +149,14 @@ class TargetRow:
 
 
 def _beats(a: Summary, b: Summary) -> bool:
-    """True if ``a`` is strictly below ``b`` on RMSE, MAE and Max."""
+    """Return whether ``a`` is strictly below ``b`` on RMSE, MAE and Max."""
     return all(x < y for x, y in zip(a.metrics, b.metrics))
 
 
 def evaluate_targets(results: Sequence[RunResult], timing: TimingReport, cfg: BenchConfig
                      ) -> tuple[list[TargetRow], list[list[str]]]:
     """
-    The issue's targets and the per-trajectory rows behind them.
+    Evaluate the issue's targets; return them and the per-trajectory rows behind them.
 
     Returns
     -------
@@ -165,6 +164,7 @@ def evaluate_targets(results: Sequence[RunResult], timing: TimingReport, cfg: Be
         Measured value, target and verdict.
     per_trajectory : list of list of str
         One table row per target trajectory.
+
     """
     target_runs = [r for r in results
                    if r.run.family in PAPER_FAMILIES and r.run.noise_std_m == cfg.target_noise_m]
@@ -188,7 +188,7 @@ def evaluate_targets(results: Sequence[RunResult], timing: TimingReport, cfg: Be
         found = group(target_runs, KOOPMAN_DEFAULT, family=family)
         rmse = summarize(found, cfg.blowup_m).rmse_m
         rows.append(TargetRow(f'Koopman (default) RMSE, {_family_label(family, len(found))}',
-                              f'{_fmt(rmse)} m', f'<= {target:g} m', bool(rmse <= target)))
+                              f'{format_value(rmse)} m', f'<= {target:g} m', bool(rmse <= target)))
     n = len(target_runs)
     rows += [
         TargetRow('Koopman (default) below the GP on RMSE, MAE and Max, per trajectory',
@@ -202,8 +202,8 @@ def evaluate_targets(results: Sequence[RunResult], timing: TimingReport, cfg: Be
     fair_ms, gp_ms = timing.median_ms(GP_FAIR), timing.median_ms(GP)
     rows += [
         TargetRow(f'{PERIODS}: update, forecast and 1/{KoopmanConfig().kappa_samples} refit per '
-                  f'obstacle (forecast(): {_fmt(forecast_ms)} ms per call)',
-                  f'{_fmt(period_ms)} ms', f'<= {cfg.koopman_time_target_ms:g} ms',
+                  f'obstacle (forecast(): {format_value(forecast_ms)} ms per call)',
+                  f'{format_value(period_ms)} ms', f'<= {cfg.koopman_time_target_ms:g} ms',
                   bool(period_ms <= cfg.koopman_time_target_ms)),
         TargetRow(f'{GP_FAIR} / {PERIODS}, same run (paper-style GP: '
                   f'{_ratio(gp_ms / period_ms)}; fair GP / forecast(): '
@@ -242,11 +242,11 @@ def render_table_ii(timing: TimingReport, cfg: BenchConfig) -> list[str]:
     rows = []
     for label, measured in timing.timings.items():
         scale = timing.median_ms(label) / measured.median_ms if measured.median_ms else 1.0
-        spread = (f'{_fmt(min(measured.round_medians_ms) * scale)} - '
-                  f'{_fmt(max(measured.round_medians_ms) * scale)}'
+        spread = (f'{format_value(min(measured.round_medians_ms) * scale)} - '
+                  f'{format_value(max(measured.round_medians_ms) * scale)}'
                   if measured.round_medians_ms else 'n/a')
-        rows.append([label, f'`{timing.codes[label]}`', _fmt(timing.median_ms(label)), spread,
-                     str(measured.calls), _ratio(gp_ms / timing.median_ms(label)),
+        rows.append([label, f'`{timing.codes[label]}`', format_value(timing.median_ms(label)),
+                     spread, str(measured.calls), _ratio(gp_ms / timing.median_ms(label)),
                      measured.failure.replace('|', '/') or '-'])
     lines = ['## Table II: time per prediction', '',
              f'One obstacle, the scored calls ({cfg.horizon_steps} steps) on '
@@ -266,7 +266,7 @@ def render_table_ii(timing: TimingReport, cfg: BenchConfig) -> list[str]:
 
 
 def render_figure_tables(results: Sequence[RunResult], cfg: BenchConfig) -> list[str]:
-    """The numbers behind Figs. 4 and 5 (mean RMSE over instants, paper noise)."""
+    """Return the numbers behind Figs. 4 and 5 (mean RMSE over instants, paper noise)."""
     noise = cfg.paper_noise_m
     lines = ['## Figures', '',
              f'Both figures use the circle and Gerono runs at sigma = {noise:g} m.', '',
@@ -288,7 +288,7 @@ def render_figure_tables(results: Sequence[RunResult], cfg: BenchConfig) -> list
         for count in cfg.history_vectors_sweep:
             label = history_label(preset, count)
             window_s = koopman_window_s(cfg.ts_s, preset=preset, history_vectors=count)
-            rows.append([f'{label} ({_fmt(window_s)} s)'] + [
+            rows.append([f'{label} ({format_value(window_s)} s)'] + [
                 _cell(summarize(group(results, label, family=family, noise_std_m=noise),
                                 cfg.blowup_m)) for family in PAPER_FAMILIES])
     lines += _table(['setting (window)'] + list(PAPER_FAMILIES), rows)
@@ -328,7 +328,7 @@ def render_report(mode: str, wall_s: float, cfg: BenchConfig, runs: Sequence[Run
                   history_len: int, results: Sequence[RunResult],
                   timing: TimingReport) -> str:
     """
-    The whole report as markdown.
+    Return the whole report as markdown.
 
     Parameters
     ----------
@@ -351,6 +351,7 @@ def render_report(mode: str, wall_s: float, cfg: BenchConfig, runs: Sequence[Run
     -------
     str
         Markdown.
+
     """
     n_instants = int(results[0].errors[KOOPMAN_DEFAULT].instants.size)
     lines = render_setup(mode, wall_s, cfg)

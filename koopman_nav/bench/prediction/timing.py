@@ -17,8 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 
-def _fmt(value: float) -> str:
-    """Three significant digits below 1000, whole numbers up to 1e5, else scientific."""
+def format_value(value: float) -> str:
+    """Format ``value``: three significant digits below 1000, whole up to 1e5, else scientific."""
     if not np.isfinite(value):
         return 'n/a'
     if value == 0.0 or 1e-3 <= abs(value) < 1e3:
@@ -45,6 +45,7 @@ class Timing:
         Timed calls in all rounds.
     failure : str
         Error message if a call raised (the method is then not timed any further), else ''.
+
     """
 
     round_medians_ms: tuple[float, ...]
@@ -63,7 +64,7 @@ def timing_calls(history: NDArray[np.float64], cfg: BenchConfig,
                  future: NDArray[np.float64] | None = None
                  ) -> dict[str, tuple[str, Callable[[], object]]]:
     """
-    The calls of Table II for one obstacle, each the call that is scored for accuracy.
+    Return the calls of Table II for one obstacle, each the call that is scored for accuracy.
 
     ``forecast()`` is timed whole (its replay of the predictor included). The streaming
     predictor is timed as the node runs it: one call is T_kappa / Ts control periods (update
@@ -81,7 +82,7 @@ def timing_calls(history: NDArray[np.float64], cfg: BenchConfig,
 
     @functools.cache
     def fed_predictor() -> KoopmanPredictor:
-        """The predictor after update(t, p) with the whole history (built on the first call)."""
+        """Return the predictor after update(t, p) with the whole history (built on first call)."""
         predictor = KoopmanPredictor(config=config)
         for index, position in enumerate(history):
             predictor.update(index * ts_s, position)
@@ -112,9 +113,10 @@ def timing_calls(history: NDArray[np.float64], cfg: BenchConfig,
                         lambda: forecast(history, steps, ts=ts_s, preset='paper')),
         CV: (f'forecast(history, {steps}, method="constant_velocity")',
              lambda: forecast(history, steps, ts=ts_s, method='constant_velocity')),
-        GP: (f'forecast(history, {steps}, method="gp", window_s={_fmt(window_s or math.nan)})',
+        GP: (f'forecast(history, {steps}, method="gp", '
+             f'window_s={format_value(window_s or math.nan)})',
              lambda: forecast(history, steps, ts=ts_s, method='gp', window_s=window_s)),
-        GP_FAIR: (f'WarmStartGP(window_s={_fmt(window_s or math.nan)}).forecast(history, '
+        GP_FAIR: (f'WarmStartGP(window_s={format_value(window_s or math.nan)}).forecast(history, '
                   f'{steps}, ts)', lambda: fair.forecast(history, steps, ts_s)),
     }
 
@@ -122,8 +124,10 @@ def timing_calls(history: NDArray[np.float64], cfg: BenchConfig,
 def time_methods(calls: Mapping[str, Callable[[], object]], cfg: BenchConfig,
                  slow_labels: Sequence[str] = ()) -> dict[str, Timing]:
     """
-    Time calls in interleaved rounds in thread CPU time (``time.thread_time_ns``: the machine
-    is shared, and wall time would count the other processes), after a warm-up.
+    Time calls in interleaved rounds in thread CPU time, after a warm-up.
+
+    Thread CPU time (``time.thread_time_ns``): the machine is shared, and wall time would count
+    the other processes.
 
     Parameters
     ----------
@@ -138,6 +142,7 @@ def time_methods(calls: Mapping[str, Callable[[], object]], cfg: BenchConfig,
     -------
     dict of str to Timing
         Per-label round medians; a call that raises is reported and not timed any further.
+
     """
     medians: dict[str, list[float]] = {label: [] for label in calls}
     failures: dict[str, str] = {}
@@ -183,6 +188,7 @@ class TimingReport:
         Label to the code of the timed call.
     timings : dict of str to Timing
         Label to its timing.
+
     """
 
     description: str
