@@ -28,6 +28,7 @@ import threading
 import time
 from typing import Any, TextIO
 
+from koopman_nav.evaluator.configs import load_configs
 from koopman_nav.mission_outcome import EXIT_USAGE, format_progress, format_summary, Outcome
 from koopman_nav.mission_record import read_record, record_figures
 from koopman_nav.pipeline import PREDICTORS
@@ -293,7 +294,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f'[launch] {line}', flush=True)
     if args.figures:
         try:
-            for path in record_figures(read_record(record_path), scenario, args.figures):
+            flown = load_configs(params)  # the margin drawn is the one the mission flew with
+            for path in record_figures(read_record(record_path), scenario, args.figures,
+                                       mpc=flown.mpc):
                 print(f'[launch] wrote {path}', flush=True)
         except ValueError as error:
             print(f'[launch] no figures: {error}', flush=True)

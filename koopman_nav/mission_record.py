@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from koopman_nav.mpc import MpcConfig
 from koopman_nav.sim import Scenario
 import numpy as np
 
@@ -35,32 +36,24 @@ def read_record(path: str | Path) -> list[dict[str, Any]]:
 
 
 def record_figures(record: Sequence[dict[str, Any]], scenario: Scenario,
-                   directory: str | Path) -> list[Path]:
+                   directory: str | Path, mpc: MpcConfig | None = None) -> list[Path]:
     """
-    Draw the mission figures of a ``--record`` through the evaluator's plotting.
+    Draw the mission figures of a ``--record``: 3D path, clearance, top view with predictions.
 
-    3D trajectory, distance to the nearest obstacle, top view with predicted paths.
+    ``mpc`` is the planner config the mission flew with (the safety-margin line follows it);
+    None uses the defaults. ValueError when the record holds no mission report with obstacles.
     """
-    from koopman_nav.evaluate import Evaluation, LoopConfigs, RunLog, write_plots
-    from koopman_nav.pipeline import TrackPrediction
+    from koopman_nav.figures import recorded_mission_figures
 
     rows = [row for row in record if row.get('obstacles')]
     if not rows:
         raise ValueError('the record holds no mission report with obstacles')
     count = min(len(row['obstacles']) for row in rows)
-    log = RunLog(truth_radii=np.array([o[3] for o in rows[0]['obstacles'][:count]]))
-    for row in rows:
-        obstacles = np.asarray(row['obstacles'][:count], dtype=np.float64)
-        position = np.asarray(row['position'], dtype=np.float64)
-        log.positions.append(position)
-        log.truth_centres.append(obstacles[:, :3])
-        log.clearances.append(np.linalg.norm(obstacles[:, :3] - position, axis=1)
-                              - obstacles[:, 3] - scenario.uav.radius)
-    for row in rows[:-1]:
-        log.times_s.append(row['time_s'])
-        log.predictions.append([TrackPrediction(index, np.asarray(path, dtype=np.float64), 0.0)
-                                for index, path in enumerate(row['predictions'] or [])
-                                if len(path) > 1])
-    evaluation = Evaluation(metrics={}, log=log, scenario=scenario, configs=LoopConfigs(),
-                            seed=scenario.seed or 0)
-    return write_plots(evaluation, directory)
+    return recorded_mission_figures(
+        directory, times_s=[row['time_s'] for row in rows[:-1]],
+        positions=np.array([row['position'] for row in rows], dtype=np.float64),
+        obstacles=np.array([row['obstacles'][:count] for row in rows], dtype=np.float64),
+        predicted_paths=[[np.asarray(path, dtype=np.float64)
+                          for path in row['predictions'] or [] if len(path) > 1]
+                         for row in rows[:-1]],
+        scenario=scenario, mpc=mpc if mpc is not None else MpcConfig())

@@ -70,6 +70,7 @@ def test_a_recorded_mission_draws_the_margin_of_its_configs(tmp_path, monkeypatc
     np.testing.assert_allclose(line.get_ydata(), mpc.uav_radius_m + RADIUS_M + 0.7)
 
 
+@pytest.mark.process
 def test_importing_the_plotting_callers_does_not_import_matplotlib():
     probe = ('import sys\n'
              'import koopman_nav.figures, koopman_nav.evaluate, koopman_nav.bench.mpc\n'
@@ -89,3 +90,25 @@ def test_the_figures_use_the_agg_backend(tmp_path):
                                      obstacles=obstacles, predicted_paths=paths,
                                      scenario=_scenario(), mpc=MpcConfig())
     assert matplotlib.get_backend().lower() == 'agg'
+
+
+def test_the_launchers_record_figures_draw_the_margin_it_flew_with(tmp_path, monkeypatch):
+    """Check that ``record_figures`` of a record flown with a 0.7 m margin draws 0.7 m, not 0.3."""
+    from koopman_nav.launch import record_figures
+
+    drawn = {}
+    save = mission.save
+
+    def keep(figure, path):
+        drawn[path.name] = list(figure.axes)
+        return save(figure, path)
+
+    monkeypatch.setattr(mission, 'save', keep)
+    times, positions, obstacles, paths = _record()
+    rows = [{'time_s': float(t), 'position': list(p), 'obstacles': o.tolist(),
+             'predictions': [path.tolist() for path in paths[0]]}
+            for t, p, o in zip(list(times) + [times[-1] + 0.2], positions, obstacles)]
+    mpc = MpcConfig(safety_margin_m=0.7)
+    record_figures(rows, _scenario(), tmp_path, mpc=mpc)
+    line = _margin_line(drawn['distance.png'][0])
+    np.testing.assert_allclose(line.get_ydata(), mpc.uav_radius_m + RADIUS_M + 0.7)

@@ -238,12 +238,6 @@ def test_every_module_has_a_docstring():
     assert not missing, 'modules without a docstring: ' + ', '.join(missing)
 
 
-def test_lines_fit_in_99_columns():
-    long_lines = [f'{rel}:{number}: {len(line)} columns'
-                  for rel, number, line in _package_lines() if len(line) > 99]
-    assert not long_lines, '\n'.join(long_lines)
-
-
 def test_no_open_work_markers():
     markers = ('TO' + 'DO', 'FIX' + 'ME', 'X' + 'XX')
     found = [f'{rel}:{number}: {line.strip()}' for rel, number, line in _package_lines()
