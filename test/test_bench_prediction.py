@@ -16,8 +16,6 @@ from koopman_nav.prediction.gaussian_process import GP_DEFAULTS, gp_forecast
 import numpy as np
 import pytest
 
-# Closed-loop missions and benchmarks run through the headless evaluator.
-pytestmark = pytest.mark.integration
 
 TS_S = 0.2
 
@@ -158,24 +156,44 @@ def test_gp_rejects_bad_arguments():
 # (d) smoke run of the benchmark --------------------------------------------------------------
 
 
-@pytest.mark.slow
-def test_quick_benchmark_writes_its_report(tmp_path: Path, repo_root: Path):
-    env = dict(os.environ)
-    env['PYTHONPATH'] = os.pathsep.join(
-        [str(repo_root)] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
-    completed = subprocess.run(
-        [sys.executable, '-m', 'koopman_nav.bench.prediction', '--quick', '--out',
-         str(tmp_path)],
-        env=env, cwd=tmp_path, capture_output=True, text=True, timeout=600)
-    assert completed.returncode == 0, completed.stderr[-3000:]
+@pytest.mark.integration
+def test_quick_benchmark_writes_its_report(tmp_path: Path, monkeypatch, capsys):
+    """
+    Check that ``--quick`` writes the report (Tables I and II, targets, protocol) and figures.
+
+    In the test process, on a smaller quick grid (one run per family, a shorter trajectory,
+    fewer timing repetitions), so the whole command runs in seconds.
+    """
+    from dataclasses import replace as dc_replace
+
+    from koopman_nav.bench.prediction import cli
+
+    small = dc_replace(cli.QUICK, runs_per_family=1, duration_s=40.0, workers=1,
+                       timing_rounds=1, timing_reps=10, timing_gp_reps=1, timing_warmup=1)
+    monkeypatch.setattr(cli, 'QUICK', small)
+    assert cli.main(['--quick', '--out', str(tmp_path)]) == 0
     report = (tmp_path / 'report.md').read_text(encoding='utf-8')
     for heading in ('Table I', 'Table II', 'Targets', 'Protocol'):
         assert heading in report
-    assert 'Table I' in completed.stdout
+    assert 'Table I' in capsys.readouterr().out
     for name in ('fig4_lifting.png', 'fig5_step_and_history.png'):
         assert (tmp_path / name).stat().st_size > 0
 
 
+@pytest.mark.process
+def test_the_benchmark_runs_as_a_module(tmp_path: Path, repo_root: Path):
+    """Check that ``python -m koopman_nav.bench.prediction`` is the command line (its help)."""
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(
+        [str(repo_root)] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
+    completed = subprocess.run([sys.executable, '-m', 'koopman_nav.bench.prediction', '--help'],
+                               env=env, cwd=tmp_path, capture_output=True, text=True,
+                               timeout=120)
+    assert completed.returncode == 0, completed.stderr[-3000:]
+    assert '--quick' in completed.stdout and 'prediction benchmark' in completed.stdout
+
+
+@pytest.mark.integration
 def test_ablation_has_a_row_per_setting_and_the_paper_is_worst():
     from dataclasses import replace as dc_replace
 
@@ -209,6 +227,7 @@ def _write_real_layout(root: Path) -> None:
                header='track,t,x,y,z', comments='', fmt='%.4f')
 
 
+@pytest.mark.integration
 def test_real_benchmark_scores_every_group_and_writes_its_report(tmp_path: Path):
     from koopman_nav.bench.prediction import real, real_report
     _write_real_layout(tmp_path / 'data')
