@@ -31,6 +31,7 @@ from typing import Any, TextIO
 from koopman_nav.evaluator.configs import load_configs
 from koopman_nav.mission_outcome import EXIT_USAGE, format_progress, format_summary, Outcome
 from koopman_nav.mission_record import read_record, record_figures
+from koopman_nav.nodes.topics import TF_REMAPPINGS
 from koopman_nav.pipeline import PREDICTORS
 from koopman_nav.processes import (child_environment, NodeCommand, NodeProcess, PACKAGE_ROOT,
                                    STOP_GRACE_S)
@@ -101,6 +102,8 @@ def node_commands(scenario_path: Path, scenario: Scenario, *, params: Path,
         argv += ['--params-file', str(params)]
         for override in overrides:
             argv += ['-p', override]
+        for source, target in TF_REMAPPINGS:  # the transform tree moves with the namespace
+            argv += ['-r', f'{source}:={target}']
         commands.append(NodeCommand(name, argv))
     return commands
 

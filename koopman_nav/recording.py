@@ -14,9 +14,9 @@ messages, the live recording from a graph (raw subscriptions) and the mission ro
 recorded mission are in :mod:`koopman_nav.nodes.mcap_io`.
 
 Topic names are the constants below, taken from :mod:`koopman_nav.nodes.topics` (relative, so a
-namespace moves them; ``/clock``, ``/tf`` and ``/tf_static`` global); a recorded topic matches
-a name when it is that name with or without a leading '/', or that name under a namespace
-(``/uav1/cmd_vel`` matches ``cmd_vel``).
+namespace moves them, ``tf`` and ``tf_static`` included; ``/clock`` global); a recorded topic
+matches a name when it is that name with or without a leading '/', or that name under a
+namespace (``/uav1/cmd_vel`` matches ``cmd_vel``).
 """
 
 from __future__ import annotations
@@ -52,9 +52,9 @@ TRACK_MARKERS_TOPIC = topics.TRACK_MARKERS
 GOAL_TOPIC = topics.GOAL_POSE
 BRIDGE_STATE_TOPIC = topics.BRIDGE_STATE
 BRIDGE_FAILURE_TOPIC = topics.BRIDGE_FAILURE
-CLOCK_TOPIC = topics.CLOCK  # global by ROS convention, as /tf and /tf_static
-TF_TOPIC = '/tf'
-TF_STATIC_TOPIC = '/tf_static'
+CLOCK_TOPIC = topics.CLOCK  # global by ROS convention
+TF_TOPIC = topics.TF  # relative: remapped from /tf, so under the graph's namespace
+TF_STATIC_TOPIC = topics.TF_STATIC
 
 # topic: ROS 2 type of every topic the launcher records
 GRAPH_TOPICS = {

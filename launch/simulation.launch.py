@@ -19,6 +19,7 @@ import os
 import re
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
+from koopman_nav.nodes.topics import TF_REMAPPINGS
 from launch import LaunchDescription
 from launch.actions import (DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler,
                             SetEnvironmentVariable)
@@ -106,13 +107,14 @@ def _graph(context):
         if name == PX4_NODE:
             overrides['bridge.takeoff_altitude_m'] = start_z
         node = Node(package='koopman_nav', executable=name, name=name, namespace=namespace,
-                    output='screen', parameters=[parameters, overrides])
+                    output='screen', parameters=[parameters, overrides],
+                    remappings=list(TF_REMAPPINGS))
         simulator = node if name == 'simulator' else simulator
         actions.append(node)
     if rviz:
         actions.append(Node(package='rviz2', executable='rviz2', name='rviz2',
                             namespace=namespace, output='screen',
-                            arguments=['-d', rviz_config]))
+                            arguments=['-d', rviz_config], remappings=list(TF_REMAPPINGS)))
     if exit_on_end:
         actions.append(RegisterEventHandler(OnProcessExit(
             target_action=simulator,

@@ -39,6 +39,8 @@ def test_node_commands_are_what_ros2_run_would_take():
     goal = [float(c) for c in scenario.uav.goal]
     assert f'goal:=[{goal[0]!r}, {goal[1]!r}, {goal[2]!r}]' in mpc  # doubles, not integers
     assert 'pipeline.predictor:=static' in mpc
+    for command in commands:  # the transform tree moves with a namespace, as in the launch file
+        assert command.argv[-4:] == ['-r', '/tf:=tf', '-r', '/tf_static:=tf_static']
     px4 = node_commands(SCENARIO, scenario, params=PARAMS, vehicle='px4')
     assert [c.name for c in px4][-1] == 'px4_bridge'
     assert 'vehicle:=external' in px4[0].argv and 'use_sim_time:=true' not in px4[0].argv

@@ -83,6 +83,8 @@ def test_good_arguments_give_the_graph_under_its_namespace(monkeypatch):
     assert names == ['simulator', 'perception_module', 'obstacle_tracker', 'koopman_mpc',
                      'px4_bridge']
     assert all(node['namespace'] == '/uav1' for node in Made.nodes)
+    assert all(node['remappings'] == [('/tf', 'tf'), ('/tf_static', 'tf_static')]
+               for node in Made.nodes)  # one transform tree per namespace, as Nav2 does
     simulator = Made.nodes[0]['parameters'][1]
     assert simulator['vehicle'] == 'external' and simulator['exit_on_mission_end'] is True
     assert Made.nodes[4]['parameters'][1]['bridge.takeoff_altitude_m'] == 2.0

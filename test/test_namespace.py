@@ -8,8 +8,9 @@ from ros_helpers import spin_until
 pytestmark = pytest.mark.graph
 SCENARIO = Path(__file__).resolve().parent.parent / 'config' / 'scenarios' / 'head_on.yaml'
 NAMESPACE = '/uav1'
-# Global by ROS convention (koopman_nav.nodes.topics): the rest must lie under the namespace.
-GLOBAL_TOPICS = {'/rosout', '/parameter_events', '/clock', '/tf', '/tf_static'}
+# Global by ROS convention (koopman_nav.nodes.topics): the rest must lie under the namespace,
+# /tf and /tf_static too once remapped as the launch file and the launcher start the nodes.
+GLOBAL_TOPICS = {'/rosout', '/parameter_events', '/clock'}
 
 
 def test_every_topic_service_and_node_lies_under_the_namespace(context):
@@ -22,8 +23,12 @@ def test_every_topic_service_and_node_lies_under_the_namespace(context):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
+    from koopman_nav.nodes.topics import TF_REMAPPINGS
+
+    remaps = [arg for source, target in TF_REMAPPINGS for arg in ('-r', f'{source}:={target}')]
+
     def make(node_type, *overrides):
-        return node_type(context=context, namespace=NAMESPACE,
+        return node_type(context=context, namespace=NAMESPACE, cli_args=['--ros-args', *remaps],
                          parameter_overrides=list(overrides))
 
     nodes = [make(SimulatorNode, Parameter('scenario', value=str(SCENARIO)),
