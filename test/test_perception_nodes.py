@@ -138,6 +138,43 @@ def test_perception_node_reads_a_driver_layout_cloud(context):
     assert plain.shape[0] >= 2 and np.array_equal(read, plain)
 
 
+def test_a_scan_waiting_for_its_odometry_is_one_cycle_not_two(context):
+    """
+    Check that a scan published before its odometry counts as one cycle, when it is processed.
+
+    The scan waits in the node's queue until the odometry of its instant arrives; the cycle
+    times hold that one processing, not also the cheap enqueue (which would halve the p50).
+    """
+    perception = PerceptionNode(context=context)
+    probe = rclpy.create_node('probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    for node in (perception, probe):
+        executor.add_node(node)
+    detections = []
+    probe.create_subscription(PointCloud2, '/obstacles/detections', detections.append,
+                              STATE_QOS)
+    clouds = probe.create_publisher(PointCloud2, '/lidar/points', SENSOR_QOS)
+    odom = probe.create_publisher(Odometry, '/uav/odom', STATE_QOS)
+    scan = World(load_scenario(SCENARIO), seed=1).lidar_scan()
+    try:
+        spin_until(executor, lambda: (clouds.get_subscription_count() > 0
+                                      and odom.get_subscription_count() > 0
+                                      and probe.count_publishers('/obstacles/detections')),
+                   'the topics to match')
+        clouds.publish(conv.points_to_cloud(scan.points, 'lidar', 1.0))
+        spin_until(executor, lambda: len(perception._waiting) == 1, 'the scan to wait')
+        assert perception.cycle_times.durations_s == [] and not detections
+        odom.publish(conv.odometry_from_state(scan.position, np.zeros(3), scan.orientation, 1.0))
+        spin_until(executor, lambda: len(detections) == 1, 'the detections')
+    finally:
+        executor.shutdown()
+        for node in (probe, perception):
+            node.destroy_node()
+    assert len(perception.cycle_times.durations_s) == 1
+    stages = perception.cycle_times.series_s('stage.convert')
+    assert len(stages) == 1 and perception.cycle_times.durations_s[0] >= stages[0]
+
+
 def _feed_tracker(context, with_odometry):
     """
     Feed the tracker node an obstacle out of the beams and return its Tracker afterwards.

@@ -80,19 +80,25 @@ class PerceptionNode(Node):
             return
         while self._waiting and stamp_s >= conv.stamp_to_seconds(
                 self._waiting[0][0].header.stamp):
-            with self.cycle_times.measure():
-                self._detect(*self._waiting.popleft(), may_wait=False)
+            self._timed_detect(*self._waiting.popleft(), may_wait=False)
 
     def _on_cloud(self, msg: PointCloud2, info) -> None:  # two arguments: the message info too
-        with self.cycle_times.measure():
-            self._detect(msg, source_ns(info))
+        self._timed_detect(msg, source_ns(info))
+
+    def _timed_detect(self, msg: PointCloud2, source: int | None = None,
+                      may_wait: bool = True) -> None:
+        """Detect in one scan; a scan processed is one cycle (queued or refused ones are not)."""
+        start, cpu = time.perf_counter(), time.thread_time()
+        if self._detect(msg, source, may_wait):
+            self.cycle_times.add_cycle(time.perf_counter() - start, time.thread_time() - cpu)
 
     def _detect(self, msg: PointCloud2, source: int | None = None,
-                may_wait: bool = True) -> None:
+                may_wait: bool = True) -> bool:
+        """Return True when the scan was processed (False: refused, or queued for its pose)."""
         if msg.header.frame_id != self._lidar_frame:
             self._warn(f'rejected a cloud in frame {msg.header.frame_id!r}: the LiDAR frame is '
                        f'{self._lidar_frame!r}')
-            return
+            return False
         stamp_s = conv.stamp_to_seconds(msg.header.stamp)
         pose = self._poses.at(stamp_s)
         newest_s = self._poses.last_stamp_s
@@ -104,11 +110,11 @@ class PerceptionNode(Node):
                            'odometry')
                 self._waiting.popleft()
             self._waiting.append((msg, source))
-            return
+            return False
         if pose is None:
             self._warn(f'skipped a scan: no /uav/odom within {self._max_pose_age_s} s of '
                        f'its stamp {stamp_s:.3f} s')
-            return
+            return False
         record = self.cycle_times.record
         start = time.perf_counter()
         try:
@@ -122,7 +128,7 @@ class PerceptionNode(Node):
             found = detect(points, pose, self.config)
         except ValueError as error:
             self._warn(f'skipped a malformed cloud: {error}')
-            return
+            return False
         for stage, seconds in found.stats.stage_times_s.items():
             record(self._stage_names[stage], seconds)
         start = time.perf_counter()
@@ -132,6 +138,7 @@ class PerceptionNode(Node):
         record('stage.publish', time.perf_counter() - start)
         if source is not None:
             record('share', (wall_ns() - source) * 1e-9)
+        return True
 
 
 def main(args: list[str] | None = None) -> None:
