@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.sparse import coo_matrix
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
@@ -54,10 +54,14 @@ def dbscan_labels(points: ArrayLike, eps: float, min_points: int) -> NDArray[np.
     core_of = np.append(core, False)  # core_of[N] (no neighbour) is False
     position = np.full(count + 1, -1, dtype=np.int64)
     position[core_index] = np.arange(core_index.size)
-    rows = np.broadcast_to(np.arange(count)[:, None], close.shape)
-    edges = close & core[:, None] & core_of[neighbours]
-    components = _core_components(points[core_index], eps, position[rows[edges]],
-                                  position[neighbours[edges]])
+    # The edges from each core point to its nearest core points, row by row: the rows of a
+    # CSR graph of the core points, built directly (a COO graph's conversion costs more).
+    edges = (close & core_of[neighbours])[core_index]
+    row_starts = np.zeros(core_index.size + 1, dtype=np.int64)
+    np.cumsum(edges.sum(axis=1), out=row_starts[1:])
+    graph = csr_matrix((np.ones(row_starts[-1]), position[neighbours[core_index][edges]],
+                        row_starts), shape=(core_index.size, core_index.size))
+    components = _core_components(points[core_index], eps, graph)
     # Number the clusters by their lowest-index core point (core_index is ascending).
     found, first_seen = np.unique(components, return_index=True)
     number = np.empty(components.max() + 1, dtype=np.int64)
@@ -75,13 +79,13 @@ def dbscan_labels(points: ArrayLike, eps: float, min_points: int) -> NDArray[np.
     return labels
 
 
-def _core_components(points: NDArray[np.float64], eps: float, first: NDArray[np.int64],
-                     second: NDArray[np.int64]) -> NDArray[np.int64]:
+def _core_components(points: NDArray[np.float64], eps: float, graph: csr_matrix
+                     ) -> NDArray[np.int64]:
     """
     Return the (C,) component of each core point.
 
-    Components of the graph of pairs closer than ``eps``, from the pairs (``first``,
-    ``second``) among each point's nearest neighbours.
+    Components of the graph of pairs closer than ``eps``, from ``graph`` (C, C), the edges
+    between each point and its nearest neighbours.
 
     Listing every pair is what makes DBSCAN slow on dense returns (hundreds of neighbours per
     point); the components need far fewer edges. The NEAREST_EDGES nearest neighbours within
@@ -89,12 +93,10 @@ def _core_components(points: NDArray[np.float64], eps: float, first: NDArray[np.
     checked against the points outside it near its bounding box (the nearest of them to it
     within eps joins the two), which restores every missing connection.
     """
-    count = points.shape[0]
-    graph = coo_matrix((np.ones(first.size, dtype=np.int8), (first, second)),
-                       shape=(count, count))
     found, components = connected_components(graph, directed=False)
     if found == 1:
         return components
+    count = points.shape[0]
     parent = np.arange(found)
 
     def root(node: int) -> int:
@@ -111,14 +113,16 @@ def _core_components(points: NDArray[np.float64], eps: float, first: NDArray[np.
     # Only components whose boxes, grown by eps, overlap can hold a missing pair.
     overlap = np.all((low[:, None] <= high[None]) & (low[None] <= high[:, None]), axis=2)
     pairs = np.nonzero(np.triu(overlap, 1))
+    ends = np.append(starts[1:], count)
+    trees: dict[int, cKDTree] = {}  # one tree per component, built when first needed
     for one, other in zip(pairs[0].tolist(), pairs[1].tolist()):
-        inside = sorted_points[starts[one]:starts[one] + np.count_nonzero(
-            components == one)]
-        others = points[components == other]
+        others = sorted_points[starts[other]:ends[other]]
         others = others[np.all((others >= low[one]) & (others <= high[one]), axis=1)]
         if others.size == 0 or root(one) == root(other):
             continue
-        gap, _ = cKDTree(inside).query(others, distance_upper_bound=eps)
+        if one not in trees:
+            trees[one] = cKDTree(sorted_points[starts[one]:ends[one]])
+        gap, _ = trees[one].query(others, distance_upper_bound=eps)
         if np.isfinite(gap).any():
             a, b = root(one), root(other)
             parent[max(a, b)] = min(a, b)
