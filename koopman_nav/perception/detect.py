@@ -20,7 +20,7 @@ import time
 
 from koopman_nav.perception.config import PerceptionConfig
 from koopman_nav.perception.dbscan import dbscan_labels
-from koopman_nav.perception.sphere_fit import fit_circle_xy, fit_sphere, SphereFit
+from koopman_nav.perception.sphere_fit import fit_circles_xy, fit_spheres, SphereFit
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 import open3d as o3d
@@ -172,12 +172,9 @@ def detect(points_sensor: ArrayLike, pose: Pose, config: PerceptionConfig | None
     times['clustering'] = time.perf_counter() - start
 
     start = time.perf_counter()
-    centres, radii, kinds = [], [], []
-    for cluster in clusters:
-        centre, kind = _centre(cluster, pose.position, config)
-        centres.append(centre)
-        radii.append(float(np.sqrt(np.max(np.sum((cluster - centre) ** 2, axis=1)))))
-        kinds.append(kind)
+    centres, kinds = _centres(clusters, pose.position, config)
+    radii = [float(np.sqrt(np.max(np.sum((cluster - centre) ** 2, axis=1))))
+             for cluster, centre in zip(clusters, centres)]
     fallbacks = (sum(kind != FIT_SPHERE for kind in kinds)
                  if config.centre_estimator == 'sphere_fit' else 0)
     times['fit'] = time.perf_counter() - start
@@ -255,31 +252,37 @@ def _clusters(points: NDArray[np.float64], config: PerceptionConfig
     return big, int(sum(1 for group in groups if 0 < group.shape[0] < config.min_cluster_points))
 
 
-def _centre(cluster: NDArray[np.float64], sensor: NDArray[np.float64],
-            config: PerceptionConfig) -> tuple[NDArray[np.float64], int]:
+def _centres(clusters: list[NDArray[np.float64]], sensor: NDArray[np.float64],
+             config: PerceptionConfig) -> tuple[list[NDArray[np.float64]], list[int]]:
     """
-    (centre (3,), FIT_* kind) of one cluster (K, 3).
+    Return the centre (3,) and the FIT_* kind of each cluster (K, 3).
 
     The sphere fit is used when it is well conditioned, fits within ``sphere_fit_max_rms_m``,
     is not too large and lies behind the centroid as seen from the sensor (a LiDAR sees the
     near side); else the horizontal circle fit under the same tests, at the centroid's height;
-    else the centroid.
+    else the centroid. The clusters' sphere fits are computed together, then the circle fits
+    of those that need one.
     """
-    centroid = cluster.mean(axis=0)
+    centres = [cluster.mean(axis=0) for cluster in clusters]  # the centroids
+    kinds = [FIT_CENTROID] * len(clusters)
     if config.centre_estimator == 'centroid':
-        return centroid, FIT_CENTROID
-    sphere = fit_sphere(cluster) if cluster.shape[0] >= config.sphere_fit_min_points else None
-    if sphere is not None and _plausible(sphere, centroid, sensor, config):
-        return sphere.centre, FIT_SPHERE
-    circle = fit_circle_xy(cluster)
-    if circle is not None and _plausible(circle, centroid, sensor, config):
-        return np.array([circle.centre[0], circle.centre[1], centroid[2]]), FIT_CIRCLE
-    return centroid, FIT_CENTROID
+        return centres, kinds
+    fitted = [index for index, cluster in enumerate(clusters)
+              if cluster.shape[0] >= config.sphere_fit_min_points]
+    for index, sphere in zip(fitted, fit_spheres([clusters[index] for index in fitted])):
+        if sphere is not None and _plausible(sphere, centres[index], sensor, config):
+            centres[index], kinds[index] = sphere.centre, FIT_SPHERE
+    rest = [index for index, kind in enumerate(kinds) if kind != FIT_SPHERE]
+    for index, circle in zip(rest, fit_circles_xy([clusters[index] for index in rest])):
+        if circle is not None and _plausible(circle, centres[index], sensor, config):
+            centres[index] = np.array([circle.centre[0], circle.centre[1], centres[index][2]])
+            kinds[index] = FIT_CIRCLE
+    return centres, kinds
 
 
 def _plausible(fit: SphereFit | None, centroid: NDArray[np.float64],
                sensor: NDArray[np.float64], config: PerceptionConfig) -> bool:
-    """Tell whether a sphere (3-D centre) or circle (2-D centre) fit passes _centre's tests."""
+    """Tell whether a sphere (3-D centre) or circle (2-D centre) fit passes _centres' tests."""
     if fit is None:
         return False
     dim = fit.centre.shape[0]

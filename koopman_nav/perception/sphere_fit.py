@@ -7,10 +7,17 @@ Gauss-Newton steps on the geometric residual |p - c| - r follow. A far obstacle 
 two beams only: its points lie on an arc, which a whole family of spheres fits, so the fit also
 reports its conditioning, and :func:`fit_circle_xy` (the same fit in the horizontal plane, 3
 unknowns, exact for a vertical cylinder and for a sphere's horizontal slices) is the fallback.
+
+:func:`fit_spheres` and :func:`fit_circles_xy` fit the clusters of a scan together: the
+Gauss-Newton steps of all of them run as one set of array operations (a step of one cluster is
+a handful of tiny numpy calls, whose overhead is the cost), the small per-cluster solves
+(the algebraic fit, the normal equations) stay per cluster, so each fit is the one of
+:func:`fit_sphere` to the bit.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,7 +53,7 @@ def fit_sphere(points: NDArray[np.float64]) -> SphereFit | None:
     The geometric least-squares sphere, or None when the system is singular or not finite.
 
     """
-    return _fit(points, MIN_SPHERE_POINTS)
+    return _fit_all([points], MIN_SPHERE_POINTS)[0]
 
 
 def fit_circle_xy(points: NDArray[np.float64]) -> SphereFit | None:
@@ -58,41 +65,94 @@ def fit_circle_xy(points: NDArray[np.float64]) -> SphereFit | None:
     The fit with a (2,) centre (x, y), or None when degenerate (K < 3, collinear).
 
     """
-    return _fit(np.ascontiguousarray(points[:, :2]), MIN_CIRCLE_POINTS)
+    return fit_circles_xy([points])[0]
 
 
-def _fit(points: NDArray[np.float64], min_points: int) -> SphereFit | None:
-    """Geometric least-squares hypersphere through ``points`` (K, D), D = 2 or 3."""
-    if points.shape[0] < min_points:
-        return None
-    dim = points.shape[1]
-    mean = points.mean(axis=0)
-    local = points - mean  # conditioning: fit around the cluster mean
-    design = np.column_stack([2.0 * local, np.ones(local.shape[0])])
+def fit_spheres(clusters: Sequence[NDArray[np.float64]]) -> list[SphereFit | None]:
+    """Return :func:`fit_sphere` of each of ``clusters`` (each (K, 3) [m]), fitted together."""
+    return _fit_all(clusters, MIN_SPHERE_POINTS)
+
+
+def fit_circles_xy(clusters: Sequence[NDArray[np.float64]]) -> list[SphereFit | None]:
+    """Return :func:`fit_circle_xy` of each of ``clusters`` (each (K, 3) [m]), fitted together."""
+    return _fit_all([np.ascontiguousarray(points[:, :2]) for points in clusters],
+                    MIN_CIRCLE_POINTS)
+
+
+def _fit_all(clusters: Sequence[NDArray[np.float64]], min_points: int
+             ) -> list[SphereFit | None]:
+    """
+    Return the geometric least-squares hypersphere through each cluster (K, D), D = 2 or 3.
+
+    None for a cluster of fewer than ``min_points`` or whose fit is degenerate; a fit whose
+    Gauss-Newton system becomes singular stops there (rms reported inf).
+    """
+    fits: list[SphereFit | None] = [None] * len(clusters)
+    chosen = [index for index, points in enumerate(clusters) if points.shape[0] >= min_points]
+    if not chosen:
+        return fits
+    sizes = np.array([clusters[index].shape[0] for index in chosen])
+    bounds = list(zip(np.cumsum(sizes) - sizes, np.cumsum(sizes)))  # each cluster's rows
+    owner = np.repeat(np.arange(len(chosen)), sizes)  # the cluster of each row
+    means = np.array([clusters[index].mean(axis=0) for index in chosen])
+    local = np.concatenate([clusters[index] for index in chosen]) - means[owner]
+    count, dim = local.shape  # conditioning: each cluster is fitted around its mean
+    design = np.column_stack([2.0 * local, np.ones(count)])
     target = np.einsum('ij,ij->i', local, local)
-    solution, _, rank, _ = np.linalg.lstsq(design, target, rcond=None)
-    if rank < dim + 1:
-        return None
-    centre = solution[:dim]
-    radius_sq = solution[dim] + centre @ centre
-    if not np.isfinite(radius_sq) or radius_sq <= 0.0:
-        return None
-    radius = float(np.sqrt(radius_sq))
-    condition = np.inf
+    centre = np.zeros((len(chosen), dim))
+    radius = np.zeros(len(chosen))
+    valid = np.ones(len(chosen), dtype=bool)  # not degenerate
+    for cluster, (start, stop) in enumerate(bounds):  # the algebraic fit: one solve each
+        solution, _, rank, _ = np.linalg.lstsq(design[start:stop], target[start:stop],
+                                               rcond=None)
+        centre[cluster] = solution[:dim]
+        radius_sq = solution[dim] + solution[:dim] @ solution[:dim]
+        if rank < dim + 1 or not np.isfinite(radius_sq) or radius_sq <= 0.0:
+            valid[cluster] = False
+        else:
+            radius[cluster] = np.sqrt(radius_sq)
+    condition = np.full(len(chosen), np.inf)
+    singular = np.zeros(len(chosen), dtype=bool)  # stopped on a singular system
+    stepping = valid.copy()
     for _ in range(GAUSS_NEWTON_STEPS):
-        offsets = local - centre
+        if not stepping.any():
+            break
+        offsets = local - centre[owner]
         distances = np.linalg.norm(offsets, axis=1)
-        if np.any(distances == 0.0):
-            return None
-        jacobian = np.column_stack([-offsets / distances[:, None], -np.ones(local.shape[0])])
-        normal = jacobian.T @ jacobian
-        condition = float(np.linalg.cond(normal))
-        if not np.isfinite(condition) or condition > MAX_CONDITION:
-            return SphereFit(centre + mean, radius, np.inf, condition)
-        step = np.linalg.solve(normal, jacobian.T @ (radius - distances))
-        centre = centre + step[:dim]
-        radius = radius + float(step[dim])
-    residual = np.linalg.norm(local - centre, axis=1) - radius
-    if not np.isfinite(radius) or radius <= 0.0:
-        return None
-    return SphereFit(centre + mean, radius, float(np.sqrt(np.mean(residual ** 2))), condition)
+        on_centre = np.zeros(len(chosen), dtype=bool)
+        on_centre[owner[distances == 0.0]] = True
+        valid &= ~(stepping & on_centre)
+        stepping &= ~on_centre
+        with np.errstate(divide='ignore', invalid='ignore'):  # rows of clusters not stepping
+            jacobian = np.column_stack([-offsets / distances[:, None], -np.ones(count)])
+        residual = radius[owner] - distances
+        active = np.flatnonzero(stepping)
+        # The normal equations per cluster; their conditioning and solves in one call each.
+        normals = np.array([jacobian[start:stop].T @ jacobian[start:stop]
+                            for start, stop in (bounds[cluster] for cluster in active)])
+        gradients = np.array([jacobian[start:stop].T @ residual[start:stop]
+                              for start, stop in (bounds[cluster] for cluster in active)])
+        condition[active] = np.linalg.cond(normals)
+        solvable = np.isfinite(condition[active]) & (condition[active] <= MAX_CONDITION)
+        singular[active[~solvable]] = True
+        stepping[active[~solvable]] = False
+        if solvable.any():
+            steps = np.linalg.solve(normals[solvable], gradients[solvable, :, None])[:, :, 0]
+            centre[active[solvable]] += steps[:, :dim]
+            radius[active[solvable]] += steps[:, dim]
+    distances = np.linalg.norm(local - centre[owner], axis=1)
+    for cluster, index in enumerate(chosen):
+        if not valid[cluster]:
+            continue
+        if singular[cluster]:
+            fits[index] = SphereFit(centre[cluster] + means[cluster], float(radius[cluster]),
+                                    np.inf, float(condition[cluster]))
+            continue
+        if not np.isfinite(radius[cluster]) or radius[cluster] <= 0.0:
+            continue
+        start, stop = bounds[cluster]
+        residual = distances[start:stop] - radius[cluster]
+        fits[index] = SphereFit(centre[cluster] + means[cluster], float(radius[cluster]),
+                                float(np.sqrt(np.mean(residual ** 2))),
+                                float(condition[cluster]))
+    return fits
