@@ -114,19 +114,22 @@ def _fit_all(clusters: Sequence[NDArray[np.float64]], min_points: int
     condition = np.full(len(chosen), np.inf)
     singular = np.zeros(len(chosen), dtype=bool)  # stopped on a singular system
     stepping = valid.copy()
+    jacobian = np.empty((count, dim + 1))  # of the geometric residual |p - c| - r
+    jacobian[:, dim] = -1.0
     for _ in range(GAUSS_NEWTON_STEPS):
-        if not stepping.any():
-            break
-        offsets = local - centre[owner]
-        distances = np.linalg.norm(offsets, axis=1)
-        on_centre = np.zeros(len(chosen), dtype=bool)
-        on_centre[owner[distances == 0.0]] = True
-        valid &= ~(stepping & on_centre)
-        stepping &= ~on_centre
-        with np.errstate(divide='ignore', invalid='ignore'):  # rows of clusters not stepping
-            jacobian = np.column_stack([-offsets / distances[:, None], -np.ones(count)])
-        residual = radius[owner] - distances
+        towards = centre[owner] - local  # from each point to its cluster's centre
+        distances = np.linalg.norm(towards, axis=1)
+        if (distances == 0.0).any():  # a point on the centre: that fit is degenerate
+            on_centre = np.zeros(len(chosen), dtype=bool)
+            on_centre[owner[distances == 0.0]] = True
+            valid &= ~(stepping & on_centre)
+            stepping &= ~on_centre
         active = np.flatnonzero(stepping)
+        if active.size == 0:
+            break
+        with np.errstate(divide='ignore', invalid='ignore'):  # rows of clusters not stepping
+            np.divide(towards, distances[:, None], out=jacobian[:, :dim])
+        residual = radius[owner] - distances
         # The normal equations per cluster; their conditioning and solves in one call each.
         normals = np.array([jacobian[start:stop].T @ jacobian[start:stop]
                             for start, stop in (bounds[cluster] for cluster in active)])
