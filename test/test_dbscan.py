@@ -44,3 +44,31 @@ def test_labels_are_open3d_s_on_dense_touching_surfaces():
 def test_empty_and_too_few_points():
     assert dbscan_labels(np.zeros((0, 3)), 0.7, 3).shape == (0,)
     np.testing.assert_array_equal(dbscan_labels(np.zeros((2, 3)), 0.7, 3), [-1, -1])
+
+
+def test_labels_are_open3d_s_on_the_paper_mission_s_scans():
+    """Check the labels on what detect() clusters: scans above the ground, voxelised when many."""
+    from pathlib import Path
+
+    from koopman_nav.perception import PerceptionConfig, Pose
+    from koopman_nav.perception.detect import _ground_plane
+    from koopman_nav.sim import load_scenario, World
+
+    config = PerceptionConfig()
+    scenario = load_scenario(Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
+                             / 'paper_three_movers.yaml')
+    world = World(scenario, seed=3)
+    for _ in range(6):
+        for _ in range(40):
+            world.step(np.array([1.0, 0.0, 0.0]), 0.01)
+        scan = world.lidar_scan()
+        pose = Pose(scan.position, scan.orientation)
+        points = scan.points @ pose.rotation().T + pose.position
+        plane = _ground_plane(points, pose.position, config)
+        if plane is not None:
+            points = points[points @ plane[:3] + plane[3] > config.ground_distance_threshold_m]
+        for cloud in (points, np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(
+                points)).voxel_down_sample(config.voxel_size_m).points)):
+            np.testing.assert_array_equal(
+                dbscan_labels(cloud, config.cluster_eps_m, config.cluster_min_neighbours),
+                _open3d_labels(cloud, config.cluster_eps_m, config.cluster_min_neighbours))

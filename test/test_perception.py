@@ -6,6 +6,10 @@ from pathlib import Path
 
 from koopman_nav.perception import (detect, FIT_CENTROID, fit_circle_xy, fit_sphere,
                                     PerceptionConfig, Pose)
+from koopman_nav.perception.detect import _clusters, _ground_plane
+from koopman_nav.perception.sphere_fit import (fit_circles_xy, fit_spheres, GAUSS_NEWTON_STEPS,
+                                               MAX_CONDITION, MIN_CIRCLE_POINTS,
+                                               MIN_SPHERE_POINTS, SphereFit)
 from koopman_nav.sim import load_scenario, World
 import numpy as np
 import pytest
@@ -222,3 +226,69 @@ def test_driver_layouts_give_the_detections_of_the_plain_cloud(rng, layout):
                 CENTRE_BOUND_M)
             checked += 1
     assert checked >= 3
+
+
+def _reference_fit(points, min_points):
+    """Fit one cluster as the sphere fit did before the clusters were fitted together."""
+    if points.shape[0] < min_points:
+        return None
+    dim = points.shape[1]
+    mean = points.mean(axis=0)
+    local = points - mean
+    design = np.column_stack([2.0 * local, np.ones(local.shape[0])])
+    target = np.einsum('ij,ij->i', local, local)
+    solution, _, rank, _ = np.linalg.lstsq(design, target, rcond=None)
+    if rank < dim + 1:
+        return None
+    centre = solution[:dim]
+    radius_sq = solution[dim] + centre @ centre
+    if not np.isfinite(radius_sq) or radius_sq <= 0.0:
+        return None
+    radius = float(np.sqrt(radius_sq))
+    condition = np.inf
+    for _ in range(GAUSS_NEWTON_STEPS):
+        offsets = local - centre
+        distances = np.linalg.norm(offsets, axis=1)
+        if np.any(distances == 0.0):
+            return None
+        jacobian = np.column_stack([-offsets / distances[:, None], -np.ones(local.shape[0])])
+        normal = jacobian.T @ jacobian
+        condition = float(np.linalg.cond(normal))
+        if not np.isfinite(condition) or condition > MAX_CONDITION:
+            return SphereFit(centre + mean, radius, np.inf, condition)
+        step = np.linalg.solve(normal, jacobian.T @ (radius - distances))
+        centre = centre + step[:dim]
+        radius = radius + float(step[dim])
+    residual = np.linalg.norm(local - centre, axis=1) - radius
+    if not np.isfinite(radius) or radius <= 0.0:
+        return None
+    return SphereFit(centre + mean, radius, float(np.sqrt(np.mean(residual ** 2))), condition)
+
+
+def _same_fit(one, other):
+    if one is None or other is None:
+        return one is None and other is None
+    return bool(np.array_equal(one.centre, other.centre) and one.radius == other.radius
+                and one.rms_m == other.rms_m and one.condition == other.condition)
+
+
+def test_clusters_fitted_together_are_the_per_cluster_fits_to_the_bit(rng):
+    config = PerceptionConfig()
+    batches = [[rng.normal(size=(count, 3)) for count in (1, 3, 4, 5, 9, 40)],
+               [np.zeros((6, 3)), rng.normal(size=(12, 3))],  # degenerate next to a fit
+               [np.column_stack([np.arange(6.0), np.zeros(6), np.zeros(6)])]]  # collinear
+    for scan, _ in _scans('paper_three_movers', 8):
+        pose = Pose(scan.position, scan.orientation)
+        points = scan.points @ pose.rotation().T + pose.position
+        plane = _ground_plane(points, pose.position, config)
+        if plane is not None:
+            points = points[points @ plane[:3] + plane[3] > config.ground_distance_threshold_m]
+        batches.append(_clusters(points, config)[0])
+    assert sum(map(len, batches)) > 20
+    for clusters in batches:
+        for fitted, reference in ((fit_spheres(clusters), MIN_SPHERE_POINTS),
+                                  (fit_circles_xy(clusters), MIN_CIRCLE_POINTS)):
+            dim = 3 if reference == MIN_SPHERE_POINTS else 2
+            for cluster, fit in zip(clusters, fitted, strict=True):
+                expected = _reference_fit(np.ascontiguousarray(cluster[:, :dim]), reference)
+                assert _same_fit(fit, expected), (fit, expected)
