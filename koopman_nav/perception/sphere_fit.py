@@ -8,11 +8,12 @@ two beams only: its points lie on an arc, which a whole family of spheres fits, 
 reports its conditioning, and :func:`fit_circle_xy` (the same fit in the horizontal plane, 3
 unknowns, exact for a vertical cylinder and for a sphere's horizontal slices) is the fallback.
 
-:func:`fit_spheres` and :func:`fit_circles_xy` fit the clusters of a scan together: the
-Gauss-Newton steps of all of them run as one set of array operations (a step of one cluster is
-a handful of tiny numpy calls, whose overhead is the cost), the small per-cluster solves
-(the algebraic fit, the normal equations) stay per cluster, so each fit is the one of
-:func:`fit_sphere` to the bit.
+:func:`fit_spheres` and :func:`fit_circles_xy` fit the clusters of a scan together: a
+Gauss-Newton step of one cluster is a handful of tiny numpy calls, whose overhead is the cost,
+so the steps of all clusters run as one set of array operations, with one conditioning and one
+solve call for the stack of their normal equations. The algebraic fit and the products of the
+normal equations stay per cluster, so each fit is the one of the cluster fitted alone, to the
+bit (``test/test_perception.py`` compares them with the per-cluster code).
 """
 
 from __future__ import annotations
