@@ -217,8 +217,10 @@ class ObstaclePredictors:
             steps = self.horizon_steps + lag
             reason = None
             method = self.pipeline.predictor
+            radius = None
             if method == 'koopman':
-                future = state.predictor.predict(steps)
+                koopman = state.predictor.forecast(steps)  # the positions and their radius
+                future, radius = koopman.positions, koopman.radius
                 reason = state.predictor.fallback_reason
             elif method == 'constant_velocity':
                 future = constant_velocity_forecast(
@@ -233,8 +235,7 @@ class ObstaclePredictors:
                 self.nonfinite_predictions += 1
                 rollout = np.repeat(history[-1:], self.horizon_steps + 1, axis=0)
             uncertainty = None
-            if method == 'koopman' and self.pipeline.uncertainty_margin > 0.0:
-                radius = state.predictor.radius(steps)
+            if radius is not None and self.pipeline.uncertainty_margin > 0.0:
                 widths = np.concatenate([[0.0], radius])[lag:lag + self.horizon_steps + 1]
                 widths = self.pipeline.uncertainty_margin * widths
                 uncertainty = widths if np.all(np.isfinite(widths)) else None

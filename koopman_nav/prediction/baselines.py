@@ -7,10 +7,26 @@ The constant-velocity baseline, also the Koopman predictor's fallback.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 from numpy.typing import NDArray
+
+
+@functools.lru_cache(maxsize=64)
+def _mean_and_slope_rows(count: int, ts: float) -> tuple[NDArray[np.float64], float]:
+    """
+    Return the (2, count) rows of the mean and the velocity of a line fit, and the mean time.
+
+    For ``count`` samples ``ts`` apart, the newest at time 0: the least-squares line through
+    them is linear in the samples, so the fit is one cached matrix product.
+    """
+    times = (np.arange(count) - (count - 1)) * ts
+    centred = times - times.mean()
+    rows = np.vstack([np.full(count, 1.0 / count), centred / (centred @ centred)])
+    rows.setflags(write=False)
+    return rows, float(times.mean())
 
 
 def constant_velocity_forecast(history: NDArray[np.float64], steps: int, ts: float, *,
@@ -37,12 +53,10 @@ def constant_velocity_forecast(history: NDArray[np.float64], steps: int, ts: flo
     count = recent.shape[0]
     if count < 2:
         return np.repeat(recent[-1:], steps, axis=0)
-    times = (np.arange(count) - (count - 1)) * ts
-    centred_t = times - times.mean()
-    mean_position = recent.mean(axis=0)
-    velocity = centred_t @ (recent - mean_position) / (centred_t @ centred_t)
-    speed = float(np.linalg.norm(velocity))
+    rows, mean_time = _mean_and_slope_rows(count, ts)
+    mean_position, velocity = rows @ recent
+    speed = math.sqrt(float(velocity @ velocity))
     if speed > max_speed_m_s:
         velocity *= max_speed_m_s / speed
-    position_now = mean_position - velocity * times.mean()
+    position_now = mean_position - velocity * mean_time
     return position_now + ts * np.arange(1, steps + 1)[:, None] * velocity

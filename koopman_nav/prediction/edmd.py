@@ -49,7 +49,8 @@ class KoopmanModel:
     lift, lags, rollout_mode: what the fit used.
     origin: (3,) position [m] subtracted from every position before the fit.
     singular_values: singular values of the snapshot matrix, largest first.
-    reduced: (M, E, e, C) of the reduced rollout (see :func:`_reduced_rollout`), or None.
+    reduced: (M, [[E, e], [0, 1]], [C, 0]) of the reduced rollout (see
+        :func:`_reduced_rollout`), or None.
 
     """
 
@@ -93,6 +94,11 @@ class KoopmanModel:
     def rollout_offset(self) -> NDArray[np.float64]:
         """Return g (n_s,) of the one-step rollout map."""
         return self._rollout_map[1]
+
+    @functools.cached_property
+    def _position_maps(self) -> dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        """Return the rollout maps of :func:`_position_map` built so far, by horizon."""
+        return {}
 
     @property
     def spectral_radius(self) -> float:
@@ -291,25 +297,28 @@ def _rollout_map(operator: NDArray[np.float64], lift: LinearLift, lags: tuple[in
 def _reduced_rollout(u: NDArray[np.float64], w: NDArray[np.float64], lift: LinearLift
                      ) -> tuple[NDArray[np.float64], ...]:
     """
-    (M, E, e, C) of the reduced rollout on w_mu = W^T psi(theta_mu).
+    (M, [[E, e], [0, 1]], [C, 0]) of the reduced rollout on w_mu = W^T psi(theta_mu).
 
     From K = u w^T: theta' = P u w (P the first n_theta rows), so w' = W^T psi(theta') =
     W^T (L P u w + c) = R w + h, with w_0 = E theta_0 + e and positions p = C w. M is the
-    augmented [[R, h], [0, 1]] that :func:`_affine_orbit` raises to powers.
+    augmented [[R, h], [0, 1]] that :func:`_orbit_readout` raises to powers; the other two
+    act on the augmented [theta_0; 1] and [w; 1].
     """
     encoder = w.T @ lift.matrix
     encoder_offset = w.T @ lift.offset
-    return (_augmented(encoder @ u[:lift.state_dim], encoder_offset), encoder, encoder_offset,
-            u[:3])
+    readout = np.zeros((3, u.shape[1] + 1))
+    readout[:, :-1] = u[:3]
+    return (_augmented(encoder @ u[:lift.state_dim], encoder_offset),
+            _augmented(encoder, encoder_offset), readout)
 
 
 def _augmented(matrix: NDArray[np.float64], offset: NDArray[np.float64]) -> NDArray[np.float64]:
     """Return [[A, b], [0, 1]]: the affine map x' = A x + b as one linear map on [x; 1]."""
-    size = matrix.shape[0]
-    augmented = np.zeros((size + 1, size + 1))
-    augmented[:size, :size] = matrix
-    augmented[:size, size] = offset
-    augmented[size, size] = 1.0
+    rows, columns = matrix.shape
+    augmented = np.zeros((rows + 1, columns + 1))
+    augmented[:rows, :columns] = matrix
+    augmented[:rows, columns] = offset
+    augmented[rows, columns] = 1.0
     return augmented
 
 
@@ -322,27 +331,50 @@ def rollout_state(smoothed: NDArray[np.float64], model: KoopmanModel, config: Ko
     return (smoothed[::-1][:max(lags) + 1] - model.origin).reshape(-1)
 
 
-def _affine_orbit(augmented: NDArray[np.float64], start: NDArray[np.float64], count: int
-                  ) -> NDArray[np.float64]:
+def _orbit_readout(augmented: NDArray[np.float64], readout: NDArray[np.float64], count: int
+                   ) -> NDArray[np.float64]:
     """
-    States x_0 .. x_{count-1} (as columns) of x' = A x + b from x_0 = start, by doubling.
+    Rows [R; R M; R M^2; ...; R M^(count - 1)] (3 count, n + 1) of readout R (3, n + 1).
 
-    With the augmented M = [[A, b], [0, 1]], the states m .. 2m - 1 are M^m times the states
-    0 .. m - 1: log2(count) matrix products instead of count dependent steps.
+    By doubling: with M^m, the blocks m .. 2m - 1 are the blocks 0 .. m - 1 times M^m, so
+    log2(count) matrix products instead of count dependent steps.
     """
-    size = augmented.shape[0] - 1
-    states = np.append(start, 1.0)[:, None]
+    blocks = readout
     power = augmented
-    while states.shape[1] < count:
-        states = np.hstack([states, power @ states])
-        if states.shape[1] < count:
+    while blocks.shape[0] < 3 * count:
+        blocks = np.concatenate((blocks, blocks @ power))
+        if blocks.shape[0] < 3 * count:
             power = power @ power
-    return states[:size, :count]
+    return blocks[:3 * count]
 
 
 # A full rollout state up to this size is rolled out by doubling; above it (the long 'shift'
 # state) squaring the matrix costs more than stepping.
 _DOUBLING_MAX_STATE = 40
+
+
+def _position_map(model: KoopmanModel, steps: int
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """
+    Return (A, b): the positions after 1 .. ``steps`` rollout steps are (A s + b) (3 steps,).
+
+    Relative to the origin, row-major. The rollout is affine in its start state s, so a fit's map is
+    built once per horizon and each prediction is then one matrix-vector product
+    (docs/design/prediction.md, "Rollout map"): the reduced fits' positions C w_mu, mu = 0 ..
+    steps - 1, from [w_0; 1] = [[E, e], [0, 1]] [s; 1]; the full ones' the first rows of
+    [[F, g], [0, 1]]^mu [s; 1], mu = 1 .. steps.
+    """
+    maps = model._position_maps
+    cached = maps.get(steps)
+    if cached is None:
+        if model.reduced is not None:
+            augmented, encoder, readout = model.reduced
+            affine = _orbit_readout(augmented, readout, steps) @ encoder
+        else:
+            augmented = _augmented(model.rollout_matrix, model.rollout_offset)
+            affine = _orbit_readout(augmented, augmented[:3], steps)
+        cached = maps[steps] = affine[:, :-1], affine[:, -1]
+    return cached
 
 
 def rollout(model: KoopmanModel, state: NDArray[np.float64], steps: int) -> NDArray[np.float64]:
@@ -360,21 +392,15 @@ def rollout(model: KoopmanModel, state: NDArray[np.float64], steps: int) -> NDAr
 
 def _rollout_positions(model: KoopmanModel, state: NDArray[np.float64], steps: int
                        ) -> NDArray[np.float64]:
-    if model.reduced is not None:
-        augmented, encoder, encoder_offset, readout = model.reduced
-        orbit = _affine_orbit(augmented, encoder @ state + encoder_offset, steps)
-        predictions = (readout @ orbit).T + model.origin
-    elif state.size <= _DOUBLING_MAX_STATE:
-        orbit = _affine_orbit(_augmented(model.rollout_matrix, model.rollout_offset), state,
-                              steps + 1)
-        predictions = orbit[:3, 1:].T + model.origin
-    else:
-        predictions = np.empty((steps, 3))
-        matrix, offset = model.rollout_matrix, model.rollout_offset
-        for step in range(steps):
-            state = matrix @ state + offset
-            predictions[step] = state[:3]
-        predictions += model.origin
+    if model.reduced is not None or state.size <= _DOUBLING_MAX_STATE:
+        matrix, offset = _position_map(model, steps)
+        return (matrix @ state + offset).reshape(steps, 3) + model.origin
+    predictions = np.empty((steps, 3))
+    matrix, offset = model.rollout_matrix, model.rollout_offset
+    for step in range(steps):
+        state = matrix @ state + offset
+        predictions[step] = state[:3]
+    predictions += model.origin
     return predictions
 
 

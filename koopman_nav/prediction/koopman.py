@@ -32,7 +32,7 @@ from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.edmd import FitError, KoopmanModel
 from koopman_nav.prediction.mixture import baseline_forecasts, noise_variance, OnlineMixture
 from koopman_nav.prediction.selection import (fit_ranked, PREFERS_CV, roll, select_config,
-                                              Selection, smoothed_window)
+                                              Selection, smoothed_tail)
 from koopman_nav.prediction.streaming import _limit_steps, _SampleBuffer
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -173,6 +173,7 @@ class KoopmanPredictor:
     _mixture: OnlineMixture = field(init=False, repr=False)
     _experts: tuple[str, ...] = field(default=(), init=False, repr=False)
     _noise_variance: float | None = field(default=None, init=False, repr=False)
+    _resampled: NDArray[np.float64] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         config = self.config
@@ -206,6 +207,7 @@ class KoopmanPredictor:
     def reset(self) -> None:
         """Forget the history, the fit and the selection."""
         self._samples.clear()
+        self._resampled = None
         self.model = None
         self.selection = None
         self._fit_config = None
@@ -237,6 +239,7 @@ class KoopmanPredictor:
     def _append(self, t: float, position: NDArray[np.float64]) -> None:
         """Append a validated sample and score the kept forecasts that it completes."""
         self._samples.append(t, position)
+        self._resampled = None
         self._mixture.observe(t, position)
 
     def _preload(self, positions: NDArray[np.float64]) -> None:
@@ -244,6 +247,7 @@ class KoopmanPredictor:
         for index in range(max(0, positions.shape[0] - self._samples._capacity),
                            positions.shape[0]):
             self._samples.append(index * self.config.ts, positions[index])
+        self._resampled = None
 
     def history(self) -> NDArray[np.float64]:
         """
@@ -254,6 +258,13 @@ class KoopmanPredictor:
         return self._history().copy()
 
     def _history(self) -> NDArray[np.float64]:
+        """:meth:`history` without the copy (read-only), resampled once per new sample."""
+        if self._resampled is None:
+            self._resampled = self._resample()
+            self._resampled.setflags(write=False)
+        return self._resampled
+
+    def _resample(self) -> NDArray[np.float64]:
         rows = self._samples.rows
         times, positions = rows[:, 0], rows[:, 1:]
         ts = self.config.ts
@@ -351,7 +362,7 @@ class KoopmanPredictor:
             reason = self.fallback_reason or 'no usable fit'
             return _fallback(history, steps, config, reason)
         try:
-            predictions = roll(self.model, smoothed_window(history, config), steps, config)
+            predictions = roll(self.model, smoothed_tail(history, config), steps, config)
         except FitError as error:
             self.fallback_reason = f'unusable rollout: {error}'
             return _fallback(history, steps, config, self.fallback_reason)

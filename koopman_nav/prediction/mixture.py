@@ -136,6 +136,17 @@ def _high_pass(window: int, polyorder: int) -> tuple[NDArray[np.float64], float]
     return kernel, float(kernel @ kernel)
 
 
+@functools.lru_cache(maxsize=64)
+def _high_pass_matrix(length: int, window: int, polyorder: int) -> NDArray[np.float64]:
+    """(length - window + 1, length) banded matrix: row i applies the kernel to rows i.. i + w."""
+    kernel, _ = _high_pass(window, polyorder)
+    matrix = np.zeros((length - window + 1, length))
+    for row in range(matrix.shape[0]):
+        matrix[row, row:row + window] = kernel
+    matrix.setflags(write=False)
+    return matrix
+
+
 def noise_variance(history: NDArray[np.float64], window: int, polyorder: int) -> float:
     """
     Robust per-axis variance [m^2] of the measurement noise in ``history`` (N, 3).
@@ -146,9 +157,18 @@ def noise_variance(history: NDArray[np.float64], window: int, polyorder: int) ->
     """
     if window < polyorder + 2 or history.shape[0] < window:
         return 0.0
-    kernel, gain = _high_pass(window, polyorder)
-    residual = np.lib.stride_tricks.sliding_window_view(history, window, axis=0) @ kernel
-    return float(np.median(residual * residual)) / (gain * _CHI2_1_MEDIAN)
+    _, gain = _high_pass(window, polyorder)
+    residual = _high_pass_matrix(history.shape[0], window, polyorder) @ history
+    return _median((residual * residual).ravel()) / (gain * _CHI2_1_MEDIAN)
+
+
+def _median(values: NDArray[np.float64]) -> float:
+    """Return ``np.median`` of a 1-D array by one partial sort (np.median's overhead is more)."""
+    middle = values.size // 2
+    if values.size % 2:
+        return float(np.partition(values, middle)[middle])
+    lower, upper = np.partition(values, (middle - 1, middle))[middle - 1:middle + 1]
+    return float((lower + upper) / 2.0)
 
 
 @functools.lru_cache(maxsize=64)
@@ -180,8 +200,12 @@ class OnlineMixture:
         self.prior_speed_m_s = prior_speed_m_s
         self.adaptation, self.noise_factor = adaptation, noise_factor
         self._issued = np.full((steps, steps), np.inf)
-        self._forecasts = np.zeros((steps, experts, steps, 3))
-        self._combined = np.zeros((steps, steps, 3))
+        # What was predicted at the origin of each slot for each step: the experts, then their
+        # combination. Row slot * steps + mu - 1 of the flat view is (slot, step mu), so the
+        # forecasts a sample scores are one gather.
+        self._kept = np.zeros((steps, steps, experts + 1, 3))
+        self._kept_rows = self._kept.reshape(steps * steps, experts + 1, 3)
+        self._issued_rows = self._issued.reshape(steps * steps)
         self._origins = np.full(steps, _NEVER)
         self._step_index = np.arange(steps)
         self.reset()
@@ -214,8 +238,9 @@ class OnlineMixture:
         if newest != t:  # a new origin: take the next slot
             self._slot = (self._slot + 1) % self.steps
             self._origins[self._slot] = t
-        self._forecasts[self._slot] = forecasts[:, :self.steps]
-        self._combined[self._slot] = combined[:self.steps]
+        kept = self._kept[self._slot]
+        kept[:, :-1] = forecasts[:, :self.steps].transpose(1, 0, 2)
+        kept[:, -1] = combined[:self.steps]
         if self.adaptation:  # the radius issued now, in measurement space like the residuals
             self.radius(self.steps, self._cached_noise)
             self._issued[self._slot] = self._cached_measured
@@ -224,26 +249,29 @@ class OnlineMixture:
         """Score the kept forecasts whose step mu lands on the sample at t."""
         lags = (t - self._origins) / self.ts
         rounded = np.rint(lags)
-        slots = np.flatnonzero((rounded >= 1) & (rounded <= self.steps)
-                               & (np.abs(lags - rounded) < _LAG_TOLERANCE))
+        due = np.abs(lags - rounded) < _LAG_TOLERANCE
+        due &= (rounded >= 1) & (rounded <= self.steps)
+        slots = np.flatnonzero(due)
         if slots.size == 0:
             return
         steps = rounded[slots].astype(int) - 1
-        errors = self._forecasts[slots, :, steps] - position  # (n, E, 3)
-        self.loss[:, steps] *= self.forgetting
-        self.loss[:, steps] += np.einsum('nej,nej->en', errors, errors)
+        rows = slots * self.steps + steps
+        errors = self._kept_rows[rows] - position  # (n, E + 1, 3)
+        squared = np.einsum('nej,nej->ne', errors, errors)
+        self.loss[:, steps] = self.forgetting * self.loss[:, steps] + squared[:, :-1].T
         self.evidence[steps] = self.forgetting * self.evidence[steps] + 1.0
-        residual = self._combined[slots, steps] - position
-        residual = np.sqrt(np.einsum('nj,nj->n', residual, residual))
-        self._residuals[steps, self._residual_next[steps]] = residual
+        residual = np.sqrt(squared[:, -1])  # of the combination
+        following = self._residual_next[steps]
+        self._residuals[steps, following] = residual
         if self.adaptation:  # adaptive conformal inference: a miss raises the level, a hit
-            issued = self._issued[slots, steps]  # lowers it, so misses tend to 1 - coverage
+            issued = self._issued_rows[rows]  # lowers it, so misses tend to 1 - coverage
             tracked = np.isfinite(issued)
-            missed = (residual > issued).astype(float)
-            self.levels[steps[tracked]] = np.clip(
-                self.levels[steps[tracked]] + self.adaptation
-                * (missed[tracked] - (1.0 - self.coverage)), 0.0, 1.0)
-        self._residual_next[steps] = (self._residual_next[steps] + 1) % self.window
+            adapted = steps[tracked]
+            missed = (residual[tracked] > issued[tracked]).astype(float)
+            self.levels[adapted] = np.minimum(np.maximum(
+                self.levels[adapted] + self.adaptation * (missed - (1.0 - self.coverage)), 0.0),
+                1.0)
+        self._residual_next[steps] = (following + 1) % self.window
         self._residual_count[steps] = np.minimum(self._residual_count[steps] + 1, self.window)
         self._cached_weights = self._cached_radius = None
 
@@ -317,6 +345,8 @@ class OnlineMixture:
 def _nearest(known: NDArray[np.bool_]) -> NDArray[np.intp]:
     """For each step, the nearest shorter step that is known (before the first: the first)."""
     index = np.arange(known.size)
+    if known.all():  # the steady state: every step is its own source
+        return index
     source = np.maximum.accumulate(np.where(known, index, -1))
     source[source < 0] = int(np.argmax(known))
     return source

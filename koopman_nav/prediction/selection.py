@@ -18,7 +18,7 @@ from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.edmd import (check_speed, fit_koopman, FitError, KoopmanModel, rollout,
                                          rollout_state)
-from koopman_nav.prediction.smoothing import smooth
+from koopman_nav.prediction.smoothing import smooth, smooth_tail
 import numpy as np
 from numpy.typing import NDArray
 
@@ -70,6 +70,12 @@ class Selection:
 def smoothed_window(history: NDArray[np.float64], config: KoopmanConfig) -> NDArray[np.float64]:
     return smooth(history[-config.window_samples:], config.savgol_window,
                   config.savgol_polyorder)
+
+
+def smoothed_tail(history: NDArray[np.float64], config: KoopmanConfig) -> NDArray[np.float64]:
+    """Return the newest max(delay_lags) + 1 rows of :func:`smoothed_window`: a rollout's start."""
+    return smooth_tail(history[-config.window_samples:], config.savgol_window,
+                       config.savgol_polyorder, max(config.delay_lags) + 1)
 
 
 def roll(model: KoopmanModel, smoothed: NDArray[np.float64], steps: int,

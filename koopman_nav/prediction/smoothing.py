@@ -55,3 +55,27 @@ def smooth(positions: NDArray[np.float64], window: int, polyorder: int) -> NDArr
     if used == 0:
         return positions.copy()
     return savgol_matrix(length, used, polyorder) @ positions
+
+
+@functools.lru_cache(maxsize=64)
+def _savgol_tail(length: int, window: int, polyorder: int, rows: int) -> NDArray[np.float64]:
+    """Return the newest ``rows`` rows of :func:`savgol_matrix`, contiguous."""
+    tail = np.ascontiguousarray(savgol_matrix(length, window, polyorder)[-rows:])
+    tail.setflags(write=False)
+    return tail
+
+
+def smooth_tail(positions: NDArray[np.float64], window: int, polyorder: int, rows: int
+                ) -> NDArray[np.float64]:
+    """
+    Return the newest ``rows`` rows of :func:`smooth` (``positions``), the others not computed.
+
+    A rollout starts from the newest samples only: smoothing the whole window for them would
+    cost several times as much.
+    """
+    length = positions.shape[0]
+    rows = min(rows, length)
+    used = effective_window(length, window, polyorder)
+    if used == 0:
+        return positions[length - rows:].copy()
+    return _savgol_tail(length, used, polyorder, rows) @ positions

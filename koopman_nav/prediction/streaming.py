@@ -13,8 +13,8 @@ def _limit_steps(path: NDArray[np.float64], longest_m: float) -> NDArray[np.floa
     Per-step weights can mix experts that disagree into a jump from one position to the
     next.
     """
-    lengths = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    if lengths.size == 0 or lengths.max() <= longest_m:
+    steps = path[1:] - path[:-1]
+    if steps.size == 0 or np.einsum('ij,ij->i', steps, steps).max() <= longest_m ** 2:
         return path
     path = path.copy()
     for index in range(1, path.shape[0]):
