@@ -230,15 +230,15 @@ class ObstaclePredictors:
                 future = forecast(history, steps, ts=self.ts, method='gp')
             else:
                 future = np.repeat(history[-1:], steps, axis=0)
-            rollout = np.vstack([history[-1:], future])[lag:lag + self.horizon_steps + 1]
-            if not np.all(np.isfinite(rollout)):
+            rollout = np.concatenate((history[-1:], future))[lag:lag + self.horizon_steps + 1]
+            if not np.isfinite(rollout).all():
                 self.nonfinite_predictions += 1
                 rollout = np.repeat(history[-1:], self.horizon_steps + 1, axis=0)
             uncertainty = None
             if radius is not None and self.pipeline.uncertainty_margin > 0.0:
                 widths = np.concatenate([[0.0], radius])[lag:lag + self.horizon_steps + 1]
                 widths = self.pipeline.uncertainty_margin * widths
-                uncertainty = widths if np.all(np.isfinite(widths)) else None
+                uncertainty = widths if np.isfinite(widths).all() else None
             predictions.append(TrackPrediction(track.track_id, rollout, float(track.radius),
                                                reason, uncertainty))
         return predictions

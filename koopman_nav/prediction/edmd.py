@@ -220,7 +220,7 @@ def fractional_power(matrix: NDArray[np.float64], exponent: float,
     else:
         powered = scipy.linalg.fractional_matrix_power(matrix, exponent)
     result = np.real(powered)
-    if not np.all(np.isfinite(result)):
+    if not np.isfinite(result).all():
         raise FitError('fractional matrix power is not finite')
     return result
 
@@ -250,7 +250,7 @@ def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Koopman
     if psi_x.shape[0] < 2:
         raise FitError(f'only {psi_x.shape[0]} snapshot pair(s)')
     u, w, singular_values, kept = truncated_regression(psi_x, psi_y, config.rank, config.rcond)
-    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(w))):
+    if not (np.isfinite(u).all() and np.isfinite(w).all()):
         raise FitError('Koopman operator is not finite')
     fractional = None
     if exponent is not None:
@@ -358,8 +358,8 @@ def _position_map(model: KoopmanModel, steps: int
     """
     Return (A, b): the positions after 1 .. ``steps`` rollout steps are (A s + b) (3 steps,).
 
-    Relative to the origin, row-major. The rollout is affine in its start state s, so a fit's map is
-    built once per horizon and each prediction is then one matrix-vector product
+    Relative to the origin, row-major. The rollout is affine in its start state s, so a fit's
+    map is built once per horizon and each prediction is then one matrix-vector product
     (docs/design/prediction.md, "Rollout map"): the reduced fits' positions C w_mu, mu = 0 ..
     steps - 1, from [w_0; 1] = [[E, e], [0, 1]] [s; 1]; the full ones' the first rows of
     [[F, g], [0, 1]]^mu [s; 1], mu = 1 .. steps.
@@ -385,7 +385,7 @@ def rollout(model: KoopmanModel, state: NDArray[np.float64], steps: int) -> NDAr
     """
     with np.errstate(over='ignore', invalid='ignore'):  # a wild fit overflows: caught below
         predictions = _rollout_positions(model, state, steps)
-    if not np.all(np.isfinite(predictions)):
+    if not np.isfinite(predictions).all():
         raise FitError('rollout is not finite')
     return predictions
 

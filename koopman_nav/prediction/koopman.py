@@ -174,6 +174,9 @@ class KoopmanPredictor:
     _experts: tuple[str, ...] = field(default=(), init=False, repr=False)
     _noise_variance: float | None = field(default=None, init=False, repr=False)
     _resampled: NDArray[np.float64] | None = field(default=None, init=False, repr=False)
+    # The earlier time of the newest pair of consecutive samples not Ts apart: the buffer is on
+    # the grid (no resampling needed) while that sample is older than the oldest kept.
+    _irregular_after_s: float = field(default=-math.inf, init=False, repr=False)
 
     def __post_init__(self) -> None:
         config = self.config
@@ -208,6 +211,7 @@ class KoopmanPredictor:
         """Forget the history, the fit and the selection."""
         self._samples.clear()
         self._resampled = None
+        self._irregular_after_s = -math.inf
         self.model = None
         self.selection = None
         self._fit_config = None
@@ -238,16 +242,23 @@ class KoopmanPredictor:
 
     def _append(self, t: float, position: NDArray[np.float64]) -> None:
         """Append a validated sample and score the kept forecasts that it completes."""
+        self._store(t, position)
+        self._mixture.observe(t, position)
+
+    def _store(self, t: float, position: NDArray[np.float64]) -> None:
+        """Append a validated sample to the buffer."""
+        if self._samples:
+            last, ts = self._samples.last_time, self.config.ts
+            if not abs((t - last) - ts) < 0.25 * ts:
+                self._irregular_after_s = last
         self._samples.append(t, position)
         self._resampled = None
-        self._mixture.observe(t, position)
 
     def _preload(self, positions: NDArray[np.float64]) -> None:
         """Fill the buffer with samples every Ts from t = 0 (no forecast to score yet)."""
         for index in range(max(0, positions.shape[0] - self._samples._capacity),
                            positions.shape[0]):
-            self._samples.append(index * self.config.ts, positions[index])
-        self._resampled = None
+            self._store(index * self.config.ts, positions[index])
 
     def history(self) -> NDArray[np.float64]:
         """
@@ -268,7 +279,7 @@ class KoopmanPredictor:
         rows = self._samples.rows
         times, positions = rows[:, 0], rows[:, 1:]
         ts = self.config.ts
-        if times.size < 2 or np.all(np.abs(np.diff(times) - ts) < 0.25 * ts):
+        if times.size < 2 or self._irregular_after_s < times[0]:  # every pair Ts apart
             return positions
         count = int(math.floor((times[-1] - times[0]) / ts + 1e-9)) + 1
         grid = times[-1] - ts * np.arange(count - 1, -1, -1)
@@ -310,12 +321,15 @@ class KoopmanPredictor:
 
     def radius(self, steps: int) -> NDArray[np.float64]:
         """Return the (steps,) radius [m] per step of the current prediction at ``coverage``."""
+        return self._radius(check_steps(steps))
+
+    def _radius(self, steps: int) -> NDArray[np.float64]:
         if self._noise_variance is None:  # estimated once per refit: it changes slowly
             config = self.config
             self._noise_variance = 0.0 if not config.noise_savgol_window else noise_variance(
                 self._samples.rows[-config.conformal_window:, 1:], config.noise_savgol_window,
                 config.savgol_polyorder)
-        return self._mixture.radius(check_steps(steps), self._noise_variance)
+        return self._mixture.radius(steps, self._noise_variance)
 
     def forecast(self, steps: int) -> Forecast:
         """
@@ -337,7 +351,7 @@ class KoopmanPredictor:
                 damping_s=config.mixture_damping_s, damping_window=config.fallback_window,
                 max_speed_m_s=config.max_speed_m_s)])
         combined = _limit_steps(self._mixture.combine(experts), config.max_speed_m_s * config.ts)
-        radius = self.radius(span)
+        radius = self._radius(span)
         if len(self._samples) >= _FEWEST_SCORED_SAMPLES:
             self._mixture.record(self._samples.last_time, experts, combined)
         weights = self._mixture.weights()
