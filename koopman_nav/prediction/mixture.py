@@ -263,16 +263,17 @@ class OnlineMixture:
         residual = np.sqrt(squared[:, -1])  # of the combination
         following = self._residual_next[steps]
         self._residuals[steps, following] = residual
+        self._residual_next[steps] = (following + 1) % self.window
+        self._residual_count[steps] = np.minimum(self._residual_count[steps] + 1, self.window)
         if self.adaptation:  # adaptive conformal inference: a miss raises the level, a hit
             issued = self._issued_rows[rows]  # lowers it, so misses tend to 1 - coverage
             tracked = np.isfinite(issued)
-            adapted = steps[tracked]
-            missed = (residual[tracked] > issued[tracked]).astype(float)
-            self.levels[adapted] = np.minimum(np.maximum(
-                self.levels[adapted] + self.adaptation * (missed - (1.0 - self.coverage)), 0.0),
+            if not tracked.all():
+                steps, issued, residual = steps[tracked], issued[tracked], residual[tracked]
+            missed = (residual > issued).astype(float)
+            self.levels[steps] = np.minimum(np.maximum(
+                self.levels[steps] + self.adaptation * (missed - (1.0 - self.coverage)), 0.0),
                 1.0)
-        self._residual_next[steps] = (following + 1) % self.window
-        self._residual_count[steps] = np.minimum(self._residual_count[steps] + 1, self.window)
         self._cached_weights = self._cached_radius = None
 
     def weights(self) -> NDArray[np.float64]:
