@@ -749,3 +749,69 @@ def test_mixture_is_never_much_worse_than_constant_velocity_on_a_noisy_line():
 def test_bad_mixture_options_raise(options, match):
     with pytest.raises(ValueError, match=match):
         KoopmanConfig(**options)
+
+
+# --- the cached operators of the per-period path (issue 16) --------------------------------
+
+def _stepwise_rollout(model, state, steps):
+    """Reference rollout: the one-step affine map applied ``steps`` times."""
+    from koopman_nav.prediction.edmd import _rollout_map
+    matrix, offset = _rollout_map(model.operator, model.lift, model.lags, model.rollout_mode)
+    positions = []
+    for _ in range(steps):
+        state = matrix @ state + offset
+        positions.append(state[:3])
+    return np.array(positions) + model.origin
+
+
+@pytest.mark.parametrize('options', [{}, {'rank': 0}, {'preset': 'paper'},
+                                     {'preset': 'paper', 'rollout': 'shift'}],
+                         ids=['reduced', 'full', 'paper', 'paper_shift'])
+@pytest.mark.parametrize('steps', [1, 2, 15, 17])
+def test_cached_rollout_map_is_the_stepwise_rollout(rng, options, steps):
+    from koopman_nav.prediction.edmd import fit_koopman, rollout, rollout_state
+    from koopman_nav.prediction.selection import smoothed_window
+    config = KoopmanConfig(**options)
+    history, _ = exact_case(circle, 200, 0)
+    smoothed = smoothed_window(history + rng.normal(0.0, 0.02, history.shape), config)
+    model = fit_koopman(smoothed, config)
+    state = rollout_state(smoothed, model, config)
+    expected = _stepwise_rollout(model, state, steps)
+    first = rollout(model, state, steps)
+    again = rollout(model, state, steps)  # from the map kept by the model
+    assert np.abs(first - expected).max() < 1e-9
+    assert np.array_equal(first, again)
+
+
+@pytest.mark.parametrize('length, window, rows', [(151, 11, 31), (20, 11, 7), (8, 11, 7),
+                                                  (5, 0, 7), (40, 21, 40)])
+def test_smooth_tail_is_the_tail_of_smooth(rng, length, window, rows):
+    from koopman_nav.prediction.smoothing import smooth, smooth_tail
+    positions = rng.normal(size=(length, 3)).cumsum(axis=0)
+    tail = smooth_tail(positions, window, 3, rows)
+    assert tail.shape == (min(rows, length), 3)
+    assert np.allclose(tail, smooth(positions, window, 3)[-rows:], rtol=0.0, atol=1e-12)
+
+
+def test_median_and_noise_variance_match_numpy(rng):
+    from koopman_nav.prediction.mixture import _high_pass, _median, noise_variance
+    for size in range(1, 40):
+        values = rng.normal(size=size)
+        assert _median(values) == np.median(values)
+    history = rng.normal(size=(50, 3)).cumsum(axis=0)
+    kernel, gain = _high_pass(7, 3)
+    residual = np.lib.stride_tricks.sliding_window_view(history, 7, axis=0) @ kernel
+    reference = float(np.median(residual ** 2)) / (gain * 0.454936423119572)
+    assert noise_variance(history, 7, 3) == pytest.approx(reference, rel=1e-12)
+
+
+def test_history_resamples_exactly_while_a_gap_is_in_the_buffer():
+    config = KoopmanConfig(max_gap_s=2.0)
+    predictor = KoopmanPredictor(config)
+    capacity = predictor._samples._capacity
+    times = list(np.arange(10) * TS) + list(9 * TS + 0.6 + np.arange(capacity + 5) * TS)
+    for count, t in enumerate(times, start=1):
+        predictor.update(t, line(np.array([t]))[0])
+        kept = np.array(times[max(0, count - capacity):count])
+        grid = kept[-1] - TS * np.arange(int(np.floor((kept[-1] - kept[0]) / TS + 1e-9)), -1, -1)
+        assert np.allclose(predictor.history(), line(grid), atol=1e-12)
