@@ -754,7 +754,7 @@ def test_bad_mixture_options_raise(options, match):
 # --- the cached operators of the per-period path (issue 16) --------------------------------
 
 def _stepwise_rollout(model, state, steps):
-    """Reference rollout: the one-step affine map applied ``steps`` times."""
+    """Roll out by applying the one-step affine map ``steps`` times (the reference)."""
     from koopman_nav.prediction.edmd import _rollout_map
     matrix, offset = _rollout_map(model.operator, model.lift, model.lags, model.rollout_mode)
     positions = []
