@@ -325,10 +325,17 @@ def _augmented(matrix: NDArray[np.float64], offset: NDArray[np.float64]) -> NDAr
 def rollout_state(smoothed: NDArray[np.float64], model: KoopmanModel, config: KoopmanConfig
                   ) -> NDArray[np.float64]:
     """Return the rollout state s of the newest sample of ``smoothed`` (L, 3), origin-relative."""
-    lags = config.delay_lags
     if config.rollout == 'lifted':
-        return (smoothed[-1 - np.asarray(lags)] - model.origin).reshape(-1)
-    return (smoothed[::-1][:max(lags) + 1] - model.origin).reshape(-1)
+        return (smoothed[_lag_rows(config.delay_lags)] - model.origin).reshape(-1)
+    return (smoothed[::-1][:max(config.delay_lags) + 1] - model.origin).reshape(-1)
+
+
+@functools.lru_cache(maxsize=64)
+def _lag_rows(lags: tuple[int, ...]) -> NDArray[np.intp]:
+    """Return the rows -1 - lags of a window: the delayed positions of its newest sample."""
+    rows = -1 - np.asarray(lags)
+    rows.setflags(write=False)
+    return rows
 
 
 def _orbit_readout(augmented: NDArray[np.float64], readout: NDArray[np.float64], count: int

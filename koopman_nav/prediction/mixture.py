@@ -208,6 +208,8 @@ class OnlineMixture:
         self._issued_rows = self._issued.reshape(steps * steps)
         self._origins = np.full(steps, _NEVER)
         self._step_index = np.arange(steps)
+        self._lead = self._step_index + 1.0  # [samples] the lead of each step
+        self._lead.setflags(write=False)
         self.reset()
 
     def reset(self) -> None:
@@ -328,7 +330,7 @@ class OnlineMixture:
         return radius[:count].copy()
 
     def _step_radius(self, noise_variance_m2: float) -> NDArray[np.float64]:
-        lead = self._step_index + 1.0
+        lead = self._lead
         counts = self._residual_count
         known = counts >= self.min_residuals
         if not known.any():
