@@ -34,6 +34,20 @@ def _record(steps=6):
     return 0.2 * np.arange(steps), positions, obstacles, paths
 
 
+@pytest.fixture
+def drawn(monkeypatch):
+    """Return {file name: its Axes}, filled as the figures module saves each figure."""
+    axes_by_file = {}
+    save = mission.save
+
+    def keep(figure, path):
+        axes_by_file[path.name] = list(figure.axes)
+        return save(figure, path)
+
+    monkeypatch.setattr(mission, 'save', keep)
+    return axes_by_file
+
+
 @pytest.mark.parametrize('margin_m', [0.3, 0.7])
 def test_the_distance_figure_draws_the_margin_of_the_configs_given(margin_m):
     from matplotlib.figure import Figure
@@ -49,15 +63,7 @@ def test_the_distance_figure_draws_the_margin_of_the_configs_given(margin_m):
     np.testing.assert_allclose(line.get_ydata(), mpc.uav_radius_m + RADIUS_M + margin_m)
 
 
-def test_a_recorded_mission_draws_the_margin_of_its_configs(tmp_path, monkeypatch):
-    drawn = {}
-    save = mission.save
-
-    def keep(figure, path):
-        drawn[path.name] = list(figure.axes)
-        return save(figure, path)
-
-    monkeypatch.setattr(mission, 'save', keep)
+def test_a_recorded_mission_draws_the_margin_of_its_configs(tmp_path, drawn):
     times, positions, obstacles, paths = _record()
     mpc = MpcConfig(safety_margin_m=0.7)
     written = figures.recorded_mission_figures(
@@ -92,18 +98,10 @@ def test_the_figures_use_the_agg_backend(tmp_path):
     assert matplotlib.get_backend().lower() == 'agg'
 
 
-def test_the_launchers_record_figures_draw_the_margin_it_flew_with(tmp_path, monkeypatch):
+def test_the_launchers_record_figures_draw_the_margin_it_flew_with(tmp_path, drawn):
     """Check that ``record_figures`` of a record flown with a 0.7 m margin draws 0.7 m, not 0.3."""
     from koopman_nav.launch import record_figures
 
-    drawn = {}
-    save = mission.save
-
-    def keep(figure, path):
-        drawn[path.name] = list(figure.axes)
-        return save(figure, path)
-
-    monkeypatch.setattr(mission, 'save', keep)
     times, positions, obstacles, paths = _record()
     rows = [{'time_s': float(t), 'position': list(p), 'obstacles': o.tolist(),
              'predictions': [path.tolist() for path in paths[0]]}

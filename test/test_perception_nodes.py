@@ -9,6 +9,7 @@ delete_after_s.
 from __future__ import annotations
 
 from pathlib import Path
+import types
 
 from koopman_nav import ros_conversions as conv
 from koopman_nav.nodes.perception_node import PerceptionNode
@@ -84,17 +85,14 @@ def test_cloud_in_detections_then_tracks_out(context):
     assert markers and markers[-1].markers[0].action == markers[-1].markers[0].DELETEALL
 
 
-def test_perception_node_reads_a_driver_layout_cloud(context):
+@pytest.fixture
+def perception_graph(context):
     """
-    Check that the perception node reads a driver layout cloud.
+    Return a perception node and a probe on one executor, matched, with a paper-mission scan.
 
-    An organised ouster-ros layout (lidar_layouts.py) whose x y z are big-endian FLOAT64, with NaN
-    and (0, 0, 0) no-return cells: the node detects what it detects in the plain cloud of the same
-    scan.
+    The probe publishes ``clouds`` and ``odom`` and collects ``detections``; the nodes are
+    destroyed afterwards.
     """
-    from lidar_layouts import driver_cloud, OUSTER_LAYOUT, OUSTER_POINT_STEP
-    from sensor_msgs.msg import PointField
-
     perception = PerceptionNode(context=context)
     probe = rclpy.create_node('probe', context=context)
     executor = SingleThreadedExecutor(context=context)
@@ -105,7 +103,34 @@ def test_perception_node_reads_a_driver_layout_cloud(context):
                               STATE_QOS)
     clouds = probe.create_publisher(PointCloud2, '/lidar/points', SENSOR_QOS)
     odom = probe.create_publisher(Odometry, '/uav/odom', STATE_QOS)
-    scan = World(load_scenario(SCENARIO), seed=1).lidar_scan()
+    try:
+        spin_until(executor, lambda: (clouds.get_subscription_count() > 0
+                                      and odom.get_subscription_count() > 0
+                                      and probe.count_publishers('/obstacles/detections')),
+                   'the topics to match')
+        yield types.SimpleNamespace(
+            perception=perception, executor=executor, detections=detections, clouds=clouds,
+            odom=odom, scan=World(load_scenario(SCENARIO), seed=1).lidar_scan())
+    finally:
+        executor.shutdown()
+        for node in (probe, perception):
+            node.destroy_node()
+
+
+def test_perception_node_reads_a_driver_layout_cloud(perception_graph):
+    """
+    Check that the perception node reads a driver layout cloud.
+
+    An organised ouster-ros layout (lidar_layouts.py) whose x y z are big-endian FLOAT64, with NaN
+    and (0, 0, 0) no-return cells: the node detects what it detects in the plain cloud of the same
+    scan.
+    """
+    from lidar_layouts import driver_cloud, OUSTER_LAYOUT, OUSTER_POINT_STEP
+    from sensor_msgs.msg import PointField
+
+    executor, detections, clouds, odom = (perception_graph.executor, perception_graph.detections,
+                                          perception_graph.clouds, perception_graph.odom)
+    scan = perception_graph.scan
     height = 16
     width = len(scan.points) * 3 // 2 // height + 2
     cells = np.full((height * width, 3), np.nan)  # NaN cells at the end
@@ -118,58 +143,33 @@ def test_perception_node_reads_a_driver_layout_cloud(context):
     values['ring'] = np.repeat(np.arange(height), width)
     driver = driver_cloud(layout, OUSTER_POINT_STEP + 8, values, height, width, bigendian=True)
     driver.header = conv.points_to_cloud(scan.points, 'lidar', 2.0).header
-    try:
-        spin_until(executor, lambda: (clouds.get_subscription_count() > 0
-                                      and odom.get_subscription_count() > 0
-                                      and probe.count_publishers('/obstacles/detections')),
-                   'the topics to match')
-        for stamp_s, msg in ((1.0, conv.points_to_cloud(scan.points, 'lidar', 1.0)),
-                             (2.0, driver)):
-            odom.publish(conv.odometry_from_state(scan.position, np.zeros(3),
-                                                  scan.orientation, stamp_s))
-            clouds.publish(msg)
-            count = len(detections) + 1
-            spin_until(executor, lambda: len(detections) == count, f'detections at {stamp_s}')
-    finally:
-        executor.shutdown()
-        for node in (probe, perception):
-            node.destroy_node()
+    for stamp_s, msg in ((1.0, conv.points_to_cloud(scan.points, 'lidar', 1.0)),
+                         (2.0, driver)):
+        odom.publish(conv.odometry_from_state(scan.position, np.zeros(3),
+                                              scan.orientation, stamp_s))
+        clouds.publish(msg)
+        count = len(detections) + 1
+        spin_until(executor, lambda: len(detections) == count, f'detections at {stamp_s}')
     plain, read = (conv.cloud_to_array(msg, conv.DETECTION_FIELDS) for msg in detections)
     assert plain.shape[0] >= 2 and np.array_equal(read, plain)
 
 
-def test_a_scan_waiting_for_its_odometry_is_one_cycle_not_two(context):
+def test_a_scan_waiting_for_its_odometry_is_one_cycle_not_two(perception_graph):
     """
     Check that a scan published before its odometry counts as one cycle, when it is processed.
 
     The scan waits in the node's queue until the odometry of its instant arrives; the cycle
     times hold that one processing, not also the cheap enqueue (which would halve the p50).
     """
-    perception = PerceptionNode(context=context)
-    probe = rclpy.create_node('probe', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    for node in (perception, probe):
-        executor.add_node(node)
-    detections = []
-    probe.create_subscription(PointCloud2, '/obstacles/detections', detections.append,
-                              STATE_QOS)
-    clouds = probe.create_publisher(PointCloud2, '/lidar/points', SENSOR_QOS)
-    odom = probe.create_publisher(Odometry, '/uav/odom', STATE_QOS)
-    scan = World(load_scenario(SCENARIO), seed=1).lidar_scan()
-    try:
-        spin_until(executor, lambda: (clouds.get_subscription_count() > 0
-                                      and odom.get_subscription_count() > 0
-                                      and probe.count_publishers('/obstacles/detections')),
-                   'the topics to match')
-        clouds.publish(conv.points_to_cloud(scan.points, 'lidar', 1.0))
-        spin_until(executor, lambda: len(perception._waiting) == 1, 'the scan to wait')
-        assert perception.cycle_times.durations_s == [] and not detections
-        odom.publish(conv.odometry_from_state(scan.position, np.zeros(3), scan.orientation, 1.0))
-        spin_until(executor, lambda: len(detections) == 1, 'the detections')
-    finally:
-        executor.shutdown()
-        for node in (probe, perception):
-            node.destroy_node()
+    graph = perception_graph
+    perception, executor, detections = graph.perception, graph.executor, graph.detections
+    scan = graph.scan
+    graph.clouds.publish(conv.points_to_cloud(scan.points, 'lidar', 1.0))
+    spin_until(executor, lambda: len(perception._waiting) == 1, 'the scan to wait')
+    assert perception.cycle_times.durations_s == [] and not detections
+    graph.odom.publish(conv.odometry_from_state(scan.position, np.zeros(3), scan.orientation,
+                                                1.0))
+    spin_until(executor, lambda: len(detections) == 1, 'the detections')
     assert len(perception.cycle_times.durations_s) == 1
     stages = perception.cycle_times.series_s('stage.convert')
     assert len(stages) == 1 and perception.cycle_times.durations_s[0] >= stages[0]

@@ -113,6 +113,9 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> None:
     node = None
     try:
         node = make_node()
+        # Also the process's first log call, which sets up rclpy's logging backend (tens of
+        # ms): here, before spinning, rather than in a node's first cycle.
+        node.get_logger().info('ready')
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -97,8 +97,6 @@ class KoopmanMpcNode(Node):
         self.create_timer(mpc.ts, self._on_timer)
         self.cycle_times = CycleTimes(self)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        # Also the node's first log line: rclpy's first log call sets up the logging backend
-        # (tens of ms), which would otherwise land in the first control cycle.
         predictor = self.control.predictors.pipeline.predictor
         self.get_logger().info(
             f'predictor {predictor}, QP backend {mpc.backend}, Ts {mpc.ts} s, horizon '

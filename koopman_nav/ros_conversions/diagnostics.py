@@ -72,15 +72,21 @@ def series_from_diagnostics(msg: DiagnosticArray, nodes: Sequence[str] | None = 
         node, name = status.name.split(': ', 1)
         if nodes is not None and node not in nodes:
             continue
-        values = {}
-        for item in status.values:
-            try:
-                values[item.key] = float(item.value)
-            except ValueError:
-                continue
+        values = _numeric_values(status)
         if set(SERIES_KEYS) <= set(values):
             result.setdefault(node, {})[name] = values
     return result
+
+
+def _numeric_values(status: DiagnosticStatus) -> dict[str, float]:
+    """Return a status's key-values that parse as numbers (the others are skipped)."""
+    values = {}
+    for item in status.values:
+        try:
+            values[item.key] = float(item.value)
+        except ValueError:
+            continue
+    return values
 
 
 def _cycle_diagnostics(node_name: str, durations_s: Sequence[float], stamp_s: float,
@@ -111,12 +117,7 @@ def cycle_times_from_diagnostics(msg: DiagnosticArray) -> dict[str, dict[str, fl
     for status in msg.status:
         if not status.name.endswith(CYCLE_SUFFIX):
             continue
-        values = {}
-        for item in status.values:
-            try:
-                values[item.key] = float(item.value)
-            except ValueError:
-                continue
+        values = _numeric_values(status)
         if set(CYCLE_KEYS) <= set(values):
             result[status.name[:-len(CYCLE_SUFFIX)]] = values
     return result
