@@ -110,6 +110,9 @@ class TrackPrediction:
         other predictors).
     uncertainty_m: (H + 1,) extra distance per step the planner keeps [m] (the calibrated
         radius times ``uncertainty_margin``), or None.
+    prediction_radius_m: (H + 1,) the predictor's calibrated radius per step [m]: the true
+        centre lies within it of ``positions`` at the configured coverage (0 at mu = 0), or
+        None for predictors without one.
 
     """
 
@@ -118,6 +121,7 @@ class TrackPrediction:
     radius: float
     fallback_reason: str | None = None
     uncertainty_m: NDArray[np.float64] | None = None
+    prediction_radius_m: NDArray[np.float64] | None = None
 
     def obstacle(self) -> ObstaclePrediction:
         """Return the planner's view of this prediction (the default safety margin)."""
@@ -234,13 +238,14 @@ class ObstaclePredictors:
             if not np.isfinite(rollout).all():
                 self.nonfinite_predictions += 1
                 rollout = np.repeat(history[-1:], self.horizon_steps + 1, axis=0)
-            uncertainty = None
-            if radius is not None and self.pipeline.uncertainty_margin > 0.0:
+            uncertainty = widths = None
+            if radius is not None:
                 widths = np.concatenate([[0.0], radius])[lag:lag + self.horizon_steps + 1]
-                widths = self.pipeline.uncertainty_margin * widths
-                uncertainty = widths if np.isfinite(widths).all() else None
+                widths = widths if np.isfinite(widths).all() else None
+            if widths is not None and self.pipeline.uncertainty_margin > 0.0:
+                uncertainty = self.pipeline.uncertainty_margin * widths
             predictions.append(TrackPrediction(track.track_id, rollout, float(track.radius),
-                                               reason, uncertainty))
+                                               reason, uncertainty, widths))
         return predictions
 
 

@@ -232,10 +232,8 @@ def record_scenario(scenario: Any, path: str | Path, configs: LoopConfigs | None
                            log_ns + COMMAND_LAG_NS)
             recorder.write(recording.PLAN_TOPIC, conv.positions_to_path(
                 output.plan.states[:, :3], 'map', t), log_ns + COMMAND_LAG_NS)
-            paths = [p.positions for p in output.predictions]
-            recorder.write(recording.MARKERS_TOPIC, conv.plan_to_markers(
-                paths, np.zeros((len(paths), 3)), np.tile([1.0, 0.0, 0.0], (len(paths), 1)),
-                'map', t), log_ns + COMMAND_LAG_NS)
+            recorder.write(recording.MARKERS_TOPIC, conv.control_output_to_markers(
+                output, 'map', t), log_ns + COMMAND_LAG_NS)
             world.step(command, ts)
             for j in range(1, odom_per_period):  # odometry between scans: the state held
                 sub_ns = log_ns + int(j * ts * ns_per_s / odom_per_period)

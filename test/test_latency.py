@@ -109,9 +109,9 @@ def test_the_mpc_plans_on_new_tracks_records_the_latency_and_markers_only_for_su
     from visualization_msgs.msg import MarkerArray
 
     built = []
-    original = KoopmanMpcNode._markers
-    monkeypatch.setattr(KoopmanMpcNode, '_markers',
-                        lambda self, *args: built.append(1) or original(self, *args))
+    original = conv.control_output_to_markers
+    monkeypatch.setattr(conv, 'control_output_to_markers',
+                        lambda *args: built.append(1) or original(*args))
     node = KoopmanMpcNode(context=context)
     probe = rclpy.create_node('probe', context=context)
     executor = SingleThreadedExecutor(context=context)

@@ -87,16 +87,17 @@ def test_dropped_obstacles_are_not_carried(monkeypatch):
 
 def test_the_node_markers_draw_the_carried_half_spaces():
     pytest.importorskip('rclpy')
-    from koopman_nav.nodes.koopman_mpc_node import KoopmanMpcNode
+    from koopman_nav import ros_conversions as conv
 
     rng = np.random.default_rng(6)
     normals = rng.normal(size=(2, H + 1, 3))
     normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
     points = rng.normal(size=(2, H + 1, 3))  # nothing a recomputation could produce
     plan = SimpleNamespace(half_space_normals=normals, half_space_points_m=points)
-    predictions = [SimpleNamespace(positions=rng.normal(size=(H + 1, 3))) for _ in range(3)]
+    predictions = [SimpleNamespace(positions=rng.normal(size=(H + 1, 3)),
+                                   prediction_radius_m=None) for _ in range(3)]
     output = SimpleNamespace(plan=plan, predictions=predictions)
-    markers = KoopmanMpcNode._markers(None, output, 1.0).markers
+    markers = conv.control_output_to_markers(output, 'map', 1.0).markers
     planes = [m for m in markers if m.ns == 'constraints']
     assert len([m for m in markers if m.ns == 'predictions']) == 3
     assert len(planes) == 2
@@ -110,4 +111,4 @@ def test_the_node_markers_draw_the_carried_half_spaces():
     empty = SimpleNamespace(plan=SimpleNamespace(half_space_normals=np.zeros((0, 0, 3)),
                                                  half_space_points_m=np.zeros((0, 0, 3))),
                             predictions=[])
-    assert [m.ns for m in KoopmanMpcNode._markers(None, empty, 1.0).markers] == ['']
+    assert [m.ns for m in conv.control_output_to_markers(empty, 'map', 1.0).markers] == ['']

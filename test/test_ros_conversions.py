@@ -156,6 +156,20 @@ def test_plan_markers_hold_paths_and_constraint_planes():
     assert len(path.poses) == 4 and path.poses[3].pose.position.x == 3.0
 
 
+def test_plan_markers_draw_each_steps_calibrated_radius():
+    paths = [np.column_stack([np.arange(4.0), np.zeros(4), np.full(4, 2.0)]),
+             np.zeros((4, 3))]
+    radii = [np.array([0.0, 0.1, 0.2, np.nan]), None]  # mu = 0 and a non-finite step: skipped
+    markers = conv.plan_to_markers(paths, np.zeros((0, 3)), np.zeros((0, 3)), 'map', 1.0,
+                                   radii).markers
+    spheres = [m for m in markers if m.ns == conv.PREDICTION_RADIUS_NAMESPACE]
+    assert [m.scale.x for m in spheres] == pytest.approx([0.2, 0.4])
+    assert [m.pose.position.x for m in spheres] == [1.0, 2.0]
+    assert len({m.id for m in spheres}) == 2 and all(m.type == m.SPHERE for m in spheres)
+    without = conv.plan_to_markers(paths, np.zeros((0, 3)), np.zeros((0, 3)), 'map', 1.0)
+    assert not [m for m in without.markers if m.ns == conv.PREDICTION_RADIUS_NAMESPACE]
+
+
 # --- Real LiDAR drivers' layouts ------------------------------------------------------------
 # Each layout is copied from the driver's source (cited in lidar_layouts.py), packed with numpy
 # structured arrays (or struct) independently of the reader, then read back.

@@ -52,5 +52,11 @@ def test_the_pipeline_passes_the_calibrated_radius_when_asked():
     widths = outputs[0.5].predictions[0].uncertainty_m
     assert widths.shape == (H + 1,) and widths[0] == 0.0
     assert np.all(np.isfinite(widths)) and np.all(widths >= 0.0) and widths[-1] > widths[1]
+    # The calibrated radius itself is carried whatever the margin (RViz draws it).
+    for margin, output in outputs.items():
+        radius = output.predictions[0].prediction_radius_m
+        assert radius.shape == (H + 1,) and radius[0] == 0.0 and np.all(radius[1:] > 0.0)
+        if margin > 0.0:
+            assert output.predictions[0].uncertainty_m == pytest.approx(margin * radius)
     with pytest.raises(ValueError, match='uncertainty_margin'):
         PipelineConfig(uncertainty_margin=-1.0)

@@ -40,7 +40,7 @@ from koopman_nav.nodes import topics
 from koopman_nav.nodes.common import (CycleTimes, declare, run, source_ns, StampWallClock, wall_ns,
                                       WARN_PERIOD_S)
 from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
-from koopman_nav.pipeline import ControlOutput, ControlStep, PipelineConfig
+from koopman_nav.pipeline import ControlStep, PipelineConfig
 from koopman_nav.prediction import KoopmanConfig
 from koopman_nav.tracking import tracks_from_rows
 from nav_msgs.msg import Odometry, Path
@@ -236,23 +236,8 @@ class KoopmanMpcNode(Node):
             self.plan_pub.publish(conv.positions_to_path(output.plan.states[:, :3], 'map',
                                                          stamp_s))
         if self.markers_pub.get_subscription_count() > 0:
-            self.markers_pub.publish(self._markers(output, stamp_s))
+            self.markers_pub.publish(conv.control_output_to_markers(output, 'map', stamp_s))
         record('stage.publish', time.perf_counter() - start)
-
-    def _markers(self, output: ControlOutput, stamp_s: float) -> MarkerArray:
-        """
-        Build the predicted paths and, per kept obstacle, the QP's half-space at step 1.
-
-        The planes are the ones the plan carries (``Plan.half_space_*``), so the drawing
-        shows what the QP kept, uncertainty margin and command latency included.
-        """
-        paths = [prediction.positions for prediction in output.predictions]
-        plan = output.plan
-        if plan.half_space_normals.shape[0] == 0:
-            points = normals = np.zeros((0, 3))
-        else:  # mu = 1: the first planned step
-            points, normals = plan.half_space_points_m[:, 1], plan.half_space_normals[:, 1]
-        return conv.plan_to_markers(paths, points, normals, 'map', stamp_s)
 
 
 def main(args: list[str] | None = None) -> None:

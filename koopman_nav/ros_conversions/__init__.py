@@ -17,9 +17,11 @@ from koopman_nav.ros_conversions.diagnostics import (cycle_diagnostics, CYCLE_KE
                                                      cycle_times_from_diagnostics, MS_PER_S,
                                                      series_from_diagnostics, SERIES_KEYS,
                                                      SERIES_PERCENTILES)
-from koopman_nav.ros_conversions.markers import (LABEL_HEIGHT_M, MARKER_ALPHA, plan_to_markers,
-                                                 PLANE_SIZE_M, PLANE_THICKNESS_M,
-                                                 positions_to_path, PREDICTION_LINE_WIDTH_M,
+from koopman_nav.ros_conversions.markers import (control_output_to_markers, LABEL_HEIGHT_M,
+                                                 MARKER_ALPHA, plan_to_markers, PLANE_SIZE_M,
+                                                 PLANE_THICKNESS_M, positions_to_path,
+                                                 PREDICTION_LINE_WIDTH_M,
+                                                 PREDICTION_RADIUS_NAMESPACE,
                                                  PREDICTIONS_NAMESPACE, tracks_to_markers)
 from koopman_nav.ros_conversions.mission import mission_from_msg, mission_to_msg
 from koopman_nav.ros_conversions.odometry import (odometry_from_state, odometry_to_arrays,
@@ -29,14 +31,15 @@ from koopman_nav.ros_conversions.stamps import (NANOSECONDS_PER_SECOND, seconds_
                                                 stamp_to_seconds)
 
 __all__ = [
-    'array_to_cloud', 'cloud_field_views', 'cloud_to_array', 'cloud_to_points', 'CYCLE_KEYS',
-    'CYCLE_SUFFIX', 'cycle_diagnostics', 'cycle_times_from_diagnostics', 'DETECTION_FIELDS',
-    'FLOAT32_BYTES', 'LABEL_HEIGHT_M', 'MARKER_ALPHA', 'mission_from_msg', 'mission_to_msg',
-    'MS_PER_S', 'NANOSECONDS_PER_SECOND', 'OBSTACLE_FIELDS', 'odometry_from_state',
-    'odometry_to_arrays', 'plan_to_markers', 'PLANE_SIZE_M', 'PLANE_THICKNESS_M',
-    'POINT_FIELD_NAMES', 'POINT_FIELD_TYPES', 'points_to_cloud', 'positions_to_path',
-    'PREDICTION_LINE_WIDTH_M', 'PREDICTIONS_NAMESPACE', 'seconds_to_stamp', 'SERIES_KEYS',
-    'SERIES_PERCENTILES', 'series_from_diagnostics', 'stamp_to_seconds', 'TRACK_FIELDS',
-    'tracks_to_markers', 'transform_from_pose', 'twist_to_velocity', 'valid_points_mask',
-    'velocity_to_twist', 'XYZ',
+    'array_to_cloud', 'cloud_field_views', 'cloud_to_array', 'cloud_to_points',
+    'control_output_to_markers', 'cycle_diagnostics', 'CYCLE_KEYS', 'CYCLE_SUFFIX',
+    'cycle_times_from_diagnostics', 'DETECTION_FIELDS', 'FLOAT32_BYTES', 'LABEL_HEIGHT_M',
+    'MARKER_ALPHA', 'mission_from_msg', 'mission_to_msg', 'MS_PER_S', 'NANOSECONDS_PER_SECOND',
+    'OBSTACLE_FIELDS', 'odometry_from_state', 'odometry_to_arrays', 'plan_to_markers',
+    'PLANE_SIZE_M', 'PLANE_THICKNESS_M', 'POINT_FIELD_NAMES', 'POINT_FIELD_TYPES',
+    'points_to_cloud', 'positions_to_path', 'PREDICTION_LINE_WIDTH_M',
+    'PREDICTION_RADIUS_NAMESPACE', 'PREDICTIONS_NAMESPACE', 'seconds_to_stamp',
+    'series_from_diagnostics', 'SERIES_KEYS', 'SERIES_PERCENTILES', 'stamp_to_seconds',
+    'TRACK_FIELDS', 'tracks_to_markers', 'transform_from_pose', 'twist_to_velocity',
+    'valid_points_mask', 'velocity_to_twist', 'XYZ',
 ]

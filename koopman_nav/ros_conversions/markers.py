@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point, PoseStamped
@@ -15,11 +16,16 @@ from numpy.typing import ArrayLike
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+if TYPE_CHECKING:
+    from koopman_nav.pipeline import ControlOutput
+
 MARKER_ALPHA = 0.5  # [-] opacity of the obstacle spheres
 LABEL_HEIGHT_M = 0.3  # [m] text height of the id labels
 
 
 PREDICTION_LINE_WIDTH_M = 0.05  # [m] width of a predicted-path line
+PREDICTION_RADIUS_ALPHA = 0.15  # [-] opacity of the calibrated-radius spheres along a path
+PREDICTION_RADIUS_NAMESPACE = 'prediction_radius'
 PLANE_SIZE_M = 2.0  # [m] edge of the square that draws a constraint plane
 PLANE_THICKNESS_M = 0.02  # [m]
 
@@ -37,12 +43,16 @@ def positions_to_path(positions: ArrayLike, frame_id: str, stamp_s: float) -> Pa
 
 
 def plan_to_markers(predicted_paths: Sequence[ArrayLike], plane_points: ArrayLike,
-                    plane_normals: ArrayLike, frame_id: str, stamp_s: float) -> MarkerArray:
+                    plane_normals: ArrayLike, frame_id: str, stamp_s: float,
+                    prediction_radii: Sequence[ArrayLike | None] | None = None
+                    ) -> MarkerArray:
     """
     Return the MPC's view for RViz as a MarkerArray.
 
-    A DELETEALL, each obstacle's predicted path (LINE_STRIP, ns 'predictions') and its chosen
-    constraint plane (a thin square, ns 'constraints').
+    A DELETEALL, each obstacle's predicted path (LINE_STRIP, ns 'predictions'), its calibrated
+    radius per step (faint spheres around the predicted centres, ns 'prediction_radius': the
+    true centre lies inside at the predictor's coverage) and its chosen constraint plane (a
+    thin square, ns 'constraints').
 
     Parameters
     ----------
@@ -56,10 +66,31 @@ def plan_to_markers(predicted_paths: Sequence[ArrayLike], plane_points: ArrayLik
         The header frame.
     stamp_s
         The header stamp [s].
+    prediction_radii
+        Per obstacle, (H + 1,) calibrated radius per step [m] or None (no radius drawn);
+        None for all: none drawn. Steps with a radius of 0 (the current one) are skipped.
 
     """
     header = Header(frame_id=frame_id, stamp=seconds_to_stamp(stamp_s))
     markers = [Marker(header=header, action=Marker.DELETEALL)]
+    radii = list(prediction_radii) if prediction_radii is not None else []
+    sphere_id = 0
+    for index, path in enumerate(predicted_paths):
+        centres = np.asarray(path, dtype=float).reshape(-1, 3)
+        steps = radii[index] if index < len(radii) else None
+        for centre, radius in zip(centres, () if steps is None else
+                                  np.asarray(steps, dtype=float).reshape(-1)):
+            if not (np.isfinite(radius) and radius > 0.0 and np.isfinite(centre).all()):
+                continue
+            marker = Marker(header=header, type=Marker.SPHERE, action=Marker.ADD, id=sphere_id,
+                            ns=PREDICTION_RADIUS_NAMESPACE)
+            sphere_id += 1
+            marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = map(
+                float, centre)
+            marker.pose.orientation.w = 1.0
+            marker.scale.x = marker.scale.y = marker.scale.z = 2.0 * float(radius)
+            marker.color.g, marker.color.a = 1.0, PREDICTION_RADIUS_ALPHA
+            markers.append(marker)
     for index, path in enumerate(predicted_paths):
         marker = Marker(header=header, type=Marker.LINE_STRIP, action=Marker.ADD, id=index,
                         ns=PREDICTIONS_NAMESPACE)
@@ -84,6 +115,25 @@ def plan_to_markers(predicted_paths: Sequence[ArrayLike], plane_points: ArrayLik
         marker.color.b, marker.color.a = 1.0, MARKER_ALPHA
         markers.append(marker)
     return MarkerArray(markers=markers)
+
+
+def control_output_to_markers(output: ControlOutput, frame_id: str, stamp_s: float
+                              ) -> MarkerArray:
+    """
+    Return :func:`plan_to_markers` of one control step: its predictions and half-spaces.
+
+    The planes are the ones the plan carries (``Plan.half_space_*``) at its first planned step
+    (mu = 1), so the drawing shows what the QP kept, uncertainty margin and command latency
+    included.
+    """
+    paths = [prediction.positions for prediction in output.predictions]
+    radii = [prediction.prediction_radius_m for prediction in output.predictions]
+    plan = output.plan
+    if plan.half_space_normals.shape[0] == 0:
+        points = normals = np.zeros((0, 3))
+    else:
+        points, normals = plan.half_space_points_m[:, 1], plan.half_space_normals[:, 1]
+    return plan_to_markers(paths, points, normals, frame_id, stamp_s, radii)
 
 
 def tracks_to_markers(ids: ArrayLike, positions: ArrayLike, radii: ArrayLike, frame_id: str,
