@@ -287,5 +287,10 @@ def test_the_cycle_benchmark_prints_each_figure_with_the_issue_s_and_the_target(
                'collisions': 0, 'latency_ms': {'p50': 5.0, 'p95': 7.0, 'max': 9.0}}
     line = cycle.evaluator_line('paper_three_movers', metrics, [20.0, 25.0, 30.0])
     assert '25.0x real time (median of 3 runs' in line and 'target 20x: met' in line
+    slow = {**metrics, 'real_time_factor': 12.0}
+    assert 'target 20x: missed' in cycle.evaluator_line('paper_three_movers', slow)
+    # The 10 Hz twin has no real-time target: its budget is the cycle's, shown per step.
+    twin = cycle.evaluator_line('paper_three_movers_10hz', slow)
+    assert 'no target at 10 Hz' in twin and 'per step 7.96 ms' in twin and 'missed' not in twin
     assert cycle.ratio(9.9, None) == '-' and cycle.ratio(10.0, 5.0) == 'x2.00'
     assert cycle.main(['--no-graph', '--no-evaluator']) == 0

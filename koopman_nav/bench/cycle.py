@@ -150,8 +150,13 @@ def evaluator_line(name: str, metrics: dict[str, Any], factors: list[float] | No
     The factor is the median of ``factors`` (the repeats) when given.
     """
     factor = float(np.median(factors)) if factors else metrics['real_time_factor']
-    key = name[:-len('_10hz')] if name.endswith('_10hz') else name
-    target = TARGET_EVALUATOR_X.get(key)
+    # The issue's factors are for the missions at their own 5 Hz; a 10 Hz twin runs twice the
+    # control steps per simulated second, and its budget is the cycle's (item 4), shown as the
+    # wall time per step.
+    target = TARGET_EVALUATOR_X.get(name)
+    no_target = ("no target at 10 Hz (the targets are the 5 Hz missions'; per step "
+                 f"{1e3 * metrics['wall_s'] / max(metrics['steps'], 1):.2f} ms)"
+                 if name.endswith('_10hz') else 'no target')
     latency = metrics['latency_ms']
     runs = (f'median of {len(factors)} runs: ' + ', '.join(f'{f:.1f}' for f in factors) + '; '
             if factors and len(factors) > 1 else '')
@@ -160,7 +165,7 @@ def evaluator_line(name: str, metrics: dict[str, Any], factors: list[float] | No
             f"{metrics['collisions']}) | issue {ISSUE_EVALUATOR_X:g}x: ratio "
             f'x{factor / ISSUE_EVALUATOR_X:.2f} | '
             + (f'target {target:g}x: ' + ('met' if factor >= target else 'missed')
-               if target else 'no target')
+               if target else no_target)
             + f" | latency p50 {latency['p50']:.2f}, p95 {latency['p95']:.2f}, max "
               f"{latency['max']:.2f} ms")
 
