@@ -7,6 +7,8 @@ koopman_mpc:
     goal: [20.0, 0.0, 2.0]          # [m] initial goal in map; /goal_pose moves it
     stale_input_s: 0.5              # [s] odometry or tracks older than this give a zero command
     plan_on_tracks: true            # plan as soon as new tracks arrive (the Ts timer: a watchdog)
+    max_coordinate_m: 10000.0       # [m] an odometry position or goal beyond this on an axis is ignored
+    max_speed_m_s: 50.0             # [m/s] faster odometry is implausible and ignored
     # The per-period pipeline (koopman_nav.pipeline.PipelineConfig).
     pipeline:
       predictor: koopman            # 'koopman', 'gp', 'constant_velocity' or 'static'

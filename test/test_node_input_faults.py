@@ -144,3 +144,40 @@ def test_a_planner_exception_becomes_a_zero_command(context):
         node.destroy_node()
     commands = [conv.twist_to_velocity(m) for m in node.cmd_pub.messages]
     assert len(commands) == 2 and all(np.all(c == 0.0) for c in commands)
+
+
+def test_implausible_odometry_and_goals_are_ignored(context):
+    from geometry_msgs.msg import PoseStamped
+    from koopman_nav.nodes.koopman_mpc_node import KoopmanMpcNode
+    from rclpy.parameter import Parameter as RclpyParameter
+
+    node = KoopmanMpcNode(context=context)
+    node.cmd_pub, node.plan_pub, node.markers_pub = Published(), Published(), Published()
+    try:
+        good = conv.odometry_from_state([1.0, 0.0, 2.0], [0.5, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0],
+                                        node._now_s())
+        node._on_odom(good)
+        accepted = node._odom
+        for position, velocity in (([1e30, 0.0, 2.0], [0.0, 0.0, 0.0]),
+                                   ([1.0, 0.0, 2.0], [1e30, 0.0, 0.0]),
+                                   ([2.0e4, 0.0, 2.0], [0.0, 0.0, 0.0]),
+                                   ([1.0, 0.0, 2.0], [60.0, 0.0, 0.0])):
+            node._on_odom(conv.odometry_from_state(position, velocity, [0.0, 0.0, 0.0, 1.0],
+                                                   node._now_s()))
+            assert node._odom is accepted  # the last plausible odometry, which goes stale
+        far = PoseStamped()
+        far.pose.position.x = 1.0e9
+        node._on_goal(far)
+        assert node.goal.tolist() == [20.0, 0.0, 2.0]
+        near = PoseStamped()
+        near.pose.position.x, near.pose.position.z = 30.0, 2.5
+        node._on_goal(near)
+        assert node.goal.tolist() == [30.0, 0.0, 2.5]
+        result = node._on_set_parameters([RclpyParameter('goal', value=[1.0e9, 0.0, 2.0])])
+        assert not result.successful and 'max_coordinate_m' in result.reason
+        assert node.goal.tolist() == [30.0, 0.0, 2.5]
+    finally:
+        node.destroy_node()
+    with pytest.raises(ValueError, match='goal'):
+        KoopmanMpcNode(context=context, parameter_overrides=[
+            RclpyParameter('goal', value=[0.0, -5.0e4, 2.0])])

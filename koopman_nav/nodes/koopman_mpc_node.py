@@ -43,6 +43,7 @@ from koopman_nav.nodes.qos import COMMAND_QOS, STATE_QOS
 from koopman_nav.pipeline import ControlStep, PipelineConfig
 from koopman_nav.prediction import KoopmanConfig
 from koopman_nav.tracking import tracks_from_rows
+from koopman_nav.validation import positive
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -55,6 +56,9 @@ NODE_PARAMETERS = {  # name: (default, description)
     'stale_input_s': (0.5, '[s] odometry or tracks older than this give a zero command'),
     'plan_on_tracks': (True, 'plan as soon as new tracks arrive (the Ts timer then only plans '
                        'when no plan went out for 1.5 Ts)'),
+    'max_coordinate_m': (1.0e4, '[m] largest |coordinate| of an odometry position or a goal; '
+                         'beyond it the input is implausible and ignored'),
+    'max_speed_m_s': (50.0, '[m/s] odometry faster than this is implausible and ignored'),
 }
 NEW_STAMP_FRACTION = 0.75  # [Ts] tracks this much newer than the last planned-from are planned
 WATCHDOG_PERIODS = 1.5  # [Ts] the timer plans when no plan went out this long
@@ -76,7 +80,12 @@ class KoopmanMpcNode(Node):
                                    PipelineConfig.from_parameters(parameters, 'pipeline'))
         self._v_max = np.asarray(mpc.max_velocity_m_s)
         self._stale_s = float(parameters['stale_input_s'])
+        self._max_coordinate_m = positive(parameters['max_coordinate_m'], 'max_coordinate_m')
+        self._max_speed_m_s = positive(parameters['max_speed_m_s'], 'max_speed_m_s')
         self.goal = np.asarray(parameters['goal'], dtype=np.float64)
+        problem = self._goal_problem(self.goal)
+        if problem is not None:
+            raise ValueError(f'goal: {problem}')
         self._odom = None  # (position, velocity, receipt time [s])
         self._tracks = []
         self._tracks_stamp_s = None
@@ -117,10 +126,9 @@ class KoopmanMpcNode(Node):
                     f'{name} is read-only; settable at run time: {", ".join(RUNTIME_PARAMETERS)}'))
             if name == 'goal':
                 goal = np.asarray(value, dtype=float) if value is not None else None
-                if goal is None or goal.shape != (3,) or not np.all(np.isfinite(goal)):
-                    return SetParametersResult(successful=False,
-                                               reason=f'goal: expected 3 finite numbers [m], got '
-                                                      f'{value!r}')
+                problem = self._goal_problem(goal)
+                if problem is not None:
+                    return SetParametersResult(successful=False, reason=f'goal: {problem}')
             else:
                 field = name.split('.', 1)[1]
                 changes[field] = tuple(value) if isinstance(value, (list, tuple)) else value
@@ -135,16 +143,32 @@ class KoopmanMpcNode(Node):
         self.get_logger().info(f'set at run time: {", ".join(p.name for p in parameters)}')
         return SetParametersResult(successful=True)
 
+    def _goal_problem(self, goal: np.ndarray | None) -> str | None:
+        """Say what is wrong with a goal (3,) [m], or None when it is usable."""
+        if goal is None or goal.shape != (3,) or not np.all(np.isfinite(goal)):
+            return f'expected 3 finite numbers [m], got {goal!r}'
+        if np.max(np.abs(goal)) > self._max_coordinate_m:
+            return (f'{goal.tolist()} is farther than max_coordinate_m '
+                    f'({self._max_coordinate_m:g} m) on an axis')
+        return None
+
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_odom(self, msg: Odometry) -> None:
         position, velocity, _, _ = conv.odometry_to_arrays(msg)
-        if np.all(np.isfinite(position)) and np.all(np.isfinite(velocity)):
-            self._odom = (position, velocity, self._now_s())
+        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))):
+            reason = 'non-finite'
+        elif np.max(np.abs(position)) > self._max_coordinate_m:
+            reason = ('implausible (a coordinate beyond max_coordinate_m, '
+                      f'{self._max_coordinate_m:g} m)')
+        elif np.linalg.norm(velocity) > self._max_speed_m_s:
+            reason = f'implausible (faster than max_speed_m_s, {self._max_speed_m_s:g} m/s)'
         else:
-            self.get_logger().warn('dropped non-finite odometry',
-                                   throttle_duration_sec=WARN_PERIOD_S)
+            self._odom = (position, velocity, self._now_s())
+            return
+        # The previous odometry then goes stale (stale_input_s): a zero command, not garbage.
+        self.get_logger().warn(f'dropped {reason} odometry', throttle_duration_sec=WARN_PERIOD_S)
 
     def _on_tracks(self, msg: PointCloud2, info) -> None:  # two arguments: the info too
         start, cpu = time.perf_counter(), time.thread_time()
@@ -169,10 +193,11 @@ class KoopmanMpcNode(Node):
 
     def _on_goal(self, msg: PoseStamped) -> None:
         goal = np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
-        if np.all(np.isfinite(goal)):
+        problem = self._goal_problem(goal)
+        if problem is None:
             self.goal = goal
         else:
-            self.get_logger().warn('ignored a non-finite goal',
+            self.get_logger().warn(f'ignored a goal on goal_pose: {problem}',
                                    throttle_duration_sec=WARN_PERIOD_S)
 
     def _on_timer(self) -> None:
