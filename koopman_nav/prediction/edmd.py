@@ -19,6 +19,7 @@ import math
 
 from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.observables import LinearLift, make_lift
+from koopman_nav.prediction.smoothing import LENGTH_CACHE_SIZE
 import numpy as np
 from numpy.typing import NDArray
 import scipy.linalg
@@ -122,7 +123,7 @@ def cached_lift(name: str, lags: tuple[int, ...], ts: float, constant: bool) -> 
     return make_lift(name, lags, ts, constant)
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=LENGTH_CACHE_SIZE)
 def _delay_index(length: int, lags: tuple[int, ...]) -> NDArray[np.intp]:
     """Row indices (length - max(lags), len(lags)) that gather delay states from a window."""
     index = np.arange(max(lags), length)[:, None] - np.asarray(lags)[None, :]
@@ -130,7 +131,7 @@ def _delay_index(length: int, lags: tuple[int, ...]) -> NDArray[np.intp]:
     return index
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=LENGTH_CACHE_SIZE)
 def _lift_gather_index(length: int, lags: tuple[int, ...]) -> NDArray[np.intp]:
     """Flat indices that gather [theta, 1] rows from [positions.ravel(), 1.0] in one take."""
     rows = _delay_index(length, lags)

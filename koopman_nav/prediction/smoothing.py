@@ -16,6 +16,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import savgol_filter
 
+# Entries of the caches keyed by a buffer length. A new track walks through every length up to
+# the fit window (151 samples by default) and the warm-up's; with 64 entries each track evicted
+# the lengths the next one needed, and rebuilding a smoothing operator costs about 0.5 ms.
+LENGTH_CACHE_SIZE = 512
+
 
 def effective_window(length: int, window: int, polyorder: int) -> int:
     """
@@ -32,7 +37,7 @@ def effective_window(length: int, window: int, polyorder: int) -> int:
     return window if window > polyorder else 0
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=LENGTH_CACHE_SIZE)
 def savgol_matrix(length: int, window: int, polyorder: int) -> NDArray[np.float64]:
     """
     (length, length) matrix S with S @ x == savgol_filter(x, window, polyorder, mode='interp').
@@ -57,7 +62,7 @@ def smooth(positions: NDArray[np.float64], window: int, polyorder: int) -> NDArr
     return savgol_matrix(length, used, polyorder) @ positions
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=LENGTH_CACHE_SIZE)
 def _savgol_tail(length: int, window: int, polyorder: int, rows: int) -> NDArray[np.float64]:
     """Return the newest ``rows`` rows of :func:`savgol_matrix`, contiguous."""
     tail = np.ascontiguousarray(savgol_matrix(length, window, polyorder)[-rows:])
