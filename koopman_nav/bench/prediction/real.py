@@ -20,7 +20,10 @@ means. Coverage is the share of (window, step) pairs whose true position lies wi
 Timing is of the scored calls themselves, in CPU time of the calling thread (BLAS on one thread;
 the machine is shared, and wall time would count the other processes): forecast() per call, the
 streaming predictor as its total over all periods divided by the periods (per obstacle,
-amortized: update, refit every T_kappa, forecast every period), the GPs per call.
+amortized: update, refit every T_kappa, forecast every period), the GPs per call. The streaming
+total is also kept over the periods from a track's first origin to its last (``matched_*``):
+the GPs are timed only on origins of that range, so that share of the periods has the GP
+windows' history lengths, and the GP / streaming ratio compares the two on it.
 """
 
 from __future__ import annotations
@@ -143,6 +146,8 @@ class TrackResult:
     gp_mask: list[bool] = field(default_factory=list)
     streaming_ns: int = 0
     streaming_periods: int = 0
+    matched_ns: int = 0
+    matched_periods: int = 0
 
 
 def _score(result: TrackResult, label: str, predicted: NDArray[np.float64],
@@ -198,8 +203,11 @@ def _stream(measured: NDArray[np.float64], scored: range, cfg: RealConfig,
     wanted, out = set(scored), {}
     last_refit = -math.inf
     last = max(scored) if len(scored) else -1
-    started = time.thread_time_ns()
+    first = min(scored) if len(scored) else 0
+    started = matched = time.thread_time_ns()
     for k in range(last + 1):
+        if k == first:
+            matched = time.thread_time_ns()
         t = k * cfg.ts_s
         predictor.update(t, measured[k])
         if t - last_refit >= config.koopman_period_s - 1e-9:
@@ -208,8 +216,11 @@ def _stream(measured: NDArray[np.float64], scored: range, cfg: RealConfig,
         prediction = predictor.forecast(cfg.horizon_steps)
         if k in wanted:
             out[k] = prediction
-    result.streaming_ns += time.thread_time_ns() - started
+    ended = time.thread_time_ns()
+    result.streaming_ns += ended - started
     result.streaming_periods += last + 1
+    result.matched_ns += ended - matched
+    result.matched_periods += last + 1 - first if last >= first else 0
     return out
 
 
@@ -249,8 +260,8 @@ def evaluate_sequences(sequences: Sequence[Sequence_], cfg: RealConfig,
                 for label, values in getattr(part, name).items():
                     getattr(merged, name).setdefault(label, []).extend(values)
             merged.gp_mask.extend(part.gp_mask)
-            merged.streaming_ns += part.streaming_ns
-            merged.streaming_periods += part.streaming_periods
+            for name in ('streaming_ns', 'streaming_periods', 'matched_ns', 'matched_periods'):
+                setattr(merged, name, getattr(merged, name) + getattr(part, name))
         results.append(SequenceResult(sequence.group, sequence.name, count, merged))
         log(f'{sequence.group}/{sequence.name}: {count} tracks')
     return results

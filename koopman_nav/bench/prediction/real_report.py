@@ -50,8 +50,8 @@ def _merge(results: Sequence[SequenceResult]) -> TrackResult:
             for label, values in getattr(item.result, name).items():
                 getattr(merged, name).setdefault(label, []).extend(values)
         merged.gp_mask.extend(item.result.gp_mask)
-        merged.streaming_ns += item.result.streaming_ns
-        merged.streaming_periods += item.result.streaming_periods
+        for name in ('streaming_ns', 'streaming_periods', 'matched_ns', 'matched_periods'):
+            setattr(merged, name, getattr(merged, name) + getattr(item.result, name))
     return merged
 
 
@@ -111,43 +111,66 @@ def _targets(groups: dict[str, TrackResult], cfg: RealConfig, coverage: float) -
     return _table(['target', 'measured', ''], rows)
 
 
-def _timing(merged: TrackResult, cfg: RealConfig) -> list[str]:
-    def median_ms(label: str) -> float:
-        values = merged.call_ns.get(label, [])
-        return statistics.median(values) / 1e6 if values else float('nan')
+def _call_ms(result: TrackResult, label: str, statistic: Callable) -> float:
+    """Return ``statistic`` (median or mean) of the call times [ms] of ``label``, or NaN."""
+    values = result.call_ns.get(label, [])
+    return statistic(values) / 1e6 if values else float('nan')
 
-    streaming_ms = merged.streaming_ns / max(1, merged.streaming_periods) / 1e6
+
+def _period_ms(result: TrackResult) -> tuple[float, float]:
+    """Streaming cost per period [ms]: over all periods, and over the GP windows' range."""
+    return (result.streaming_ns / max(1, result.streaming_periods) / 1e6,
+            result.matched_ns / max(1, result.matched_periods) / 1e6)
+
+
+def _timing(merged: TrackResult, cfg: RealConfig) -> list[str]:
+    streaming_ms, matched_ms = _period_ms(merged)
     rows = [[STREAMING, 'update + refit every T_kappa + forecast(15), per period, amortized '
-             f'over {merged.streaming_periods} periods', _f(streaming_ms)]]
-    rows += [[label, 'median per call', _f(median_ms(label))]
+             f'over all {merged.streaming_periods} periods (each track from its first sample)',
+             _f(streaming_ms), ''],
+            [STREAMING, f"the same over the {merged.matched_periods} periods from each track's "
+             'first origin to its last (the range the GP windows sample)', _f(matched_ms), '']]
+    rows += [[label, 'per call', _f(_call_ms(merged, label, statistics.median)),
+              _f(_call_ms(merged, label, statistics.fmean))]
              for label in (KOOPMAN, CV, CP, GP_PAPER, GP_FAIR)]
-    fair, paper = median_ms(GP_FAIR), median_ms(GP_PAPER)
-    lines = _table(['method', 'timed', 'ms'], rows)
+    fair = _call_ms(merged, GP_FAIR, statistics.fmean)
+    paper = _call_ms(merged, GP_PAPER, statistics.fmean)
+    single = _call_ms(merged, KOOPMAN, statistics.median)
+    lines = _table(['method', 'timed', 'median [ms]', 'mean [ms]'], rows)
     lines += ['', _table(['ratio', 'value', ''], [
-        ['amortized streaming cost per obstacle and period',
+        ['amortized streaming cost per obstacle and period (all periods)',
          f'{_f(streaming_ms)} ms', 'PASS' if streaming_ms <= cfg.streaming_target_ms
          else '**MISS**'],
-        ['fair GP / streaming', f'{fair / streaming_ms:.0f}x',
-         'PASS' if fair / streaming_ms >= cfg.gp_speedup_target else '**MISS**'],
-        ['paper GP / streaming', f'{paper / streaming_ms:.0f}x', ''],
-        ['fair GP / forecast()', f'{fair / median_ms(KOOPMAN):.1f}x', ''],
-        ['paper GP / forecast()', f'{paper / median_ms(KOOPMAN):.1f}x', ''],
+        ['fair GP per call / streaming per period (means, GP range)',
+         f'{fair / matched_ms:.0f}x',
+         'PASS' if fair / matched_ms >= cfg.gp_speedup_target else '**MISS**'],
+        ['paper GP per call / streaming per period (means, GP range)',
+         f'{paper / matched_ms:.0f}x', ''],
+        ['fair GP / forecast() (medians)',
+         f'{_call_ms(merged, GP_FAIR, statistics.median) / single:.1f}x', ''],
+        ['paper GP / forecast() (medians)',
+         f'{_call_ms(merged, GP_PAPER, statistics.median) / single:.1f}x', ''],
     ])]
     return [line for item in lines for line in ([item] if isinstance(item, str) else item)]
 
 
-def _group_timing(groups: dict[str, TrackResult]) -> list[str]:
+def _group_timing(groups: dict[str, TrackResult], cfg: RealConfig) -> list[str]:
     rows = []
     for folder, result in groups.items():
-        period_ms = result.streaming_ns / max(1, result.streaming_periods) / 1e6
-        medians = {label: statistics.median(result.call_ns[label]) / 1e6
-                   if result.call_ns.get(label) else float('nan')
-                   for label in (KOOPMAN, GP_PAPER, GP_FAIR)}
-        rows.append([GROUPS[folder], _f(period_ms), _f(medians[KOOPMAN]),
-                     _f(medians[GP_PAPER]), _f(medians[GP_FAIR]),
-                     f'{medians[GP_FAIR] / period_ms:.0f}x'])
-    return _table(['data', f'{STREAMING} per period [ms]', f'{KOOPMAN} [ms]',
-                   f'{GP_PAPER} [ms]', f'{GP_FAIR} [ms]', 'fair GP / per period'], rows)
+        period_ms, matched_ms = _period_ms(result)
+        fair = _call_ms(result, GP_FAIR, statistics.fmean)
+        ratio = fair / matched_ms
+        rows.append([GROUPS[folder], _f(period_ms), _f(matched_ms),
+                     _f(_call_ms(result, KOOPMAN, statistics.median)),
+                     _f(_call_ms(result, GP_PAPER, statistics.fmean)),
+                     _f(_call_ms(result, GP_FAIR, statistics.median)), _f(fair),
+                     f'{ratio:.0f}x', 'PASS' if period_ms <= cfg.streaming_target_ms
+                     and ratio >= cfg.gp_speedup_target else '**MISS**'])
+    return _table(['data', f'{STREAMING} per period [ms]', 'per period, GP range [ms]',
+                   f'{KOOPMAN} median [ms]', f'{GP_PAPER} mean [ms]', f'{GP_FAIR} median [ms]',
+                   f'{GP_FAIR} mean [ms]', 'fair GP / per period (means, GP range)',
+                   f'<= {cfg.streaming_target_ms:g} ms and >= {cfg.gp_speedup_target:g}x'],
+                  rows)
 
 
 def render_real(results: Sequence[SequenceResult], cfg: RealConfig, wall_s: float,
@@ -183,8 +206,11 @@ def render_real(results: Sequence[SequenceResult], cfg: RealConfig, wall_s: floa
     lines += ['', '## Timing (the scored calls, this run, thread CPU time)', '']
     lines += _timing(_merge(results), cfg)
     lines += ['', 'Per group (young tracks refit at every sample during their warm-up, so the '
-              'short pedestrian tracks cost more per period):', '']
-    lines += _group_timing(groups)
+              'short pedestrian tracks cost more per period). The GPs run only at origins, so '
+              'the ratio divides their mean per call by the streaming cost of the periods of '
+              'the same range (first to last origin of each track): both are then averaged '
+              'over the same history lengths.', '']
+    lines += _group_timing(groups, cfg)
     if ablation:
         lines += ['', '## Ablation (streaming KoopmanPredictor, mean 3-s RMSE [m])', '']
         header = ['setting', 'change'] + [GROUPS[f] for f in groups] + [
