@@ -97,8 +97,8 @@ class KoopmanModel:
         return self._rollout_map[1]
 
     @functools.cached_property
-    def _position_maps(self) -> dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]]:
-        """Return the rollout maps of :func:`_position_map` built so far, by horizon."""
+    def _position_maps(self) -> dict[object, tuple]:
+        """Return the rollout maps built so far (:func:`position_map`, by horizon, and others)."""
         return {}
 
     @property
@@ -361,7 +361,7 @@ def _orbit_readout(augmented: NDArray[np.float64], readout: NDArray[np.float64],
 _DOUBLING_MAX_STATE = 40
 
 
-def _position_map(model: KoopmanModel, steps: int
+def position_map(model: KoopmanModel, steps: int
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """
     Return (A, b): the positions after 1 .. ``steps`` rollout steps are (A s + b) (3 steps,).
@@ -385,6 +385,15 @@ def _position_map(model: KoopmanModel, steps: int
     return cached
 
 
+def uses_position_map(model: KoopmanModel) -> bool:
+    """Tell whether the model's rollout runs as one affine map (:func:`position_map`)."""
+    if model.reduced is not None:
+        return True
+    lags = model.lags
+    size = 3 * len(lags) if model.rollout_mode == 'lifted' else 3 * (max(lags) + 1)
+    return size <= _DOUBLING_MAX_STATE
+
+
 def rollout(model: KoopmanModel, state: NDArray[np.float64], steps: int) -> NDArray[np.float64]:
     """
     Positions (steps, 3) [m] after 1 .. ``steps`` rollout steps from ``state``.
@@ -401,7 +410,7 @@ def rollout(model: KoopmanModel, state: NDArray[np.float64], steps: int) -> NDAr
 def _rollout_positions(model: KoopmanModel, state: NDArray[np.float64], steps: int
                        ) -> NDArray[np.float64]:
     if model.reduced is not None or state.size <= _DOUBLING_MAX_STATE:
-        matrix, offset = _position_map(model, steps)
+        matrix, offset = position_map(model, steps)
         return (matrix @ state + offset).reshape(steps, 3) + model.origin
     predictions = np.empty((steps, 3))
     matrix, offset = model.rollout_matrix, model.rollout_offset

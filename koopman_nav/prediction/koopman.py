@@ -31,8 +31,8 @@ from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.edmd import FitError, KoopmanModel
 from koopman_nav.prediction.mixture import baseline_forecasts, noise_variance, OnlineMixture
-from koopman_nav.prediction.selection import (fit_ranked, PREFERS_CV, roll, select_config,
-                                              Selection, smoothed_tail)
+from koopman_nav.prediction.selection import (fit_ranked, PREFERS_CV, roll_window,
+                                              select_config, Selection)
 from koopman_nav.prediction.streaming import _limit_steps, _SampleBuffer
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -376,7 +376,7 @@ class KoopmanPredictor:
             reason = self.fallback_reason or 'no usable fit'
             return _fallback(history, steps, config, reason)
         try:
-            predictions = roll(self.model, smoothed_tail(history, config), steps, config)
+            predictions = roll_window(self.model, history, steps, config)
         except FitError as error:
             self.fallback_reason = f'unusable rollout: {error}'
             return _fallback(history, steps, config, self.fallback_reason)

@@ -227,6 +227,9 @@ class OnlineMixture:
         self._cached_measured = np.full(self.steps, np.inf)
         self.levels = np.full(self.steps, self.coverage)
         self._issued[:] = np.inf
+        # Steady-state flags: each stays True once set (evidence and counts only grow until
+        # the next reset), so the per-sample paths skip the checks they answer.
+        self._all_scored = self._all_known = self._all_full = False
 
     def record(self, t: float, forecasts: NDArray[np.float64], combined: NDArray[np.float64]
                ) -> None:
@@ -266,7 +269,13 @@ class OnlineMixture:
         following = self._residual_next[steps]
         self._residuals[steps, following] = residual
         self._residual_next[steps] = (following + 1) % self.window
-        self._residual_count[steps] = np.minimum(self._residual_count[steps] + 1, self.window)
+        if not self._all_full:
+            counts = self._residual_count
+            counts[steps] = np.minimum(counts[steps] + 1, self.window)
+            self._all_full = bool((counts == self.window).all())
+            self._all_known = bool((counts >= self.min_residuals).all())
+        if not self._all_scored:
+            self._all_scored = bool(self.evidence.all())
         if self.adaptation:  # adaptive conformal inference: a miss raises the level, a hit
             issued = self._issued_rows[rows]  # lowers it, so misses tend to 1 - coverage
             tracked = np.isfinite(issued)
@@ -288,11 +297,15 @@ class OnlineMixture:
         """
         if self._cached_weights is not None:
             return self._cached_weights
-        scored = self.evidence > 0
-        if not scored.any():
+        if self._all_scored:  # the steady state: every step has its own weights
+            mse = self.loss / self.evidence + self.floor
+            raw = np.exp(-self.sharpness * (mse / mse.min(axis=0) - 1.0))
+            weights = (raw / raw.sum(axis=0)).T
+        elif not self.evidence.any():
             weights = np.zeros((self.steps, self.experts))
             weights[:, 0] = 1.0
         else:
+            scored = self.evidence > 0
             mse = self.loss / np.maximum(self.evidence, _TINY) + self.floor
             raw = np.exp(-self.sharpness * (mse / mse.min(axis=0) - 1.0))
             weights = (raw / raw.sum(axis=0)).T[_nearest(scored)]
@@ -332,6 +345,14 @@ class OnlineMixture:
     def _step_radius(self, noise_variance_m2: float) -> NDArray[np.float64]:
         lead = self._lead
         counts = self._residual_count
+        if self._all_known:  # the steady state: every step is its own source
+            ordered = np.sort(self._residuals, axis=1)
+            ranks = np.minimum(counts, np.ceil((counts + 1) * self.levels).astype(int)) - 1
+            measured = ordered[self._step_index, np.maximum(ranks, 0)]
+            self._cached_measured = measured
+            quantiles = np.sqrt(np.maximum(measured ** 2 - self.noise_factor * noise_variance_m2,
+                                           0.0))
+            return quantiles * lead / lead
         known = counts >= self.min_residuals
         if not known.any():
             self._cached_measured = np.full(self.steps, np.inf)
