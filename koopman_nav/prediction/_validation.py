@@ -42,11 +42,13 @@ def as_position(position: ArrayLike, name: str = 'position') -> NDArray[np.float
                          ) from None
     if array.shape != (3,):
         raise ValueError(f'{name}: expected shape (3,), got {array.shape}')
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         raise ValueError(f'{name}: expected finite values, got {array.tolist()}')
     return array
 
 
 def check_steps(steps: object) -> int:
     """Return ``steps`` as an int >= 1, or raise ValueError."""
+    if type(steps) is int and steps >= 1:  # the per-period call: skip the general check
+        return steps
     return integer(steps, 'steps', 1)

@@ -97,8 +97,8 @@ class KoopmanModel:
         return self._rollout_map[1]
 
     @functools.cached_property
-    def _position_maps(self) -> dict[object, tuple]:
-        """Return the rollout maps built so far (:func:`position_map`, by horizon, and others)."""
+    def _position_maps(self) -> dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        """Return the rollout maps of :func:`position_map` built so far, by horizon."""
         return {}
 
     @property
@@ -327,12 +327,12 @@ def rollout_state(smoothed: NDArray[np.float64], model: KoopmanModel, config: Ko
                   ) -> NDArray[np.float64]:
     """Return the rollout state s of the newest sample of ``smoothed`` (L, 3), origin-relative."""
     if config.rollout == 'lifted':
-        return (smoothed[_lag_rows(config.delay_lags)] - model.origin).reshape(-1)
+        return (smoothed[lag_rows(config.delay_lags)] - model.origin).reshape(-1)
     return (smoothed[::-1][:max(config.delay_lags) + 1] - model.origin).reshape(-1)
 
 
 @functools.lru_cache(maxsize=64)
-def _lag_rows(lags: tuple[int, ...]) -> NDArray[np.intp]:
+def lag_rows(lags: tuple[int, ...]) -> NDArray[np.intp]:
     """Return the rows -1 - lags of a window: the delayed positions of its newest sample."""
     rows = -1 - np.asarray(lags)
     rows.setflags(write=False)

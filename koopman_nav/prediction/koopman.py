@@ -31,7 +31,7 @@ from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.edmd import FitError, KoopmanModel
 from koopman_nav.prediction.mixture import baseline_forecasts, noise_variance, OnlineMixture
-from koopman_nav.prediction.selection import (fit_ranked, PREFERS_CV, roll_window,
+from koopman_nav.prediction.selection import (fit_ranked, PREFERS_CV, roll_buffer,
                                               select_config, Selection)
 from koopman_nav.prediction.streaming import _limit_steps, _SampleBuffer
 import numpy as np
@@ -172,6 +172,7 @@ class KoopmanPredictor:
     _samples: _SampleBuffer = field(init=False, repr=False)
     _mixture: OnlineMixture = field(init=False, repr=False)
     _experts: tuple[str, ...] = field(default=(), init=False, repr=False)
+    _warmup_samples: int = field(default=0, init=False, repr=False)
     _noise_variance: float | None = field(default=None, init=False, repr=False)
     _resampled: NDArray[np.float64] | None = field(default=None, init=False, repr=False)
     # The earlier time of the newest pair of consecutive samples not Ts apart: the buffer is on
@@ -191,6 +192,9 @@ class KoopmanPredictor:
             prior_speed_m_s=config.radius_prior_speed_m_s,
             adaptation=config.conformal_adaptation, noise_factor=config.radius_noise_factor)
         self._experts = config.expert_names
+        # Below this many samples a prediction refits first (0: never; see the class doc).
+        self._warmup_samples = (config.min_samples if config.warmup_refit_every_sample
+                                and config.warmup_lags else 0)
 
     @property
     def operator(self) -> NDArray[np.float64] | None:
@@ -232,12 +236,13 @@ class KoopmanPredictor:
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f't: expected a finite time, got {t}')
-        if self._samples and t <= self._samples.last_time:
-            raise ValueError(f't: expected a time after the last sample '
-                             f'{self._samples.last_time} s, got {t} s')
-        if self._samples and t - self._samples.last_time > self.config.max_gap_s:
-            self.reset()
-            self.fallback_reason = 'history restarted after a gap'
+        if self._samples:
+            last = self._samples.last_time
+            if t <= last:
+                raise ValueError(f't: expected a time after the last sample {last} s, got {t} s')
+            if t - last > self.config.max_gap_s:
+                self.reset()
+                self.fallback_reason = 'history restarted after a gap'
         self._append(t, position)
 
     def _append(self, t: float, position: NDArray[np.float64]) -> None:
@@ -366,8 +371,7 @@ class KoopmanPredictor:
         """Return the Koopman expert's prediction (or its fallback) from the newest samples."""
         if not self._samples:
             raise ValueError('predict: no sample yet; call update(t, position) first')
-        if (self.config.warmup_refit_every_sample and self.config.warmup_lags
-                and len(self._samples) < self.config.min_samples
+        if (len(self._samples) < self._warmup_samples
                 and self._samples.last_time != self._fitted_at_s):
             self.refit()
         history = self._history()
@@ -376,7 +380,7 @@ class KoopmanPredictor:
             reason = self.fallback_reason or 'no usable fit'
             return _fallback(history, steps, config, reason)
         try:
-            predictions = roll_window(self.model, history, steps, config)
+            predictions = roll_buffer(self.model, history, steps, config)
         except FitError as error:
             self.fallback_reason = f'unusable rollout: {error}'
             return _fallback(history, steps, config, self.fallback_reason)

@@ -247,7 +247,8 @@ class OnlineMixture:
         kept[:, :-1] = forecasts[:, :self.steps].transpose(1, 0, 2)
         kept[:, -1] = combined[:self.steps]
         if self.adaptation:  # the radius issued now, in measurement space like the residuals
-            self.radius(self.steps, self._cached_noise)
+            if self._cached_radius is None:
+                self.radius(self.steps, self._cached_noise)
             self._issued[self._slot] = self._cached_measured
 
     def observe(self, t: float, position: NDArray[np.float64]) -> None:
@@ -256,7 +257,7 @@ class OnlineMixture:
         rounded = np.rint(lags)
         due = np.abs(lags - rounded) < _LAG_TOLERANCE
         due &= (rounded >= 1) & (rounded <= self.steps)
-        slots = np.flatnonzero(due)
+        slots = due.nonzero()[0]
         if slots.size == 0:
             return
         steps = rounded[slots].astype(int) - 1

@@ -17,8 +17,9 @@ import math
 from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.edmd import (check_speed, fit_koopman, FitError, KoopmanModel,
-                                         position_map, rollout, rollout_state, uses_position_map)
-from koopman_nav.prediction.smoothing import smooth, smooth_tail, tail_operator
+                                         lag_rows, position_map, rollout, rollout_state,
+                                         uses_position_map)
+from koopman_nav.prediction.smoothing import smooth, smooth_tail
 import numpy as np
 from numpy.typing import NDArray
 
@@ -26,6 +27,9 @@ PREFERS_CV = 'validation: constant velocity predicts the newer samples better'
 
 # Validation errors below this [m] are rounding, not information: such candidates tie.
 _SCORE_RESOLUTION_M = 1e-6
+# A squared step below this share of the squared speed limit passes the speed check whatever
+# the rounding; closer to the limit, check_speed decides exactly.
+_CLEAR_OF_LIMIT = 1.0 - 1e-6
 
 
 @dataclass(frozen=True)
@@ -86,66 +90,36 @@ def roll(model: KoopmanModel, smoothed: NDArray[np.float64], steps: int,
     return predictions
 
 
-def roll_window(model: KoopmanModel, history: NDArray[np.float64], steps: int,
+def roll_buffer(model: KoopmanModel, history: NDArray[np.float64], steps: int,
                 config: KoopmanConfig) -> NDArray[np.float64]:
     """
-    Return :func:`roll` from the raw ``history`` (its smoothed tail), in one matrix product.
+    Return :func:`roll` from the raw ``history`` (its smoothed tail), with fewer array calls.
 
-    Smoothing, the rollout state and the rollout are linear in the newest samples, so a fit
-    composes them once per history length (docs/design/prediction.md, "Window map"); the
-    first three outputs are the smoothed newest position the speed check starts from.
+    The same operations as ``roll(model, smoothed_tail(history, config), steps, config)``, so
+    the same numbers; the streaming predictor calls it every period. The speed check runs in
+    full only when a step comes near the limit (or is not finite).
     """
-    # The newest rows the smoothed tail reads, without the oldest rows' edge fit: the map then
-    # serves every history length, up to the rounding of the smoothing coefficients.
-    length = min(history.shape[0], config.window_samples,
-                 max(model.lags) + 1 + max(config.savgol_window, 1))
-    window = _window_map(model, length, steps, config) if uses_position_map(model) else None
-    if window is None:
+    if not uses_position_map(model):
         return roll(model, smoothed_tail(history, config), steps, config)
-    matrix, offset, first = window
+    smoothed = smoothed_tail(history, config)
+    if model.rollout_mode == 'lifted':
+        state = (smoothed[lag_rows(model.lags)] - model.origin).reshape(-1)
+    else:
+        state = rollout_state(smoothed, model, config)
+    matrix, offset = position_map(model, steps)
     with np.errstate(over='ignore', invalid='ignore'):  # a wild fit overflows: caught below
-        out = matrix @ history[history.shape[0] - length + first:].ravel() + offset
-    if not np.isfinite(out).all():
-        raise FitError('rollout is not finite')
-    predictions = out[3:].reshape(steps, 3)
-    check_speed(out[:3], predictions, config.ts, config.max_speed_m_s)
+        predictions = (matrix @ state + offset).reshape(steps, 3) + model.origin
+        moves = np.empty_like(predictions)
+        np.subtract(predictions[0], smoothed[-1], out=moves[0])
+        np.subtract(predictions[1:], predictions[:-1], out=moves[1:])
+        longest = np.einsum('ij,ij->i', moves, moves).max()
+    # Well inside the speed limit (and finite: NaN fails the test) needs no further check;
+    # otherwise the exact checks decide and say why.
+    if not longest < _CLEAR_OF_LIMIT * (config.max_speed_m_s * config.ts) ** 2:
+        if not np.isfinite(predictions).all():
+            raise FitError('rollout is not finite')
+        check_speed(smoothed[-1], predictions, config.ts, config.max_speed_m_s)
     return predictions
-
-
-def _window_map(model: KoopmanModel, length: int, steps: int, config: KoopmanConfig
-                ) -> tuple[NDArray[np.float64], NDArray[np.float64], int] | None:
-    """
-    Return (G, g, first): [smoothed newest; positions] = G x[first:].ravel() + g, or None.
-
-    None the first time a fit asks for it: a fit that predicts once (a warm-up fit, refitted
-    at every sample) would not pay back the composition.
-    """
-    key = (length, steps, config.savgol_window, config.savgol_polyorder)
-    maps = model._position_maps
-    cached = maps.get(key)
-    if cached is None:
-        seen = ('seen',) + key
-        if seen not in maps:
-            maps[seen] = ()
-            return None
-        matrix, offset = position_map(model, steps)
-        lags = model.lags
-        operator = tail_operator(length, config.savgol_window, config.savgol_polyorder,
-                                 max(lags) + 1)
-        rows = (-1 - np.asarray(lags) if model.rollout_mode == 'lifted'
-                else -1 - np.arange(max(lags) + 1))
-        picked, newest = operator[rows], operator[-1]
-        first = int(np.flatnonzero(picked.any(axis=0) | (newest != 0.0))[0])
-        picked, newest = picked[:, first:], newest[first:]
-        count = length - first
-        fused = np.einsum('rkj,ki->rij', matrix.reshape(matrix.shape[0], rows.size, 3),
-                          picked).reshape(-1, 3 * count)
-        head = np.einsum('i,jk->jik', newest, np.eye(3)).reshape(3, 3 * count)
-        origin = model.origin
-        shift = offset - matrix @ np.tile(origin, rows.size) + np.tile(origin, steps)
-        cached = maps[key] = (np.vstack([head, fused]), np.concatenate([np.zeros(3), shift]),
-                              first)
-    return cached
 
 
 def _fit_and_roll(history: NDArray[np.float64], steps: int, config: KoopmanConfig

@@ -85,14 +85,3 @@ def smooth_tail(positions: NDArray[np.float64], window: int, polyorder: int, row
         return positions[length - rows:].copy()
     return _savgol_tail(length, used, polyorder, rows) @ positions
 
-
-@functools.lru_cache(maxsize=LENGTH_CACHE_SIZE)
-def tail_operator(length: int, window: int, polyorder: int, rows: int) -> NDArray[np.float64]:
-    """Return the (min(rows, length), length) matrix T with T @ x == smooth_tail(x, ...)."""
-    rows = min(rows, length)
-    used = effective_window(length, window, polyorder)
-    if used == 0:
-        operator = np.eye(length)[length - rows:]
-        operator.setflags(write=False)
-        return operator
-    return _savgol_tail(length, used, polyorder, rows)
