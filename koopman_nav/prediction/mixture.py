@@ -199,6 +199,9 @@ class OnlineMixture:
         self.coverage, self.window, self.min_residuals = coverage, window, min_residuals
         self.prior_speed_m_s = prior_speed_m_s
         self.adaptation, self.noise_factor = adaptation, noise_factor
+        # The level changes after a miss and after a hit: adaptation (missed - (1 - coverage)).
+        self._raise = adaptation * (1.0 - (1.0 - coverage))
+        self._lower = adaptation * (0.0 - (1.0 - coverage))
         self._issued = np.full((steps, steps), np.inf)
         # What was predicted at the origin of each slot for each step: the experts, then their
         # combination. Row slot * steps + mu - 1 of the flat view is (slot, step mu), so the
@@ -216,8 +219,10 @@ class OnlineMixture:
         """Forget every forecast, score and residual."""
         self._origins[:] = _NEVER
         self._slot = 0
-        self.loss = np.zeros((self.experts, self.steps))
-        self.evidence = np.zeros(self.steps)
+        # The forgotten squared errors per expert and step, and below them the forgotten count
+        # of scores per step (the evidence): one array, so that a sample updates both at once.
+        self._score = np.zeros((self.experts + 1, self.steps))
+        self.loss, self.evidence = self._score[:-1], self._score[-1]
         self._residuals = np.full((self.steps, self.window), np.nan)
         self._residual_count = np.zeros(self.steps, dtype=int)
         self._residual_next = np.zeros(self.steps, dtype=int)
@@ -263,10 +268,11 @@ class OnlineMixture:
         steps = rounded[slots].astype(int) - 1
         rows = slots * self.steps + steps
         errors = self._kept_rows[rows] - position  # (n, E + 1, 3)
-        squared = np.einsum('nej,nej->ne', errors, errors)
-        self.loss[:, steps] = self.forgetting * self.loss[:, steps] + squared[:, :-1].T
-        self.evidence[steps] = self.forgetting * self.evidence[steps] + 1.0
-        residual = np.sqrt(squared[:, -1])  # of the combination
+        update = np.einsum('nej,nej->en', errors, errors)  # squared errors, (E + 1, n)
+        residual = np.sqrt(update[-1])  # of the combination
+        update[-1] = 1.0  # the evidence row counts the scores
+        score = self._score
+        score[:, steps] = self.forgetting * score[:, steps] + update
         following = self._residual_next[steps]
         self._residuals[steps, following] = residual
         self._residual_next[steps] = (following + 1) % self.window
@@ -282,10 +288,8 @@ class OnlineMixture:
             tracked = np.isfinite(issued)
             if not tracked.all():
                 steps, issued, residual = steps[tracked], issued[tracked], residual[tracked]
-            missed = (residual > issued).astype(float)
-            self.levels[steps] = np.minimum(np.maximum(
-                self.levels[steps] + self.adaptation * (missed - (1.0 - self.coverage)), 0.0),
-                1.0)
+            change = np.where(residual > issued, self._raise, self._lower)
+            self.levels[steps] = np.minimum(np.maximum(self.levels[steps] + change, 0.0), 1.0)
         self._cached_weights = self._cached_radius = None
 
     def weights(self) -> NDArray[np.float64]:
