@@ -268,11 +268,11 @@ class OnlineMixture:
         steps = rounded[slots].astype(int) - 1
         rows = slots * self.steps + steps
         errors = self._kept_rows[rows] - position  # (n, E + 1, 3)
-        update = np.einsum('nej,nej->en', errors, errors)  # squared errors, (E + 1, n)
-        residual = np.sqrt(update[-1])  # of the combination
-        update[-1] = 1.0  # the evidence row counts the scores
+        squared = np.einsum('nej,nej->ne', errors, errors)
+        residual = np.sqrt(squared[:, -1])  # of the combination
+        squared[:, -1] = 1.0  # the evidence row counts the scores
         score = self._score
-        score[:, steps] = self.forgetting * score[:, steps] + update
+        score[:, steps] = self.forgetting * score[:, steps] + squared.T
         following = self._residual_next[steps]
         self._residuals[steps, following] = residual
         self._residual_next[steps] = (following + 1) % self.window
