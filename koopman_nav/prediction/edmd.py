@@ -362,7 +362,7 @@ _DOUBLING_MAX_STATE = 40
 
 
 def position_map(model: KoopmanModel, steps: int
-                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """
     Return (A, b): the positions after 1 .. ``steps`` rollout steps are (A s + b) (3 steps,).
 

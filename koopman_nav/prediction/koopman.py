@@ -31,8 +31,8 @@ from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.edmd import FitError, KoopmanModel
 from koopman_nav.prediction.mixture import baseline_forecasts, noise_variance, OnlineMixture
-from koopman_nav.prediction.selection import (fit_ranked, PREFERS_CV, roll_buffer,
-                                              select_config, Selection)
+from koopman_nav.prediction.selection import (fit_ranked, PREFERS_CV, roll_buffer, select_config,
+                                              Selection)
 from koopman_nav.prediction.streaming import _limit_steps, _SampleBuffer
 import numpy as np
 from numpy.typing import ArrayLike, NDArray

@@ -84,4 +84,3 @@ def smooth_tail(positions: NDArray[np.float64], window: int, polyorder: int, row
     if used == 0:
         return positions[length - rows:].copy()
     return _savgol_tail(length, used, polyorder, rows) @ positions
-
