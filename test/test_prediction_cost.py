@@ -39,6 +39,7 @@ def test_a_second_track_rebuilds_no_smoothing_operator():
 
 
 @pytest.mark.parametrize('options', [{}, {'rollout': 'shift', 'rank': 0},
+                                     {'rollout': 'shift', 'rank': 0, 'delay_lags': (0, 3, 6)},
                                      {'delay_lags': (0, 3, 6), 'rank': 3}])
 def test_roll_buffer_equals_roll_from_the_smoothed_tail(options):
     config = KoopmanConfig(**options)

@@ -357,7 +357,8 @@ class OnlineMixture:
             self._cached_measured = measured
             quantiles = np.sqrt(np.maximum(measured ** 2 - self.noise_factor * noise_variance_m2,
                                            0.0))
-            return quantiles * lead / lead
+            return quantiles * lead / lead  # as the general path's quantiles[source] * lead /
+            # (source + 1): the same rounding
         known = counts >= self.min_residuals
         if not known.any():
             self._cached_measured = np.full(self.steps, np.inf)

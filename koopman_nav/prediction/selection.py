@@ -106,8 +106,8 @@ def roll_buffer(model: KoopmanModel, history: NDArray[np.float64], steps: int,
         state = (smoothed[lag_rows(model.lags)] - model.origin).reshape(-1)
     else:
         state = rollout_state(smoothed, model, config)
-    matrix, offset = position_map(model, steps)
     with np.errstate(over='ignore', invalid='ignore'):  # a wild fit overflows: caught below
+        matrix, offset = position_map(model, steps)
         predictions = (matrix @ state + offset).reshape(steps, 3) + model.origin
         moves = np.empty_like(predictions)
         np.subtract(predictions[0], smoothed[-1], out=moves[0])
