@@ -19,6 +19,7 @@ import math
 
 from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.observables import LinearLift, make_lift
+from koopman_nav.prediction.smoothing import LENGTH_CACHE_SIZE
 import numpy as np
 from numpy.typing import NDArray
 import scipy.linalg
@@ -97,7 +98,7 @@ class KoopmanModel:
 
     @functools.cached_property
     def _position_maps(self) -> dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]]:
-        """Return the rollout maps of :func:`_position_map` built so far, by horizon."""
+        """Return the rollout maps of :func:`position_map` built so far, by horizon."""
         return {}
 
     @property
@@ -122,7 +123,7 @@ def cached_lift(name: str, lags: tuple[int, ...], ts: float, constant: bool) -> 
     return make_lift(name, lags, ts, constant)
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=LENGTH_CACHE_SIZE)
 def _delay_index(length: int, lags: tuple[int, ...]) -> NDArray[np.intp]:
     """Row indices (length - max(lags), len(lags)) that gather delay states from a window."""
     index = np.arange(max(lags), length)[:, None] - np.asarray(lags)[None, :]
@@ -130,7 +131,7 @@ def _delay_index(length: int, lags: tuple[int, ...]) -> NDArray[np.intp]:
     return index
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=LENGTH_CACHE_SIZE)
 def _lift_gather_index(length: int, lags: tuple[int, ...]) -> NDArray[np.intp]:
     """Flat indices that gather [theta, 1] rows from [positions.ravel(), 1.0] in one take."""
     rows = _delay_index(length, lags)
@@ -326,12 +327,12 @@ def rollout_state(smoothed: NDArray[np.float64], model: KoopmanModel, config: Ko
                   ) -> NDArray[np.float64]:
     """Return the rollout state s of the newest sample of ``smoothed`` (L, 3), origin-relative."""
     if config.rollout == 'lifted':
-        return (smoothed[_lag_rows(config.delay_lags)] - model.origin).reshape(-1)
+        return (smoothed[lag_rows(config.delay_lags)] - model.origin).reshape(-1)
     return (smoothed[::-1][:max(config.delay_lags) + 1] - model.origin).reshape(-1)
 
 
 @functools.lru_cache(maxsize=64)
-def _lag_rows(lags: tuple[int, ...]) -> NDArray[np.intp]:
+def lag_rows(lags: tuple[int, ...]) -> NDArray[np.intp]:
     """Return the rows -1 - lags of a window: the delayed positions of its newest sample."""
     rows = -1 - np.asarray(lags)
     rows.setflags(write=False)
@@ -360,8 +361,8 @@ def _orbit_readout(augmented: NDArray[np.float64], readout: NDArray[np.float64],
 _DOUBLING_MAX_STATE = 40
 
 
-def _position_map(model: KoopmanModel, steps: int
-                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def position_map(model: KoopmanModel, steps: int
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """
     Return (A, b): the positions after 1 .. ``steps`` rollout steps are (A s + b) (3 steps,).
 
@@ -384,6 +385,15 @@ def _position_map(model: KoopmanModel, steps: int
     return cached
 
 
+def uses_position_map(model: KoopmanModel) -> bool:
+    """Tell whether the model's rollout runs as one affine map (:func:`position_map`)."""
+    if model.reduced is not None:
+        return True
+    lags = model.lags
+    size = 3 * len(lags) if model.rollout_mode == 'lifted' else 3 * (max(lags) + 1)
+    return size <= _DOUBLING_MAX_STATE
+
+
 def rollout(model: KoopmanModel, state: NDArray[np.float64], steps: int) -> NDArray[np.float64]:
     """
     Positions (steps, 3) [m] after 1 .. ``steps`` rollout steps from ``state``.
@@ -400,7 +410,7 @@ def rollout(model: KoopmanModel, state: NDArray[np.float64], steps: int) -> NDAr
 def _rollout_positions(model: KoopmanModel, state: NDArray[np.float64], steps: int
                        ) -> NDArray[np.float64]:
     if model.reduced is not None or state.size <= _DOUBLING_MAX_STATE:
-        matrix, offset = _position_map(model, steps)
+        matrix, offset = position_map(model, steps)
         return (matrix @ state + offset).reshape(steps, 3) + model.origin
     predictions = np.empty((steps, 3))
     matrix, offset = model.rollout_matrix, model.rollout_offset

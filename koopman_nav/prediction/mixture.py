@@ -199,6 +199,9 @@ class OnlineMixture:
         self.coverage, self.window, self.min_residuals = coverage, window, min_residuals
         self.prior_speed_m_s = prior_speed_m_s
         self.adaptation, self.noise_factor = adaptation, noise_factor
+        # The level changes after a miss and after a hit: adaptation (missed - (1 - coverage)).
+        self._raise = adaptation * (1.0 - (1.0 - coverage))
+        self._lower = adaptation * (0.0 - (1.0 - coverage))
         self._issued = np.full((steps, steps), np.inf)
         # What was predicted at the origin of each slot for each step: the experts, then their
         # combination. Row slot * steps + mu - 1 of the flat view is (slot, step mu), so the
@@ -216,8 +219,10 @@ class OnlineMixture:
         """Forget every forecast, score and residual."""
         self._origins[:] = _NEVER
         self._slot = 0
-        self.loss = np.zeros((self.experts, self.steps))
-        self.evidence = np.zeros(self.steps)
+        # The forgotten squared errors per expert and step, and below them the forgotten count
+        # of scores per step (the evidence): one array, so that a sample updates both at once.
+        self._score = np.zeros((self.experts + 1, self.steps))
+        self.loss, self.evidence = self._score[:-1], self._score[-1]
         self._residuals = np.full((self.steps, self.window), np.nan)
         self._residual_count = np.zeros(self.steps, dtype=int)
         self._residual_next = np.zeros(self.steps, dtype=int)
@@ -227,6 +232,9 @@ class OnlineMixture:
         self._cached_measured = np.full(self.steps, np.inf)
         self.levels = np.full(self.steps, self.coverage)
         self._issued[:] = np.inf
+        # Steady-state flags: each stays True once set (evidence and counts only grow until
+        # the next reset), so the per-sample paths skip the checks they answer.
+        self._all_scored = self._all_known = self._all_full = False
 
     def record(self, t: float, forecasts: NDArray[np.float64], combined: NDArray[np.float64]
                ) -> None:
@@ -244,7 +252,8 @@ class OnlineMixture:
         kept[:, :-1] = forecasts[:, :self.steps].transpose(1, 0, 2)
         kept[:, -1] = combined[:self.steps]
         if self.adaptation:  # the radius issued now, in measurement space like the residuals
-            self.radius(self.steps, self._cached_noise)
+            if self._cached_radius is None:
+                self.radius(self.steps, self._cached_noise)
             self._issued[self._slot] = self._cached_measured
 
     def observe(self, t: float, position: NDArray[np.float64]) -> None:
@@ -253,29 +262,34 @@ class OnlineMixture:
         rounded = np.rint(lags)
         due = np.abs(lags - rounded) < _LAG_TOLERANCE
         due &= (rounded >= 1) & (rounded <= self.steps)
-        slots = np.flatnonzero(due)
+        slots = due.nonzero()[0]
         if slots.size == 0:
             return
         steps = rounded[slots].astype(int) - 1
         rows = slots * self.steps + steps
         errors = self._kept_rows[rows] - position  # (n, E + 1, 3)
         squared = np.einsum('nej,nej->ne', errors, errors)
-        self.loss[:, steps] = self.forgetting * self.loss[:, steps] + squared[:, :-1].T
-        self.evidence[steps] = self.forgetting * self.evidence[steps] + 1.0
         residual = np.sqrt(squared[:, -1])  # of the combination
+        squared[:, -1] = 1.0  # the evidence row counts the scores
+        score = self._score
+        score[:, steps] = self.forgetting * score[:, steps] + squared.T
         following = self._residual_next[steps]
         self._residuals[steps, following] = residual
         self._residual_next[steps] = (following + 1) % self.window
-        self._residual_count[steps] = np.minimum(self._residual_count[steps] + 1, self.window)
+        if not self._all_full:
+            counts = self._residual_count
+            counts[steps] = np.minimum(counts[steps] + 1, self.window)
+            self._all_full = bool((counts == self.window).all())
+            self._all_known = bool((counts >= self.min_residuals).all())
+        if not self._all_scored:
+            self._all_scored = bool(self.evidence.all())
         if self.adaptation:  # adaptive conformal inference: a miss raises the level, a hit
             issued = self._issued_rows[rows]  # lowers it, so misses tend to 1 - coverage
             tracked = np.isfinite(issued)
             if not tracked.all():
                 steps, issued, residual = steps[tracked], issued[tracked], residual[tracked]
-            missed = (residual > issued).astype(float)
-            self.levels[steps] = np.minimum(np.maximum(
-                self.levels[steps] + self.adaptation * (missed - (1.0 - self.coverage)), 0.0),
-                1.0)
+            change = np.where(residual > issued, self._raise, self._lower)
+            self.levels[steps] = np.minimum(np.maximum(self.levels[steps] + change, 0.0), 1.0)
         self._cached_weights = self._cached_radius = None
 
     def weights(self) -> NDArray[np.float64]:
@@ -288,11 +302,15 @@ class OnlineMixture:
         """
         if self._cached_weights is not None:
             return self._cached_weights
-        scored = self.evidence > 0
-        if not scored.any():
+        if self._all_scored:  # the steady state: every step has its own weights
+            mse = self.loss / self.evidence + self.floor
+            raw = np.exp(-self.sharpness * (mse / mse.min(axis=0) - 1.0))
+            weights = (raw / raw.sum(axis=0)).T
+        elif not self.evidence.any():
             weights = np.zeros((self.steps, self.experts))
             weights[:, 0] = 1.0
         else:
+            scored = self.evidence > 0
             mse = self.loss / np.maximum(self.evidence, _TINY) + self.floor
             raw = np.exp(-self.sharpness * (mse / mse.min(axis=0) - 1.0))
             weights = (raw / raw.sum(axis=0)).T[_nearest(scored)]
@@ -332,6 +350,15 @@ class OnlineMixture:
     def _step_radius(self, noise_variance_m2: float) -> NDArray[np.float64]:
         lead = self._lead
         counts = self._residual_count
+        if self._all_known:  # the steady state: every step is its own source
+            ordered = np.sort(self._residuals, axis=1)
+            ranks = np.minimum(counts, np.ceil((counts + 1) * self.levels).astype(int)) - 1
+            measured = ordered[self._step_index, np.maximum(ranks, 0)]
+            self._cached_measured = measured
+            quantiles = np.sqrt(np.maximum(measured ** 2 - self.noise_factor * noise_variance_m2,
+                                           0.0))
+            return quantiles * lead / lead  # as the general path's quantiles[source] * lead /
+            # (source + 1): the same rounding
         known = counts >= self.min_residuals
         if not known.any():
             self._cached_measured = np.full(self.steps, np.inf)

@@ -16,8 +16,9 @@ import math
 
 from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
-from koopman_nav.prediction.edmd import (check_speed, fit_koopman, FitError, KoopmanModel, rollout,
-                                         rollout_state)
+from koopman_nav.prediction.edmd import (check_speed, fit_koopman, FitError, KoopmanModel,
+                                         lag_rows, position_map, rollout, rollout_state,
+                                         uses_position_map)
 from koopman_nav.prediction.smoothing import smooth, smooth_tail
 import numpy as np
 from numpy.typing import NDArray
@@ -26,6 +27,9 @@ PREFERS_CV = 'validation: constant velocity predicts the newer samples better'
 
 # Validation errors below this [m] are rounding, not information: such candidates tie.
 _SCORE_RESOLUTION_M = 1e-6
+# A squared step below this share of the squared speed limit passes the speed check whatever
+# the rounding; closer to the limit, check_speed decides exactly.
+_CLEAR_OF_LIMIT = 1.0 - 1e-6
 
 
 @dataclass(frozen=True)
@@ -83,6 +87,38 @@ def roll(model: KoopmanModel, smoothed: NDArray[np.float64], steps: int,
     """Return the model's prediction from the newest smoothed samples; FitError if unphysical."""
     predictions = rollout(model, rollout_state(smoothed, model, config), steps)
     check_speed(smoothed[-1], predictions, config.ts, config.max_speed_m_s)
+    return predictions
+
+
+def roll_buffer(model: KoopmanModel, history: NDArray[np.float64], steps: int,
+                config: KoopmanConfig) -> NDArray[np.float64]:
+    """
+    Return :func:`roll` from the raw ``history`` (its smoothed tail), with fewer array calls.
+
+    The same operations as ``roll(model, smoothed_tail(history, config), steps, config)``, so
+    the same numbers; the streaming predictor calls it every period. The speed check runs in
+    full only when a step comes near the limit (or is not finite).
+    """
+    if not uses_position_map(model):
+        return roll(model, smoothed_tail(history, config), steps, config)
+    smoothed = smoothed_tail(history, config)
+    if model.rollout_mode == 'lifted':
+        state = (smoothed[lag_rows(model.lags)] - model.origin).reshape(-1)
+    else:
+        state = rollout_state(smoothed, model, config)
+    with np.errstate(over='ignore', invalid='ignore'):  # a wild fit overflows: caught below
+        matrix, offset = position_map(model, steps)
+        predictions = (matrix @ state + offset).reshape(steps, 3) + model.origin
+        moves = np.empty_like(predictions)
+        np.subtract(predictions[0], smoothed[-1], out=moves[0])
+        np.subtract(predictions[1:], predictions[:-1], out=moves[1:])
+        longest = np.einsum('ij,ij->i', moves, moves).max()
+    # Well inside the speed limit (and finite: NaN fails the test) needs no further check;
+    # otherwise the exact checks decide and say why.
+    if not longest < _CLEAR_OF_LIMIT * (config.max_speed_m_s * config.ts) ** 2:
+        if not np.isfinite(predictions).all():
+            raise FitError('rollout is not finite')
+        check_speed(smoothed[-1], predictions, config.ts, config.max_speed_m_s)
     return predictions
 
 
