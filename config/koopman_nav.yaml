@@ -74,9 +74,9 @@ koopman_mpc:
       ts: 0.2                       # [s] sampling period Ts of the planner and the predictions
       backend: daqp                 # 'daqp' (active set, condensed QP), 'osqp' (ADMM) or 'cvxpy'
       max_obstacles: 10             # [-] M_max, obstacles one QP holds; the nearest are kept
-      velocity_gain_per_s: [1.8, 1.8, 1.8]  # [1/s] K_vel of the velocity loop (PX4 default)
+      velocity_gain_per_s: [1.8, 1.8, 4.0]  # [1/s] K_vel of the vehicle's velocity loop (PX4)
       max_velocity_m_s: [2.0, 2.0, 1.0]     # [m/s] v_max, bounds velocities and commands
-      max_acceleration_m_s2: [3.0, 3.0, 3.0]  # [m/s^2] a_max on K_vel (u - v) (PX4-like)
+      max_acceleration_m_s2: [3.0, 3.0, 4.0]  # [m/s^2] a_max on the model's K_m (u - v)
       position_weight: [1.0, 1.0, 1.0]      # [1/m^2] diagonal of Q
       terminal_weight: 5.0          # [-] weight of the last stage relative to the others
       input_rate_weight: [0.5, 0.5, 0.5]    # [s^2/m^2] diagonal of R on u_mu - u_{mu-1}
@@ -100,6 +100,7 @@ koopman_mpc:
       warm_start: true              # start from the previous solution shifted by one step
       cvxpy_solver: CLARABEL        # solver of the cvxpy backend: CLARABEL, OSQP or SCS
       command_latency_s: 0.05       # [s] command to velocity loop (the simulator UAV's), <= ts
+      actuator_time_constant_s: 0.05  # [s] the vehicle's acceleration lag (the simulator UAV's)
       daqp_max_iter: 1000           # [-] DAQP iteration budget; beyond it the plan falls back
       daqp_primal_tol: 1.0e-06      # [m, m/s^2] DAQP's largest accepted constraint violation
 simulator:

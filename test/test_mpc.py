@@ -22,7 +22,7 @@ TOLERANCE = 1e-3
 
 # The tests fly the planner's own discrete model, so there is no latency to compensate unless a
 # test asks for it.
-EXACT_MODEL = {'command_latency_s': 0.0}
+EXACT_MODEL = {'command_latency_s': 0.0, 'actuator_time_constant_s': 0.0}
 
 
 def config(**options) -> MpcConfig:

@@ -76,7 +76,7 @@ class Condenser:
         horizon = config.horizon_steps
         self.horizon = horizon
         self.n_inputs = INPUT_DIM * horizon
-        a_matrix, b_matrix = discretize(np.asarray(config.velocity_gain_per_s), config.ts)
+        a_matrix, b_matrix = discretize(np.asarray(config.model_gain_per_s), config.ts)
         # Phi (H + 1, 6, 6) and Gamma (H + 1, 6, 3 H): x_mu = Phi_mu x_0 + Gamma_mu U.
         phi = np.empty((horizon + 1, STATE_DIM, STATE_DIM))
         gamma = np.zeros((horizon + 1, STATE_DIM, self.n_inputs))
@@ -89,7 +89,7 @@ class Condenser:
         self._gamma_p = np.ascontiguousarray(gamma[1:, :3])  # (H, 3, 3H), mu = 1..H
         self._phi_pv = phi[1:, :3, 3:]  # (H, 3, 3) how v_0 moves p_mu
         self._phi_vv = phi[:, 3:, 3:]  # (H + 1, 3, 3) how v_0 moves v_mu
-        gain = np.asarray(config.velocity_gain_per_s)
+        gain = np.asarray(config.model_gain_per_s)
         self._gain = gain
         self._v_max = np.asarray(config.max_velocity_m_s)
         # K (u_mu - v_mu(U)) for mu = 0..H-1: constant rows (3 H, 3 H).

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+import math
 
 from koopman_nav.parameters import config_options
 from koopman_nav.validation import axes, boolean, finite, integer, non_negative, one_of, positive
@@ -45,12 +46,16 @@ class MpcConfig:
         and ten obstacles are more than a 3 s horizon meets (docs/design/mpc.md, "Obstacle
         slots").
     velocity_gain_per_s: K_vel, the gain of the vehicle's velocity loop per axis [1/s]
-        (PX4 MPC_XY_VEL_P_ACC = 1.8, the paper's value), also on z (why:
-        docs/design/mpc.md, "Vertical velocity gain").
+        (PX4 MPC_XY_VEL_P_ACC = 1.8, the paper's value, and MPC_Z_VEL_P_ACC = 4.0, the
+        simulator's UAV). With ``actuator_time_constant_s`` the model's gain is the loop's
+        dominant pole, see :attr:`model_gain_per_s`.
     max_velocity_m_s: v_max per axis [m/s]; bounds the planned velocities and every velocity
         reference sent, the command included.
-    max_acceleration_m_s2: a_max per axis [m/s^2]; bounds K_vel (u_mu - v_mu), the acceleration
-        the velocity loop commands at the start of each step (PX4 MPC_ACC_HOR = 3).
+    max_acceleration_m_s2: a_max per axis [m/s^2]; bounds K_m (u_mu - v_mu), the model's
+        acceleration at the start of each step (K_m = :attr:`model_gain_per_s`). Horizontal
+        PX4 MPC_ACC_HOR = 3; vertical 4, which keeps the vehicle's own command K_vel (u - v)
+        = 4 K_vel / K_m <= 2.9 m/s^2 within its 3 down / 4 up limits (docs/design/mpc.md,
+        "Vehicle model").
     position_weight: diagonal of Q, the weight of the position error per axis [1/m^2].
     terminal_weight: weight of the last stage mu = H relative to the others [-]; 1 is the
         paper's cost. A larger value pulls the end of the plan to the goal and cuts the
@@ -116,8 +121,14 @@ class MpcConfig:
         measured state propagated over it with the previous command (the one in force until
         the new one arrives), and the obstacles' predictions interpolated to the same times,
         so the plan, its braking included, starts where the vehicle will be when the command
-        takes effect; 0 plans from the measured state. The vehicle's actuator lag is
-        deliberately not added (docs/design/mpc.md, "Command latency").
+        takes effect; 0 plans from the measured state. The lead adds the actuator lag's
+        equivalent delay, see :attr:`lead_s`.
+    actuator_time_constant_s: tau, the first-order lag of the vehicle's acceleration behind
+        its velocity loop's command [s] (the simulator's ``uav.actuator_time_constant_s``,
+        the attitude and thrust response); 0 = none. The loop K / (tau s^2 + s + K) is
+        modelled by its slow pole (:attr:`model_gain_per_s`) and its fast pole as a delay
+        (:attr:`lead_s`); 4 K_vel tau < 1 (real poles) is required (docs/design/mpc.md,
+        "Vehicle model").
     daqp_max_iter: DAQP iteration budget (active-set changes) [-]; a plan that needs more
         falls back.
     daqp_primal_tol: DAQP primal feasibility tolerance [m, m/s^2]: the largest violation of a
@@ -129,9 +140,9 @@ class MpcConfig:
     ts: float = 0.2
     backend: str = 'daqp'
     max_obstacles: int = 10
-    velocity_gain_per_s: tuple[float, ...] = (1.8, 1.8, 1.8)
+    velocity_gain_per_s: tuple[float, ...] = (1.8, 1.8, 4.0)
     max_velocity_m_s: tuple[float, ...] = (2.0, 2.0, 1.0)
-    max_acceleration_m_s2: tuple[float, ...] = (3.0, 3.0, 3.0)
+    max_acceleration_m_s2: tuple[float, ...] = (3.0, 3.0, 4.0)
     position_weight: tuple[float, ...] = (1.0, 1.0, 1.0)
     terminal_weight: float = 5.0
     input_rate_weight: tuple[float, ...] = (0.5, 0.5, 0.5)
@@ -155,6 +166,7 @@ class MpcConfig:
     warm_start: bool = True
     cvxpy_solver: str = 'CLARABEL'
     command_latency_s: float = 0.05
+    actuator_time_constant_s: float = 0.05
     daqp_max_iter: int = 1000
     daqp_primal_tol: float = 1.0e-6
 
@@ -168,7 +180,7 @@ class MpcConfig:
                      'max_primal_residual_m', 'refine_eps', 'daqp_primal_tol'):
             object.__setattr__(self, name, positive(getattr(self, name), name))
         for name in ('safety_margin_m', 'terminal_weight', 'slack_quadratic_weight',
-                     'command_latency_s'):
+                     'command_latency_s', 'actuator_time_constant_s'):
             object.__setattr__(self, name, non_negative(getattr(self, name), name))
         for name in ('velocity_gain_per_s', 'max_velocity_m_s', 'max_acceleration_m_s2',
                      'position_weight'):
@@ -186,6 +198,16 @@ class MpcConfig:
                              f'{self.command_latency_s} s')
         for name in ('polishing', 'warm_start', 'altitude_floor'):
             boolean(getattr(self, name), name)
+        tau = self.actuator_time_constant_s
+        worst = max(self.velocity_gain_per_s)
+        if 4.0 * worst * tau >= 1.0:
+            raise ValueError(f'actuator_time_constant_s: expected below 1 / (4 K_vel) = '
+                             f'{1.0 / (4.0 * worst):.4g} s with velocity_gain_per_s up to '
+                             f'{worst} 1/s (an overdamped loop), got {tau} s')
+        if self.lead_s > self.ts:
+            raise ValueError(f'actuator_time_constant_s: command_latency_s plus the lag\'s '
+                             f'equivalent delay ({self.lead_s:.4g} s) expected at most ts = '
+                             f'{self.ts} s, got {tau} s')
 
     @classmethod
     def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'mpc'
@@ -197,6 +219,42 @@ class MpcConfig:
         """
         return cls(**config_options(parameters, prefix, (f.name for f in fields(cls)),
                                     'MPC parameter'))
+
+    @property
+    def model_gain_per_s(self) -> tuple[float, ...]:
+        """
+        Return K_m, the model's velocity gain per axis [1/s].
+
+        The slow pole (1 - sqrt(1 - 4 K tau)) / (2 tau) of the lagged loop
+        K / (tau s^2 + s + K); K itself without a lag.
+        """
+        tau = self.actuator_time_constant_s
+        if tau == 0.0:
+            return self.velocity_gain_per_s
+        return tuple(2.0 * k / (1.0 + math.sqrt(1.0 - 4.0 * k * tau))
+                     for k in self.velocity_gain_per_s)
+
+    @property
+    def lag_delay_s(self) -> tuple[float, ...]:
+        """
+        Return the lag's equivalent delay per axis [s]: 1 / the fast pole of the lagged loop.
+
+        2 tau / (1 + sqrt(1 - 4 K tau)); with :attr:`model_gain_per_s` it keeps the loop's
+        mean delay 1 / K (0 without a lag).
+        """
+        tau = self.actuator_time_constant_s
+        return tuple(2.0 * tau / (1.0 + math.sqrt(1.0 - 4.0 * k * tau))
+                     for k in self.velocity_gain_per_s)
+
+    @property
+    def lead_s(self) -> float:
+        """
+        Return how far ahead of the measurement a plan starts [s].
+
+        ``command_latency_s`` plus the horizontal axes' mean lag delay (the plan has one time
+        axis; the vertical delay differs by 14 ms with the defaults).
+        """
+        return self.command_latency_s + 0.5 * (self.lag_delay_s[0] + self.lag_delay_s[1])
 
     @property
     def horizon_s(self) -> float:

@@ -134,7 +134,7 @@ def velocity_envelope(velocity_m_s: NDArray[np.float64], config: MpcConfig
     """
     v_max = np.asarray(config.max_velocity_m_s)
     a_max = np.asarray(config.max_acceleration_m_s2)
-    gain = np.asarray(config.velocity_gain_per_s)
+    gain = np.asarray(config.model_gain_per_s)
     decay = np.exp(-gain * config.ts)
     speed = np.abs(np.asarray(velocity_m_s, dtype=np.float64))
     velocity_bounds = np.empty((config.horizon_steps + 1, 3))
@@ -169,7 +169,7 @@ def ramped_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
     """
     target = np.asarray(target, dtype=float)
     v_max = np.asarray(config.max_velocity_m_s)
-    reach = np.asarray(config.max_acceleration_m_s2) / np.asarray(config.velocity_gain_per_s)
+    reach = np.asarray(config.max_acceleration_m_s2) / np.asarray(config.model_gain_per_s)
     inputs = np.empty((config.horizon_steps, INPUT_DIM))
     states = np.empty((config.horizon_steps + 1, STATE_DIM))
     states[0] = state

@@ -2,9 +2,9 @@
 The MPC planner: validated inputs in, a plan with a safe command out, every Ts.
 
 :class:`MpcPlanner` builds its backend once (DAQP, OSQP or CVXPY, see :class:`MpcConfig`), then
-each call of :meth:`MpcPlanner.plan` propagates the measured state over the command latency
-(``command_latency_s``, with the command in force), selects the obstacle half-spaces at the
-plan's times, fills the QP data and solves.
+each call of :meth:`MpcPlanner.plan` propagates the measured state over ``MpcConfig.lead_s``
+(the command latency and the actuator lag's equivalent delay) with the command in force,
+selects the obstacle half-spaces at the plan's times, fills the QP data and solves.
 When the solver does not return a solved, finite solution within its budget, the plan falls
 back to the previous plan shifted one step (if it is still feasible for the current
 constraints), else to the evasive escape of :mod:`koopman_nav.mpc.fallback` (braking to zero
@@ -120,7 +120,7 @@ class Plan:
     solver_status: the solver's raw status text.
     reference: (3,) the goal after clipping to ``max_reference_distance_m`` [m].
     obstacles_dropped: obstacles beyond M_max left out (the farthest ones).
-    lead_s: how far ahead of the measurement the plan starts [s] (``command_latency_s``):
+    lead_s: how far ahead of the measurement the plan starts [s] (``MpcConfig.lead_s``):
         states[mu] is the state planned for the measurement's time + lead_s + mu Ts, and
         states[0] the measured state propagated over lead_s with the previous command.
     half_space_normals: (K, H + 1, 3) eta_i,mu of the half-spaces kept, K the obstacles in the
@@ -170,10 +170,10 @@ class MpcPlanner:
 
     def __init__(self, config: MpcConfig | None = None) -> None:
         self.config = config if config is not None else MpcConfig()
-        gain = np.asarray(self.config.velocity_gain_per_s)
+        gain = np.asarray(self.config.model_gain_per_s)
         self.a_matrix, self.b_matrix = discretize(gain, self.config.ts)
         # x(t + lead) = A_lead x(t) + B_lead u_previous: the delay compensation.
-        self._lead_a, self._lead_b = discretize(gain, self.config.command_latency_s)
+        self._lead_a, self._lead_b = discretize(gain, self.config.lead_s)
         self._last_command: NDArray[np.float64] | None = None
         self.backend: Backend = _BACKEND_CLASSES[self.config.backend](self.config)
         self._last_plan: Plan | None = None
@@ -272,7 +272,7 @@ class MpcPlanner:
             horizon and sampling period as the planner, mu = 0 at the measurement's time;
             more than M_max keeps the nearest.
         previous_command: (3,) the velocity reference in force until this plan's command
-            takes effect [m/s], for the delay compensation (``command_latency_s``); None uses
+            takes effect [m/s], for the delay compensation (``MpcConfig.lead_s``); None uses
             the command of the previous plan, or, after :meth:`reset` or on the first call,
             the measured velocity (a vehicle in steady flight).
 
@@ -287,7 +287,7 @@ class MpcPlanner:
 
         """
         start_state = self.lead_state(state, previous_command)
-        lead = self.config.command_latency_s
+        lead = self.config.lead_s
         data, dropped, half_spaces = self._qp_data(start_state, goal, obstacles, lead)
         start = time.perf_counter()
         solution = self.backend.solve(data, 'shift' if self.config.warm_start else 'cold')
@@ -337,11 +337,11 @@ class MpcPlanner:
         """
         Return the state a plan starts from.
 
-        The measured state propagated over ``command_latency_s`` under the command in force
+        The measured state propagated over ``MpcConfig.lead_s`` under the command in force
         (see :meth:`plan`); the state itself without latency.
         """
         state = _vector(state, STATE_DIM, 'state')
-        if self.config.command_latency_s == 0.0:
+        if self.config.lead_s == 0.0:
             return state
         if previous_command is not None:
             command = _vector(previous_command, 3, 'previous_command')
@@ -398,7 +398,7 @@ class MpcPlanner:
                   inputs: NDArray[np.float64]) -> bool:
         """Tell whether ``states``/``inputs`` meet the step's hard bounds, half-spaces, floor."""
         tolerance = FEASIBILITY_TOLERANCE
-        gain = np.asarray(self.config.velocity_gain_per_s)
+        gain = np.asarray(self.config.model_gain_per_s)
         velocity = states[:, VELOCITY]
         return bool(
             np.all(np.abs(inputs) <= np.asarray(self.config.max_velocity_m_s) + tolerance)
