@@ -76,7 +76,7 @@ koopman_mpc:
       max_obstacles: 10             # [-] M_max, obstacles one QP holds; the nearest are kept
       velocity_gain_per_s: [1.8, 1.8, 4.0]  # [1/s] K_vel of the vehicle's velocity loop (PX4)
       max_velocity_m_s: [2.0, 2.0, 1.0]     # [m/s] v_max, bounds velocities and commands
-      max_acceleration_m_s2: [3.0, 3.0, 4.0]  # [m/s^2] a_max on the model's K_m (u - v)
+      max_acceleration_m_s2: [3.0, 3.0, 3.0]  # [m/s^2] a_max on K_vel (u - v) (PX4-like)
       position_weight: [1.0, 1.0, 1.0]      # [1/m^2] diagonal of Q
       terminal_weight: 5.0          # [-] weight of the last stage relative to the others
       input_rate_weight: [0.5, 0.5, 0.5]    # [s^2/m^2] diagonal of R on u_mu - u_{mu-1}

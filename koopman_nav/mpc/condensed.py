@@ -89,7 +89,7 @@ class Condenser:
         self._gamma_p = np.ascontiguousarray(gamma[1:, :3])  # (H, 3, 3H), mu = 1..H
         self._phi_pv = phi[1:, :3, 3:]  # (H, 3, 3) how v_0 moves p_mu
         self._phi_vv = phi[:, 3:, 3:]  # (H + 1, 3, 3) how v_0 moves v_mu
-        gain = np.asarray(config.model_gain_per_s)
+        gain = np.asarray(config.velocity_gain_per_s)
         self._gain = gain
         self._v_max = np.asarray(config.max_velocity_m_s)
         # K (u_mu - v_mu(U)) for mu = 0..H-1: constant rows (3 H, 3 H).

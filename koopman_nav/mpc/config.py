@@ -51,11 +51,10 @@ class MpcConfig:
         dominant pole, see :attr:`model_gain_per_s`.
     max_velocity_m_s: v_max per axis [m/s]; bounds the planned velocities and every velocity
         reference sent, the command included.
-    max_acceleration_m_s2: a_max per axis [m/s^2]; bounds K_m (u_mu - v_mu), the model's
-        acceleration at the start of each step (K_m = :attr:`model_gain_per_s`). Horizontal
-        PX4 MPC_ACC_HOR = 3; vertical 4, which keeps the vehicle's own command K_vel (u - v)
-        = 4 K_vel / K_m <= 2.9 m/s^2 within its 3 down / 4 up limits (docs/design/mpc.md,
-        "Vehicle model").
+    max_acceleration_m_s2: a_max per axis [m/s^2]; bounds K_vel (u_mu - v_mu), the acceleration
+        the vehicle's velocity loop commands at the start of each step, what its limits apply
+        to (PX4 MPC_ACC_HOR = 3; vertically 3, the smaller of the simulator's 4 up and 3
+        down, so the vehicle does not saturate on a plan).
     position_weight: diagonal of Q, the weight of the position error per axis [1/m^2].
     terminal_weight: weight of the last stage mu = H relative to the others [-]; 1 is the
         paper's cost. A larger value pulls the end of the plan to the goal and cuts the
@@ -142,7 +141,7 @@ class MpcConfig:
     max_obstacles: int = 10
     velocity_gain_per_s: tuple[float, ...] = (1.8, 1.8, 4.0)
     max_velocity_m_s: tuple[float, ...] = (2.0, 2.0, 1.0)
-    max_acceleration_m_s2: tuple[float, ...] = (3.0, 3.0, 4.0)
+    max_acceleration_m_s2: tuple[float, ...] = (3.0, 3.0, 3.0)
     position_weight: tuple[float, ...] = (1.0, 1.0, 1.0)
     terminal_weight: float = 5.0
     input_rate_weight: tuple[float, ...] = (0.5, 0.5, 0.5)
@@ -205,8 +204,8 @@ class MpcConfig:
                              f'{1.0 / (4.0 * worst):.4g} s with velocity_gain_per_s up to '
                              f'{worst} 1/s (an overdamped loop), got {tau} s')
         if self.lead_s > self.ts:
-            raise ValueError(f'actuator_time_constant_s: command_latency_s plus the lag\'s '
-                             f'equivalent delay ({self.lead_s:.4g} s) expected at most ts = '
+            raise ValueError(f'actuator_time_constant_s: command_latency_s plus the equivalent '
+                             f'delay of the lag ({self.lead_s:.4g} s) expected at most ts = '
                              f'{self.ts} s, got {tau} s')
 
     @classmethod

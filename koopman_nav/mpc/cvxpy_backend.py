@@ -46,7 +46,7 @@ class CvxpyBackend:
         horizon, slots = config.horizon_steps, config.max_obstacles
         self._horizon, self._slots = horizon, slots
         a_matrix, b_matrix = discretize(np.asarray(config.model_gain_per_s), config.ts)
-        gain = np.asarray(config.model_gain_per_s)[:, None]
+        gain = np.asarray(config.velocity_gain_per_s)[:, None]
         v_max = np.asarray(config.max_velocity_m_s)[:, None]
 
         self._state = cp.Parameter(STATE_DIM, name='state')

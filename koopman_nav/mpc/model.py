@@ -4,9 +4,12 @@ The MPC's model: the UAV's discrete dynamics, the bounds, the cost and the QP da
 The UAV with its velocity loop is the double integrator of the paper (Sec. II), state
 x = [p, v] in the ENU map frame [m, m/s], input u the velocity reference [m/s]::
 
-    dp/dt = v,    dv/dt = K_vel (u - v),
+    dp/dt = v,    dv/dt = K_m (u - v),
 
 discretised exactly with a zero-order hold (the matrix exponential of the augmented system).
+K_m is the vehicle's loop gain K_vel, or with an actuator lag the slow pole of the lagged loop
+(``MpcConfig.model_gain_per_s``; its fast pole is delay in the plan's lead). The acceleration
+rows bound the vehicle's own command K_vel (u - v), what its limits apply to.
 
 The QP of both backends (paper eqs. MPC_1..MPC_4 plus what a vehicle needs) is::
 
@@ -117,8 +120,9 @@ def velocity_envelope(velocity_m_s: NDArray[np.float64], config: MpcConfig
     of an axis exceeds v_max (a gust, an overshoot), no plan meets |v_1| <= v_max, so the bound
     follows the fastest braking instead: w_0 = |v_0|, then while w_mu > v_max the reference
     u = clip(w_mu - a_max / K, -v_max, v_max), w_{mu+1} = c w_mu + (1 - c) u with
-    c = exp(-K Ts). b_mu = max(v_max, w_mu); a_mu = max(a_max, K (w_mu - v_max)), which only
-    exceeds a_max when even u = v_max needs more than a_max. That braking sequence satisfies
+    c = exp(-K_m Ts) (K the vehicle's gain of the acceleration rows, K_m the model's, see
+    ``MpcConfig.model_gain_per_s``). b_mu = max(v_max, w_mu);
+    a_mu = max(a_max, K (w_mu - v_max)), which only exceeds a_max when even u = v_max needs more than a_max. That braking sequence satisfies
     every bound, so the QP is always feasible, and the command stays within v_max.
 
     Args:
@@ -134,8 +138,8 @@ def velocity_envelope(velocity_m_s: NDArray[np.float64], config: MpcConfig
     """
     v_max = np.asarray(config.max_velocity_m_s)
     a_max = np.asarray(config.max_acceleration_m_s2)
-    gain = np.asarray(config.model_gain_per_s)
-    decay = np.exp(-gain * config.ts)
+    gain = np.asarray(config.velocity_gain_per_s)
+    decay = np.exp(-np.asarray(config.model_gain_per_s) * config.ts)
     speed = np.abs(np.asarray(velocity_m_s, dtype=np.float64))
     velocity_bounds = np.empty((config.horizon_steps + 1, 3))
     acceleration_bounds = np.empty((config.horizon_steps, 3))
@@ -169,7 +173,7 @@ def ramped_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
     """
     target = np.asarray(target, dtype=float)
     v_max = np.asarray(config.max_velocity_m_s)
-    reach = np.asarray(config.max_acceleration_m_s2) / np.asarray(config.model_gain_per_s)
+    reach = np.asarray(config.max_acceleration_m_s2) / np.asarray(config.velocity_gain_per_s)
     inputs = np.empty((config.horizon_steps, INPUT_DIM))
     states = np.empty((config.horizon_steps + 1, STATE_DIM))
     states[0] = state

@@ -151,7 +151,7 @@ class OsqpBackend:
     def _build_constraints(self) -> None:
         config, horizon, slots = self.config, self._horizon, self._slots
         a_matrix, b_matrix = self._a_matrix, self._b_matrix
-        gain = np.asarray(config.model_gain_per_s)
+        gain = np.asarray(config.velocity_gain_per_s)
         rows: list[int] = []
         cols: list[int] = []
         values: list[float] = []

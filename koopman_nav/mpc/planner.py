@@ -398,7 +398,7 @@ class MpcPlanner:
                   inputs: NDArray[np.float64]) -> bool:
         """Tell whether ``states``/``inputs`` meet the step's hard bounds, half-spaces, floor."""
         tolerance = FEASIBILITY_TOLERANCE
-        gain = np.asarray(self.config.model_gain_per_s)
+        gain = np.asarray(self.config.velocity_gain_per_s)
         velocity = states[:, VELOCITY]
         return bool(
             np.all(np.abs(inputs) <= np.asarray(self.config.max_velocity_m_s) + tolerance)
