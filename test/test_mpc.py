@@ -20,9 +20,11 @@ TEST_TIME_LIMIT_S = 10.0
 TOLERANCE = 1e-3
 
 
-# The tests fly the planner's own discrete model, so there is no latency to compensate unless a
-# test asks for it.
-EXACT_MODEL = {'command_latency_s': 0.0, 'actuator_time_constant_s': 0.0}
+# The tests fly the planner's own discrete model, so there is no latency or lag to compensate
+# unless a test asks for it; the paper's K_vel 1.8 on every axis (the vehicle's 4.0 vertical
+# gain, the default, is tested in test_mpc_model.py).
+EXACT_MODEL = {'command_latency_s': 0.0, 'actuator_time_constant_s': 0.0,
+               'velocity_gain_per_s': (1.8, 1.8, 1.8)}
 
 
 def config(**options) -> MpcConfig:

@@ -44,7 +44,9 @@ def _plan_and_qp(monkeypatch, config, obstacles):
 @pytest.mark.parametrize('latency_s', [0.0, 0.05])
 def test_the_carried_half_spaces_are_the_qp_constraint_rows(monkeypatch, latency_s):
     rng = np.random.default_rng(4)
-    config = MpcConfig(horizon_steps=H, ts=TS, backend='daqp', command_latency_s=latency_s)
+    # latency_s 0: no lead at all (the actuator lag's equivalent delay is a lead too).
+    config = MpcConfig(horizon_steps=H, ts=TS, backend='daqp', command_latency_s=latency_s,
+                       actuator_time_constant_s=0.05 if latency_s else 0.0)
     obstacles = _crossing_obstacles(rng)
     planner, plan, condenser, qp = _plan_and_qp(monkeypatch, config, obstacles)
     count = plan.half_space_normals.shape[0]
