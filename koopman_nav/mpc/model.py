@@ -122,8 +122,9 @@ def velocity_envelope(velocity_m_s: NDArray[np.float64], config: MpcConfig
     u = clip(w_mu - a_max / K, -v_max, v_max), w_{mu+1} = c w_mu + (1 - c) u with
     c = exp(-K_m Ts) (K the vehicle's gain of the acceleration rows, K_m the model's, see
     ``MpcConfig.model_gain_per_s``). b_mu = max(v_max, w_mu);
-    a_mu = max(a_max, K (w_mu - v_max)), which only exceeds a_max when even u = v_max needs more than a_max. That braking sequence satisfies
-    every bound, so the QP is always feasible, and the command stays within v_max.
+    a_mu = max(a_max, K (w_mu - v_max)), which only exceeds a_max when even u = v_max needs more
+    than a_max. That braking sequence satisfies every bound, so the QP is always feasible, and
+    the command stays within v_max.
 
     Args:
     ----
