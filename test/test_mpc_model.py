@@ -1,6 +1,6 @@
 """The planner's model against the simulated vehicle (PX4's loop gains, latency, actuator lag)."""
 
-from koopman_nav.mpc import discretize, MpcConfig, MpcPlanner
+from koopman_nav.mpc import discretize, MpcConfig, MpcPlanner, ObstaclePrediction
 from koopman_nav.sim.uav import UavModel, UavSimConfig
 import numpy as np
 import pytest
@@ -126,8 +126,30 @@ def test_the_model_is_the_lagged_loops_slow_pole_and_its_fast_pole_a_delay():
     ({'actuator_time_constant_s': -0.01}, 'actuator_time_constant_s'),
     ({'actuator_time_constant_s': 0.07}, r'actuator_time_constant_s: expected below 1 / \(4'),
     ({'actuator_time_constant_s': float('nan')}, 'actuator_time_constant_s'),
-    ({'command_latency_s': 0.18}, 'actuator_time_constant_s: command_latency_s plus'),
 ])
 def test_a_bad_lag_is_a_value_error_naming_it(options, message):
     with pytest.raises(ValueError, match=message):
         MpcConfig(**options)
+
+
+def test_a_lead_beyond_ts_interpolates_the_predictions_past_one_step():
+    """
+    Check a ts shorter than the lead (10 Hz planning with the lag's delay): a valid planner.
+
+    The half-spaces are those of a mover's centres lead_s after each sample, extrapolated past
+    the last one.
+    """
+    config = MpcConfig(ts=0.1, horizon_steps=10)
+    assert config.lead_s > config.ts
+    planner = MpcPlanner(config)
+    times = np.arange(11)[:, None] * config.ts
+    velocity, start = np.array([-1.0, 0.5, 0.0]), np.array([5.0, 0.0, 1.5])
+    mover = ObstaclePrediction(start + times * velocity, 0.4)
+    plan = planner.plan(np.array([0.0, 0.0, 1.5, 1.0, 0.0, 0.0]), np.array([10.0, 0.0, 1.5]),
+                        [mover])
+    assert plan.status == 'solved' and plan.lead_s == config.lead_s
+    later = start + (times + config.lead_s) * velocity
+    distance = 0.4 + config.uav_radius_m + config.safety_margin_m
+    normals = plan.half_space_normals[0]
+    np.testing.assert_allclose(plan.half_space_offsets_m[0],
+                               distance + np.einsum('ij,ij->i', normals, later), atol=1e-12)

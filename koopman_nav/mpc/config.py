@@ -203,10 +203,6 @@ class MpcConfig:
             raise ValueError(f'actuator_time_constant_s: expected below 1 / (4 K_vel) = '
                              f'{1.0 / (4.0 * worst):.4g} s with velocity_gain_per_s up to '
                              f'{worst} 1/s (an overdamped loop), got {tau} s')
-        if self.lead_s > self.ts:
-            raise ValueError(f'actuator_time_constant_s: command_latency_s plus the equivalent '
-                             f'delay of the lag ({self.lead_s:.4g} s) expected at most ts = '
-                             f'{self.ts} s, got {tau} s')
 
     @classmethod
     def from_parameters(cls, parameters: Mapping[str, object], prefix: str = 'mpc'
@@ -251,7 +247,9 @@ class MpcConfig:
         Return how far ahead of the measurement a plan starts [s].
 
         ``command_latency_s`` plus the horizontal axes' mean lag delay (the plan has one time
-        axis; the vertical delay differs by 14 ms with the defaults).
+        axis; the vertical delay differs by 14 ms with the defaults). The previous command is
+        taken as in force over all of it: beyond ts (a ts under 0.106 s with the defaults) the
+        command of the step before was in force for the first lead_s - ts.
         """
         return self.command_latency_s + 0.5 * (self.lag_delay_s[0] + self.lag_delay_s[1])
 

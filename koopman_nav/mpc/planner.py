@@ -425,15 +425,25 @@ def _max_violation(data: QpData, states: NDArray[np.float64]) -> float:
 
 def _interpolated(centres: NDArray[np.float64], steps: float) -> NDArray[np.float64]:
     """
-    Return the (M, H + 1, 3) centres at mu + ``steps`` (0 <= steps <= 1).
+    Return the (M, H + 1, 3) centres at mu + ``steps`` (steps >= 0).
 
     Linear between the samples, along the last step past mu = H.
     """
     if steps == 0.0:
         return centres
-    following = np.concatenate([centres[:, 1:], 2.0 * centres[:, -1:] - centres[:, -2:-1]],
-                               axis=1)
-    return centres + steps * (following - centres)
+    if steps <= 1.0:
+        following = np.concatenate([centres[:, 1:], 2.0 * centres[:, -1:] - centres[:, -2:-1]],
+                                   axis=1)
+        return centres + steps * (following - centres)
+    # A lead beyond Ts (a short Ts with the lag's delay): shift whole steps, then interpolate.
+    whole = int(np.floor(steps))
+    last_step = centres[:, -1:] - centres[:, -2:-1]
+    extra = centres[:, -1:] + np.arange(1, whole + 2)[None, :, None] * last_step
+    extended = np.concatenate([centres, extra], axis=1)
+    horizon = centres.shape[1]
+    shifted = extended[:, whole:whole + horizon]
+    following = extended[:, whole + 1:whole + 1 + horizon]
+    return shifted + (steps - whole) * (following - shifted)
 
 
 def _vector(value: ArrayLike, size: int, name: str) -> NDArray[np.float64]:
