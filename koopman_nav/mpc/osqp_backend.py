@@ -83,7 +83,7 @@ class OsqpBackend:
         self._horizon = horizon
         self._slots = config.max_obstacles
         self._slack_unit = config.slack_unit_m
-        self._a_matrix, self._b_matrix = discretize(np.asarray(config.velocity_gain_per_s),
+        self._a_matrix, self._b_matrix = discretize(np.asarray(config.model_gain_per_s),
                                                     config.ts)
         self._n_states = STATE_DIM * (horizon + 1)
         self._n_inputs = INPUT_DIM * horizon
