@@ -166,3 +166,36 @@ def run_clearances(missions: Sequence[Mapping[str, Any]], variants: Sequence[str
     """Return {variant: the minimum clearance [m] of each of its runs that has one}."""
     return {v: [m['runs'][v]['min_clearance_m'] for m in missions if v in m['runs']
                 and m['runs'][v].get('min_clearance_m') is not None] for v in variants}
+
+
+def pool_age_figures(figures: Sequence[Mapping[str, Any] | None]) -> dict[str, Any]:
+    """
+    Pool the runs' ``prediction_by_age`` figures (koopman_nav.evaluator.metrics).
+
+    The counts add up; each RMSE is recombined from its count, so the pooled figure is the RMSE
+    over every scored prediction of the runs. Runs without the figure are left out.
+    """
+    figures = [f for f in figures if f]
+    predictions = sum(f['predictions'] for f in figures)
+    young = sum((f['young_share'] or 0.0) * f['predictions'] for f in figures)
+    bins: dict[str, dict[str, Any]] = {}
+    for figure in figures:
+        for label, entry in figure['bins'].items():
+            pooled = bins.setdefault(label, {})
+            for key, value in entry.items():
+                if key.startswith('rmse_'):
+                    count_key = 'distances' if key == 'rmse_m' else (
+                        'scored_' + key[len('rmse_'):-len('_m')])
+                    pooled.setdefault('_' + key, 0.0)
+                    pooled['_' + key] += (value or 0.0) ** 2 * entry[count_key]
+                else:
+                    pooled[key] = pooled.get(key, 0) + value
+    for pooled in bins.values():
+        for key in [k for k in pooled if k.startswith('_')]:
+            name = key[1:]
+            count_key = 'distances' if name == 'rmse_m' else (
+                'scored_' + name[len('rmse_'):-len('_m')])
+            total = pooled.pop(key)
+            pooled[name] = math.sqrt(total / pooled[count_key]) if pooled[count_key] else None
+    return {'runs': len(figures), 'predictions': predictions,
+            'young_share': young / predictions if predictions else None, 'bins': bins}

@@ -17,6 +17,7 @@ obstacle or the ground), or the scenario's ``duration_s``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 import time
@@ -52,7 +53,9 @@ class RunLog:
     velocities: (K, 3) [m/s]; commands: (K, 3) velocity references [m/s];
     truth_centres: (K + 1, M, 3) true obstacle centres [m]; truth_radii: (M,) [m];
     clearances: (K + 1, M) clearances [m] (surface distance minus the UAV radius);
-    predictions: per period, the predictions planned against; plans_fallback: (K,) bools;
+    predictions: per period, the predictions planned against; prediction_samples: per period,
+    the history samples each of them was made from (:func:`history_samples`);
+    plans_fallback: (K,) bools;
     solve_s, cycle_s: (K,) [s]; statuses: the plans' statuses; shares_s: {share: (K,) [s]},
     the parts of cycle_s (:data:`SHARES`).
 
@@ -66,6 +69,7 @@ class RunLog:
     truth_radii: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     clearances: list[NDArray[np.float64]] = field(default_factory=list)
     predictions: list[list[TrackPrediction]] = field(default_factory=list)
+    prediction_samples: list[list[int | None]] = field(default_factory=list)
     plans_fallback: list[bool] = field(default_factory=list)
     solve_s: list[float] = field(default_factory=list)
     cycle_s: list[float] = field(default_factory=list)
@@ -89,9 +93,29 @@ class Evaluation:
     seed: int
 
 
+def history_samples(predictions: Sequence[TrackPrediction], tracks: Sequence[Track],
+                    control: ControlStep | None) -> list[int | None]:
+    """
+    Return the samples of history each prediction was made from (its track's age).
+
+    The predictor's buffer (``control``: it restarts after a gap), or without one (the
+    oracle) the track's history; None for a prediction with no track (the truth oracle).
+    """
+    lengths = {track.track_id: len(track.times_s) for track in tracks}
+    known = set(control.predictors.track_ids) if control is not None else set()
+    samples: list[int | None] = []
+    for prediction in predictions:
+        if prediction.track_id in known:
+            samples.append(control.predictors.predictor(prediction.track_id).sample_count)
+        else:
+            samples.append(lengths.get(prediction.track_id))
+    return samples
+
+
 def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
              predictor: str | None = None, configs: LoopConfigs | None = None,
-             stop_on_collision: bool = True, perception: str = 'lidar') -> Evaluation:
+             stop_on_collision: bool = True, perception: str = 'lidar',
+             tracker: Tracker | None = None) -> Evaluation:
     """
     Fly ``scenario`` through simulator, perception, tracker, prediction and MPC in lockstep.
 
@@ -106,6 +130,8 @@ def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
     stop_on_collision: end the run at the first control period with a collision.
     perception: 'lidar' (the simulated LiDAR, perception and the tracker) or 'truth' (the
         tracker fed :func:`truth_detections` every period; with the oracle, no tracker at all).
+    tracker: the tracker to run (default: a new ``Tracker(configs.tracking)``), e.g. one that
+        records its updates (:mod:`koopman_nav.bench.track_identity`).
 
     Returns
     -------
@@ -130,7 +156,7 @@ def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
         scenario = load_scenario(scenario, lidar_defaults=configs.lidar)
     check_compatible(scenario, configs)
     world = World(scenario, seed=seed, uav_config=configs.uav)
-    tracker = Tracker(configs.tracking)
+    tracker = tracker if tracker is not None else Tracker(configs.tracking)
     control = ControlStep(configs.mpc, configs.prediction, configs.pipeline)
     horizon = control.config.horizon_steps
     goal = np.asarray(scenario.uav.goal, dtype=np.float64)
@@ -191,6 +217,8 @@ def evaluate(scenario: Scenario | str | Path, seed: int | None = None,
         log.velocities.append(state.velocity)
         log.commands.append(np.array(output.command))
         log.predictions.append(output.predictions)
+        log.prediction_samples.append(history_samples(output.predictions, tracks,
+                                                      None if oracle else control))
         log.plans_fallback.append(bool(output.plan.fallback))
         log.solve_s.append(output.plan.solve_time_s)
         log.cycle_s.append(cycle)
