@@ -214,6 +214,14 @@ obstacle_tracker:
       sensor_min_range_m: 0.5       # [m] closer is self-filtered (perception self_filter_radius)
       sensor_max_range_m: 20.0      # [m] LiDAR range (simulator lidar.range_m)
       occlusion_hides: true         # a missed track behind a nearer detection is hidden too
+      merge_hides: true             # a cluster of 2+ tracks updates none: they coast, hidden
+      merge_min_excess_m: 0.2       # [m] ... when larger than each of them by more than this
+      reid_window_s: 8.0            # [s] a lost track can be resumed this long (0 = off)
+      reid_gate_m: 1.5              # [m] re-identification gate around its predicted position
+      reid_gate_growth_m_s: 1.0     # [m/s] the gate widens this much per second since seen
+      reid_radius_tolerance_m: 0.5  # [m] largest radius change of a re-identified detection
+      reid_velocity_horizon_s: 1.0  # [s] a lost track's velocity is kept this long, then held
+      suppress_fragments: true      # a detection overlapping a track hit this scan starts none
       history_length: 151           # [samples] history buffer (30 s: the Koopman window)
       savgol_window: 11             # [samples] Savitzky-Golay window of the history
       savgol_polyorder: 2           # [-] Savitzky-Golay polynomial order

@@ -33,7 +33,8 @@ from typing import Any
 from koopman_nav.bench.missions import (DEFAULT_CONFIG, generate_mission, GeneratorConfig,
                                         mission_features, read_bench_config, REPO_ROOT,
                                         RunnerConfig)
-from koopman_nav.bench.monte_carlo_summary import (attribute, ORACLE_TRUTH, render_report,
+from koopman_nav.bench.monte_carlo_summary import (attribute, ORACLE_TRUTH,
+                                                   render_age_table, render_report,
                                                    render_table, run_clearances, speed_groups,
                                                    success_rates, summarize)
 from koopman_nav.evaluate import (check_compatible, check_output_dir, evaluate, Evaluation,
@@ -112,7 +113,8 @@ def run_task(task: Task) -> dict[str, Any]:
     metrics = evaluation.metrics
     record = {'index': task.index, 'variant': task.variant, 'status': 'ok',
               **{key: metrics[key] for key in OUTCOME_KEYS if key in metrics},
-              'wall_s': metrics['wall_s'], 'mpc_solve_ms': metrics['mpc_solve_ms']}
+              'wall_s': metrics['wall_s'], 'mpc_solve_ms': metrics['mpc_solve_ms'],
+              'prediction_by_age': metrics.get('prediction_by_age')}
     record['success'] = bool(metrics['reached_goal']) and metrics['collisions'] == 0
     record['failure'] = None if record['success'] else failure_detail(evaluation)
     return record
@@ -427,7 +429,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f'error: --dask-scheduler {args.dask_scheduler}: {error}', file=sys.stderr)
         return EXIT_INVALID
-    print(render_table(summarize(missions, variants)))
+    rows = summarize(missions, variants)
+    print(render_table(rows))
+    ages = render_age_table(rows)
+    if ages:
+        print('\n' + ages)
     if args.out is not None:
         print(f'wrote {args.out}/summary.md, missions.jsonl, runs.jsonl and the plots',
               file=sys.stderr)

@@ -68,6 +68,7 @@ class Row:
     clearances: list[float] = field(default_factory=list)
     fallbacks: int = 0
     categories: dict[str, int] = field(default_factory=lambda: dict.fromkeys(CATEGORIES, 0))
+    ages: list[Mapping[str, Any]] = field(default_factory=list)
 
 
 def summarize(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]) -> list[Row]:
@@ -90,6 +91,8 @@ def summarize(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]) ->
                 row.fallbacks += run['fallbacks'] or 0
                 if run['min_clearance_m'] is not None:
                     row.clearances.append(run['min_clearance_m'])
+                if run.get('prediction_by_age'):
+                    row.ages.append(run['prediction_by_age'])
             category = mission['attribution'].get(variant)
             if category is not None:
                 row.categories[category] += 1
@@ -121,6 +124,36 @@ def render_table(rows: Sequence[Row]) -> str:
     return '\n'.join(lines)
 
 
+def render_age_table(rows: Sequence[Row]) -> str:
+    """
+    Return the Markdown table of the prediction error by track age (:func:`pool_age_figures`).
+
+    Per variant: the share of the scored predictions made from tracks younger than 12 samples,
+    and per age bin the RMSE over the horizon / 1 s ahead / 3 s ahead [m]. Empty without
+    figures (runs recorded before they existed, or only the truth oracle's).
+    """
+    pooled = [(row.variant, pool_age_figures(row.ages)) for row in rows]
+    pooled = [(variant, figures) for variant, figures in pooled if figures['predictions']]
+    if not pooled:
+        return ''
+    labels = list(pooled[0][1]['bins'])
+    header = ('| variant | predictions | from tracks < 12 samples | '
+              + ' | '.join(f'RMSE {label} samples: horizon / 1 s / 3 s [m]' for label in labels)
+              + ' |')
+    lines = [header, '|' + '---|' * (header.count('|') - 1)]
+    for variant, figures in pooled:
+        cells = []
+        for label in labels:
+            entry = figures['bins'][label]
+            cells.append(f"{_fmt(entry['rmse_m'])} / {_fmt(entry.get('rmse_1s_m'))} / "
+                         f"{_fmt(entry.get('rmse_3s_m'))} ({entry['predictions']})")
+        share = figures['young_share']
+        lines.append(f"| {variant} | {figures['predictions']} | "
+                     f"{_fmt(None if share is None else PERCENT * share, 1)} % | "
+                     + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
+
+
 def render_report(missions: Sequence[Mapping[str, Any]], variants: Sequence[str], seed: int,
                   wall_s: float, jobs: int, dask_scheduler: Any, faults: FaultSpec | None,
                   solver_time_limit_s: float | None) -> str:
@@ -129,12 +162,16 @@ def render_report(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]
         f'{jobs} local process(es)')
     budget = ("the parameter file's solver budget" if solver_time_limit_s is None else
               f'solver budget lifted to {solver_time_limit_s:g} s')
+    rows = summarize(missions, variants)
+    ages = render_age_table(rows)
     fault_text = 'no faults' if faults is None or not faults.any else (
         'faults ' + ', '.join(f'{k} {v:g}' for k, v in faults.to_dict().items()))
     return '\n'.join([
         '# Monte Carlo benchmark', '',
         f'{len(missions)} random missions of seed {seed}; {where}; {budget}; {fault_text}; '
-        f'wall time {wall_s:.0f} s.', '', render_table(summarize(missions, variants)), ''])
+        f'wall time {wall_s:.0f} s.', '', render_table(rows), ''] + (
+            ['Closed-loop prediction error by track age (the samples of history a prediction '
+             'was made from; in brackets the predictions):', '', ages, ''] if ages else []))
 
 
 def success_rates(groups: Sequence[Sequence[Mapping[str, Any]]], variants: Sequence[str]

@@ -120,7 +120,11 @@ def analyse(tracker: RecordingTracker, truth_centres: NDArray[np.float64],
             truth_radii: NDArray[np.float64], ts: float) -> dict[str, Any]:
     """Sort the tracks ``tracker`` created by cause; the gaps and distances of re-creations."""
     causes: Counter[str] = Counter()
-    gaps, distances, radius_errors = [], [], []
+    confirmed: Counter[str] = Counter()  # the new tracks that got confirmed, by cause
+    cause_of: dict[int, str] = {}  # track id -> its cause, until it is confirmed
+    switches: Counter[str] = Counter()  # a track's detection nearest another true obstacle
+    gaps, distances, radius_errors, held, speeds = [], [], [], [], []
+    kinematics: list[dict[str, Any]] = []
     owner: dict[int, int] = {}  # track id -> true obstacle
     confirmed_of: dict[int, list[int]] = {}  # obstacle -> its confirmed track ids, in order
     history: dict[int, list[ScanRecord]] = {}  # track id -> the scans it was missed in
@@ -133,21 +137,29 @@ def analyse(tracker: RecordingTracker, truth_centres: NDArray[np.float64],
             if seen and state['position'] is not None and truth.shape[0]:
                 gap = np.linalg.norm(truth - state['position'], axis=1)
                 if gap.min() <= MATCH_GATE_M:
-                    owner[track_id] = int(np.argmin(gap))
+                    nearest = int(np.argmin(gap))
+                    if owner.get(track_id, nearest) != nearest:
+                        switches['resumed' if track_id not in record.before else 'live'] += 1
+                    owner[track_id] = nearest
             if not seen and state['status'] is not TrackStatus.TENTATIVE:
                 history.setdefault(track_id, []).append(record)
             if track_id not in record.before:
-                causes[_new_cause(record, track_id, state, truth, owner, confirmed_of,
+                cause_of[track_id] = _new_cause(record, track_id, state, truth, owner, confirmed_of,
                                   last_state, record.after, history, truth_radii,
                                   tracker.config, truth_centres, ts, gaps, distances,
-                                  radius_errors)] += 1
+                                  radius_errors, held, speeds, kinematics)
+                causes[cause_of[track_id]] += 1
+            if state['status'] is not TrackStatus.TENTATIVE and track_id in cause_of:
+                confirmed[cause_of.pop(track_id)] += 1
             if state['status'] is not TrackStatus.TENTATIVE and track_id in owner:
                 tracks = confirmed_of.setdefault(owner[track_id], [])
                 if track_id not in tracks:
                     tracks.append(track_id)
             last_state[track_id] = {**state, 't': record.t}
-    return {'causes': dict(causes), 'gaps_s': gaps, 'cv_distances_m': distances,
-            'radius_errors_m': radius_errors}
+    return {'causes': dict(causes), 'confirmed': dict(confirmed), 'switches': dict(switches),
+            'gaps_s': gaps, 'cv_distances_m': distances,
+            'radius_errors_m': radius_errors, 'held_distances_m': held, 'speeds_m_s': speeds,
+            'kinematics': kinematics}
 
 
 def _new_cause(record: ScanRecord, track_id: int, state: dict[str, Any],
@@ -156,7 +168,8 @@ def _new_cause(record: ScanRecord, track_id: int, state: dict[str, Any],
                live: dict[int, dict[str, Any]], history: dict[int, list[ScanRecord]],
                truth_radii: NDArray[np.float64], config: Any,
                truth_centres: NDArray[np.float64], ts: float, gaps: list[float],
-               distances: list[float], radius_errors: list[float]) -> str:
+               distances: list[float], radius_errors: list[float], held: list[float],
+               speeds: list[float], kinematics: list[dict[str, Any]]) -> str:
     """The cause of one new track (see the module docstring)."""
     if state['position'] is None or not truth.shape[0]:
         return 'clutter'
@@ -167,14 +180,21 @@ def _new_cause(record: ScanRecord, track_id: int, state: dict[str, Any],
     previous = confirmed_of.get(obstacle, [])
     if not previous:
         return 'first'
-    if any(other in live and other != track_id and live[other]['status']
-           is not TrackStatus.TENTATIVE for other in previous):
-        return 'duplicate'
+    others = [other for other in previous if other in live and other != track_id
+              and live[other]['status'] is not TrackStatus.TENTATIVE]
+    if others:  # split: the other track took a detection of this scan too; else its gate missed
+        hit = any(live[other]['last_seen_s'] == record.t for other in others)
+        return 'duplicate/split' if hit else 'duplicate/gate_miss'
     old = last_state[previous[-1]]
     gaps.append(record.t - old['last_seen_s'])
     if old['smoothed'] is not None:  # the old track's constant-velocity prediction now
         predicted = old['smoothed'] + old['velocity'] * (record.t - old['last_seen_s'])
         distances.append(float(np.linalg.norm(predicted - state['position'])))
+        held.append(float(np.linalg.norm(old['smoothed'] - state['position'])))
+        kinematics.append({'last_m': old['smoothed'].tolist(),
+                           'velocity_m_s': old['velocity'].tolist(),
+                           'new_m': np.asarray(state['position']).tolist()})
+        speeds.append(float(np.linalg.norm(old['velocity'])))
     if old['radius'] is not None and state['radius'] is not None:
         radius_errors.append(abs(state['radius'] - old['radius']))
     misses = history.get(previous[-1], [])
@@ -191,9 +211,14 @@ def run(count: int, seed: int, predictor: str, params: str) -> dict[str, Any]:
     configs = load_configs(params)
     configs = replace(configs, mpc=replace(configs.mpc, time_limit_s=10.0))
     causes: Counter[str] = Counter()
+    confirmed: Counter[str] = Counter()
+    switches: Counter[str] = Counter()
     gaps: list[float] = []
     distances: list[float] = []
     radius_errors: list[float] = []
+    held: list[float] = []
+    speeds: list[float] = []
+    kinematics: list[dict[str, Any]] = []
     ages = []
     resumed = 0
     for index in range(count):
@@ -204,12 +229,17 @@ def run(count: int, seed: int, predictor: str, params: str) -> dict[str, Any]:
         result = analyse(tracker, np.asarray(evaluation.log.truth_centres),
                          np.asarray(evaluation.log.truth_radii), scenario.ts)
         causes.update(result['causes'])
+        confirmed.update(result['confirmed'])
+        switches.update(result['switches'])
         gaps += result['gaps_s']
         distances += result['cv_distances_m']
         radius_errors += result['radius_errors_m']
+        held += result['held_distances_m']
+        speeds += result['speeds_m_s']
+        kinematics += result['kinematics']
         ages.append(evaluation.metrics['prediction_by_age'])
         resumed += getattr(tracker.stats, 'tracks_reidentified', 0)
-        print(f'[{index + 1}/{count}] {dict(causes)}', file=sys.stderr, flush=True)
+        print(f'[{index + 1}/{count}] confirmed {dict(confirmed)} switches {dict(switches)}', file=sys.stderr, flush=True)
 
     def spread(values: Sequence[float]) -> dict[str, float] | None:
         if not values:
@@ -217,9 +247,15 @@ def run(count: int, seed: int, predictor: str, params: str) -> dict[str, Any]:
         return {f'p{p:g}': float(v) for p, v in zip(PERCENTILES,
                                                      np.percentile(values, PERCENTILES))}
     return {'missions': count, 'seed': seed, 'predictor': predictor,
-            'causes': dict(sorted(causes.items())), 'reidentified': resumed,
+            'causes': dict(sorted(causes.items())),
+            'confirmed_by_cause': dict(sorted(confirmed.items())),
+            'identity_switches': dict(sorted(switches.items())), 'reidentified': resumed,
             'recreation_gap_s': spread(gaps), 'recreation_cv_distance_m': spread(distances),
             'recreation_radius_change_m': spread(radius_errors),
+            'recreation_held_distance_m': spread(held), 'recreation_old_speed_m_s': spread(speeds),
+            'recreations': [{'gap_s': g, 'cv_m': d, 'held_m': h, 'speed_m_s': v, **kin}
+                            for g, d, h, v, kin in zip(gaps, distances, held, speeds,
+                                                       kinematics)],
             'prediction_by_age': pool_age_figures(ages)}
 
 

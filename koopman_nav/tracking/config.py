@@ -8,7 +8,7 @@ import math
 import numbers
 
 from koopman_nav.parameters import config_options
-from koopman_nav.validation import integer, non_negative, positive
+from koopman_nav.validation import boolean, integer, non_negative, positive
 
 RIGHT_ANGLE_DEG = 90.0  # [deg] the elevation of the zenith (a field of view stays within +-)
 
@@ -45,6 +45,27 @@ class TrackerConfig:
         sensor) a nearer detection of the scan counts as hidden too, like one out of view
         (its returns merge into the nearer cluster or are shadowed; docs/design/tracking.md,
         "Occlusion").
+    merge_hides: a detection whose sphere intersects the predicted spheres of two or more
+        confirmed tracks and is larger than each by more than ``merge_min_excess_m`` is their
+        merged cluster (two crossing obstacles): it updates none of them and starts no track,
+        and they coast through the merge as hidden (docs/design/tracking.md,
+        "Re-identification").
+    merge_min_excess_m: how much larger [m] than each track it overlaps a merged cluster is.
+    reid_window_s: a deleted confirmed track can be resumed for this long after it was last
+        seen [s] (0: no re-identification): a detection no live track took, on its predicted
+        path and of a consistent radius, resumes its id and history
+        (:mod:`koopman_nav.tracking.reid`); missed coasting tracks are resumed the same way.
+    reid_gate_m: the re-identification gate [m] around a lost track's constant-velocity
+        predicted position, at no gap.
+    reid_gate_growth_m_s: the re-identification gate widens by this much per second since the
+        lost track was last seen [m/s].
+    reid_velocity_horizon_s: a lost track is predicted through the gap at constant velocity
+        for at most this long [s], then held where it got to.
+    suppress_fragments: a detection no track took whose sphere intersects that of a track
+        which took another detection of the scan is a fragment of that obstacle (a split
+        cluster) and starts no track.
+    reid_radius_tolerance_m: the largest difference [m] between the detection's radius and the
+        lost track's for the two to be re-identified.
     history_length: samples kept per track (the paper's buffer H, oldest dropped); 151 samples
         (30 s) is what the default Koopman predictor reads (KoopmanConfig().window_samples).
     savgol_window: Savitzky-Golay window [samples] of the history; shorter buffers use the
@@ -67,6 +88,14 @@ class TrackerConfig:
     sensor_min_range_m: float = 0.5
     sensor_max_range_m: float = 20.0
     occlusion_hides: bool = True
+    merge_hides: bool = True
+    merge_min_excess_m: float = 0.2
+    reid_window_s: float = 8.0
+    reid_gate_m: float = 1.5
+    reid_gate_growth_m_s: float = 1.0
+    reid_radius_tolerance_m: float = 0.5
+    reid_velocity_horizon_s: float = 1.0
+    suppress_fragments: bool = True
     history_length: int = 151
     savgol_window: int = 11
     savgol_polyorder: int = 2
@@ -75,10 +104,14 @@ class TrackerConfig:
 
     def __post_init__(self) -> None:
         for name in ('ts', 'gate_m', 'delete_after_s', 'unseen_delete_after_s',
-                     'sensor_max_range_m'):
+                     'sensor_max_range_m', 'reid_gate_m', 'reid_radius_tolerance_m'):
             object.__setattr__(self, name, positive(getattr(self, name), name))
-        for name in ('gate_growth_m_s', 'hidden_radius_growth_m_s'):
+        for name in ('gate_growth_m_s', 'hidden_radius_growth_m_s', 'reid_window_s',
+                     'reid_gate_growth_m_s', 'reid_velocity_horizon_s',
+                     'merge_min_excess_m'):
             object.__setattr__(self, name, non_negative(getattr(self, name), name))
+        for name in ('merge_hides', 'suppress_fragments'):
+            object.__setattr__(self, name, boolean(getattr(self, name), name))
         if self.unseen_delete_after_s < self.delete_after_s:
             raise ValueError(f'unseen_delete_after_s: expected >= delete_after_s '
                              f'({self.delete_after_s}), got {self.unseen_delete_after_s}')

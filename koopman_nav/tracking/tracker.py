@@ -40,7 +40,8 @@ from typing import Any
 
 from koopman_nav.prediction.smoothing import smooth
 from koopman_nav.tracking.config import TrackerConfig
-from koopman_nav.tracking.visibility import IDENTITY_XYZW, occluded, out_of_view
+from koopman_nav.tracking.reid import reidentify
+from koopman_nav.tracking.visibility import IDENTITY_XYZW, merged, occluded, out_of_view
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
@@ -103,7 +104,9 @@ class TrackerStats:
     (non-finite or non-positive rows dropped), ``empty_scans``, ``tracks_created``,
     ``tracks_deleted``, ``invalid_poses`` (sensor poses ignored: not 3 + 4 finite numbers),
     ``hidden_misses`` (a confirmed track missed while out of the sensor's view, one per
-    track and scan).
+    track and scan), ``tracks_reidentified`` (lost or coasting tracks resumed by a detection
+    that would have started a new track: :mod:`koopman_nav.tracking.reid`), ``fragments``
+    (detections that started no track: a split cluster of an obstacle tracked this scan).
     """
 
     updates: int = 0
@@ -115,6 +118,8 @@ class TrackerStats:
     tracks_deleted: int = 0
     invalid_poses: int = 0
     hidden_misses: int = 0
+    tracks_reidentified: int = 0
+    fragments: int = 0
 
 
 @dataclass
@@ -198,6 +203,7 @@ class Tracker:
         self.config = config or TrackerConfig()
         self.stats = TrackerStats()
         self._tracks: list[_State] = []
+        self._lost: list[_State] = []  # deleted confirmed tracks, resumable (reid_window_s)
         self._next_id = 1
         self._last_t = -math.inf
 
@@ -251,7 +257,8 @@ class Tracker:
             self._account_hidden(t, elapsed_s, range(len(self._tracks)), pose, centres, radii)
             self._expire(t, scanned=False)
             return self.tracks
-        matched_tracks, matched_detections = self._associate(t, centres)
+        clusters = self._merged_clusters(t, centres, radii)
+        matched_tracks, matched_detections = self._associate(t, centres, clusters)
         for track_index, detection_index in zip(matched_tracks, matched_detections):
             state = self._tracks[track_index]
             state.add(t, centres[detection_index], float(radii[detection_index]))
@@ -266,9 +273,20 @@ class Tracker:
             state.streak = 0
             if state.status is TrackStatus.CONFIRMED:
                 state.status = TrackStatus.COASTING
-        self._account_hidden(t, elapsed_s, missed, pose, centres, radii)
+        self._account_hidden(t, elapsed_s, missed, pose, centres, radii, clusters)
+        taken = [self._tracks[index] for index in matched_tracks]
+        missed_states = [self._tracks[index] for index in missed]
         self._expire(t)
-        for index in sorted(set(range(centres.shape[0])) - set(matched_detections)):
+        fresh = sorted(set(range(centres.shape[0])) - set(matched_detections)
+                       - set(np.flatnonzero(clusters).tolist()))
+        if self.config.suppress_fragments and fresh and taken:
+            fragment = merged(centres[fresh], radii[fresh],
+                              np.array([state.samples[-1] for state in taken]),
+                              np.array([state.radius() for state in taken]))
+            self.stats.fragments += int(fragment.sum())
+            fresh = [index for index, drop in zip(fresh, fragment) if not drop]
+        fresh = self._reidentify(t, fresh, missed_states, centres, radii)
+        for index in fresh:
             state = _State(self._next_id, float(t), self.config)
             state.add(t, centres[index], float(radii[index]))
             if state.streak >= self.config.confirm_hits:
@@ -277,6 +295,38 @@ class Tracker:
             self._next_id += 1
             self.stats.tracks_created += 1
         return self.tracks
+
+    def _reidentify(self, t: float, fresh: list[int], missed: list[_State],
+                    centres: NDArray[np.float64], radii: NDArray[np.float64]) -> list[int]:
+        """
+        Resume lost and missed coasting tracks with the unassociated detections ``fresh``.
+
+        Returns the detections left to start new tracks (:mod:`koopman_nav.tracking.reid`).
+        """
+        cfg = self.config
+        self._lost = [state for state in self._lost
+                      if t - state.last_seen_s <= cfg.reid_window_s]
+        live = {id(state) for state in self._tracks}
+        coasting = [state for state in missed
+                    if state.status is TrackStatus.COASTING and id(state) in live]
+        candidates = coasting + self._lost
+        if not fresh or not candidates or cfg.reid_window_s <= 0.0:
+            return fresh
+        pairs = reidentify(t, candidates, centres[fresh], radii[fresh], cfg.reid_gate_m,
+                           cfg.reid_gate_growth_m_s, cfg.reid_radius_tolerance_m,
+                           cfg.reid_velocity_horizon_s)
+        taken = set()
+        for candidate, column in pairs:
+            state, index = candidates[candidate], fresh[column]
+            state.add(t, centres[index], float(radii[index]))
+            state.status = TrackStatus.CONFIRMED
+            if candidate >= len(coasting):
+                self._lost.remove(state)
+                self._tracks.append(state)
+            taken.add(index)
+            self.stats.tracks_reidentified += 1
+        self._tracks.sort(key=lambda state: state.track_id)
+        return [index for index in fresh if index not in taken]
 
     def _sensor_pose(self, position: ArrayLike | None, orientation: ArrayLike | None
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
@@ -304,12 +354,14 @@ class Tracker:
     def _account_hidden(self, t: float, elapsed_s: float, missed: Iterable[int],
                         pose: tuple[NDArray[np.float64], NDArray[np.float64]] | None,
                         detected_centres: NDArray[np.float64],
-                        detected_radii: NDArray[np.float64]) -> None:
+                        detected_radii: NDArray[np.float64],
+                        merged_clusters: NDArray[np.bool_] | None = None) -> None:
         """
         Add ``elapsed_s`` [s] to the hidden time of each missed track that could not be seen.
 
         That is a track whose predicted sphere at ``t`` is out of the sensor's view, or
-        (``occlusion_hides``) behind one of this scan's detections (nothing without a pose).
+        (``occlusion_hides``) behind one of this scan's detections, or inside one of its
+        ``merged_clusters`` (nothing without a pose).
         """
         states = [self._tracks[index] for index in missed]
         if pose is None or not states:
@@ -321,14 +373,43 @@ class Tracker:
                              cfg.sensor_min_range_m, cfg.sensor_max_range_m)
         if cfg.occlusion_hides:
             hidden |= occluded(centres, radii, pose[0], detected_centres, detected_radii)
+        if merged_clusters is not None and merged_clusters.any():
+            hidden |= merged(centres, radii, detected_centres[merged_clusters],
+                             detected_radii[merged_clusters])
         for state, is_hidden in zip(states, hidden):
             if is_hidden:
                 state.hidden_s += elapsed_s
                 if state.status is not TrackStatus.TENTATIVE:
                     self.stats.hidden_misses += 1
 
-    def _associate(self, t: float, centres: NDArray[np.float64]) -> tuple[list[int], list[int]]:
-        """Hungarian assignment of detections (M, 3) to tracks within each track's gate."""
+    def _merged_clusters(self, t: float, centres: NDArray[np.float64],
+                         radii: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """
+        Flag the detections (M,) that are the merged cluster of two or more tracked obstacles.
+
+        With ``merge_hides``: a detection whose sphere intersects the predicted spheres of two
+        or more confirmed or coasting tracks and is larger than each of them by more than
+        ``merge_min_excess_m``. It updates none of them (its centre is theirs mixed) and starts
+        no track; they coast through the merge, hidden.
+        """
+        flags = np.zeros(centres.shape[0], dtype=bool)
+        states = [state for state in self._tracks if state.status is not TrackStatus.TENTATIVE]
+        if not self.config.merge_hides or len(states) < 2 or centres.shape[0] == 0:
+            return flags
+        predicted = np.array([state.predict(t) for state in states])
+        track_radii = np.array([state.radius() for state in states])
+        distances = np.linalg.norm(predicted[:, None, :] - centres[None, :, :], axis=2)
+        overlaps = distances < track_radii[:, None] + radii[None, :]  # (T, M)
+        larger = radii[None, :] > track_radii[:, None] + self.config.merge_min_excess_m
+        return (overlaps.sum(axis=0) >= 2) & np.all(larger | ~overlaps, axis=0)
+
+    def _associate(self, t: float, centres: NDArray[np.float64],
+                   excluded: NDArray[np.bool_] | None = None) -> tuple[list[int], list[int]]:
+        """
+        Hungarian assignment of detections (M, 3) to tracks within each track's gate.
+
+        The ``excluded`` detections (M,) are assigned to none.
+        """
         if not self._tracks:
             return [], []
         predicted = np.array([state.predict(t) for state in self._tracks])  # (T, 3)
@@ -337,6 +418,8 @@ class Tracker:
             unseen_s - self.config.ts, 0.0)
         distances = np.linalg.norm(predicted[:, None, :] - centres[None, :, :], axis=2)
         inside = distances <= gates[:, None]
+        if excluded is not None:
+            inside &= ~excluded[None, :]
         rows, cols = linear_sum_assignment(np.where(inside, distances, UNASSOCIABLE))
         keep = inside[rows, cols]
         return rows[keep].tolist(), cols[keep].tolist()
@@ -357,6 +440,8 @@ class Tracker:
             if (missed_tentative or unseen_s - state.hidden_s > self.config.delete_after_s
                     or unseen_s > self.config.unseen_delete_after_s):
                 self.stats.tracks_deleted += 1
+                if state.status is not TrackStatus.TENTATIVE and self.config.reid_window_s > 0:
+                    self._lost.append(state)
             else:
                 alive.append(state)
         self._tracks = alive

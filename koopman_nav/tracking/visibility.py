@@ -112,3 +112,31 @@ def occluded(centres: ArrayLike, radii: ArrayLike, sensor_position: ArrayLike,
     nearer = other_distances[None, :] < distances[:, None]
     overlaps = separation < half[:, None] + other_half[None, :]
     return np.any(nearer & overlaps, axis=1)
+
+
+def merged(centres: ArrayLike, radii: ArrayLike, detected_centres: ArrayLike,
+           detected_radii: ArrayLike) -> NDArray[np.bool_]:
+    """
+    Whether each sphere overlaps one of the detections: its cluster may have merged into it.
+
+    Two obstacles that cross give one cluster, and one detection, while they touch; the track
+    that lost the detection to the other is then not gone but hidden in the merged cluster.
+
+    Args:
+    ----
+    centres: (N, 3), radii: (N,): the spheres [m, map] (the missed tracks' predictions);
+    detected_centres: (K, 3), detected_radii: (K,): this scan's detections [m, map].
+
+    Returns
+    -------
+    (N,) True where the sphere intersects a detection's sphere.
+
+    """
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+    others = np.asarray(detected_centres, dtype=np.float64).reshape(-1, 3)
+    other_radii = np.asarray(detected_radii, dtype=np.float64).reshape(-1)
+    if centres.shape[0] == 0 or others.shape[0] == 0:
+        return np.zeros(centres.shape[0], dtype=bool)
+    distances = np.linalg.norm(centres[:, None, :] - others[None, :, :], axis=2)
+    return np.any(distances < radii[:, None] + other_radii[None, :], axis=1)
