@@ -23,7 +23,7 @@ def _dets(centres, radii=None):
 
 def _overhead_pass(config, hidden_s, reappear=None, radius=0.5):
     """
-    A sphere drifting along x at 1 m/s under a sensor 2 m above it, out of view for hidden_s.
+    Track a sphere drifting along x at 1 m/s, out of view (2 m under the sensor) for hidden_s.
 
     Seen for 2 s, then out of the +-15 deg beams (nothing detected) for ``hidden_s`` (longer
     than ``unseen_delete_after_s``: the track is deleted), then detected again on its path, or

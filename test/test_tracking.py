@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -59,7 +60,9 @@ def test_a_track_survives_a_dropped_scan_and_fills_its_history():
 
 
 def test_lifecycle_tentative_confirmed_coasting_deleted_and_ids_never_reused():
-    config = TrackerConfig(confirm_hits=3, delete_after_s=0.5)
+    # Without re-identification: with it, the obstacle seen again at 0, 0, 1 would resume id 1
+    # (test_tracker_reid.py); what this checks is that a new track never reuses an id.
+    config = TrackerConfig(confirm_hits=3, delete_after_s=0.5, reid_window_s=0.0)
     tracker = Tracker(config)
     statuses = [tracker.update(k * TS, _dets([[0.0, 0.0, 1.0]]))[0].status for k in range(3)]
     assert statuses == [TrackStatus.TENTATIVE] * 2 + [TrackStatus.CONFIRMED]
@@ -216,10 +219,13 @@ def test_a_track_out_of_the_vertical_fov_coasts_longer_and_keeps_its_id():
     assert tracker.stats.hidden_misses == hidden_scans
     assert final.positions.shape[0] == len(history)  # the gap interpolated
     np.testing.assert_allclose(np.diff(final.raw_positions[:, 0]), 0.2, atol=1e-9)
-    # Hidden for longer than unseen_delete_after_s: deleted after all, a new id when seen.
+    # Hidden for longer than unseen_delete_after_s: deleted after all, a new id when seen
+    # (without re-identification; with it, the id is resumed: test_tracker_reid.py).
     long_scans = int(round(config.unseen_delete_after_s / TS)) + 2
-    _, history = _pass_overhead(sensor, long_scans, config)
+    _, history = _pass_overhead(sensor, long_scans, replace(config, reid_window_s=0.0))
     assert history[10 + long_scans - 1] is None and history[-1].track_id > 1
+    _, history = _pass_overhead(sensor, long_scans, config)
+    assert history[10 + long_scans - 1] is None and history[-1].track_id == 1
 
 
 def test_a_track_in_view_but_undetected_is_deleted_after_delete_after_s():
@@ -228,6 +234,7 @@ def test_a_track_in_view_but_undetected_is_deleted_after_delete_after_s():
     hidden_scans = int(round(0.5 * (config.delete_after_s + config.unseen_delete_after_s)
                              / TS))
     sensor = np.array([-20.0, 0.0, 2.0])
+    config = replace(config, reid_window_s=0.0)  # with it, seen again it resumes id 1
     tracker, history = _pass_overhead(sensor, hidden_scans, config)
     deleted_at = next(k for k, track in enumerate(history) if k >= 10 and track is None)
     # last seen at scan 9; deleted delete_after_s later (to a scan), as without a pose

@@ -33,10 +33,9 @@ from typing import Any
 from koopman_nav.bench.missions import (DEFAULT_CONFIG, generate_mission, GeneratorConfig,
                                         mission_features, read_bench_config, REPO_ROOT,
                                         RunnerConfig)
-from koopman_nav.bench.monte_carlo_summary import (attribute, ORACLE_TRUTH,
-                                                   render_age_table, render_report,
-                                                   render_table, run_clearances, speed_groups,
-                                                   success_rates, summarize)
+from koopman_nav.bench.monte_carlo_summary import (attribute, ORACLE_TRUTH, render_age_table,
+                                                   render_report, render_table, run_clearances,
+                                                   speed_groups, success_rates, summarize)
 from koopman_nav.evaluate import (check_compatible, check_output_dir, evaluate, Evaluation,
                                   EVALUATOR_PREDICTORS, load_configs, LoopConfigs, MATCH_GATE_M,
                                   non_negative_seed, ORACLE, read_configs)

@@ -148,8 +148,8 @@ def render_age_table(rows: Sequence[Row]) -> str:
             cells.append(f"{_fmt(entry['rmse_m'])} / {_fmt(entry.get('rmse_1s_m'))} / "
                          f"{_fmt(entry.get('rmse_3s_m'))} ({entry['predictions']})")
         share = figures['young_share']
-        lines.append(f"| {variant} | {figures['predictions']} | "
-                     f"{_fmt(None if share is None else PERCENT * share, 1)} % | "
+        young = _fmt(None if share is None else PERCENT * share, 1)
+        lines.append(f'| {variant} | {figures["predictions"]} | {young} % | '
                      + ' | '.join(cells) + ' |')
     return '\n'.join(lines)
 

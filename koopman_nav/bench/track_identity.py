@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 MERGE_SLACK_M = 0.3  # [m] a detection within truth radius + this covers a true obstacle
+SOLVER_BUDGET_S = 10.0  # [s] the solver's budget lifted, as the Monte Carlo runner does
 PERCENTILES = (50.0, 90.0, 100.0)  # [%] of the gaps and distances printed
 
 
@@ -53,7 +54,6 @@ class ScanRecord:
     orientation: NDArray[np.float64] | None
     before: dict[int, dict[str, Any]]
     after: dict[int, dict[str, Any]]
-    reidentified: list[int] = field(default_factory=list)
 
 
 class RecordingTracker(Tracker):
@@ -76,7 +76,6 @@ class RecordingTracker(Tracker):
         """Update as the tracker does, and record it."""
         updates = self.stats.updates
         before = self._states(t)
-        resumed = getattr(self.stats, 'tracks_reidentified', 0)
         tracks = super().update(t, detections, sensor_position, sensor_orientation)
         if self.stats.updates > updates:
             self.records.append(ScanRecord(
@@ -84,8 +83,7 @@ class RecordingTracker(Tracker):
                 np.asarray(detections.radii, dtype=float).reshape(-1),
                 None if sensor_position is None else np.asarray(sensor_position, float),
                 None if sensor_orientation is None else np.asarray(sensor_orientation, float),
-                before, self._states(t),
-                [getattr(self.stats, 'tracks_reidentified', 0) - resumed]))
+                before, self._states(t)))
         return tracks
 
 
@@ -116,111 +114,117 @@ def _miss_cause(record: ScanRecord, truth: NDArray[np.float64], radii: NDArray[n
     return 'undetected'
 
 
-def analyse(tracker: RecordingTracker, truth_centres: NDArray[np.float64],
-            truth_radii: NDArray[np.float64], ts: float) -> dict[str, Any]:
-    """Sort the tracks ``tracker`` created by cause; the gaps and distances of re-creations."""
-    causes: Counter[str] = Counter()
-    confirmed: Counter[str] = Counter()  # the new tracks that got confirmed, by cause
-    cause_of: dict[int, str] = {}  # track id -> its cause, until it is confirmed
-    switches: Counter[str] = Counter()  # a track's detection nearest another true obstacle
-    gaps, distances, radius_errors, held, speeds = [], [], [], [], []
-    kinematics: list[dict[str, Any]] = []
-    owner: dict[int, int] = {}  # track id -> true obstacle
-    confirmed_of: dict[int, list[int]] = {}  # obstacle -> its confirmed track ids, in order
-    history: dict[int, list[ScanRecord]] = {}  # track id -> the scans it was missed in
-    last_state: dict[int, dict[str, Any]] = {}
-    for record in tracker.records:
-        k = min(int(round(record.t / ts)), truth_centres.shape[0] - 1)
-        truth = truth_centres[k]
+@dataclass
+class _Analysis:
+    """What :func:`analyse` accumulates over one run's records."""
+
+    truth_centres: NDArray[np.float64]
+    truth_radii: NDArray[np.float64]
+    ts: float
+    config: Any
+    causes: Counter[str] = field(default_factory=Counter)
+    confirmed: Counter[str] = field(default_factory=Counter)  # new tracks confirmed, by cause
+    switches: Counter[str] = field(default_factory=Counter)  # hits nearest another obstacle
+    recreations: list[dict[str, Any]] = field(default_factory=list)
+    cause_of: dict[int, str] = field(default_factory=dict)  # id -> cause, until confirmed
+    owner: dict[int, int] = field(default_factory=dict)  # track id -> true obstacle
+    confirmed_of: dict[int, list[int]] = field(default_factory=dict)  # obstacle -> its ids
+    misses: dict[int, list[ScanRecord]] = field(default_factory=dict)  # id -> scans missed
+    last_state: dict[int, dict[str, Any]] = field(default_factory=dict)
+
+    def truth_at(self, t: float) -> NDArray[np.float64]:
+        """Return the true centres (M, 3) [m] at the period of scan time ``t``."""
+        return self.truth_centres[min(int(round(t / self.ts)), self.truth_centres.shape[0] - 1)]
+
+    def scan(self, record: ScanRecord) -> None:
+        """Account one scan."""
+        truth = self.truth_at(record.t)
         for track_id, state in record.after.items():
             seen = state['last_seen_s'] == record.t
             if seen and state['position'] is not None and truth.shape[0]:
                 gap = np.linalg.norm(truth - state['position'], axis=1)
                 if gap.min() <= MATCH_GATE_M:
                     nearest = int(np.argmin(gap))
-                    if owner.get(track_id, nearest) != nearest:
-                        switches['resumed' if track_id not in record.before else 'live'] += 1
-                    owner[track_id] = nearest
+                    if self.owner.get(track_id, nearest) != nearest:
+                        self.switches['resumed' if track_id not in record.before
+                                      else 'live'] += 1
+                    self.owner[track_id] = nearest
             if not seen and state['status'] is not TrackStatus.TENTATIVE:
-                history.setdefault(track_id, []).append(record)
-            if track_id not in record.before:
-                cause_of[track_id] = _new_cause(record, track_id, state, truth, owner, confirmed_of,
-                                  last_state, record.after, history, truth_radii,
-                                  tracker.config, truth_centres, ts, gaps, distances,
-                                  radius_errors, held, speeds, kinematics)
-                causes[cause_of[track_id]] += 1
-            if state['status'] is not TrackStatus.TENTATIVE and track_id in cause_of:
-                confirmed[cause_of.pop(track_id)] += 1
-            if state['status'] is not TrackStatus.TENTATIVE and track_id in owner:
-                tracks = confirmed_of.setdefault(owner[track_id], [])
-                if track_id not in tracks:
-                    tracks.append(track_id)
-            last_state[track_id] = {**state, 't': record.t}
-    return {'causes': dict(causes), 'confirmed': dict(confirmed), 'switches': dict(switches),
-            'gaps_s': gaps, 'cv_distances_m': distances,
-            'radius_errors_m': radius_errors, 'held_distances_m': held, 'speeds_m_s': speeds,
-            'kinematics': kinematics}
+                self.misses.setdefault(track_id, []).append(record)
+            if track_id not in record.before and track_id not in self.last_state:
+                self.cause_of[track_id] = self.new_cause(record, track_id, state, truth)
+                self.causes[self.cause_of[track_id]] += 1
+            if state['status'] is not TrackStatus.TENTATIVE:
+                if track_id in self.cause_of:
+                    self.confirmed[self.cause_of.pop(track_id)] += 1
+                if track_id in self.owner:
+                    tracks = self.confirmed_of.setdefault(self.owner[track_id], [])
+                    if track_id not in tracks:
+                        tracks.append(track_id)
+            self.last_state[track_id] = {**state, 't': record.t}
+
+    def new_cause(self, record: ScanRecord, track_id: int, state: dict[str, Any],
+                  truth: NDArray[np.float64]) -> str:
+        """Return the cause of one new track (see the module docstring)."""
+        if state['position'] is None or not truth.shape[0]:
+            return 'clutter'
+        gap = np.linalg.norm(truth - state['position'], axis=1)
+        if gap.min() > MATCH_GATE_M:
+            return 'clutter'
+        obstacle = int(np.argmin(gap))
+        previous = self.confirmed_of.get(obstacle, [])
+        if not previous:
+            return 'first'
+        live = record.after
+        others = [other for other in previous if other in live and other != track_id
+                  and live[other]['status'] is not TrackStatus.TENTATIVE]
+        if others:  # split: the other track took a detection of this scan too; else a gate miss
+            hit = any(live[other]['last_seen_s'] == record.t for other in others)
+            return 'duplicate/split' if hit else 'duplicate/gate_miss'
+        old = self.last_state[previous[-1]]
+        if old['smoothed'] is not None and old['radius'] is not None:
+            elapsed = record.t - old['last_seen_s']
+            predicted = old['smoothed'] + old['velocity'] * elapsed  # constant velocity
+            self.recreations.append({
+                'gap_s': elapsed, 'cv_m': float(np.linalg.norm(predicted - state['position'])),
+                'held_m': float(np.linalg.norm(old['smoothed'] - state['position'])),
+                'speed_m_s': float(np.linalg.norm(old['velocity'])),
+                'radius_change_m': abs(state['radius'] - old['radius']),
+                'last_m': old['smoothed'].tolist(), 'velocity_m_s': old['velocity'].tolist(),
+                'new_m': np.asarray(state['position']).tolist()})
+        misses = self.misses.get(previous[-1], [])
+        if not misses:
+            return 'recreated/unknown'
+        cause = Counter(_miss_cause(m, self.truth_at(m.t), self.truth_radii, obstacle,
+                                    self.config) for m in misses)
+        return 'recreated/' + cause.most_common(1)[0][0]
 
 
-def _new_cause(record: ScanRecord, track_id: int, state: dict[str, Any],
-               truth: NDArray[np.float64], owner: dict[int, int],
-               confirmed_of: dict[int, list[int]], last_state: dict[int, dict[str, Any]],
-               live: dict[int, dict[str, Any]], history: dict[int, list[ScanRecord]],
-               truth_radii: NDArray[np.float64], config: Any,
-               truth_centres: NDArray[np.float64], ts: float, gaps: list[float],
-               distances: list[float], radius_errors: list[float], held: list[float],
-               speeds: list[float], kinematics: list[dict[str, Any]]) -> str:
-    """The cause of one new track (see the module docstring)."""
-    if state['position'] is None or not truth.shape[0]:
-        return 'clutter'
-    gap = np.linalg.norm(truth - state['position'], axis=1)
-    if gap.min() > MATCH_GATE_M:
-        return 'clutter'
-    obstacle = int(np.argmin(gap))
-    previous = confirmed_of.get(obstacle, [])
-    if not previous:
-        return 'first'
-    others = [other for other in previous if other in live and other != track_id
-              and live[other]['status'] is not TrackStatus.TENTATIVE]
-    if others:  # split: the other track took a detection of this scan too; else its gate missed
-        hit = any(live[other]['last_seen_s'] == record.t for other in others)
-        return 'duplicate/split' if hit else 'duplicate/gate_miss'
-    old = last_state[previous[-1]]
-    gaps.append(record.t - old['last_seen_s'])
-    if old['smoothed'] is not None:  # the old track's constant-velocity prediction now
-        predicted = old['smoothed'] + old['velocity'] * (record.t - old['last_seen_s'])
-        distances.append(float(np.linalg.norm(predicted - state['position'])))
-        held.append(float(np.linalg.norm(old['smoothed'] - state['position'])))
-        kinematics.append({'last_m': old['smoothed'].tolist(),
-                           'velocity_m_s': old['velocity'].tolist(),
-                           'new_m': np.asarray(state['position']).tolist()})
-        speeds.append(float(np.linalg.norm(old['velocity'])))
-    if old['radius'] is not None and state['radius'] is not None:
-        radius_errors.append(abs(state['radius'] - old['radius']))
-    misses = history.get(previous[-1], [])
-    if not misses:
-        return 'recreated/unknown'
-    cause = Counter(_miss_cause(m, truth_centres[min(int(round(m.t / ts)),
-                                                     truth_centres.shape[0] - 1)],
-                                truth_radii, obstacle, config) for m in misses)
-    return 'recreated/' + cause.most_common(1)[0][0]
+def analyse(tracker: RecordingTracker, truth_centres: NDArray[np.float64],
+            truth_radii: NDArray[np.float64], ts: float) -> _Analysis:
+    """Sort the tracks ``tracker`` created by cause; the gaps and distances of re-creations."""
+    analysis = _Analysis(truth_centres, truth_radii, ts, tracker.config)
+    for record in tracker.records:
+        analysis.scan(record)
+    return analysis
+
+
+def _spread(values: Sequence[float]) -> dict[str, float] | None:
+    """Return the :data:`PERCENTILES` of ``values`` (None without any)."""
+    if not values:
+        return None
+    return {f'p{p:g}': float(v) for p, v in zip(PERCENTILES, np.percentile(values, PERCENTILES))}
 
 
 def run(count: int, seed: int, predictor: str, params: str) -> dict[str, Any]:
     """Fly ``count`` missions of ``seed`` and pool the causes and the age figures."""
     configs = load_configs(params)
-    configs = replace(configs, mpc=replace(configs.mpc, time_limit_s=10.0))
+    configs = replace(configs, mpc=replace(configs.mpc, time_limit_s=SOLVER_BUDGET_S))
     causes: Counter[str] = Counter()
     confirmed: Counter[str] = Counter()
     switches: Counter[str] = Counter()
-    gaps: list[float] = []
-    distances: list[float] = []
-    radius_errors: list[float] = []
-    held: list[float] = []
-    speeds: list[float] = []
-    kinematics: list[dict[str, Any]] = []
-    ages = []
-    resumed = 0
+    recreations: list[dict[str, Any]] = []
+    ages, resumed, fragments = [], 0, 0
     for index in range(count):
         scenario = Scenario.from_dict(generate_mission(seed, index),
                                       lidar_defaults=configs.lidar)
@@ -228,35 +232,23 @@ def run(count: int, seed: int, predictor: str, params: str) -> dict[str, Any]:
         evaluation = evaluate(scenario, predictor=predictor, configs=configs, tracker=tracker)
         result = analyse(tracker, np.asarray(evaluation.log.truth_centres),
                          np.asarray(evaluation.log.truth_radii), scenario.ts)
-        causes.update(result['causes'])
-        confirmed.update(result['confirmed'])
-        switches.update(result['switches'])
-        gaps += result['gaps_s']
-        distances += result['cv_distances_m']
-        radius_errors += result['radius_errors_m']
-        held += result['held_distances_m']
-        speeds += result['speeds_m_s']
-        kinematics += result['kinematics']
+        causes.update(result.causes)
+        confirmed.update(result.confirmed)
+        switches.update(result.switches)
+        recreations += result.recreations
         ages.append(evaluation.metrics['prediction_by_age'])
-        resumed += getattr(tracker.stats, 'tracks_reidentified', 0)
-        print(f'[{index + 1}/{count}] confirmed {dict(confirmed)} switches {dict(switches)}', file=sys.stderr, flush=True)
-
-    def spread(values: Sequence[float]) -> dict[str, float] | None:
-        if not values:
-            return None
-        return {f'p{p:g}': float(v) for p, v in zip(PERCENTILES,
-                                                     np.percentile(values, PERCENTILES))}
+        resumed += tracker.stats.tracks_reidentified
+        fragments += tracker.stats.fragments
+        print(f'[{index + 1}/{count}] confirmed {dict(confirmed)} switches {dict(switches)}',
+              file=sys.stderr, flush=True)
     return {'missions': count, 'seed': seed, 'predictor': predictor,
             'causes': dict(sorted(causes.items())),
             'confirmed_by_cause': dict(sorted(confirmed.items())),
             'identity_switches': dict(sorted(switches.items())), 'reidentified': resumed,
-            'recreation_gap_s': spread(gaps), 'recreation_cv_distance_m': spread(distances),
-            'recreation_radius_change_m': spread(radius_errors),
-            'recreation_held_distance_m': spread(held), 'recreation_old_speed_m_s': spread(speeds),
-            'recreations': [{'gap_s': g, 'cv_m': d, 'held_m': h, 'speed_m_s': v, **kin}
-                            for g, d, h, v, kin in zip(gaps, distances, held, speeds,
-                                                       kinematics)],
-            'prediction_by_age': pool_age_figures(ages)}
+            'fragments': fragments,
+            **{f'recreation_{key}': _spread([r[key] for r in recreations]) for key in
+               ('gap_s', 'cv_m', 'held_m', 'speed_m_s', 'radius_change_m')},
+            'recreations': recreations, 'prediction_by_age': pool_age_figures(ages)}
 
 
 def main(argv: list[str] | None = None) -> int:

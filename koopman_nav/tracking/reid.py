@@ -4,9 +4,11 @@ Re-identification: a detection that would start a new track resumes a recently l
 A confirmed track deleted by the tracker is kept, unpublished, for ``reid_window_s`` after it
 was last seen. A detection no live track took that lies on such a lost track's predicted path
 (its newest smoothed position moved on at its velocity for up to ``reid_velocity_horizon_s``,
-then held, within a gate that grows with the gap) and has a consistent radius resumes that track: its id, its history (the
-gap filled like any gap of missed scans) and its confirmed status. The pairs are assigned by the
-Hungarian method on the distance in units of each pair's gate. No rclpy.
+then held, within a gate that grows with the gap) and has a consistent radius resumes that
+track: its id, its history (the gap filled like any gap of missed scans) and its confirmed
+status. A missed coasting track is resumed the same way (the wider gate of a track seen again).
+The pairs are assigned by the Hungarian method on the distance in units of each pair's gate.
+Why these choices: docs/design/tracking.md, "Re-identification". No rclpy.
 """
 
 from __future__ import annotations
@@ -42,12 +44,14 @@ def reidentify(t: float, lost: Sequence[Lost], centres: NDArray[np.float64],
     ----
     t: the scan time [s].
     lost: the lost tracks, each predicted through its gap at constant velocity for at most
-        ``velocity_horizon_s`` [s], then held (movers turn and bounce: over a gap of seconds
-        the last position predicts better than the last velocity).
-    centres: (M, 3) [m], radii: (M,) [m]: the detections no live track took.
-    gate_m: the gate [m] of a track lost for no time; gate_growth_m_s: its growth per second
-        since the track was last seen [m/s].
+        ``velocity_horizon_s``, then held (movers turn and bounce: over a gap of seconds the
+        last position predicts better than the last velocity).
+    centres: (M, 3) [m]: the detections no live track took.
+    radii: (M,) [m]: their radii.
+    gate_m: the gate [m] of a track lost for no time.
+    gate_growth_m_s: the gate's growth per second since the track was last seen [m/s].
     radius_tolerance_m: the largest |detection radius - track radius| [m].
+    velocity_horizon_s: the longest extrapolation at the track's velocity [s].
 
     """
     if not lost or centres.shape[0] == 0:
