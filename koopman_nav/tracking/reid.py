@@ -69,3 +69,19 @@ def reidentify(t: float, lost: Sequence[Lost], centres: NDArray[np.float64],
     cost = np.where(inside, distances / gates[:, None], UNASSOCIABLE)
     rows, cols = linear_sum_assignment(cost)
     return [(int(r), int(c)) for r, c in zip(rows, cols) if inside[r, c]]
+
+
+def merged_clusters(predicted: NDArray[np.float64], track_radii: NDArray[np.float64],
+                    centres: NDArray[np.float64], radii: NDArray[np.float64],
+                    min_excess_m: float) -> NDArray[np.bool_]:
+    """
+    Flag the detections (M,) that are the merged cluster of two or more tracked obstacles.
+
+    A detection whose sphere intersects two or more of the tracks' predicted spheres
+    (``predicted`` (T, 3), ``track_radii`` (T,) [m]) and is larger than each of them by more
+    than ``min_excess_m`` [m]: the cluster of two crossing obstacles, whose centre is neither's.
+    """
+    distances = np.linalg.norm(predicted[:, None, :] - centres[None, :, :], axis=2)
+    overlaps = distances < track_radii[:, None] + radii[None, :]  # (T, M)
+    larger = radii[None, :] > track_radii[:, None] + min_excess_m
+    return (overlaps.sum(axis=0) >= 2) & np.all(larger | ~overlaps, axis=0)

@@ -20,6 +20,15 @@ from its predicted path). Seen again within the gate, which keeps widening while
 it keeps its id and its history (the gap interpolated) and its measured radius. Without a
 sensor pose every miss counts, as before.
 
+Identity (docs/design/tracking.md, "Re-identification"): a deleted confirmed track is kept,
+unpublished, for ``reid_window_s``; a detection no live track took that lies on its predicted
+path with a consistent radius resumes its id and history (:mod:`koopman_nav.tracking.reid`),
+and so does one on the path of a missed coasting track beyond its association gate. A
+detection that is the merged cluster of two tracked obstacles (``merge_hides``) updates neither
+and starts no track: both coast through the merge, hidden. A detection no track took that
+overlaps a track hit by another detection of the scan is a fragment of that obstacle
+(``suppress_fragments``) and starts no track.
+
 Each track keeps the paper's history buffer H (eq. EQ_vect_hist): one sample per period Ts on
 a grid starting at its first detection, at most ``history_length`` samples (oldest dropped), a
 gap of missed scans filled by linear interpolation once the track is seen again. The history is
@@ -34,13 +43,13 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-import enum
 import math
 from typing import Any
 
 from koopman_nav.prediction.smoothing import smooth
 from koopman_nav.tracking.config import TrackerConfig
-from koopman_nav.tracking.reid import reidentify
+from koopman_nav.tracking.reid import merged_clusters, reidentify
+from koopman_nav.tracking.track import Track, TrackerStats, TrackStatus
 from koopman_nav.tracking.visibility import IDENTITY_XYZW, merged, occluded, out_of_view
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -48,78 +57,6 @@ from scipy.optimize import linear_sum_assignment
 
 UNASSOCIABLE = 1e9  # [m] cost of a pair outside the gate (never chosen over a real pair)
 _MIN_SAMPLE_SPACING_S = 1e-6  # [s] guards the velocity of two samples stamped alike
-
-
-class TrackStatus(enum.Enum):
-    """The lifecycle of a track."""
-
-    TENTATIVE = 'tentative'
-    CONFIRMED = 'confirmed'
-    COASTING = 'coasting'
-
-
-@dataclass(frozen=True)
-class Track:
-    """
-    A snapshot of one track.
-
-    ``track_id`` (never reused); ``status``; ``first_seen_s``, ``last_seen_s`` [s]; ``hits``
-    detections associated; ``times_s`` (L,) [s] the history grid (spacing Ts, oldest first);
-    ``positions`` (L, 3) [m, map] the Savitzky-Golay smoothed history; ``raw_positions``
-    (L, 3) [m] before smoothing; ``position`` (3,) [m] the newest smoothed sample;
-    ``velocity`` (3,) [m/s]; ``radius`` [m] the robust (median) radius, grown by
-    ``hidden_radius_growth_m_s`` per second the track has been out of the sensor's view.
-    """
-
-    track_id: int
-    status: TrackStatus
-    first_seen_s: float
-    last_seen_s: float
-    hits: int
-    times_s: NDArray[np.float64]
-    positions: NDArray[np.float64]
-    raw_positions: NDArray[np.float64]
-    position: NDArray[np.float64]
-    velocity: NDArray[np.float64]
-    radius: float
-
-    @property
-    def age_s(self) -> float:
-        """Time [s] from the first to the last detection of the track."""
-        return self.last_seen_s - self.first_seen_s
-
-    @property
-    def confirmed(self) -> bool:
-        """Tell whether the track is confirmed or coasting (the ones published to the planner)."""
-        return self.status is not TrackStatus.TENTATIVE
-
-
-@dataclass
-class TrackerStats:
-    """
-    Counters of :class:`Tracker`.
-
-    ``updates`` accepted, ``skipped_times`` (time not after the previous update or not
-    finite), ``malformed_inputs`` (arrays of the wrong shape), ``invalid_detections``
-    (non-finite or non-positive rows dropped), ``empty_scans``, ``tracks_created``,
-    ``tracks_deleted``, ``invalid_poses`` (sensor poses ignored: not 3 + 4 finite numbers),
-    ``hidden_misses`` (a confirmed track missed while out of the sensor's view, one per
-    track and scan), ``tracks_reidentified`` (lost or coasting tracks resumed by a detection
-    that would have started a new track: :mod:`koopman_nav.tracking.reid`), ``fragments``
-    (detections that started no track: a split cluster of an obstacle tracked this scan).
-    """
-
-    updates: int = 0
-    skipped_times: int = 0
-    malformed_inputs: int = 0
-    invalid_detections: int = 0
-    empty_scans: int = 0
-    tracks_created: int = 0
-    tracks_deleted: int = 0
-    invalid_poses: int = 0
-    hidden_misses: int = 0
-    tracks_reidentified: int = 0
-    fragments: int = 0
 
 
 @dataclass
@@ -355,13 +292,13 @@ class Tracker:
                         pose: tuple[NDArray[np.float64], NDArray[np.float64]] | None,
                         detected_centres: NDArray[np.float64],
                         detected_radii: NDArray[np.float64],
-                        merged_clusters: NDArray[np.bool_] | None = None) -> None:
+                        clusters: NDArray[np.bool_] | None = None) -> None:
         """
         Add ``elapsed_s`` [s] to the hidden time of each missed track that could not be seen.
 
         That is a track whose predicted sphere at ``t`` is out of the sensor's view, or
         (``occlusion_hides``) behind one of this scan's detections, or inside one of its
-        ``merged_clusters`` (nothing without a pose).
+        merged ``clusters`` (nothing without a pose).
         """
         states = [self._tracks[index] for index in missed]
         if pose is None or not states:
@@ -373,9 +310,8 @@ class Tracker:
                              cfg.sensor_min_range_m, cfg.sensor_max_range_m)
         if cfg.occlusion_hides:
             hidden |= occluded(centres, radii, pose[0], detected_centres, detected_radii)
-        if merged_clusters is not None and merged_clusters.any():
-            hidden |= merged(centres, radii, detected_centres[merged_clusters],
-                             detected_radii[merged_clusters])
+        if clusters is not None and clusters.any():
+            hidden |= merged(centres, radii, detected_centres[clusters], detected_radii[clusters])
         for state, is_hidden in zip(states, hidden):
             if is_hidden:
                 state.hidden_s += elapsed_s
@@ -384,24 +320,13 @@ class Tracker:
 
     def _merged_clusters(self, t: float, centres: NDArray[np.float64],
                          radii: NDArray[np.float64]) -> NDArray[np.bool_]:
-        """
-        Flag the detections (M,) that are the merged cluster of two or more tracked obstacles.
-
-        With ``merge_hides``: a detection whose sphere intersects the predicted spheres of two
-        or more confirmed or coasting tracks and is larger than each of them by more than
-        ``merge_min_excess_m``. It updates none of them (its centre is theirs mixed) and starts
-        no track; they coast through the merge, hidden.
-        """
-        flags = np.zeros(centres.shape[0], dtype=bool)
+        """Flag the detections (M,) that are merged clusters (``merge_hides``)."""
         states = [state for state in self._tracks if state.status is not TrackStatus.TENTATIVE]
         if not self.config.merge_hides or len(states) < 2 or centres.shape[0] == 0:
-            return flags
-        predicted = np.array([state.predict(t) for state in states])
-        track_radii = np.array([state.radius() for state in states])
-        distances = np.linalg.norm(predicted[:, None, :] - centres[None, :, :], axis=2)
-        overlaps = distances < track_radii[:, None] + radii[None, :]  # (T, M)
-        larger = radii[None, :] > track_radii[:, None] + self.config.merge_min_excess_m
-        return (overlaps.sum(axis=0) >= 2) & np.all(larger | ~overlaps, axis=0)
+            return np.zeros(centres.shape[0], dtype=bool)
+        return merged_clusters(np.array([state.predict(t) for state in states]),
+                               np.array([state.radius() for state in states]), centres, radii,
+                               self.config.merge_min_excess_m)
 
     def _associate(self, t: float, centres: NDArray[np.float64],
                    excluded: NDArray[np.bool_] | None = None) -> tuple[list[int], list[int]]:
