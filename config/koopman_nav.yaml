@@ -214,7 +214,7 @@ obstacle_tracker:
       sensor_min_range_m: 0.5       # [m] closer is self-filtered (perception self_filter_radius)
       sensor_max_range_m: 20.0      # [m] LiDAR range (simulator lidar.range_m)
       occlusion_hides: true         # a missed track behind a nearer detection is hidden too
-      merge_hides: true             # a cluster of 2+ tracks updates none: they coast, hidden
+      merge_hides: false            # a cluster of 2+ tracks updates none: they coast, hidden
       merge_min_excess_m: 0.2       # [m] ... when larger than each of them by more than this
       reid_window_s: 8.0            # [s] a lost track can be resumed this long (0 = off)
       reid_gate_m: 1.5              # [m] re-identification gate around its predicted position

@@ -136,8 +136,18 @@ def _crossing(config):
     return tracker, merged_s, history
 
 
+def test_two_crossing_obstacles_whose_clusters_merge_keep_their_ids_without_a_new_track():
+    """Re-identification alone (the default): no new id, though the two may swap theirs."""
+    tracker, _, history = _crossing(TrackerConfig())
+    assert tracker.stats.tracks_created == 2 and tracker.stats.tracks_reidentified >= 1
+    assert sorted(t.track_id for t in history[-1][2]) == [1, 2]
+    old, _, _ = _crossing(TrackerConfig(**OFF))
+    assert old.stats.tracks_created > 2
+
+
 def test_two_crossing_obstacles_whose_clusters_merge_keep_their_own_ids():
-    config = TrackerConfig()
+    """With merge_hides the merged cluster updates neither: each keeps its own id."""
+    config = TrackerConfig(merge_hides=True)
     tracker, merged_s, history = _crossing(config)
     assert merged_s > config.delete_after_s  # one detection for longer than delete_after_s
     owners = {}

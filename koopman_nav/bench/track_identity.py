@@ -32,6 +32,7 @@ from koopman_nav.bench.missions import generate_mission
 from koopman_nav.bench.monte_carlo import DEFAULT_PARAMETERS
 from koopman_nav.bench.monte_carlo_summary import pool_age_figures
 from koopman_nav.evaluate import evaluate, load_configs, MATCH_GATE_M
+from koopman_nav.evaluator.metrics import YOUNG_SAMPLES
 from koopman_nav.sim import Scenario
 from koopman_nav.tracking import Tracker, TrackStatus
 from koopman_nav.tracking.visibility import occluded, out_of_view
@@ -127,6 +128,7 @@ class _Analysis:
     switches: Counter[str] = field(default_factory=Counter)  # hits nearest another obstacle
     recreations: list[dict[str, Any]] = field(default_factory=list)
     cause_of: dict[int, str] = field(default_factory=dict)  # id -> cause, until confirmed
+    cause_by_id: dict[int, str] = field(default_factory=dict)  # id -> cause
     owner: dict[int, int] = field(default_factory=dict)  # track id -> true obstacle
     confirmed_of: dict[int, list[int]] = field(default_factory=dict)  # obstacle -> its ids
     misses: dict[int, list[ScanRecord]] = field(default_factory=dict)  # id -> scans missed
@@ -153,6 +155,7 @@ class _Analysis:
                 self.misses.setdefault(track_id, []).append(record)
             if track_id not in record.before and track_id not in self.last_state:
                 self.cause_of[track_id] = self.new_cause(record, track_id, state, truth)
+                self.cause_by_id[track_id] = self.cause_of[track_id]
                 self.causes[self.cause_of[track_id]] += 1
             if state['status'] is not TrackStatus.TENTATIVE:
                 if track_id in self.cause_of:
@@ -224,7 +227,8 @@ def run(count: int, seed: int, predictor: str, params: str) -> dict[str, Any]:
     confirmed: Counter[str] = Counter()
     switches: Counter[str] = Counter()
     recreations: list[dict[str, Any]] = []
-    ages, resumed, fragments = [], 0, 0
+    ages, resumed, fragments, predicted = [], 0, 0, 0
+    young: Counter[str] = Counter()  # predictions from tracks < YOUNG_SAMPLES, by track cause
     for index in range(count):
         scenario = Scenario.from_dict(generate_mission(seed, index),
                                       lidar_defaults=configs.lidar)
@@ -237,6 +241,12 @@ def run(count: int, seed: int, predictor: str, params: str) -> dict[str, Any]:
         switches.update(result.switches)
         recreations += result.recreations
         ages.append(evaluation.metrics['prediction_by_age'])
+        log = evaluation.log
+        for predictions, samples in zip(log.predictions, log.prediction_samples):
+            for prediction, length in zip(predictions, samples):
+                if length is not None and length < YOUNG_SAMPLES:
+                    young[result.cause_by_id.get(prediction.track_id, 'unknown')] += 1
+                predicted += 1
         resumed += tracker.stats.tracks_reidentified
         fragments += tracker.stats.fragments
         print(f'[{index + 1}/{count}] confirmed {dict(confirmed)} switches {dict(switches)}',
@@ -245,7 +255,8 @@ def run(count: int, seed: int, predictor: str, params: str) -> dict[str, Any]:
             'causes': dict(sorted(causes.items())),
             'confirmed_by_cause': dict(sorted(confirmed.items())),
             'identity_switches': dict(sorted(switches.items())), 'reidentified': resumed,
-            'fragments': fragments,
+            'fragments': fragments, 'predictions': predicted,
+            'young_predictions_by_cause': dict(sorted(young.items())),
             **{f'recreation_{key}': _spread([r[key] for r in recreations]) for key in
                ('gap_s', 'cv_m', 'held_m', 'speed_m_s', 'radius_change_m')},
             'recreations': recreations, 'prediction_by_age': pool_age_figures(ages)}

@@ -88,7 +88,7 @@ class TrackerConfig:
     sensor_min_range_m: float = 0.5
     sensor_max_range_m: float = 20.0
     occlusion_hides: bool = True
-    merge_hides: bool = True
+    merge_hides: bool = False
     merge_min_excess_m: float = 0.2
     reid_window_s: float = 8.0
     reid_gate_m: float = 1.5
