@@ -27,7 +27,8 @@ def _overhead_pass(config, hidden_s, reappear=None, radius=0.5):
 
     Seen for 2 s, then out of the +-15 deg beams (nothing detected) for ``hidden_s`` (longer
     than ``unseen_delete_after_s``: the track is deleted), then detected again on its path, or
-    at ``reappear`` (a function of t), with ``radius`` (0.5 m before). Returns the tracker and the scans' tracks.
+    at ``reappear`` (a function of t), with ``radius`` (0.5 m before). Returns the tracker and
+    the scans' tracks.
     """
     tracker = Tracker(config)
     seen_scans, hidden_scans = 10, int(round(hidden_s / TS))
