@@ -221,7 +221,7 @@ obstacle_tracker:
       reid_gate_growth_m_s: 1.0     # [m/s] the gate widens this much per second since seen
       reid_radius_tolerance_m: 0.5  # [m] largest radius change of a re-identified detection
       reid_velocity_horizon_s: 1.0  # [s] a lost track's velocity is kept this long, then held
-      suppress_fragments: true      # a detection overlapping a track hit this scan starts none
+      suppress_fragments: false     # a detection overlapping a track hit this scan starts none
       history_length: 151           # [samples] history buffer (30 s: the Koopman window)
       savgol_window: 11             # [samples] Savitzky-Golay window of the history
       savgol_polyorder: 2           # [-] Savitzky-Golay polynomial order

@@ -175,6 +175,17 @@ def test_merged_counts_a_sphere_overlapping_a_detection():
     assert merged([[0.0, 0.0, 0.0]], [0.5], np.zeros((0, 3)), []).tolist() == [False]
 
 
+@pytest.mark.parametrize('suppress', [True, False])
+def test_a_split_cluster_starts_a_track_only_without_fragment_suppression(suppress):
+    tracker = Tracker(TrackerConfig(suppress_fragments=suppress))
+    for k in range(5):
+        tracker.update(k * TS, _dets([[0.0, 0.0, 2.0]]))
+    for k in range(5, 10):  # a second cluster of the same sphere, overlapping it
+        tracker.update(k * TS, _dets([[0.0, 0.0, 2.0], [0.6, 0.0, 2.0]], [0.5, 0.3]))
+    assert len([t for t in tracker.tracks if t.confirmed]) == (1 if suppress else 2)
+    assert (tracker.stats.fragments > 0) == suppress
+
+
 @pytest.mark.parametrize('key, value', [
     ('reid_window_s', -1.0), ('reid_window_s', float('nan')), ('reid_gate_m', 0.0),
     ('reid_gate_growth_m_s', -0.1), ('reid_radius_tolerance_m', 0.0), ('merge_hides', 1),

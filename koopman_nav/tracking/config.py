@@ -63,7 +63,8 @@ class TrackerConfig:
         for at most this long [s], then held where it got to.
     suppress_fragments: a detection no track took whose sphere intersects that of a track
         which took another detection of the scan is a fragment of that obstacle (a split
-        cluster) and starts no track.
+        cluster) and starts no track. Off by default: it changed nothing in the share of young
+        tracks and cost a success in the Monte Carlo benchmark (docs/design/tracking.md).
     reid_radius_tolerance_m: the largest difference [m] between the detection's radius and the
         lost track's for the two to be re-identified.
     history_length: samples kept per track (the paper's buffer H, oldest dropped); 151 samples
@@ -95,7 +96,7 @@ class TrackerConfig:
     reid_gate_growth_m_s: float = 1.0
     reid_radius_tolerance_m: float = 0.5
     reid_velocity_horizon_s: float = 1.0
-    suppress_fragments: bool = True
+    suppress_fragments: bool = False
     history_length: int = 151
     savgol_window: int = 11
     savgol_polyorder: int = 2
