@@ -218,7 +218,7 @@ obstacle_tracker:
       merge_min_excess_m: 0.2       # [m] ... when larger than each of them by more than this
       reid_window_s: 8.0            # [s] a lost track can be resumed this long (0 = off)
       reid_gate_m: 1.5              # [m] re-identification gate around its predicted position
-      reid_gate_growth_m_s: 1.0     # [m/s] the gate widens this much per second since seen
+      reid_gate_growth_m_s: 0.5     # [m/s] the gate widens this much per second since seen
       reid_radius_tolerance_m: 0.5  # [m] largest radius change of a re-identified detection
       reid_velocity_horizon_s: 1.0  # [s] a lost track's velocity is kept this long, then held
       suppress_fragments: false     # a detection overlapping a track hit this scan starts none

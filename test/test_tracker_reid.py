@@ -13,6 +13,7 @@ import pytest
 
 TS = 0.2  # [s]
 OFF = {'reid_window_s': 0.0, 'merge_hides': False}  # the tracker before re-identification
+DRIFT_M_S = 0.5  # [m/s] speed of the sphere that passes out of view
 
 
 def _dets(centres, radii=None):
@@ -23,7 +24,7 @@ def _dets(centres, radii=None):
 
 def _overhead_pass(config, hidden_s, reappear=None, radius=0.5):
     """
-    Track a sphere drifting along x at 1 m/s, out of view (2 m under the sensor) for hidden_s.
+    Track a sphere drifting along x at 0.5 m/s, out of view (2 m under the sensor) for hidden_s.
 
     Seen for 2 s, then out of the +-15 deg beams (nothing detected) for ``hidden_s`` (longer
     than ``unseen_delete_after_s``: the track is deleted), then detected again on its path, or
@@ -35,7 +36,7 @@ def _overhead_pass(config, hidden_s, reappear=None, radius=0.5):
     scans = []
     for k in range(seen_scans + hidden_scans + 5):
         t = k * TS
-        centre = np.array([-1.0 + t, 0.0, 2.0])
+        centre = np.array([-1.0 + DRIFT_M_S * t, 0.0, 2.0])
         sensor = np.array([centre[0] if seen_scans <= k < seen_scans + hidden_scans else -10.0,
                            0.0, 4.0 if seen_scans <= k < seen_scans + hidden_scans else 2.0])
         if seen_scans <= k < seen_scans + hidden_scans:
@@ -78,7 +79,7 @@ def test_a_resumed_track_has_a_continuous_history_for_the_predictor():
     track = scans[-1][0]
     np.testing.assert_allclose(np.diff(track.times_s), TS)  # the gap filled on the grid
     assert track.times_s.size == len(scans)
-    np.testing.assert_allclose(np.diff(track.raw_positions[:, 0]), TS, atol=1e-9)
+    np.testing.assert_allclose(np.diff(track.raw_positions[:, 0]), DRIFT_M_S * TS, atol=1e-9)
     predictor = predictors.predictor(track.track_id)
     assert predictor.sample_count == track.times_s.size  # one history, not restarted
     assert predictor.fallback_reason != 'history restarted after a gap'
@@ -90,7 +91,7 @@ def test_a_new_obstacle_far_from_the_predicted_path_gets_a_new_id():
     hidden_s = config.unseen_delete_after_s + 1.0
     far = 5.0 + config.reid_gate_m + config.reid_gate_growth_m_s * (hidden_s + TS)
     tracker, scans = _overhead_pass(config, hidden_s,
-                                    reappear=lambda t: [-1.0 + t, far, 2.0])
+                                    reappear=lambda t: [-1.0 + DRIFT_M_S * t, far, 2.0])
     assert [t.track_id for t in scans[-1]] == [2] and tracker.stats.tracks_reidentified == 0
     # On the path but of another size: not the same obstacle either.
     tracker, scans = _overhead_pass(

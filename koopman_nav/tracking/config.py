@@ -93,7 +93,7 @@ class TrackerConfig:
     merge_min_excess_m: float = 0.2
     reid_window_s: float = 8.0
     reid_gate_m: float = 1.5
-    reid_gate_growth_m_s: float = 1.0
+    reid_gate_growth_m_s: float = 0.5
     reid_radius_tolerance_m: float = 0.5
     reid_velocity_horizon_s: float = 1.0
     suppress_fragments: bool = False
