@@ -68,6 +68,7 @@ class Row:
     clearances: list[float] = field(default_factory=list)
     fallbacks: int = 0
     categories: dict[str, int] = field(default_factory=lambda: dict.fromkeys(CATEGORIES, 0))
+    ages: list[Mapping[str, Any]] = field(default_factory=list)
 
 
 def summarize(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]) -> list[Row]:
@@ -90,6 +91,8 @@ def summarize(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]) ->
                 row.fallbacks += run['fallbacks'] or 0
                 if run['min_clearance_m'] is not None:
                     row.clearances.append(run['min_clearance_m'])
+                if run.get('prediction_by_age'):
+                    row.ages.append(run['prediction_by_age'])
             category = mission['attribution'].get(variant)
             if category is not None:
                 row.categories[category] += 1
@@ -121,6 +124,36 @@ def render_table(rows: Sequence[Row]) -> str:
     return '\n'.join(lines)
 
 
+def render_age_table(rows: Sequence[Row]) -> str:
+    """
+    Return the Markdown table of the prediction error by track age (:func:`pool_age_figures`).
+
+    Per variant: the share of the scored predictions made from tracks younger than 12 samples,
+    and per age bin the RMSE over the horizon / 1 s ahead / 3 s ahead [m]. Empty without
+    figures (runs recorded before they existed, or only the truth oracle's).
+    """
+    pooled = [(row.variant, pool_age_figures(row.ages)) for row in rows]
+    pooled = [(variant, figures) for variant, figures in pooled if figures['predictions']]
+    if not pooled:
+        return ''
+    labels = list(pooled[0][1]['bins'])
+    header = ('| variant | predictions | from tracks < 12 samples | '
+              + ' | '.join(f'RMSE {label} samples: horizon / 1 s / 3 s [m]' for label in labels)
+              + ' |')
+    lines = [header, '|' + '---|' * (header.count('|') - 1)]
+    for variant, figures in pooled:
+        cells = []
+        for label in labels:
+            entry = figures['bins'][label]
+            cells.append(f"{_fmt(entry['rmse_m'])} / {_fmt(entry.get('rmse_1s_m'))} / "
+                         f"{_fmt(entry.get('rmse_3s_m'))} ({entry['predictions']})")
+        share = figures['young_share']
+        young = _fmt(None if share is None else PERCENT * share, 1)
+        lines.append(f'| {variant} | {figures["predictions"]} | {young} % | '
+                     + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
+
+
 def render_report(missions: Sequence[Mapping[str, Any]], variants: Sequence[str], seed: int,
                   wall_s: float, jobs: int, dask_scheduler: Any, faults: FaultSpec | None,
                   solver_time_limit_s: float | None) -> str:
@@ -129,12 +162,16 @@ def render_report(missions: Sequence[Mapping[str, Any]], variants: Sequence[str]
         f'{jobs} local process(es)')
     budget = ("the parameter file's solver budget" if solver_time_limit_s is None else
               f'solver budget lifted to {solver_time_limit_s:g} s')
+    rows = summarize(missions, variants)
+    ages = render_age_table(rows)
     fault_text = 'no faults' if faults is None or not faults.any else (
         'faults ' + ', '.join(f'{k} {v:g}' for k, v in faults.to_dict().items()))
     return '\n'.join([
         '# Monte Carlo benchmark', '',
         f'{len(missions)} random missions of seed {seed}; {where}; {budget}; {fault_text}; '
-        f'wall time {wall_s:.0f} s.', '', render_table(summarize(missions, variants)), ''])
+        f'wall time {wall_s:.0f} s.', '', render_table(rows), ''] + (
+            ['Closed-loop prediction error by track age (the samples of history a prediction '
+             'was made from; in brackets the predictions):', '', ages, ''] if ages else []))
 
 
 def success_rates(groups: Sequence[Sequence[Mapping[str, Any]]], variants: Sequence[str]
@@ -166,3 +203,36 @@ def run_clearances(missions: Sequence[Mapping[str, Any]], variants: Sequence[str
     """Return {variant: the minimum clearance [m] of each of its runs that has one}."""
     return {v: [m['runs'][v]['min_clearance_m'] for m in missions if v in m['runs']
                 and m['runs'][v].get('min_clearance_m') is not None] for v in variants}
+
+
+def pool_age_figures(figures: Sequence[Mapping[str, Any] | None]) -> dict[str, Any]:
+    """
+    Pool the runs' ``prediction_by_age`` figures (koopman_nav.evaluator.metrics).
+
+    The counts add up; each RMSE is recombined from its count, so the pooled figure is the RMSE
+    over every scored prediction of the runs. Runs without the figure are left out.
+    """
+    figures = [f for f in figures if f]
+    predictions = sum(f['predictions'] for f in figures)
+    young = sum((f['young_share'] or 0.0) * f['predictions'] for f in figures)
+    bins: dict[str, dict[str, Any]] = {}
+    for figure in figures:
+        for label, entry in figure['bins'].items():
+            pooled = bins.setdefault(label, {})
+            for key, value in entry.items():
+                if key.startswith('rmse_'):
+                    count_key = 'distances' if key == 'rmse_m' else (
+                        'scored_' + key[len('rmse_'):-len('_m')])
+                    pooled.setdefault('_' + key, 0.0)
+                    pooled['_' + key] += (value or 0.0) ** 2 * entry[count_key]
+                else:
+                    pooled[key] = pooled.get(key, 0) + value
+    for pooled in bins.values():
+        for key in [k for k in pooled if k.startswith('_')]:
+            name = key[1:]
+            count_key = 'distances' if name == 'rmse_m' else (
+                'scored_' + name[len('rmse_'):-len('_m')])
+            total = pooled.pop(key)
+            pooled[name] = math.sqrt(total / pooled[count_key]) if pooled[count_key] else None
+    return {'runs': len(figures), 'predictions': predictions,
+            'young_share': young / predictions if predictions else None, 'bins': bins}

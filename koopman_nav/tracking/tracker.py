@@ -20,6 +20,15 @@ from its predicted path). Seen again within the gate, which keeps widening while
 it keeps its id and its history (the gap interpolated) and its measured radius. Without a
 sensor pose every miss counts, as before.
 
+Identity (docs/design/tracking.md, "Re-identification"): a deleted confirmed track is kept,
+unpublished, for ``reid_window_s``; a detection no live track took that lies on its predicted
+path with a consistent radius resumes its id and history (:mod:`koopman_nav.tracking.reid`),
+and so does one on the path of a missed coasting track beyond its association gate. A
+detection that is the merged cluster of two tracked obstacles (``merge_hides``) updates neither
+and starts no track: both coast through the merge, hidden. A detection no track took that
+overlaps a track hit by another detection of the scan is a fragment of that obstacle
+(``suppress_fragments``) and starts no track.
+
 Each track keeps the paper's history buffer H (eq. EQ_vect_hist): one sample per period Ts on
 a grid starting at its first detection, at most ``history_length`` samples (oldest dropped), a
 gap of missed scans filled by linear interpolation once the track is seen again. The history is
@@ -34,87 +43,20 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-import enum
 import math
 from typing import Any
 
 from koopman_nav.prediction.smoothing import smooth
 from koopman_nav.tracking.config import TrackerConfig
-from koopman_nav.tracking.visibility import IDENTITY_XYZW, occluded, out_of_view
+from koopman_nav.tracking.reid import merged_clusters, reidentify
+from koopman_nav.tracking.track import Track, TrackerStats, TrackStatus
+from koopman_nav.tracking.visibility import IDENTITY_XYZW, merged, occluded, out_of_view
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 
 UNASSOCIABLE = 1e9  # [m] cost of a pair outside the gate (never chosen over a real pair)
 _MIN_SAMPLE_SPACING_S = 1e-6  # [s] guards the velocity of two samples stamped alike
-
-
-class TrackStatus(enum.Enum):
-    """The lifecycle of a track."""
-
-    TENTATIVE = 'tentative'
-    CONFIRMED = 'confirmed'
-    COASTING = 'coasting'
-
-
-@dataclass(frozen=True)
-class Track:
-    """
-    A snapshot of one track.
-
-    ``track_id`` (never reused); ``status``; ``first_seen_s``, ``last_seen_s`` [s]; ``hits``
-    detections associated; ``times_s`` (L,) [s] the history grid (spacing Ts, oldest first);
-    ``positions`` (L, 3) [m, map] the Savitzky-Golay smoothed history; ``raw_positions``
-    (L, 3) [m] before smoothing; ``position`` (3,) [m] the newest smoothed sample;
-    ``velocity`` (3,) [m/s]; ``radius`` [m] the robust (median) radius, grown by
-    ``hidden_radius_growth_m_s`` per second the track has been out of the sensor's view.
-    """
-
-    track_id: int
-    status: TrackStatus
-    first_seen_s: float
-    last_seen_s: float
-    hits: int
-    times_s: NDArray[np.float64]
-    positions: NDArray[np.float64]
-    raw_positions: NDArray[np.float64]
-    position: NDArray[np.float64]
-    velocity: NDArray[np.float64]
-    radius: float
-
-    @property
-    def age_s(self) -> float:
-        """Time [s] from the first to the last detection of the track."""
-        return self.last_seen_s - self.first_seen_s
-
-    @property
-    def confirmed(self) -> bool:
-        """Tell whether the track is confirmed or coasting (the ones published to the planner)."""
-        return self.status is not TrackStatus.TENTATIVE
-
-
-@dataclass
-class TrackerStats:
-    """
-    Counters of :class:`Tracker`.
-
-    ``updates`` accepted, ``skipped_times`` (time not after the previous update or not
-    finite), ``malformed_inputs`` (arrays of the wrong shape), ``invalid_detections``
-    (non-finite or non-positive rows dropped), ``empty_scans``, ``tracks_created``,
-    ``tracks_deleted``, ``invalid_poses`` (sensor poses ignored: not 3 + 4 finite numbers),
-    ``hidden_misses`` (a confirmed track missed while out of the sensor's view, one per
-    track and scan).
-    """
-
-    updates: int = 0
-    skipped_times: int = 0
-    malformed_inputs: int = 0
-    invalid_detections: int = 0
-    empty_scans: int = 0
-    tracks_created: int = 0
-    tracks_deleted: int = 0
-    invalid_poses: int = 0
-    hidden_misses: int = 0
 
 
 @dataclass
@@ -198,6 +140,7 @@ class Tracker:
         self.config = config or TrackerConfig()
         self.stats = TrackerStats()
         self._tracks: list[_State] = []
+        self._lost: list[_State] = []  # deleted confirmed tracks, resumable (reid_window_s)
         self._next_id = 1
         self._last_t = -math.inf
 
@@ -251,7 +194,8 @@ class Tracker:
             self._account_hidden(t, elapsed_s, range(len(self._tracks)), pose, centres, radii)
             self._expire(t, scanned=False)
             return self.tracks
-        matched_tracks, matched_detections = self._associate(t, centres)
+        clusters = self._merged_clusters(t, centres, radii)
+        matched_tracks, matched_detections = self._associate(t, centres, clusters)
         for track_index, detection_index in zip(matched_tracks, matched_detections):
             state = self._tracks[track_index]
             state.add(t, centres[detection_index], float(radii[detection_index]))
@@ -266,9 +210,20 @@ class Tracker:
             state.streak = 0
             if state.status is TrackStatus.CONFIRMED:
                 state.status = TrackStatus.COASTING
-        self._account_hidden(t, elapsed_s, missed, pose, centres, radii)
+        self._account_hidden(t, elapsed_s, missed, pose, centres, radii, clusters)
+        taken = [self._tracks[index] for index in matched_tracks]
+        missed_states = [self._tracks[index] for index in missed]
         self._expire(t)
-        for index in sorted(set(range(centres.shape[0])) - set(matched_detections)):
+        fresh = sorted(set(range(centres.shape[0])) - set(matched_detections)
+                       - set(np.flatnonzero(clusters).tolist()))
+        if self.config.suppress_fragments and fresh and taken:
+            fragment = merged(centres[fresh], radii[fresh],
+                              np.array([state.samples[-1] for state in taken]),
+                              np.array([state.radius() for state in taken]))
+            self.stats.fragments += int(fragment.sum())
+            fresh = [index for index, drop in zip(fresh, fragment) if not drop]
+        fresh = self._reidentify(t, fresh, missed_states, centres, radii)
+        for index in fresh:
             state = _State(self._next_id, float(t), self.config)
             state.add(t, centres[index], float(radii[index]))
             if state.streak >= self.config.confirm_hits:
@@ -277,6 +232,38 @@ class Tracker:
             self._next_id += 1
             self.stats.tracks_created += 1
         return self.tracks
+
+    def _reidentify(self, t: float, fresh: list[int], missed: list[_State],
+                    centres: NDArray[np.float64], radii: NDArray[np.float64]) -> list[int]:
+        """
+        Resume lost and missed coasting tracks with the unassociated detections ``fresh``.
+
+        Returns the detections left to start new tracks (:mod:`koopman_nav.tracking.reid`).
+        """
+        cfg = self.config
+        self._lost = [state for state in self._lost
+                      if t - state.last_seen_s <= cfg.reid_window_s]
+        live = {id(state) for state in self._tracks}
+        coasting = [state for state in missed
+                    if state.status is TrackStatus.COASTING and id(state) in live]
+        candidates = coasting + self._lost
+        if not fresh or not candidates or cfg.reid_window_s <= 0.0:
+            return fresh
+        pairs = reidentify(t, candidates, centres[fresh], radii[fresh], cfg.reid_gate_m,
+                           cfg.reid_gate_growth_m_s, cfg.reid_radius_tolerance_m,
+                           cfg.reid_velocity_horizon_s)
+        taken = set()
+        for candidate, column in pairs:
+            state, index = candidates[candidate], fresh[column]
+            state.add(t, centres[index], float(radii[index]))
+            state.status = TrackStatus.CONFIRMED
+            if candidate >= len(coasting):
+                self._lost.remove(state)
+                self._tracks.append(state)
+            taken.add(index)
+            self.stats.tracks_reidentified += 1
+        self._tracks.sort(key=lambda state: state.track_id)
+        return [index for index in fresh if index not in taken]
 
     def _sensor_pose(self, position: ArrayLike | None, orientation: ArrayLike | None
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
@@ -304,12 +291,14 @@ class Tracker:
     def _account_hidden(self, t: float, elapsed_s: float, missed: Iterable[int],
                         pose: tuple[NDArray[np.float64], NDArray[np.float64]] | None,
                         detected_centres: NDArray[np.float64],
-                        detected_radii: NDArray[np.float64]) -> None:
+                        detected_radii: NDArray[np.float64],
+                        clusters: NDArray[np.bool_] | None = None) -> None:
         """
         Add ``elapsed_s`` [s] to the hidden time of each missed track that could not be seen.
 
         That is a track whose predicted sphere at ``t`` is out of the sensor's view, or
-        (``occlusion_hides``) behind one of this scan's detections (nothing without a pose).
+        (``occlusion_hides``) behind one of this scan's detections, or inside one of its
+        merged ``clusters`` (nothing without a pose).
         """
         states = [self._tracks[index] for index in missed]
         if pose is None or not states:
@@ -321,14 +310,31 @@ class Tracker:
                              cfg.sensor_min_range_m, cfg.sensor_max_range_m)
         if cfg.occlusion_hides:
             hidden |= occluded(centres, radii, pose[0], detected_centres, detected_radii)
+        if clusters is not None and clusters.any():
+            hidden |= merged(centres, radii, detected_centres[clusters], detected_radii[clusters])
         for state, is_hidden in zip(states, hidden):
             if is_hidden:
                 state.hidden_s += elapsed_s
                 if state.status is not TrackStatus.TENTATIVE:
                     self.stats.hidden_misses += 1
 
-    def _associate(self, t: float, centres: NDArray[np.float64]) -> tuple[list[int], list[int]]:
-        """Hungarian assignment of detections (M, 3) to tracks within each track's gate."""
+    def _merged_clusters(self, t: float, centres: NDArray[np.float64],
+                         radii: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Flag the detections (M,) that are merged clusters (``merge_hides``)."""
+        states = [state for state in self._tracks if state.status is not TrackStatus.TENTATIVE]
+        if not self.config.merge_hides or len(states) < 2 or centres.shape[0] == 0:
+            return np.zeros(centres.shape[0], dtype=bool)
+        return merged_clusters(np.array([state.predict(t) for state in states]),
+                               np.array([state.radius() for state in states]), centres, radii,
+                               self.config.merge_min_excess_m)
+
+    def _associate(self, t: float, centres: NDArray[np.float64],
+                   excluded: NDArray[np.bool_] | None = None) -> tuple[list[int], list[int]]:
+        """
+        Hungarian assignment of detections (M, 3) to tracks within each track's gate.
+
+        The ``excluded`` detections (M,) are assigned to none.
+        """
         if not self._tracks:
             return [], []
         predicted = np.array([state.predict(t) for state in self._tracks])  # (T, 3)
@@ -337,6 +343,8 @@ class Tracker:
             unseen_s - self.config.ts, 0.0)
         distances = np.linalg.norm(predicted[:, None, :] - centres[None, :, :], axis=2)
         inside = distances <= gates[:, None]
+        if excluded is not None:
+            inside &= ~excluded[None, :]
         rows, cols = linear_sum_assignment(np.where(inside, distances, UNASSOCIABLE))
         keep = inside[rows, cols]
         return rows[keep].tolist(), cols[keep].tolist()
@@ -357,6 +365,8 @@ class Tracker:
             if (missed_tentative or unseen_s - state.hidden_s > self.config.delete_after_s
                     or unseen_s > self.config.unseen_delete_after_s):
                 self.stats.tracks_deleted += 1
+                if state.status is not TrackStatus.TENTATIVE and self.config.reid_window_s > 0:
+                    self._lost.append(state)
             else:
                 alive.append(state)
         self._tracks = alive
