@@ -333,7 +333,7 @@ class KoopmanConfig:
         """Build a config from flat ROS-style parameters, e.g. {'prediction.rank': 5, ...}."""
         return cls.from_options(**group(parameters, prefix))
 
-    @property
+    @functools.cached_property  # read on every period: computed once
     def kappa_samples(self) -> int:
         """
         T_kappa / Ts rounded to a whole number of samples (at least 1): the snapshot spacing.
@@ -342,7 +342,7 @@ class KoopmanConfig:
         """
         return max(1, int(round(self.koopman_period_s / self.ts)))
 
-    @property
+    @functools.cached_property  # read on every period: computed once
     def window_samples(self) -> int:
         """Return the samples of history one fit uses (the newest ones)."""
         return self.kappa_samples * (self.history_vectors - 1) + max(self.delay_lags) + 1
@@ -352,7 +352,7 @@ class KoopmanConfig:
         """Time span [s] of the history one fit uses."""
         return (self.window_samples - 1) * self.ts
 
-    @property
+    @functools.cached_property  # read on every period: computed once
     def min_samples(self) -> int:
         """Fewest samples with which a fit is attempted (else the predictor falls back)."""
         if self.snapshots == 'kappa':

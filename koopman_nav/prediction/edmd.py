@@ -13,6 +13,7 @@ state w = W^T psi(theta): the same numbers at a fraction of the cost.
 
 from __future__ import annotations
 
+import contextvars
 from dataclasses import dataclass
 import functools
 import math
@@ -109,12 +110,17 @@ class KoopmanModel:
         That of the reduced rollout map when there is one (r x r), else that of K (the long
         'shift' rollout state has the same dynamics at a far larger size).
         """
-        matrix = self.reduced[0][:-1, :-1] if self.reduced is not None else self.operator
-        # LAPACK's dgeev directly: numpy's wrapper costs twice the solve on a 5 x 5 matrix.
-        real, imaginary, _, _, info = _geev(matrix, compute_vl=0, compute_vr=0)
-        if info != 0:
-            return math.inf
-        return float(np.hypot(real, imaginary).max())
+        return _spectral_radius(self.reduced[0][:-1, :-1] if self.reduced is not None
+                                else self.operator)
+
+
+def _spectral_radius(matrix: NDArray[np.float64]) -> float:
+    """Return the largest |eigenvalue| of a square matrix (inf if LAPACK fails)."""
+    # LAPACK's dgeev directly: numpy's wrapper costs twice the solve on a 5 x 5 matrix.
+    real, imaginary, _, _, info = _geev(matrix, compute_vl=0, compute_vr=0)
+    if info != 0:
+        return math.inf
+    return float(np.hypot(real, imaginary).max())
 
 
 @functools.lru_cache(maxsize=64)
@@ -154,8 +160,9 @@ def _lifted_states(relative: NDArray[np.float64], lift: LinearLift, lags: tuple[
 
 
 def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: int,
-                         rcond: float) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                                NDArray[np.float64], int]:
+                         rcond: float, gram: NDArray[np.float64] | None = None
+                         ) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                    NDArray[np.float64], int]:
     """
     Least squares K^T = pinv_r(x) y, with the pseudo-inverse truncated to ``rank``.
 
@@ -163,7 +170,7 @@ def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: i
     singular vectors and its eigenvalues their squares, and the symmetric eigensolver on it is
     faster than an SVD of x, the largest cost of the fit (docs/design/prediction.md, "Gram
     matrix"). Singular values below
-    ``rcond`` times the largest are dropped.
+    ``rcond`` times the largest are dropped. ``gram``: x^T x, when the caller has it.
 
     Returns
     -------
@@ -171,7 +178,8 @@ def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: i
     the singular values largest first (only the top ``rank`` are computed when rank > 0).
 
     """
-    gram = x.T @ x
+    if gram is None:
+        gram = x.T @ x
     dim = gram.shape[0]
     if 0 < rank < dim:
         # Only the top `rank` eigenpairs: LAPACK's MRRR driver is faster than a full solve, and
@@ -226,13 +234,24 @@ def fractional_power(matrix: NDArray[np.float64], exponent: float,
     return result
 
 
-def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> KoopmanModel:
+class Snapshots:
     """
-    Fit the Koopman operator on a smoothed window (L, 3), newest last; FitError if unusable.
+    The snapshot pairs of one fit window and their Gram matrix psi_x^T psi_x.
 
-    ``smoothed`` must hold at least ``config.min_samples`` rows; the newest
-    ``config.window_samples`` are used.
+    Candidates that differ only in their rank (the warm-up's 3 and 5) fit the same pairs.
     """
+
+    __slots__ = ('origin', 'lift', 'psi_x', 'psi_y', 'exponent', 'gram')
+
+    def __init__(self, origin: NDArray[np.float64], lift: LinearLift, psi_x: NDArray[np.float64],
+                 psi_y: NDArray[np.float64], exponent: float | None) -> None:
+        self.origin, self.lift, self.exponent = origin, lift, exponent
+        self.psi_x, self.psi_y = psi_x, psi_y
+        self.gram = psi_x.T @ psi_x
+
+
+def snapshots(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Snapshots:
+    """Return the lifted snapshot pairs of the newest ``config.window_samples`` of ``smoothed``."""
     window = smoothed[-config.window_samples:]
     origin = window[-1].copy()
     relative = window - origin
@@ -246,11 +265,61 @@ def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Koopman
         psi_x, psi_y, exponent = psi[:-stride], psi[stride:], 1.0 / stride
     else:
         kappa = config.kappa_samples
-        snapshots = psi[::-1][::kappa][:config.history_vectors][::-1]
-        psi_x, psi_y, exponent = snapshots[:-1], snapshots[1:], 1.0 / kappa
+        strided = psi[::-1][::kappa][:config.history_vectors][::-1]
+        psi_x, psi_y, exponent = strided[:-1], strided[1:], 1.0 / kappa
+    return Snapshots(origin, lift, psi_x, psi_y, exponent)
+
+
+def snapshot_layout(config: KoopmanConfig) -> tuple:
+    """Return what :func:`snapshots` reads of ``config``: equal layouts give equal snapshots."""
+    return (config.window_samples, config.delay_lags, config.lifting, config.ts,
+            config.constant_observable, config.snapshots, config.stride_samples,
+            config.kappa_samples, config.history_vectors)
+
+
+class shared_snapshots:  # noqa: N801 (used as a context manager, like a function)
+    """
+    Let the fits inside the ``with`` block share their :func:`snapshots` per smoothed window.
+
+    A fit of the same ``smoothed`` array (the same object, unchanged inside the block) with an
+    equal :func:`snapshot_layout` reuses the lifted pairs and their Gram matrix: the ranked
+    candidates of the warm-up differ only in their rank.
+    """
+
+    __slots__ = ('_token',)
+
+    def __enter__(self) -> None:
+        self._token = _SHARED.set({})
+
+    def __exit__(self, *_: object) -> None:
+        _SHARED.reset(self._token)
+
+
+_SHARED: contextvars.ContextVar[dict | None] = contextvars.ContextVar('shared_snapshots',
+                                                                      default=None)
+
+
+def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> KoopmanModel:
+    """
+    Fit the Koopman operator on a smoothed window (L, 3), newest last; FitError if unusable.
+
+    ``smoothed`` must hold at least ``config.min_samples`` rows; the newest
+    ``config.window_samples`` are used.
+    """
+    shared = _SHARED.get()
+    if shared is None:
+        pairs = snapshots(smoothed, config)
+    else:  # the entry keeps the array alive, so its id stays its own
+        key = (id(smoothed), snapshot_layout(config))
+        entry = shared.get(key)
+        if entry is None:
+            entry = shared[key] = (smoothed, snapshots(smoothed, config))
+        pairs = entry[1]
+    psi_x, psi_y, exponent, lift = pairs.psi_x, pairs.psi_y, pairs.exponent, pairs.lift
     if psi_x.shape[0] < 2:
         raise FitError(f'only {psi_x.shape[0]} snapshot pair(s)')
-    u, w, singular_values, kept = truncated_regression(psi_x, psi_y, config.rank, config.rcond)
+    u, w, singular_values, kept = truncated_regression(psi_x, psi_y, config.rank, config.rcond,
+                                                       pairs.gram)
     if not (np.isfinite(u).all() and np.isfinite(w).all()):
         raise FitError('Koopman operator is not finite')
     fractional = None
@@ -258,16 +327,27 @@ def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Koopman
         fractional = fractional_power(u @ w.T, exponent, config.max_eigen_phase_rad)
     reduced = None
     if exponent is None and config.rollout == 'lifted' and kept < lift.dim:
-        reduced = _reduced_rollout(u, w, lift)
-    model = KoopmanModel(factors=(u, w), fractional_operator=fractional, lift=lift, lags=lags,
-                         rollout_mode=config.rollout, origin=origin,
-                         singular_values=singular_values, reduced=reduced)
+        # The growth guard first: it needs only the reduced transition, and a fit it rejects
+        # (a third of the warm-up's) then builds nothing else.
+        encoder = w.T @ lift.matrix
+        transition = encoder @ u[:lift.state_dim]
+        _check_growth(_spectral_radius(transition), config)
+        reduced = _reduced_rollout(u, encoder, w.T @ lift.offset, transition)
+    model = KoopmanModel(factors=(u, w), fractional_operator=fractional, lift=lift,
+                         lags=config.delay_lags, rollout_mode=config.rollout,
+                         origin=pairs.origin, singular_values=singular_values, reduced=reduced)
+    if reduced is None:
+        _check_growth(model.spectral_radius, config)
+    return model
+
+
+def _check_growth(radius: float, config: KoopmanConfig) -> None:
+    """Raise FitError when the fitted dynamics grow faster than ``max_growth_per_s``."""
     if math.isfinite(config.max_growth_per_s):
-        radius, limit = model.spectral_radius, config.max_growth_per_s ** config.ts
+        limit = config.max_growth_per_s ** config.ts
         if radius > limit:
             raise FitError(f'unstable fit: spectral radius {radius:.4f} per step exceeds '
                            f'max_growth_per_s ** ts = {limit:.4f}')
-    return model
 
 
 def _rollout_map(operator: NDArray[np.float64], lift: LinearLift, lags: tuple[int, ...],
@@ -295,7 +375,8 @@ def _rollout_map(operator: NDArray[np.float64], lift: LinearLift, lags: tuple[in
     return rollout_matrix, rollout_offset
 
 
-def _reduced_rollout(u: NDArray[np.float64], w: NDArray[np.float64], lift: LinearLift
+def _reduced_rollout(u: NDArray[np.float64], encoder: NDArray[np.float64],
+                     encoder_offset: NDArray[np.float64], transition: NDArray[np.float64]
                      ) -> tuple[NDArray[np.float64], ...]:
     """
     (M, [[E, e], [0, 1]], [C, 0]) of the reduced rollout on w_mu = W^T psi(theta_mu).
@@ -303,14 +384,12 @@ def _reduced_rollout(u: NDArray[np.float64], w: NDArray[np.float64], lift: Linea
     From K = u w^T: theta' = P u w (P the first n_theta rows), so w' = W^T psi(theta') =
     W^T (L P u w + c) = R w + h, with w_0 = E theta_0 + e and positions p = C w. M is the
     augmented [[R, h], [0, 1]] that :func:`_orbit_readout` raises to powers; the other two
-    act on the augmented [theta_0; 1] and [w; 1].
+    act on the augmented [theta_0; 1] and [w; 1]. Given E = W^T L, e = W^T c and R = E P u.
     """
-    encoder = w.T @ lift.matrix
-    encoder_offset = w.T @ lift.offset
     readout = np.zeros((3, u.shape[1] + 1))
     readout[:, :-1] = u[:3]
-    return (_augmented(encoder @ u[:lift.state_dim], encoder_offset),
-            _augmented(encoder, encoder_offset), readout)
+    return (_augmented(transition, encoder_offset), _augmented(encoder, encoder_offset),
+            readout)
 
 
 def _augmented(matrix: NDArray[np.float64], offset: NDArray[np.float64]) -> NDArray[np.float64]:

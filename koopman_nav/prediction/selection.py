@@ -18,7 +18,7 @@ from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.edmd import (check_speed, fit_koopman, FitError, KoopmanModel,
                                          lag_rows, position_map, rollout, rollout_state,
-                                         uses_position_map)
+                                         shared_snapshots, uses_position_map)
 from koopman_nav.prediction.smoothing import smooth, smooth_tail
 import numpy as np
 from numpy.typing import NDArray
@@ -142,6 +142,18 @@ class RankedFit:
 def fit_ranked(history: NDArray[np.float64], ranked: tuple[KoopmanConfig, ...],
                steps: int | None = None) -> RankedFit:
     """Fit the candidates in rank order until one is usable (with ``steps``, its rollout too)."""
+    if len(ranked) > 1:
+        # Candidates with the same smoothing share the smoothed window, and with it (for equal
+        # snapshot layouts) the lifted snapshots: the warm-up's ranks 3 and 5 differ in nothing
+        # else.
+        with shared_snapshots():
+            return _fit_first_usable(history, ranked, steps, {})
+    return _fit_first_usable(history, ranked, steps, None)
+
+
+def _fit_first_usable(history: NDArray[np.float64], ranked: tuple[KoopmanConfig, ...],
+                      steps: int | None, smoothed_windows: dict | None) -> RankedFit:
+    """:func:`fit_ranked`; ``smoothed_windows``: the smoothed windows so far, to share them."""
     reasons = []
     for candidate in ranked:
         if history.shape[0] < candidate.min_samples:
@@ -149,7 +161,14 @@ def fit_ranked(history: NDArray[np.float64], ranked: tuple[KoopmanConfig, ...],
                            f'{candidate.min_samples}')
             continue
         try:
-            smoothed = smoothed_window(history, candidate)
+            if smoothed_windows is None:
+                smoothed = smoothed_window(history, candidate)
+            else:
+                key = (candidate.window_samples, candidate.savgol_window,
+                       candidate.savgol_polyorder)
+                smoothed = smoothed_windows.get(key)
+                if smoothed is None:
+                    smoothed = smoothed_windows[key] = smoothed_window(history, candidate)
             model = fit_koopman(smoothed, candidate)
             predictions = None if steps is None else roll(model, smoothed, steps, candidate)
         except (FitError, np.linalg.LinAlgError) as error:
