@@ -202,7 +202,7 @@ def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: i
     else:
         eigenvalues, eigenvectors = np.linalg.eigh(gram)
     eigenvalues, eigenvectors = eigenvalues[::-1], eigenvectors[:, ::-1]
-    singular_values = np.sqrt(np.clip(eigenvalues, 0.0, None))
+    singular_values = np.sqrt(np.maximum(eigenvalues, 0.0))  # np.clip's wrapper costs more
     if not singular_values[0] > 0.0:
         raise FitError('snapshot matrix is zero')
     kept = int(np.count_nonzero(singular_values > rcond * singular_values[0]))
@@ -455,11 +455,17 @@ def _orbit_readout(augmented: NDArray[np.float64], readout: NDArray[np.float64],
     By doubling: with M^m, the blocks m .. 2m - 1 are the blocks 0 .. m - 1 times M^m, so
     log2(count) matrix products instead of count dependent steps.
     """
-    blocks = readout
+    rows = readout.shape[0]
+    filled = rows
+    while filled < 3 * count:
+        filled *= 2
+    blocks = np.empty((filled, readout.shape[1]))  # every doubling in place, no concatenation
+    blocks[:rows] = readout
     power = augmented
-    while blocks.shape[0] < 3 * count:
-        blocks = np.concatenate((blocks, blocks @ power))
-        if blocks.shape[0] < 3 * count:
+    while rows < 3 * count:
+        np.matmul(blocks[:rows], power, out=blocks[rows:2 * rows])
+        rows *= 2
+        if rows < 3 * count:
             power = power @ power
     return blocks[:3 * count]
 

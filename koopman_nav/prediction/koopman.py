@@ -174,6 +174,8 @@ class KoopmanPredictor:
     _experts: tuple[str, ...] = field(default=(), init=False, repr=False)
     _warmup_samples: int = field(default=0, init=False, repr=False)
     _noise_variance: float | None = field(default=None, init=False, repr=False)
+    # The samples of the noise estimate when it was deferred (no radius used it yet), or None.
+    _noise_rows: NDArray[np.float64] | None = field(default=None, init=False, repr=False)
     _resampled: NDArray[np.float64] | None = field(default=None, init=False, repr=False)
     # The earlier time of the newest pair of consecutive samples not Ts apart: the buffer is on
     # the grid (no resampling needed) while that sample is older than the oldest kept.
@@ -224,7 +226,7 @@ class KoopmanPredictor:
         self._fitted_at_s = -math.inf
         self.fallback_reason = 'not fitted yet'
         self._mixture.reset()
-        self._noise_variance = None
+        self._noise_variance = self._noise_rows = None
 
     def update(self, t: float, position: ArrayLike) -> None:
         """
@@ -292,7 +294,7 @@ class KoopmanPredictor:
 
     def refit(self) -> bool:
         """Refit K on the buffer; True if the fit is usable (else the old fit is dropped)."""
-        self._noise_variance = None
+        self._noise_variance = self._noise_rows = None
         history = self._history()
         config = self.config.for_history(history.shape[0])
         if history.shape[0] > 0:
@@ -331,9 +333,14 @@ class KoopmanPredictor:
     def _radius(self, steps: int) -> NDArray[np.float64]:
         if self._noise_variance is None:  # estimated once per refit: it changes slowly
             config = self.config
+            if not self._mixture.uses_noise:  # the prior radius: the estimate can wait
+                if self._noise_rows is None:  # of the samples it would have been made of now
+                    self._noise_rows = self._samples.rows[-config.conformal_window:, 1:].copy()
+                return self._mixture.radius(steps, 0.0)
+            rows = (self._noise_rows if self._noise_rows is not None
+                    else self._samples.rows[-config.conformal_window:, 1:])
             self._noise_variance = 0.0 if not config.noise_savgol_window else noise_variance(
-                self._samples.rows[-config.conformal_window:, 1:], config.noise_savgol_window,
-                config.savgol_polyorder)
+                rows, config.noise_savgol_window, config.savgol_polyorder)
         return self._mixture.radius(steps, self._noise_variance)
 
     def forecast(self, steps: int) -> Forecast:

@@ -211,6 +211,8 @@ class OnlineMixture:
         self._issued_rows = self._issued.reshape(steps * steps)
         self._origins = np.full(steps, _NEVER)
         self._step_index = np.arange(steps)
+        # Whole numbers r with |r - middle| <= half are the steps 1 .. steps (one test, not two).
+        self._middle_step, self._half_span = (steps + 1) / 2.0, (steps - 1) / 2.0
         self._lead = self._step_index + 1.0  # [samples] the lead of each step
         self._lead.setflags(write=False)
         self.reset()
@@ -234,7 +236,8 @@ class OnlineMixture:
         self._issued[:] = np.inf
         # Steady-state flags: each stays True once set (evidence and counts only grow until
         # the next reset), so the per-sample paths skip the checks they answer.
-        self._all_scored = self._all_known = self._all_full = False
+        self._all_scored = self._all_known = self._all_full = self._any_known = False
+        self._finite_slots = 0  # slots whose kept radius is finite at every step (up to steps)
 
     def record(self, t: float, forecasts: NDArray[np.float64], combined: NDArray[np.float64]
                ) -> None:
@@ -255,13 +258,16 @@ class OnlineMixture:
             if self._cached_radius is None:
                 self.radius(self.steps, self._cached_noise)
             self._issued[self._slot] = self._cached_measured
+            # Once every step is known the radius stays finite: count the slots kept since.
+            if self._all_known and newest != t and self._finite_slots < self.steps:
+                self._finite_slots += 1
 
     def observe(self, t: float, position: NDArray[np.float64]) -> None:
         """Score the kept forecasts whose step mu lands on the sample at t."""
         lags = (t - self._origins) / self.ts
         rounded = np.rint(lags)
         due = np.abs(lags - rounded) < _LAG_TOLERANCE
-        due &= (rounded >= 1) & (rounded <= self.steps)
+        due &= np.abs(rounded - self._middle_step) <= self._half_span  # 1 <= rounded <= steps
         slots = due.nonzero()[0]
         if slots.size == 0:
             return
@@ -281,15 +287,18 @@ class OnlineMixture:
             counts[steps] = np.minimum(counts[steps] + 1, self.window)
             self._all_full = bool((counts == self.window).all())
             self._all_known = bool((counts >= self.min_residuals).all())
+            self._any_known = self._all_known or bool((counts >= self.min_residuals).any())
         if not self._all_scored:
             self._all_scored = bool(self.evidence.all())
         if self.adaptation:  # adaptive conformal inference: a miss raises the level, a hit
             issued = self._issued_rows[rows]  # lowers it, so misses tend to 1 - coverage
-            tracked = np.isfinite(issued)
-            if not tracked.all():
-                steps, issued, residual = steps[tracked], issued[tracked], residual[tracked]
-            change = np.where(residual > issued, self._raise, self._lower)
-            self.levels[steps] = np.minimum(np.maximum(self.levels[steps] + change, 0.0), 1.0)
+            if self._finite_slots < self.steps:  # else every kept radius is finite
+                tracked = np.isfinite(issued)
+                if not tracked.all():
+                    steps, issued, residual = steps[tracked], issued[tracked], residual[tracked]
+            levels = self.levels[steps]
+            levels += np.where(residual > issued, self._raise, self._lower)
+            self.levels[steps] = np.minimum(np.maximum(levels, 0.0, out=levels), 1.0, out=levels)
         self._cached_weights = self._cached_radius = None
 
     def weights(self) -> NDArray[np.float64]:
@@ -346,6 +355,11 @@ class OnlineMixture:
             extra = np.arange(self.steps + 1, count + 1)
             radius = np.concatenate([radius, radius[-1] * extra / self.steps])
         return radius[:count].copy()
+
+    @property
+    def uses_noise(self) -> bool:
+        """Tell whether :meth:`radius` reads the noise variance (a step has enough residuals)."""
+        return self._any_known
 
     def _step_radius(self, noise_variance_m2: float) -> NDArray[np.float64]:
         lead = self._lead
