@@ -285,9 +285,10 @@ class OnlineMixture:
         if not self._all_full:
             counts = self._residual_count
             counts[steps] = np.minimum(counts[steps] + 1, self.window)
-            self._all_full = bool((counts == self.window).all())
-            self._all_known = bool((counts >= self.min_residuals).all())
-            self._any_known = self._all_known or bool((counts >= self.min_residuals).any())
+            fewest = int(counts.min())  # a young track (people: most of it) passes here
+            self._all_full = fewest == self.window
+            self._all_known = fewest >= self.min_residuals
+            self._any_known = self._any_known or int(counts.max()) >= self.min_residuals
         if not self._all_scored:
             self._all_scored = bool(self.evidence.all())
         if self.adaptation:  # adaptive conformal inference: a miss raises the level, a hit
@@ -373,10 +374,10 @@ class OnlineMixture:
                                            0.0))
             return quantiles * lead / lead  # as the general path's quantiles[source] * lead /
             # (source + 1): the same rounding
-        known = counts >= self.min_residuals
-        if not known.any():
+        if not self._any_known:
             self._cached_measured = np.full(self.steps, np.inf)
             return np.asarray(self.prior_speed_m_s * self.ts * lead, dtype=np.float64)
+        known = counts >= self.min_residuals
         ordered = np.sort(self._residuals, axis=1)  # nan (unfilled) sorts last
         ranks = np.minimum(counts, np.ceil((counts + 1) * self.levels).astype(int)) - 1
         measured = ordered[self._step_index, np.maximum(ranks, 0)]
