@@ -27,7 +27,6 @@ import scipy.linalg
 from scipy.linalg import lapack
 
 _syevr = lapack.dsyevr
-_syev = lapack.dsyev
 _geev = lapack.dgeev
 
 
@@ -161,8 +160,7 @@ def _lifted_states(relative: NDArray[np.float64], lift: LinearLift, lags: tuple[
 
 
 def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: int,
-                         rcond: float, gram: NDArray[np.float64] | None = None,
-                         full: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+                         rcond: float, gram: NDArray[np.float64] | None = None
                          ) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                     NDArray[np.float64], int]:
     """
@@ -183,15 +181,7 @@ def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: i
     if gram is None:
         gram = x.T @ x
     dim = gram.shape[0]
-    if full is not None or (0 < rank < dim <= _FULL_EIGEN_MAX_DIM):
-        # Every eigenpair in one call of LAPACK's QL driver, cheaper than the MRRR subset on so
-        # small a matrix, and shared by the fits of the other ranks.
-        if full is None:
-            full = _full_eigen(gram)
-        eigenvalues, eigenvectors = full
-        if 0 < rank < dim:
-            eigenvalues, eigenvectors = eigenvalues[-rank:], eigenvectors[:, -rank:]
-    elif 0 < rank < dim:
+    if 0 < rank < dim:
         # Only the top `rank` eigenpairs: LAPACK's MRRR driver is faster than a full solve, and
         # called directly because scipy.linalg.eigh's checks cost as much as they save here.
         eigenvalues, eigenvectors, _, _, info = _syevr(gram, range='I', il=dim - rank + 1,
@@ -212,20 +202,6 @@ def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: i
     # K^T = basis diag(1/s^2) basis^T x^T y  =>  K = u basis^T with u = y^T x basis diag(1/s^2)
     u = (y.T @ (x @ basis)) / eigenvalues[:kept]
     return u, basis, singular_values, kept
-
-
-# Gram matrices up to this size are solved in full (dsyev, every eigenpair: about 8 us on the
-# warm-up's 10 x 10) rather than for the top ``rank`` pairs (dsyevr: 11-14 us there, but
-# cheaper from about 20 x 20: 38 us against 41 us on the default's 22 x 22).
-_FULL_EIGEN_MAX_DIM = 16
-
-
-def _full_eigen(gram: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Return every eigenpair of a symmetric matrix, eigenvalues ascending; FitError if LAPACK fails."""
-    eigenvalues, eigenvectors, info = _syev(gram)
-    if info != 0:
-        raise FitError(f'symmetric eigensolver failed (LAPACK info {info})')
-    return eigenvalues, eigenvectors
 
 
 def fractional_power(matrix: NDArray[np.float64], exponent: float,
@@ -265,15 +241,13 @@ class Snapshots:
     Candidates that differ only in their rank (the warm-up's 3 and 5) fit the same pairs.
     """
 
-    __slots__ = ('origin', 'lift', 'psi_x', 'psi_y', 'exponent', 'gram', 'eigen')
+    __slots__ = ('origin', 'lift', 'psi_x', 'psi_y', 'exponent', 'gram')
 
     def __init__(self, origin: NDArray[np.float64], lift: LinearLift, psi_x: NDArray[np.float64],
                  psi_y: NDArray[np.float64], exponent: float | None) -> None:
         self.origin, self.lift, self.exponent = origin, lift, exponent
         self.psi_x, self.psi_y = psi_x, psi_y
         self.gram = psi_x.T @ psi_x
-        # Every eigenpair of the Gram matrix once a fit has solved for them (small lifts).
-        self.eigen: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
 
 
 def snapshots(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Snapshots:
@@ -344,11 +318,8 @@ def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Koopman
     psi_x, psi_y, exponent, lift = pairs.psi_x, pairs.psi_y, pairs.exponent, pairs.lift
     if psi_x.shape[0] < 2:
         raise FitError(f'only {psi_x.shape[0]} snapshot pair(s)')
-    dim = pairs.gram.shape[0]
-    if pairs.eigen is None and 0 < config.rank < dim <= _FULL_EIGEN_MAX_DIM:
-        pairs.eigen = _full_eigen(pairs.gram)
     u, w, singular_values, kept = truncated_regression(psi_x, psi_y, config.rank, config.rcond,
-                                                       pairs.gram, pairs.eigen)
+                                                       pairs.gram)
     if not (np.isfinite(u).all() and np.isfinite(w).all()):
         raise FitError('Koopman operator is not finite')
     fractional = None
