@@ -211,6 +211,8 @@ class OnlineMixture:
         self._issued_rows = self._issued.reshape(steps * steps)
         self._origins = np.full(steps, _NEVER)
         self._step_index = np.arange(steps)
+        self._full_counts = np.full(steps, window)  # the residual counts once every window is full
+        self._full_counts.setflags(write=False)
         # Whole numbers r with |r - middle| <= half are the steps 1 .. steps (one test, not two).
         self._middle_step, self._half_span = (steps + 1) / 2.0, (steps - 1) / 2.0
         self._lead = self._step_index + 1.0  # [samples] the lead of each step
@@ -226,8 +228,9 @@ class OnlineMixture:
         self._score = np.zeros((self.experts + 1, self.steps))
         self.loss, self.evidence = self._score[:-1], self._score[-1]
         self._residuals = np.full((self.steps, self.window), np.nan)
-        self._residual_count = np.zeros(self.steps, dtype=int)
-        self._residual_next = np.zeros(self.steps, dtype=int)
+        # Residuals scored per step so far: the next one goes to column total % window, and
+        # min(total, window) are kept. One counter for both, one update per sample.
+        self._residual_total = np.zeros(self.steps, dtype=int)
         self._cached_weights: NDArray[np.float64] | None = None
         self._cached_radius: NDArray[np.float64] | None = None
         self._cached_noise = 0.0
@@ -279,16 +282,15 @@ class OnlineMixture:
         squared[:, -1] = 1.0  # the evidence row counts the scores
         score = self._score
         score[:, steps] = self.forgetting * score[:, steps] + squared.T
-        following = self._residual_next[steps]
-        self._residuals[steps, following] = residual
-        self._residual_next[steps] = (following + 1) % self.window
-        if not self._all_full:
-            counts = self._residual_count
-            counts[steps] = np.minimum(counts[steps] + 1, self.window)
-            fewest = int(counts.min())  # a young track (people: most of it) passes here
-            self._all_full = fewest == self.window
+        total = self._residual_total[steps]
+        self._residuals[steps, total % self.window] = residual
+        self._residual_total[steps] = total + 1
+        if not self._all_full:  # a young track (people: most of it) passes here
+            fewest = int(self._residual_total.min())
+            self._all_full = fewest >= self.window
             self._all_known = fewest >= self.min_residuals
-            self._any_known = self._any_known or int(counts.max()) >= self.min_residuals
+            self._any_known = (self._any_known
+                               or int(self._residual_total.max()) >= self.min_residuals)
         if not self._all_scored:
             self._all_scored = bool(self.evidence.all())
         if self.adaptation:  # adaptive conformal inference: a miss raises the level, a hit
@@ -364,7 +366,8 @@ class OnlineMixture:
 
     def _step_radius(self, noise_variance_m2: float) -> NDArray[np.float64]:
         lead = self._lead
-        counts = self._residual_count
+        counts = self._full_counts if self._all_full else np.minimum(self._residual_total,
+                                                                        self.window)
         if self._all_known:  # the steady state: every step is its own source
             ordered = np.sort(self._residuals, axis=1)
             ranks = np.minimum(counts, np.ceil((counts + 1) * self.levels).astype(int)) - 1
