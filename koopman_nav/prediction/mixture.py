@@ -366,8 +366,8 @@ class OnlineMixture:
 
     def _step_radius(self, noise_variance_m2: float) -> NDArray[np.float64]:
         lead = self._lead
-        counts = self._full_counts if self._all_full else np.minimum(self._residual_total,
-                                                                        self.window)
+        counts = (self._full_counts if self._all_full
+                  else np.minimum(self._residual_total, self.window))
         if self._all_known:  # the steady state: every step is its own source
             ordered = np.sort(self._residuals, axis=1)
             ranks = np.minimum(counts, np.ceil((counts + 1) * self.levels).astype(int)) - 1

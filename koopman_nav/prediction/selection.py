@@ -18,8 +18,9 @@ from koopman_nav.prediction.baselines import constant_velocity_forecast
 from koopman_nav.prediction.config import KoopmanConfig
 from koopman_nav.prediction.edmd import (check_speed, fit_koopman, FitError, KoopmanModel,
                                          lag_rows, position_map, rollout, rollout_state,
-                                         shared_snapshots, uses_position_map)
+                                         uses_position_map)
 from koopman_nav.prediction.smoothing import smooth, smooth_tail
+from koopman_nav.prediction.snapshots import shared_snapshots
 import numpy as np
 from numpy.typing import NDArray
 
