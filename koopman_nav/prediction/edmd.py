@@ -219,10 +219,14 @@ def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Koopman
     if exponent is None and config.rollout == 'lifted' and kept < lift.dim:
         # The growth guard first: it needs only the reduced transition, and a fit it rejects
         # (a third of the warm-up's) then builds nothing else.
-        encoder = w.T @ lift.matrix
+        if lift.is_identity_plus_constant:  # psi = [theta; 1]: W^T L and W^T c are W^T's columns
+            encoder = np.ascontiguousarray(w.T[:, :lift.state_dim])
+            encoder_offset = w[lift.state_dim]
+        else:
+            encoder, encoder_offset = w.T @ lift.matrix, w.T @ lift.offset
         transition = encoder @ u[:lift.state_dim]
         _check_growth(_spectral_radius(transition), config)
-        reduced = _reduced_rollout(u, encoder, w.T @ lift.offset, transition)
+        reduced = _reduced_rollout(u, encoder, encoder_offset, transition)
     model = KoopmanModel(factors=(u, w), fractional_operator=fractional, lift=lift,
                          lags=config.delay_lags, rollout_mode=config.rollout,
                          origin=pairs.origin, singular_values=singular_values, reduced=reduced)

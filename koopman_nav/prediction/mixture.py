@@ -325,7 +325,7 @@ class OnlineMixture:
             scored = self.evidence > 0
             mse = self.loss / np.maximum(self.evidence, _TINY) + self.floor
             raw = np.exp(-self.sharpness * (mse / mse.min(axis=0) - 1.0))
-            weights = (raw / raw.sum(axis=0)).T[_nearest(scored)]
+            weights = (raw / raw.sum(axis=0)).T[_nearest_of(scored)]
         self._cached_weights = weights
         return weights
 
@@ -384,10 +384,22 @@ class OnlineMixture:
         ordered = np.sort(self._residuals, axis=1)  # nan (unfilled) sorts last
         ranks = np.minimum(counts, np.ceil((counts + 1) * self.levels).astype(int)) - 1
         measured = ordered[self._step_index, np.maximum(ranks, 0)]
-        source = _nearest(known)
+        source = _nearest_of(known)
         self._cached_measured = np.where(known, measured, np.inf)
         quantiles = np.sqrt(np.maximum(measured ** 2 - self.noise_factor * noise_variance_m2, 0.0))
         return quantiles[source] * lead / (source + 1.0)
+
+
+def _nearest_of(known: NDArray[np.bool_]) -> NDArray[np.intp]:
+    """Return :func:`_nearest` (read-only), computed once per mask: a young track repeats few."""
+    return _nearest_cached(known.tobytes())
+
+
+@functools.lru_cache(maxsize=256)
+def _nearest_cached(mask: bytes) -> NDArray[np.intp]:
+    source = _nearest(np.frombuffer(mask, dtype=np.bool_))
+    source.setflags(write=False)
+    return source
 
 
 def _nearest(known: NDArray[np.bool_]) -> NDArray[np.intp]:

@@ -94,10 +94,15 @@ def snapshots(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Snapshots
 def _snapshots(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Snapshots:
     window = smoothed[-config.window_samples:]
     origin = window[-1].copy()
-    relative = window - origin
     lags = config.delay_lags
     lift = cached_lift(config.lifting, lags, config.ts, config.constant_observable)
-    psi = _lifted_states(relative, lift, lags)
+    if lift.is_identity_plus_constant:  # psi_p with the constant: one gather, the fit's case
+        extended = np.empty(window.size + 1)  # [relative positions, 1]
+        np.subtract(window, origin, out=extended[:-1].reshape(window.shape))
+        extended[-1] = 1.0
+        psi = extended[_lift_gather_index(window.shape[0], lags)]
+    else:
+        psi = _lifted_states(window - origin, lift, lags)
     if config.snapshots == 'all':
         psi_x, psi_y, exponent = psi[:-1], psi[1:], None
     elif config.snapshots == 'strided':
