@@ -153,7 +153,8 @@ def fit_ranked(history: NDArray[np.float64], ranked: tuple[KoopmanConfig, ...],
 
 
 def _fit_first_usable(history: NDArray[np.float64], ranked: tuple[KoopmanConfig, ...],
-                      steps: int | None, smoothed_windows: dict | None) -> RankedFit:
+                      steps: int | None,
+                      smoothed_windows: dict[tuple, NDArray[np.float64]] | None) -> RankedFit:
     """:func:`fit_ranked`; ``smoothed_windows``: the smoothed windows so far, to share them."""
     reasons = []
     for candidate in ranked:
@@ -167,9 +168,10 @@ def _fit_first_usable(history: NDArray[np.float64], ranked: tuple[KoopmanConfig,
             else:
                 key = (candidate.window_samples, candidate.savgol_window,
                        candidate.savgol_polyorder)
-                smoothed = smoothed_windows.get(key)
-                if smoothed is None:
-                    smoothed = smoothed_windows[key] = smoothed_window(history, candidate)
+                cached = smoothed_windows.get(key)
+                if cached is None:
+                    cached = smoothed_windows[key] = smoothed_window(history, candidate)
+                smoothed = cached
             model = fit_koopman(smoothed, candidate)
             predictions = None if steps is None else roll(model, smoothed, steps, candidate)
         except (FitError, np.linalg.LinAlgError) as error:
