@@ -59,4 +59,12 @@ def constant_velocity_forecast(history: NDArray[np.float64], steps: int, ts: flo
     if speed > max_speed_m_s:
         velocity *= max_speed_m_s / speed
     position_now = mean_position - velocity * mean_time
-    return position_now + ts * np.arange(1, steps + 1)[:, None] * velocity
+    return position_now + _lead_times(steps, ts) * velocity
+
+
+@functools.lru_cache(maxsize=64)
+def _lead_times(steps: int, ts: float) -> NDArray[np.float64]:
+    """Return the (steps, 1) lead times ts * (1 .. steps) [s] (read-only)."""
+    lead = ts * np.arange(1, steps + 1)[:, None]
+    lead.setflags(write=False)
+    return lead
