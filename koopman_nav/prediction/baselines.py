@@ -65,6 +65,6 @@ def constant_velocity_forecast(history: NDArray[np.float64], steps: int, ts: flo
 @functools.lru_cache(maxsize=64)
 def _lead_times(steps: int, ts: float) -> NDArray[np.float64]:
     """Return the (steps, 1) lead times ts * (1 .. steps) [s] (read-only)."""
-    lead = ts * np.arange(1, steps + 1)[:, None]
+    lead = np.asarray(ts * np.arange(1, steps + 1)[:, None], dtype=np.float64)
     lead.setflags(write=False)
     return lead
