@@ -18,8 +18,8 @@ import functools
 import math
 
 from koopman_nav.prediction.config import KoopmanConfig
-from koopman_nav.prediction.observables import LinearLift, make_lift
-from koopman_nav.prediction.smoothing import LENGTH_CACHE_SIZE
+from koopman_nav.prediction.observables import LinearLift
+from koopman_nav.prediction.snapshots import snapshots
 import numpy as np
 from numpy.typing import NDArray
 import scipy.linalg
@@ -109,53 +109,23 @@ class KoopmanModel:
         That of the reduced rollout map when there is one (r x r), else that of K (the long
         'shift' rollout state has the same dynamics at a far larger size).
         """
-        matrix = self.reduced[0][:-1, :-1] if self.reduced is not None else self.operator
-        # LAPACK's dgeev directly: numpy's wrapper costs twice the solve on a 5 x 5 matrix.
-        real, imaginary, _, _, info = _geev(matrix, compute_vl=0, compute_vr=0)
-        if info != 0:
-            return math.inf
-        return float(np.hypot(real, imaginary).max())
+        return _spectral_radius(self.reduced[0][:-1, :-1] if self.reduced is not None
+                                else self.operator)
 
 
-@functools.lru_cache(maxsize=64)
-def cached_lift(name: str, lags: tuple[int, ...], ts: float, constant: bool) -> LinearLift:
-    """:func:`make_lift`, built once per configuration (its matrices are read-only)."""
-    return make_lift(name, lags, ts, constant)
-
-
-@functools.lru_cache(maxsize=LENGTH_CACHE_SIZE)
-def _delay_index(length: int, lags: tuple[int, ...]) -> NDArray[np.intp]:
-    """Row indices (length - max(lags), len(lags)) that gather delay states from a window."""
-    index = np.arange(max(lags), length)[:, None] - np.asarray(lags)[None, :]
-    index.setflags(write=False)
-    return index
-
-
-@functools.lru_cache(maxsize=LENGTH_CACHE_SIZE)
-def _lift_gather_index(length: int, lags: tuple[int, ...]) -> NDArray[np.intp]:
-    """Flat indices that gather [theta, 1] rows from [positions.ravel(), 1.0] in one take."""
-    rows = _delay_index(length, lags)
-    flat = (3 * rows[:, :, None] + np.arange(3)).reshape(rows.shape[0], -1)
-    index = np.hstack([flat, np.full((rows.shape[0], 1), 3 * length)])
-    index.setflags(write=False)
-    return index
-
-
-def _lifted_states(relative: NDArray[np.float64], lift: LinearLift, lags: tuple[int, ...]
-                   ) -> NDArray[np.float64]:
-    """psi(theta(j)) for every delay state of the window, row-wise."""
-    if lift.is_identity_plus_constant:  # psi_p with the constant: one gather, the fit's case
-        extended = np.empty(relative.size + 1)
-        extended[:-1] = relative.ravel()
-        extended[-1] = 1.0
-        return extended[_lift_gather_index(relative.shape[0], lags)]
-    index = _delay_index(relative.shape[0], lags)
-    return lift.transform(relative[index].reshape(index.shape[0], -1))
+def _spectral_radius(matrix: NDArray[np.float64]) -> float:
+    """Return the largest |eigenvalue| of a square matrix (inf if LAPACK fails)."""
+    # LAPACK's dgeev directly: numpy's wrapper costs twice the solve on a 5 x 5 matrix.
+    real, imaginary, _, _, info = _geev(matrix, compute_vl=0, compute_vr=0)
+    if info != 0:
+        return math.inf
+    return float(np.hypot(real, imaginary).max())
 
 
 def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: int,
-                         rcond: float) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                                NDArray[np.float64], int]:
+                         rcond: float, gram: NDArray[np.float64] | None = None
+                         ) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                    NDArray[np.float64], int]:
     """
     Least squares K^T = pinv_r(x) y, with the pseudo-inverse truncated to ``rank``.
 
@@ -163,7 +133,7 @@ def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: i
     singular vectors and its eigenvalues their squares, and the symmetric eigensolver on it is
     faster than an SVD of x, the largest cost of the fit (docs/design/prediction.md, "Gram
     matrix"). Singular values below
-    ``rcond`` times the largest are dropped.
+    ``rcond`` times the largest are dropped. ``gram``: x^T x, when the caller has it.
 
     Returns
     -------
@@ -171,7 +141,8 @@ def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: i
     the singular values largest first (only the top ``rank`` are computed when rank > 0).
 
     """
-    gram = x.T @ x
+    if gram is None:
+        gram = x.T @ x
     dim = gram.shape[0]
     if 0 < rank < dim:
         # Only the top `rank` eigenpairs: LAPACK's MRRR driver is faster than a full solve, and
@@ -184,7 +155,7 @@ def truncated_regression(x: NDArray[np.float64], y: NDArray[np.float64], rank: i
     else:
         eigenvalues, eigenvectors = np.linalg.eigh(gram)
     eigenvalues, eigenvectors = eigenvalues[::-1], eigenvectors[:, ::-1]
-    singular_values = np.sqrt(np.clip(eigenvalues, 0.0, None))
+    singular_values = np.sqrt(np.maximum(eigenvalues, 0.0))  # np.clip's wrapper costs more
     if not singular_values[0] > 0.0:
         raise FitError('snapshot matrix is zero')
     kept = int(np.count_nonzero(singular_values > rcond * singular_values[0]))
@@ -233,24 +204,12 @@ def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Koopman
     ``smoothed`` must hold at least ``config.min_samples`` rows; the newest
     ``config.window_samples`` are used.
     """
-    window = smoothed[-config.window_samples:]
-    origin = window[-1].copy()
-    relative = window - origin
-    lags = config.delay_lags
-    lift = cached_lift(config.lifting, lags, config.ts, config.constant_observable)
-    psi = _lifted_states(relative, lift, lags)
-    if config.snapshots == 'all':
-        psi_x, psi_y, exponent = psi[:-1], psi[1:], None
-    elif config.snapshots == 'strided':
-        stride = config.stride_samples or config.kappa_samples
-        psi_x, psi_y, exponent = psi[:-stride], psi[stride:], 1.0 / stride
-    else:
-        kappa = config.kappa_samples
-        snapshots = psi[::-1][::kappa][:config.history_vectors][::-1]
-        psi_x, psi_y, exponent = snapshots[:-1], snapshots[1:], 1.0 / kappa
+    pairs = snapshots(smoothed, config)
+    psi_x, psi_y, exponent, lift = pairs.psi_x, pairs.psi_y, pairs.exponent, pairs.lift
     if psi_x.shape[0] < 2:
         raise FitError(f'only {psi_x.shape[0]} snapshot pair(s)')
-    u, w, singular_values, kept = truncated_regression(psi_x, psi_y, config.rank, config.rcond)
+    u, w, singular_values, kept = truncated_regression(psi_x, psi_y, config.rank, config.rcond,
+                                                       pairs.gram)
     if not (np.isfinite(u).all() and np.isfinite(w).all()):
         raise FitError('Koopman operator is not finite')
     fractional = None
@@ -258,16 +217,31 @@ def fit_koopman(smoothed: NDArray[np.float64], config: KoopmanConfig) -> Koopman
         fractional = fractional_power(u @ w.T, exponent, config.max_eigen_phase_rad)
     reduced = None
     if exponent is None and config.rollout == 'lifted' and kept < lift.dim:
-        reduced = _reduced_rollout(u, w, lift)
-    model = KoopmanModel(factors=(u, w), fractional_operator=fractional, lift=lift, lags=lags,
-                         rollout_mode=config.rollout, origin=origin,
-                         singular_values=singular_values, reduced=reduced)
+        # The growth guard first: it needs only the reduced transition, and a fit it rejects
+        # (a third of the warm-up's) then builds nothing else.
+        if lift.is_identity_plus_constant:  # psi = [theta; 1]: W^T L and W^T c are W^T's columns
+            encoder = np.ascontiguousarray(w.T[:, :lift.state_dim])
+            encoder_offset = w[lift.state_dim]
+        else:
+            encoder, encoder_offset = w.T @ lift.matrix, w.T @ lift.offset
+        transition = encoder @ u[:lift.state_dim]
+        _check_growth(_spectral_radius(transition), config)
+        reduced = _reduced_rollout(u, encoder, encoder_offset, transition)
+    model = KoopmanModel(factors=(u, w), fractional_operator=fractional, lift=lift,
+                         lags=config.delay_lags, rollout_mode=config.rollout,
+                         origin=pairs.origin, singular_values=singular_values, reduced=reduced)
+    if reduced is None:
+        _check_growth(model.spectral_radius, config)
+    return model
+
+
+def _check_growth(radius: float, config: KoopmanConfig) -> None:
+    """Raise FitError when the fitted dynamics grow faster than ``max_growth_per_s``."""
     if math.isfinite(config.max_growth_per_s):
-        radius, limit = model.spectral_radius, config.max_growth_per_s ** config.ts
+        limit = config.max_growth_per_s ** config.ts
         if radius > limit:
             raise FitError(f'unstable fit: spectral radius {radius:.4f} per step exceeds '
                            f'max_growth_per_s ** ts = {limit:.4f}')
-    return model
 
 
 def _rollout_map(operator: NDArray[np.float64], lift: LinearLift, lags: tuple[int, ...],
@@ -295,7 +269,8 @@ def _rollout_map(operator: NDArray[np.float64], lift: LinearLift, lags: tuple[in
     return rollout_matrix, rollout_offset
 
 
-def _reduced_rollout(u: NDArray[np.float64], w: NDArray[np.float64], lift: LinearLift
+def _reduced_rollout(u: NDArray[np.float64], encoder: NDArray[np.float64],
+                     encoder_offset: NDArray[np.float64], transition: NDArray[np.float64]
                      ) -> tuple[NDArray[np.float64], ...]:
     """
     (M, [[E, e], [0, 1]], [C, 0]) of the reduced rollout on w_mu = W^T psi(theta_mu).
@@ -303,14 +278,12 @@ def _reduced_rollout(u: NDArray[np.float64], w: NDArray[np.float64], lift: Linea
     From K = u w^T: theta' = P u w (P the first n_theta rows), so w' = W^T psi(theta') =
     W^T (L P u w + c) = R w + h, with w_0 = E theta_0 + e and positions p = C w. M is the
     augmented [[R, h], [0, 1]] that :func:`_orbit_readout` raises to powers; the other two
-    act on the augmented [theta_0; 1] and [w; 1].
+    act on the augmented [theta_0; 1] and [w; 1]. Given E = W^T L, e = W^T c and R = E P u.
     """
-    encoder = w.T @ lift.matrix
-    encoder_offset = w.T @ lift.offset
     readout = np.zeros((3, u.shape[1] + 1))
     readout[:, :-1] = u[:3]
-    return (_augmented(encoder @ u[:lift.state_dim], encoder_offset),
-            _augmented(encoder, encoder_offset), readout)
+    return (_augmented(transition, encoder_offset), _augmented(encoder, encoder_offset),
+            readout)
 
 
 def _augmented(matrix: NDArray[np.float64], offset: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -347,11 +320,17 @@ def _orbit_readout(augmented: NDArray[np.float64], readout: NDArray[np.float64],
     By doubling: with M^m, the blocks m .. 2m - 1 are the blocks 0 .. m - 1 times M^m, so
     log2(count) matrix products instead of count dependent steps.
     """
-    blocks = readout
+    rows = readout.shape[0]
+    filled = rows
+    while filled < 3 * count:
+        filled *= 2
+    blocks = np.empty((filled, readout.shape[1]))  # every doubling in place, no concatenation
+    blocks[:rows] = readout
     power = augmented
-    while blocks.shape[0] < 3 * count:
-        blocks = np.concatenate((blocks, blocks @ power))
-        if blocks.shape[0] < 3 * count:
+    while rows < 3 * count:
+        np.matmul(blocks[:rows], power, out=blocks[rows:2 * rows])
+        rows *= 2
+        if rows < 3 * count:
             power = power @ power
     return blocks[:3 * count]
 

@@ -211,6 +211,10 @@ class OnlineMixture:
         self._issued_rows = self._issued.reshape(steps * steps)
         self._origins = np.full(steps, _NEVER)
         self._step_index = np.arange(steps)
+        self._full_counts = np.full(steps, window)  # the residual counts once every window is full
+        self._full_counts.setflags(write=False)
+        # Whole numbers r with |r - middle| <= half are the steps 1 .. steps (one test, not two).
+        self._middle_step, self._half_span = (steps + 1) / 2.0, (steps - 1) / 2.0
         self._lead = self._step_index + 1.0  # [samples] the lead of each step
         self._lead.setflags(write=False)
         self.reset()
@@ -224,8 +228,9 @@ class OnlineMixture:
         self._score = np.zeros((self.experts + 1, self.steps))
         self.loss, self.evidence = self._score[:-1], self._score[-1]
         self._residuals = np.full((self.steps, self.window), np.nan)
-        self._residual_count = np.zeros(self.steps, dtype=int)
-        self._residual_next = np.zeros(self.steps, dtype=int)
+        # Residuals scored per step so far: the next one goes to column total % window, and
+        # min(total, window) are kept. One counter for both, one update per sample.
+        self._residual_total = np.zeros(self.steps, dtype=int)
         self._cached_weights: NDArray[np.float64] | None = None
         self._cached_radius: NDArray[np.float64] | None = None
         self._cached_noise = 0.0
@@ -234,7 +239,8 @@ class OnlineMixture:
         self._issued[:] = np.inf
         # Steady-state flags: each stays True once set (evidence and counts only grow until
         # the next reset), so the per-sample paths skip the checks they answer.
-        self._all_scored = self._all_known = self._all_full = False
+        self._all_scored = self._all_known = self._all_full = self._any_known = False
+        self._finite_slots = 0  # slots whose kept radius is finite at every step (up to steps)
 
     def record(self, t: float, forecasts: NDArray[np.float64], combined: NDArray[np.float64]
                ) -> None:
@@ -255,13 +261,16 @@ class OnlineMixture:
             if self._cached_radius is None:
                 self.radius(self.steps, self._cached_noise)
             self._issued[self._slot] = self._cached_measured
+            # Once every step is known the radius stays finite: count the slots kept since.
+            if self._all_known and newest != t and self._finite_slots < self.steps:
+                self._finite_slots += 1
 
     def observe(self, t: float, position: NDArray[np.float64]) -> None:
         """Score the kept forecasts whose step mu lands on the sample at t."""
         lags = (t - self._origins) / self.ts
         rounded = np.rint(lags)
         due = np.abs(lags - rounded) < _LAG_TOLERANCE
-        due &= (rounded >= 1) & (rounded <= self.steps)
+        due &= np.abs(rounded - self._middle_step) <= self._half_span  # 1 <= rounded <= steps
         slots = due.nonzero()[0]
         if slots.size == 0:
             return
@@ -273,23 +282,26 @@ class OnlineMixture:
         squared[:, -1] = 1.0  # the evidence row counts the scores
         score = self._score
         score[:, steps] = self.forgetting * score[:, steps] + squared.T
-        following = self._residual_next[steps]
-        self._residuals[steps, following] = residual
-        self._residual_next[steps] = (following + 1) % self.window
-        if not self._all_full:
-            counts = self._residual_count
-            counts[steps] = np.minimum(counts[steps] + 1, self.window)
-            self._all_full = bool((counts == self.window).all())
-            self._all_known = bool((counts >= self.min_residuals).all())
+        total = self._residual_total[steps]
+        self._residuals[steps, total % self.window] = residual
+        self._residual_total[steps] = total + 1
+        if not self._all_full:  # a young track (people: most of it) passes here
+            fewest = int(self._residual_total.min())
+            self._all_full = fewest >= self.window
+            self._all_known = fewest >= self.min_residuals
+            self._any_known = (self._any_known
+                               or int(self._residual_total.max()) >= self.min_residuals)
         if not self._all_scored:
             self._all_scored = bool(self.evidence.all())
         if self.adaptation:  # adaptive conformal inference: a miss raises the level, a hit
             issued = self._issued_rows[rows]  # lowers it, so misses tend to 1 - coverage
-            tracked = np.isfinite(issued)
-            if not tracked.all():
-                steps, issued, residual = steps[tracked], issued[tracked], residual[tracked]
-            change = np.where(residual > issued, self._raise, self._lower)
-            self.levels[steps] = np.minimum(np.maximum(self.levels[steps] + change, 0.0), 1.0)
+            if self._finite_slots < self.steps:  # else every kept radius is finite
+                tracked = np.isfinite(issued)
+                if not tracked.all():
+                    steps, issued, residual = steps[tracked], issued[tracked], residual[tracked]
+            levels = self.levels[steps]
+            levels += np.where(residual > issued, self._raise, self._lower)
+            self.levels[steps] = np.minimum(np.maximum(levels, 0.0, out=levels), 1.0, out=levels)
         self._cached_weights = self._cached_radius = None
 
     def weights(self) -> NDArray[np.float64]:
@@ -313,7 +325,7 @@ class OnlineMixture:
             scored = self.evidence > 0
             mse = self.loss / np.maximum(self.evidence, _TINY) + self.floor
             raw = np.exp(-self.sharpness * (mse / mse.min(axis=0) - 1.0))
-            weights = (raw / raw.sum(axis=0)).T[_nearest(scored)]
+            weights = (raw / raw.sum(axis=0)).T[_nearest_of(scored)]
         self._cached_weights = weights
         return weights
 
@@ -347,9 +359,15 @@ class OnlineMixture:
             radius = np.concatenate([radius, radius[-1] * extra / self.steps])
         return radius[:count].copy()
 
+    @property
+    def uses_noise(self) -> bool:
+        """Tell whether :meth:`radius` reads the noise variance (a step has enough residuals)."""
+        return self._any_known
+
     def _step_radius(self, noise_variance_m2: float) -> NDArray[np.float64]:
         lead = self._lead
-        counts = self._residual_count
+        counts = (self._full_counts if self._all_full
+                  else np.minimum(self._residual_total, self.window))
         if self._all_known:  # the steady state: every step is its own source
             ordered = np.sort(self._residuals, axis=1)
             ranks = np.minimum(counts, np.ceil((counts + 1) * self.levels).astype(int)) - 1
@@ -359,17 +377,29 @@ class OnlineMixture:
                                            0.0))
             return quantiles * lead / lead  # as the general path's quantiles[source] * lead /
             # (source + 1): the same rounding
-        known = counts >= self.min_residuals
-        if not known.any():
+        if not self._any_known:
             self._cached_measured = np.full(self.steps, np.inf)
             return np.asarray(self.prior_speed_m_s * self.ts * lead, dtype=np.float64)
+        known = counts >= self.min_residuals
         ordered = np.sort(self._residuals, axis=1)  # nan (unfilled) sorts last
         ranks = np.minimum(counts, np.ceil((counts + 1) * self.levels).astype(int)) - 1
         measured = ordered[self._step_index, np.maximum(ranks, 0)]
-        source = _nearest(known)
+        source = _nearest_of(known)
         self._cached_measured = np.where(known, measured, np.inf)
         quantiles = np.sqrt(np.maximum(measured ** 2 - self.noise_factor * noise_variance_m2, 0.0))
         return quantiles[source] * lead / (source + 1.0)
+
+
+def _nearest_of(known: NDArray[np.bool_]) -> NDArray[np.intp]:
+    """Return :func:`_nearest` (read-only), computed once per mask: a young track repeats few."""
+    return _nearest_cached(known.tobytes())
+
+
+@functools.lru_cache(maxsize=256)
+def _nearest_cached(mask: bytes) -> NDArray[np.intp]:
+    source = _nearest(np.frombuffer(mask, dtype=np.bool_))
+    source.setflags(write=False)
+    return source
 
 
 def _nearest(known: NDArray[np.bool_]) -> NDArray[np.intp]:
