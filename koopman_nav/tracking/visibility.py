@@ -94,10 +94,8 @@ def occluded(centres: ArrayLike, radii: ArrayLike, sensor_position: ArrayLike,
     (N,) True where a nearer occluder overlaps the sphere's disc.
 
     """
-    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
-    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
-    others = np.asarray(occluder_centres, dtype=np.float64).reshape(-1, 3)
-    other_radii = np.asarray(occluder_radii, dtype=np.float64).reshape(-1)
+    centres, radii, others, other_radii = _sphere_pairs(centres, radii, occluder_centres,
+                                                        occluder_radii)
     if centres.shape[0] == 0 or others.shape[0] == 0:
         return np.zeros(centres.shape[0], dtype=bool)
     sensor = np.asarray(sensor_position, dtype=np.float64)
@@ -132,11 +130,18 @@ def merged(centres: ArrayLike, radii: ArrayLike, detected_centres: ArrayLike,
     (N,) True where the sphere intersects a detection's sphere.
 
     """
-    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
-    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
-    others = np.asarray(detected_centres, dtype=np.float64).reshape(-1, 3)
-    other_radii = np.asarray(detected_radii, dtype=np.float64).reshape(-1)
+    centres, radii, others, other_radii = _sphere_pairs(centres, radii, detected_centres,
+                                                        detected_radii)
     if centres.shape[0] == 0 or others.shape[0] == 0:
         return np.zeros(centres.shape[0], dtype=bool)
     distances = np.linalg.norm(centres[:, None, :] - others[None, :, :], axis=2)
     return np.any(distances < radii[:, None] + other_radii[None, :], axis=1)
+
+
+def _sphere_pairs(centres: ArrayLike, radii: ArrayLike, other_centres: ArrayLike,
+                  other_radii: ArrayLike) -> tuple[NDArray[np.float64], ...]:
+    """Return the two sets of spheres as float arrays: (N, 3), (N,), (K, 3), (K,)."""
+    return (np.asarray(centres, dtype=np.float64).reshape(-1, 3),
+            np.asarray(radii, dtype=np.float64).reshape(-1),
+            np.asarray(other_centres, dtype=np.float64).reshape(-1, 3),
+            np.asarray(other_radii, dtype=np.float64).reshape(-1))
