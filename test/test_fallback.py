@@ -10,7 +10,7 @@ from __future__ import annotations
 from koopman_nav.mpc import MpcConfig, MpcPlanner, ObstaclePrediction
 from koopman_nav.mpc.fallback import (better_escape, BRAKING, ESCAPE_GAIN_M, escape_plan, EVASION,
                                       prediction_arrays)
-from koopman_nav.mpc.model import QpSolution
+from koopman_nav.mpc.model import QpSolution, ramped_inputs, ramped_inputs_batch
 import numpy as np
 import pytest
 
@@ -127,3 +127,20 @@ def test_an_infeasible_qp_plan_is_replaced_only_by_a_clearly_better_escape():
     far = centres + np.array([0.0, 20.0, 0.0])  # the same plan, nothing near: kept
     assert better_escape(planner.a_matrix, planner.b_matrix, state, state[:3], far,
                          distances, config, config.min_altitude_m, staying) is None
+
+
+def test_the_batched_ramps_are_the_single_ramps_number_for_number():
+    config = MpcConfig()
+    planner = MpcPlanner(config)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        state = np.concatenate([rng.uniform(-5.0, 5.0, 3), rng.uniform(-3.0, 3.0, 3)])
+        targets = rng.uniform(-3.0, 3.0, size=(7, 3))
+        inputs, states = ramped_inputs_batch(planner.a_matrix, planner.b_matrix, state,
+                                             targets, config)
+        assert inputs.shape == (7, config.horizon_steps, 3)
+        for index, target in enumerate(targets):
+            single_inputs, single_states = ramped_inputs(planner.a_matrix, planner.b_matrix,
+                                                         state, target, config)
+            assert np.array_equal(inputs[index], single_inputs)
+            assert np.array_equal(states[index], single_states)

@@ -34,7 +34,7 @@ import itertools
 from typing import TYPE_CHECKING
 
 from koopman_nav.mpc.config import MpcConfig
-from koopman_nav.mpc.model import braking_inputs, POSITION, ramped_inputs
+from koopman_nav.mpc.model import POSITION, ramped_inputs_batch
 import numpy as np
 from numpy.typing import NDArray
 
@@ -103,18 +103,20 @@ def escape_plan(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, config.horizon_steps + 1, 3)
     distances = np.asarray(distances, dtype=np.float64).reshape(-1)
     v_max = np.asarray(config.max_velocity_m_s)
-    candidates = [(BRAKING, *braking_inputs(a_matrix, b_matrix, state, config))]
     to_goal = reference - state[POSITION]
     norm = float(np.linalg.norm(to_goal))
-    targets = [to_goal / norm] if norm > 0.0 else []
-    targets += list(DIRECTIONS)
-    for fraction in SPEED_FRACTIONS:
-        for direction in targets:
-            scale = fraction * float(np.min(v_max / np.maximum(np.abs(direction), 1e-12)))
-            candidates.append((EVASION, *ramped_inputs(a_matrix, b_matrix, state,
-                                                       scale * direction, config)))
+    directions = [to_goal / norm] if norm > 0.0 else []
+    directions += list(DIRECTIONS)
+    # Braking (a ramp toward zero velocity) first, then every escape, all rolled out at once.
+    targets = [np.zeros(3)] + [
+        fraction * float(np.min(v_max / np.maximum(np.abs(direction), 1e-12))) * direction
+        for fraction in SPEED_FRACTIONS for direction in directions]
+    all_inputs, all_states = ramped_inputs_batch(a_matrix, b_matrix, state, np.array(targets),
+                                                 config)
     best = None
-    for action, inputs, states in candidates:
+    for index in range(all_inputs.shape[0]):
+        action = BRAKING if index == 0 else EVASION
+        inputs, states = all_inputs[index], all_states[index]
         score = worst_margin(states, centres, distances, floor_m)
         if action == BRAKING and score >= 0.0:
             return inputs, states, action, score

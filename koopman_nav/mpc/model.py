@@ -186,6 +186,36 @@ def ramped_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
     return inputs, states
 
 
+def ramped_inputs_batch(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
+                        state: NDArray[np.float64], targets: ArrayLike, config: MpcConfig
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """
+    Return :func:`ramped_inputs` for every velocity target of ``targets`` (K, 3) at once.
+
+    The same operations, candidate by candidate, so the same numbers (the products are summed
+    in the matrix-vector order); the evasive fallback scores dozens of candidates per call.
+
+    Returns
+    -------
+    inputs: (K, H, 3) velocity references [m/s]; states: (K, H + 1, 6).
+
+    """
+    targets = np.asarray(targets, dtype=float).reshape(-1, INPUT_DIM)
+    count = targets.shape[0]
+    v_max = np.asarray(config.max_velocity_m_s, dtype=float)
+    reach = np.asarray(config.max_acceleration_m_s2) / np.asarray(config.velocity_gain_per_s)
+    inputs = np.empty((count, config.horizon_steps, INPUT_DIM))
+    states = np.empty((count, config.horizon_steps + 1, STATE_DIM))
+    states[:, 0] = state
+    for step in range(config.horizon_steps):
+        velocity = states[:, step, VELOCITY]
+        inputs[:, step] = np.clip(velocity + np.clip(targets - velocity, -reach, reach),
+                                  -v_max, v_max)
+        states[:, step + 1] = (np.einsum('ij,kj->ki', a_matrix, states[:, step])
+                               + np.einsum('ij,kj->ki', b_matrix, inputs[:, step]))
+    return inputs, states
+
+
 def braking_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
                    state: NDArray[np.float64], config: MpcConfig
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
