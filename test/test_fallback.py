@@ -10,7 +10,7 @@ from __future__ import annotations
 from koopman_nav.mpc import MpcConfig, MpcPlanner, ObstaclePrediction
 from koopman_nav.mpc.fallback import (better_escape, BRAKING, ESCAPE_GAIN_M, escape_plan, EVASION,
                                       prediction_arrays)
-from koopman_nav.mpc.model import QpSolution, ramped_inputs, ramped_inputs_batch
+from koopman_nav.mpc.model import QpSolution, ramped_inputs
 import numpy as np
 import pytest
 
@@ -136,8 +136,8 @@ def test_the_batched_ramps_are_the_single_ramps_number_for_number():
     for _ in range(20):
         state = np.concatenate([rng.uniform(-5.0, 5.0, 3), rng.uniform(-3.0, 3.0, 3)])
         targets = rng.uniform(-3.0, 3.0, size=(7, 3))
-        inputs, states = ramped_inputs_batch(planner.a_matrix, planner.b_matrix, state,
-                                             targets, config)
+        inputs, states = ramped_inputs(planner.a_matrix, planner.b_matrix, state, targets,
+                                       config)
         assert inputs.shape == (7, config.horizon_steps, 3)
         for index, target in enumerate(targets):
             single_inputs, single_states = ramped_inputs(planner.a_matrix, planner.b_matrix,

@@ -5,11 +5,12 @@ Braking to zero velocity is the safe fallback against still obstacles, but in fr
 it waits for the hit. :func:`escape_plan` instead scores a fixed set of candidate plans against
 the obstacles' predictions over the horizon and returns the best:
 
-- braking (:func:`koopman_nav.mpc.model.braking_inputs`), kept as one candidate among others;
+- braking (:func:`koopman_nav.mpc.model.ramped_inputs` toward zero velocity), kept as one
+  candidate among others;
 - constant velocity references along the 26 directions of the cube's faces, edges and corners
   (per axis scaled to v_max) at the speed fractions :data:`SPEED_FRACTIONS`, and the straight
   line to the reference; each reached within the acceleration bound (the reference ramps by at
-  most a_max / K per step beyond the current velocity, as :func:`braking_inputs` brakes).
+  most a_max / K per step beyond the current velocity, as braking does).
 
 A candidate's score is its worst margin over mu = 1..H: the smallest of the Euclidean
 clearances |p_mu - c_i,mu| - (R + R_i + delta_i) to every obstacle prediction, and of the
@@ -34,7 +35,7 @@ import itertools
 from typing import TYPE_CHECKING
 
 from koopman_nav.mpc.config import MpcConfig
-from koopman_nav.mpc.model import POSITION, ramped_inputs_batch
+from koopman_nav.mpc.model import POSITION, ramped_inputs
 import numpy as np
 from numpy.typing import NDArray
 
@@ -111,8 +112,7 @@ def escape_plan(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
     targets = [np.zeros(3)] + [
         fraction * float(np.min(v_max / np.maximum(np.abs(direction), 1e-12))) * direction
         for fraction in SPEED_FRACTIONS for direction in directions]
-    all_inputs, all_states = ramped_inputs_batch(a_matrix, b_matrix, state, np.array(targets),
-                                                 config)
+    all_inputs, all_states = ramped_inputs(a_matrix, b_matrix, state, np.array(targets), config)
     best = None
     for index in range(all_inputs.shape[0]):
         action = BRAKING if index == 0 else EVASION

@@ -159,48 +159,24 @@ def velocity_envelope(velocity_m_s: NDArray[np.float64], config: MpcConfig
 
 
 def ramped_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
-                  state: NDArray[np.float64], target: ArrayLike, config: MpcConfig
+                  state: NDArray[np.float64], targets: ArrayLike, config: MpcConfig
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """
-    Return references that reach the velocity ``target`` (3,) within the acceleration bound.
+    Return references that reach each velocity target (3,) or (K, 3) within the acceleration bound.
 
     u_mu = v_mu + clip(target - v_mu, -a_max / K, a_max / K), clipped to +-v_max (so each
-    is a valid command even when the vehicle flies faster than v_max + a_max / K).
+    is a valid command even when the vehicle flies faster than v_max + a_max / K). Several
+    targets are rolled out together (the evasive fallback scores dozens per call), each with
+    the same numbers as alone: the products are summed in the matrix-vector order.
 
     Returns
     -------
-    inputs: (H, 3) velocity references [m/s]; states: (H + 1, 6) the states they lead to.
+    inputs: (H, 3) velocity references [m/s] and states: (H + 1, 6) the states they lead to,
+    for one target; (K, H, 3) and (K, H + 1, 6) for K.
 
     """
-    target = np.asarray(target, dtype=float)
-    v_max = np.asarray(config.max_velocity_m_s)
-    reach = np.asarray(config.max_acceleration_m_s2) / np.asarray(config.velocity_gain_per_s)
-    inputs = np.empty((config.horizon_steps, INPUT_DIM))
-    states = np.empty((config.horizon_steps + 1, STATE_DIM))
-    states[0] = state
-    for step in range(config.horizon_steps):
-        velocity = states[step, VELOCITY]
-        inputs[step] = np.clip(velocity + np.clip(target - velocity, -reach, reach),
-                               -v_max, v_max)
-        states[step + 1] = a_matrix @ states[step] + b_matrix @ inputs[step]
-    return inputs, states
-
-
-def ramped_inputs_batch(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
-                        state: NDArray[np.float64], targets: ArrayLike, config: MpcConfig
-                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """
-    Return :func:`ramped_inputs` for every velocity target of ``targets`` (K, 3) at once.
-
-    The same operations, candidate by candidate, so the same numbers (the products are summed
-    in the matrix-vector order); the evasive fallback scores dozens of candidates per call.
-
-    Returns
-    -------
-    inputs: (K, H, 3) velocity references [m/s]; states: (K, H + 1, 6).
-
-    """
-    targets = np.asarray(targets, dtype=float).reshape(-1, INPUT_DIM)
+    given = np.asarray(targets, dtype=float)
+    targets = given.reshape(-1, INPUT_DIM)
     count = targets.shape[0]
     v_max = np.asarray(config.max_velocity_m_s, dtype=float)
     reach = np.asarray(config.max_acceleration_m_s2) / np.asarray(config.velocity_gain_per_s)
@@ -213,14 +189,9 @@ def ramped_inputs_batch(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.floa
                                   -v_max, v_max)
         states[:, step + 1] = (np.einsum('ij,kj->ki', a_matrix, states[:, step])
                                + np.einsum('ij,kj->ki', b_matrix, inputs[:, step]))
+    if given.ndim == 1:
+        return inputs[0], states[0]
     return inputs, states
-
-
-def braking_inputs(a_matrix: NDArray[np.float64], b_matrix: NDArray[np.float64],
-                   state: NDArray[np.float64], config: MpcConfig
-                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Braking to zero velocity within a_max: :func:`ramped_inputs` toward zero."""
-    return ramped_inputs(a_matrix, b_matrix, state, np.zeros(INPUT_DIM), config)
 
 
 def stage_weights(config: MpcConfig) -> NDArray[np.float64]:
