@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Protocol
 
+from koopman_nav.tracking.visibility import sphere_overlaps
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
@@ -81,7 +82,6 @@ def merged_clusters(predicted: NDArray[np.float64], track_radii: NDArray[np.floa
     (``predicted`` (T, 3), ``track_radii`` (T,) [m]) and is larger than each of them by more
     than ``min_excess_m`` [m]: the cluster of two crossing obstacles, whose centre is neither's.
     """
-    distances = np.linalg.norm(predicted[:, None, :] - centres[None, :, :], axis=2)
-    overlaps = distances < track_radii[:, None] + radii[None, :]  # (T, M)
+    overlaps = sphere_overlaps(predicted, track_radii, centres, radii)  # (T, M)
     larger = radii[None, :] > track_radii[:, None] + min_excess_m
     return (overlaps.sum(axis=0) >= 2) & np.all(larger | ~overlaps, axis=0)

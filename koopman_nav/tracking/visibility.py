@@ -130,12 +130,16 @@ def merged(centres: ArrayLike, radii: ArrayLike, detected_centres: ArrayLike,
     (N,) True where the sphere intersects a detection's sphere.
 
     """
-    centres, radii, others, other_radii = _sphere_pairs(centres, radii, detected_centres,
-                                                        detected_radii)
-    if centres.shape[0] == 0 or others.shape[0] == 0:
-        return np.zeros(centres.shape[0], dtype=bool)
+    return np.any(sphere_overlaps(centres, radii, detected_centres, detected_radii), axis=1)
+
+
+def sphere_overlaps(centres: ArrayLike, radii: ArrayLike, other_centres: ArrayLike,
+                    other_radii: ArrayLike) -> NDArray[np.bool_]:
+    """Return (N, K): True where sphere n of (N, 3), (N,) intersects sphere k of the others."""
+    centres, radii, others, other_radii = _sphere_pairs(centres, radii, other_centres,
+                                                        other_radii)
     distances = np.linalg.norm(centres[:, None, :] - others[None, :, :], axis=2)
-    return np.any(distances < radii[:, None] + other_radii[None, :], axis=1)
+    return distances < radii[:, None] + other_radii[None, :]
 
 
 def _sphere_pairs(centres: ArrayLike, radii: ArrayLike, other_centres: ArrayLike,
